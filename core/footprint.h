@@ -1,0 +1,26 @@
+// The footprint: what the renderer knows about one pixel's hit, handed down to the kernels
+// (paper section 2; READING.md points 3-7). A plain value; the kernel is built from it in one place.
+//
+// CONTRACT: used by the renderer (which fills it) and the kernels (which read it).
+#pragma once
+
+#include <limits>
+
+#include "core/vec.h"
+
+namespace solidfarm {
+
+struct Footprint {
+  Vec3 hit;                 ///< P_h, the pixel centre's ray meets the surface
+  Vec3 normal;              ///< N, unit, on the eye's side of the surface
+  Vec3 eye;                 ///< the eye position
+  Vec3 ray_direction;       ///< unit direction from the eye through the pixel centre
+  Vec3 camera_right;        ///< unit camera axes: the pixel's alignment at normal incidence
+  Vec3 camera_up;
+  double distance = 0.0;    ///< d_h = |P_h - eye|
+  double theta = 0.0;       ///< pixel cone half-angle, atan(max(Delta_x, Delta_y) / d)
+  double entry = 0.0;       ///< K_ray: ray parameter (distance from the eye) where it enters the object
+  double exit = std::numeric_limits<double>::infinity();  ///< ... and where it leaves it
+};
+
+}  // namespace solidfarm

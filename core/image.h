@@ -1,0 +1,26 @@
+// Writing images: OpenEXR (RGB float plus `evals` and `flags` channels, parameters as header
+// attributes), an sRGB PNG preview, and a contact sheet that lays a job's variants out in a grid.
+#pragma once
+
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "core/render.h"
+
+namespace solidfarm {
+
+/// Header attributes written into an EXR file as strings: (name, value).
+using ImageAttributes = std::vector<std::pair<std::string, std::string>>;
+
+/// Writes a whole frame as an EXR file; throws std::runtime_error naming the path on failure.
+void write_exr(const std::string& path, const TileBuffer& frame, const ImageAttributes& attributes);
+/// Reads back the RGB, evals and flags channels of an EXR file written by write_exr.
+TileBuffer read_exr(const std::string& path);
+/// Writes the frame's RGB as an 8-bit sRGB PNG.
+void write_png(const std::string& path, const TileBuffer& frame);
+/// Lays frames out in a grid of `columns` (row by row), with a thin gap, as one PNG.
+void write_contact_sheet(const std::string& path, const std::vector<const TileBuffer*>& frames,
+                         int columns);
+
+}  // namespace solidfarm

@@ -1,0 +1,113 @@
+// The job file (TOML): what a user submits. Parsed and validated in one place into plain values;
+// every key is documented in docs/jobs.md. A bad file is a JobError naming file:line:col.
+//
+// CONTRACT: the structs below are read by the renderer, the master and the worker.
+#pragma once
+
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "core/color.h"
+#include "core/quadrature.h"
+#include "core/texture.h"
+#include "core/vec.h"
+#include "core/weight.h"
+
+namespace solidfarm {
+
+struct CameraParams {
+  Vec3 eye{4.0, 3.0, 5.0};
+  Vec3 look_at{0.0, 0.0, 0.0};
+  Vec3 up{0.0, 1.0, 0.0};
+  double view_x = 0.8;    ///< width of the window on the image plane
+  double view_y = 0.6;    ///< its height
+  double distance = 1.0;  ///< d, eye to image plane
+};
+
+struct LightParams {
+  Vec3 direction{-1.0, -2.0, -1.5};  ///< the direction the light travels
+  double ambient = 0.25;
+  Rgb background{0.0, 0.0, 0.0};     ///< colour of a ray that hits nothing
+};
+
+enum class Shape { plane, sphere, box };
+
+struct ObjectParams {
+  Shape shape = Shape::sphere;
+  Vec3 center{};            ///< plane: a point on it
+  Vec3 size{2.0, 2.0, 2.0}; ///< box: full edge lengths
+  double radius = 1.0;      ///< sphere
+  Vec3 normal{0.0, 1.0, 0.0};  ///< plane
+  Vec3 rotation{};          ///< degrees about x, then y, then z (box and sphere)
+  int texture = 0;          ///< index into Job::textures
+  int line = 0;             ///< where the object's table starts in the job file
+};
+
+struct NamedTexture {
+  std::string name;
+  TextureParams params;
+};
+
+enum class Mode { point, clamp, gauss, adaptive, supersample };
+enum class KernelKind { surface, ray };
+
+struct VariantParams {
+  std::string name;
+  Mode mode = Mode::point;
+  KernelKind kernel = KernelKind::surface;
+  Weight weight = Weight::box;
+  double depth = 0.01;     ///< K_surf: half-height w_o; K_ray: penetration depth
+  double spread = 1.0;     ///< scales u_o and v_o
+  GaussParams gauss;       ///< order (key `order`), split_kink (key `split_kink`)
+  AdaptiveParams adaptive; ///< tolerance, max_depth, budget
+  int samples = 4;         ///< supersample: samples x samples a pixel
+  ClampParams clamp;       ///< fade (key `fade`), compensation (key `compensation`); width from the pixel
+};
+
+/// Figure 6: draw the K_surf boxes of a small image as geometry.
+struct KernelView {
+  bool enabled = false;
+  int width = 30, height = 30;  ///< the image whose pixels' boxes are drawn
+  VariantParams variant;        ///< kernel, depth, spread of the boxes
+  int object = 0;               ///< the object whose boxes are drawn
+};
+
+struct Job {
+  std::string name = "job";
+  int width = 320, height = 240;
+  int tile = 32;
+  CameraParams camera;
+  LightParams light;
+  std::vector<NamedTexture> textures;
+  std::vector<ObjectParams> objects;
+  std::vector<VariantParams> variants;
+  std::optional<VariantParams> reference;
+  KernelView kernel_view;
+  std::string source;  ///< the file's text, as sent to workers and hashed
+  std::string path;    ///< where it was read from, for messages
+};
+
+/// A job file that cannot be used: the message names file:line:col.
+class JobError : public std::runtime_error {
+ public:
+  JobError(const std::string& path, int line, int column, const std::string& message);
+  int line() const { return line_; }
+  int column() const { return column_; }
+
+ private:
+  int line_, column_;
+};
+
+/// Parses and validates a job from its text; `path` is only used in messages.
+Job parse_job(std::string_view text, std::string_view path);
+/// Reads and parses a job file; a file that cannot be read is a JobError too (line 0).
+Job load_job(const std::string& path);
+
+std::string_view to_string(Mode mode);
+std::string_view to_string(KernelKind kernel);
+std::string_view to_string(Shape shape);
+
+}  // namespace solidfarm

@@ -1,0 +1,64 @@
+// The tile renderer: any rectangle of pixels of any variant, bit-identical however the frame is
+// split into tiles, however many threads render them and in whatever order.
+//
+// CONTRACT: Renderer, Rect and TileBuffer are used by the master, the worker and the tests.
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <vector>
+
+#include "core/color.h"
+#include "core/job.h"
+
+namespace solidfarm {
+
+/// Pixels [x0, x1) x [y0, y1); y grows downwards, row 0 is the top of the image.
+struct Rect {
+  int x0 = 0, y0 = 0, x1 = 0, y1 = 0;
+  int width() const { return x1 - x0; }
+  int height() const { return y1 - y0; }
+  long area() const { return static_cast<long>(width()) * height(); }
+  friend bool operator==(const Rect&, const Rect&) = default;
+};
+
+/// Per-pixel flags, a bit set.
+enum PixelFlag : std::uint8_t {
+  kUnresolved = 1,  ///< adaptive quadrature stopped on its depth limit or budget
+  kBounded = 2,     ///< the K_surf box was bounded by the grazing-incidence rule
+};
+
+/// One rendered rectangle: RGB (float, row-major, 3 per pixel), texture evaluations and flags.
+struct TileBuffer {
+  Rect rect;
+  std::vector<float> rgb;
+  std::vector<std::uint32_t> evals;
+  std::vector<std::uint8_t> flags;
+  double seconds = 0.0;  ///< wall time spent rendering it
+
+  explicit TileBuffer(const Rect& r = {});
+  /// Copies `tile` into this buffer at the tile's place (this covers the whole frame).
+  void blit(const TileBuffer& tile);
+};
+
+/// The frame's tiles, row by row, each `edge` pixels square (smaller at the right and bottom).
+std::vector<Rect> split_into_tiles(int width, int height, int edge);
+
+/// A job's scene, built once (Embree), ready to render any variant's pixels on any thread.
+class Renderer {
+ public:
+  explicit Renderer(const Job& job);
+  ~Renderer();
+  Renderer(const Renderer&) = delete;
+  Renderer& operator=(const Renderer&) = delete;
+
+  /// Renders `rect` of `variant` with TBB on the calling arena's threads.
+  TileBuffer render(const VariantParams& variant, const Rect& rect) const;
+  const Job& job() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace solidfarm

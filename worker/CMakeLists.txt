@@ -1,0 +1,2 @@
+add_executable(solidfarm-worker main.cpp)
+target_link_libraries(solidfarm-worker PRIVATE core CLI11::CLI11)
