@@ -1,9 +1,10 @@
-# Google Benchmark programs: built with everything else, run by hand (see docs/ and the notes).
+# Google Benchmark programs: built with everything else, run by hand (figures go into the notes).
+# solidfarm_bench(NAME LIBRARY...)
 function(solidfarm_bench name)
   add_executable(${name} ${name}.cpp)
-  target_link_libraries(${name} PRIVATE core benchmark::benchmark benchmark::benchmark_main)
+  target_link_libraries(${name} PRIVATE ${ARGN} benchmark::benchmark benchmark::benchmark_main)
 endfunction()
 
-solidfarm_bench(noise_bench)
-solidfarm_bench(quadrature_bench)
-solidfarm_bench(render_bench)
+solidfarm_bench(noise_bench core_texture)
+solidfarm_bench(quadrature_bench core_quadrature core_texture)
+solidfarm_bench(render_bench core)

@@ -106,6 +106,16 @@ Job parse_job(std::string_view text, std::string_view path);
 /// Reads and parses a job file; a file that cannot be read is a JobError too (line 0).
 Job load_job(const std::string& path);
 
+// The names the job file uses, and back. parse_* return false for an unknown name.
+bool parse_texture_kind(std::string_view name, TextureKind& kind);
+bool parse_compensation(std::string_view name, Compensation& compensation);
+bool parse_weight(std::string_view name, Weight& weight);
+bool parse_mode(std::string_view name, Mode& mode);
+bool parse_kernel(std::string_view name, KernelKind& kernel);
+bool parse_shape(std::string_view name, Shape& shape);
+std::string_view to_string(TextureKind kind);
+std::string_view to_string(Compensation compensation);
+std::string_view to_string(Weight weight);
 std::string_view to_string(Mode mode);
 std::string_view to_string(KernelKind kernel);
 std::string_view to_string(Shape shape);

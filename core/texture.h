@@ -2,11 +2,10 @@
 // (section 1.1 and section 5; READING.md points 11-13), chosen and parameterised by name in a job.
 //
 // CONTRACT (shared by the renderer, the job parser and the quadrature): the names and signatures
-// below are used elsewhere; extend, do not rename.
+// below are used elsewhere; extend, do not rename. Names as the job file spells them: core/job.h.
 #pragma once
 
 #include <span>
-#include <string_view>
 
 #include "core/color.h"
 #include "core/vec.h"
@@ -58,11 +57,5 @@ class Texture {
  private:
   TextureParams params_;
 };
-
-/// "noise" -> TextureKind::noise, ...; false for an unknown name.
-bool parse_texture_kind(std::string_view name, TextureKind& kind);
-std::string_view to_string(TextureKind kind);
-bool parse_compensation(std::string_view name, Compensation& compensation);
-std::string_view to_string(Compensation compensation);
 
 }  // namespace solidfarm
