@@ -65,14 +65,19 @@ struct VariantParams {
   AdaptiveParams adaptive; ///< tolerance, max_depth, budget
   int samples = 4;         ///< supersample: samples x samples a pixel
   ClampParams clamp;       ///< fade (key `fade`), compensation (key `compensation`); width from the pixel
+  std::optional<CameraParams> camera;  ///< `[variant.camera]`: this variant's own view (figure 6)
+  int line = 0;            ///< where the variant's table starts in the job file
 };
 
-/// Figure 6: draw the K_surf boxes of a small image as geometry.
+/// Figure 6 (`[kernel_view]`): the K_surf boxes of a small image of the job's camera, added to the
+/// scene as geometry so that the variants draw them.
 struct KernelView {
-  bool enabled = false;
+  bool enabled = false;         ///< true when the table is present
   int width = 30, height = 30;  ///< the image whose pixels' boxes are drawn
-  VariantParams variant;        ///< kernel, depth, spread of the boxes
-  int object = 0;               ///< the object whose boxes are drawn
+  double depth = 0.01;          ///< the boxes' w_o
+  double spread = 1.0;
+  int object = 0;               ///< index of the object whose boxes are drawn (key: `object`, 0-based)
+  double shrink = 0.9;          ///< each box drawn at this fraction of its size, so neighbours part
 };
 
 struct Job {
