@@ -1,1 +1,26 @@
-// (being written)
+#include "core/camera.h"
+
+#include <algorithm>
+#include <cmath>
+
+namespace solidfarm {
+
+Camera::Camera(const CameraParams& params, int width, int height)
+    : params_(params), width_(width), height_(height) {
+  forward_ = normalize(params.look_at - params.eye);
+  right_ = normalize(cross(forward_, params.up));
+  up_ = cross(right_, forward_);
+}
+
+Ray Camera::ray(double x, double y) const {
+  const double sx = (x / width_ - 0.5) * params_.view_x;
+  const double sy = (0.5 - y / height_) * params_.view_y;
+  const Vec3 on_plane = forward_ * params_.distance + right_ * sx + up_ * sy;
+  return {params_.eye, normalize(on_plane)};
+}
+
+double Camera::theta() const {
+  return std::atan(std::max(delta_x(), delta_y()) / params_.distance);
+}
+
+}  // namespace solidfarm

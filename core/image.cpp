@@ -1,1 +1,142 @@
-// (being written)
+#include "core/image.h"
+
+#include <ImfChannelList.h>
+#include <ImfFrameBuffer.h>
+#include <ImfHeader.h>
+#include <ImfInputFile.h>
+#include <ImfOutputFile.h>
+#include <ImfStringAttribute.h>
+#include <png.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <memory>
+#include <stdexcept>
+
+namespace solidfarm {
+
+void write_exr(const std::string& path, const TileBuffer& frame, const ImageAttributes& attributes) {
+  const int w = frame.rect.width(), h = frame.rect.height();
+  // EXR has no 8-bit channel type: flags travel as UINT.
+  std::vector<unsigned> flags(frame.flags.begin(), frame.flags.end());
+  try {
+    Imf::Header header(w, h);
+    for (const auto& [name, value] : attributes)
+      header.insert(name, Imf::StringAttribute(value));
+    for (const char* c : {"R", "G", "B"}) header.channels().insert(c, Imf::Channel(Imf::FLOAT));
+    header.channels().insert("evals", Imf::Channel(Imf::UINT));
+    header.channels().insert("flags", Imf::Channel(Imf::UINT));
+
+    Imf::FrameBuffer fb;
+    auto* base = const_cast<float*>(frame.rgb.data());
+    const std::size_t px = 3 * sizeof(float), row = px * w;
+    fb.insert("R", Imf::Slice(Imf::FLOAT, reinterpret_cast<char*>(base + 0), px, row));
+    fb.insert("G", Imf::Slice(Imf::FLOAT, reinterpret_cast<char*>(base + 1), px, row));
+    fb.insert("B", Imf::Slice(Imf::FLOAT, reinterpret_cast<char*>(base + 2), px, row));
+    fb.insert("evals", Imf::Slice(Imf::UINT, reinterpret_cast<char*>(const_cast<std::uint32_t*>(frame.evals.data())),
+                                  sizeof(std::uint32_t), sizeof(std::uint32_t) * w));
+    fb.insert("flags", Imf::Slice(Imf::UINT, reinterpret_cast<char*>(flags.data()), sizeof(unsigned),
+                                  sizeof(unsigned) * w));
+    Imf::OutputFile file(path.c_str(), header);
+    file.setFrameBuffer(fb);
+    file.writePixels(h);
+  } catch (const std::exception& e) {
+    throw std::runtime_error("cannot write " + path + ": " + e.what());
+  }
+}
+
+TileBuffer read_exr(const std::string& path) {
+  try {
+    Imf::InputFile file(path.c_str());
+    const Imath::Box2i dw = file.header().dataWindow();
+    const int w = dw.max.x - dw.min.x + 1, h = dw.max.y - dw.min.y + 1;
+    TileBuffer frame(Rect{0, 0, w, h});
+    std::vector<unsigned> flags(std::size_t(w) * h);
+    Imf::FrameBuffer fb;
+    const std::size_t px = 3 * sizeof(float), row = px * w;
+    char* base = reinterpret_cast<char*>(frame.rgb.data()) - (dw.min.x * px + dw.min.y * row);
+    fb.insert("R", Imf::Slice(Imf::FLOAT, base + 0 * sizeof(float), px, row));
+    fb.insert("G", Imf::Slice(Imf::FLOAT, base + 1 * sizeof(float), px, row));
+    fb.insert("B", Imf::Slice(Imf::FLOAT, base + 2 * sizeof(float), px, row));
+    const std::size_t offset = (dw.min.x + std::size_t(dw.min.y) * w) * sizeof(unsigned);
+    fb.insert("evals", Imf::Slice(Imf::UINT, reinterpret_cast<char*>(frame.evals.data()) - offset,
+                                  sizeof(unsigned), sizeof(unsigned) * w));
+    fb.insert("flags", Imf::Slice(Imf::UINT, reinterpret_cast<char*>(flags.data()) - offset,
+                                  sizeof(unsigned), sizeof(unsigned) * w));
+    file.setFrameBuffer(fb);
+    file.readPixels(dw.min.y, dw.max.y);
+    std::transform(flags.begin(), flags.end(), frame.flags.begin(),
+                   [](unsigned f) { return std::uint8_t(f); });
+    return frame;
+  } catch (const std::exception& e) {
+    throw std::runtime_error("cannot read " + path + ": " + e.what());
+  }
+}
+
+namespace {
+
+std::uint8_t srgb_byte(float linear) {
+  const double c = std::clamp(double(linear), 0.0, 1.0);
+  const double s = c <= 0.0031308 ? 12.92 * c : 1.055 * std::pow(c, 1.0 / 2.4) - 0.055;
+  return std::uint8_t(std::lround(255.0 * s));
+}
+
+void write_png_rgb8(const std::string& path, int w, int h, const std::vector<std::uint8_t>& rgb8) {
+  std::unique_ptr<FILE, int (*)(FILE*)> file(std::fopen(path.c_str(), "wb"), &std::fclose);
+  if (!file) throw std::runtime_error("cannot write " + path);
+  png_structp png = png_create_write_struct(PNG_LIBPNG_VER_STRING, nullptr, nullptr, nullptr);
+  png_infop info = png ? png_create_info_struct(png) : nullptr;
+  if (!png || !info) {
+    png_destroy_write_struct(&png, &info);
+    throw std::runtime_error("cannot write " + path + ": libpng out of memory");
+  }
+  if (setjmp(png_jmpbuf(png))) {
+    png_destroy_write_struct(&png, &info);
+    throw std::runtime_error("cannot write " + path + ": libpng error");
+  }
+  png_init_io(png, file.get());
+  png_set_IHDR(png, info, png_uint_32(w), png_uint_32(h), 8, PNG_COLOR_TYPE_RGB, PNG_INTERLACE_NONE,
+               PNG_COMPRESSION_TYPE_DEFAULT, PNG_FILTER_TYPE_DEFAULT);
+  png_set_sRGB(png, info, PNG_sRGB_INTENT_PERCEPTUAL);
+  png_write_info(png, info);
+  for (int y = 0; y < h; ++y)
+    png_write_row(png, const_cast<png_bytep>(rgb8.data() + std::size_t(y) * 3 * w));
+  png_write_end(png, nullptr);
+  png_destroy_write_struct(&png, &info);
+}
+
+}  // namespace
+
+void write_png(const std::string& path, const TileBuffer& frame) {
+  std::vector<std::uint8_t> rgb8(frame.rgb.size());
+  std::transform(frame.rgb.begin(), frame.rgb.end(), rgb8.begin(), srgb_byte);
+  write_png_rgb8(path, frame.rect.width(), frame.rect.height(), rgb8);
+}
+
+void write_contact_sheet(const std::string& path, const std::vector<const TileBuffer*>& frames,
+                         int columns) {
+  if (frames.empty() || columns < 1) throw std::runtime_error("contact sheet " + path + ": no frames");
+  constexpr int kGap = 4;
+  int cell_w = 0, cell_h = 0;
+  for (const TileBuffer* f : frames) {
+    cell_w = std::max(cell_w, f->rect.width());
+    cell_h = std::max(cell_h, f->rect.height());
+  }
+  const int rows = (int(frames.size()) + columns - 1) / columns;
+  const int w = columns * cell_w + (columns + 1) * kGap, h = rows * cell_h + (rows + 1) * kGap;
+  std::vector<std::uint8_t> rgb8(std::size_t(3) * w * h, 255);  // white gaps
+  for (std::size_t i = 0; i < frames.size(); ++i) {
+    const TileBuffer& f = *frames[i];
+    const int ox = kGap + int(i % columns) * (cell_w + kGap);
+    const int oy = kGap + int(i / columns) * (cell_h + kGap);
+    for (int y = 0; y < f.rect.height(); ++y)
+      for (int x = 0; x < f.rect.width(); ++x)
+        for (int c = 0; c < 3; ++c)
+          rgb8[3 * (std::size_t(oy + y) * w + ox + x) + c] =
+              srgb_byte(f.rgb[3 * (std::size_t(y) * f.rect.width() + x) + c]);
+  }
+  write_png_rgb8(path, w, h, rgb8);
+}
+
+}  // namespace solidfarm

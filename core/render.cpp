@@ -1,1 +1,245 @@
-// (being written)
+#include "core/render.h"
+
+#include <tbb/blocked_range2d.h>
+#include <tbb/parallel_for.h>
+#include <xmmintrin.h>
+#include <pmmintrin.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstring>
+#include <optional>
+
+#include "core/camera.h"
+#include "core/kernel.h"
+#include "core/quadrature.h"
+#include "core/scene.h"
+#include "core/texture.h"
+
+namespace solidfarm {
+
+TileBuffer::TileBuffer(const Rect& r)
+    : rect(r), rgb(3 * std::size_t(std::max(0L, r.area()))), evals(std::size_t(std::max(0L, r.area()))),
+      flags(std::size_t(std::max(0L, r.area()))) {}
+
+void TileBuffer::blit(const TileBuffer& tile) {
+  const int w = rect.width();
+  for (int y = tile.rect.y0; y < tile.rect.y1; ++y) {
+    const std::size_t src = std::size_t(y - tile.rect.y0) * tile.rect.width();
+    const std::size_t dst = std::size_t(y - rect.y0) * w + (tile.rect.x0 - rect.x0);
+    const std::size_t n = tile.rect.width();
+    std::copy_n(tile.rgb.begin() + 3 * src, 3 * n, rgb.begin() + 3 * dst);
+    std::copy_n(tile.evals.begin() + src, n, evals.begin() + dst);
+    std::copy_n(tile.flags.begin() + src, n, flags.begin() + dst);
+  }
+}
+
+std::vector<Rect> split_into_tiles(int width, int height, int edge) {
+  std::vector<Rect> tiles;
+  for (int y = 0; y < height; y += edge)
+    for (int x = 0; x < width; x += edge)
+      tiles.push_back({x, y, std::min(x + edge, width), std::min(y + edge, height)});
+  return tiles;
+}
+
+namespace {
+
+/// What one pixel's texture filtering produced, before shading.
+struct Filtered {
+  Rgb colour;
+  long evaluations = 0;
+  std::uint8_t flags = 0;
+};
+
+/// A stateless generator for the supersample jitter, seeded from the pixel's coordinates so that
+/// the result depends on neither the tile nor the thread (SplitMix64's finaliser).
+double jitter(std::uint64_t x, std::uint64_t y, std::uint64_t k) {
+  std::uint64_t z = x * 0x9E3779B97F4A7C15ull ^ (y + 0x632BE59BD9B4E019ull) * 0xBF58476D1CE4E5B9ull ^
+                    (k + 1) * 0x94D049BB133111EBull;
+  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+  z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+  z ^= z >> 31;
+  return double(z >> 11) * 0x1.0p-53;
+}
+
+/// Flush denormals, as Embree asks of every rendering thread; set on every task so that each
+/// pixel is computed under the same floating-point state whichever thread runs it.
+void set_rendering_fp_state() {
+  _MM_SET_FLUSH_ZERO_MODE(_MM_FLUSH_ZERO_ON);
+  _MM_SET_DENORMALS_ZERO_MODE(_MM_DENORMALS_ZERO_ON);
+}
+
+}  // namespace
+
+struct Renderer::Impl {
+  Job job;
+  std::vector<Texture> textures;
+  std::unique_ptr<Scene> scene;
+
+  explicit Impl(const Job& j) : job(j) {
+    for (const NamedTexture& t : job.textures) textures.emplace_back(t.params);
+    std::vector<Body> bodies = bodies_of(job);
+    if (job.kernel_view.enabled) bodies.push_back(kernel_boxes(bodies));
+    scene = std::make_unique<Scene>(std::move(bodies));
+  }
+
+  Footprint footprint(const Camera& camera, const Ray& ray, const Hit& hit) const {
+    Footprint f;
+    f.hit = hit.point;
+    f.normal = hit.normal;
+    f.eye = ray.origin;
+    f.ray_direction = ray.direction;
+    f.camera_right = camera.right();
+    f.camera_up = camera.up();
+    f.distance = hit.t;
+    f.theta = camera.theta();
+    f.entry = hit.t;
+    f.exit = hit.exit;
+    return f;
+  }
+
+  // Figure 6: the K_surf boxes of a small image of the job's camera, as one triangle soup.
+  Body kernel_boxes(const std::vector<Body>& bodies) const {
+    const KernelView& view = job.kernel_view;
+    const Scene probe(bodies);
+    const Camera camera(job.camera, view.width, view.height);
+    Body soup;
+    soup.shape = Shape::box;
+    soup.soup = true;
+    soup.colour = {0.95, 0.55, 0.15};
+    for (int y = 0; y < view.height; ++y) {
+      for (int x = 0; x < view.width; ++x) {
+        const Ray ray = camera.ray(x + 0.5, y + 0.5);
+        const Hit hit = probe.intersect(ray);
+        if (!hit.valid || hit.body != view.object) continue;
+        const Box box = surface_box(footprint(camera, ray, hit), view.depth, view.spread);
+        const Vec3 half = Vec3{box.half_u, box.half_v, box.half_w} * view.shrink;
+        for (const auto& tri : box_triangles(box.center, half, box.u, box.v, box.w))
+          soup.triangles.push_back(tri);
+      }
+    }
+    return soup;
+  }
+
+  Rgb shade(const Hit& hit, const Rgb& colour) const {
+    const Vec3 to_light = -normalize(job.light.direction);
+    const double diffuse = std::max(0.0, dot(hit.normal, to_light));
+    return colour * (job.light.ambient + (1.0 - job.light.ambient) * diffuse);
+  }
+
+  Filtered filter(const VariantParams& variant, const Camera& camera, const Ray& ray,
+                  const Hit& hit) const {
+    const Body& body = scene->bodies()[hit.body];
+    if (body.texture < 0) return {body.colour, 0, 0};
+    const Texture& texture = textures[body.texture];
+    const Vec3 p_object = body.to_object(hit.point);
+    if (variant.mode == Mode::point || variant.mode == Mode::supersample)
+      return {texture.eval(p_object), 1, 0};
+
+    const Footprint f = footprint(camera, ray, hit);
+    const Box box = variant.kernel == KernelKind::surface
+                        ? surface_box(f, variant.depth, variant.spread)
+                        : ray_box(f, variant.depth, variant.spread);
+    const std::uint8_t bounded = box.bounded ? kBounded : 0;
+    if (variant.mode == Mode::clamp) {
+      // The footprint's width on the surface: the box's long side, two pixel radii, which is the
+      // Nyquist wavelength of a one-pixel spacing.
+      ClampParams clamp = variant.clamp;
+      clamp.width = 2.0 * std::max(box.half_u, box.half_v);
+      return {texture.eval_clamped(p_object, clamp), 1, bounded};
+    }
+
+    // The box in the texture's object space (a rigid map, so the normalised integral is the same).
+    const Vec3 c = body.to_object(box.center);
+    const Vec3 u = body.rotation.apply_inverse(box.u) * box.half_u;
+    const Vec3 v = body.rotation.apply_inverse(box.v) * box.half_v;
+    const Vec3 w = body.rotation.apply_inverse(box.w) * box.half_w;
+    auto integrand = [&](std::span<const Vec3> uvw, std::span<Rgb> out) {
+      thread_local std::vector<Vec3> points;
+      points.resize(uvw.size());
+      for (std::size_t i = 0; i < uvw.size(); ++i)
+        points[i] = c + u * uvw[i].x + v * uvw[i].y + w * uvw[i].z;
+      texture.eval(std::span<const Vec3>(points.data(), points.size()), out);
+    };
+    QuadratureResult result;
+    if (variant.mode == Mode::gauss) {
+      result = integrate_gauss(integrand, variant.weight, variant.gauss);
+    } else {
+      const double across = std::min(box.half_u, box.half_v);
+      const double w_aspect = across > 0.0 ? box.half_w / across : 0.0;
+      result = integrate_adaptive(integrand, variant.weight, variant.adaptive, w_aspect);
+    }
+    return {result.value, result.evaluations,
+            std::uint8_t(bounded | (result.unresolved ? kUnresolved : 0))};
+  }
+
+  void pixel(const VariantParams& variant, const Camera& camera, int x, int y, float* rgb,
+             std::uint32_t& evals, std::uint8_t& flags) const {
+    Rgb colour;
+    long evaluations = 0;
+    std::uint8_t pixel_flags = 0;
+    if (variant.mode == Mode::supersample) {
+      // samples x samples stratified jittered rays, point sampled, box filtered.
+      const int n = variant.samples;
+      for (int sy = 0; sy < n; ++sy) {
+        for (int sx = 0; sx < n; ++sx) {
+          const std::uint64_t k = std::uint64_t(sy) * n + sx;
+          const double jx = jitter(x, y, 2 * k), jy = jitter(x, y, 2 * k + 1);
+          const Ray ray = camera.ray(x + (sx + jx) / n, y + (sy + jy) / n);
+          const Hit hit = scene->intersect(ray);
+          if (!hit.valid) {
+            colour += job.light.background;
+            continue;
+          }
+          const Filtered f = filter(variant, camera, ray, hit);
+          colour += shade(hit, f.colour);
+          evaluations += f.evaluations;
+        }
+      }
+      colour *= 1.0 / (double(n) * n);
+    } else {
+      const Ray ray = camera.ray(x + 0.5, y + 0.5);
+      const Hit hit = scene->intersect(ray);
+      if (hit.valid) {
+        const Filtered f = filter(variant, camera, ray, hit);
+        colour = shade(hit, f.colour);
+        evaluations = f.evaluations;
+        pixel_flags = f.flags;
+      } else {
+        colour = job.light.background;
+      }
+    }
+    rgb[0] = float(colour.r);
+    rgb[1] = float(colour.g);
+    rgb[2] = float(colour.b);
+    evals = std::uint32_t(std::min<long>(evaluations, UINT32_MAX));
+    flags = pixel_flags;
+  }
+};
+
+Renderer::Renderer(const Job& job) : impl_(std::make_unique<Impl>(job)) {}
+Renderer::~Renderer() = default;
+const Job& Renderer::job() const { return impl_->job; }
+
+TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect) const {
+  const auto start = std::chrono::steady_clock::now();
+  TileBuffer tile(rect);
+  const Camera camera(variant.camera.value_or(impl_->job.camera), impl_->job.width,
+                      impl_->job.height);
+  tbb::parallel_for(tbb::blocked_range2d<int>(rect.y0, rect.y1, 4, rect.x0, rect.x1, 8),
+                    [&](const tbb::blocked_range2d<int>& r) {
+                      set_rendering_fp_state();
+                      for (int y = r.rows().begin(); y < r.rows().end(); ++y) {
+                        for (int x = r.cols().begin(); x < r.cols().end(); ++x) {
+                          const std::size_t i = std::size_t(y - rect.y0) * rect.width() + (x - rect.x0);
+                          impl_->pixel(variant, camera, x, y, &tile.rgb[3 * i], tile.evals[i],
+                                       tile.flags[i]);
+                        }
+                      }
+                    });
+  tile.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  return tile;
+}
+
+}  // namespace solidfarm

@@ -1,1 +1,343 @@
-// (being written)
+#include "core/scene.h"
+
+#include <embree3/rtcore.h>
+
+#include <cmath>
+#include <limits>
+#include <numbers>
+#include <stdexcept>
+#include <string>
+
+namespace solidfarm {
+namespace {
+
+constexpr double kInfinity = std::numeric_limits<double>::infinity();
+// Embree 3.13.5 silently misses every ray on user geometry whose bounds pass about 1.8e18; 1e18
+// works, and reaches past any horizon a 32-bit float direction can resolve.
+constexpr float kPlaneReach = 1e18f;
+
+struct Interval {
+  double entry = kInfinity, exit = -kInfinity;
+  Vec3 entry_normal, exit_normal;
+  bool valid() const { return entry <= exit && exit > 0.0; }
+};
+
+Interval sphere_interval(const Body& body, const Ray& ray) {
+  const Vec3 o = ray.origin - body.center;
+  const double b = dot(o, ray.direction);
+  const double c = dot(o, o) - body.radius * body.radius;
+  const double discriminant = b * b - c;
+  Interval in;
+  if (discriminant < 0.0) return in;
+  const double s = std::sqrt(discriminant);
+  // The root of larger magnitude first, then the other from the product: no cancellation.
+  const double q = b > 0.0 ? -b - s : -b + s;
+  double t0 = q, t1 = q != 0.0 ? c / q : 0.0;
+  if (t0 > t1) std::swap(t0, t1);
+  in.entry = t0;
+  in.exit = t1;
+  in.entry_normal = normalize(ray.origin + ray.direction * t0 - body.center);
+  in.exit_normal = normalize(ray.origin + ray.direction * t1 - body.center);
+  return in;
+}
+
+Interval box_interval(const Body& body, const Ray& ray) {
+  const Vec3 o = body.to_object(ray.origin);
+  const Vec3 d = body.rotation.apply_inverse(ray.direction);
+  Interval in{-kInfinity, kInfinity, {}, {}};
+  int entry_axis = 0, exit_axis = 0;
+  double entry_sign = 0.0, exit_sign = 0.0;
+  for (int axis = 0; axis < 3; ++axis) {
+    const double h = body.half_size[axis];
+    if (d[axis] == 0.0) {
+      if (std::abs(o[axis]) > h) return Interval{};
+      continue;
+    }
+    double near = (-h - o[axis]) / d[axis], far = (h - o[axis]) / d[axis];
+    double near_sign = -1.0;
+    if (near > far) {
+      std::swap(near, far);
+      near_sign = 1.0;
+    }
+    if (near > in.entry) {
+      in.entry = near;
+      entry_axis = axis;
+      entry_sign = near_sign;
+    }
+    if (far < in.exit) {
+      in.exit = far;
+      exit_axis = axis;
+      exit_sign = -near_sign;
+    }
+  }
+  Vec3 n_entry{}, n_exit{};
+  (entry_axis == 0 ? n_entry.x : entry_axis == 1 ? n_entry.y : n_entry.z) = entry_sign;
+  (exit_axis == 0 ? n_exit.x : exit_axis == 1 ? n_exit.y : n_exit.z) = exit_sign;
+  in.entry_normal = body.rotation.apply(n_entry);
+  in.exit_normal = body.rotation.apply(n_exit);
+  return in;
+}
+
+Interval plane_interval(const Body& body, const Ray& ray) {
+  Interval in;
+  const double denominator = dot(ray.direction, body.normal);
+  if (denominator == 0.0) return in;
+  const double t = dot(body.center - ray.origin, body.normal) / denominator;
+  in.entry = t;
+  in.exit = kInfinity;
+  in.entry_normal = body.normal;
+  return in;
+}
+
+Interval triangle_interval(const std::array<Vec3, 3>& tri, const Ray& ray) {
+  Interval in;
+  const Vec3 n = normalize(cross(tri[1] - tri[0], tri[2] - tri[0]));
+  const double denominator = dot(ray.direction, n);
+  if (denominator == 0.0) return in;
+  in.entry = in.exit = dot(tri[0] - ray.origin, n) / denominator;
+  in.entry_normal = in.exit_normal = n;
+  return in;
+}
+
+// The infinite plane as an Embree user geometry with a closed-form hit.
+void plane_bounds(const RTCBoundsFunctionArguments* args) {
+  const auto& body = *static_cast<const Body*>(args->geometryUserPtr);
+  RTCBounds& b = *args->bounds_o;
+  b.lower_x = b.lower_y = b.lower_z = -kPlaneReach;
+  b.upper_x = b.upper_y = b.upper_z = kPlaneReach;
+  // An axis-aligned plane gets a thin slab, so the BVH can cull it.
+  const Vec3& n = body.normal;
+  const float pad = 1e-3f;
+  if (std::abs(n.x) == 1.0) b.lower_x = float(body.center.x) - pad, b.upper_x = float(body.center.x) + pad;
+  if (std::abs(n.y) == 1.0) b.lower_y = float(body.center.y) - pad, b.upper_y = float(body.center.y) + pad;
+  if (std::abs(n.z) == 1.0) b.lower_z = float(body.center.z) - pad, b.upper_z = float(body.center.z) + pad;
+}
+
+void plane_intersect(const RTCIntersectFunctionNArguments* args) {
+  if (args->N != 1 || !args->valid[0]) return;
+  const auto& body = *static_cast<const Body*>(args->geometryUserPtr);
+  auto* rayhit = reinterpret_cast<RTCRayHit*>(args->rayhit);
+  RTCRay& r = rayhit->ray;
+  const Ray ray{{r.org_x, r.org_y, r.org_z}, {r.dir_x, r.dir_y, r.dir_z}};
+  const Interval in = plane_interval(body, ray);
+  if (!(in.entry > r.tnear && in.entry < r.tfar)) return;
+  r.tfar = float(in.entry);
+  RTCHit& h = rayhit->hit;
+  h.Ng_x = float(body.normal.x);
+  h.Ng_y = float(body.normal.y);
+  h.Ng_z = float(body.normal.z);
+  h.u = h.v = 0.0f;
+  h.primID = args->primID;
+  h.geomID = args->geomID;
+  h.instID[0] = args->context->instID[0];
+}
+
+void plane_occluded(const RTCOccludedFunctionNArguments* args) {
+  if (args->N != 1 || !args->valid[0]) return;
+  const auto& body = *static_cast<const Body*>(args->geometryUserPtr);
+  auto* r = reinterpret_cast<RTCRay*>(args->ray);
+  const Ray ray{{r->org_x, r->org_y, r->org_z}, {r->dir_x, r->dir_y, r->dir_z}};
+  const Interval in = plane_interval(body, ray);
+  if (in.entry > r->tnear && in.entry < r->tfar) r->tfar = -std::numeric_limits<float>::infinity();
+}
+
+}  // namespace
+
+Rotation Rotation::from_degrees(const Vec3& degrees) {
+  const double k = std::numbers::pi / 180.0;
+  const double cx = std::cos(degrees.x * k), sx = std::sin(degrees.x * k);
+  const double cy = std::cos(degrees.y * k), sy = std::sin(degrees.y * k);
+  const double cz = std::cos(degrees.z * k), sz = std::sin(degrees.z * k);
+  // R = Rz * Ry * Rx: about x first, then y, then z.
+  Rotation r;
+  r.rows[0] = {cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx};
+  r.rows[1] = {sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx};
+  r.rows[2] = {-sy, cy * sx, cy * cx};
+  return r;
+}
+
+// Embree's device and scene; the error callback records the first error, which the constructor
+// turns into an exception once Embree has returned (an exception must not cross Embree's C frames).
+struct Scene::Embree {
+  RTCDevice device = nullptr;
+  RTCScene scene = nullptr;
+  std::string error;
+
+  ~Embree() {
+    if (scene) rtcReleaseScene(scene);
+    if (device) rtcReleaseDevice(device);
+  }
+};
+
+namespace {
+void record_error(void* user, RTCError code, const char* message) {
+  auto& error = *static_cast<std::string*>(user);
+  if (error.empty()) error = "Embree error " + std::to_string(int(code)) + ": " + message;
+}
+
+void fill_triangles(RTCGeometry geometry, const std::vector<std::array<Vec3, 3>>& triangles) {
+  auto* vertices = static_cast<float*>(rtcSetNewGeometryBuffer(
+      geometry, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float), 3 * triangles.size()));
+  auto* indices = static_cast<unsigned*>(rtcSetNewGeometryBuffer(
+      geometry, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 3 * sizeof(unsigned), triangles.size()));
+  if (!vertices || !indices) return;  // the error callback has the reason
+  for (std::size_t i = 0; i < triangles.size(); ++i) {
+    for (int k = 0; k < 3; ++k) {
+      vertices[9 * i + 3 * k + 0] = float(triangles[i][k].x);
+      vertices[9 * i + 3 * k + 1] = float(triangles[i][k].y);
+      vertices[9 * i + 3 * k + 2] = float(triangles[i][k].z);
+      indices[3 * i + k] = unsigned(3 * i + k);
+    }
+  }
+}
+}  // namespace
+
+std::vector<std::array<Vec3, 3>> box_triangles(const Vec3& center, const Vec3& half_size,
+                                               const Vec3& axis_u, const Vec3& axis_v,
+                                               const Vec3& axis_w) {
+  auto corner = [&](int i) {
+    return center + axis_u * ((i & 1 ? 1 : -1) * half_size.x) +
+           axis_v * ((i & 2 ? 1 : -1) * half_size.y) + axis_w * ((i & 4 ? 1 : -1) * half_size.z);
+  };
+  // Two triangles for each face, the face given by its four corners in order around it.
+  static constexpr int kFaces[6][4] = {{0, 2, 6, 4}, {1, 5, 7, 3}, {0, 4, 5, 1},
+                                       {2, 3, 7, 6}, {0, 1, 3, 2}, {4, 6, 7, 5}};
+  std::vector<std::array<Vec3, 3>> out;
+  out.reserve(12);
+  for (const auto& f : kFaces) {
+    out.push_back({corner(f[0]), corner(f[1]), corner(f[2])});
+    out.push_back({corner(f[0]), corner(f[2]), corner(f[3])});
+  }
+  return out;
+}
+
+Scene::Scene(std::vector<Body> bodies) : bodies_(std::move(bodies)), embree_(new Embree) {
+  embree_->device = rtcNewDevice(nullptr);
+  if (!embree_->device) throw std::runtime_error("cannot create an Embree device");
+  rtcSetDeviceErrorFunction(embree_->device, record_error, &embree_->error);
+  embree_->scene = rtcNewScene(embree_->device);
+
+  for (std::size_t i = 0; i < bodies_.size(); ++i) {
+    Body& body = bodies_[i];
+    RTCGeometry geometry = nullptr;
+    if (body.shape == Shape::plane) {
+      geometry = rtcNewGeometry(embree_->device, RTC_GEOMETRY_TYPE_USER);
+      rtcSetGeometryUserPrimitiveCount(geometry, 1);
+      rtcSetGeometryUserData(geometry, &body);
+      rtcSetGeometryBoundsFunction(geometry, plane_bounds, nullptr);
+      rtcSetGeometryIntersectFunction(geometry, plane_intersect);
+      rtcSetGeometryOccludedFunction(geometry, plane_occluded);
+    } else if (body.shape == Shape::sphere) {
+      geometry = rtcNewGeometry(embree_->device, RTC_GEOMETRY_TYPE_SPHERE_POINT);
+      auto* v = static_cast<float*>(rtcSetNewGeometryBuffer(geometry, RTC_BUFFER_TYPE_VERTEX, 0,
+                                                            RTC_FORMAT_FLOAT4, 4 * sizeof(float), 1));
+      if (v) {
+        v[0] = float(body.center.x);
+        v[1] = float(body.center.y);
+        v[2] = float(body.center.z);
+        v[3] = float(body.radius);
+      }
+    } else {
+      if (body.triangles.empty()) {
+        body.triangles = box_triangles(body.center, body.half_size, body.rotation.apply({1, 0, 0}),
+                                       body.rotation.apply({0, 1, 0}),
+                                       body.rotation.apply({0, 0, 1}));
+      }
+      geometry = rtcNewGeometry(embree_->device, RTC_GEOMETRY_TYPE_TRIANGLE);
+      fill_triangles(geometry, body.triangles);
+    }
+    if (!geometry) break;
+    rtcCommitGeometry(geometry);
+    // Geometry ID = index into bodies_, so a hit names its body directly.
+    rtcAttachGeometryByID(embree_->scene, geometry, unsigned(i));
+    rtcReleaseGeometry(geometry);
+  }
+  rtcCommitScene(embree_->scene);
+  if (!embree_->error.empty()) throw std::runtime_error(embree_->error);
+}
+
+Scene::~Scene() = default;
+
+namespace {
+RTCRayHit embree_ray(const Ray& ray, double tnear) {
+  RTCRayHit rh{};
+  rh.ray.org_x = float(ray.origin.x);
+  rh.ray.org_y = float(ray.origin.y);
+  rh.ray.org_z = float(ray.origin.z);
+  rh.ray.dir_x = float(ray.direction.x);
+  rh.ray.dir_y = float(ray.direction.y);
+  rh.ray.dir_z = float(ray.direction.z);
+  rh.ray.tnear = float(tnear);
+  rh.ray.tfar = std::numeric_limits<float>::infinity();
+  rh.ray.mask = ~0u;
+  rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
+  rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
+  return rh;
+}
+}  // namespace
+
+Hit Scene::intersect(const Ray& ray) const {
+  RTCIntersectContext context;
+  rtcInitIntersectContext(&context);
+  RTCRayHit rh = embree_ray(ray, 0.0);
+  rtcIntersect1(embree_->scene, &context, &rh);
+  Hit hit;
+  if (rh.hit.geomID == RTC_INVALID_GEOMETRY_ID) return hit;
+
+  const Body& body = bodies_[rh.hit.geomID];
+  Interval in;
+  switch (body.shape) {
+    case Shape::plane: in = plane_interval(body, ray); break;
+    case Shape::sphere: in = sphere_interval(body, ray); break;
+    case Shape::box:
+      in = body.soup ? triangle_interval(body.triangles[rh.hit.primID], ray)
+                     : box_interval(body, ray);
+      break;
+  }
+  hit.valid = true;
+  hit.body = int(rh.hit.geomID);
+  if (in.exit >= in.entry && in.exit > 0.0) {
+    // The closed form, in double. A ray from inside a closed body meets it on the way out.
+    hit.bounded_eye_inside = in.entry <= 0.0;
+    hit.t = hit.bounded_eye_inside ? in.exit : in.entry;
+    hit.normal = hit.bounded_eye_inside ? in.exit_normal : in.entry_normal;
+    hit.exit = in.exit;
+  } else {
+    // Embree and the closed form disagree at a silhouette edge: keep Embree's float answer.
+    hit.t = rh.ray.tfar;
+    hit.exit = rh.ray.tfar;
+    hit.normal = normalize(Vec3{rh.hit.Ng_x, rh.hit.Ng_y, rh.hit.Ng_z});
+  }
+  hit.point = ray.origin + ray.direction * hit.t;
+  if (dot(hit.normal, ray.direction) > 0.0) hit.normal = -hit.normal;
+  return hit;
+}
+
+double Scene::exit_by_embree(const Ray& ray, const Hit& hit) const {
+  // Start just inside the entry point; the first surface met is then the way out.
+  const double step = 1e-4 * std::max(1.0, hit.t);
+  RTCIntersectContext context;
+  rtcInitIntersectContext(&context);
+  RTCRayHit rh = embree_ray(ray, hit.t + step);
+  rtcIntersect1(embree_->scene, &context, &rh);
+  if (rh.hit.geomID != unsigned(hit.body)) return kInfinity;
+  return rh.ray.tfar;
+}
+
+std::vector<Body> bodies_of(const Job& job) {
+  std::vector<Body> bodies;
+  for (const ObjectParams& object : job.objects) {
+    Body body;
+    body.shape = object.shape;
+    body.center = object.center;
+    body.half_size = object.size * 0.5;
+    body.radius = object.radius;
+    body.normal = normalize(object.normal);
+    body.rotation = Rotation::from_degrees(object.rotation);
+    body.texture = object.texture;
+    bodies.push_back(std::move(body));
+  }
+  return bodies;
+}
+
+}  // namespace solidfarm

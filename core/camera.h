@@ -1,0 +1,43 @@
+// The pinhole camera in the paper's terms (section 2.1; READING.md points 2-3): an eye, a window
+// view_x x view_y on an image plane at distance d, res_x x res_y pixels, and the half-angle theta
+// of the circular cone that each pixel's footprint is built from.
+#pragma once
+
+#include "core/job.h"
+#include "core/vec.h"
+
+namespace solidfarm {
+
+struct Ray {
+  Vec3 origin;
+  Vec3 direction;  ///< unit
+};
+
+class Camera {
+ public:
+  Camera(const CameraParams& params, int width, int height);
+
+  /// The ray from the eye through image point (x, y) in pixel units: (0, 0) is the top-left corner
+  /// of the image, (width, height) the bottom-right; a pixel's centre is (i + 0.5, j + 0.5).
+  Ray ray(double x, double y) const;
+
+  /// Delta_x = view_x / res_x and Delta_y = view_y / res_y (the paper prints view_x / res_y).
+  double delta_x() const { return params_.view_x / width_; }
+  double delta_y() const { return params_.view_y / height_; }
+  /// theta = atan(max(Delta_x, Delta_y) / d): the pixel cone's half-angle, one pixel wide in radius.
+  double theta() const;
+
+  const Vec3& eye() const { return params_.eye; }
+  const Vec3& right() const { return right_; }
+  const Vec3& up() const { return up_; }
+  const Vec3& forward() const { return forward_; }
+  int width() const { return width_; }
+  int height() const { return height_; }
+
+ private:
+  CameraParams params_;
+  int width_, height_;
+  Vec3 forward_, right_, up_;
+};
+
+}  // namespace solidfarm

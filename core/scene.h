@@ -1,0 +1,86 @@
+// The scene: exactly what the paper's figures need, a plane, a sphere and a box (each with an
+// optional rotation), ray cast with Embree 3. Embree finds which surface a ray meets; the hit is then
+// refined in double in closed form, because near the horizon a plane's hits lie millions of units
+// away, where a float hit point has lost the fraction the texture needs.
+#pragma once
+
+#include <array>
+#include <memory>
+#include <vector>
+
+#include "core/camera.h"
+#include "core/color.h"
+#include "core/job.h"
+#include "core/vec.h"
+
+namespace solidfarm {
+
+/// A rotation, object space to world space, from angles in degrees about x, then y, then z.
+struct Rotation {
+  std::array<Vec3, 3> rows{Vec3{1, 0, 0}, Vec3{0, 1, 0}, Vec3{0, 0, 1}};
+
+  static Rotation from_degrees(const Vec3& degrees);
+  Vec3 apply(const Vec3& p) const { return {dot(rows[0], p), dot(rows[1], p), dot(rows[2], p)}; }
+  Vec3 apply_inverse(const Vec3& p) const {
+    return rows[0] * p.x + rows[1] * p.y + rows[2] * p.z;
+  }
+};
+
+/// One surface of the scene. Textured bodies carry a texture index; the kernel boxes of figure 6
+/// are drawn in a flat colour.
+struct Body {
+  Shape shape = Shape::sphere;
+  Vec3 center;
+  Vec3 half_size{1, 1, 1};  ///< box
+  double radius = 1.0;      ///< sphere
+  Vec3 normal{0, 1, 0};     ///< plane, unit
+  Rotation rotation;
+  int texture = -1;          ///< index into the job's textures, or -1 for `colour`
+  Rgb colour{1, 1, 1};
+  /// Box: its 12 triangles (made by Scene) or, with `soup`, many boxes' (figure 6), world space.
+  std::vector<std::array<Vec3, 3>> triangles;
+  bool soup = false;
+
+  /// Object space of the texture: the body's centre at the origin, its rotation undone.
+  Vec3 to_object(const Vec3& world) const { return rotation.apply_inverse(world - center); }
+};
+
+struct Hit {
+  bool valid = false;
+  int body = -1;
+  double t = 0.0;     ///< distance along the unit ray: the entry
+  double exit = 0.0;  ///< where the ray leaves the body (closed form; infinity for a plane)
+  Vec3 point;
+  Vec3 normal;        ///< unit, turned to face the ray's origin
+  bool bounded_eye_inside = false;  ///< the ray started inside the body
+};
+
+class Scene {
+ public:
+  explicit Scene(std::vector<Body> bodies);
+  ~Scene();
+  Scene(const Scene&) = delete;
+  Scene& operator=(const Scene&) = delete;
+
+  /// The nearest hit of a ray from its origin; refined in double.
+  Hit intersect(const Ray& ray) const;
+  /// The ray's exit from a closed body as Embree reports it for a ray started just inside: the
+  /// cross-check of the closed form in Hit::exit (tests).
+  double exit_by_embree(const Ray& ray, const Hit& hit) const;
+
+  const std::vector<Body>& bodies() const { return bodies_; }
+
+ private:
+  struct Embree;
+  std::vector<Body> bodies_;
+  std::unique_ptr<Embree> embree_;
+};
+
+/// The bodies of a job's objects (the job's [[object]] tables, in order).
+std::vector<Body> bodies_of(const Job& job);
+/// The 12 triangles of a box, world space.
+std::vector<std::array<Vec3, 3>> box_triangles(const Vec3& center, const Vec3& half_size,
+                                               const Vec3& axis_u, const Vec3& axis_v,
+                                               const Vec3& axis_w);
+
+}  // namespace solidfarm
