@@ -1,1 +1,324 @@
-// (being written)
+#include "core/protocol.h"
+
+#include <bit>
+#include <cmath>
+#include <cstring>
+#include <exception>
+#include <type_traits>
+
+#include <msgpack.hpp>
+
+namespace solidfarm {
+namespace {
+
+// Pixels travel as raw little-endian bytes: bit-exact, and one memcpy each way.
+static_assert(std::endian::native == std::endian::little, "the pixel encoding assumes x86 order");
+
+// The wire codes follow the order of the Message variant: code = index + 1.
+enum class Type : std::uint8_t {
+  ready = 1,
+  job = 2,
+  tile = 3,
+  result = 4,
+  heartbeat = 5,
+  goodbye = 6
+};
+constexpr std::string_view kTypeNames[] = {"ready",  "job",       "tile",
+                                           "result", "heartbeat", "goodbye"};
+
+constexpr std::uint32_t kRectFields = 4;
+constexpr std::uint32_t kAttemptFields = 4;
+// The largest coordinate of a rectangle; a frame this wide is far beyond any job.
+constexpr std::int64_t kMaxCoordinate = std::int64_t{1} << 20;
+
+// msgpack::packer wants a stream with write(); appending to the frame's string saves a copy.
+struct StringStream {
+  std::string* out;
+  void write(const char* data, std::size_t size) { out->append(data, size); }
+};
+using Packer = msgpack::packer<StringStream>;
+
+void pack_string(Packer& pk, std::string_view s) {
+  pk.pack_str(static_cast<std::uint32_t>(s.size()));
+  pk.pack_str_body(s.data(), static_cast<std::uint32_t>(s.size()));
+}
+
+template <class T>
+void pack_bytes(Packer& pk, const std::vector<T>& v) {
+  static_assert(std::is_trivially_copyable_v<T>);
+  const auto size = static_cast<std::uint32_t>(v.size() * sizeof(T));
+  pk.pack_bin(size);
+  pk.pack_bin_body(reinterpret_cast<const char*>(v.data()), size);
+}
+
+void pack_header(Packer& pk, Type type, std::uint32_t fields) {
+  pk.pack_array(2 + fields);
+  pk.pack(kProtocolVersion);
+  pk.pack(static_cast<std::uint8_t>(type));
+}
+
+void pack_attempt(Packer& pk, const AttemptId& id) {
+  pk.pack(id.job);
+  pk.pack(id.variant);
+  pk.pack(id.tile);
+  pk.pack(id.attempt);
+}
+
+void pack_rect(Packer& pk, const Rect& r) {
+  pk.pack(r.x0);
+  pk.pack(r.y0);
+  pk.pack(r.x1);
+  pk.pack(r.y1);
+}
+
+struct Encoder {
+  Packer& pk;
+
+  void operator()(const Ready& m) const {
+    pack_header(pk, Type::ready, 3);
+    pack_string(pk, m.worker);
+    pack_string(pk, m.host);
+    pk.pack(m.threads);
+  }
+  void operator()(const JobText& m) const {
+    pack_header(pk, Type::job, 2);
+    pk.pack(m.hash);
+    pack_string(pk, m.source);
+  }
+  void operator()(const TileRequest& m) const {
+    pack_header(pk, Type::tile, kAttemptFields + kRectFields);
+    pack_attempt(pk, m.id);
+    pack_rect(pk, m.rect);
+  }
+  void operator()(const TileResult& m) const {
+    pack_header(pk, Type::result, kAttemptFields + kRectFields + 6);
+    pack_attempt(pk, m.id);
+    pack_rect(pk, m.tile.rect);
+    pack_bytes(pk, m.tile.rgb);
+    pack_bytes(pk, m.tile.evals);
+    pack_bytes(pk, m.tile.flags);
+    pk.pack(m.tile.seconds);
+    pk.pack(m.wait_seconds);
+    pk.pack(m.hold_seconds);
+  }
+  void operator()(const Heartbeat&) const { pack_header(pk, Type::heartbeat, 0); }
+  void operator()(const Goodbye& m) const {
+    pack_header(pk, Type::goodbye, 1);
+    pack_string(pk, m.reason);
+  }
+};
+
+// Thrown inside the decoder only; decode() turns it into its error string.
+struct Malformed {
+  std::string what;
+};
+
+// Reads the fields of the message's array in order, checking each one's type and range.
+class Fields {
+ public:
+  explicit Fields(const msgpack::object_array& array) : array_(array) {}
+
+  std::uint32_t size() const { return array_.size; }
+
+  template <class T>
+  T integer(std::string_view name, T low, T high) {
+    const msgpack::object& o = next(name);
+    if (o.type != msgpack::type::POSITIVE_INTEGER && o.type != msgpack::type::NEGATIVE_INTEGER)
+      throw Malformed{fmt_field(name, "is not an integer")};
+    const bool negative = o.type == msgpack::type::NEGATIVE_INTEGER;
+    if (negative ? (std::is_unsigned_v<T> || o.via.i64 < static_cast<std::int64_t>(low))
+                 : o.via.u64 > static_cast<std::uint64_t>(high))
+      throw Malformed{fmt_field(name, "is out of range")};
+    const T value = negative ? static_cast<T>(o.via.i64) : static_cast<T>(o.via.u64);
+    if (value < low) throw Malformed{fmt_field(name, "is out of range")};
+    return value;
+  }
+
+  double seconds(std::string_view name) {
+    const msgpack::object& o = next(name);
+    if (o.type != msgpack::type::FLOAT64 && o.type != msgpack::type::FLOAT32)
+      throw Malformed{fmt_field(name, "is not a number")};
+    if (!std::isfinite(o.via.f64) || o.via.f64 < 0.0)
+      throw Malformed{fmt_field(name, "is not a finite duration")};
+    return o.via.f64;
+  }
+
+  std::string string(std::string_view name, std::size_t max_bytes) {
+    const msgpack::object& o = next(name);
+    if (o.type != msgpack::type::STR) throw Malformed{fmt_field(name, "is not a string")};
+    if (o.via.str.size > max_bytes) throw Malformed{fmt_field(name, "is too long")};
+    return std::string(o.via.str.ptr, o.via.str.size);
+  }
+
+  template <class T>
+  std::vector<T> bytes(std::string_view name, std::size_t count) {
+    const msgpack::object& o = next(name);
+    if (o.type != msgpack::type::BIN) throw Malformed{fmt_field(name, "is not binary")};
+    if (o.via.bin.size != count * sizeof(T))
+      throw Malformed{fmt_field(name, "has the wrong length for the rectangle")};
+    std::vector<T> v(count);
+    if (count > 0) std::memcpy(v.data(), o.via.bin.ptr, o.via.bin.size);
+    return v;
+  }
+
+  AttemptId attempt() {
+    AttemptId id;
+    id.job = integer<std::uint64_t>("job", 0, UINT64_MAX);
+    id.variant = integer<std::uint32_t>("variant", 0, UINT32_MAX);
+    id.tile = integer<std::uint32_t>("tile", 0, UINT32_MAX);
+    id.attempt = integer<std::uint32_t>("attempt", 0, UINT32_MAX);
+    return id;
+  }
+
+  Rect rect() {
+    Rect r;
+    r.x0 = integer<int>("x0", 0, kMaxCoordinate);
+    r.y0 = integer<int>("y0", 0, kMaxCoordinate);
+    r.x1 = integer<int>("x1", 0, kMaxCoordinate);
+    r.y1 = integer<int>("y1", 0, kMaxCoordinate);
+    if (r.x1 <= r.x0 || r.y1 <= r.y0) throw Malformed{"the rectangle is empty"};
+    if (r.area() > kMaxTilePixels) throw Malformed{"the rectangle is larger than a tile may be"};
+    return r;
+  }
+
+ private:
+  const msgpack::object& next(std::string_view name) {
+    if (index_ >= array_.size) throw Malformed{fmt_field(name, "is missing")};
+    return array_.ptr[index_++];
+  }
+  static std::string fmt_field(std::string_view name, std::string_view problem) {
+    std::string s = "field '";
+    s += name;
+    s += "' ";
+    s += problem;
+    return s;
+  }
+
+  const msgpack::object_array& array_;
+  std::uint32_t index_ = 0;
+};
+
+constexpr std::uint32_t arity(Type type) {
+  switch (type) {
+    case Type::ready:
+      return 3;
+    case Type::job:
+      return 2;
+    case Type::tile:
+      return kAttemptFields + kRectFields;
+    case Type::result:
+      return kAttemptFields + kRectFields + 6;
+    case Type::heartbeat:
+      return 0;
+    case Type::goodbye:
+      return 1;
+  }
+  return 0;
+}
+
+Message decode_body(Type type, Fields& f) {
+  switch (type) {
+    case Type::ready: {
+      Ready m;
+      m.worker = f.string("worker", kMaxLabelBytes);
+      m.host = f.string("host", kMaxLabelBytes);
+      m.threads = f.integer<std::uint32_t>("threads", 1, kMaxWorkerThreads);
+      return m;
+    }
+    case Type::job: {
+      JobText m;
+      m.hash = f.integer<std::uint64_t>("hash", 0, UINT64_MAX);
+      m.source = f.string("source", kMaxJobSourceBytes);
+      if (job_hash(m.source) != m.hash) throw Malformed{"the job's hash does not match its text"};
+      return m;
+    }
+    case Type::tile: {
+      TileRequest m;
+      m.id = f.attempt();
+      m.rect = f.rect();
+      return m;
+    }
+    case Type::result: {
+      TileResult m;
+      m.id = f.attempt();
+      m.tile = TileBuffer(f.rect());
+      const auto pixels = static_cast<std::size_t>(m.tile.rect.area());
+      m.tile.rgb = f.bytes<float>("rgb", 3 * pixels);
+      m.tile.evals = f.bytes<std::uint32_t>("evals", pixels);
+      m.tile.flags = f.bytes<std::uint8_t>("flags", pixels);
+      m.tile.seconds = f.seconds("render_seconds");
+      m.wait_seconds = f.seconds("wait_seconds");
+      m.hold_seconds = f.seconds("hold_seconds");
+      return m;
+    }
+    case Type::heartbeat:
+      return Heartbeat{};
+    case Type::goodbye:
+      return Goodbye{f.string("reason", kMaxLabelBytes)};
+  }
+  throw Malformed{"unknown message type"};
+}
+
+}  // namespace
+
+std::string_view message_name(const Message& message) {
+  return kTypeNames[message.index()];
+}
+
+std::uint64_t job_hash(std::string_view source) {
+  std::uint64_t h = 0xcbf29ce484222325ull;
+  for (unsigned char c : source) {
+    h ^= c;
+    h *= 0x100000001b3ull;
+  }
+  return h;
+}
+
+std::string encode(const Message& message) {
+  std::string out;
+  StringStream stream{&out};
+  Packer pk(stream);
+  std::visit(Encoder{pk}, message);
+  return out;
+}
+
+std::optional<Message> decode(std::string_view bytes, std::string& error) {
+  if (bytes.size() > kMaxMessageBytes) {
+    error = "the message is larger than the protocol allows";
+    return std::nullopt;
+  }
+  try {
+    // The limits bound what a hostile frame can make the unpacker allocate.
+    const msgpack::unpack_limit limit(/*array=*/32, /*map=*/0, /*str=*/kMaxJobSourceBytes,
+                                      /*bin=*/static_cast<std::size_t>(kMaxTilePixels) * 12,
+                                      /*ext=*/0, /*depth=*/2);
+    std::size_t offset = 0;
+    const msgpack::object_handle handle =
+        msgpack::unpack(bytes.data(), bytes.size(), offset, nullptr, nullptr, limit);
+    if (offset != bytes.size()) throw Malformed{"trailing bytes after the message"};
+    const msgpack::object& root = handle.get();
+    if (root.type != msgpack::type::ARRAY) throw Malformed{"the message is not an array"};
+    Fields f(root.via.array);
+    if (f.size() < 2) throw Malformed{"the message has no header"};
+    const auto version = f.integer<std::uint32_t>("version", 0, UINT32_MAX);
+    if (version != kProtocolVersion)
+      throw Malformed{"protocol version " + std::to_string(version) + ", expected " +
+                      std::to_string(kProtocolVersion)};
+    const auto code = f.integer<std::uint8_t>("type", 1, 6);
+    const auto type = static_cast<Type>(code);
+    if (f.size() != 2 + arity(type))
+      throw Malformed{"a '" + std::string(kTypeNames[code - 1]) + "' message with " +
+                      std::to_string(f.size() - 2) + " fields, expected " +
+                      std::to_string(arity(type))};
+    return decode_body(type, f);
+  } catch (const Malformed& m) {
+    error = m.what;
+  } catch (const std::exception& e) {
+    error = std::string("undecodable: ") + e.what();
+  } catch (...) {
+    error = "undecodable";
+  }
+  return std::nullopt;
+}
+
+}  // namespace solidfarm

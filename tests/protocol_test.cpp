@@ -1,1 +1,284 @@
+#include "core/protocol.h"
+
 #include <gtest/gtest.h>
+
+#include <bit>
+#include <cstring>
+#include <functional>
+#include <limits>
+#include <random>
+
+#include <msgpack.hpp>
+
+namespace solidfarm {
+namespace {
+
+TileResult sample_result() {
+  TileResult m;
+  m.id = {0x0123456789abcdefull, 2, 17, 1};
+  m.tile = TileBuffer(Rect{8, 16, 13, 19});
+  const auto pixels = static_cast<std::size_t>(m.tile.rect.area());
+  m.tile.rgb.resize(3 * pixels);
+  m.tile.evals.resize(pixels);
+  m.tile.flags.resize(pixels);
+  // Values whose bits a lossy encoding would change: signed zero, a denormal, the extremes.
+  const float special[] = {-0.0f, std::numeric_limits<float>::denorm_min(),
+                           std::numeric_limits<float>::max(), 1.0f / 3.0f};
+  for (std::size_t i = 0; i < m.tile.rgb.size(); ++i)
+    m.tile.rgb[i] = i < 4 ? special[i] : static_cast<float>(i) * 0.173f;
+  for (std::size_t i = 0; i < pixels; ++i) {
+    m.tile.evals[i] = static_cast<std::uint32_t>(75 + 27 * i);
+    m.tile.flags[i] = static_cast<std::uint8_t>(i % 4);
+  }
+  m.tile.seconds = 0.0125;
+  m.wait_seconds = 0.5;
+  m.hold_seconds = 0.75;
+  return m;
+}
+
+template <class T>
+T round_trip(const T& message) {
+  std::string error;
+  const std::optional<Message> decoded = decode(encode(message), error);
+  EXPECT_TRUE(decoded.has_value()) << error;
+  EXPECT_TRUE(decoded && std::holds_alternative<T>(*decoded));
+  return decoded ? std::get<T>(*decoded) : T{};
+}
+
+bool rejected(std::string_view bytes) {
+  std::string error;
+  const bool dropped = !decode(bytes, error).has_value();
+  return dropped && !error.empty();
+}
+
+// A message built field by field, to make frames the encoder never would.
+std::string packed(const std::function<void(msgpack::packer<msgpack::sbuffer>&)>& fill) {
+  msgpack::sbuffer buffer;
+  msgpack::packer<msgpack::sbuffer> pk(buffer);
+  fill(pk);
+  return std::string(buffer.data(), buffer.size());
+}
+
+void pack_str(msgpack::packer<msgpack::sbuffer>& pk, std::string_view s) {
+  pk.pack_str(static_cast<std::uint32_t>(s.size()));
+  pk.pack_str_body(s.data(), static_cast<std::uint32_t>(s.size()));
+}
+
+TEST(Protocol, ReadyRoundTrips) {
+  const Ready m = round_trip(Ready{"host:42:0", "host", 8});
+  EXPECT_EQ(m.worker, "host:42:0");
+  EXPECT_EQ(m.host, "host");
+  EXPECT_EQ(m.threads, 8u);
+}
+
+TEST(Protocol, JobRoundTripsWithItsHash) {
+  const std::string source = "name = \"tiny\"\nwidth = 48\n";
+  const JobText m = round_trip(JobText{job_hash(source), source});
+  EXPECT_EQ(m.source, source);
+  EXPECT_EQ(m.hash, job_hash(source));
+}
+
+TEST(Protocol, TileRequestRoundTrips) {
+  const TileRequest sent{{99, 3, 4, 5}, Rect{16, 0, 32, 16}};
+  const TileRequest m = round_trip(sent);
+  EXPECT_EQ(m.id, sent.id);
+  EXPECT_EQ(m.rect, sent.rect);
+}
+
+TEST(Protocol, TileResultKeepsEveryBit) {
+  const TileResult sent = sample_result();
+  const TileResult m = round_trip(sent);
+  EXPECT_EQ(m.id, sent.id);
+  EXPECT_EQ(m.tile.rect, sent.tile.rect);
+  ASSERT_EQ(m.tile.rgb.size(), sent.tile.rgb.size());
+  for (std::size_t i = 0; i < sent.tile.rgb.size(); ++i)
+    EXPECT_EQ(std::bit_cast<std::uint32_t>(m.tile.rgb[i]),
+              std::bit_cast<std::uint32_t>(sent.tile.rgb[i]))
+        << "channel " << i;
+  EXPECT_EQ(m.tile.evals, sent.tile.evals);
+  EXPECT_EQ(m.tile.flags, sent.tile.flags);
+  EXPECT_EQ(m.tile.seconds, sent.tile.seconds);
+  EXPECT_EQ(m.wait_seconds, sent.wait_seconds);
+  EXPECT_EQ(m.hold_seconds, sent.hold_seconds);
+}
+
+TEST(Protocol, HeartbeatAndGoodbyeRoundTrip) {
+  round_trip(Heartbeat{});
+  EXPECT_EQ(round_trip(Goodbye{"SIGTERM"}).reason, "SIGTERM");
+}
+
+TEST(Protocol, MessageNamesFollowTheSchema) {
+  EXPECT_EQ(message_name(Ready{}), "ready");
+  EXPECT_EQ(message_name(JobText{}), "job");
+  EXPECT_EQ(message_name(TileRequest{}), "tile");
+  EXPECT_EQ(message_name(TileResult{}), "result");
+  EXPECT_EQ(message_name(Heartbeat{}), "heartbeat");
+  EXPECT_EQ(message_name(Goodbye{}), "goodbye");
+}
+
+TEST(Protocol, JobHashIsFnv1a64) {
+  // The published FNV-1a test vectors: the hash must not depend on the build or the host.
+  EXPECT_EQ(job_hash(""), 0xcbf29ce484222325ull);
+  EXPECT_EQ(job_hash("a"), 0xaf63dc4c8601ec8cull);
+  EXPECT_EQ(job_hash("foobar"), 0x85944171f73967e8ull);
+}
+
+TEST(Protocol, DropsEveryTruncation) {
+  const std::string whole = encode(sample_result());
+  for (std::size_t n = 0; n < whole.size(); ++n)
+    EXPECT_TRUE(rejected(std::string_view(whole).substr(0, n))) << n << " bytes";
+}
+
+TEST(Protocol, DropsTrailingBytes) {
+  std::string bytes = encode(Heartbeat{});
+  bytes += '\0';
+  EXPECT_TRUE(rejected(bytes));
+}
+
+TEST(Protocol, DropsAnotherVersion) {
+  const std::string bytes = packed([](auto& pk) {
+    pk.pack_array(2);
+    pk.pack(kProtocolVersion + 1);
+    pk.pack(std::uint8_t{5});
+  });
+  std::string error;
+  EXPECT_FALSE(decode(bytes, error).has_value());
+  EXPECT_NE(error.find("version"), std::string::npos) << error;
+}
+
+TEST(Protocol, DropsUnknownTypeAndWrongArity) {
+  EXPECT_TRUE(rejected(packed([](auto& pk) {
+    pk.pack_array(2);
+    pk.pack(kProtocolVersion);
+    pk.pack(std::uint8_t{7});
+  })));
+  EXPECT_TRUE(rejected(packed([](auto& pk) {
+    pk.pack_array(3);
+    pk.pack(kProtocolVersion);
+    pk.pack(std::uint8_t{5});  // a heartbeat has no fields
+    pk.pack(1);
+  })));
+}
+
+TEST(Protocol, DropsPixelsThatDisagreeWithTheRectangle) {
+  const TileResult good = sample_result();
+  for (int which = 0; which < 3; ++which) {
+    const std::string bytes = packed([&](auto& pk) {
+      pk.pack_array(16);
+      pk.pack(kProtocolVersion);
+      pk.pack(std::uint8_t{4});
+      pk.pack(good.id.job);
+      pk.pack(good.id.variant);
+      pk.pack(good.id.tile);
+      pk.pack(good.id.attempt);
+      pk.pack(good.tile.rect.x0);
+      pk.pack(good.tile.rect.y0);
+      pk.pack(good.tile.rect.x1);
+      pk.pack(good.tile.rect.y1);
+      const std::size_t sizes[] = {good.tile.rgb.size() * 4, good.tile.evals.size() * 4,
+                                   good.tile.flags.size()};
+      for (int k = 0; k < 3; ++k) {
+        // One of the three planes is one byte short.
+        const std::size_t n = sizes[k] - (k == which ? 1 : 0);
+        const std::string zeros(n, '\0');
+        pk.pack_bin(static_cast<std::uint32_t>(n));
+        pk.pack_bin_body(zeros.data(), static_cast<std::uint32_t>(n));
+      }
+      pk.pack(0.0);
+      pk.pack(0.0);
+      pk.pack(0.0);
+    });
+    EXPECT_TRUE(rejected(bytes)) << "plane " << which;
+  }
+}
+
+TEST(Protocol, DropsOutOfRangeFields) {
+  EXPECT_TRUE(rejected(encode(Ready{"w", "h", 0})));
+  EXPECT_TRUE(rejected(encode(Ready{"w", "h", kMaxWorkerThreads + 1})));
+  EXPECT_TRUE(rejected(encode(TileRequest{{}, Rect{4, 4, 4, 8}})));
+  EXPECT_TRUE(rejected(encode(TileRequest{{}, Rect{0, 0, 2048, 2048}})));
+  EXPECT_TRUE(rejected(encode(Goodbye{std::string(kMaxLabelBytes + 1, 'x')})));
+  TileResult negative = sample_result();
+  negative.wait_seconds = -1.0;
+  EXPECT_TRUE(rejected(encode(negative)));
+  TileResult nan = sample_result();
+  nan.tile.seconds = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_TRUE(rejected(encode(nan)));
+}
+
+TEST(Protocol, DropsNegativeCoordinates) {
+  EXPECT_TRUE(rejected(packed([](auto& pk) {
+    pk.pack_array(10);
+    pk.pack(kProtocolVersion);
+    pk.pack(std::uint8_t{3});
+    for (int i = 0; i < 4; ++i) pk.pack(0);
+    pk.pack(-8);
+    pk.pack(0);
+    pk.pack(8);
+    pk.pack(8);
+  })));
+}
+
+TEST(Protocol, DropsJobWhoseHashDisagrees) {
+  EXPECT_TRUE(rejected(encode(JobText{job_hash("a") + 1, "a"})));
+}
+
+TEST(Protocol, DropsWrongFieldTypes) {
+  EXPECT_TRUE(rejected(packed([](auto& pk) {
+    pk.pack_array(5);
+    pk.pack(kProtocolVersion);
+    pk.pack(std::uint8_t{1});
+    pk.pack(7);  // worker id as a number
+    pack_str(pk, "host");
+    pk.pack(1);
+  })));
+  EXPECT_TRUE(rejected(packed([](auto& pk) {
+    pk.pack_map(1);
+    pk.pack(1);
+    pk.pack(2);
+  })));
+}
+
+TEST(Protocol, DropsOversizedFrames) {
+  EXPECT_TRUE(rejected(std::string(kMaxMessageBytes + 1, '\x90')));
+  // A header that announces a string far longer than a job may be: refused before it is read.
+  const std::string huge = packed([](auto& pk) {
+    pk.pack_array(4);
+    pk.pack(kProtocolVersion);
+    pk.pack(std::uint8_t{2});
+    pk.pack(std::uint64_t{0});
+    pk.pack_str(static_cast<std::uint32_t>(kMaxJobSourceBytes + 1));
+  });
+  EXPECT_TRUE(rejected(huge));
+}
+
+TEST(Protocol, SurvivesCorruptedFrames) {
+  // Flip bytes of a real frame and feed noise: every outcome is a message or an error, not a crash.
+  const std::string whole = encode(sample_result());
+  std::mt19937 random(7);
+  int decoded = 0;
+  for (int trial = 0; trial < 2000; ++trial) {
+    std::string bytes = whole;
+    const int flips = 1 + trial % 4;
+    for (int k = 0; k < flips; ++k)
+      bytes[random() % bytes.size()] = static_cast<char>(random() & 0xff);
+    std::string error;
+    if (decode(bytes, error))
+      ++decoded;
+    else
+      EXPECT_FALSE(error.empty());
+  }
+  for (int trial = 0; trial < 2000; ++trial) {
+    std::string noise(1 + random() % 64, '\0');
+    for (char& c : noise) c = static_cast<char>(random() & 0xff);
+    std::string error;
+    if (!decode(noise, error)) {
+      EXPECT_FALSE(error.empty());
+    }
+  }
+  // Most flips land in pixel bytes, which any value is valid for; the checks must not refuse those.
+  EXPECT_GT(decoded, 0);
+}
+
+}  // namespace
+}  // namespace solidfarm

@@ -1,0 +1,93 @@
+// The farm's wire messages (docs/farm.md): one versioned schema, one encoder, one decoder that
+// checks every field and length. Each message is one ZeroMQ frame holding one msgpack array
+// [version, type, fields...]; the ROUTER's identity frame in front of it is the socket's business.
+//
+// CONTRACT: used by the master, the worker and the tests.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <variant>
+
+#include "core/render.h"
+
+namespace solidfarm {
+
+/// Bumped on any change of the schema; a message of another version is dropped.
+inline constexpr std::uint32_t kProtocolVersion = 1;
+
+/// ZMQ_MAXMSGSIZE on both ends, and the decoder's own bound: nothing larger is even read.
+inline constexpr std::size_t kMaxMessageBytes = std::size_t{32} << 20;
+/// A job file larger than this cannot travel (job files are a few kilobytes).
+inline constexpr std::size_t kMaxJobSourceBytes = std::size_t{4} << 20;
+/// The largest tile, in pixels: its result (17 bytes a pixel) stays well under kMaxMessageBytes.
+inline constexpr long kMaxTilePixels = long{1} << 20;
+/// Worker ids, host names and goodbye reasons are bounded strings.
+inline constexpr std::size_t kMaxLabelBytes = 1024;
+/// A worker offers at most this many threads; the master's credit for it is threads + 1.
+inline constexpr int kMaxWorkerThreads = 4096;
+
+/// Identifies one try at one tile: late or repeated results are recognised by it (issue 7).
+struct AttemptId {
+  std::uint64_t job = 0;      ///< content hash of the job's source text
+  std::uint32_t variant = 0;  ///< index into Job::variants; variants.size() is the reference
+  std::uint32_t tile = 0;     ///< index into split_into_tiles(width, height, tile)
+  std::uint32_t attempt = 0;  ///< 0 for the first dispatch of the tile, then 1, 2, ...
+  friend bool operator==(const AttemptId&, const AttemptId&) = default;
+};
+
+/// worker -> master, first thing after connecting: who it is and how many tiles it can take.
+struct Ready {
+  std::string worker;  ///< a label unique per worker process (host:pid:session)
+  std::string host;
+  std::uint32_t threads = 1;
+};
+
+/// master -> worker, once per worker before its first tile of the job.
+struct JobText {
+  std::uint64_t hash = 0;  ///< job_hash(source); the decoder checks that it matches
+  std::string source;      ///< the job file's TOML text (Job::source)
+};
+
+/// master -> worker: render this rectangle of this variant.
+struct TileRequest {
+  AttemptId id;
+  Rect rect;
+};
+
+/// worker -> master: the rendered tile and where its time went, on the worker's clock.
+struct TileResult {
+  AttemptId id;
+  TileBuffer tile{Rect{}};    ///< rect, rgb, evals, flags; tile.seconds is the render time
+  double wait_seconds = 0.0;  ///< from the request's arrival to the start of its render
+  double hold_seconds = 0.0;  ///< from the request's arrival to the result's departure
+};
+
+/// Both ways, once a second when nothing else was sent: "still here".
+struct Heartbeat {};
+
+/// Both ways: the master is done with the worker, or the worker is leaving (SIGTERM, a bad job).
+struct Goodbye {
+  std::string reason;
+};
+
+using Message = std::variant<Ready, JobText, TileRequest, TileResult, Heartbeat, Goodbye>;
+
+/// The message's type as logs and docs/farm.md name it ("ready", "job", "tile", ...).
+std::string_view message_name(const Message& message);
+
+/// FNV-1a, 64 bits, of the job's source text: the same on every host and build.
+std::uint64_t job_hash(std::string_view source);
+
+/// The one encoder: the bytes of one ZeroMQ frame.
+std::string encode(const Message& message);
+
+/// The one decoder. Returns the message, or nothing with `error` saying what was wrong: a garbled,
+/// truncated, oversized, trailing-byte or wrong-version frame, a field of the wrong type, a length
+/// that disagrees with the rectangle, a value out of range. It never throws.
+std::optional<Message> decode(std::string_view bytes, std::string& error);
+
+}  // namespace solidfarm
