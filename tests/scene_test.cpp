@@ -1,1 +1,160 @@
+// The scene and the camera: rays hit what they should, in double, out to the horizon.
 #include <gtest/gtest.h>
+
+#include <cmath>
+#include <numbers>
+
+#include "core/camera.h"
+#include "core/scene.h"
+
+namespace solidfarm {
+namespace {
+
+Body sphere(Vec3 center, double radius) {
+  Body b;
+  b.shape = Shape::sphere;
+  b.center = center;
+  b.radius = radius;
+  b.texture = 0;
+  return b;
+}
+
+Body box(Vec3 center, Vec3 half, Vec3 rotation_degrees = {}) {
+  Body b;
+  b.shape = Shape::box;
+  b.center = center;
+  b.half_size = half;
+  b.rotation = Rotation::from_degrees(rotation_degrees);
+  b.texture = 0;
+  return b;
+}
+
+Body plane(Vec3 point, Vec3 normal) {
+  Body b;
+  b.shape = Shape::plane;
+  b.center = point;
+  b.normal = normalize(normal);
+  b.texture = 0;
+  return b;
+}
+
+TEST(Scene, SphereHitHasRadialNormalFacingTheEye) {
+  Scene scene({sphere({0, 0, 0}, 1.0)});
+  for (double a : {0.0, 0.3, 0.7}) {
+    const Vec3 origin{0.2, 0.1, 5.0};
+    const Vec3 target{std::sin(a) * 0.6, 0.2, 0.0};
+    const Ray ray{origin, normalize(target - origin)};
+    const Hit hit = scene.intersect(ray);
+    ASSERT_TRUE(hit.valid);
+    EXPECT_NEAR(length(hit.point), 1.0, 1e-12);
+    EXPECT_NEAR(length(hit.normal - normalize(hit.point)), 0.0, 1e-12);
+    EXPECT_LT(dot(hit.normal, ray.direction), 0.0);
+  }
+}
+
+TEST(Scene, SphereExitClosedFormAgreesWithEmbree) {
+  Scene scene({sphere({0.5, -0.25, 0.0}, 1.0)});
+  for (double dx : {-0.4, 0.0, 0.3, 0.6}) {
+    const Ray ray{{0, 0, 6}, normalize(Vec3{dx, 0.1, -6})};
+    const Hit hit = scene.intersect(ray);
+    ASSERT_TRUE(hit.valid);
+    const double embree = scene.exit_by_embree(ray, hit);
+    EXPECT_GT(hit.exit, hit.t);
+    // Embree works in float: agreement to float precision at this distance.
+    EXPECT_NEAR(embree, hit.exit, 1e-5 * hit.exit);
+  }
+}
+
+TEST(Scene, BoxFacesAndRotatedBoxNormals) {
+  Scene scene({box({0, 0, 0}, {1, 1, 1})});
+  const struct {
+    Vec3 origin, normal;
+  } cases[] = {{{0.2, 0.1, 5}, {0, 0, 1}},  {{0.2, 0.1, -5}, {0, 0, -1}}, {{5, 0.3, 0.2}, {1, 0, 0}},
+               {{-5, 0.3, 0.2}, {-1, 0, 0}}, {{0.1, 5, 0.2}, {0, 1, 0}},  {{0.1, -5, 0.2}, {0, -1, 0}}};
+  for (const auto& c : cases) {
+    const Ray ray{c.origin, normalize(Vec3{0, 0, 0} - c.origin)};
+    const Hit hit = scene.intersect(ray);
+    ASSERT_TRUE(hit.valid);
+    EXPECT_NEAR(length(hit.normal - c.normal), 0.0, 1e-12);
+    // Each ray passes through the opposite face: the chord is 2 / |cos| of the face's normal.
+    EXPECT_NEAR(hit.exit - hit.t, 2.0 / std::abs(dot(c.normal, ray.direction)), 1e-12);
+    EXPECT_NEAR(scene.exit_by_embree(ray, hit), hit.exit, 1e-5 * hit.exit);
+  }
+  // A box turned 45 degrees about y shows an edge to a ray along -z: normals lie in the xz plane at 45.
+  Scene turned({box({0, 0, 0}, {1, 1, 1}, {0, 45, 0})});
+  const Ray ray{{0.3, 0.0, 5.0}, {0, 0, -1}};
+  const Hit hit = turned.intersect(ray);
+  ASSERT_TRUE(hit.valid);
+  EXPECT_NEAR(std::abs(hit.normal.x), std::sqrt(0.5), 1e-12);
+  EXPECT_NEAR(hit.normal.z, std::sqrt(0.5), 1e-12);
+  EXPECT_NEAR(hit.point.z, std::sqrt(2.0) - 0.3, 1e-12);
+}
+
+TEST(Scene, PlaneReachesTheHorizonInDouble) {
+  Scene scene({plane({0, 0, 0}, {0, 1, 0})});
+  const Vec3 eye{0, 1, 0};
+  // Rays ever closer to the horizon: the hit is 1/tan(angle) away, up to ~1e7 units.
+  for (double angle : {0.3, 1e-2, 1e-4, 1e-7}) {
+    const Ray ray{eye, normalize(Vec3{0.1, -std::tan(angle), 1.0})};
+    const Hit hit = scene.intersect(ray);
+    ASSERT_TRUE(hit.valid) << angle;
+    EXPECT_EQ(hit.point.y, 0.0);  // exactly on the plane: the hit is refined in double
+    EXPECT_NEAR(hit.t, 1.0 / -ray.direction.y, 1e-9 * hit.t);
+    EXPECT_TRUE(std::isinf(hit.exit));
+    EXPECT_NEAR(hit.normal.y, 1.0, 0.0);
+  }
+  // Above the horizon there is nothing.
+  EXPECT_FALSE(scene.intersect({eye, normalize(Vec3{0, 0.01, 1})}).valid);
+}
+
+TEST(Scene, NearestBodyWins) {
+  Scene scene({plane({0, -1, 0}, {0, 1, 0}), sphere({0, 0, 0}, 1.0)});
+  const Hit hit = scene.intersect({{0, 0, 5}, {0, 0, -1}});
+  ASSERT_TRUE(hit.valid);
+  EXPECT_EQ(hit.body, 1);
+  EXPECT_NEAR(hit.t, 4.0, 1e-12);
+}
+
+TEST(Scene, EyeInsideSphereSeesTheInsideSurface) {
+  Scene scene({sphere({0, 0, 0}, 1.0)});
+  const Hit hit = scene.intersect({{0, 0, 0.5}, {0, 0, -1}});
+  ASSERT_TRUE(hit.valid);
+  EXPECT_TRUE(hit.bounded_eye_inside);
+  EXPECT_NEAR(hit.t, 1.5, 1e-12);
+  EXPECT_NEAR(hit.normal.z, 1.0, 1e-12);  // turned to face the eye
+}
+
+TEST(Camera, ThetaFollowsThePaper) {
+  CameraParams params;
+  params.view_x = 0.8;
+  params.view_y = 0.6;
+  params.distance = 1.0;
+  const Camera camera(params, 320, 240);
+  EXPECT_DOUBLE_EQ(camera.delta_x(), 0.8 / 320);
+  EXPECT_DOUBLE_EQ(camera.delta_y(), 0.6 / 240);  // view_y / res_y, not the paper's misprint
+  EXPECT_DOUBLE_EQ(camera.theta(), std::atan(std::max(0.8 / 320, 0.6 / 240) / 1.0));
+  // A non-square pixel: the larger Delta wins.
+  const Camera tall(params, 320, 120);
+  EXPECT_DOUBLE_EQ(tall.theta(), std::atan(0.6 / 120));
+}
+
+TEST(Camera, CentreRayLooksAtTheTarget) {
+  CameraParams params;
+  params.eye = {4, 3, 5};
+  params.look_at = {0, 0, 0};
+  const Camera camera(params, 320, 240);
+  const Ray centre = camera.ray(160, 120);
+  EXPECT_NEAR(length(centre.direction - normalize(Vec3{-4, -3, -5})), 0.0, 1e-12);
+  // The top-left corner is up and to the left.
+  const Ray corner = camera.ray(0, 0);
+  EXPECT_GT(dot(corner.direction, camera.up()), 0.0);
+  EXPECT_LT(dot(corner.direction, camera.right()), 0.0);
+  // Neighbouring pixel centres are Delta_x apart on the image plane.
+  const Ray a = camera.ray(10.5, 20.5), b = camera.ray(11.5, 20.5);
+  const Vec3 pa = a.direction / dot(a.direction, camera.forward());
+  const Vec3 pb = b.direction / dot(b.direction, camera.forward());
+  EXPECT_NEAR(length(pb - pa), camera.delta_x(), 1e-12);
+}
+
+}  // namespace
+}  // namespace solidfarm
