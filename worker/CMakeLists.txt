@@ -1,2 +1,2 @@
-add_executable(solidfarm-worker main.cpp)
+add_executable(solidfarm-worker main.cpp worker.cpp render_loop.cpp)
 target_link_libraries(solidfarm-worker PRIVATE core CLI11::CLI11)

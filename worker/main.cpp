@@ -1,1 +1,58 @@
-int main() { return 0; }
+// solidfarm-worker: renders tiles for a solidfarm-master until it says done or SIGTERM arrives.
+#include <csignal>
+#include <cstdlib>
+#include <exception>
+#include <thread>
+
+#include <spdlog/cfg/env.h>
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
+#include <CLI/CLI.hpp>
+
+#include "worker/worker.h"
+
+namespace {
+
+std::atomic<bool> stop_requested{false};
+static_assert(std::atomic<bool>::is_always_lock_free, "the signal handler stores into it");
+
+extern "C" void on_stop_signal(int) {
+  stop_requested = true;
+}
+
+// Without SA_RESTART, so that the poll returns at once and the worker says goodbye promptly.
+void install_stop_handlers() {
+  struct sigaction action {};
+  action.sa_handler = on_stop_signal;
+  sigemptyset(&action.sa_mask);
+  sigaction(SIGTERM, &action, nullptr);
+  sigaction(SIGINT, &action, nullptr);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{
+      "solidfarm-worker: renders tiles of solidfarm jobs for a master over ZeroMQ, with TBB on\n"
+      "--threads threads, until the master says it is done or SIGTERM arrives. It may be started\n"
+      "before or after the master; log levels come from SPDLOG_LEVEL."};
+  solidfarm::WorkerOptions options;
+  options.threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  app.add_option("--connect", options.connect, "the master's endpoint, e.g. tcp://HOST:5555")
+      ->required();
+  app.add_option("--threads", options.threads, "render threads (default: the hardware threads)")
+      ->check(CLI::Range(1, 4096))
+      ->capture_default_str();
+  CLI11_PARSE(app, argc, argv);
+
+  auto logger = spdlog::stderr_color_mt("worker");
+  spdlog::set_default_logger(logger);
+  spdlog::cfg::load_env_levels();
+  install_stop_handlers();
+  try {
+    return solidfarm::run_worker(options, stop_requested);
+  } catch (const std::exception& e) {
+    spdlog::error("{}", e.what());
+    return 1;
+  }
+}

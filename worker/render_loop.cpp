@@ -1,0 +1,174 @@
+#include "worker/render_loop.h"
+
+#include <sys/eventfd.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
+#include <stdexcept>
+#include <system_error>
+#include <variant>
+
+#include <oneapi/tbb/global_control.h>
+#include <oneapi/tbb/task_arena.h>
+
+#include "core/job.h"
+
+namespace solidfarm {
+
+using Clock = std::chrono::steady_clock;
+
+struct RenderLoop::Item {
+  std::uint64_t session = 0;
+  std::variant<JobText, TileRequest> request;
+  Clock::time_point arrived;
+};
+
+struct RenderLoop::Loaded {
+  std::uint64_t hash = 0;
+  Job job;
+  std::unique_ptr<Renderer> renderer;
+};
+
+namespace {
+
+double seconds_between(Clock::time_point a, Clock::time_point b) {
+  return std::chrono::duration<double>(b - a).count();
+}
+
+// The variant a tile request names: Job::variants by index, then the reference.
+const VariantParams* find_variant(const Job& job, std::uint32_t index) {
+  if (index < job.variants.size()) return &job.variants[index];
+  if (index == job.variants.size() && job.reference) return &*job.reference;
+  return nullptr;
+}
+
+}  // namespace
+
+RenderLoop::RenderLoop(int threads) : threads_(threads) {
+  wake_fd_ = eventfd(0, EFD_NONBLOCK | EFD_CLOEXEC);
+  if (wake_fd_ < 0) throw std::system_error(errno, std::generic_category(), "eventfd");
+  thread_ = std::thread([this] { run(); });
+}
+
+RenderLoop::~RenderLoop() {
+  {
+    std::lock_guard lock(mutex_);
+    stopping_ = true;
+    queue_.clear();
+  }
+  wanted_.notify_all();
+  thread_.join();
+  close(wake_fd_);
+}
+
+void RenderLoop::submit(std::uint64_t session, JobText job) {
+  {
+    std::lock_guard lock(mutex_);
+    queue_.push_back(Item{session, std::move(job), Clock::now()});
+  }
+  wanted_.notify_one();
+}
+
+void RenderLoop::submit(std::uint64_t session, const TileRequest& request,
+                        Clock::time_point arrived) {
+  {
+    std::lock_guard lock(mutex_);
+    queue_.push_back(Item{session, request, arrived});
+  }
+  wanted_.notify_one();
+}
+
+void RenderLoop::forget_before(std::uint64_t session) {
+  std::lock_guard lock(mutex_);
+  // Jobs stay: the next session's tiles may name the same job, and the master sends it once.
+  std::erase_if(queue_, [&](const Item& item) {
+    return item.session < session && std::holds_alternative<TileRequest>(item.request);
+  });
+  std::erase_if(finished_, [&](const RenderOutcome& o) { return o.session < session; });
+}
+
+std::vector<RenderOutcome> RenderLoop::take_finished() {
+  std::uint64_t count = 0;
+  // Reading resets the eventfd; EAGAIN only means nothing was signalled.
+  [[maybe_unused]] const ssize_t n = read(wake_fd_, &count, sizeof count);
+  std::lock_guard lock(mutex_);
+  return std::exchange(finished_, {});
+}
+
+std::size_t RenderLoop::pending() const {
+  std::lock_guard lock(mutex_);
+  return queue_.size() + busy_;
+}
+
+void RenderLoop::run() {
+  // TBB's default pool is sized to the host; --threads may ask for more (or fewer) than that.
+  tbb::global_control parallelism(tbb::global_control::max_allowed_parallelism,
+                                  static_cast<std::size_t>(threads_));
+  tbb::task_arena arena(threads_);
+  for (;;) {
+    Item item;
+    {
+      std::unique_lock lock(mutex_);
+      wanted_.wait(lock, [&] { return stopping_ || !queue_.empty(); });
+      if (stopping_) return;
+      item = std::move(queue_.front());
+      queue_.pop_front();
+      ++busy_;
+    }
+    RenderOutcome outcome;
+    arena.execute([&] { outcome = process(item); });
+    const bool report = !outcome.frame.empty() || !outcome.error.empty();
+    {
+      std::lock_guard lock(mutex_);
+      --busy_;
+      if (report) finished_.push_back(std::move(outcome));
+    }
+    if (report) {
+      const std::uint64_t one = 1;
+      [[maybe_unused]] const ssize_t n = write(wake_fd_, &one, sizeof one);
+    }
+  }
+}
+
+RenderOutcome RenderLoop::process(Item& item) {
+  RenderOutcome outcome;
+  outcome.session = item.session;
+  if (auto* job = std::get_if<JobText>(&item.request)) {
+    if (loaded_ && loaded_->hash == job->hash) return outcome;
+    try {
+      auto loaded = std::make_unique<Loaded>();
+      loaded->hash = job->hash;
+      loaded->job = parse_job(job->source, "job from the master");
+      loaded->renderer = std::make_unique<Renderer>(loaded->job);
+      loaded_ = std::move(loaded);
+    } catch (const std::exception& e) {
+      outcome.error = std::string("cannot use the master's job: ") + e.what();
+    }
+    return outcome;
+  }
+  const auto& request = std::get<TileRequest>(item.request);
+  if (!loaded_ || loaded_->hash != request.id.job) {
+    outcome.error = "a tile of a job the master never sent";
+    return outcome;
+  }
+  const Job& job = loaded_->job;
+  const VariantParams* variant = find_variant(job, request.id.variant);
+  const Rect& r = request.rect;
+  if (!variant || r.x1 > job.width || r.y1 > job.height) {
+    outcome.error = "a tile outside the job's variants or frame";
+    return outcome;
+  }
+  const Clock::time_point start = Clock::now();
+  TileResult result;
+  result.id = request.id;
+  result.tile = loaded_->renderer->render(*variant, r);
+  const Clock::time_point end = Clock::now();
+  result.tile.seconds = seconds_between(start, end);
+  result.wait_seconds = seconds_between(item.arrived, start);
+  result.hold_seconds = seconds_between(item.arrived, Clock::now());
+  outcome.frame = encode(result);
+  return outcome;
+}
+
+}  // namespace solidfarm

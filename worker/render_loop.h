@@ -1,0 +1,68 @@
+// The worker's render thread: takes jobs and tile requests from the socket thread, renders tiles
+// on its own TBB arena, and hands encoded results back. Neither it nor any TBB thread touches a
+// socket: the hand-off is two mutex-guarded queues and an eventfd that wakes the socket's poll.
+#pragma once
+
+#include <chrono>
+#include <condition_variable>
+#include <cstdint>
+#include <deque>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "core/protocol.h"
+
+namespace solidfarm {
+
+/// What the render thread hands back: an encoded result frame, or why it cannot go on.
+struct RenderOutcome {
+  std::uint64_t session = 0;  ///< the connection the request came on; stale ones are dropped
+  std::string frame;          ///< an encoded TileResult, empty on failure
+  std::string error;          ///< a job that does not parse, a tile outside its frame
+};
+
+class RenderLoop {
+ public:
+  /// Starts the render thread with an arena of `threads` threads.
+  explicit RenderLoop(int threads);
+  /// Stops after the tile in progress and joins the thread; queued requests are dropped.
+  ~RenderLoop();
+  RenderLoop(const RenderLoop&) = delete;
+  RenderLoop& operator=(const RenderLoop&) = delete;
+
+  /// Queues a job; the tiles after it are rendered with its Renderer (one per job hash).
+  void submit(std::uint64_t session, JobText job);
+  /// Queues a tile request that arrived at `arrived`.
+  void submit(std::uint64_t session, const TileRequest& request,
+              std::chrono::steady_clock::time_point arrived);
+  /// Drops every queued request of sessions before `session` (the connection was replaced).
+  void forget_before(std::uint64_t session);
+  /// The outcomes finished since the last call, oldest first; clears the wake-up.
+  std::vector<RenderOutcome> take_finished();
+  /// Readable while outcomes wait to be taken: poll it beside the socket.
+  int wake_fd() const { return wake_fd_; }
+  /// Requests queued or in progress.
+  std::size_t pending() const;
+
+ private:
+  struct Item;
+  struct Loaded;
+  void run();
+  RenderOutcome process(Item& item);
+
+  int threads_;
+  int wake_fd_ = -1;
+  mutable std::mutex mutex_;
+  std::condition_variable wanted_;
+  std::deque<Item> queue_;
+  std::vector<RenderOutcome> finished_;
+  std::size_t busy_ = 0;
+  bool stopping_ = false;
+  std::unique_ptr<Loaded> loaded_;  ///< the latest job, touched by the render thread only
+  std::thread thread_;
+};
+
+}  // namespace solidfarm

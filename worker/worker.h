@@ -1,0 +1,20 @@
+// The worker's side of the farm (docs/farm.md): a DEALER that says READY, takes the job and tiles,
+// hands them to the render thread, sends results and heartbeats, and reconnects with back-off when
+// the master falls silent (the guide's Paranoid Pirate worker).
+#pragma once
+
+#include <atomic>
+#include <string>
+
+namespace solidfarm {
+
+struct WorkerOptions {
+  std::string connect;  ///< the master's endpoint, e.g. tcp://10.0.0.1:5555
+  int threads = 1;      ///< the TBB arena's size, and the credit the worker asks for (+1)
+};
+
+/// Serves the master until it says goodbye (returns 0), `stop` becomes true (says goodbye itself,
+/// returns 0), or the job cannot be used (returns 1).
+int run_worker(const WorkerOptions& options, const std::atomic<bool>& stop);
+
+}  // namespace solidfarm
