@@ -1,1 +1,114 @@
-// (being written)
+// K_surf and K_ray (paper section 2; READING.md points 3-7; docs/kernels.md).
+#include "core/kernel.h"
+
+#include <algorithm>
+#include <cmath>
+
+namespace solidfarm {
+
+namespace {
+
+// A unit vector perpendicular to `axis` (unit), taken from the camera's right axis, else its up
+// axis, else any axis: the candidate that keeps most of its length after the projection wins, so a
+// camera axis nearly parallel to `axis` never decides the direction.
+Vec3 perpendicular_from_camera(const Vec3& axis, const Footprint& footprint) {
+  const Vec3 candidates[] = {footprint.camera_right,
+                             footprint.camera_up,
+                             {1.0, 0.0, 0.0},
+                             {0.0, 1.0, 0.0},
+                             {0.0, 0.0, 1.0}};
+  for (const Vec3& c : candidates) {
+    const Vec3 projected = c - axis * dot(axis, c);
+    const double len = length(projected);
+    // sqrt(1/2): of the three world axes at least one keeps this much, so the loop always returns.
+    if (std::isfinite(len) && len > 0.7071 * length(c)) return projected / len;
+  }
+  const Vec3 projected = Vec3{0.0, 0.0, 1.0} - axis * axis.z;
+  return normalize(projected);
+}
+
+}  // namespace
+
+SurfaceFrame surface_frame(const Footprint& footprint) {
+  const Vec3 n = normalize(footprint.normal);
+  const Vec3 e = normalize(footprint.eye - footprint.hit);
+  const Vec3 n_cross_e = cross(n, e);
+  const double sin_phi = length(n_cross_e);
+  const double cos_phi = dot(n, e);
+  if (sin_phi > kNormalIncidence) {
+    const Vec3 v = n_cross_e / sin_phi;
+    // N x V = N (N.E)/|..| - E/|..|: the tangential part of -E, so U already points away from the
+    // eye.
+    const Vec3 u = normalize(cross(n, v));
+    return {u, v, n, cos_phi, sin_phi, false};
+  }
+  // Normal incidence (paper 2.1: "aligned with the pixel"). V = U x N keeps the handedness of the
+  // paper's frame, where U x V = -N.
+  const Vec3 u = perpendicular_from_camera(n, footprint);
+  return {u, cross(u, n), n, std::copysign(1.0, cos_phi), 0.0, true};
+}
+
+MajorAxis major_axis(double distance, double theta, double cos_phi, double sin_phi) {
+  const double radius = distance * std::sin(theta);
+  const double cos_theta = std::cos(theta), sin_theta = std::sin(theta);
+  // cos(theta +- phi) expanded, so phi itself (and acos near 0 or 90 degrees) is never needed.
+  const double cos_far = cos_theta * cos_phi - sin_theta * sin_phi;
+  const double cos_near = cos_theta * cos_phi + sin_theta * sin_phi;
+  MajorAxis axis;
+  axis.bounded = !(cos_far >= kGrazingFloor && cos_near >= kGrazingFloor);
+  // fmax also maps a NaN cosine to the floor, so no NaN leaves through the division.
+  axis.u_a = radius / std::fmax(cos_far, kGrazingFloor);
+  axis.u_b = radius / std::fmax(cos_near, kGrazingFloor);
+  return axis;
+}
+
+Box surface_box(const Footprint& footprint, double depth, double spread) {
+  const SurfaceFrame frame = surface_frame(footprint);
+  const MajorAxis axis =
+      major_axis(footprint.distance, footprint.theta, frame.cos_phi, frame.sin_phi);
+  Box box;
+  box.center = footprint.hit + frame.u * (0.5 * (axis.u_a - axis.u_b));
+  box.u = frame.u;
+  box.v = frame.v;
+  box.w = frame.w;
+  box.half_u = 0.5 * (axis.u_a + axis.u_b) * spread;
+  box.half_v = footprint.distance * std::sin(footprint.theta) * spread;
+  box.half_w = depth;
+  box.bounded = axis.bounded;
+  return box;
+}
+
+Box ray_box(const Footprint& footprint, double depth, double spread) {
+  const Vec3 d = normalize(footprint.ray_direction);
+  const double s0 = footprint.entry;
+  const double s1 = std::min(footprint.entry + depth, footprint.exit);
+  Box box;
+  box.half_w = 0.5 * std::max(s1 - s0, 0.0);
+  // r(s0) is the hit point itself: the box runs from P_h into the object along the ray.
+  box.center = footprint.hit + d * box.half_w;
+  box.u = perpendicular_from_camera(d, footprint);
+  box.v = cross(d, box.u);
+  box.w = d;
+  box.half_u = box.half_v = footprint.distance * std::sin(footprint.theta) * spread;
+  return box;
+}
+
+double clamp_width(const Box& box) {
+  return 2.0 * std::max(box.half_u, box.half_v);
+}
+
+double w_aspect(const Box& box) {
+  const double across = std::min(box.half_u, box.half_v);
+  return across > 0.0 ? box.half_w / across : 0.0;
+}
+
+Vec3 box_coordinates(const Box& box, const Vec3& p) {
+  const Vec3 q = p - box.center;
+  auto coordinate = [](const Vec3& axis, double half, const Vec3& x) {
+    return half > 0.0 ? dot(axis, x) / half : 0.0;
+  };
+  return {coordinate(box.u, box.half_u, q), coordinate(box.v, box.half_v, q),
+          coordinate(box.w, box.half_w, q)};
+}
+
+}  // namespace solidfarm

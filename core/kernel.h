@@ -15,7 +15,8 @@ struct Box {
   Vec3 center;
   Vec3 u, v, w;
   double half_u = 0.0, half_v = 0.0, half_w = 0.0;
-  bool bounded = false;  ///< true when the grazing rule had to bound u_A (theta + phi near 90 degrees)
+  bool bounded =
+      false;  ///< true when the grazing rule had to bound u_A (theta + phi near 90 degrees)
 
   /// World point of box coordinates (a, b, c) in [-1,1]^3.
   Vec3 point(double a, double b, double c) const {
@@ -25,7 +26,46 @@ struct Box {
 
 /// K_surf, section 2.1: aligned with the tangent plane, `depth` = w_o, `spread` scales u_o and v_o.
 Box surface_box(const Footprint& footprint, double depth, double spread);
-/// K_ray, section 2.2: aligned with the ray, from the entry point to entry + depth, cut at the exit.
+/// K_ray, section 2.2: aligned with the ray, from the entry point to entry + depth, cut at the
+/// exit.
 Box ray_box(const Footprint& footprint, double depth, double spread);
+
+/// Below this |N x E| (= sin phi) the eye is taken to look straight down the normal: the paper's
+/// cross-product frame has no direction left and the box is aligned with the pixel instead.
+inline constexpr double kNormalIncidence = 1e-8;
+/// The grazing rule's floor on cos(theta +- phi): u_A and u_B never exceed 1024 d_h sin(theta).
+inline constexpr double kGrazingFloor = 1.0 / 1024.0;
+
+/// K_surf's frame U, V, W = N with the incidence angle phi between E (hit to eye) and N.
+struct SurfaceFrame {
+  Vec3 u, v, w;
+  double cos_phi = 1.0, sin_phi = 0.0;
+  bool normal_incidence = false;  ///< the pixel-aligned rule chose U and V
+};
+
+/// The paper's frame V = N x E / |N x E|, U = N x V / |N x V| (U points away from the eye), or, at
+/// normal incidence, U and V from the camera's right and up axes projected onto the tangent plane.
+SurfaceFrame surface_frame(const Footprint& footprint);
+
+/// The two halves of the footprint ellipse's major axis, measured from P_h along U.
+struct MajorAxis {
+  double u_a = 0.0;  ///< far half, d_h sin(theta) / cos(theta + phi)
+  double u_b = 0.0;  ///< near half, d_h sin(theta) / cos(theta - phi)
+  bool bounded = false;
+};
+
+/// u_A and u_B as the paper gives them while theta + phi stays below 90 degrees; the grazing rule
+/// floors each cosine at kGrazingFloor, so the result is finite, positive and continuous in phi.
+MajorAxis major_axis(double distance, double theta, double cos_phi, double sin_phi);
+
+/// The footprint width the clamp mode uses: the box's longer side across the surface, 2 max(u_o,
+/// v_o).
+double clamp_width(const Box& box);
+
+/// half_w / min(half_u, half_v): how thin the box is, for integrate_adaptive's choice of w rule.
+double w_aspect(const Box& box);
+
+/// Box coordinates (a, b, c) of a world point, the inverse of Box::point (for P_h in point mode).
+Vec3 box_coordinates(const Box& box, const Vec3& p);
 
 }  // namespace solidfarm

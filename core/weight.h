@@ -8,7 +8,14 @@ namespace solidfarm {
 
 enum class Weight { box, bartlett, gaussian };
 
+/// The truncated Gaussian's standard deviation in box coordinates: the box edge sits at 2 sigma.
+inline constexpr double kGaussianSigma = 0.5;
+
 /// The normalised 1-d weight at t in [-1, 1]: box 1/2, Bartlett 1 - |t|, truncated Gaussian.
+/// Zero outside [-1, 1].
 double weight_1d(Weight weight, double t);
+
+/// True when the weight has a kink at t = 0 (Bartlett) that a rule should not straddle.
+bool has_kink(Weight weight);
 
 }  // namespace solidfarm
