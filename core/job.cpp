@@ -179,8 +179,12 @@ std::string describe(const toml::node& node) {
       return "a string " + quoted(*node.value<std::string>());
     case toml::node_type::integer:
       return "an integer " + std::to_string(*node.value<std::int64_t>());
-    case toml::node_type::floating_point:
-      return "a float " + show(*node.value<double>());
+    case toml::node_type::floating_point: {
+      // "4.0", not "4": the type is the point of the message.
+      std::string text = show(*node.value<double>());
+      bool looks_integral = text.find_first_of(".eEnN") == std::string::npos;
+      return "a float " + text + (looks_integral ? ".0" : "");
+    }
     case toml::node_type::boolean:
       return std::string("a boolean ") + (*node.value<bool>() ? "true" : "false");
     case toml::node_type::array:
@@ -232,7 +236,7 @@ class Section {
   Section(const Reader& reader, const toml::table& table, std::string name,
           std::initializer_list<std::string_view> allowed)
       : reader_(&reader), table_(&table), name_(std::move(name)) {
-    reject_keys_outside(allowed, "unknown key ", "allowed");
+    reject_keys_outside(allowed, "unknown key ", "; allowed: ");
   }
 
   const Reader& reader() const { return *reader_; }
@@ -252,17 +256,18 @@ class Section {
     reader_->fail(table_->source(), name_ + " " + what);
   }
 
-  /// The first key in file order that is not among `allowed` is an error at that key.
+  /// The first key in file order that is not among `allowed` is an error at that key, worded
+  /// "<lead>"key"<tail><allowed keys>".
   void reject_keys_outside(std::initializer_list<std::string_view> allowed, std::string_view lead,
-                           std::string_view allowed_word) const {
+                           std::string_view tail) const {
     const toml::key* first = nullptr;
     for (auto&& [key, node] : *table_) {
       if (std::find(allowed.begin(), allowed.end(), key.str()) != allowed.end()) continue;
       if (!first || before(key.source().begin, first->source().begin)) first = &key;
     }
     if (!first) return;
-    reader_->fail(first->source(), name_ + " " + std::string(lead) + quoted(first->str()) + "; " +
-                                       std::string(allowed_word) + ": " + join(allowed));
+    reader_->fail(first->source(), name_ + " " + std::string(lead) + quoted(first->str()) +
+                                       std::string(tail) + join(allowed));
   }
 
  private:
@@ -585,16 +590,16 @@ ObjectParams read_object(const Reader& reader, const toml::table& table, std::si
   // A key that belongs to another shape would be silently ignored: say so instead.
   switch (object.shape) {
     case Shape::plane:
-      section.reject_keys_outside({"shape", "center", "normal", "texture"}, "key ",
-                                  "does not apply to a plane, which takes");
+      section.reject_keys_outside({"shape", "center", "normal", "texture"}, "",
+                                  " does not apply to a plane, which takes: ");
       break;
     case Shape::sphere:
-      section.reject_keys_outside({"shape", "center", "radius", "rotation", "texture"}, "key ",
-                                  "does not apply to a sphere, which takes");
+      section.reject_keys_outside({"shape", "center", "radius", "rotation", "texture"}, "",
+                                  " does not apply to a sphere, which takes: ");
       break;
     case Shape::box:
-      section.reject_keys_outside({"shape", "center", "size", "rotation", "texture"}, "key ",
-                                  "does not apply to a box, which takes");
+      section.reject_keys_outside({"shape", "center", "size", "rotation", "texture"}, "",
+                                  " does not apply to a box, which takes: ");
       break;
   }
 
@@ -696,12 +701,12 @@ Job parse_job(std::string_view text, std::string_view path) {
     if (!unknown || before(key.source().begin, unknown->source().begin)) unknown = &key;
   }
   if (unknown) {
-    reader.fail(
-        unknown->source(),
-        std::string(root.get(unknown->str())->is_table() ? "unknown table [" : "unknown key [") +
-            std::string(unknown->str()) +
-            "]; allowed: [job], [camera], [light], "
-            "[texture.NAME], [[object]], [[variant]], [reference], [kernel_view]");
+    std::string name(unknown->str());
+    std::string what = root.get(name)->is_table() ? "unknown table [" + name + "]"
+                                                  : "unknown top-level key " + quoted(name);
+    reader.fail(unknown->source(), what +
+                                       "; allowed: [job], [camera], [light], [texture.NAME], "
+                                       "[[object]], [[variant]], [reference], [kernel_view]");
   }
 
   Job job;
