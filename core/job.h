@@ -30,20 +30,20 @@ struct CameraParams {
 struct LightParams {
   Vec3 direction{-1.0, -2.0, -1.5};  ///< the direction the light travels
   double ambient = 0.25;
-  Rgb background{0.0, 0.0, 0.0};     ///< colour of a ray that hits nothing
+  Rgb background{0.0, 0.0, 0.0};  ///< colour of a ray that hits nothing
 };
 
 enum class Shape { plane, sphere, box };
 
 struct ObjectParams {
   Shape shape = Shape::sphere;
-  Vec3 center{};            ///< plane: a point on it
-  Vec3 size{2.0, 2.0, 2.0}; ///< box: full edge lengths
-  double radius = 1.0;      ///< sphere
+  Vec3 center{};               ///< plane: a point on it
+  Vec3 size{2.0, 2.0, 2.0};    ///< box: full edge lengths
+  double radius = 1.0;         ///< sphere
   Vec3 normal{0.0, 1.0, 0.0};  ///< plane
-  Vec3 rotation{};          ///< degrees about x, then y, then z (box and sphere)
-  int texture = 0;          ///< index into Job::textures
-  int line = 0;             ///< where the object's table starts in the job file
+  Vec3 rotation{};             ///< degrees about x, then y, then z (box and sphere)
+  int texture = 0;             ///< index into Job::textures
+  int line = 0;                ///< where the object's table starts in the job file
 };
 
 struct NamedTexture {
@@ -59,14 +59,15 @@ struct VariantParams {
   Mode mode = Mode::point;
   KernelKind kernel = KernelKind::surface;
   Weight weight = Weight::box;
-  double depth = 0.01;     ///< K_surf: half-height w_o; K_ray: penetration depth
-  double spread = 1.0;     ///< scales u_o and v_o
-  GaussParams gauss;       ///< order (key `order`), split_kink (key `split_kink`)
-  AdaptiveParams adaptive; ///< tolerance, max_depth, budget
-  int samples = 4;         ///< supersample: samples x samples a pixel
-  ClampParams clamp;       ///< fade (key `fade`), compensation (key `compensation`); width from the pixel
+  double depth = 0.01;      ///< K_surf: half-height w_o; K_ray: penetration depth
+  double spread = 1.0;      ///< scales u_o and v_o
+  GaussParams gauss;        ///< order (key `order`), split_kink (key `split_kink`)
+  AdaptiveParams adaptive;  ///< tolerance, max_depth, budget
+  int samples = 4;          ///< supersample: samples x samples a pixel
+  ClampParams
+      clamp;  ///< fade (key `fade`), compensation (key `compensation`); width from the pixel
   std::optional<CameraParams> camera;  ///< `[variant.camera]`: this variant's own view (figure 6)
-  int line = 0;            ///< where the variant's table starts in the job file
+  int line = 0;                        ///< where the variant's table starts in the job file
 };
 
 /// Figure 6 (`[kernel_view]`): the K_surf boxes of a small image of the job's camera, added to the
@@ -76,8 +77,8 @@ struct KernelView {
   int width = 30, height = 30;  ///< the image whose pixels' boxes are drawn
   double depth = 0.01;          ///< the boxes' w_o
   double spread = 1.0;
-  int object = 0;               ///< index of the object whose boxes are drawn (key: `object`, 0-based)
-  double shrink = 0.9;          ///< each box drawn at this fraction of its size, so neighbours part
+  int object = 0;       ///< index of the object whose boxes are drawn (key: `object`, 0-based)
+  double shrink = 0.9;  ///< each box drawn at this fraction of its size, so neighbours part
 };
 
 struct Job {
@@ -86,16 +87,17 @@ struct Job {
   int tile = 32;
   CameraParams camera;
   LightParams light;
-  std::vector<NamedTexture> textures;
-  std::vector<ObjectParams> objects;
-  std::vector<VariantParams> variants;
-  std::optional<VariantParams> reference;
+  std::vector<NamedTexture> textures;      ///< in file order; ObjectParams::texture indexes it
+  std::vector<ObjectParams> objects;       ///< at least one, in file order
+  std::vector<VariantParams> variants;     ///< at least one, names unique
+  std::optional<VariantParams> reference;  ///< `[reference]`; its name defaults to "reference"
   KernelView kernel_view;
   std::string source;  ///< the file's text, as sent to workers and hashed
   std::string path;    ///< where it was read from, for messages
 };
 
-/// A job file that cannot be used: the message names file:line:col.
+/// A job file that cannot be used: the message is "file:line:col: what", or "file: what" when
+/// there is no position (line 0: the file could not be read).
 class JobError : public std::runtime_error {
  public:
   JobError(const std::string& path, int line, int column, const std::string& message);
