@@ -1,1 +1,352 @@
-// (being written)
+#include "core/texture.h"
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstddef>
+#include <cstdint>
+#include <mutex>
+#include <stdexcept>
+#include <string>
+
+#include "core/noise.h"
+
+namespace solidfarm {
+namespace {
+
+// Points go through the fast path in chunks of this many: enough for whole vectors, small enough
+// for the stack.
+constexpr std::size_t kChunk = 64;
+
+// bands: each channel is kBandGain |noise(f p)|, so that a channel's mean is 2 kMeanAbsNoise
+// (0.44).
+constexpr double kBandGain = 2.0;
+constexpr Rgb kBandLowColour{1.0, 0.0, 0.0};
+constexpr Rgb kBandHighColour{0.0, 1.0, 0.0};
+
+// shells (figure 7): the radii and the frequency of the core's turbulence.
+constexpr double kShellOuter = 0.9, kShellInner = 0.7, kShellCoreFrequency = 10.0;
+constexpr Rgb kWhite{1.0, 1.0, 1.0}, kGreen{0.0, 1.0, 0.0};
+
+// mean(): the Monte Carlo estimates' sample count and seed.
+constexpr int kMeanSamples = 1 << 18;
+constexpr std::uint64_t kMeanSeed = 1991;
+
+// The marble spline's knots, evenly spaced over s' = (1 + s) / 2; the first and the last only steer
+// the end tangents (RenderMan's spline()). Dark grey-blue veins at s = -1, white at s = 1.
+constexpr std::array<Rgb, 7> kMarbleKnots = {{{0.22, 0.21, 0.25},
+                                              {0.22, 0.21, 0.25},
+                                              {0.55, 0.54, 0.58},
+                                              {0.85, 0.84, 0.84},
+                                              {0.95, 0.94, 0.92},
+                                              {0.95, 0.94, 0.92},
+                                              {0.95, 0.94, 0.92}}};
+
+std::uint64_t splitmix64(std::uint64_t& state) {
+  std::uint64_t z = (state += 0x9e3779b97f4a7c15ull);
+  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
+  z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
+  return z ^ (z >> 31);
+}
+double uniform01(std::uint64_t& state) {
+  return static_cast<double>(splitmix64(state) >> 11) * 0x1.0p-53;
+}
+
+Rgb grey(double v) {
+  return {v, v, v};
+}
+
+// Coordinates of a chunk of points in texture space, as separate arrays for the fast path.
+struct Chunk {
+  alignas(32) double x[kChunk], y[kChunk], z[kChunk];
+  std::size_t count = 0;
+
+  std::span<const double> xs() const { return {x, count}; }
+  std::span<const double> ys() const { return {y, count}; }
+  std::span<const double> zs() const { return {z, count}; }
+  Vec3 point(std::size_t i) const { return {x[i], y[i], z[i]}; }
+  Chunk scaled(double s) const {
+    Chunk c;
+    c.count = count;
+    for (std::size_t i = 0; i < count; ++i) {
+      c.x[i] = x[i] * s;
+      c.y[i] = y[i] * s;
+      c.z[i] = z[i] * s;
+    }
+    return c;
+  }
+};
+
+// The octave sum under clamping: sum over octaves of amplitude * |noise(frequency q)| * colour,
+// with the weights and the compensation of ClampParams. `width` is in the octaves' own space.
+struct Octave {
+  double frequency, amplitude;
+  Rgb colour;
+};
+
+Rgb clamped_octave_sum(std::span<const Octave> octaves, const Vec3& q, double width,
+                       const ClampParams& clamp) {
+  std::array<double, kMaxOctaves> weight{}, value{};
+  double all = 0.0, kept = 0.0;
+  for (std::size_t n = 0; n < octaves.size(); ++n) {
+    weight[n] = clamp_octave_weight(1.0 / octaves[n].frequency, width, clamp.fade);
+    if (weight[n] > 0.0) value[n] = std::abs(static_cast<double>(noise(q * octaves[n].frequency)));
+    all += octaves[n].amplitude;
+    kept += octaves[n].amplitude * weight[n];
+  }
+  // Scaling needs something left to scale: with every octave dropped, keep the expected value.
+  const Compensation compensation = clamp.compensation == Compensation::scale && kept == 0.0
+                                        ? Compensation::mean
+                                        : clamp.compensation;
+  Rgb sum;
+  for (std::size_t n = 0; n < octaves.size(); ++n) {
+    const double a = octaves[n].amplitude, w = weight[n], v = value[n];
+    double contribution = a * w * v;
+    if (compensation == Compensation::mean) contribution += a * (1.0 - w) * kMeanAbsNoise;
+    if (compensation == Compensation::scale) contribution *= all / kept;
+    sum += octaves[n].colour * contribution;
+  }
+  return sum;
+}
+
+double clamped_turbulence(const Vec3& q, int octaves, double width, const ClampParams& clamp) {
+  std::array<Octave, kMaxOctaves> list;
+  for (int n = 0; n < octaves; ++n) {
+    list[static_cast<std::size_t>(n)] = {std::ldexp(1.0, n), std::ldexp(1.0, -n), kWhite};
+  }
+  return clamped_octave_sum(std::span(list.data(), static_cast<std::size_t>(octaves)), q, width,
+                            clamp)
+      .r;
+}
+
+Rgb marble_colour(const TextureParams& params, double x, double turbulence) {
+  return marble_spline(std::sin(params.frequency * x + params.amplitude * turbulence));
+}
+
+Rgb shells_colour(double radius, double core_turbulence) {
+  if (radius > kShellOuter) return kWhite;
+  if (radius > kShellInner) return kGreen;
+  return {core_turbulence, 0.0, 0.0};
+}
+
+double radius(const Chunk& c, std::size_t i) {
+  return std::sqrt(c.x[i] * c.x[i] + c.y[i] * c.y[i] + c.z[i] * c.z[i]);
+}
+
+void validate(const TextureParams& p) {
+  auto fail = [](const std::string& what) { throw std::invalid_argument("texture: " + what); };
+  if (!(std::isfinite(p.scale) && p.scale > 0.0)) fail("scale must be finite and positive");
+  if (!is_finite(p.offset)) fail("offset must be finite");
+  if (p.octaves < 1 || p.octaves > kMaxOctaves) {
+    fail("octaves must be 1.." + std::to_string(kMaxOctaves));
+  }
+  if (!std::isfinite(p.frequency)) fail("frequency must be finite");
+  if (!std::isfinite(p.amplitude)) fail("amplitude must be finite");
+  if (p.kind == TextureKind::bands &&
+      !(p.frequency > 0.0 && std::isfinite(p.high_frequency) && p.high_frequency > 0.0)) {
+    fail("bands needs positive frequency and high_frequency");
+  }
+}
+
+}  // namespace
+
+struct Texture::MeanCache {
+  std::once_flag once;
+  Rgb mean, standard_error;
+};
+
+double clamp_octave_weight(double wavelength, double width, bool fade) {
+  if (!(width > 0.0)) return 1.0;
+  if (!fade) return wavelength >= width ? 1.0 : 0.0;
+  const double x = std::clamp(std::log2(wavelength / width), 0.0, 1.0);
+  return x * x * (3.0 - 2.0 * x);
+}
+
+Rgb marble_spline(double s) {
+  constexpr int segments = static_cast<int>(kMarbleKnots.size()) - 3;
+  const double t = std::clamp(0.5 * (s + 1.0), 0.0, 1.0) * segments;
+  const int i = std::min(static_cast<int>(t), segments - 1);
+  const double f = t - i;
+  const auto& k = kMarbleKnots;
+  const std::size_t j = static_cast<std::size_t>(i);
+  // Catmull-Rom between k[j+1] and k[j+2], written as RenderMan's basis.
+  auto channel = [&](double Rgb::*c) {
+    const double p0 = k[j].*c, p1 = k[j + 1].*c, p2 = k[j + 2].*c, p3 = k[j + 3].*c;
+    const double v =
+        0.5 * ((2.0 * p1) + (-p0 + p2) * f + (2.0 * p0 - 5.0 * p1 + 4.0 * p2 - p3) * f * f +
+               (-p0 + 3.0 * p1 - 3.0 * p2 + p3) * f * f * f);
+    return std::clamp(v, 0.0, 1.0);
+  };
+  return {channel(&Rgb::r), channel(&Rgb::g), channel(&Rgb::b)};
+}
+
+Texture::Texture(const TextureParams& params)
+    : params_(params), mean_(std::make_shared<MeanCache>()) {
+  validate(params_);
+}
+
+Rgb Texture::eval(const Vec3& p) const {
+  Rgb out;
+  eval(std::span<const Vec3>(&p, 1), std::span<Rgb>(&out, 1));
+  return out;
+}
+
+void Texture::eval(std::span<const Vec3> points, std::span<Rgb> out) const {
+  const TextureParams& tp = params_;
+  for (std::size_t begin = 0; begin < points.size(); begin += kChunk) {
+    Chunk q;
+    q.count = std::min(kChunk, points.size() - begin);
+    for (std::size_t i = 0; i < q.count; ++i) {
+      const Vec3& p = points[begin + i];
+      q.x[i] = (p.x - tp.offset.x) * tp.scale;
+      q.y[i] = (p.y - tp.offset.y) * tp.scale;
+      q.z[i] = (p.z - tp.offset.z) * tp.scale;
+    }
+    Rgb* o = out.data() + begin;
+    alignas(32) float a[kChunk], b[kChunk];
+    switch (tp.kind) {
+      case TextureKind::noise:
+        noise(q.xs(), q.ys(), q.zs(), {a, q.count});
+        for (std::size_t i = 0; i < q.count; ++i) o[i] = grey(0.5 + 0.5 * a[i]);
+        break;
+      case TextureKind::turbulence:
+        turbulence(q.xs(), q.ys(), q.zs(), tp.octaves, {a, q.count});
+        for (std::size_t i = 0; i < q.count; ++i) o[i] = grey(a[i]);
+        break;
+      case TextureKind::marble:
+        turbulence(q.xs(), q.ys(), q.zs(), tp.octaves, {a, q.count});
+        for (std::size_t i = 0; i < q.count; ++i) o[i] = marble_colour(tp, q.x[i], a[i]);
+        break;
+      case TextureKind::shells: {
+        // Only the core needs turbulence; lanes are independent, so gathering the core's points
+        // into one batch does not change their bits.
+        Chunk core;
+        std::array<std::size_t, kChunk> index;
+        for (std::size_t i = 0; i < q.count; ++i) {
+          if (radius(q, i) > kShellInner) continue;
+          index[core.count] = i;
+          core.x[core.count] = q.x[i] * kShellCoreFrequency;
+          core.y[core.count] = q.y[i] * kShellCoreFrequency;
+          core.z[core.count] = q.z[i] * kShellCoreFrequency;
+          ++core.count;
+        }
+        turbulence(core.xs(), core.ys(), core.zs(), tp.octaves, {a, core.count});
+        for (std::size_t i = 0; i < q.count; ++i) o[i] = shells_colour(radius(q, i), 0.0);
+        for (std::size_t c = 0; c < core.count; ++c) o[index[c]] = shells_colour(0.0, a[c]);
+        break;
+      }
+      case TextureKind::bands: {
+        const Chunk low = q.scaled(tp.frequency), high = q.scaled(tp.high_frequency);
+        noise(low.xs(), low.ys(), low.zs(), {a, q.count});
+        noise(high.xs(), high.ys(), high.zs(), {b, q.count});
+        for (std::size_t i = 0; i < q.count; ++i) {
+          o[i] = kBandLowColour * (kBandGain * std::abs(a[i])) +
+                 kBandHighColour * (kBandGain * std::abs(b[i]));
+        }
+        break;
+      }
+    }
+  }
+}
+
+Rgb Texture::eval_clamped(const Vec3& p, const ClampParams& clamp) const {
+  const TextureParams& tp = params_;
+  const Vec3 q = (p - tp.offset) * tp.scale;
+  const double width = clamp.width * tp.scale;
+  switch (tp.kind) {
+    case TextureKind::noise:
+      // One signed octave of mean zero: its mean adds nothing and there is nothing to scale, so
+      // every compensation keeps the grey base and the kept part of the octave.
+      return grey(0.5 + 0.5 * clamp_octave_weight(1.0, width, clamp.fade) * noise(q));
+    case TextureKind::turbulence:
+      return grey(clamped_turbulence(q, tp.octaves, width, clamp));
+    case TextureKind::marble:
+      return marble_colour(tp, q.x, clamped_turbulence(q, tp.octaves, width, clamp));
+    case TextureKind::shells: {
+      const double r = length(q);
+      if (r > kShellInner) return shells_colour(r, 0.0);
+      return shells_colour(r, clamped_turbulence(q * kShellCoreFrequency, tp.octaves,
+                                                 width * kShellCoreFrequency, clamp));
+    }
+    case TextureKind::bands: {
+      const std::array<Octave, 2> bands = {{{tp.frequency, 1.0, kBandLowColour * kBandGain},
+                                            {tp.high_frequency, 1.0, kBandHighColour * kBandGain}}};
+      return clamped_octave_sum(bands, q, width, clamp);
+    }
+  }
+  return {};
+}
+
+Rgb Texture::mean() const {
+  std::call_once(mean_->once, [this] {
+    const TextureParams& tp = params_;
+    Rgb& m = mean_->mean;
+    Rgb& se = mean_->standard_error;
+    switch (tp.kind) {
+      case TextureKind::noise:
+        m = grey(0.5);
+        return;
+      case TextureKind::turbulence:
+        m = grey(turbulence_mean(tp.octaves));
+        return;
+      case TextureKind::bands:
+        m = (kBandLowColour + kBandHighColour) * (kBandGain * kMeanAbsNoise);
+        return;
+      case TextureKind::marble:
+      case TextureKind::shells:
+        break;
+    }
+    // Monte Carlo: marble over its points in the noise's period (texture space [0, 256)^3), the
+    // shells' core over the ball of radius 0.7 (the two outer shells are exact volume fractions).
+    std::uint64_t state = kMeanSeed;
+    Rgb sum, sum_sq;
+    std::array<Vec3, kChunk> points;
+    std::array<Rgb, kChunk> colours;
+    for (int done = 0; done < kMeanSamples; done += static_cast<int>(kChunk)) {
+      for (Vec3& p : points) {
+        if (tp.kind == TextureKind::marble) {
+          p = {256.0 * uniform01(state), 256.0 * uniform01(state), 256.0 * uniform01(state)};
+        } else {
+          do {
+            p = Vec3{2.0 * uniform01(state) - 1.0, 2.0 * uniform01(state) - 1.0,
+                     2.0 * uniform01(state) - 1.0} *
+                kShellInner;
+          } while (length(p) > kShellInner);
+        }
+        // Sampled in texture space, evaluated through the texture's own transform.
+        p = p / tp.scale + tp.offset;
+      }
+      eval(points, colours);
+      for (const Rgb& c : colours) {
+        sum += c;
+        sum_sq += c * c;
+      }
+    }
+    const double n = kMeanSamples;
+    const Rgb sample_mean = sum * (1.0 / n);
+    const Rgb variance = sum_sq * (1.0 / n) - sample_mean * sample_mean;
+    auto root = [](Rgb v) {
+      return Rgb{std::sqrt(std::max(v.r, 0.0)), std::sqrt(std::max(v.g, 0.0)),
+                 std::sqrt(std::max(v.b, 0.0))};
+    };
+    const Rgb sample_se = root(variance * (1.0 / (n - 1.0)));
+    if (tp.kind == TextureKind::marble) {
+      m = sample_mean;
+      se = sample_se;
+      return;
+    }
+    const double outer = 1.0 - std::pow(kShellOuter, 3.0);
+    const double middle = std::pow(kShellOuter, 3.0) - std::pow(kShellInner, 3.0);
+    const double core = std::pow(kShellInner, 3.0);
+    m = kWhite * outer + kGreen * middle + sample_mean * core;
+    se = sample_se * core;
+  });
+  return mean_->mean;
+}
+
+Rgb Texture::mean_standard_error() const {
+  mean();
+  return mean_->standard_error;
+}
+
+}  // namespace solidfarm

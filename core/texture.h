@@ -5,6 +5,7 @@
 // below are used elsewhere; extend, do not rename. Names as the job file spells them: core/job.h.
 #pragma once
 
+#include <memory>
 #include <span>
 
 #include "core/color.h"
@@ -26,9 +27,9 @@ struct TextureParams {
   TextureKind kind = TextureKind::noise;
   double scale = 1.0;
   Vec3 offset{};
-  int octaves = 8;           ///< octave count of turbulence (turbulence, marble, shells' core)
-  double frequency = 1.0;    ///< marble: k in sin(k x + a t(p)); bands: the low channel's frequency
-  double amplitude = 1.0;    ///< marble: a in sin(k x + a t(p))
+  int octaves = 8;         ///< octave count of turbulence (turbulence, marble, shells' core)
+  double frequency = 1.0;  ///< marble: k in sin(k x + a t(p)); bands: the low channel's frequency
+  double amplitude = 1.0;  ///< marble: a in sin(k x + a t(p))
   double high_frequency = 16.0;  ///< bands: the high channel's frequency
 };
 
@@ -52,10 +53,33 @@ class Texture {
   /// The texture with its octave sum clamped to the footprint width (the `clamp` mode).
   Rgb eval_clamped(const Vec3& p, const ClampParams& clamp) const;
 
+  /// The texture's true spatial mean colour: exact from kMeanAbsNoise for noise, turbulence and
+  /// bands; a deterministic Monte Carlo estimate for marble (over the noise's period) and shells
+  /// (over the unit ball of texture space, the sphere it is made for). Computed once, on first use.
+  Rgb mean() const;
+  /// The standard error of mean(), per channel: zero where mean() is exact.
+  Rgb mean_standard_error() const;
+
   const TextureParams& params() const { return params_; }
 
  private:
+  struct MeanCache;
   TextureParams params_;
+  std::shared_ptr<MeanCache> mean_;  // shared by copies: a texture's parameters never change
 };
+
+/// The most octaves a texture may sum: 2^30 p still has a fraction for the hit points of a scene.
+inline constexpr int kMaxOctaves = 30;
+
+/// How much of an octave of wavelength `wavelength` (texture space) clamping keeps under a
+/// footprint `width` wide: 1 while wavelength >= width, else 0 (Perlin 1985). With `fade` the
+/// octave ramps in over one octave instead, smoothstep(log2(wavelength / width)) clamped to [0, 1]:
+/// 0 where the wavelength equals the width, 1 from twice the width. A width <= 0 (or NaN) keeps
+/// every octave.
+double clamp_octave_weight(double wavelength, double width, bool fade);
+
+/// Marble's colour spline: a Catmull-Rom spline through the knots listed in docs/textures.md, at
+/// s in [-1, 1] (the value of sin(k x + a t(p))), clamped to [0, 1] per channel.
+Rgb marble_spline(double s);
 
 }  // namespace solidfarm
