@@ -3,7 +3,6 @@
 // allowed.
 #include "core/job.h"
 
-#include <toml++/toml.h>
 #include <algorithm>
 #include <array>
 #include <cerrno>
@@ -13,11 +12,11 @@
 #include <cstring>
 #include <fstream>
 #include <initializer_list>
-#include <iterator>
 #include <limits>
-#include <span>
 #include <sstream>
 #include <utility>
+
+#include <toml++/toml.h>
 
 namespace solidfarm {
 
