@@ -80,10 +80,10 @@ Box surface_box(const Footprint& footprint, double depth, double spread) {
 
 Box ray_box(const Footprint& footprint, double depth, double spread) {
   const Vec3 d = normalize(footprint.ray_direction);
-  const double s0 = footprint.entry;
-  const double s1 = std::min(footprint.entry + depth, footprint.exit);
+  // |r(s1) - r(s0)| with s1 = min(s0 + depth, exit), written so that depth is not rounded by s0.
+  const double extent = std::min(depth, footprint.exit - footprint.entry);
   Box box;
-  box.half_w = 0.5 * std::max(s1 - s0, 0.0);
+  box.half_w = 0.5 * std::max(extent, 0.0);
   // r(s0) is the hit point itself: the box runs from P_h into the object along the ray.
   box.center = footprint.hit + d * box.half_w;
   box.u = perpendicular_from_camera(d, footprint);

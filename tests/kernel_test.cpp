@@ -1,1 +1,317 @@
+// K_surf and K_ray (paper section 2): properties of the boxes built from a footprint.
 #include <gtest/gtest.h>
+
+#include <cmath>
+#include <numbers>
+#include <random>
+#include <vector>
+
+#include "core/footprint.h"
+#include "core/kernel.h"
+#include "core/vec.h"
+
+namespace solidfarm {
+namespace {
+
+constexpr double kPi = std::numbers::pi;
+
+Vec3 random_unit(std::mt19937_64& rng) {
+  std::normal_distribution<double> normal;
+  return normalize(Vec3{normal(rng), normal(rng), normal(rng)});
+}
+
+Vec3 any_perpendicular(const Vec3& axis, std::mt19937_64& rng) {
+  const Vec3 r = random_unit(rng);
+  return normalize(r - axis * dot(axis, r));
+}
+
+// A hit at incidence angle phi (between E, hit to eye, and N) in a random orientation of space.
+Footprint footprint_at(double phi, double theta, double distance, std::mt19937_64& rng) {
+  Footprint f;
+  const Vec3 e = random_unit(rng);
+  const Vec3 tangent = any_perpendicular(e, rng);
+  f.hit = Vec3{1.5, -2.0, 0.25} + random_unit(rng) * 3.0;
+  f.eye = f.hit + e * distance;
+  f.normal = normalize(e * std::cos(phi) + tangent * std::sin(phi));
+  f.ray_direction = -e;
+  f.camera_right = any_perpendicular(f.ray_direction, rng);
+  f.camera_up = cross(f.camera_right, f.ray_direction);
+  f.distance = distance;
+  f.theta = theta;
+  f.entry = distance;
+  return f;
+}
+
+// The extreme points along `axis` of the ellipse where the rim of the pixel cone meets the tangent
+// plane, found independently of the kernel: rim rays are intersected with the plane and the
+// derivative of the axis coordinate is bracketed over the rim angle and bisected to its roots.
+struct Extremes {
+  Vec3 far, near;
+};
+Extremes brute_force_extremes(const Footprint& f, const Vec3& axis) {
+  const Vec3 d = normalize(f.hit - f.eye);
+  const Vec3 a = f.camera_right, b = cross(d, a);
+  const double ct = std::cos(f.theta), st = std::sin(f.theta);
+  auto rim = [&](double psi) { return d * ct + (a * std::cos(psi) + b * std::sin(psi)) * st; };
+  auto rim_derivative = [&](double psi) { return (a * -std::sin(psi) + b * std::cos(psi)) * st; };
+  auto on_plane = [&](double psi) {
+    const Vec3 r = rim(psi);
+    return f.eye + r * (dot(f.normal, f.hit - f.eye) / dot(f.normal, r));
+  };
+  // d/dpsi of axis.(X(psi) - hit), up to a positive factor.
+  auto slope = [&](double psi) {
+    const Vec3 r = rim(psi), dr = rim_derivative(psi);
+    return dot(axis, dr) * dot(f.normal, r) - dot(axis, r) * dot(f.normal, dr);
+  };
+  Extremes result{f.hit, f.hit};
+  double best_far = -1e300, best_near = 1e300;
+  constexpr int kSteps = 720;
+  for (int k = 0; k < kSteps; ++k) {
+    // Offset from 0 so that a root never sits on a grid point.
+    double lo = 2.0 * kPi * (k + 0.37) / kSteps, hi = 2.0 * kPi * (k + 1.37) / kSteps;
+    double s_lo = slope(lo);
+    if ((s_lo > 0.0) == (slope(hi) > 0.0)) continue;
+    for (int i = 0; i < 200 && hi - lo > 0.0; ++i) {
+      const double mid = 0.5 * (lo + hi);
+      if (mid <= lo || mid >= hi) break;
+      if ((slope(mid) > 0.0) == (s_lo > 0.0)) {
+        lo = mid;
+      } else {
+        hi = mid;
+      }
+    }
+    const Vec3 x = on_plane(0.5 * (lo + hi));
+    const double c = dot(axis, x - f.hit);
+    if (c > best_far) best_far = c, result.far = x;
+    if (c < best_near) best_near = c, result.near = x;
+  }
+  return result;
+}
+
+TEST(SurfaceBox, MajorAxisEndsMatchTheBruteForceCone) {
+  std::mt19937_64 rng(7);
+  for (const double theta : {0.0025, 0.02, 0.1}) {
+    for (const double distance : {1.0, 4.0}) {
+      const double phi_max = kPi / 2 - theta - 1e-3;
+      constexpr int kAngles = 64;
+      for (int i = 0; i <= kAngles; ++i) {
+        const double phi = phi_max * i / kAngles;
+        const Footprint f = footprint_at(phi, theta, distance, rng);
+        const Box box = surface_box(f, 0.01, 1.0);
+        // Away from normal incidence the major axis is the tangential part of the ray direction.
+        const Vec3 d = normalize(f.hit - f.eye);
+        const Vec3 axis = i == 0 ? box.u : normalize(d - f.normal * dot(f.normal, d));
+        const Extremes e = brute_force_extremes(f, axis);
+        const Vec3 far = box.center + box.u * box.half_u;
+        const Vec3 near = box.center - box.u * box.half_u;
+        const double size = length(e.far - e.near);
+        EXPECT_LE(length(far - e.far), 1e-9)
+            << "theta " << theta << " phi " << phi << " size " << size;
+        EXPECT_LE(length(near - e.near), 1e-9) << "theta " << theta << " phi " << phi;
+        EXPECT_FALSE(box.bounded) << "phi " << phi;
+      }
+    }
+  }
+}
+
+TEST(SurfaceBox, MinorAxisIsTheConeRadiusAtTheHit) {
+  std::mt19937_64 rng(11);
+  const double theta = 0.01, distance = 3.0;
+  const Box box = surface_box(footprint_at(0.7, theta, distance, rng), 0.01, 1.0);
+  EXPECT_DOUBLE_EQ(box.half_v, distance * std::sin(theta));
+  EXPECT_DOUBLE_EQ(box.half_w, 0.01);
+}
+
+TEST(SurfaceBox, FrameIsOrthonormalWithUAwayFromTheEye) {
+  std::mt19937_64 rng(3);
+  for (int i = 1; i < 50; ++i) {
+    const Footprint f = footprint_at(1.5 * i / 50.0, 0.005, 2.0, rng);
+    const Box box = surface_box(f, 0.02, 1.0);
+    EXPECT_NEAR(length(box.u), 1.0, 1e-12);
+    EXPECT_NEAR(length(box.v), 1.0, 1e-12);
+    EXPECT_NEAR(length(box.w), 1.0, 1e-12);
+    EXPECT_NEAR(dot(box.u, box.v), 0.0, 1e-12);
+    EXPECT_NEAR(dot(box.u, box.w), 0.0, 1e-12);
+    EXPECT_NEAR(dot(box.v, box.w), 0.0, 1e-12);
+    EXPECT_NEAR(length(box.w - f.normal), 0.0, 1e-12);
+    EXPECT_LT(dot(box.u, f.eye - f.hit), 0.0);
+  }
+}
+
+TEST(SurfaceBox, CentreMovesAwayFromTheEyeAsIncidenceGrows) {
+  std::mt19937_64 rng(5);
+  double previous = 0.0;
+  for (int i = 1; i <= 40; ++i) {
+    const double phi = 1.5 * i / 40.0;
+    const Footprint f = footprint_at(phi, 0.01, 2.0, rng);
+    const Box box = surface_box(f, 0.01, 1.0);
+    const Vec3 offset = box.center - f.hit;
+    EXPECT_LT(dot(offset, f.eye - f.hit), 0.0) << "phi " << phi;
+    EXPECT_GT(length(offset), previous) << "phi " << phi;
+    previous = length(offset);
+  }
+}
+
+TEST(SurfaceBox, NormalIncidenceIsSymmetricAndAlignedWithThePixel) {
+  std::mt19937_64 rng(9);
+  for (const double theta : {0.0025, 0.05}) {
+    const Footprint f = footprint_at(0.0, theta, 2.5, rng);
+    const SurfaceFrame frame = surface_frame(f);
+    EXPECT_TRUE(frame.normal_incidence);
+    const MajorAxis axis = major_axis(f.distance, f.theta, frame.cos_phi, frame.sin_phi);
+    EXPECT_EQ(axis.u_a, axis.u_b);
+    const Box box = surface_box(f, 0.01, 1.0);
+    EXPECT_EQ(box.center, f.hit);
+    EXPECT_NEAR(length(box.u - f.camera_right), 0.0, 1e-12);
+    EXPECT_NEAR(std::abs(dot(box.v, f.camera_up)), 1.0, 1e-12);
+    // Square up to the paper's own formulas: u_o = d_h tan(theta) from u_A, v_o = d_h sin(theta),
+    // so the sides differ by exactly 1/cos(theta) (docs/kernels.md).
+    EXPECT_NEAR(box.half_u, box.half_v / std::cos(theta), 1e-15);
+    EXPECT_LE(box.half_u / box.half_v - 1.0, theta * theta);
+  }
+}
+
+TEST(SurfaceBox, NormalIncidenceRuleFollowsTheCameraForOffAxisPixels) {
+  // A pixel off the image centre: its ray is not the camera's forward axis, so camera_right is not
+  // in the tangent plane and must be projected onto it.
+  Footprint f;
+  f.hit = {0.0, 0.0, 0.0};
+  f.normal = normalize(Vec3{0.3, 0.0, 1.0});
+  f.eye = f.normal * 5.0;
+  f.ray_direction = -f.normal;
+  f.camera_right = {1.0, 0.0, 0.0};
+  f.camera_up = {0.0, 1.0, 0.0};
+  f.distance = 5.0;
+  f.theta = 0.003;
+  const Box box = surface_box(f, 0.01, 1.0);
+  EXPECT_NEAR(dot(box.u, box.w), 0.0, 1e-15);
+  EXPECT_GT(dot(box.u, f.camera_right), 0.95);
+  EXPECT_TRUE(is_finite(box.center) && is_finite(box.u) && is_finite(box.v));
+}
+
+TEST(SurfaceBox, SpreadScalesTheHalfSizesExactly) {
+  std::mt19937_64 rng(13);
+  for (const double phi : {0.0, 0.4, 1.2}) {
+    const Footprint f = footprint_at(phi, 0.004, 3.0, rng);
+    const Box one = surface_box(f, 0.01, 1.0);
+    for (const double spread : {0.5, 2.0, 4.0}) {
+      const Box scaled = surface_box(f, 0.01, spread);
+      EXPECT_EQ(scaled.half_u, one.half_u * spread);
+      EXPECT_EQ(scaled.half_v, one.half_v * spread);
+      EXPECT_EQ(scaled.half_w, one.half_w);
+      EXPECT_EQ(scaled.center, one.center);
+      EXPECT_EQ(scaled.u, one.u);
+    }
+  }
+}
+
+TEST(SurfaceBox, GrazingAnglesGiveFiniteBoundedBoxes) {
+  std::mt19937_64 rng(17);
+  const double theta = 0.0025;
+  // From just inside the exact range, past 90 degrees, to the eye behind the surface.
+  for (double phi = kPi / 2 - theta - 2e-3; phi <= kPi; phi += 1e-4) {
+    const Footprint f = footprint_at(phi, theta, 2.0, rng);
+    const Box box = surface_box(f, 0.01, 1.0);
+    ASSERT_TRUE(is_finite(box.center) && is_finite(box.u) && is_finite(box.v) && is_finite(box.w))
+        << "phi " << phi;
+    ASSERT_TRUE(std::isfinite(box.half_u) && box.half_u > 0.0) << "phi " << phi;
+    ASSERT_LE(box.half_u, f.distance * std::sin(theta) / kGrazingFloor * (1 + 1e-12));
+    EXPECT_EQ(box.bounded, std::cos(theta + phi) < kGrazingFloor) << "phi " << phi;
+  }
+}
+
+TEST(SurfaceBox, GrazingRuleIsContinuousAndMonotoneInIncidence) {
+  const double theta = 0.0025, distance = 2.0;
+  auto far_half = [&](double phi) {
+    return major_axis(distance, theta, std::cos(phi), std::sin(phi)).u_a;
+  };
+  // Where the floor takes over: cos(theta + phi) = kGrazingFloor.
+  const double onset = std::acos(kGrazingFloor) - theta;
+  for (const double delta : {1e-6, 1e-8, 1e-10}) {
+    const double before = far_half(onset - delta), after = far_half(onset + delta);
+    EXPECT_LE(std::abs(after - before),
+              2.0 * delta * distance * theta / (kGrazingFloor * kGrazingFloor))
+        << "delta " << delta;
+  }
+  double previous = 0.0;
+  for (double phi = 0.0; phi < kPi; phi += 1e-3) {
+    const MajorAxis axis = major_axis(distance, theta, std::cos(phi), std::sin(phi));
+    EXPECT_GE(axis.u_a, previous) << "phi " << phi;
+    EXPECT_TRUE(std::isfinite(axis.u_b) && axis.u_b > 0.0) << "phi " << phi;
+    previous = axis.u_a;
+  }
+}
+
+TEST(SurfaceBox, NoNaNLeavesTheGrazingRule) {
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  const MajorAxis axis = major_axis(2.0, 0.01, nan, nan);
+  EXPECT_TRUE(std::isfinite(axis.u_a) && std::isfinite(axis.u_b));
+  EXPECT_TRUE(axis.bounded);
+}
+
+TEST(RayBox, LengthFollowsDepthAndStopsAtTheExit) {
+  std::mt19937_64 rng(19);
+  Footprint f = footprint_at(0.3, 0.004, 3.0, rng);
+  const Vec3 d = f.ray_direction;
+  for (const double depth : {0.025, 0.1, 0.2, 0.9}) {
+    f.exit = std::numeric_limits<double>::infinity();
+    Box box = ray_box(f, depth, 1.0);
+    EXPECT_DOUBLE_EQ(box.half_w, depth / 2);
+    EXPECT_NEAR(length(box.point(0, 0, -1) - f.hit), 0.0, 1e-12);
+    EXPECT_NEAR(length(box.point(0, 0, 1) - (f.hit + d * depth)), 0.0, 1e-12);
+    // The ray leaves the object 0.15 past the entry: the box ends there.
+    f.exit = f.entry + 0.15;
+    box = ray_box(f, depth, 1.0);
+    EXPECT_DOUBLE_EQ(box.half_w, std::min(depth, 0.15) / 2) << "depth " << depth;
+    EXPECT_NEAR(length(box.point(0, 0, 1) - (f.hit + d * std::min(depth, 0.15))), 0.0, 1e-12);
+  }
+}
+
+TEST(RayBox, AlignedWithTheRayAndSquareAcrossIt) {
+  std::mt19937_64 rng(23);
+  const Footprint f = footprint_at(1.0, 0.006, 2.0, rng);
+  const Box box = ray_box(f, 0.1, 2.0);
+  EXPECT_NEAR(length(box.w - f.ray_direction), 0.0, 1e-12);
+  EXPECT_NEAR(dot(box.u, box.w), 0.0, 1e-12);
+  EXPECT_NEAR(dot(box.v, box.w), 0.0, 1e-12);
+  EXPECT_NEAR(dot(box.u, box.v), 0.0, 1e-12);
+  EXPECT_NEAR(length(box.u - f.camera_right), 0.0, 1e-12);
+  EXPECT_EQ(box.half_u, box.half_v);
+  EXPECT_DOUBLE_EQ(box.half_u, 2.0 * f.distance * std::sin(f.theta));
+  EXPECT_FALSE(box.bounded);
+}
+
+TEST(Box, BoxCoordinatesInvertPoint) {
+  std::mt19937_64 rng(29);
+  const Box box = surface_box(footprint_at(0.9, 0.01, 2.0, rng), 0.05, 1.5);
+  for (const Vec3 abc : {Vec3{0.1, -0.7, 0.3}, Vec3{-1, 1, -1}, Vec3{0, 0, 0}}) {
+    const Vec3 back = box_coordinates(box, box.point(abc.x, abc.y, abc.z));
+    EXPECT_NEAR(length(back - abc), 0.0, 1e-12);
+  }
+}
+
+TEST(Box, HitPointLiesOnTheMajorAxisInsideTheBox) {
+  std::mt19937_64 rng(31);
+  for (const double phi : {0.2, 0.8, 1.3}) {
+    const Footprint f = footprint_at(phi, 0.01, 2.0, rng);
+    const Box box = surface_box(f, 0.01, 1.0);
+    const Vec3 abc = box_coordinates(box, f.hit);
+    EXPECT_LT(abc.x, 0.0);  // nearer the eye than the centre
+    EXPECT_GT(abc.x, -1.0);
+    EXPECT_NEAR(abc.y, 0.0, 1e-9);
+    EXPECT_NEAR(abc.z, 0.0, 1e-9);
+  }
+}
+
+TEST(Box, ClampWidthIsTheLongerSideAcrossTheSurface) {
+  std::mt19937_64 rng(37);
+  const Box oblique = surface_box(footprint_at(1.2, 0.01, 2.0, rng), 0.5, 1.0);
+  EXPECT_DOUBLE_EQ(clamp_width(oblique), 2.0 * oblique.half_u);
+  EXPECT_GT(oblique.half_u, oblique.half_v);
+  const Box ray = ray_box(footprint_at(0.3, 0.01, 2.0, rng), 0.5, 1.0);
+  EXPECT_DOUBLE_EQ(clamp_width(ray), 2.0 * ray.half_v);
+  EXPECT_DOUBLE_EQ(w_aspect(oblique), 0.5 / oblique.half_v);
+}
+
+}  // namespace
+}  // namespace solidfarm
