@@ -1,1 +1,156 @@
-int main() { return 0; }
+// solidfarm-master: validates a job, or renders every variant of it on a farm of workers and
+// writes the images and the timing report. Exit status: 0 done, 2 a bad or unreadable job, 1 any
+// other failure.
+#include <csignal>
+#include <filesystem>
+#include <thread>
+
+#include <fmt/core.h>
+#include <spdlog/cfg/env.h>
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
+#include <CLI/CLI.hpp>
+
+#include "core/job.h"
+#include "core/protocol.h"
+#include "master/farm.h"
+#include "master/local_workers.h"
+#include "master/outputs.h"
+
+namespace {
+
+using namespace solidfarm;
+
+std::atomic<bool> stop_requested{false};
+static_assert(std::atomic<bool>::is_always_lock_free, "the signal handler stores into it");
+
+extern "C" void on_stop_signal(int) {
+  stop_requested = true;
+}
+
+void install_stop_handlers() {
+  struct sigaction action {};
+  action.sa_handler = on_stop_signal;
+  sigemptyset(&action.sa_mask);
+  sigaction(SIGTERM, &action, nullptr);
+  sigaction(SIGINT, &action, nullptr);
+}
+
+struct RunOptions {
+  std::string job;
+  std::string out;
+  std::string bind;
+  int local_workers = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  int worker_threads = 1;
+};
+
+// What the farm adds to the job file's own rules: the job must fit the wire.
+Job load_farm_job(const std::string& path) {
+  Job job = load_job(path);
+  if (job.source.size() > kMaxJobSourceBytes)
+    throw JobError(path, 0, 0,
+                   fmt::format("the job file is {} bytes; the farm sends at most {}",
+                               job.source.size(), kMaxJobSourceBytes));
+  if (static_cast<long>(job.tile) * job.tile > kMaxTilePixels)
+    throw JobError(path, 0, 0, fmt::format("tile {} is larger than a farm tile may be", job.tile));
+  return job;
+}
+
+// Local workers cannot connect to a wildcard: they reach a master bound to all interfaces on
+// loopback.
+std::string connectable(std::string endpoint) {
+  const std::string wildcard = "tcp://0.0.0.0:";
+  if (endpoint.starts_with(wildcard))
+    endpoint = "tcp://127.0.0.1:" + endpoint.substr(wildcard.size());
+  return endpoint;
+}
+
+int run(const RunOptions& options) {
+  const Job job = load_farm_job(options.job);
+  const bool embedded = options.bind.empty();
+  if (embedded && options.local_workers < 1)
+    throw std::runtime_error(
+        "with no --bind there are no remote workers: --local-workers must be "
+        "at least 1");
+  const std::string dir = options.out.empty() ? "out/" + job.name : options.out;
+  std::filesystem::create_directories(dir);
+
+  Farm farm(job, embedded ? "tcp://127.0.0.1:*" : options.bind);
+  std::unique_ptr<LocalWorkers> local;
+  if (options.local_workers > 0)
+    local = std::make_unique<LocalWorkers>(options.local_workers, options.worker_threads,
+                                           connectable(farm.endpoint()));
+  // In the embedded default the run depends on the local workers alone; with --bind, remote
+  // workers may still come.
+  const FarmRun result = farm.run(embedded ? local.get() : nullptr, stop_requested);
+  if (local) local->reap(2.0);
+
+  const std::vector<std::string> images = write_images(job, result, farm.dispatcher(), dir);
+  const std::string report = write_report(job, result, farm.dispatcher(), farm.endpoint(), dir);
+  fmt::print("rendered {} frames of {} in {:.2f} s on {} workers\n", result.frames.size(), job.name,
+             result.wall_seconds, farm.dispatcher().workers().size());
+  fmt::print("images: {}/ ({} files, contact sheet {}/contact_sheet.png)\n", dir, images.size(),
+             dir);
+  fmt::print("report: {}\n", report);
+  return 0;
+}
+
+int check(const std::string& path) {
+  const Job job = load_farm_job(path);
+  const std::size_t tiles = split_into_tiles(job.width, job.height, job.tile).size();
+  fmt::print("{}: job {} is valid: {} variants{}, {}x{} pixels, {} tiles a frame\n", path, job.name,
+             job.variants.size(), job.reference ? " and a reference" : "", job.width, job.height,
+             tiles);
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{
+      "solidfarm-master: renders solidfarm jobs (paper: Buchanan, \"The Filtering of 3d "
+      "Textures\") on a farm of workers over ZeroMQ. Log levels come from SPDLOG_LEVEL."};
+  app.require_subcommand(1);
+
+  RunOptions options;
+  CLI::App* run_command = app.add_subcommand(
+      "run",
+      "render every variant of JOB (and its [reference]) and write DIR/<variant>.exr and .png, "
+      "DIR/contact_sheet.png and DIR/report.json. With no --bind, the embedded default: the "
+      "master starts --local-workers workers on this machine that talk to it over ZeroMQ.");
+  run_command->add_option("job", options.job, "the job file (TOML)")->required();
+  run_command->add_option("--out", options.out, "output folder (default: out/<job name>)");
+  run_command->add_option("--bind", options.bind,
+                          "serve remote workers on this endpoint, e.g. tcp://*:5555 or "
+                          "tcp://10.0.0.1:5555 (use --local-workers 0 for remote ones only)");
+  run_command
+      ->add_option("--local-workers", options.local_workers,
+                   "worker processes to start on this machine (default: the hardware threads)")
+      ->check(CLI::Range(0, 4096))
+      ->capture_default_str();
+  run_command
+      ->add_option("--worker-threads", options.worker_threads, "threads of each local worker")
+      ->check(CLI::Range(1, 4096))
+      ->capture_default_str();
+
+  std::string check_job;
+  CLI::App* check_command = app.add_subcommand("check", "validate JOB and exit");
+  check_command->add_option("job", check_job, "the job file (TOML)")->required();
+
+  CLI11_PARSE(app, argc, argv);
+
+  auto logger = spdlog::stderr_color_mt("master");
+  spdlog::set_default_logger(logger);
+  spdlog::cfg::load_env_levels();
+  install_stop_handlers();
+  try {
+    if (*check_command) return check(check_job);
+    return run(options);
+  } catch (const JobError& e) {
+    fmt::print(stderr, "{}\n", e.what());
+    return 2;
+  } catch (const std::exception& e) {
+    fmt::print(stderr, "solidfarm-master: {}\n", e.what());
+    return 1;
+  }
+}

@@ -1,0 +1,97 @@
+#include "master/local_workers.h"
+
+#include <signal.h>
+#include <sys/prctl.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <chrono>
+#include <cstring>
+#include <filesystem>
+#include <stdexcept>
+#include <thread>
+
+#include <spdlog/spdlog.h>
+
+namespace solidfarm {
+namespace {
+
+std::string describe(int status) {
+  if (WIFEXITED(status)) return "exit status " + std::to_string(WEXITSTATUS(status));
+  if (WIFSIGNALED(status)) return std::string("signal ") + strsignal(WTERMSIG(status));
+  return "status " + std::to_string(status);
+}
+
+}  // namespace
+
+std::string worker_executable() {
+  std::error_code error;
+  const std::filesystem::path self = std::filesystem::read_symlink("/proc/self/exe", error);
+  if (error)
+    throw std::runtime_error("cannot find the master's own executable: " + error.message());
+  return (self.parent_path() / "solidfarm-worker").string();
+}
+
+LocalWorkers::LocalWorkers(int count, int threads, const std::string& endpoint) {
+  const std::string program = worker_executable();
+  if (access(program.c_str(), X_OK) != 0)
+    throw std::runtime_error("no worker executable at " + program);
+  const std::string threads_text = std::to_string(threads);
+  for (int i = 0; i < count; ++i) {
+    std::vector<std::string> args = {program, "--connect", endpoint, "--threads", threads_text};
+    std::vector<char*> argv;
+    for (std::string& a : args) argv.push_back(a.data());
+    argv.push_back(nullptr);
+    const pid_t parent = getpid();
+    const pid_t pid = fork();
+    if (pid < 0) {
+      const int error = errno;
+      reap(0.0);
+      throw std::runtime_error("cannot start " + program + ": " + std::strerror(error));
+    }
+    if (pid == 0) {
+      // Only async-signal-safe calls between fork and exec. A local worker must not outlive a
+      // master that is killed outright: it would look for it forever.
+      prctl(PR_SET_PDEATHSIG, SIGTERM);
+      if (getppid() != parent) _exit(127);
+      execv(program.c_str(), argv.data());
+      _exit(127);
+    }
+    running_.push_back(pid);
+  }
+  spdlog::info("started {} local workers of {} threads each", count, threads);
+}
+
+LocalWorkers::~LocalWorkers() {
+  reap(2.0);
+}
+
+bool LocalWorkers::all_exited() {
+  std::erase_if(running_, [&](pid_t pid) {
+    int status = 0;
+    if (waitpid(pid, &status, WNOHANG) != pid) return false;
+    last_exit_ = describe(status);
+    if (!WIFEXITED(status) || WEXITSTATUS(status) != 0)
+      spdlog::warn("local worker {} ended with {}", pid, last_exit_);
+    return true;
+  });
+  return running_.empty();
+}
+
+void LocalWorkers::reap(double seconds) {
+  using Clock = std::chrono::steady_clock;
+  const auto wait_for_exit = [&](double span) {
+    const auto until = Clock::now() + std::chrono::duration<double>(span);
+    while (!all_exited() && Clock::now() < until)
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  };
+  wait_for_exit(seconds);
+  for (pid_t pid : running_) kill(pid, SIGTERM);
+  wait_for_exit(1.0);
+  for (pid_t pid : running_) kill(pid, SIGKILL);
+  for (pid_t pid : running_) waitpid(pid, nullptr, 0);
+  running_.clear();
+}
+
+}  // namespace solidfarm

@@ -1,0 +1,35 @@
+// The embedded default's workers: real solidfarm-worker processes beside the master's own
+// executable, connected to it over ZeroMQ exactly as remote ones are, and reaped at the end.
+#pragma once
+
+#include <sys/types.h>
+#include <string>
+#include <vector>
+
+namespace solidfarm {
+
+class LocalWorkers {
+ public:
+  /// Starts `count` workers of `threads` threads each, connecting to `endpoint`.
+  LocalWorkers(int count, int threads, const std::string& endpoint);
+  /// Reaps them: waits briefly for those told goodbye, then SIGTERM, then SIGKILL.
+  ~LocalWorkers();
+  LocalWorkers(const LocalWorkers&) = delete;
+  LocalWorkers& operator=(const LocalWorkers&) = delete;
+
+  /// Collects the workers that have exited; true when none is running any more.
+  bool all_exited();
+  /// How the last worker to exit ended, for the message when all of them did.
+  const std::string& last_exit() const { return last_exit_; }
+  /// Waits up to `seconds` for every worker to exit by itself, then ends the rest.
+  void reap(double seconds);
+
+ private:
+  std::vector<pid_t> running_;
+  std::string last_exit_;
+};
+
+/// The solidfarm-worker executable beside the running one (/proc/self/exe).
+std::string worker_executable();
+
+}  // namespace solidfarm
