@@ -124,18 +124,25 @@ TEST(Render, EveryPixelIsFiniteAndEvaluationsMatchTheMode) {
     for (float c : f.rgb) ASSERT_TRUE(std::isfinite(c)) << v.name;
     std::uint32_t max_evals = 0;
     for (std::uint32_t e : f.evals) max_evals = std::max(max_evals, e);
-    if (v.mode == Mode::point || v.mode == Mode::clamp) EXPECT_EQ(max_evals, 1u) << v.name;
-    if (v.mode == Mode::gauss) EXPECT_EQ(max_evals, 27u) << v.name;
-    if (v.mode == Mode::adaptive) EXPECT_GE(max_evals, 75u) << v.name;
-    if (v.mode == Mode::supersample) EXPECT_EQ(max_evals, 9u) << v.name;
+    switch (v.mode) {
+      case Mode::point:
+      case Mode::clamp: EXPECT_EQ(max_evals, 1u) << v.name; break;
+      case Mode::gauss: EXPECT_EQ(max_evals, 27u) << v.name; break;
+      case Mode::adaptive: EXPECT_GE(max_evals, 75u) << v.name; break;
+      case Mode::supersample: EXPECT_EQ(max_evals, 9u) << v.name; break;
+    }
   }
 }
 
 TEST(Render, ConstantTextureRendersTheSameColourInEveryMode) {
   Job job = parse_job(kSmallJob, "small.toml");
-  // Scale 0 maps all of space to one point of texture space: a constant texture. (The job file
-  // rejects scale 0; a test may build it directly.)
-  for (NamedTexture& t : job.textures) t.params.scale = 0.0;
+  // Marble with k = a = 0 is its spline at sin(0) everywhere: a constant texture. (The job file
+  // rejects frequency 0; a test may build it directly.)
+  for (NamedTexture& t : job.textures) {
+    t.params.kind = TextureKind::marble;
+    t.params.frequency = 0.0;
+    t.params.amplitude = 0.0;
+  }
   const Renderer renderer(job);
   const Rect all{0, 0, job.width, job.height};
   const TileBuffer reference = renderer.render(job.variants[0], all);
@@ -162,8 +169,8 @@ FarField far_field(const TileBuffer& f, int y0, int y1) {
       sum2 += g * g;
       ++n;
     }
-  const double mean = sum / n;
-  return {mean, std::sqrt(std::max(0.0, sum2 / n - mean * mean))};
+  const double mean = sum / double(n);
+  return {mean, std::sqrt(std::max(0.0, sum2 / double(n) - mean * mean))};
 }
 
 TEST(Render, FarFieldOfTheFigure4PlaneConvergesToTheMeanOnlyWhenFiltered) {

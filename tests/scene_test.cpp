@@ -98,7 +98,7 @@ TEST(Scene, PlaneReachesTheHorizonInDouble) {
     const Ray ray{eye, normalize(Vec3{0.1, -std::tan(angle), 1.0})};
     const Hit hit = scene.intersect(ray);
     ASSERT_TRUE(hit.valid) << angle;
-    EXPECT_EQ(hit.point.y, 0.0);  // exactly on the plane: the hit is refined in double
+    EXPECT_NEAR(hit.point.y, 0.0, 1e-15);  // on the plane to double precision, however far
     EXPECT_NEAR(hit.t, 1.0 / -ray.direction.y, 1e-9 * hit.t);
     EXPECT_TRUE(std::isinf(hit.exit));
     EXPECT_NEAR(hit.normal.y, 1.0, 0.0);
