@@ -58,12 +58,44 @@ void check_order(int order) {
                                 " is outside 1.." + std::to_string(kMaxGaussOrder));
 }
 
+// The integral of F(t) t^k over [-1, 1] by 8-point Gauss on 64 panels each side of 0: exact to
+// rounding for the tent and far below it for the Gaussian.
+double weight_moment(const GaussRule& rule, Weight weight, int k) {
+  constexpr int kPanels = 64;
+  double moment = 0.0;
+  for (int p = -kPanels; p < kPanels; ++p) {
+    const double a = double(p) / kPanels, h = 1.0 / kPanels;
+    for (int i = 0; i < rule.order; ++i) {
+      const double t = a + 0.5 * h * (rule.nodes[i] + 1.0);
+      moment += 0.5 * h * rule.weights[i] * weight_1d(weight, t) * std::pow(t, k);
+    }
+  }
+  return moment;
+}
+
+// The 3-point Gauss rule for the weight F itself: nodes 0 and +-x, exact for F times any quintic.
+// F is even with unit mass, so the rule follows from its second and fourth moments alone.
+detail::AxisRule weighted_gauss3(const GaussRule& eight, Weight weight) {
+  const double m0 = weight_moment(eight, weight, 0), m2 = weight_moment(eight, weight, 2),
+               m4 = weight_moment(eight, weight, 4);
+  const double x = std::sqrt(m4 / m2), outer = m2 * m2 / (2.0 * m4);
+  detail::AxisRule axis;
+  axis.count = 3;
+  axis.t = {-x, 0.0, x};
+  axis.a = {outer, m0 - 2.0 * outer, outer};
+  axis.sum = m0;
+  return axis;
+}
+
 struct Tables {
   GaussRule rules[kMaxGaussOrder];
   detail::AxisRule axes[3][2][kMaxGaussOrder];  // [weight][split][order - 1]
+  detail::AxisRule weighted3[3];
 
   Tables() {
     for (int n = 1; n <= kMaxGaussOrder; ++n) rules[n - 1] = make_gauss_rule(n);
+    for (const Weight weight : {Weight::box, Weight::bartlett, Weight::gaussian})
+      weighted3[int(weight)] = weighted_gauss3(rules[kMaxGaussOrder - 1], weight);
     for (const Weight weight : {Weight::box, Weight::bartlett, Weight::gaussian}) {
       for (int split = 0; split < 2; ++split) {
         for (int n = 1; n <= kMaxGaussOrder; ++n) {
@@ -106,6 +138,10 @@ namespace detail {
 const AxisRule& gauss_axis(Weight weight, const GaussParams& params) {
   check_order(params.order);
   return tables().axes[int(weight)][params.split_kink ? 1 : 0][params.order - 1];
+}
+
+const AxisRule& weighted_gauss3(Weight weight) {
+  return tables().weighted3[int(weight)];
 }
 
 GaussScratch& gauss_scratch() {

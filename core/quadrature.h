@@ -92,6 +92,9 @@ struct AxisRule {
 };
 /// Tabulated at first use for every weight, order and split; throws for an order outside 1..8.
 const AxisRule& gauss_axis(Weight weight, const GaussParams& params);
+/// The 3-point Gauss rule whose weight function is F: for the box weight it is 3-point
+/// Gauss-Legendre; for the others it integrates F times a quintic exactly, kink or not.
+const AxisRule& weighted_gauss3(Weight weight);
 
 /// A colour weighted by F, and F itself: an inner integral is normalised by its own sum of F.
 struct Weighted {
@@ -285,7 +288,7 @@ QuadratureResult integrate_adaptive(F&& f, Weight weight, const AdaptiveParams& 
   using detail::Weighted;
   detail::AdaptiveScratch& s = detail::adaptive_scratch();
   const bool thin = w_aspect <= kThinRatio;
-  const detail::AxisRule& w_rule = detail::gauss_axis(weight, GaussParams{3, false});
+  const detail::AxisRule& w_rule = detail::weighted_gauss3(weight);
   // The least a new abscissa of each level commits to, so a refinement that fits the budget can
   // always be finished: a w line, then a v integral of five such lines.
   const long w_cost = thin ? 3 : 5, v_cost = 5 * w_cost;
