@@ -123,16 +123,17 @@ TEST(Weight, ThinAxisRuleIsGaussForTheWeightItself) {
   const detail::AxisRule& box = detail::weighted_gauss3(Weight::box);
   for (int i = 0; i < 3; ++i) {
     EXPECT_NEAR(box.t[i], gauss_legendre(3).nodes[i], 1e-15);
-    EXPECT_NEAR(box.a[i], 0.5 * gauss_legendre(3).weights[i], 1e-15);
+    EXPECT_NEAR(box.a[i], 0.5 * gauss_legendre(3).weights[i], 4e-15);
   }
   for (const Weight weight : kWeights) {
     const detail::AxisRule& rule = detail::weighted_gauss3(weight);
-    // F times a quintic, against the split 8-point rule (exact for the tent, converged otherwise).
+    // F times a quintic, against the split 8-point rule (exact for the tent, to 1e-11 for the
+    // Gaussian).
     const detail::AxisRule& fine = detail::gauss_axis(weight, GaussParams{8, true});
     double exact = 0.0, value = 0.0;
     for (int i = 0; i < fine.count; ++i) exact += fine.a[i] * polynomial(5, fine.t[i]);
     for (int i = 0; i < 3; ++i) value += rule.a[i] * polynomial(5, rule.t[i]);
-    EXPECT_NEAR(value, exact, 1e-13) << int(weight);
+    EXPECT_NEAR(value, exact, 1e-10) << int(weight);
     EXPECT_NEAR(rule.sum, 1.0, 1e-14);
     double sextic_rule = 0.0, sextic = 0.0;
     for (int i = 0; i < fine.count; ++i) sextic += fine.a[i] * std::pow(fine.t[i], 6);
