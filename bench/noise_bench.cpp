@@ -1,1 +1,135 @@
+// Speed of the textures' building blocks, single-threaded, in ns per evaluated point
+// (items_per_second inverted). Batches of 27 and 75 are the quadrature's sizes (Gauss 3x3x3 and
+// the adaptive rule's minimum 5x5x3).
 #include <benchmark/benchmark.h>
+
+#include <random>
+#include <vector>
+
+#include "core/noise.h"
+#include "core/texture.h"
+
+namespace solidfarm {
+namespace {
+
+std::vector<Vec3> random_points(std::size_t count) {
+  std::mt19937_64 rng(1991);
+  std::uniform_real_distribution<double> u(-100.0, 100.0);
+  std::vector<Vec3> points(count);
+  for (Vec3& p : points) p = {u(rng), u(rng), u(rng)};
+  return points;
+}
+
+// The points are cycled through so that each call sees new cells, as a quadrature does.
+constexpr std::size_t kPool = 4096;
+
+void BM_NoiseReference(benchmark::State& state) {
+  const auto points = random_points(kPool);
+  std::size_t i = 0;
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(noise_reference(points[i]));
+    i = (i + 1) % kPool;
+  }
+  state.SetItemsProcessed(state.iterations());
+}
+BENCHMARK(BM_NoiseReference);
+
+void BM_NoiseOnePoint(benchmark::State& state) {
+  const auto points = random_points(kPool);
+  std::size_t i = 0;
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(noise(points[i]));
+    i = (i + 1) % kPool;
+  }
+  state.SetItemsProcessed(state.iterations());
+}
+BENCHMARK(BM_NoiseOnePoint);
+
+void BM_NoiseBatch(benchmark::State& state) {
+  const std::size_t batch = static_cast<std::size_t>(state.range(0));
+  const auto points = random_points(kPool);
+  std::vector<float> out(batch);
+  std::size_t i = 0;
+  for (auto _ : state) {
+    noise(std::span(points).subspan(i, batch), out);
+    benchmark::DoNotOptimize(out.data());
+    i = (i + batch) % (kPool - batch);
+  }
+  state.SetItemsProcessed(state.iterations() * state.range(0));
+}
+BENCHMARK(BM_NoiseBatch)->Arg(27)->Arg(75)->Arg(256);
+
+void BM_TurbulenceReference8(benchmark::State& state) {
+  const auto points = random_points(kPool);
+  std::size_t i = 0;
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(turbulence_reference(points[i], 8));
+    i = (i + 1) % kPool;
+  }
+  state.SetItemsProcessed(state.iterations());
+}
+BENCHMARK(BM_TurbulenceReference8);
+
+void BM_TurbulenceOnePoint8(benchmark::State& state) {
+  const auto points = random_points(kPool);
+  std::size_t i = 0;
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(turbulence(points[i], 8));
+    i = (i + 1) % kPool;
+  }
+  state.SetItemsProcessed(state.iterations());
+}
+BENCHMARK(BM_TurbulenceOnePoint8);
+
+// A texture through its batched eval (the quadrature's call), 8 octaves.
+void texture_batch(benchmark::State& state, TextureKind kind, double scale) {
+  const std::size_t batch = static_cast<std::size_t>(state.range(0));
+  TextureParams params;
+  params.kind = kind;
+  params.scale = scale;
+  const Texture texture(params);
+  const auto points = random_points(kPool);
+  std::vector<Rgb> out(batch);
+  std::size_t i = 0;
+  for (auto _ : state) {
+    texture.eval(std::span(points).subspan(i, batch), out);
+    benchmark::DoNotOptimize(out.data());
+    i = (i + batch) % (kPool - batch);
+  }
+  state.SetItemsProcessed(state.iterations() * state.range(0));
+}
+void BM_Turbulence8(benchmark::State& state) {
+  texture_batch(state, TextureKind::turbulence, 1.0);
+}
+BENCHMARK(BM_Turbulence8)->Arg(27)->Arg(75);
+void BM_Marble8(benchmark::State& state) {
+  texture_batch(state, TextureKind::marble, 1.0);
+}
+BENCHMARK(BM_Marble8)->Arg(27)->Arg(75);
+// Shells on the unit ball: the points scaled to |p| < ~1.7, so all three shells occur.
+void BM_Shells8(benchmark::State& state) {
+  texture_batch(state, TextureKind::shells, 0.01);
+}
+BENCHMARK(BM_Shells8)->Arg(27)->Arg(75);
+void BM_Bands(benchmark::State& state) {
+  texture_batch(state, TextureKind::bands, 1.0);
+}
+BENCHMARK(BM_Bands)->Arg(75);
+
+void BM_TurbulenceClamped8(benchmark::State& state) {
+  TextureParams params;
+  params.kind = TextureKind::turbulence;
+  const Texture texture(params);
+  const auto points = random_points(kPool);
+  const ClampParams clamp{1e-4, true, Compensation::mean};
+  std::size_t i = 0;
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(texture.eval_clamped(points[i], clamp));
+    i = (i + 1) % kPool;
+  }
+  state.SetItemsProcessed(state.iterations());
+}
+BENCHMARK(BM_TurbulenceClamped8);
+
+}  // namespace
+}  // namespace solidfarm

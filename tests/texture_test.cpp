@@ -1,1 +1,392 @@
+// Properties of the solid textures, of clamping (with fade and compensation) and of figure 1.
 #include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+#include <random>
+#include <stdexcept>
+#include <vector>
+
+#include "core/figure1.h"
+#include "core/noise.h"
+#include "core/texture.h"
+
+namespace solidfarm {
+namespace {
+
+std::vector<Vec3> random_points(std::size_t count, double extent, std::uint32_t seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u(-extent, extent);
+  std::vector<Vec3> points(count);
+  for (Vec3& p : points) p = {u(rng), u(rng), u(rng)};
+  return points;
+}
+
+Texture make(TextureKind kind, double scale = 1.0, Vec3 offset = {}) {
+  TextureParams params;
+  params.kind = kind;
+  params.scale = scale;
+  params.offset = offset;
+  return Texture(params);
+}
+
+constexpr TextureKind kAllKinds[] = {TextureKind::noise, TextureKind::turbulence,
+                                     TextureKind::marble, TextureKind::shells, TextureKind::bands};
+
+bool same_bits(const Rgb& a, const Rgb& b) {
+  return std::memcmp(&a, &b, sizeof a) == 0;
+}
+
+Rgb average(const std::vector<Rgb>& colours) {
+  Rgb sum;
+  for (const Rgb& c : colours) sum += c;
+  return sum * (1.0 / static_cast<double>(colours.size()));
+}
+
+TEST(Texture, BatchIsBitIdenticalToPointEvalWhateverTheBatch) {
+  for (TextureKind kind : kAllKinds) {
+    // Shells need points around the unit ball; the others see many cells.
+    const double extent = kind == TextureKind::shells ? 1.2 : 50.0;
+    const Texture texture = make(kind);
+    const auto points = random_points(150, extent, 3);
+    std::vector<Rgb> whole(points.size());
+    texture.eval(points, whole);
+    for (std::size_t i = 0; i < points.size(); ++i) {
+      ASSERT_TRUE(same_bits(texture.eval(points[i]), whole[i])) << int(kind) << " point " << i;
+    }
+    for (std::size_t size : {3, 8, 27, 75}) {
+      for (std::size_t begin = 0; begin + size <= points.size(); begin += 5) {
+        std::vector<Rgb> part(size);
+        texture.eval(std::span(points).subspan(begin, size), part);
+        for (std::size_t i = 0; i < size; ++i) {
+          ASSERT_TRUE(same_bits(part[i], whole[begin + i])) << int(kind) << " batch " << size;
+        }
+      }
+    }
+  }
+}
+
+TEST(Texture, NoiseIsGreyHalfPlusHalfNoise) {
+  const Texture texture = make(TextureKind::noise);
+  for (const Vec3& p : random_points(200, 20.0, 5)) {
+    const Rgb c = texture.eval(p);
+    EXPECT_NEAR(c.r, 0.5 + 0.5 * noise_reference(p), 1e-6);
+    EXPECT_EQ(c.r, c.g);
+    EXPECT_EQ(c.g, c.b);
+  }
+}
+
+TEST(Texture, TurbulenceIsGreyTurbulenceOfItsOctaves) {
+  TextureParams params;
+  params.kind = TextureKind::turbulence;
+  params.octaves = 5;
+  const Texture texture(params);
+  for (const Vec3& p : random_points(200, 1e6, 7)) {
+    const Rgb c = texture.eval(p);
+    EXPECT_NEAR(c.r, turbulence_reference(p, 5), 1e-6);
+    EXPECT_EQ(c.r, c.b);
+  }
+}
+
+TEST(Texture, TransformPlacesTheTexture) {
+  const Vec3 offset{3.0, -2.0, 0.5};
+  const double scale = 4.0;
+  for (TextureKind kind : kAllKinds) {
+    const Texture placed = make(kind, scale, offset), base = make(kind);
+    for (const Vec3& q : random_points(50, 0.9, 9)) {
+      // Dyadic texture-space points keep (p - offset) * scale exact.
+      const Vec3 qd{std::ldexp(std::round(std::ldexp(q.x, 16)), -16),
+                    std::ldexp(std::round(std::ldexp(q.y, 16)), -16),
+                    std::ldexp(std::round(std::ldexp(q.z, 16)), -16)};
+      EXPECT_TRUE(same_bits(placed.eval(qd / scale + offset), base.eval(qd))) << int(kind);
+    }
+  }
+}
+
+TEST(Texture, MarbleIsItsSplineOfSineOfStripeAndTurbulence) {
+  TextureParams params;
+  params.kind = TextureKind::marble;
+  params.frequency = 3.0;
+  params.amplitude = 2.5;
+  const Texture texture(params);
+  for (const Vec3& p : random_points(200, 10.0, 11)) {
+    const Rgb expected = marble_spline(std::sin(3.0 * p.x + 2.5 * turbulence_reference(p, 8)));
+    // Turbulence within 1e-6, the sine's argument within 2.5e-6, the spline's slope below 2.
+    EXPECT_LT(max_abs_diff(texture.eval(p), expected), 1e-5);
+  }
+}
+
+TEST(Texture, MarbleSplineRunsFromVeinToWhiteInsideTheUnitCube) {
+  const Rgb vein = marble_spline(-1.0), white = marble_spline(1.0);
+  EXPECT_NEAR(vein.r, 0.22, 1e-12);
+  EXPECT_NEAR(white.r, 0.95, 1e-12);
+  Rgb previous = vein;
+  for (int i = 1; i <= 2000; ++i) {
+    const Rgb c = marble_spline(-1.0 + i / 1000.0);
+    for (double v : {c.r, c.g, c.b}) {
+      EXPECT_GE(v, 0.0);
+      EXPECT_LE(v, 1.0);
+    }
+    // Continuous: no jump at the knots.
+    EXPECT_LT(max_abs_diff(c, previous), 0.01);
+    previous = c;
+  }
+  // Outside [-1, 1] the spline holds its ends.
+  EXPECT_EQ(marble_spline(-3.0), vein);
+  EXPECT_EQ(marble_spline(3.0), white);
+}
+
+TEST(Texture, ShellsAreWhiteThenGreenThenTurbulentRed) {
+  const Texture texture = make(TextureKind::shells);
+  for (const Vec3& p : random_points(2000, 1.2, 13)) {
+    const double r = length(p);
+    const Rgb c = texture.eval(p);
+    if (r > 0.9) {
+      EXPECT_EQ(c, (Rgb{1.0, 1.0, 1.0}));
+    } else if (r > 0.7) {
+      EXPECT_EQ(c, (Rgb{0.0, 1.0, 0.0}));
+    } else {
+      EXPECT_NEAR(c.r, turbulence_reference(p * 10.0, 8), 1e-6);
+      EXPECT_EQ(c.g, 0.0);
+      EXPECT_EQ(c.b, 0.0);
+    }
+  }
+}
+
+TEST(Texture, BandsChannelsFollowTheirOwnFrequencies) {
+  TextureParams params;
+  params.kind = TextureKind::bands;
+  params.frequency = 0.5;
+  params.high_frequency = 32.0;
+  const Texture texture(params);
+  for (const Vec3& p : random_points(200, 10.0, 17)) {
+    const Rgb c = texture.eval(p);
+    EXPECT_NEAR(c.r, 2.0 * std::abs(noise_reference(p * 0.5)), 2e-6);
+    EXPECT_NEAR(c.g, 2.0 * std::abs(noise_reference(p * 32.0)), 2e-6);
+    EXPECT_EQ(c.b, 0.0);
+  }
+}
+
+TEST(Texture, MeanIsTheSpatialAverage) {
+  for (TextureKind kind : kAllKinds) {
+    const Texture texture = make(kind);
+    std::vector<Vec3> points;
+    std::mt19937_64 rng(19);
+    std::uniform_real_distribution<double> u(-1.0, 1.0);
+    while (points.size() < (1u << 17)) {
+      // Shells: uniform in the unit ball, where its mean is taken; the others: a wide box.
+      const Vec3 p{u(rng), u(rng), u(rng)};
+      if (kind == TextureKind::shells && length(p) > 1.0) continue;
+      points.push_back(kind == TextureKind::shells ? p : p * 200.0);
+    }
+    std::vector<Rgb> colours(points.size());
+    texture.eval(points, colours);
+    const Rgb sample = average(colours);
+    Rgb variance;
+    for (const Rgb& c : colours) variance += (c - sample) * (c - sample);
+    variance *= 1.0 / static_cast<double>(colours.size());
+    const Rgb mean = texture.mean(), se = texture.mean_standard_error();
+    const double n = static_cast<double>(colours.size());
+    EXPECT_NEAR(sample.r, mean.r, 5.0 * std::hypot(std::sqrt(variance.r / n), se.r)) << int(kind);
+    EXPECT_NEAR(sample.g, mean.g, 5.0 * std::hypot(std::sqrt(variance.g / n), se.g)) << int(kind);
+    EXPECT_NEAR(sample.b, mean.b, 5.0 * std::hypot(std::sqrt(variance.b / n), se.b)) << int(kind);
+  }
+}
+
+TEST(Texture, MeanIsExactWhereTheTextureIsASumOfOctaves) {
+  EXPECT_EQ(make(TextureKind::noise).mean(), (Rgb{0.5, 0.5, 0.5}));
+  EXPECT_DOUBLE_EQ(make(TextureKind::turbulence).mean().g, turbulence_mean(8));
+  EXPECT_DOUBLE_EQ(make(TextureKind::bands).mean().r, 2.0 * kMeanAbsNoise);
+  EXPECT_EQ(make(TextureKind::turbulence).mean_standard_error(), Rgb{});
+  // Marble and shells are estimates with a stated error, the same on every call and every copy.
+  const Texture marble = make(TextureKind::marble);
+  const Texture copy = marble;
+  EXPECT_GT(marble.mean_standard_error().r, 0.0);
+  EXPECT_LT(marble.mean_standard_error().r, 2e-3);
+  EXPECT_EQ(marble.mean(), copy.mean());
+  EXPECT_EQ(make(TextureKind::marble).mean(), marble.mean());
+}
+
+TEST(Texture, RejectsParametersItCannotEvaluate) {
+  auto with = [](auto change) {
+    TextureParams params;
+    change(params);
+    return params;
+  };
+  EXPECT_THROW(Texture(with([](TextureParams& p) { p.scale = 0.0; })), std::invalid_argument);
+  EXPECT_THROW(Texture(with([](TextureParams& p) { p.octaves = 0; })), std::invalid_argument);
+  EXPECT_THROW(Texture(with([](TextureParams& p) { p.octaves = kMaxOctaves + 1; })),
+               std::invalid_argument);
+  EXPECT_THROW(Texture(with([](TextureParams& p) {
+                 p.kind = TextureKind::bands;
+                 p.high_frequency = -1.0;
+               })),
+               std::invalid_argument);
+  EXPECT_NO_THROW(Texture(with([](TextureParams& p) { p.octaves = kMaxOctaves; })));
+}
+
+TEST(Clamp, KeepsOctavesNoShorterThanTheWidth) {
+  EXPECT_EQ(clamp_octave_weight(0.25, 0.25, false), 1.0);
+  EXPECT_EQ(clamp_octave_weight(0.25, 0.2500001, false), 0.0);
+  EXPECT_EQ(clamp_octave_weight(1e-9, 0.0, false), 1.0);
+  EXPECT_EQ(clamp_octave_weight(1e-9, -1.0, true), 1.0);
+  // Fade: 0 at the width, 1 from twice the width, smooth and rising between.
+  EXPECT_EQ(clamp_octave_weight(0.25, 0.25, true), 0.0);
+  EXPECT_EQ(clamp_octave_weight(0.5, 0.25, true), 1.0);
+  EXPECT_NEAR(clamp_octave_weight(std::sqrt(2.0) * 0.25, 0.25, true), 0.5, 1e-12);
+  double previous = 0.0;
+  for (int i = 1; i <= 100; ++i) {
+    const double w = clamp_octave_weight(0.25 * (1.0 + i / 100.0), 0.25, true);
+    EXPECT_GE(w, previous);
+    EXPECT_LT(w - previous, 0.03);
+    previous = w;
+  }
+}
+
+TEST(Clamp, ZeroWidthIsPointSampling) {
+  for (TextureKind kind : kAllKinds) {
+    const Texture texture = make(kind);
+    for (Compensation compensation :
+         {Compensation::none, Compensation::mean, Compensation::scale}) {
+      for (const Vec3& p : random_points(100, kind == TextureKind::shells ? 1.0 : 30.0, 23)) {
+        EXPECT_LT(max_abs_diff(texture.eval_clamped(p, {0.0, true, compensation}), texture.eval(p)),
+                  1e-5)
+            << int(kind);
+      }
+    }
+  }
+}
+
+TEST(Clamp, UncompensatedLosesExactlyTheDroppedOctaves) {
+  const Texture texture = make(TextureKind::turbulence);
+  // Width 0.1: octaves 0-3 (wavelengths 1 ... 1/8) stay, 4-7 go.
+  const ClampParams clamp{0.1, false, Compensation::none};
+  double lost = 0.0;
+  const auto points = random_points(20000, 100.0, 29);
+  for (const Vec3& p : points) {
+    const double clamped = texture.eval_clamped(p, clamp).r;
+    EXPECT_NEAR(clamped, turbulence_reference(p, 4), 1e-6);
+    lost += turbulence_reference(p, 8) - clamped;
+  }
+  // On average the loss is the dropped octaves' mean: kMeanAbsNoise (1/16 + ... + 1/128).
+  const double expected = turbulence_mean(8) - turbulence_mean(4);
+  EXPECT_NEAR(lost / double(points.size()), expected, 0.03 * expected);
+}
+
+TEST(Clamp, MeanCompensationReplacesDroppedOctavesByTheirMean) {
+  const Texture texture = make(TextureKind::turbulence);
+  for (const Vec3& p : random_points(500, 100.0, 31)) {
+    const double none = texture.eval_clamped(p, {0.1, false, Compensation::none}).r;
+    const double mean = texture.eval_clamped(p, {0.1, false, Compensation::mean}).r;
+    EXPECT_NEAR(mean - none, turbulence_mean(8) - turbulence_mean(4), 1e-12);
+  }
+}
+
+TEST(Clamp, WideFootprintGivesTheTrueMeanNotPbrtsBrighterOne) {
+  const Texture texture = make(TextureKind::turbulence);
+  for (Compensation compensation : {Compensation::mean, Compensation::scale}) {
+    for (bool fade : {false, true}) {
+      for (const Vec3& p : random_points(100, 1e5, 37)) {
+        // Every octave's wavelength (at most 1) is under a footprint 2 units wide.
+        EXPECT_DOUBLE_EQ(texture.eval_clamped(p, {2.0, fade, compensation}).r, turbulence_mean(8));
+      }
+    }
+  }
+  // pbrt-v4 gives 0.2 + 0.2 (2 - 2^-7) here: its compensation counts the first dropped octave twice
+  // and takes 0.2 for the mean.
+  const double pbrt = 0.2 + 0.2 * (2.0 - 1.0 / 128.0);
+  EXPECT_GT(pbrt / turbulence_mean(8), 1.3);
+  EXPECT_EQ(texture.eval_clamped({0.3, 0.3, 0.3}, {2.0, false, Compensation::none}).r, 0.0);
+}
+
+TEST(Clamp, ScaleCompensationKeepsTheExpectedValue) {
+  const Texture texture = make(TextureKind::turbulence);
+  const auto points = random_points(40000, 200.0, 41);
+  double sum = 0.0, sum_sq = 0.0;
+  for (const Vec3& p : points) {
+    const double v = texture.eval_clamped(p, {0.3, false, Compensation::scale}).r;
+    sum += v;
+    sum_sq += v * v;
+  }
+  const double n = double(points.size()), m = sum / n;
+  EXPECT_NEAR(m, turbulence_mean(8), 5.0 * std::sqrt((sum_sq / n - m * m) / n));
+}
+
+TEST(Clamp, FadeIsContinuousInTheWidthWhereTheHardCutJumps) {
+  const Texture texture = make(TextureKind::turbulence);
+  for (const Vec3& p : random_points(50, 30.0, 43)) {
+    // Across 1/8, where octave 3 leaves.
+    const double below = 0.125 * (1.0 - 1e-9), above = 0.125 * (1.0 + 1e-9);
+    const double octave3 = std::abs(noise_reference(p * 8.0)) / 8.0;
+    const double hard_jump = texture.eval_clamped(p, {below, false, Compensation::none}).r -
+                             texture.eval_clamped(p, {above, false, Compensation::none}).r;
+    EXPECT_NEAR(hard_jump, octave3, 1e-6);
+    // With fade, every width: a small step in width makes a small step in value.
+    double previous = texture.eval_clamped(p, {0.01, true, Compensation::none}).r;
+    for (double w = 0.01; w < 2.0; w *= 1.01) {
+      const double v = texture.eval_clamped(p, {w, true, Compensation::none}).r;
+      EXPECT_LT(std::abs(v - previous), 0.02) << w;
+      previous = v;
+    }
+  }
+}
+
+TEST(Clamp, WidthIsInWorldUnits) {
+  const Texture scaled = make(TextureKind::turbulence, 4.0), base = make(TextureKind::turbulence);
+  for (const Vec3& q : random_points(100, 10.0, 47)) {
+    // A footprint 0.05 wide in the world is 0.2 wide in the scaled texture's space.
+    EXPECT_NEAR(scaled.eval_clamped(q / 4.0, {0.05, true, Compensation::mean}).r,
+                base.eval_clamped(q, {0.2, true, Compensation::mean}).r, 1e-12);
+  }
+}
+
+// Section 1.1, last paragraph: clamp the high band away and compensate its energy on what is left,
+// and the far field keeps its brightness but takes the wrong colour.
+TEST(Clamp, BandsUnderEnergyCompensationShowTheWrongColour) {
+  const Texture texture = make(TextureKind::bands);  // red at frequency 1, green at 16
+  const Rgb truth = texture.mean();
+  // Width 0.25: the red band's wavelength 1 stays, the green band's 1/16 goes.
+  const auto points = random_points(40000, 100.0, 53);
+  auto far_field = [&](Compensation compensation) {
+    std::vector<Rgb> colours;
+    for (const Vec3& p : points)
+      colours.push_back(texture.eval_clamped(p, {0.25, false, compensation}));
+    return average(colours);
+  };
+  auto green_share = [](const Rgb& c) { return c.g / (c.r + c.g); };
+  const Rgb energy = far_field(Compensation::scale), mean = far_field(Compensation::mean);
+  EXPECT_NEAR(green_share(truth), 0.5, 1e-12);
+  // Energy compensation: the brightness is right within sampling error, the colour is red.
+  EXPECT_NEAR(energy.r + energy.g, truth.r + truth.g, 0.02 * (truth.r + truth.g));
+  EXPECT_LT(green_share(energy), 1e-12);
+  // Replacing the dropped band by its own mean keeps the colour.
+  EXPECT_NEAR(green_share(mean), 0.5, 0.01);
+}
+
+TEST(Figure1, SignalIsTheSumOfSines) {
+  EXPECT_DOUBLE_EQ(figure1_signal(3, 0.7), std::sin(0.7) + std::sin(1.4) + std::sin(2.1));
+  EXPECT_EQ(figure1_signal(20, 0.0), 0.0);
+}
+
+TEST(Figure1, ClosedFormEnergyMatchesNumericIntegral) {
+  for (int terms : {1, 10, 15, 20}) {
+    const double exact = figure1_energy_exact(terms, -10.0, 10.0);
+    EXPECT_NEAR(figure1_energy_numeric(terms, -10.0, 10.0, 400), exact, 1e-9 * exact) << terms;
+  }
+  // Over one period the cross terms vanish: I = pi N (Parseval).
+  EXPECT_NEAR(figure1_energy_exact(7, 0.0, 2.0 * M_PI), 7.0 * M_PI, 1e-12);
+}
+
+TEST(Figure1, EnergyFallsAsTheSignalIsClamped) {
+  const double i20 = figure1_energy_exact(20, -10.0, 10.0);
+  const double i15 = figure1_energy_exact(15, -10.0, 10.0);
+  const double i10 = figure1_energy_exact(10, -10.0, 10.0);
+  EXPECT_GT(i20, i15);
+  EXPECT_GT(i15, i10);
+  // Each sine carries about half its interval's length, 10, of energy.
+  EXPECT_NEAR(i20 / i10, 2.0, 0.2);
+}
+
+}  // namespace
+}  // namespace solidfarm
