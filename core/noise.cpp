@@ -25,10 +25,13 @@ double lerp(double t, double a, double b) {
   return a + t * (b - a);
 }
 
-// The fast path's tables. kPairs[i] packs perm(i) and perm(i + 1) into one 32-bit word, so that
-// one gather fetches both hashes the reference looks up next to each other (p[A] and p[A+1]):
-// seven gathers per eight points instead of fourteen.
+// The fast path's tables. pairs[i] packs perm(i) and perm(i + 1) into one 32-bit word, so that one
+// gather fetches both hashes the reference looks up next to each other (p[AA] and p[AA+1]); and
+// corners[256 X + Y] packs the four bytes p[A], p[A+1], p[B], p[B+1] (A = p[X]+Y, B = p[X+1]+Y), so
+// one gather replaces the first two levels of the hash chain. Five gathers per eight points instead
+// of fourteen; the 256 KB table stays in the L2 cache.
 struct FastTables {
+  alignas(32) std::int32_t corners[65536];
   alignas(32) std::int32_t pairs[512];
   // The 16 gradient codes as float components, low and high half (codes 0-7 and 8-15), read with
   // an in-register permute: no branches, and the same values as noise_gradient().
@@ -38,6 +41,12 @@ struct FastTables {
 constexpr FastTables make_fast_tables() {
   FastTables t{};
   for (int i = 0; i < 512; ++i) t.pairs[i] = perm(i) | (perm(i + 1) << 16);
+  for (int X = 0; X < 256; ++X) {
+    for (int Y = 0; Y < 256; ++Y) {
+      const int A = perm(X) + Y, B = perm(X + 1) + Y;
+      t.corners[X * 256 + Y] = perm(A) | (perm(A + 1) << 8) | (perm(B) << 16) | (perm(B + 1) << 24);
+    }
+  }
   for (int h = 0; h < 16; ++h) {
     // The components of the reference grad(): u = h<8 ? x : y, v = h<4 ? y : (h==12||h==14 ? x :
     // z).
@@ -119,14 +128,13 @@ inline __m256 noise8(__m256d x_lo, __m256d x_hi, __m256d y_lo, __m256d y_hi, __m
   const Axis8 ax = split_axis(x_lo, x_hi), ay = split_axis(y_lo, y_hi), az = split_axis(z_lo, z_hi);
 
   // The reference's hash chain: A = p[X]+Y, AA = p[A]+Z, AB = p[A+1]+Z, B = p[X+1]+Y, ...
-  const __m256i px = gather_pairs(ax.cell);
-  const __m256i a = _mm256_add_epi32(low_hash(px), ay.cell);
-  const __m256i b = _mm256_add_epi32(high_hash(px), ay.cell);
-  const __m256i pa = gather_pairs(a), pb = gather_pairs(b);
-  const __m256i aa = _mm256_add_epi32(low_hash(pa), az.cell);
-  const __m256i ab = _mm256_add_epi32(high_hash(pa), az.cell);
-  const __m256i ba = _mm256_add_epi32(low_hash(pb), az.cell);
-  const __m256i bb = _mm256_add_epi32(high_hash(pb), az.cell);
+  const __m256i byte = _mm256_set1_epi32(255);
+  const __m256i c = _mm256_i32gather_epi32(
+      kFast.corners, _mm256_add_epi32(_mm256_slli_epi32(ax.cell, 8), ay.cell), 4);
+  const __m256i aa = _mm256_add_epi32(_mm256_and_si256(c, byte), az.cell);
+  const __m256i ab = _mm256_add_epi32(_mm256_and_si256(_mm256_srli_epi32(c, 8), byte), az.cell);
+  const __m256i ba = _mm256_add_epi32(_mm256_and_si256(_mm256_srli_epi32(c, 16), byte), az.cell);
+  const __m256i bb = _mm256_add_epi32(_mm256_srli_epi32(c, 24), az.cell);
   const __m256i haa = gather_pairs(aa), hab = gather_pairs(ab);
   const __m256i hba = gather_pairs(ba), hbb = gather_pairs(bb);
 
