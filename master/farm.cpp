@@ -48,7 +48,7 @@ double Farm::now() const {
   return std::chrono::duration<double>(Clock::now() - start_).count();
 }
 
-FarmRun Farm::run(LocalWorkers* local, const std::atomic<bool>& stop) {
+FarmRun Farm::run(LocalWorkers* local, const std::atomic<bool>& stop, std::size_t quorum) {
   start_ = Clock::now();
   FarmRun run;
   run.frames.assign(variants_.size(), TileBuffer(Rect{0, 0, job_.width, job_.height}));
@@ -84,7 +84,10 @@ FarmRun Farm::run(LocalWorkers* local, const std::atomic<bool>& stop) {
     if (local && dispatcher_.alive() == 0 && local->all_exited())
       throw std::runtime_error("every local worker has ended (the last with " + local->last_exit() +
                                ") before the job was done");
-    dispatch(run);
+    if (dispatcher_.alive() >= quorum) {
+      quorum = 0;
+      dispatch(run);
+    }
     keep_alive();
     progress.update(dispatcher_.tiles_done(), dispatcher_.alive(), now());
   }

@@ -41,7 +41,8 @@ class Farm {
   /// Renders every tile of every variant, then says goodbye to every worker. `local`, when not
   /// null, are the embedded default's workers: if all of them end while no worker is alive, the
   /// run fails (std::runtime_error) rather than wait forever. So does `stop` becoming true.
-  FarmRun run(LocalWorkers* local, const std::atomic<bool>& stop);
+  /// No tile goes out before `quorum` workers have joined (then the run goes on with any number).
+  FarmRun run(LocalWorkers* local, const std::atomic<bool>& stop, std::size_t quorum = 0);
 
   const Dispatcher& dispatcher() const { return dispatcher_; }
 

@@ -3,6 +3,7 @@
 // other failure.
 #include <csignal>
 #include <filesystem>
+#include <fstream>
 #include <thread>
 
 #include <fmt/core.h>
@@ -40,8 +41,10 @@ struct RunOptions {
   std::string job;
   std::string out;
   std::string bind;
+  std::string endpoint_file;
   int local_workers = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
   int worker_threads = 1;
+  int quorum = 0;
 };
 
 // What the farm adds to the job file's own rules: the job must fit the wire.
@@ -65,6 +68,17 @@ std::string connectable(std::string endpoint) {
   return endpoint;
 }
 
+// Written whole under a temporary name and renamed, so that a reader never sees half of it.
+void write_endpoint(const std::string& path, const std::string& endpoint) {
+  const std::string partial = path + ".partial";
+  {
+    std::ofstream out(partial);
+    out << endpoint << '\n';
+    if (!out.flush()) throw std::runtime_error("cannot write " + partial);
+  }
+  std::filesystem::rename(partial, path);
+}
+
 int run(const RunOptions& options) {
   const Job job = load_farm_job(options.job);
   const bool embedded = options.bind.empty();
@@ -76,13 +90,15 @@ int run(const RunOptions& options) {
   std::filesystem::create_directories(dir);
 
   Farm farm(job, embedded ? "tcp://127.0.0.1:*" : options.bind);
+  if (!options.endpoint_file.empty()) write_endpoint(options.endpoint_file, farm.endpoint());
   std::unique_ptr<LocalWorkers> local;
   if (options.local_workers > 0)
     local = std::make_unique<LocalWorkers>(options.local_workers, options.worker_threads,
                                            connectable(farm.endpoint()));
   // In the embedded default the run depends on the local workers alone; with --bind, remote
   // workers may still come.
-  const FarmRun result = farm.run(embedded ? local.get() : nullptr, stop_requested);
+  const FarmRun result = farm.run(embedded ? local.get() : nullptr, stop_requested,
+                                  static_cast<std::size_t>(options.quorum));
   if (local) local->reap(2.0);
 
   const std::vector<std::string> images = write_images(job, result, farm.dispatcher(), dir);
@@ -123,6 +139,8 @@ int main(int argc, char** argv) {
   run_command->add_option("--bind", options.bind,
                           "serve remote workers on this endpoint, e.g. tcp://*:5555 or "
                           "tcp://10.0.0.1:5555 (use --local-workers 0 for remote ones only)");
+  run_command->add_option("--endpoint-file", options.endpoint_file,
+                          "write the endpoint actually bound (say, for tcp://127.0.0.1:*) here");
   run_command
       ->add_option("--local-workers", options.local_workers,
                    "worker processes to start on this machine (default: the hardware threads)")
@@ -132,6 +150,12 @@ int main(int argc, char** argv) {
       ->add_option("--worker-threads", options.worker_threads, "threads of each local worker")
       ->check(CLI::Range(1, 4096))
       ->capture_default_str();
+
+  run_command
+      ->add_option("--wait-for-workers", options.quorum,
+                   "send no tile before this many workers have joined (comparable timings; "
+                   "every worker of a test gets tiles)")
+      ->check(CLI::Range(0, 4096));
 
   std::string check_job;
   CLI::App* check_command = app.add_subcommand("check", "validate JOB and exit");

@@ -1,1 +1,569 @@
+// The farm with real processes and real sockets: solidfarm-master and solidfarm-worker as built,
+// over tcp on loopback and across network namespaces, checked bit for bit against an in-process
+// render of the same job.
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
 #include <gtest/gtest.h>
+
+#include <chrono>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <msgpack.hpp>
+#include <zmq.hpp>
+#include <zmq_addon.hpp>
+
+#include "core/image.h"
+#include "core/job.h"
+#include "core/protocol.h"
+#include "core/render.h"
+
+namespace solidfarm {
+namespace {
+
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+using namespace std::chrono_literals;
+
+const std::string kMaster = std::string(SOLIDFARM_BIN_DIR) + "/solidfarm-master";
+const std::string kWorker = std::string(SOLIDFARM_BIN_DIR) + "/solidfarm-worker";
+
+std::string read_text(const fs::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+// A child process with its output in a file; killed and reaped if the test leaves it running.
+class Process {
+ public:
+  Process(std::vector<std::string> args, fs::path log) : log_(std::move(log)) {
+    std::vector<char*> argv;
+    for (std::string& a : args) argv.push_back(a.data());
+    argv.push_back(nullptr);
+    pid_ = fork();
+    if (pid_ == 0) {
+      FILE* out = std::fopen(log_.c_str(), "w");
+      if (out) {
+        dup2(fileno(out), STDOUT_FILENO);
+        dup2(fileno(out), STDERR_FILENO);
+      }
+      execvp(argv[0], argv.data());
+      _exit(127);
+    }
+  }
+  ~Process() {
+    if (pid_ > 0 && !status_) {
+      kill(pid_, SIGKILL);
+      waitpid(pid_, nullptr, 0);
+    }
+  }
+  Process(const Process&) = delete;
+  Process& operator=(const Process&) = delete;
+
+  pid_t pid() const { return pid_; }
+  /// The exit status, or -1 if it is still running after `timeout`.
+  int wait(std::chrono::milliseconds timeout) {
+    const auto until = Clock::now() + timeout;
+    while (!status_) {
+      int status = 0;
+      if (waitpid(pid_, &status, WNOHANG) == pid_) {
+        status_ = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+        break;
+      }
+      if (Clock::now() > until) return -1;
+      std::this_thread::sleep_for(5ms);
+    }
+    return *status_;
+  }
+  std::string output() const { return read_text(log_); }
+
+ private:
+  fs::path log_;
+  pid_t pid_ = -1;
+  std::optional<int> status_;
+};
+
+// A fresh folder per test, removed afterwards.
+class TempDir {
+ public:
+  TempDir() {
+    const auto* info = testing::UnitTest::GetInstance()->current_test_info();
+    std::string name = std::string("solidfarm-") + info->test_suite_name() + "-" + info->name() +
+                       "-" + std::to_string(getpid());
+    for (char& c : name)
+      if (c == '/') c = '_';
+    path_ = fs::temp_directory_path() / name;
+    fs::remove_all(path_);
+    fs::create_directories(path_);
+  }
+  ~TempDir() { fs::remove_all(path_); }
+  const fs::path& path() const { return path_; }
+
+ private:
+  fs::path path_;
+};
+
+// A small job: one marble sphere, point sampling and 3-point Gauss over K_surf, and a
+// supersampled reference; `tile` varies the split.
+fs::path write_job(const fs::path& dir, int tile, bool reference = true) {
+  std::string text = R"([job]
+name = "tiny"
+width = 48
+height = 32
+tile = )" + std::to_string(tile) +
+                     R"(
+
+[camera]
+eye = [0.0, 0.5, 4.0]
+look_at = [0.0, 0.0, 0.0]
+up = [0.0, 1.0, 0.0]
+view = [0.8, 0.6]
+distance = 1.0
+
+[texture.stone]
+kind = "marble"
+scale = 3.0
+octaves = 6
+
+[[object]]
+shape = "sphere"
+center = [0.0, 0.0, 0.0]
+radius = 1.0
+texture = "stone"
+
+[[variant]]
+name = "point"
+mode = "point"
+
+[[variant]]
+name = "gauss"
+mode = "gauss"
+kernel = "surface"
+weight = "box"
+depth = 0.01
+spread = 1.0
+)";
+  if (reference) text += "\n[reference]\nmode = \"supersample\"\nsamples = 2\n";
+  const fs::path path = dir / "tiny.toml";
+  std::ofstream(path) << text;
+  return path;
+}
+
+// Every frame the farm wrote equals, bit for bit, one in-process render of the whole frame.
+void expect_single_process_pixels(const fs::path& job_path, const fs::path& out) {
+  const Job job = load_job(job_path.string());
+  const Renderer renderer(job);
+  std::vector<const VariantParams*> frames;
+  for (const VariantParams& v : job.variants) frames.push_back(&v);
+  if (job.reference) frames.push_back(&*job.reference);
+  const Rect whole{0, 0, job.width, job.height};
+  for (const VariantParams* v : frames) {
+    SCOPED_TRACE(v->name);
+    const TileBuffer expected = renderer.render(*v, whole);
+    const fs::path exr = out / (v->name + ".exr");
+    ASSERT_TRUE(fs::exists(exr)) << exr;
+    EXPECT_TRUE(fs::exists(out / (v->name + ".png")));
+    const TileBuffer got = read_exr(exr.string());
+    ASSERT_EQ(got.rect, whole);
+    ASSERT_EQ(got.rgb.size(), expected.rgb.size());
+    EXPECT_EQ(std::memcmp(got.rgb.data(), expected.rgb.data(), expected.rgb.size() * sizeof(float)),
+              0);
+    EXPECT_EQ(got.evals, expected.evals);
+    EXPECT_EQ(got.flags, expected.flags);
+  }
+  EXPECT_TRUE(fs::exists(out / "contact_sheet.png"));
+  EXPECT_TRUE(fs::exists(out / "report.json"));
+}
+
+std::string wait_for_endpoint(const fs::path& file, Process& master) {
+  const auto until = Clock::now() + 10s;
+  while (!fs::exists(file)) {
+    if (Clock::now() > until || master.wait(0ms) >= 0) return "";
+    std::this_thread::sleep_for(5ms);
+  }
+  std::string endpoint = read_text(file);
+  while (!endpoint.empty() && std::isspace(static_cast<unsigned char>(endpoint.back())))
+    endpoint.pop_back();
+  return endpoint;
+}
+
+// A loopback port nobody listens on, for workers that start before their master.
+std::string free_loopback_endpoint() {
+  zmq::context_t context;
+  zmq::socket_t probe(context, zmq::socket_type::router);
+  probe.bind("tcp://127.0.0.1:*");
+  return probe.get(zmq::sockopt::last_endpoint);
+}
+
+std::size_t count(const std::string& text, const std::string& word) {
+  std::size_t n = 0;
+  for (auto at = text.find(word); at != std::string::npos; at = text.find(word, at + 1)) ++n;
+  return n;
+}
+
+TEST(Farm, EmbeddedDefaultMatchesSingleProcessRender) {
+  TempDir dir;
+  const fs::path job = write_job(dir.path(), 16);
+  Process master({kMaster, "run", job.string(), "--out", (dir.path() / "out").string(),
+                  "--local-workers", "2"},
+                 dir.path() / "master.log");
+  ASSERT_EQ(master.wait(60s), 0) << master.output();
+  const std::string said = master.output();
+  EXPECT_NE(said.find("report: "), std::string::npos) << said;
+  expect_single_process_pixels(job, dir.path() / "out");
+  const std::string report = read_text(dir.path() / "out" / "report.json");
+  EXPECT_NE(report.find("\"version\": 1"), std::string::npos);
+  // 3 frames of 3 x 2 tiles, each done once.
+  EXPECT_EQ(count(report, "\"state\": \"done\""), 18u) << report;
+}
+
+struct TcpCase {
+  int workers;
+  bool workers_first;  ///< started before the master, on a port chosen in advance
+  int tile;
+};
+
+class FarmOverTcp : public testing::TestWithParam<TcpCase> {};
+
+TEST_P(FarmOverTcp, RemoteWorkersMatchSingleProcessRender) {
+  const TcpCase c = GetParam();
+  TempDir dir;
+  const fs::path job = write_job(dir.path(), c.tile);
+  const fs::path endpoint_file = dir.path() / "endpoint";
+  std::vector<std::unique_ptr<Process>> workers;
+  const auto start_workers = [&](const std::string& endpoint) {
+    for (int i = 0; i < c.workers; ++i)
+      workers.push_back(
+          std::make_unique<Process>(std::vector<std::string>{kWorker, "--connect", endpoint,
+                                                             "--threads", std::to_string(1 + i)},
+                                    dir.path() / ("worker" + std::to_string(i) + ".log")));
+  };
+  std::string bind = "tcp://127.0.0.1:*";
+  if (c.workers_first) {
+    bind = free_loopback_endpoint();
+    start_workers(bind);
+    std::this_thread::sleep_for(200ms);  // let them be up and knocking before the master is
+  }
+  Process master({kMaster, "run", job.string(), "--out", (dir.path() / "out").string(), "--bind",
+                  bind, "--local-workers", "0", "--endpoint-file", endpoint_file.string(),
+                  "--wait-for-workers", std::to_string(c.workers)},
+                 dir.path() / "master.log");
+  const std::string endpoint = wait_for_endpoint(endpoint_file, master);
+  ASSERT_FALSE(endpoint.empty()) << master.output();
+  EXPECT_TRUE(endpoint.starts_with("tcp://127.0.0.1:")) << endpoint;
+  if (!c.workers_first) start_workers(endpoint);
+
+  ASSERT_EQ(master.wait(60s), 0) << master.output();
+  for (auto& w : workers) {
+    EXPECT_EQ(w->wait(10s), 0) << w->output();
+    EXPECT_NE(w->output().find("the master said goodbye"), std::string::npos) << w->output();
+  }
+  expect_single_process_pixels(job, dir.path() / "out");
+  // Every worker rendered a share: none of them is listed with no tiles.
+  EXPECT_EQ(count(read_text(dir.path() / "out" / "report.json"), "\"tiles\": 0,"), 0u);
+}
+
+INSTANTIATE_TEST_SUITE_P(WorkerCounts, FarmOverTcp,
+                         testing::Values(TcpCase{1, false, 16}, TcpCase{2, false, 8},
+                                         TcpCase{3, false, 13}, TcpCase{1, true, 16},
+                                         TcpCase{2, true, 13}, TcpCase{3, true, 8}),
+                         [](const testing::TestParamInfo<TcpCase>& param_info) {
+                           return std::to_string(param_info.param.workers) + "Workers" +
+                                  (param_info.param.workers_first ? "BeforeMaster"
+                                                                  : "AfterMaster") +
+                                  "Tile" + std::to_string(param_info.param.tile);
+                         });
+
+// The test plays a worker by hand: it sends the master garbage, takes tiles up to its credit and
+// then goes silent; a real worker must end up with those tiles and the image must be whole.
+TEST(Farm, MasterDropsGarbageAndRedispatchesASilentWorkersTiles) {
+  TempDir dir;
+  const fs::path job_path = write_job(dir.path(), 16, /*reference=*/false);
+  const fs::path endpoint_file = dir.path() / "endpoint";
+  Process master(
+      {kMaster, "run", job_path.string(), "--out", (dir.path() / "out").string(), "--bind",
+       "tcp://127.0.0.1:*", "--local-workers", "0", "--endpoint-file", endpoint_file.string()},
+      dir.path() / "master.log");
+  const std::string endpoint = wait_for_endpoint(endpoint_file, master);
+  ASSERT_FALSE(endpoint.empty()) << master.output();
+
+  zmq::context_t context;
+  zmq::socket_t fake(context, zmq::socket_type::dealer);
+  fake.set(zmq::sockopt::linger, 0);
+  fake.connect(endpoint);
+  const auto send = [&](const std::string& bytes) { fake.send(zmq::buffer(bytes)); };
+  send("not msgpack at all");
+  msgpack::sbuffer other_version;
+  msgpack::packer<msgpack::sbuffer>(other_version).pack_array(2).pack(kProtocolVersion + 1).pack(5);
+  send(std::string(other_version.data(), other_version.size()));
+  std::array<zmq::const_buffer, 2> two = {zmq::str_buffer("a"), zmq::str_buffer("b")};
+  zmq::send_multipart(fake, two);
+  const std::string ready = encode(Ready{"fake:1", "fake", 1});
+  send(encode(Heartbeat{}));  // before READY: not on the farm, dropped
+  send(ready.substr(0, ready.size() - 1));
+  send(ready);
+
+  // Credit: a worker of one thread holds at most two tiles, however long it keeps them.
+  int tiles = 0;
+  bool job_seen = false;
+  std::optional<AttemptId> held;
+  const auto until = Clock::now() + 1500ms;
+  while (Clock::now() < until) {
+    zmq::pollitem_t item{fake.handle(), 0, ZMQ_POLLIN, 0};
+    zmq::poll(&item, 1, 100ms);
+    zmq::message_t frame;
+    while (fake.recv(frame, zmq::recv_flags::dontwait)) {
+      std::string error;
+      const std::optional<Message> m = decode(frame.to_string_view(), error);
+      ASSERT_TRUE(m.has_value()) << error;
+      if (std::holds_alternative<JobText>(*m)) job_seen = true;
+      if (const auto* t = std::get_if<TileRequest>(&*m)) {
+        EXPECT_TRUE(job_seen) << "a tile before the job";
+        ++tiles;
+        held = t->id;
+      }
+    }
+    send(encode(Heartbeat{}));
+  }
+  EXPECT_TRUE(job_seen);
+  EXPECT_EQ(tiles, 2);
+  ASSERT_TRUE(held);
+  // A result for a tile it does not hold, and one whose pixels do not fit its rectangle.
+  TileResult wrong;
+  wrong.id = *held;
+  wrong.id.attempt += 7;
+  wrong.tile = TileBuffer(Rect{0, 0, 16, 16});
+  send(encode(wrong));
+  std::string garbled = encode(wrong);
+  garbled.resize(garbled.size() / 2);
+  send(garbled);
+
+  // Silence from here on; a real worker joins and gets every tile, the two held ones included.
+  Process worker({kWorker, "--connect", endpoint, "--threads", "2"}, dir.path() / "worker.log");
+  ASSERT_EQ(master.wait(60s), 0) << master.output();
+  EXPECT_EQ(worker.wait(10s), 0) << worker.output();
+  expect_single_process_pixels(job_path, dir.path() / "out");
+  const std::string report = read_text(dir.path() / "out" / "report.json");
+  EXPECT_EQ(count(report, "\"state\": \"lost\""), 2u) << report;
+  EXPECT_EQ(count(report, "\"state\": \"done\""), 12u) << report;
+  const std::string log = master.output();
+  EXPECT_NE(log.find("silent"), std::string::npos) << log;
+  EXPECT_GE(count(log, "dropped"), 5u) << log;
+}
+
+// The test plays the master: the worker must render what it is sent, drop garbage, keep its
+// credit's worth of tiles, and say goodbye on SIGTERM.
+TEST(Farm, WorkerRendersForAnyMasterAndSaysGoodbyeOnSigterm) {
+  TempDir dir;
+  const fs::path job_path = write_job(dir.path(), 16, /*reference=*/false);
+  const Job job = load_job(job_path.string());
+  zmq::context_t context;
+  zmq::socket_t router(context, zmq::socket_type::router);
+  router.set(zmq::sockopt::linger, 0);
+  router.bind("tcp://127.0.0.1:*");
+  Process worker({kWorker, "--connect", router.get(zmq::sockopt::last_endpoint), "--threads", "2"},
+                 dir.path() / "worker.log");
+
+  const auto receive = [&](std::chrono::milliseconds timeout) -> std::optional<Message> {
+    zmq::pollitem_t item{router.handle(), 0, ZMQ_POLLIN, 0};
+    const auto until = Clock::now() + timeout;
+    while (Clock::now() < until) {
+      zmq::poll(&item, 1, 50ms);
+      std::vector<zmq::message_t> parts;
+      if (!zmq::recv_multipart(router, std::back_inserter(parts), zmq::recv_flags::dontwait))
+        continue;
+      std::string error;
+      std::optional<Message> m = decode(parts.back().to_string_view(), error);
+      EXPECT_TRUE(m.has_value()) << error;
+      if (m && !std::holds_alternative<Heartbeat>(*m)) return m;
+    }
+    return std::nullopt;
+  };
+
+  std::string identity;
+  {
+    zmq::pollitem_t item{router.handle(), 0, ZMQ_POLLIN, 0};
+    zmq::poll(&item, 1, 10s);
+    std::vector<zmq::message_t> parts;
+    ASSERT_TRUE(zmq::recv_multipart(router, std::back_inserter(parts)));
+    ASSERT_EQ(parts.size(), 2u);
+    identity = parts[0].to_string();
+    std::string error;
+    const std::optional<Message> m = decode(parts[1].to_string_view(), error);
+    ASSERT_TRUE(m && std::holds_alternative<Ready>(*m)) << error;
+    EXPECT_EQ(std::get<Ready>(*m).threads, 2u);
+  }
+  const auto send = [&](const std::string& bytes) {
+    std::array<zmq::const_buffer, 2> parts = {zmq::buffer(identity), zmq::buffer(bytes)};
+    zmq::send_multipart(router, parts);
+  };
+  send("garbage the worker must drop");
+  send(encode(JobText{job_hash(job.source), job.source}));
+  const std::vector<Rect> tiles = split_into_tiles(job.width, job.height, job.tile);
+  const Renderer renderer(job);
+  for (std::uint32_t t = 0; t < 3; ++t)
+    send(encode(TileRequest{{job_hash(job.source), 1, t, 0}, tiles[t]}));
+  for (int n = 0; n < 3; ++n) {
+    const std::optional<Message> m = receive(10s);
+    ASSERT_TRUE(m && std::holds_alternative<TileResult>(*m));
+    const TileResult& r = std::get<TileResult>(*m);
+    ASSERT_LT(r.id.tile, 3u);
+    EXPECT_EQ(r.id.variant, 1u);
+    const TileBuffer expected = renderer.render(job.variants[1], tiles[r.id.tile]);
+    ASSERT_EQ(r.tile.rect, expected.rect);
+    EXPECT_EQ(std::memcmp(r.tile.rgb.data(), expected.rgb.data(), expected.rgb.size() * 4), 0);
+    EXPECT_EQ(r.tile.evals, expected.evals);
+    EXPECT_GE(r.hold_seconds, r.wait_seconds + r.tile.seconds);
+  }
+  kill(worker.pid(), SIGTERM);
+  const std::optional<Message> bye = receive(5s);
+  ASSERT_TRUE(bye && std::holds_alternative<Goodbye>(*bye));
+  EXPECT_EQ(worker.wait(5s), 0) << worker.output();
+}
+
+TEST(Farm, CheckValidatesAndBadJobsExitWithTwo) {
+  TempDir dir;
+  const fs::path good = write_job(dir.path(), 16);
+  Process ok({kMaster, "check", good.string()}, dir.path() / "ok.log");
+  EXPECT_EQ(ok.wait(20s), 0) << ok.output();
+  EXPECT_NE(ok.output().find("valid"), std::string::npos) << ok.output();
+
+  const fs::path bad = dir.path() / "bad.toml";
+  std::ofstream(bad) << "[job]\nname = \"bad\"\nwidth = -3\n";
+  Process refused({kMaster, "check", bad.string()}, dir.path() / "bad.log");
+  EXPECT_EQ(refused.wait(20s), 2);
+  EXPECT_NE(refused.output().find("bad.toml"), std::string::npos) << refused.output();
+
+  Process missing({kMaster, "run", (dir.path() / "absent.toml").string(), "--out",
+                   (dir.path() / "out").string()},
+                  dir.path() / "missing.log");
+  EXPECT_EQ(missing.wait(20s), 2) << missing.output();
+  EXPECT_FALSE(fs::exists(dir.path() / "out"));
+}
+
+// --- several hosts: network namespaces joined by a bridge ---------------------------------------
+
+struct Shell {
+  int status;
+  std::string output;
+};
+
+Shell shell(const std::string& command) {
+  Shell s{-1, ""};
+  FILE* pipe = popen((command + " 2>&1").c_str(), "r");
+  if (!pipe) return s;
+  char buffer[512];
+  while (std::fgets(buffer, sizeof buffer, pipe)) s.output += buffer;
+  const int status = pclose(pipe);
+  s.status = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  return s;
+}
+
+// One master host and two worker hosts, each a namespace with a veth to a bridge that lives in
+// a namespace of its own, addresses in 198.18.0.0/15 (RFC 2544's benchmarking range). Unique names
+// carry the test's pid; the destructor deletes every namespace, which takes the links with it.
+class Hosts {
+ public:
+  static constexpr const char* kPrefix = "sfarm-";
+
+  Hosts() : tag_(kPrefix + std::to_string(getpid()) + "-") {
+    remove_stale();
+    for (const char* role : {"bridge", "master", "worker1", "worker2"}) {
+      const Shell s = shell("ip netns add " + tag_ + role);
+      if (s.status != 0) {
+        refusal_ = s.output;
+        return;
+      }
+      made_.push_back(tag_ + role);
+    }
+    run("ip -n " + ns("bridge") + " link add br0 type bridge");
+    run("ip -n " + ns("bridge") + " link set br0 up");
+    const char* hosts[] = {"master", "worker1", "worker2"};
+    const char* ports[] = {"p0", "p1", "p2"};  // the bridge's side of each host's link
+    for (int i = 0; i < 3; ++i) {
+      const std::string host = ns(hosts[i]);
+      const std::string port = ports[i];
+      run("ip -n " + host + " link add eth0 type veth peer name " + port + " netns " +
+          ns("bridge"));
+      run("ip -n " + ns("bridge") + " link set " + port + " master br0");
+      run("ip -n " + ns("bridge") + " link set " + port + " up");
+      run("ip -n " + host + " addr add " + address(i) + "/24 dev eth0");
+      run("ip -n " + host + " link set eth0 up");
+      run("ip -n " + host + " link set lo up");
+    }
+  }
+  ~Hosts() {
+    for (const std::string& name : made_) shell("ip netns del " + name);
+  }
+  Hosts(const Hosts&) = delete;
+  Hosts& operator=(const Hosts&) = delete;
+
+  /// Why the kernel refused namespaces; empty when they were made.
+  const std::string& refusal() const { return refusal_; }
+  /// What went wrong building the network, if anything.
+  const std::string& failure() const { return failure_; }
+  std::string ns(const std::string& role) const { return tag_ + role; }
+  static std::string address(int host) { return "198.18.0." + std::to_string(host + 1); }
+
+ private:
+  void run(const std::string& command) {
+    const Shell s = shell(command);
+    if (s.status != 0 && failure_.empty()) failure_ = command + ": " + s.output;
+  }
+  // Namespaces left by a run that was killed before its destructor could run.
+  static void remove_stale() {
+    std::istringstream list(shell("ip netns list").output);
+    for (std::string line; std::getline(list, line);) {
+      if (!line.starts_with(kPrefix)) continue;
+      const std::string name = line.substr(0, line.find(' '));
+      const pid_t owner = std::atoi(name.c_str() + std::strlen(kPrefix));
+      if (owner > 0 && kill(owner, 0) != 0 && errno == ESRCH) shell("ip netns del " + name);
+    }
+  }
+
+  std::string tag_;
+  std::vector<std::string> made_;
+  std::string refusal_, failure_;
+};
+
+TEST(Farm, HostsOnTheirOwnNetworksMatchSingleProcessRender) {
+  Hosts hosts;
+  if (!hosts.refusal().empty())
+    GTEST_SKIP() << "the kernel refuses network namespaces: " << hosts.refusal();
+  ASSERT_TRUE(hosts.failure().empty()) << hosts.failure();
+  TempDir dir;
+  const fs::path job = write_job(dir.path(), 8);
+  const std::string endpoint = "tcp://" + Hosts::address(0) + ":5555";
+  // One worker host starts before the master, the other after it.
+  Process first({"ip", "netns", "exec", hosts.ns("worker1"), kWorker, "--connect", endpoint,
+                 "--threads", "1"},
+                dir.path() / "worker1.log");
+  Process master({"ip", "netns", "exec", hosts.ns("master"), kMaster, "run", job.string(), "--out",
+                  (dir.path() / "out").string(), "--bind", endpoint, "--local-workers", "0",
+                  "--wait-for-workers", "2"},
+                 dir.path() / "master.log");
+  std::this_thread::sleep_for(300ms);
+  Process second({"ip", "netns", "exec", hosts.ns("worker2"), kWorker, "--connect", endpoint,
+                  "--threads", "2"},
+                 dir.path() / "worker2.log");
+  ASSERT_EQ(master.wait(60s), 0) << master.output();
+  EXPECT_EQ(first.wait(10s), 0) << first.output();
+  EXPECT_EQ(second.wait(10s), 0) << second.output();
+  expect_single_process_pixels(job, dir.path() / "out");
+  const std::string report = read_text(dir.path() / "out" / "report.json");
+  EXPECT_NE(report.find(endpoint), std::string::npos);
+  EXPECT_EQ(count(report, "\"tiles\": 0,"), 0u) << "a host rendered nothing: " << report;
+}
+
+}  // namespace
+}  // namespace solidfarm
