@@ -143,10 +143,9 @@ struct Renderer::Impl {
                         : ray_box(f, variant.depth, variant.spread);
     const std::uint8_t bounded = box.bounded ? kBounded : 0;
     if (variant.mode == Mode::clamp) {
-      // The footprint's width on the surface: the box's long side, two pixel radii, which is the
-      // Nyquist wavelength of a one-pixel spacing.
+      // The footprint's width on the surface, from the same pixel cone (docs/kernels.md).
       ClampParams clamp = variant.clamp;
-      clamp.width = 2.0 * std::max(box.half_u, box.half_v);
+      clamp.width = clamp_width(box);
       return {texture.eval_clamped(p_object, clamp), 1, bounded};
     }
 
@@ -166,9 +165,7 @@ struct Renderer::Impl {
     if (variant.mode == Mode::gauss) {
       result = integrate_gauss(integrand, variant.weight, variant.gauss);
     } else {
-      const double across = std::min(box.half_u, box.half_v);
-      const double w_aspect = across > 0.0 ? box.half_w / across : 0.0;
-      result = integrate_adaptive(integrand, variant.weight, variant.adaptive, w_aspect);
+      result = integrate_adaptive(integrand, variant.weight, variant.adaptive, w_aspect(box));
     }
     return {result.value, result.evaluations,
             std::uint8_t(bounded | (result.unresolved ? kUnresolved : 0))};
