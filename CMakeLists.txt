@@ -27,6 +27,7 @@ find_package(tomlplusplus REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(msgpack REQUIRED)  # Debian names msgpack-cxx 4 "msgpack", target msgpackc-cxx
 find_package(PNG REQUIRED)
+find_package(nlohmann_json 3.11 REQUIRED)
 find_package(Threads REQUIRED)
 
 add_subdirectory(core)

@@ -10,7 +10,7 @@ packages=(
   # core libraries
   libembree-dev libopenexr-dev libtbb-dev libpng-dev
   libzmq3-dev cppzmq-dev libmsgpack-cxx-dev
-  libspdlog-dev libfmt-dev libtomlplusplus-dev libcli11-dev
+  libspdlog-dev libfmt-dev libtomlplusplus-dev libcli11-dev nlohmann-json3-dev
   # tests and benchmarks
   libgtest-dev libgmock-dev libbenchmark-dev iproute2
   # reports: charts
