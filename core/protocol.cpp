@@ -136,6 +136,10 @@ class Fields {
 
   double seconds(std::string_view name) {
     const msgpack::object& o = next(name);
+    // msgpack-cxx packs a double with an integral value (0.0, 2.0) as an integer.
+    if (o.type == msgpack::type::POSITIVE_INTEGER) return static_cast<double>(o.via.u64);
+    if (o.type == msgpack::type::NEGATIVE_INTEGER)
+      throw Malformed{fmt_field(name, "is not a finite duration")};
     if (o.type != msgpack::type::FLOAT64 && o.type != msgpack::type::FLOAT32)
       throw Malformed{fmt_field(name, "is not a number")};
     if (!std::isfinite(o.via.f64) || o.via.f64 < 0.0)
@@ -150,15 +154,14 @@ class Fields {
     return std::string(o.via.str.ptr, o.via.str.size);
   }
 
+  /// Fills `out` (already sized from the rectangle) from a binary field of exactly its length.
   template <class T>
-  std::vector<T> bytes(std::string_view name, std::size_t count) {
+  void bytes(std::string_view name, std::vector<T>& out) {
     const msgpack::object& o = next(name);
     if (o.type != msgpack::type::BIN) throw Malformed{fmt_field(name, "is not binary")};
-    if (o.via.bin.size != count * sizeof(T))
+    if (o.via.bin.size != out.size() * sizeof(T))
       throw Malformed{fmt_field(name, "has the wrong length for the rectangle")};
-    std::vector<T> v(count);
-    if (count > 0) std::memcpy(v.data(), o.via.bin.ptr, o.via.bin.size);
-    return v;
+    if (!out.empty()) std::memcpy(out.data(), o.via.bin.ptr, o.via.bin.size);
   }
 
   AttemptId attempt() {
@@ -243,9 +246,12 @@ Message decode_body(Type type, Fields& f) {
       m.id = f.attempt();
       m.tile = TileBuffer(f.rect());
       const auto pixels = static_cast<std::size_t>(m.tile.rect.area());
-      m.tile.rgb = f.bytes<float>("rgb", 3 * pixels);
-      m.tile.evals = f.bytes<std::uint32_t>("evals", pixels);
-      m.tile.flags = f.bytes<std::uint8_t>("flags", pixels);
+      m.tile.rgb.resize(3 * pixels);
+      m.tile.evals.resize(pixels);
+      m.tile.flags.resize(pixels);
+      f.bytes("rgb", m.tile.rgb);
+      f.bytes("evals", m.tile.evals);
+      f.bytes("flags", m.tile.flags);
       m.tile.seconds = f.seconds("render_seconds");
       m.wait_seconds = f.seconds("wait_seconds");
       m.hold_seconds = f.seconds("hold_seconds");

@@ -91,6 +91,14 @@ void write_frame(JsonWriter& json, const VariantParams& v, bool reference, const
   json.end_array().end_object();
 }
 
+// From the first tile sent to the last result in: the farm's rendering, without start-up.
+double dispatch_wall_seconds(const FarmRun& run) {
+  if (run.first_dispatch.empty()) return 0.0;
+  const double first = *std::min_element(run.first_dispatch.begin(), run.first_dispatch.end());
+  const double last = *std::max_element(run.last_receive.begin(), run.last_receive.end());
+  return last - first;
+}
+
 }  // namespace
 
 std::string write_report(const Job& job, const FarmRun& run, const Dispatcher& dispatcher,
@@ -123,6 +131,7 @@ std::string write_report(const Job& job, const FarmRun& run, const Dispatcher& d
       .member("endpoint", endpoint)
       .member("protocol", static_cast<long>(kProtocolVersion))
       .member("wall_seconds", run.wall_seconds)
+      .member("dispatch_wall_seconds", dispatch_wall_seconds(run))
       .member("tiles", dispatcher.tile_count())
       .member("attempts", dispatcher.attempts().size())
       .member("bytes_sent", sent)

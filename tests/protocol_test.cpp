@@ -102,6 +102,22 @@ TEST(Protocol, TileResultKeepsEveryBit) {
   EXPECT_EQ(m.hold_seconds, sent.hold_seconds);
 }
 
+TEST(Protocol, WholeSecondDurationsRoundTrip) {
+  // The packer writes integral doubles as integers; the decoder must read them back as durations.
+  TileResult sent = sample_result();
+  sent.tile.seconds = 0.0;
+  sent.wait_seconds = 2.0;
+  sent.hold_seconds = 3.0;
+  const TileResult m = round_trip(sent);
+  EXPECT_EQ(m.tile.seconds, 0.0);
+  EXPECT_EQ(m.wait_seconds, 2.0);
+  EXPECT_EQ(m.hold_seconds, 3.0);
+  TileResult negative = sample_result();
+  negative.hold_seconds = -2.0;  // packed as a negative integer
+  std::string error;
+  EXPECT_FALSE(decode(encode(negative), error).has_value());
+}
+
 TEST(Protocol, HeartbeatAndGoodbyeRoundTrip) {
   round_trip(Heartbeat{});
   EXPECT_EQ(round_trip(Goodbye{"SIGTERM"}).reason, "SIGTERM");

@@ -1,0 +1,170 @@
+// The farm's speed: figure 8's Gauss variants rendered by the embedded default (2 local workers of
+// 1 thread) against one process with 2 TBB threads, in one run; and the master's own cost per tile
+// (decode, check, assemble, record), with the bytes a tile moves.
+#include <benchmark/benchmark.h>
+
+#include <chrono>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <stdexcept>
+#include <string>
+
+#include <oneapi/tbb/task_arena.h>
+
+#include "core/job.h"
+#include "core/protocol.h"
+#include "core/render.h"
+#include "master/dispatcher.h"
+
+namespace solidfarm {
+namespace {
+
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+
+std::string read_text(const fs::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw std::runtime_error("cannot read " + path.string());
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+// jobs/figure8.toml with its Gauss variants only and no reference: the scene tables, then every
+// [[variant]] block whose mode is gauss.
+std::string figure8_gauss_job() {
+  const std::string text = read_text(fs::path(SOLIDFARM_SOURCE_DIR) / "jobs" / "figure8.toml");
+  const std::string marker = "[[variant]]";
+  std::size_t first = text.find(marker);
+  std::string preamble = text.substr(0, first);
+  const std::size_t reference = preamble.find("[reference]");
+  if (reference != std::string::npos) {
+    const std::size_t next = preamble.find("\n[", reference + 1);
+    preamble.erase(reference, next == std::string::npos ? std::string::npos : next + 1 - reference);
+  }
+  std::string job = preamble;
+  for (std::size_t at = first; at != std::string::npos;) {
+    const std::size_t next = text.find(marker, at + marker.size());
+    const std::string block = text.substr(at, next == std::string::npos ? next : next - at);
+    if (block.find("mode = \"gauss\"") != std::string::npos) job += block;
+    at = next;
+  }
+  return job;
+}
+
+double seconds_since(Clock::time_point start) {
+  return std::chrono::duration<double>(Clock::now() - start).count();
+}
+
+double report_number(const std::string& report, const std::string& key) {
+  const std::size_t at = report.find("\"" + key + "\": ");
+  if (at == std::string::npos) throw std::runtime_error("report.json has no " + key);
+  return std::strtod(report.c_str() + at + key.size() + 4, nullptr);
+}
+
+void BM_FarmAgainstSingleProcess(benchmark::State& state) {
+  const fs::path dir =
+      fs::temp_directory_path() / ("solidfarm-farm-bench-" + std::to_string(getpid()));
+  fs::create_directories(dir);
+  const fs::path job_path = dir / "figure8-gauss.toml";
+  std::ofstream(job_path) << figure8_gauss_job();
+  const std::string command = std::string(SOLIDFARM_BIN_DIR) + "/solidfarm-master run " +
+                              job_path.string() + " --out " + (dir / "out").string() +
+                              " --local-workers 2 --worker-threads 1 --wait-for-workers 2 > " +
+                              (dir / "master.log").string() + " 2>&1";
+  double single = 0.0, farm = 0.0, process = 0.0, bytes = 0.0, master = 0.0;
+  long frames = 0;
+  for (auto _ : state) {
+    auto start = Clock::now();
+    {
+      const Job job = parse_job(read_text(job_path), job_path.string());
+      const Renderer renderer(job);
+      tbb::task_arena arena(2);
+      arena.execute([&] {
+        for (const VariantParams& v : job.variants)
+          benchmark::DoNotOptimize(renderer.render(v, Rect{0, 0, job.width, job.height}));
+      });
+      frames = static_cast<long>(job.variants.size());
+    }
+    single += seconds_since(start);
+
+    start = Clock::now();
+    if (std::system(command.c_str()) != 0) {
+      state.SkipWithError(("the master failed: " + read_text(dir / "master.log")).c_str());
+      break;
+    }
+    process += seconds_since(start);
+    const std::string report = read_text(dir / "out" / "report.json");
+    const double dispatched = report_number(report, "dispatch_wall_seconds");
+    farm += dispatched;
+    bytes += report_number(report, "bytes_per_tile");
+    master += report_number(report, "master_seconds_per_tile");
+    state.SetIterationTime(dispatched);
+  }
+  const double n = static_cast<double>(state.iterations());
+  if (n > 0) {
+    state.counters["frames"] = static_cast<double>(frames);
+    state.counters["single_s"] = single / n;
+    state.counters["farm_s"] = farm / n;
+    state.counters["farm_process_s"] = process / n;
+    state.counters["ratio"] = farm / single;
+    state.counters["process_ratio"] = process / single;
+    state.counters["bytes_per_tile"] = bytes / n;
+    state.counters["master_us_per_tile"] = 1e6 * master / n;
+  }
+  fs::remove_all(dir);
+}
+BENCHMARK(BM_FarmAgainstSingleProcess)->UseManualTime()->Unit(benchmark::kMillisecond);
+
+// What the master does with one result: decode and check it, match it to its attempt, copy its
+// pixels into the frame and record it. Tiles of edge state.range(0) over a 320 x 240 frame.
+void BM_MasterCostPerTile(benchmark::State& state) {
+  const int edge = static_cast<int>(state.range(0));
+  const std::uint64_t hash = job_hash("benchmark");
+  const std::vector<Rect> tiles = split_into_tiles(320, 240, edge);
+  std::vector<std::string> frames;
+  for (std::uint32_t t = 0; t < tiles.size(); ++t) {
+    TileResult r;
+    r.id = {hash, 0, t, 0};
+    r.tile = TileBuffer(tiles[t]);
+    for (std::size_t i = 0; i < r.tile.rgb.size(); ++i)
+      r.tile.rgb[i] = static_cast<float>(i) * 1e-3f;
+    for (std::size_t i = 0; i < r.tile.evals.size(); ++i) r.tile.evals[i] = 27;
+    frames.push_back(encode(r));
+  }
+  TileBuffer frame(Rect{0, 0, 320, 240});
+  auto dispatcher = std::make_unique<Dispatcher>(hash, 1, tiles);
+  std::size_t worker = dispatcher->ready("w", Ready{"w", "h", 1}, 0.0);
+  std::size_t bytes = 0;
+  for (auto _ : state) {
+    if (dispatcher->finished()) {
+      state.PauseTiming();
+      dispatcher = std::make_unique<Dispatcher>(hash, 1, tiles);
+      worker = dispatcher->ready("w", Ready{"w", "h", 1}, 0.0);
+      state.ResumeTiming();
+    }
+    const std::size_t attempt = *dispatcher->assign(worker, 0.0);
+    const std::string& bytes_in = frames[dispatcher->attempts()[attempt].id.tile];
+    std::string error;
+    std::optional<Message> message = decode(bytes_in, error);
+    if (!message) {
+      state.SkipWithError(error.c_str());
+      break;
+    }
+    const auto& result = std::get<TileResult>(*message);
+    std::string why;
+    if (!dispatcher->complete(worker, result, 1.0, why)) state.SkipWithError(why.c_str());
+    frame.blit(result.tile);
+    bytes += bytes_in.size();
+    benchmark::DoNotOptimize(frame.rgb.data());
+  }
+  state.counters["bytes_per_tile"] =
+      static_cast<double>(bytes) /
+      static_cast<double>(std::max<std::int64_t>(1, state.iterations()));
+}
+BENCHMARK(BM_MasterCostPerTile)->Arg(16)->Arg(32)->Arg(64)->Unit(benchmark::kMicrosecond);
+
+}  // namespace
+}  // namespace solidfarm
