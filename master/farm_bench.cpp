@@ -12,6 +12,7 @@
 #include <string>
 
 #include <oneapi/tbb/task_arena.h>
+#include <nlohmann/json.hpp>
 
 #include "core/job.h"
 #include "core/protocol.h"
@@ -58,12 +59,6 @@ double seconds_since(Clock::time_point start) {
   return std::chrono::duration<double>(Clock::now() - start).count();
 }
 
-double report_number(const std::string& report, const std::string& key) {
-  const std::size_t at = report.find("\"" + key + "\": ");
-  if (at == std::string::npos) throw std::runtime_error("report.json has no " + key);
-  return std::strtod(report.c_str() + at + key.size() + 4, nullptr);
-}
-
 void BM_FarmAgainstSingleProcess(benchmark::State& state) {
   const fs::path dir =
       fs::temp_directory_path() / ("solidfarm-farm-bench-" + std::to_string(getpid()));
@@ -96,11 +91,11 @@ void BM_FarmAgainstSingleProcess(benchmark::State& state) {
       break;
     }
     process += seconds_since(start);
-    const std::string report = read_text(dir / "out" / "report.json");
-    const double dispatched = report_number(report, "dispatch_wall_seconds");
+    const auto report = nlohmann::json::parse(read_text(dir / "out" / "report.json"));
+    const double dispatched = report["farm"]["dispatch_wall_seconds"].get<double>();
     farm += dispatched;
-    bytes += report_number(report, "bytes_per_tile");
-    master += report_number(report, "master_seconds_per_tile");
+    bytes += report["farm"]["bytes_per_tile"].get<double>();
+    master += report["farm"]["master_seconds_per_tile"].get<double>();
     state.SetIterationTime(dispatched);
   }
   const double n = static_cast<double>(state.iterations());

@@ -18,6 +18,7 @@
 #include <vector>
 
 #include <msgpack.hpp>
+#include <nlohmann/json.hpp>
 #include <zmq.hpp>
 #include <zmq_addon.hpp>
 
@@ -205,6 +206,25 @@ std::string free_loopback_endpoint() {
   return probe.get(zmq::sockopt::last_endpoint);
 }
 
+nlohmann::json read_report(const fs::path& out) {
+  return nlohmann::json::parse(read_text(out / "report.json"));
+}
+
+// Attempts of every frame in the report that ended in `state`.
+std::size_t attempts_in_state(const nlohmann::json& report, const std::string& state) {
+  std::size_t n = 0;
+  for (const auto& frame : report["variants"])
+    for (const auto& attempt : frame["attempts"]) n += attempt["state"] == state;
+  return n;
+}
+
+// Workers the report lists with no tile done.
+std::size_t idle_workers(const nlohmann::json& report) {
+  std::size_t n = 0;
+  for (const auto& worker : report["farm"]["workers"]) n += worker["tiles"] == 0;
+  return n;
+}
+
 std::size_t count(const std::string& text, const std::string& word) {
   std::size_t n = 0;
   for (auto at = text.find(word); at != std::string::npos; at = text.find(word, at + 1)) ++n;
@@ -221,10 +241,11 @@ TEST(Farm, EmbeddedDefaultMatchesSingleProcessRender) {
   const std::string said = master.output();
   EXPECT_NE(said.find("report: "), std::string::npos) << said;
   expect_single_process_pixels(job, dir.path() / "out");
-  const std::string report = read_text(dir.path() / "out" / "report.json");
-  EXPECT_NE(report.find("\"version\": 1"), std::string::npos);
+  const nlohmann::json report = read_report(dir.path() / "out");
+  EXPECT_EQ(report["version"], 1);
   // 3 frames of 3 x 2 tiles, each done once.
-  EXPECT_EQ(count(report, "\"state\": \"done\""), 18u) << report;
+  EXPECT_EQ(attempts_in_state(report, "done"), 18u) << report.dump(1);
+  EXPECT_EQ(report["farm"]["workers"].size(), 2u);
 }
 
 struct TcpCase {
@@ -270,7 +291,9 @@ TEST_P(FarmOverTcp, RemoteWorkersMatchSingleProcessRender) {
   }
   expect_single_process_pixels(job, dir.path() / "out");
   // Every worker rendered a share: none of them is listed with no tiles.
-  EXPECT_EQ(count(read_text(dir.path() / "out" / "report.json"), "\"tiles\": 0,"), 0u);
+  const nlohmann::json report = read_report(dir.path() / "out");
+  EXPECT_EQ(report["farm"]["workers"].size(), static_cast<std::size_t>(c.workers));
+  EXPECT_EQ(idle_workers(report), 0u) << report["farm"].dump(1);
 }
 
 INSTANTIATE_TEST_SUITE_P(WorkerCounts, FarmOverTcp,
@@ -353,9 +376,12 @@ TEST(Farm, MasterDropsGarbageAndRedispatchesASilentWorkersTiles) {
   ASSERT_EQ(master.wait(60s), 0) << master.output();
   EXPECT_EQ(worker.wait(10s), 0) << worker.output();
   expect_single_process_pixels(job_path, dir.path() / "out");
-  const std::string report = read_text(dir.path() / "out" / "report.json");
-  EXPECT_EQ(count(report, "\"state\": \"lost\""), 2u) << report;
-  EXPECT_EQ(count(report, "\"state\": \"done\""), 12u) << report;
+  const nlohmann::json report = read_report(dir.path() / "out");
+  EXPECT_EQ(attempts_in_state(report, "lost"), 2u) << report.dump(1);
+  EXPECT_EQ(attempts_in_state(report, "done"), 12u) << report.dump(1);
+  for (const auto& frame : report["variants"])
+    for (const auto& attempt : frame["attempts"])
+      EXPECT_EQ(attempt["state"] == "lost", attempt["worker"] == "fake:1") << attempt.dump();
   const std::string log = master.output();
   EXPECT_NE(log.find("silent"), std::string::npos) << log;
   EXPECT_GE(count(log, "dropped"), 5u) << log;
@@ -560,9 +586,10 @@ TEST(Farm, HostsOnTheirOwnNetworksMatchSingleProcessRender) {
   EXPECT_EQ(first.wait(10s), 0) << first.output();
   EXPECT_EQ(second.wait(10s), 0) << second.output();
   expect_single_process_pixels(job, dir.path() / "out");
-  const std::string report = read_text(dir.path() / "out" / "report.json");
-  EXPECT_NE(report.find(endpoint), std::string::npos);
-  EXPECT_EQ(count(report, "\"tiles\": 0,"), 0u) << "a host rendered nothing: " << report;
+  const nlohmann::json report = read_report(dir.path() / "out");
+  EXPECT_EQ(report["farm"]["endpoint"], endpoint);
+  EXPECT_EQ(report["farm"]["workers"].size(), 2u);
+  EXPECT_EQ(idle_workers(report), 0u) << "a host rendered nothing: " << report["farm"].dump(1);
 }
 
 }  // namespace
