@@ -25,38 +25,62 @@ double lerp(double t, double a, double b) {
   return a + t * (b - a);
 }
 
-// The fast path's tables. pairs[i] packs perm(i) and perm(i + 1) into one 32-bit word, so that one
-// gather fetches both hashes the reference looks up next to each other (p[AA] and p[AA+1]); and
-// corners[256 X + Y] packs the four bytes p[A], p[A+1], p[B], p[B+1] (A = p[X]+Y, B = p[X+1]+Y), so
-// one gather replaces the first two levels of the hash chain. Five gathers per eight points instead
-// of fourteen; the 256 KB table stays in the L2 cache.
+// The fast path's tables. On this machine's Zen cores an 8-lane vpgatherdd takes about 4 ns, as
+// long as all the arithmetic of a point, so the hash chain is read with scalar loads, three a
+// point:
+//  - rows[256 X + Y] packs A = p[X] + Y and B = p[X + 1] + Y (two levels of the chain, 256 KB);
+//  - codes[512 Z + A] packs the gradient codes of the four corners reached from A, p[AA], p[AA +
+//  1],
+//    p[AB] and p[AB + 1] with AA = p[A] + Z and AB = p[A + 1] + Z, a nibble each (256 KB). B reads
+//    the same table, so a point's eight codes take two loads and fill one 32-bit word.
+
+// Perlin's twelve gradients are six and their opposites: a code is stored as the index of its
+// gradient among these six (bits 0-2) and a sign (bit 3), so that one in-register permute per
+// component reads it.
+constexpr int kHalfGradients[6][3] = {{1, 1, 0},  {1, -1, 0}, {1, 0, 1},
+                                      {1, 0, -1}, {0, 1, 1},  {0, 1, -1}};
+
+constexpr int gradient_code(int hash) {
+  const int h = hash & 15;
+  // grad()'s components, as noise_gradient() selects them.
+  int g[3] = {0, 0, 0};
+  g[h < 8 ? 0 : 1] += (h & 1) ? -1 : 1;
+  g[h < 4 ? 1 : (h == 12 || h == 14 ? 0 : 2)] += (h & 2) ? -1 : 1;
+  for (int i = 0; i < 6; ++i) {
+    const int* e = kHalfGradients[i];
+    if (g[0] == e[0] && g[1] == e[1] && g[2] == e[2]) return i;
+    if (g[0] == -e[0] && g[1] == -e[1] && g[2] == -e[2]) return i | 8;
+  }
+  return -1;  // unreachable: every code's gradient is among the twelve
+}
+
 struct FastTables {
-  alignas(32) std::int32_t corners[65536];
-  alignas(32) std::int32_t pairs[512];
-  // The 16 gradient codes as float components, low and high half (codes 0-7 and 8-15), read with
-  // an in-register permute: no branches, and the same values as noise_gradient().
-  alignas(32) float gx[16], gy[16], gz[16];
+  alignas(64) std::uint32_t rows[256 * 256];
+  alignas(64) std::uint16_t codes[256 * 512];
+  // kHalfGradients' components as floats, for the permutes (entries 6 and 7 are never read).
+  alignas(32) float gx[8], gy[8], gz[8];
 };
 
 constexpr FastTables make_fast_tables() {
   FastTables t{};
-  for (int i = 0; i < 512; ++i) t.pairs[i] = perm(i) | (perm(i + 1) << 16);
   for (int X = 0; X < 256; ++X) {
     for (int Y = 0; Y < 256; ++Y) {
       const int A = perm(X) + Y, B = perm(X + 1) + Y;
-      t.corners[X * 256 + Y] = perm(A) | (perm(A + 1) << 8) | (perm(B) << 16) | (perm(B + 1) << 24);
+      t.rows[X * 256 + Y] = static_cast<std::uint32_t>(A | (B << 16));
     }
   }
-  for (int h = 0; h < 16; ++h) {
-    // The components of the reference grad(): u = h<8 ? x : y, v = h<4 ? y : (h==12||h==14 ? x :
-    // z).
-    float g[3] = {0.0f, 0.0f, 0.0f};
-    const float su = (h & 1) ? -1.0f : 1.0f, sv = (h & 2) ? -1.0f : 1.0f;
-    g[h < 8 ? 0 : 1] += su;
-    g[h < 4 ? 1 : (h == 12 || h == 14 ? 0 : 2)] += sv;
-    t.gx[h] = g[0];
-    t.gy[h] = g[1];
-    t.gz[h] = g[2];
+  for (int Z = 0; Z < 256; ++Z) {
+    for (int A = 0; A < 512; ++A) {
+      const int AA = perm(A) + Z, AB = perm(A + 1) + Z;
+      const int packed = gradient_code(perm(AA)) | gradient_code(perm(AA + 1)) << 4 |
+                         gradient_code(perm(AB)) << 8 | gradient_code(perm(AB + 1)) << 12;
+      t.codes[Z * 512 + A] = static_cast<std::uint16_t>(packed);
+    }
+  }
+  for (int i = 0; i < 6; ++i) {
+    t.gx[i] = static_cast<float>(kHalfGradients[i][0]);
+    t.gy[i] = static_cast<float>(kHalfGradients[i][1]);
+    t.gz[i] = static_cast<float>(kHalfGradients[i][2]);
   }
   return t;
 }
@@ -86,30 +110,19 @@ inline Axis8 split_axis(__m256d lo, __m256d hi) {
   return a;
 }
 
-inline __m256i gather_pairs(__m256i index) {
-  return _mm256_i32gather_epi32(kFast.pairs, index, 4);
-}
-inline __m256i low_hash(__m256i pair) {
-  return _mm256_and_si256(pair, _mm256_set1_epi32(0xffff));
-}
-inline __m256i high_hash(__m256i pair) {
-  return _mm256_srli_epi32(pair, 16);
-}
-
-inline __m256 table16(const float* table, __m256i h, __m256 high_half) {
-  const __m256 lo = _mm256_permutevar8x32_ps(_mm256_load_ps(table), h);
-  const __m256 hi = _mm256_permutevar8x32_ps(_mm256_load_ps(table + 8), h);
-  return _mm256_blendv_ps(lo, hi, high_half);
-}
-
-inline __m256 gradient8(__m256i hash, __m256 x, __m256 y, __m256 z) {
-  // Bit 3 of the code moved to the sign bit selects the table's high half.
-  const __m256 high_half = _mm256_castsi256_ps(_mm256_slli_epi32(hash, 28));
-  const __m256 gx = table16(kFast.gx, hash, high_half);
-  const __m256 gy = table16(kFast.gy, hash, high_half);
-  const __m256 gz = table16(kFast.gz, hash, high_half);
+// The gradient of the code in nibble `k` of each lane's word, dotted with the offset (x, y, z).
+template <int k>
+inline __m256 gradient8(__m256i word, __m256 x, __m256 y, __m256 z) {
+  // The permutes read the low three bits of the shifted word; the code's bit 3, moved to the sign
+  // bit, negates the dot product.
+  const __m256i h = _mm256_srli_epi32(word, 4 * k);
+  const __m256 sign = _mm256_and_ps(_mm256_castsi256_ps(_mm256_slli_epi32(word, 28 - 4 * k)),
+                                    _mm256_set1_ps(-0.0f));
+  const __m256 gx = _mm256_permutevar8x32_ps(_mm256_load_ps(kFast.gx), h);
+  const __m256 gy = _mm256_permutevar8x32_ps(_mm256_load_ps(kFast.gy), h);
+  const __m256 gz = _mm256_permutevar8x32_ps(_mm256_load_ps(kFast.gz), h);
   // Products with 0 and +-1 are exact, so this is the reference's u + v rounded once, to float.
-  return _mm256_fmadd_ps(gz, z, _mm256_fmadd_ps(gy, y, _mm256_mul_ps(gx, x)));
+  return _mm256_xor_ps(_mm256_fmadd_ps(gz, z, _mm256_fmadd_ps(gy, y, _mm256_mul_ps(gx, x))), sign);
 }
 
 inline __m256 fade8(__m256 t) {
@@ -122,84 +135,112 @@ inline __m256 lerp8(__m256 t, __m256 a, __m256 b) {
   return _mm256_fmadd_ps(t, _mm256_sub_ps(b, a), a);
 }
 
-// The fast noise at eight points given as double coordinates (lo: lanes 0-3, hi: lanes 4-7).
-inline __m256 noise8(__m256d x_lo, __m256d x_hi, __m256d y_lo, __m256d y_hi, __m256d z_lo,
-                     __m256d z_hi) {
-  const Axis8 ax = split_axis(x_lo, x_hi), ay = split_axis(y_lo, y_hi), az = split_axis(z_lo, z_hi);
+// The fast path runs a block of points through three passes: the vector split into cells and
+// fractions, the scalar hash, the vector gradients and blend. Apart, each pass keeps its values in
+// registers, and the hash's scalar stores are read back long after they are made (a vector load
+// right behind eight narrow stores would wait for them to reach the cache).
+constexpr std::size_t kBlock = 64;
 
-  // The reference's hash chain: A = p[X]+Y, AA = p[A]+Z, AB = p[A+1]+Z, B = p[X+1]+Y, ...
-  const __m256i byte = _mm256_set1_epi32(255);
-  const __m256i c = _mm256_i32gather_epi32(
-      kFast.corners, _mm256_add_epi32(_mm256_slli_epi32(ax.cell, 8), ay.cell), 4);
-  const __m256i aa = _mm256_add_epi32(_mm256_and_si256(c, byte), az.cell);
-  const __m256i ab = _mm256_add_epi32(_mm256_and_si256(_mm256_srli_epi32(c, 8), byte), az.cell);
-  const __m256i ba = _mm256_add_epi32(_mm256_and_si256(_mm256_srli_epi32(c, 16), byte), az.cell);
-  const __m256i bb = _mm256_add_epi32(_mm256_srli_epi32(c, 24), az.cell);
-  const __m256i haa = gather_pairs(aa), hab = gather_pairs(ab);
-  const __m256i hba = gather_pairs(ba), hbb = gather_pairs(bb);
+struct Block {
+  std::size_t count = 0;   // points in the block
+  std::size_t padded = 0;  // count rounded up to whole vectors
+  alignas(32) float x[kBlock], y[kBlock], z[kBlock];
+  alignas(32) std::int32_t xy[kBlock], zrow[kBlock];
+  alignas(32) std::uint32_t word[kBlock];
+};
 
+// Four lanes of a coordinate array from `i`, times `frequency` (a power of two, so exact); lanes
+// past `count` repeat the last point, so a vector never reads past the caller's array and a
+// point's bits do not depend on its neighbours.
+inline __m256d load4(const double* v, std::size_t i, std::size_t count, __m256d frequency) {
+  if (i + 4 <= count) return _mm256_mul_pd(_mm256_loadu_pd(v + i), frequency);
+  alignas(32) double lanes[4];
+  for (std::size_t j = 0; j < 4; ++j) lanes[j] = v[std::min(i + j, count - 1)];
+  return _mm256_mul_pd(_mm256_load_pd(lanes), frequency);
+}
+
+// Pass 1: the cells and fractions of points [0, count) of x, y, z scaled by `frequency`.
+void split_block(const double* x, const double* y, const double* z, std::size_t count,
+                 double frequency, Block& b) {
+  b.count = count;
+  b.padded = (count + 7) & ~std::size_t{7};
+  const __m256d f = _mm256_set1_pd(frequency);
+  for (std::size_t i = 0; i < b.padded; i += 8) {
+    const Axis8 ax = split_axis(load4(x, i, count, f), load4(x, i + 4, count, f));
+    const Axis8 ay = split_axis(load4(y, i, count, f), load4(y, i + 4, count, f));
+    const Axis8 az = split_axis(load4(z, i, count, f), load4(z, i + 4, count, f));
+    _mm256_store_ps(b.x + i, ax.fraction);
+    _mm256_store_ps(b.y + i, ay.fraction);
+    _mm256_store_ps(b.z + i, az.fraction);
+    _mm256_store_si256(reinterpret_cast<__m256i*>(b.xy + i),
+                       _mm256_add_epi32(_mm256_slli_epi32(ax.cell, 8), ay.cell));
+    _mm256_store_si256(reinterpret_cast<__m256i*>(b.zrow + i), _mm256_slli_epi32(az.cell, 9));
+  }
+}
+
+// Pass 2: each point's eight gradient codes, three scalar loads a point.
+void hash_block(Block& b) {
+  for (std::size_t i = 0; i < b.padded; ++i) {
+    const std::uint32_t ab = kFast.rows[b.xy[i]];
+    const std::uint16_t* row = kFast.codes + b.zrow[i];
+    b.word[i] = row[ab & 0xffff] | static_cast<std::uint32_t>(row[ab >> 16]) << 16;
+  }
+}
+
+// Pass 3: the noise at the block's points i .. i + 7.
+inline __m256 blend8(const Block& b, std::size_t i) {
+  const __m256i word = _mm256_load_si256(reinterpret_cast<const __m256i*>(b.word + i));
   const __m256 one = _mm256_set1_ps(1.0f);
-  const __m256 x = ax.fraction, y = ay.fraction, z = az.fraction;
+  const __m256 x = _mm256_load_ps(b.x + i), y = _mm256_load_ps(b.y + i),
+               z = _mm256_load_ps(b.z + i);
   const __m256 x1 = _mm256_sub_ps(x, one), y1 = _mm256_sub_ps(y, one), z1 = _mm256_sub_ps(z, one);
   const __m256 u = fade8(x), v = fade8(y), w = fade8(z);
-
+  // Nibbles 0-3 are the corners from A (x), 4-7 from B (x + 1); each four AA, AA+1, AB, AB+1.
   const __m256 near_z =
-      lerp8(v, lerp8(u, gradient8(low_hash(haa), x, y, z), gradient8(low_hash(hba), x1, y, z)),
-            lerp8(u, gradient8(low_hash(hab), x, y1, z), gradient8(low_hash(hbb), x1, y1, z)));
+      lerp8(v, lerp8(u, gradient8<0>(word, x, y, z), gradient8<4>(word, x1, y, z)),
+            lerp8(u, gradient8<2>(word, x, y1, z), gradient8<6>(word, x1, y1, z)));
   const __m256 far_z =
-      lerp8(v, lerp8(u, gradient8(high_hash(haa), x, y, z1), gradient8(high_hash(hba), x1, y, z1)),
-            lerp8(u, gradient8(high_hash(hab), x, y1, z1), gradient8(high_hash(hbb), x1, y1, z1)));
+      lerp8(v, lerp8(u, gradient8<1>(word, x, y, z1), gradient8<5>(word, x1, y, z1)),
+            lerp8(u, gradient8<3>(word, x, y1, z1), gradient8<7>(word, x1, y1, z1)));
   return lerp8(w, near_z, far_z);
 }
 
-// Eight points' coordinates, read from arrays with a padded tail: lanes past `count` repeat the
-// last point, so the vector never reads past the caller's arrays.
-struct Points8 {
-  __m256d x_lo, x_hi, y_lo, y_hi, z_lo, z_hi;
-};
-
-inline Points8 load8(const double* x, const double* y, const double* z, std::size_t count) {
-  if (count >= 8) {
-    return {_mm256_loadu_pd(x),     _mm256_loadu_pd(x + 4), _mm256_loadu_pd(y),
-            _mm256_loadu_pd(y + 4), _mm256_loadu_pd(z),     _mm256_loadu_pd(z + 4)};
+void noise_block(const double* x, const double* y, const double* z, std::size_t count, float* out) {
+  Block b;
+  split_block(x, y, z, count, 1.0, b);
+  hash_block(b);
+  for (std::size_t i = 0; i < b.padded; i += 8) {
+    const __m256 value = blend8(b, i);
+    if (i + 8 <= count) {
+      _mm256_storeu_ps(out + i, value);
+    } else {
+      alignas(32) float lanes[8];
+      _mm256_store_ps(lanes, value);
+      for (std::size_t j = 0; i + j < count; ++j) out[i + j] = lanes[j];
+    }
   }
-  alignas(32) double px[8], py[8], pz[8];
-  for (std::size_t i = 0; i < 8; ++i) {
-    const std::size_t j = i < count ? i : count - 1;
-    px[i] = x[j];
-    py[i] = y[j];
-    pz[i] = z[j];
-  }
-  return {_mm256_load_pd(px),     _mm256_load_pd(px + 4), _mm256_load_pd(py),
-          _mm256_load_pd(py + 4), _mm256_load_pd(pz),     _mm256_load_pd(pz + 4)};
 }
 
-inline void store8(float* out, __m256 v, std::size_t count) {
-  if (count >= 8) {
-    _mm256_storeu_ps(out, v);
-    return;
-  }
-  alignas(32) float lanes[8];
-  _mm256_store_ps(lanes, v);
-  for (std::size_t i = 0; i < count; ++i) out[i] = lanes[i];
-}
-
-inline __m256 turbulence8(const Points8& p, int octaves) {
+void turbulence_block(const double* x, const double* y, const double* z, std::size_t count,
+                      int octaves, float* out) {
+  alignas(32) float sum[kBlock] = {};
   const __m256 sign_mask = _mm256_set1_ps(-0.0f);
-  __m256 sum = _mm256_setzero_ps();
   double frequency = 1.0;
   float amplitude = 1.0f;
+  Block b;
   for (int n = 0; n < octaves; ++n) {
     // Doubling a double is exact, so octave n sees exactly the point 2^n p.
-    const __m256d f = _mm256_set1_pd(frequency);
-    const __m256 value =
-        noise8(_mm256_mul_pd(p.x_lo, f), _mm256_mul_pd(p.x_hi, f), _mm256_mul_pd(p.y_lo, f),
-               _mm256_mul_pd(p.y_hi, f), _mm256_mul_pd(p.z_lo, f), _mm256_mul_pd(p.z_hi, f));
-    sum = _mm256_fmadd_ps(_mm256_andnot_ps(sign_mask, value), _mm256_set1_ps(amplitude), sum);
+    split_block(x, y, z, count, frequency, b);
+    hash_block(b);
+    const __m256 a = _mm256_set1_ps(amplitude);
+    for (std::size_t i = 0; i < b.padded; i += 8) {
+      const __m256 value = _mm256_andnot_ps(sign_mask, blend8(b, i));
+      _mm256_store_ps(sum + i, _mm256_fmadd_ps(value, a, _mm256_load_ps(sum + i)));
+    }
     frequency *= 2.0;
     amplitude *= 0.5f;
   }
-  return sum;
+  std::copy(sum, sum + count, out);
 }
 
 }  // namespace
@@ -264,10 +305,8 @@ void noise(std::span<const Vec3> points, std::span<float> out) {
 void noise(std::span<const double> x, std::span<const double> y, std::span<const double> z,
            std::span<float> out) {
   assert(x.size() == out.size() && y.size() == out.size() && z.size() == out.size());
-  for (std::size_t i = 0; i < out.size(); i += 8) {
-    const std::size_t count = out.size() - i;
-    const Points8 p = load8(&x[i], &y[i], &z[i], count);
-    store8(&out[i], noise8(p.x_lo, p.x_hi, p.y_lo, p.y_hi, p.z_lo, p.z_hi), count);
+  for (std::size_t i = 0; i < out.size(); i += kBlock) {
+    noise_block(&x[i], &y[i], &z[i], std::min(kBlock, out.size() - i), &out[i]);
   }
 }
 
@@ -281,9 +320,8 @@ float turbulence(const Vec3& p, int octaves) {
 void turbulence(std::span<const double> x, std::span<const double> y, std::span<const double> z,
                 int octaves, std::span<float> out) {
   assert(x.size() == out.size() && y.size() == out.size() && z.size() == out.size());
-  for (std::size_t i = 0; i < out.size(); i += 8) {
-    const std::size_t count = out.size() - i;
-    store8(&out[i], turbulence8(load8(&x[i], &y[i], &z[i], count), octaves), count);
+  for (std::size_t i = 0; i < out.size(); i += kBlock) {
+    turbulence_block(&x[i], &y[i], &z[i], std::min(kBlock, out.size() - i), octaves, &out[i]);
   }
 }
 
