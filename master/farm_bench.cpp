@@ -11,6 +11,7 @@
 #include <stdexcept>
 #include <string>
 
+#include <oneapi/tbb/parallel_for.h>
 #include <oneapi/tbb/task_arena.h>
 #include <nlohmann/json.hpp>
 
@@ -18,6 +19,9 @@
 #include "core/protocol.h"
 #include "core/render.h"
 #include "master/dispatcher.h"
+
+#include <zmq.hpp>
+#include <zmq_addon.hpp>
 
 namespace solidfarm {
 namespace {
@@ -112,6 +116,68 @@ void BM_FarmAgainstSingleProcess(benchmark::State& state) {
   fs::remove_all(dir);
 }
 BENCHMARK(BM_FarmAgainstSingleProcess)->UseManualTime()->Unit(benchmark::kMillisecond);
+
+// The same frames in one process, tile by tile, each tile rendered on one thread with 2 threads
+// taking tiles: the farm's schedule without the farm, to tell tiling cost from transport cost.
+void BM_SingleProcessByTiles(benchmark::State& state) {
+  const Job job = parse_job(figure8_gauss_job(), "figure8-gauss");
+  const std::vector<Rect> tiles = split_into_tiles(job.width, job.height, job.tile);
+  for (auto _ : state) {
+    const Renderer renderer(job);
+    tbb::task_arena arena(2);
+    arena.execute([&] {
+      for (const VariantParams& v : job.variants)
+        tbb::parallel_for(std::size_t{0}, tiles.size(), [&](std::size_t t) {
+          tbb::task_arena one(1);
+          one.execute([&] { benchmark::DoNotOptimize(renderer.render(v, tiles[t])); });
+        });
+    });
+  }
+}
+BENCHMARK(BM_SingleProcessByTiles)->Unit(benchmark::kMillisecond);
+
+// One tile at a time through a real worker process: the round trip a tile costs beyond its
+// render, measured on the cheapest tile there is (the top-left corner, background in figure 8).
+void BM_TileRoundTrip(benchmark::State& state) {
+  const std::string text = figure8_gauss_job();
+  const Job job = parse_job(text, "figure8-gauss");
+  zmq::context_t context(1);
+  zmq::socket_t router(context, zmq::socket_type::router);
+  router.set(zmq::sockopt::linger, 0);
+  router.bind("tcp://127.0.0.1:*");
+  const std::string command = std::string(SOLIDFARM_BIN_DIR) + "/solidfarm-worker --threads 1 " +
+                              "--connect " + router.get(zmq::sockopt::last_endpoint) +
+                              " 2>/dev/null &";
+  if (std::system(command.c_str()) != 0) state.SkipWithError("cannot start a worker");
+  std::vector<zmq::message_t> parts;
+  (void)zmq::recv_multipart(router, std::back_inserter(parts));  // READY
+  const std::string identity = parts.at(0).to_string();
+  const auto send = [&](const std::string& frame) {
+    std::array<zmq::const_buffer, 2> out = {zmq::buffer(identity), zmq::buffer(frame)};
+    zmq::send_multipart(router, out);
+  };
+  const auto receive_result = [&] {
+    for (;;) {
+      parts.clear();
+      (void)zmq::recv_multipart(router, std::back_inserter(parts));
+      std::string error;
+      const std::optional<Message> m = decode(parts.at(1).to_string_view(), error);
+      if (m && std::holds_alternative<TileResult>(*m)) return std::get<TileResult>(*m);
+    }
+  };
+  const std::uint64_t hash = job_hash(text);
+  send(encode(JobText{hash, text}));
+  const Rect corner = split_into_tiles(job.width, job.height, job.tile).front();
+  double render = 0.0;
+  std::uint32_t attempt = 0;
+  for (auto _ : state) {
+    send(encode(TileRequest{{hash, 0, 0, attempt++}, corner}));
+    render += receive_result().tile.seconds;
+  }
+  state.counters["render_us"] = 1e6 * render / static_cast<double>(state.iterations());
+  send(encode(Goodbye{"benchmark done"}));
+}
+BENCHMARK(BM_TileRoundTrip)->Unit(benchmark::kMicrosecond);
 
 // What the master does with one result: decode and check it, match it to its attempt, copy its
 // pixels into the frame and record it. Tiles of edge state.range(0) over a 320 x 240 frame.
