@@ -1,5 +1,7 @@
 #include "core/texture.h"
 
+#include <immintrin.h>
+
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -123,6 +125,130 @@ Rgb marble_colour(const TextureParams& params, double x, double turbulence) {
   return marble_spline(std::sin(params.frequency * x + params.amplitude * turbulence));
 }
 
+// The batched marble, four lanes of double at a time: glibc's sin and the scalar spline cost 25 ns
+// a point, as much as the 8-octave turbulence under them; these cost about 1 ns. Every lane runs
+// the same instructions, so a point's colour does not depend on its batch.
+
+// sin(v) for |v| <= kSineLimit: v = n pi + r with n the nearest integer to v / pi and
+// |r| <= pi/2 (a hair more where v / pi rounds), sin v = (-1)^n sin r. pi is split in two doubles
+// (Cody and Waite) and each product is taken with one rounding (FMA), so r is within about 1e-16 of
+// the true remainder up to the limit. sin r is its Taylor polynomial to r^17, whose truncation
+// error is below (pi/2)^19 / 19! = 4.4e-14; the result is within 1e-13 of the true sine.
+constexpr double kSineLimit = 0x1.0p30;
+constexpr double kPiHigh = 3.141592653589793116, kPiLow = 1.2246467991473532e-16;
+
+inline __m256d sin4(__m256d v) {
+  // Adding 1.5 * 2^52 rounds v / pi to an integer and leaves that integer in the low mantissa bits.
+  const __m256d shifter = _mm256_set1_pd(0x1.8p52);
+  const __m256d shifted = _mm256_fmadd_pd(v, _mm256_set1_pd(1.0 / kPiHigh), shifter);
+  const __m256d n = _mm256_sub_pd(shifted, shifter);
+  const __m256d r =
+      _mm256_fnmadd_pd(n, _mm256_set1_pd(kPiLow), _mm256_fnmadd_pd(n, _mm256_set1_pd(kPiHigh), v));
+  const __m256d r2 = _mm256_mul_pd(r, r);
+  // 1/3!, 1/5!, ... with alternating signs, Horner in r^2 from the highest term.
+  constexpr double c[8] = {
+      -1.0 / 6.0,        1.0 / 120.0,        -1.0 / 5040.0,          1.0 / 362880.0,
+      -1.0 / 39916800.0, 1.0 / 6227020800.0, -1.0 / 1307674368000.0, 1.0 / 355687428096000.0};
+  __m256d poly = _mm256_set1_pd(c[7]);
+  for (int i = 6; i >= 0; --i) poly = _mm256_fmadd_pd(poly, r2, _mm256_set1_pd(c[i]));
+  const __m256d sine = _mm256_fmadd_pd(_mm256_mul_pd(r, r2), poly, r);
+  // n's parity, moved to the sign bit.
+  const __m256d odd = _mm256_castsi256_pd(_mm256_slli_epi64(_mm256_castpd_si256(shifted), 63));
+  return _mm256_xor_pd(sine, odd);
+}
+
+// The spline's cubic on each of its four segments, per channel, as coefficients of f^0 .. f^3:
+// marble_spline's Catmull-Rom basis multiplied out.
+struct SplineCubics {
+  alignas(32) double coefficient[3][4][4];  // [channel][power][segment]
+};
+
+constexpr SplineCubics make_spline_cubics() {
+  SplineCubics s{};
+  constexpr double Rgb::*channels[3] = {&Rgb::r, &Rgb::g, &Rgb::b};
+  for (int c = 0; c < 3; ++c) {
+    for (std::size_t j = 0; j + 3 < kMarbleKnots.size(); ++j) {
+      const double p0 = kMarbleKnots[j].*channels[c], p1 = kMarbleKnots[j + 1].*channels[c];
+      const double p2 = kMarbleKnots[j + 2].*channels[c], p3 = kMarbleKnots[j + 3].*channels[c];
+      s.coefficient[c][0][j] = p1;
+      s.coefficient[c][1][j] = 0.5 * (-p0 + p2);
+      s.coefficient[c][2][j] = 0.5 * (2.0 * p0 - 5.0 * p1 + 4.0 * p2 - p3);
+      s.coefficient[c][3][j] = 0.5 * (-p0 + 3.0 * p1 - 3.0 * p2 + p3);
+    }
+  }
+  return s;
+}
+
+constexpr SplineCubics kSplineCubics = make_spline_cubics();
+static_assert(kMarbleKnots.size() == 7, "the vector spline reads four segments");
+
+// One coefficient per lane: entry `segment` of a four-entry table, by a permute of 32-bit halves.
+inline __m256d select_segment(const double* table, __m256i halves) {
+  return _mm256_castps_pd(
+      _mm256_permutevar8x32_ps(_mm256_castpd_ps(_mm256_load_pd(table)), halves));
+}
+
+// marble_spline(s) on four lanes: the same segment and fraction, the cubic in Horner form.
+inline void marble_spline4(__m256d s, __m256d out[3]) {
+  const __m256d zero = _mm256_setzero_pd(), one = _mm256_set1_pd(1.0);
+  const __m256d t = _mm256_mul_pd(
+      _mm256_min_pd(_mm256_max_pd(_mm256_mul_pd(_mm256_add_pd(s, one), _mm256_set1_pd(0.5)), zero),
+                    one),
+      _mm256_set1_pd(4.0));
+  const __m256d segment = _mm256_min_pd(_mm256_floor_pd(t), _mm256_set1_pd(3.0));
+  const __m256d f = _mm256_sub_pd(t, segment);
+  // Segment i of a lane reads 32-bit halves 2i and 2i + 1 of a table.
+  const __m256i twice = _mm256_slli_epi64(_mm256_cvtepu32_epi64(_mm256_cvttpd_epi32(segment)), 1);
+  const __m256i halves =
+      _mm256_or_si256(twice, _mm256_slli_epi64(_mm256_add_epi64(twice, _mm256_set1_epi64x(1)), 32));
+  for (int c = 0; c < 3; ++c) {
+    const auto& k = kSplineCubics.coefficient[c];
+    __m256d v = select_segment(k[3], halves);
+    v = _mm256_fmadd_pd(v, f, select_segment(k[2], halves));
+    v = _mm256_fmadd_pd(v, f, select_segment(k[1], halves));
+    v = _mm256_fmadd_pd(v, f, select_segment(k[0], halves));
+    out[c] = _mm256_min_pd(_mm256_max_pd(v, zero), one);
+  }
+}
+
+// Marble at `count` points of texture space (x: their first coordinates, turbulence: t at them).
+void marble_colours(const TextureParams& tp, const double* x, const float* turbulence,
+                    std::size_t count, Rgb* out) {
+  const __m256d k = _mm256_set1_pd(tp.frequency), a = _mm256_set1_pd(tp.amplitude);
+  const __m256d limit = _mm256_set1_pd(kSineLimit);
+  const __m256d magnitude = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffff));
+  for (std::size_t i = 0; i < count; i += 4) {
+    alignas(32) double lane_x[4];
+    alignas(32) float lane_t[4];
+    // Lanes past `count` repeat the last point.
+    for (std::size_t j = 0; j < 4; ++j) {
+      lane_x[j] = x[std::min(i + j, count - 1)];
+      lane_t[j] = turbulence[std::min(i + j, count - 1)];
+    }
+    const __m256d argument = _mm256_fmadd_pd(
+        k, _mm256_load_pd(lane_x), _mm256_mul_pd(a, _mm256_cvtps_pd(_mm_load_ps(lane_t))));
+    alignas(32) double sine[4];
+    _mm256_store_pd(sine, sin4(argument));
+    // Past the limit the reduction loses digits: those lanes take the library's sine.
+    const int far =
+        _mm256_movemask_pd(_mm256_cmp_pd(_mm256_and_pd(argument, magnitude), limit, _CMP_GT_OQ));
+    if (far != 0) {
+      alignas(32) double lane_argument[4];
+      _mm256_store_pd(lane_argument, argument);
+      for (int j = 0; j < 4; ++j) {
+        if (far & (1 << j)) sine[j] = std::sin(lane_argument[j]);
+      }
+    }
+    __m256d colour[3];
+    marble_spline4(_mm256_load_pd(sine), colour);
+    alignas(32) double r[4], g[4], b[4];
+    _mm256_store_pd(r, colour[0]);
+    _mm256_store_pd(g, colour[1]);
+    _mm256_store_pd(b, colour[2]);
+    for (std::size_t j = 0; j < 4 && i + j < count; ++j) out[i + j] = {r[j], g[j], b[j]};
+  }
+}
+
 Rgb shells_colour(double radius, double core_turbulence) {
   if (radius > kShellOuter) return kWhite;
   if (radius > kShellInner) return kGreen;
@@ -215,7 +341,7 @@ void Texture::eval(std::span<const Vec3> points, std::span<Rgb> out) const {
         break;
       case TextureKind::marble:
         turbulence(q.xs(), q.ys(), q.zs(), tp.octaves, {a, q.count});
-        for (std::size_t i = 0; i < q.count; ++i) o[i] = marble_colour(tp, q.x[i], a[i]);
+        marble_colours(tp, q.x, a, q.count, o);
         break;
       case TextureKind::shells: {
         // Only the core needs turbulence; lanes are independent, so gathering the core's points
