@@ -99,6 +99,8 @@ FarmRun Farm::run(LocalWorkers* local, const std::atomic<bool>& stop, std::size_
 }
 
 void Farm::say_goodbye(const std::string& reason) {
+  // LINGER is 0 so that nothing stale outlives the run; goodbyes may take a moment to leave.
+  router_.set(zmq::sockopt::linger, 1000);
   const std::string goodbye = encode(Goodbye{reason});
   for (std::size_t i = 0; i < dispatcher_.workers().size(); ++i)
     if (dispatcher_.workers()[i].alive) send(i, goodbye);

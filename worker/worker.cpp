@@ -24,6 +24,8 @@ constexpr auto kHeartbeat = 1s;
 constexpr auto kSilenceLimit = 3 * kHeartbeat;
 constexpr auto kFirstBackoff = 1s;
 constexpr auto kLastBackoff = 32s;
+// LINGER is 0 so that nothing stale outlives a connection; a goodbye may take this long to leave.
+constexpr auto kGoodbyeLinger = 1000ms;
 // How often the loop looks at the stop flag when nothing else wakes it.
 constexpr auto kPollSlice = 100ms;
 
@@ -53,6 +55,12 @@ class Connection {
   }
 
   void close() { socket_.close(); }
+
+  /// The last message: unlike every other, worth waiting a moment for on the way out.
+  void say_goodbye(const std::string& reason) {
+    socket_.set(zmq::sockopt::linger, static_cast<int>(kGoodbyeLinger.count()));
+    send(Goodbye{reason});
+  }
 
   void say_ready() {
     send(Ready{label_, host_name(), static_cast<std::uint32_t>(options_.threads)});
@@ -109,7 +117,7 @@ int run_worker(const WorkerOptions& options, const std::atomic<bool>& stop) {
 
   for (;;) {
     if (stop) {
-      connection.send(Goodbye{"stopped by signal"});
+      connection.say_goodbye("stopped by signal");
       spdlog::info("stopping: said goodbye, the master takes the held tiles back");
       return 0;
     }
@@ -153,7 +161,7 @@ int run_worker(const WorkerOptions& options, const std::atomic<bool>& stop) {
         if (outcome.session != connection.session()) continue;  // the master has re-dispatched it
         if (!outcome.error.empty()) {
           spdlog::error("{}", outcome.error);
-          connection.send(Goodbye{outcome.error});
+          connection.say_goodbye(outcome.error);
           return 1;
         }
         connection.send_frame(outcome.frame);
