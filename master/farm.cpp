@@ -1,5 +1,6 @@
 #include "master/farm.h"
 
+#include <algorithm>
 #include <cerrno>
 #include <chrono>
 #include <iterator>
@@ -81,9 +82,14 @@ FarmRun Farm::run(LocalWorkers* local, const std::atomic<bool>& stop, std::size_
         dispatcher_.lose(i, "silent");
       }
     }
-    if (local && dispatcher_.alive() == 0 && local->all_exited())
-      throw std::runtime_error("every local worker has ended (the last with " + local->last_exit() +
-                               ") before the job was done");
+    if (local && (quorum > 0 || dispatcher_.alive() == 0)) {
+      const std::size_t running = local->running();
+      if (running == 0 && dispatcher_.alive() == 0)
+        throw std::runtime_error("every local worker has ended (the last with " +
+                                 local->last_exit() + ") before the job was done");
+      // A local worker that died before joining lowers the quorum rather than stall it.
+      quorum = std::min(quorum, running);
+    }
     if (dispatcher_.alive() >= quorum) {
       quorum = 0;
       dispatch(run);

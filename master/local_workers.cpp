@@ -67,7 +67,7 @@ LocalWorkers::~LocalWorkers() {
   reap(2.0);
 }
 
-bool LocalWorkers::all_exited() {
+std::size_t LocalWorkers::running() {
   std::erase_if(running_, [&](pid_t pid) {
     int status = 0;
     if (waitpid(pid, &status, WNOHANG) != pid) return false;
@@ -76,7 +76,7 @@ bool LocalWorkers::all_exited() {
       spdlog::warn("local worker {} ended with {}", pid, last_exit_);
     return true;
   });
-  return running_.empty();
+  return running_.size();
 }
 
 void LocalWorkers::reap(double seconds) {

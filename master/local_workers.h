@@ -17,8 +17,10 @@ class LocalWorkers {
   LocalWorkers(const LocalWorkers&) = delete;
   LocalWorkers& operator=(const LocalWorkers&) = delete;
 
+  /// Collects the workers that have exited; returns how many still run.
+  std::size_t running();
   /// Collects the workers that have exited; true when none is running any more.
-  bool all_exited();
+  bool all_exited() { return running() == 0; }
   /// How the last worker to exit ended, for the message when all of them did.
   const std::string& last_exit() const { return last_exit_; }
   /// Waits up to `seconds` for every worker to exit by itself, then ends the rest.

@@ -97,8 +97,11 @@ int run(const RunOptions& options) {
                                            connectable(farm.endpoint()));
   // In the embedded default the run depends on the local workers alone; with --bind, remote
   // workers may still come.
-  const FarmRun result = farm.run(embedded ? local.get() : nullptr, stop_requested,
-                                  static_cast<std::size_t>(options.quorum));
+  // The embedded default waits for its own workers: they start in milliseconds, and each then
+  // gets a share and a goodbye instead of being found idle and ended at the reaping.
+  const int quorum = options.quorum > 0 ? options.quorum : (embedded ? options.local_workers : 0);
+  const FarmRun result =
+      farm.run(embedded ? local.get() : nullptr, stop_requested, static_cast<std::size_t>(quorum));
   if (local) local->reap(2.0);
 
   const std::vector<std::string> images = write_images(job, result, farm.dispatcher(), dir);
@@ -153,8 +156,8 @@ int main(int argc, char** argv) {
 
   run_command
       ->add_option("--wait-for-workers", options.quorum,
-                   "send no tile before this many workers have joined (comparable timings; "
-                   "every worker of a test gets tiles)")
+                   "send no tile before this many workers have joined (default: the local "
+                   "workers in the embedded default, else 0)")
       ->check(CLI::Range(0, 4096));
 
   std::string check_job;
