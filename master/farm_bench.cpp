@@ -68,7 +68,14 @@ void BM_FarmAgainstSingleProcess(benchmark::State& state) {
       fs::temp_directory_path() / ("solidfarm-farm-bench-" + std::to_string(getpid()));
   fs::create_directories(dir);
   const fs::path job_path = dir / "figure8-gauss.toml";
-  std::ofstream(job_path) << figure8_gauss_job();
+  // Argument 0 keeps the job's own tile size (32); others show how the round trip's share falls.
+  std::string text = figure8_gauss_job();
+  if (state.range(0) > 0) {
+    const std::size_t at = text.find("\ntile = ");
+    const std::size_t end = text.find('\n', at + 1);
+    text.replace(at, end - at, "\ntile = " + std::to_string(state.range(0)));
+  }
+  std::ofstream(job_path) << text;
   const std::string command = std::string(SOLIDFARM_BIN_DIR) + "/solidfarm-master run " +
                               job_path.string() + " --out " + (dir / "out").string() +
                               " --local-workers 2 --worker-threads 1 --wait-for-workers 2 > " +
@@ -115,7 +122,11 @@ void BM_FarmAgainstSingleProcess(benchmark::State& state) {
   }
   fs::remove_all(dir);
 }
-BENCHMARK(BM_FarmAgainstSingleProcess)->UseManualTime()->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_FarmAgainstSingleProcess)
+    ->Arg(0)
+    ->Arg(64)
+    ->UseManualTime()
+    ->Unit(benchmark::kMillisecond);
 
 // The same frames in one process, tile by tile, each tile rendered on one thread with 2 threads
 // taking tiles: the farm's schedule without the farm, to tell tiling cost from transport cost.
