@@ -97,7 +97,6 @@ class Dispatcher {
   std::size_t tiles_done() const { return done_; }
   std::size_t tile_count() const { return tasks_.size(); }
   std::size_t alive() const;
-  std::size_t waiting() const { return queue_.size(); }
   /// A frame's render time: what its accepted attempts spent rendering, summed over workers.
   double render_seconds(std::size_t variant) const;
 

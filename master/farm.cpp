@@ -55,7 +55,6 @@ FarmRun Farm::run(LocalWorkers* local, const std::atomic<bool>& stop, std::size_
   run.frames.assign(variants_.size(), TileBuffer(Rect{0, 0, job_.width, job_.height}));
   run.first_dispatch.assign(variants_.size(), -1.0);
   run.last_receive.assign(variants_.size(), 0.0);
-  run.job_bytes = job_frame_.size();
   Progress progress(dispatcher_.tile_count());
   spdlog::info("job {} ({:016x}): {} tiles in {} frames, waiting for workers on {}", job_.name,
                hash_, dispatcher_.tile_count(), variants_.size(), endpoint_);

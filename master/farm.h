@@ -27,7 +27,6 @@ struct FarmRun {
   std::vector<TileBuffer> frames;                    ///< one per variants_to_render()
   std::vector<double> first_dispatch, last_receive;  ///< per frame, seconds since the run began
   double wall_seconds = 0.0;
-  std::size_t job_bytes = 0;  ///< the job frame, sent once to each worker
 };
 
 class Farm {

@@ -96,11 +96,6 @@ std::vector<RenderOutcome> RenderLoop::take_finished() {
   return std::exchange(finished_, {});
 }
 
-std::size_t RenderLoop::pending() const {
-  std::lock_guard lock(mutex_);
-  return queue_.size() + busy_;
-}
-
 void RenderLoop::run() {
   // TBB's default pool is sized to the host; --threads may ask for more (or fewer) than that.
   tbb::global_control parallelism(tbb::global_control::max_allowed_parallelism,
@@ -114,20 +109,16 @@ void RenderLoop::run() {
       if (stopping_) return;
       item = std::move(queue_.front());
       queue_.pop_front();
-      ++busy_;
     }
     RenderOutcome outcome;
     arena.execute([&] { outcome = process(item); });
-    const bool report = !outcome.frame.empty() || !outcome.error.empty();
+    if (outcome.frame.empty() && outcome.error.empty()) continue;  // a job, loaded quietly
     {
       std::lock_guard lock(mutex_);
-      --busy_;
-      if (report) finished_.push_back(std::move(outcome));
+      finished_.push_back(std::move(outcome));
     }
-    if (report) {
-      const std::uint64_t one = 1;
-      [[maybe_unused]] const ssize_t n = write(wake_fd_, &one, sizeof one);
-    }
+    const std::uint64_t one = 1;
+    [[maybe_unused]] const ssize_t n = write(wake_fd_, &one, sizeof one);
   }
 }
 

@@ -44,8 +44,6 @@ class RenderLoop {
   std::vector<RenderOutcome> take_finished();
   /// Readable while outcomes wait to be taken: poll it beside the socket.
   int wake_fd() const { return wake_fd_; }
-  /// Requests queued or in progress.
-  std::size_t pending() const;
 
  private:
   struct Item;
@@ -59,7 +57,6 @@ class RenderLoop {
   std::condition_variable wanted_;
   std::deque<Item> queue_;
   std::vector<RenderOutcome> finished_;
-  std::size_t busy_ = 0;
   bool stopping_ = false;
   std::unique_ptr<Loaded> loaded_;  ///< the latest job, touched by the render thread only
   std::thread thread_;
