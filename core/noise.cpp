@@ -135,18 +135,24 @@ inline __m256 lerp8(__m256 t, __m256 a, __m256 b) {
   return _mm256_fmadd_ps(t, _mm256_sub_ps(b, a), a);
 }
 
-// The fast path runs a block of points through three passes: the vector split into cells and
-// fractions, the scalar hash, the vector gradients and blend. Apart, each pass keeps its values in
-// registers, and the hash's scalar stores are read back long after they are made (a vector load
-// right behind eight narrow stores would wait for them to reach the cache).
+// The fast path runs a block of points, at up to kLevels octaves, through three passes: the vector
+// split into cells and fractions, the scalar hash, the vector gradients and blend. Each pass keeps
+// its own values in registers. The hash runs kAhead points ahead of the blend in one loop, so that
+// the scalar loads and the vector arithmetic, on different units, overlap; and its narrow stores
+// are read back as a vector only after they have reached the cache (a vector load right behind
+// eight narrow stores waits for them).
 constexpr std::size_t kBlock = 64;
+constexpr int kLevels = 8;
+constexpr std::size_t kAhead = 16;
 
+// Level n's points are at [n * padded, (n + 1) * padded) of the arrays.
 struct Block {
   std::size_t count = 0;   // points in the block
   std::size_t padded = 0;  // count rounded up to whole vectors
-  alignas(32) float x[kBlock], y[kBlock], z[kBlock];
-  alignas(32) std::int32_t xy[kBlock], zrow[kBlock];
-  alignas(32) std::uint32_t word[kBlock];
+  int levels = 0;
+  alignas(32) float x[kLevels * kBlock], y[kLevels * kBlock], z[kLevels * kBlock];
+  alignas(32) std::int32_t xy[kLevels * kBlock], zrow[kLevels * kBlock];
+  alignas(32) std::uint32_t word[kLevels * kBlock];
 };
 
 // Four lanes of a coordinate array from `i`, times `frequency` (a power of two, so exact); lanes
@@ -159,40 +165,47 @@ inline __m256d load4(const double* v, std::size_t i, std::size_t count, __m256d 
   return _mm256_mul_pd(_mm256_load_pd(lanes), frequency);
 }
 
-// Pass 1: the cells and fractions of points [0, count) of x, y, z scaled by `frequency`.
+// Pass 1: the cells and fractions of points [0, count) of x, y, z at `levels` octaves, level n
+// scaled by frequency 2^n (doubling a double is exact, so octave n sees exactly the point 2^n p).
 void split_block(const double* x, const double* y, const double* z, std::size_t count,
-                 double frequency, Block& b) {
+                 double frequency, int levels, Block& b) {
   b.count = count;
   b.padded = (count + 7) & ~std::size_t{7};
-  const __m256d f = _mm256_set1_pd(frequency);
-  for (std::size_t i = 0; i < b.padded; i += 8) {
-    const Axis8 ax = split_axis(load4(x, i, count, f), load4(x, i + 4, count, f));
-    const Axis8 ay = split_axis(load4(y, i, count, f), load4(y, i + 4, count, f));
-    const Axis8 az = split_axis(load4(z, i, count, f), load4(z, i + 4, count, f));
-    _mm256_store_ps(b.x + i, ax.fraction);
-    _mm256_store_ps(b.y + i, ay.fraction);
-    _mm256_store_ps(b.z + i, az.fraction);
-    _mm256_store_si256(reinterpret_cast<__m256i*>(b.xy + i),
-                       _mm256_add_epi32(_mm256_slli_epi32(ax.cell, 8), ay.cell));
-    _mm256_store_si256(reinterpret_cast<__m256i*>(b.zrow + i), _mm256_slli_epi32(az.cell, 9));
+  b.levels = levels;
+  std::size_t at = 0;
+  for (int n = 0; n < levels; ++n, frequency *= 2.0) {
+    const __m256d f = _mm256_set1_pd(frequency);
+    for (std::size_t i = 0; i < b.padded; i += 8, at += 8) {
+      const Axis8 ax = split_axis(load4(x, i, count, f), load4(x, i + 4, count, f));
+      const Axis8 ay = split_axis(load4(y, i, count, f), load4(y, i + 4, count, f));
+      const Axis8 az = split_axis(load4(z, i, count, f), load4(z, i + 4, count, f));
+      _mm256_store_ps(b.x + at, ax.fraction);
+      _mm256_store_ps(b.y + at, ay.fraction);
+      _mm256_store_ps(b.z + at, az.fraction);
+      _mm256_store_si256(reinterpret_cast<__m256i*>(b.xy + at),
+                         _mm256_add_epi32(_mm256_slli_epi32(ax.cell, 8), ay.cell));
+      _mm256_store_si256(reinterpret_cast<__m256i*>(b.zrow + at), _mm256_slli_epi32(az.cell, 9));
+    }
   }
 }
 
-// Pass 2: each point's eight gradient codes, three scalar loads a point.
-void hash_block(Block& b) {
-  for (std::size_t i = 0; i < b.padded; ++i) {
+// Pass 2: the eight gradient codes of points at .. at + 7, three scalar loads a point. Only the
+// first `valid` are hashed: the lanes past them repeat their last point, and so its codes.
+inline void hash8(Block& b, std::size_t at, std::size_t valid) {
+  for (std::size_t i = at; i < at + valid; ++i) {
     const std::uint32_t ab = kFast.rows[b.xy[i]];
     const std::uint16_t* row = kFast.codes + b.zrow[i];
     b.word[i] = row[ab & 0xffff] | static_cast<std::uint32_t>(row[ab >> 16]) << 16;
   }
+  for (std::size_t i = at + valid; i < at + 8; ++i) b.word[i] = b.word[at + valid - 1];
 }
 
-// Pass 3: the noise at the block's points i .. i + 7.
-inline __m256 blend8(const Block& b, std::size_t i) {
-  const __m256i word = _mm256_load_si256(reinterpret_cast<const __m256i*>(b.word + i));
+// Pass 3: the noise at points at .. at + 7.
+inline __m256 blend8(const Block& b, std::size_t at) {
+  const __m256i word = _mm256_load_si256(reinterpret_cast<const __m256i*>(b.word + at));
   const __m256 one = _mm256_set1_ps(1.0f);
-  const __m256 x = _mm256_load_ps(b.x + i), y = _mm256_load_ps(b.y + i),
-               z = _mm256_load_ps(b.z + i);
+  const __m256 x = _mm256_load_ps(b.x + at), y = _mm256_load_ps(b.y + at),
+               z = _mm256_load_ps(b.z + at);
   const __m256 x1 = _mm256_sub_ps(x, one), y1 = _mm256_sub_ps(y, one), z1 = _mm256_sub_ps(z, one);
   const __m256 u = fade8(x), v = fade8(y), w = fade8(z);
   // Nibbles 0-3 are the corners from A (x), 4-7 from B (x + 1); each four AA, AA+1, AB, AB+1.
@@ -205,12 +218,32 @@ inline __m256 blend8(const Block& b, std::size_t i) {
   return lerp8(w, near_z, far_z);
 }
 
+// Passes 2 and 3 over the whole block, level by level: consume(level, i, value) for the points
+// i .. i + 7 of each level.
+template <class Consume>
+inline void hash_and_blend(Block& b, Consume&& consume) {
+  const std::size_t total = static_cast<std::size_t>(b.levels) * b.padded;
+  // The next group to hash: its place in the arrays and its first point's index in its level.
+  std::size_t ahead = 0, ahead_point = 0;
+  const auto hash_next = [&] {
+    hash8(b, ahead, std::min<std::size_t>(8, b.count - ahead_point));
+    ahead += 8;
+    ahead_point = ahead_point + 8 == b.padded ? 0 : ahead_point + 8;
+  };
+  while (ahead < std::min(kAhead, total)) hash_next();
+  std::size_t at = 0;
+  for (int n = 0; n < b.levels; ++n) {
+    for (std::size_t i = 0; i < b.padded; i += 8, at += 8) {
+      if (ahead < total) hash_next();
+      consume(n, i, blend8(b, at));
+    }
+  }
+}
+
 void noise_block(const double* x, const double* y, const double* z, std::size_t count, float* out) {
   Block b;
-  split_block(x, y, z, count, 1.0, b);
-  hash_block(b);
-  for (std::size_t i = 0; i < b.padded; i += 8) {
-    const __m256 value = blend8(b, i);
+  split_block(x, y, z, count, 1.0, 1, b);
+  hash_and_blend(b, [&](int, std::size_t i, __m256 value) {
     if (i + 8 <= count) {
       _mm256_storeu_ps(out + i, value);
     } else {
@@ -218,27 +251,25 @@ void noise_block(const double* x, const double* y, const double* z, std::size_t 
       _mm256_store_ps(lanes, value);
       for (std::size_t j = 0; i + j < count; ++j) out[i + j] = lanes[j];
     }
-  }
+  });
 }
 
 void turbulence_block(const double* x, const double* y, const double* z, std::size_t count,
                       int octaves, float* out) {
   alignas(32) float sum[kBlock] = {};
   const __m256 sign_mask = _mm256_set1_ps(-0.0f);
-  double frequency = 1.0;
-  float amplitude = 1.0f;
   Block b;
-  for (int n = 0; n < octaves; ++n) {
-    // Doubling a double is exact, so octave n sees exactly the point 2^n p.
-    split_block(x, y, z, count, frequency, b);
-    hash_block(b);
-    const __m256 a = _mm256_set1_ps(amplitude);
-    for (std::size_t i = 0; i < b.padded; i += 8) {
-      const __m256 value = _mm256_andnot_ps(sign_mask, blend8(b, i));
-      _mm256_store_ps(sum + i, _mm256_fmadd_ps(value, a, _mm256_load_ps(sum + i)));
-    }
-    frequency *= 2.0;
-    amplitude *= 0.5f;
+  for (int first = 0; first < octaves; first += kLevels) {
+    const int levels = std::min(kLevels, octaves - first);
+    // Octave n's amplitude 2^-n, exact in float for every octave a texture may have.
+    float amplitude[kLevels];
+    for (int n = 0; n < levels; ++n) amplitude[n] = std::ldexp(1.0f, -(first + n));
+    split_block(x, y, z, count, std::ldexp(1.0, first), levels, b);
+    hash_and_blend(b, [&](int n, std::size_t i, __m256 value) {
+      const __m256 magnitude = _mm256_andnot_ps(sign_mask, value);
+      _mm256_store_ps(sum + i, _mm256_fmadd_ps(magnitude, _mm256_set1_ps(amplitude[n]),
+                                               _mm256_load_ps(sum + i)));
+    });
   }
   std::copy(sum, sum + count, out);
 }
