@@ -457,6 +457,66 @@ TEST(Farm, WorkerRendersForAnyMasterAndSaysGoodbyeOnSigterm) {
   EXPECT_EQ(worker.wait(5s), 0) << worker.output();
 }
 
+// The worker's Paranoid Pirate side: its master falls silent, so it reconnects (after its back-off)
+// and says READY again to whatever master now holds the endpoint.
+TEST(Farm, WorkerReconnectsToARestartedMaster) {
+  TempDir dir;
+  const std::string endpoint = free_loopback_endpoint();
+  zmq::context_t context;
+  const auto wait_for_ready = [&](zmq::socket_t& router) -> std::pair<std::string, Ready> {
+    const auto until = Clock::now() + 15s;
+    while (Clock::now() < until) {
+      zmq::pollitem_t item{router.handle(), 0, ZMQ_POLLIN, 0};
+      zmq::poll(&item, 1, 100ms);
+      std::vector<zmq::message_t> parts;
+      while (zmq::recv_multipart(router, std::back_inserter(parts), zmq::recv_flags::dontwait)) {
+        std::string error;
+        const std::optional<Message> m = decode(parts.back().to_string_view(), error);
+        if (m && std::holds_alternative<Ready>(*m))
+          return {parts.front().to_string(), std::get<Ready>(*m)};
+        parts.clear();
+      }
+    }
+    return {};
+  };
+  const auto send = [](zmq::socket_t& router, const std::string& identity, const Message& m) {
+    const std::string bytes = encode(m);
+    std::array<zmq::const_buffer, 2> parts = {zmq::buffer(identity), zmq::buffer(bytes)};
+    zmq::send_multipart(router, parts);
+  };
+
+  std::string label;
+  Process worker({kWorker, "--connect", endpoint, "--threads", "1"}, dir.path() / "worker.log");
+  {
+    zmq::socket_t first(context, zmq::socket_type::router);
+    first.set(zmq::sockopt::linger, 0);
+    first.bind(endpoint);
+    const auto [identity, ready] = wait_for_ready(first);
+    ASSERT_FALSE(identity.empty()) << worker.output();
+    label = ready.worker;
+    send(first, identity, Heartbeat{});  // the worker has now heard a master
+  }
+  // The first master is gone; a second one takes its endpoint.
+  zmq::socket_t second(context, zmq::socket_type::router);
+  second.set(zmq::sockopt::linger, 0);
+  // ZeroMQ closes the first listener on its I/O thread, a moment later.
+  for (int tries = 0;; ++tries) {
+    try {
+      second.bind(endpoint);
+      break;
+    } catch (const zmq::error_t& e) {
+      ASSERT_TRUE(e.num() == EADDRINUSE && tries < 200) << e.what();
+      std::this_thread::sleep_for(10ms);
+    }
+  }
+  const auto [identity, ready] = wait_for_ready(second);
+  ASSERT_FALSE(identity.empty()) << worker.output();
+  EXPECT_EQ(ready.worker, label);
+  EXPECT_NE(worker.output().find("reconnecting"), std::string::npos) << worker.output();
+  send(second, identity, Goodbye{"test done"});
+  EXPECT_EQ(worker.wait(5s), 0) << worker.output();
+}
+
 TEST(Farm, CheckValidatesAndBadJobsExitWithTwo) {
   TempDir dir;
   const fs::path good = write_job(dir.path(), 16);
