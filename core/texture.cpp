@@ -211,6 +211,22 @@ inline void marble_spline4(__m256d s, __m256d out[3]) {
   }
 }
 
+static_assert(sizeof(Rgb) == 3 * sizeof(double), "colours are written as packed doubles");
+
+// Four colours, one vector a channel, written as four packed Rgbs: the blends and lane swaps turn
+// r | g | b into r0 g0 b0 r1 | g1 b1 r2 g2 | b2 r3 g3 b3.
+inline void store_colours4(const __m256d colour[3], Rgb* out) {
+  const __m256d r = colour[0], g = colour[1], b = colour[2];
+  const __m256d rg_even = _mm256_unpacklo_pd(r, g);         // r0 g0 | r2 g2
+  const __m256d rg_odd = _mm256_unpackhi_pd(r, g);          // r1 g1 | r3 g3
+  const __m256d br = _mm256_shuffle_pd(b, rg_odd, 0b0000);  // b0 r1 | b2 r3
+  const __m256d gb = _mm256_shuffle_pd(rg_odd, b, 0b1111);  // g1 b1 | g3 b3
+  double* d = &out->r;
+  _mm256_storeu_pd(d, _mm256_permute2f128_pd(rg_even, br, 0x20));
+  _mm256_storeu_pd(d + 4, _mm256_blend_pd(gb, rg_even, 0b1100));
+  _mm256_storeu_pd(d + 8, _mm256_permute2f128_pd(br, gb, 0x31));
+}
+
 // Marble at `count` points of texture space (x: their first coordinates, turbulence: t at them).
 void marble_colours(const TextureParams& tp, const double* x, const float* turbulence,
                     std::size_t count, Rgb* out) {
@@ -218,34 +234,46 @@ void marble_colours(const TextureParams& tp, const double* x, const float* turbu
   const __m256d limit = _mm256_set1_pd(kSineLimit);
   const __m256d magnitude = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7fffffffffffffff));
   for (std::size_t i = 0; i < count; i += 4) {
-    alignas(32) double lane_x[4];
-    alignas(32) float lane_t[4];
-    // Lanes past `count` repeat the last point.
-    for (std::size_t j = 0; j < 4; ++j) {
-      lane_x[j] = x[std::min(i + j, count - 1)];
-      lane_t[j] = turbulence[std::min(i + j, count - 1)];
+    const bool whole = i + 4 <= count;
+    __m256d lane_x;
+    __m128 lane_t;
+    if (whole) {
+      lane_x = _mm256_loadu_pd(x + i);
+      lane_t = _mm_loadu_ps(turbulence + i);
+    } else {
+      // Lanes past `count` repeat the last point.
+      alignas(32) double tail_x[4];
+      alignas(16) float tail_t[4];
+      for (std::size_t j = 0; j < 4; ++j) {
+        tail_x[j] = x[std::min(i + j, count - 1)];
+        tail_t[j] = turbulence[std::min(i + j, count - 1)];
+      }
+      lane_x = _mm256_load_pd(tail_x);
+      lane_t = _mm_load_ps(tail_t);
     }
-    const __m256d argument = _mm256_fmadd_pd(
-        k, _mm256_load_pd(lane_x), _mm256_mul_pd(a, _mm256_cvtps_pd(_mm_load_ps(lane_t))));
-    alignas(32) double sine[4];
-    _mm256_store_pd(sine, sin4(argument));
+    const __m256d argument = _mm256_fmadd_pd(k, lane_x, _mm256_mul_pd(a, _mm256_cvtps_pd(lane_t)));
+    __m256d sine = sin4(argument);
     // Past the limit the reduction loses digits: those lanes take the library's sine.
     const int far =
         _mm256_movemask_pd(_mm256_cmp_pd(_mm256_and_pd(argument, magnitude), limit, _CMP_GT_OQ));
     if (far != 0) {
-      alignas(32) double lane_argument[4];
+      alignas(32) double lane_argument[4], lane_sine[4];
       _mm256_store_pd(lane_argument, argument);
+      _mm256_store_pd(lane_sine, sine);
       for (int j = 0; j < 4; ++j) {
-        if (far & (1 << j)) sine[j] = std::sin(lane_argument[j]);
+        if (far & (1 << j)) lane_sine[j] = std::sin(lane_argument[j]);
       }
+      sine = _mm256_load_pd(lane_sine);
     }
     __m256d colour[3];
-    marble_spline4(_mm256_load_pd(sine), colour);
-    alignas(32) double r[4], g[4], b[4];
-    _mm256_store_pd(r, colour[0]);
-    _mm256_store_pd(g, colour[1]);
-    _mm256_store_pd(b, colour[2]);
-    for (std::size_t j = 0; j < 4 && i + j < count; ++j) out[i + j] = {r[j], g[j], b[j]};
+    marble_spline4(sine, colour);
+    if (whole) {
+      store_colours4(colour, out + i);
+    } else {
+      alignas(32) Rgb lanes[4];
+      store_colours4(colour, lanes);
+      std::copy(lanes, lanes + (count - i), out + i);
+    }
   }
 }
 
