@@ -274,6 +274,30 @@ void turbulence_block(const double* x, const double* y, const double* z, std::si
   std::copy(sum, sum + count, out);
 }
 
+// One point's turbulence with its octaves side by side, lane n at 2^n p, instead of one point and
+// seven lanes of padding per octave. The octave values are the batched path's bits (the same
+// coordinates, the same lane operations) and their sum is the same chain of float FMAs, octave 0
+// first, so the result is the batched path's too.
+float turbulence_of_one(double x, double y, double z, int octaves) {
+  float sum = 0.0f;
+  for (int first = 0; first < octaves; first += static_cast<int>(kBlock)) {
+    const std::size_t count = static_cast<std::size_t>(std::min<int>(kBlock, octaves - first));
+    alignas(32) double ox[kBlock], oy[kBlock], oz[kBlock];
+    alignas(32) float value[kBlock];
+    for (std::size_t n = 0; n < count; ++n) {
+      const double frequency = std::ldexp(1.0, first + static_cast<int>(n));
+      ox[n] = x * frequency;
+      oy[n] = y * frequency;
+      oz[n] = z * frequency;
+    }
+    noise_block(ox, oy, oz, count, value);
+    for (std::size_t n = 0; n < count; ++n) {
+      sum = std::fma(std::abs(value[n]), std::ldexp(1.0f, -(first + static_cast<int>(n))), sum);
+    }
+  }
+  return sum;
+}
+
 }  // namespace
 
 double noise_gradient(int hash, double x, double y, double z) {
@@ -351,6 +375,10 @@ float turbulence(const Vec3& p, int octaves) {
 void turbulence(std::span<const double> x, std::span<const double> y, std::span<const double> z,
                 int octaves, std::span<float> out) {
   assert(x.size() == out.size() && y.size() == out.size() && z.size() == out.size());
+  if (out.size() == 1) {
+    out[0] = turbulence_of_one(x[0], y[0], z[0], octaves);
+    return;
+  }
   for (std::size_t i = 0; i < out.size(); i += kBlock) {
     turbulence_block(&x[i], &y[i], &z[i], std::min(kBlock, out.size() - i), octaves, &out[i]);
   }
