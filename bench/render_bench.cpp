@@ -42,11 +42,21 @@ void frame(benchmark::State& state, const std::string& variant_name) {
       benchmark::Counter(evaluations, benchmark::Counter::kIsIterationInvariantRate);
 }
 
-BENCHMARK_CAPTURE(frame, point, std::string("point-box-s1"))->Unit(benchmark::kMillisecond)->UseRealTime();
-BENCHMARK_CAPTURE(frame, gauss3_box, std::string("gauss-box-s1"))->Unit(benchmark::kMillisecond)->UseRealTime();
-BENCHMARK_CAPTURE(frame, gauss3_volume, std::string("gauss-volume-d0.1"))->Unit(benchmark::kMillisecond)->UseRealTime();
-BENCHMARK_CAPTURE(frame, adaptive_box, std::string("adaptive-box-s1"))->Unit(benchmark::kMillisecond)->UseRealTime();
-BENCHMARK_CAPTURE(frame, adaptive_volume, std::string("adaptive-volume-d0.1"))->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(frame, point, std::string("point-box-s1"))
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+BENCHMARK_CAPTURE(frame, gauss3_box, std::string("gauss-box-s1"))
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+BENCHMARK_CAPTURE(frame, gauss3_volume, std::string("gauss-volume-d0.1"))
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+BENCHMARK_CAPTURE(frame, adaptive_box, std::string("adaptive-box-s1"))
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+BENCHMARK_CAPTURE(frame, adaptive_volume, std::string("adaptive-volume-d0.1"))
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 
 }  // namespace
 }  // namespace solidfarm

@@ -24,7 +24,8 @@ class Camera {
   /// Delta_x = view_x / res_x and Delta_y = view_y / res_y (the paper prints view_x / res_y).
   double delta_x() const { return params_.view_x / width_; }
   double delta_y() const { return params_.view_y / height_; }
-  /// theta = atan(max(Delta_x, Delta_y) / d): the pixel cone's half-angle, one pixel wide in radius.
+  /// theta = atan(max(Delta_x, Delta_y) / d): the pixel cone's half-angle, one pixel wide in
+  /// radius.
   double theta() const;
 
   const Vec3& eye() const { return params_.eye; }

@@ -16,14 +16,14 @@
 
 namespace solidfarm {
 
-void write_exr(const std::string& path, const TileBuffer& frame, const ImageAttributes& attributes) {
+void write_exr(const std::string& path, const TileBuffer& frame,
+               const ImageAttributes& attributes) {
   const int w = frame.rect.width(), h = frame.rect.height();
   // EXR has no 8-bit channel type: flags travel as UINT.
   std::vector<unsigned> flags(frame.flags.begin(), frame.flags.end());
   try {
     Imf::Header header(w, h);
-    for (const auto& [name, value] : attributes)
-      header.insert(name, Imf::StringAttribute(value));
+    for (const auto& [name, value] : attributes) header.insert(name, Imf::StringAttribute(value));
     for (const char* c : {"R", "G", "B"}) header.channels().insert(c, Imf::Channel(Imf::FLOAT));
     header.channels().insert("evals", Imf::Channel(Imf::UINT));
     header.channels().insert("flags", Imf::Channel(Imf::UINT));
@@ -34,10 +34,12 @@ void write_exr(const std::string& path, const TileBuffer& frame, const ImageAttr
     fb.insert("R", Imf::Slice(Imf::FLOAT, reinterpret_cast<char*>(base + 0), px, row));
     fb.insert("G", Imf::Slice(Imf::FLOAT, reinterpret_cast<char*>(base + 1), px, row));
     fb.insert("B", Imf::Slice(Imf::FLOAT, reinterpret_cast<char*>(base + 2), px, row));
-    fb.insert("evals", Imf::Slice(Imf::UINT, reinterpret_cast<char*>(const_cast<std::uint32_t*>(frame.evals.data())),
-                                  sizeof(std::uint32_t), sizeof(std::uint32_t) * w));
-    fb.insert("flags", Imf::Slice(Imf::UINT, reinterpret_cast<char*>(flags.data()), sizeof(unsigned),
-                                  sizeof(unsigned) * w));
+    fb.insert("evals",
+              Imf::Slice(Imf::UINT,
+                         reinterpret_cast<char*>(const_cast<std::uint32_t*>(frame.evals.data())),
+                         sizeof(std::uint32_t), sizeof(std::uint32_t) * w));
+    fb.insert("flags", Imf::Slice(Imf::UINT, reinterpret_cast<char*>(flags.data()),
+                                  sizeof(unsigned), sizeof(unsigned) * w));
     Imf::OutputFile file(path.c_str(), header);
     file.setFrameBuffer(fb);
     file.writePixels(h);
@@ -116,7 +118,8 @@ void write_png(const std::string& path, const TileBuffer& frame) {
 
 void write_contact_sheet(const std::string& path, const std::vector<const TileBuffer*>& frames,
                          int columns) {
-  if (frames.empty() || columns < 1) throw std::runtime_error("contact sheet " + path + ": no frames");
+  if (frames.empty() || columns < 1)
+    throw std::runtime_error("contact sheet " + path + ": no frames");
   constexpr int kGap = 4;
   int cell_w = 0, cell_h = 0;
   for (const TileBuffer* f : frames) {

@@ -1,9 +1,9 @@
 #include "core/render.h"
 
+#include <pmmintrin.h>
 #include <tbb/blocked_range2d.h>
 #include <tbb/parallel_for.h>
 #include <xmmintrin.h>
-#include <pmmintrin.h>
 
 #include <algorithm>
 #include <chrono>
@@ -20,7 +20,9 @@
 namespace solidfarm {
 
 TileBuffer::TileBuffer(const Rect& r)
-    : rect(r), rgb(3 * std::size_t(std::max(0L, r.area()))), evals(std::size_t(std::max(0L, r.area()))),
+    : rect(r),
+      rgb(3 * std::size_t(std::max(0L, r.area()))),
+      evals(std::size_t(std::max(0L, r.area()))),
       flags(std::size_t(std::max(0L, r.area()))) {}
 
 void TileBuffer::blit(const TileBuffer& tile) {
@@ -55,7 +57,8 @@ struct Filtered {
 /// A stateless generator for the supersample jitter, seeded from the pixel's coordinates so that
 /// the result depends on neither the tile nor the thread (SplitMix64's finaliser).
 double jitter(std::uint64_t x, std::uint64_t y, std::uint64_t k) {
-  std::uint64_t z = x * 0x9E3779B97F4A7C15ull ^ (y + 0x632BE59BD9B4E019ull) * 0xBF58476D1CE4E5B9ull ^
+  std::uint64_t z = x * 0x9E3779B97F4A7C15ull ^
+                    (y + 0x632BE59BD9B4E019ull) * 0xBF58476D1CE4E5B9ull ^
                     (k + 1) * 0x94D049BB133111EBull;
   z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
   z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
@@ -217,24 +220,26 @@ struct Renderer::Impl {
 
 Renderer::Renderer(const Job& job) : impl_(std::make_unique<Impl>(job)) {}
 Renderer::~Renderer() = default;
-const Job& Renderer::job() const { return impl_->job; }
+const Job& Renderer::job() const {
+  return impl_->job;
+}
 
 TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect) const {
   const auto start = std::chrono::steady_clock::now();
   TileBuffer tile(rect);
   const Camera camera(variant.camera.value_or(impl_->job.camera), impl_->job.width,
                       impl_->job.height);
-  tbb::parallel_for(tbb::blocked_range2d<int>(rect.y0, rect.y1, 4, rect.x0, rect.x1, 8),
-                    [&](const tbb::blocked_range2d<int>& r) {
-                      set_rendering_fp_state();
-                      for (int y = r.rows().begin(); y < r.rows().end(); ++y) {
-                        for (int x = r.cols().begin(); x < r.cols().end(); ++x) {
-                          const std::size_t i = std::size_t(y - rect.y0) * rect.width() + (x - rect.x0);
-                          impl_->pixel(variant, camera, x, y, &tile.rgb[3 * i], tile.evals[i],
-                                       tile.flags[i]);
-                        }
-                      }
-                    });
+  tbb::parallel_for(
+      tbb::blocked_range2d<int>(rect.y0, rect.y1, 4, rect.x0, rect.x1, 8),
+      [&](const tbb::blocked_range2d<int>& r) {
+        set_rendering_fp_state();
+        for (int y = r.rows().begin(); y < r.rows().end(); ++y) {
+          for (int x = r.cols().begin(); x < r.cols().end(); ++x) {
+            const std::size_t i = std::size_t(y - rect.y0) * rect.width() + (x - rect.x0);
+            impl_->pixel(variant, camera, x, y, &tile.rgb[3 * i], tile.evals[i], tile.flags[i]);
+          }
+        }
+      });
   tile.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   return tile;
 }

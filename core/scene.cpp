@@ -108,9 +108,12 @@ void plane_bounds(const RTCBoundsFunctionArguments* args) {
   // An axis-aligned plane gets a thin slab, so the BVH can cull it.
   const Vec3& n = body.normal;
   const float pad = 1e-3f;
-  if (std::abs(n.x) == 1.0) b.lower_x = float(body.center.x) - pad, b.upper_x = float(body.center.x) + pad;
-  if (std::abs(n.y) == 1.0) b.lower_y = float(body.center.y) - pad, b.upper_y = float(body.center.y) + pad;
-  if (std::abs(n.z) == 1.0) b.lower_z = float(body.center.z) - pad, b.upper_z = float(body.center.z) + pad;
+  if (std::abs(n.x) == 1.0)
+    b.lower_x = float(body.center.x) - pad, b.upper_x = float(body.center.x) + pad;
+  if (std::abs(n.y) == 1.0)
+    b.lower_y = float(body.center.y) - pad, b.upper_y = float(body.center.y) + pad;
+  if (std::abs(n.z) == 1.0)
+    b.lower_z = float(body.center.z) - pad, b.upper_z = float(body.center.z) + pad;
 }
 
 void plane_intersect(const RTCIntersectFunctionNArguments* args) {
@@ -176,10 +179,12 @@ void record_error(void* user, RTCError code, const char* message) {
 }
 
 void fill_triangles(RTCGeometry geometry, const std::vector<std::array<Vec3, 3>>& triangles) {
-  auto* vertices = static_cast<float*>(rtcSetNewGeometryBuffer(
-      geometry, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float), 3 * triangles.size()));
-  auto* indices = static_cast<unsigned*>(rtcSetNewGeometryBuffer(
-      geometry, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 3 * sizeof(unsigned), triangles.size()));
+  auto* vertices = static_cast<float*>(rtcSetNewGeometryBuffer(geometry, RTC_BUFFER_TYPE_VERTEX, 0,
+                                                               RTC_FORMAT_FLOAT3, 3 * sizeof(float),
+                                                               3 * triangles.size()));
+  auto* indices = static_cast<unsigned*>(
+      rtcSetNewGeometryBuffer(geometry, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3,
+                              3 * sizeof(unsigned), triangles.size()));
   if (!vertices || !indices) return;  // the error callback has the reason
   for (std::size_t i = 0; i < triangles.size(); ++i) {
     for (int k = 0; k < 3; ++k) {
@@ -229,8 +234,8 @@ Scene::Scene(std::vector<Body> bodies) : bodies_(std::move(bodies)), embree_(new
       rtcSetGeometryOccludedFunction(geometry, plane_occluded);
     } else if (body.shape == Shape::sphere) {
       geometry = rtcNewGeometry(embree_->device, RTC_GEOMETRY_TYPE_SPHERE_POINT);
-      auto* v = static_cast<float*>(rtcSetNewGeometryBuffer(geometry, RTC_BUFFER_TYPE_VERTEX, 0,
-                                                            RTC_FORMAT_FLOAT4, 4 * sizeof(float), 1));
+      auto* v = static_cast<float*>(rtcSetNewGeometryBuffer(
+          geometry, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT4, 4 * sizeof(float), 1));
       if (v) {
         v[0] = float(body.center.x);
         v[1] = float(body.center.y);
@@ -239,9 +244,9 @@ Scene::Scene(std::vector<Body> bodies) : bodies_(std::move(bodies)), embree_(new
       }
     } else {
       if (body.triangles.empty()) {
-        body.triangles = box_triangles(body.center, body.half_size, body.rotation.apply({1, 0, 0}),
-                                       body.rotation.apply({0, 1, 0}),
-                                       body.rotation.apply({0, 0, 1}));
+        body.triangles =
+            box_triangles(body.center, body.half_size, body.rotation.apply({1, 0, 0}),
+                          body.rotation.apply({0, 1, 0}), body.rotation.apply({0, 0, 1}));
       }
       geometry = rtcNewGeometry(embree_->device, RTC_GEOMETRY_TYPE_TRIANGLE);
       fill_triangles(geometry, body.triangles);
@@ -287,8 +292,12 @@ Hit Scene::intersect(const Ray& ray) const {
   const Body& body = bodies_[rh.hit.geomID];
   Interval in;
   switch (body.shape) {
-    case Shape::plane: in = plane_interval(body, ray); break;
-    case Shape::sphere: in = sphere_interval(body, ray); break;
+    case Shape::plane:
+      in = plane_interval(body, ray);
+      break;
+    case Shape::sphere:
+      in = sphere_interval(body, ray);
+      break;
     case Shape::box:
       in = body.soup ? triangle_interval(body.triangles[rh.hit.primID], ray)
                      : box_interval(body, ray);

@@ -1,7 +1,7 @@
 // The scene: exactly what the paper's figures need, a plane, a sphere and a box (each with an
-// optional rotation), ray cast with Embree 3. Embree finds which surface a ray meets; the hit is then
-// refined in double in closed form, because near the horizon a plane's hits lie millions of units
-// away, where a float hit point has lost the fraction the texture needs.
+// optional rotation), ray cast with Embree 3. Embree finds which surface a ray meets; the hit is
+// then refined in double in closed form, because near the horizon a plane's hits lie millions of
+// units away, where a float hit point has lost the fraction the texture needs.
 #pragma once
 
 #include <array>
@@ -21,9 +21,7 @@ struct Rotation {
 
   static Rotation from_degrees(const Vec3& degrees);
   Vec3 apply(const Vec3& p) const { return {dot(rows[0], p), dot(rows[1], p), dot(rows[2], p)}; }
-  Vec3 apply_inverse(const Vec3& p) const {
-    return rows[0] * p.x + rows[1] * p.y + rows[2] * p.z;
-  }
+  Vec3 apply_inverse(const Vec3& p) const { return rows[0] * p.x + rows[1] * p.y + rows[2] * p.z; }
 };
 
 /// One surface of the scene. Textured bodies carry a texture index; the kernel boxes of figure 6
@@ -35,7 +33,7 @@ struct Body {
   double radius = 1.0;      ///< sphere
   Vec3 normal{0, 1, 0};     ///< plane, unit
   Rotation rotation;
-  int texture = -1;          ///< index into the job's textures, or -1 for `colour`
+  int texture = -1;  ///< index into the job's textures, or -1 for `colour`
   Rgb colour{1, 1, 1};
   /// Box: its 12 triangles (made by Scene) or, with `soup`, many boxes' (figure 6), world space.
   std::vector<std::array<Vec3, 3>> triangles;
@@ -51,7 +49,7 @@ struct Hit {
   double t = 0.0;     ///< distance along the unit ray: the entry
   double exit = 0.0;  ///< where the ray leaves the body (closed form; infinity for a plane)
   Vec3 point;
-  Vec3 normal;        ///< unit, turned to face the ray's origin
+  Vec3 normal;                      ///< unit, turned to face the ray's origin
   bool bounded_eye_inside = false;  ///< the ray started inside the body
 };
 

@@ -22,5 +22,7 @@ solidfarm_test(render_test core_render)
 solidfarm_test(image_test core_render OpenEXR::OpenEXR)
 solidfarm_test(protocol_test core_protocol)
 solidfarm_test(farm_test core nlohmann_json::nlohmann_json)
-# the farm tests run the real executables
+solidfarm_test(cli_test core)
+# these tests run the real executables
 add_dependencies(farm_test solidfarm-master solidfarm-worker)
+add_dependencies(cli_test solidfarm-master solidfarm-worker)

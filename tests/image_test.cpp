@@ -5,10 +5,10 @@
 #include <ImfInputFile.h>
 #include <ImfStringAttribute.h>
 
+#include <unistd.h>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
-#include <unistd.h>
 #include <filesystem>
 #include <fstream>
 
@@ -18,7 +18,8 @@ namespace solidfarm {
 namespace {
 
 std::filesystem::path temp_dir() {
-  auto dir = std::filesystem::temp_directory_path() / ("solidfarm_image_test_" + std::to_string(::getpid()));
+  auto dir = std::filesystem::temp_directory_path() /
+             ("solidfarm_image_test_" + std::to_string(::getpid()));
   std::filesystem::create_directories(dir);
   return dir;
 }
@@ -103,7 +104,8 @@ TEST(TileBuffer, BlitPlacesTilesAndSplitCoversTheFrame) {
     frame.blit(t);
   }
   for (int y = 0; y < 33; ++y)
-    for (int x = 0; x < 50; ++x) EXPECT_EQ(frame.evals[std::size_t(y) * 50 + x], std::uint32_t(y * 1000 + x));
+    for (int x = 0; x < 50; ++x)
+      EXPECT_EQ(frame.evals[std::size_t(y) * 50 + x], std::uint32_t(y * 1000 + x));
 }
 
 }  // namespace

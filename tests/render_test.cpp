@@ -91,13 +91,15 @@ bool same_bits(const TileBuffer& a, const TileBuffer& b) {
          a.evals == b.evals && a.flags == b.flags;
 }
 
-TileBuffer render_in_tiles(const Renderer& renderer, const VariantParams& v, int columns, int rows) {
+TileBuffer render_in_tiles(const Renderer& renderer, const VariantParams& v, int columns,
+                           int rows) {
   const Job& job = renderer.job();
   TileBuffer frame(Rect{0, 0, job.width, job.height});
   for (int r = 0; r < rows; ++r)
     for (int c = 0; c < columns; ++c)
-      frame.blit(renderer.render(v, Rect{c * job.width / columns, r * job.height / rows,
-                                         (c + 1) * job.width / columns, (r + 1) * job.height / rows}));
+      frame.blit(
+          renderer.render(v, Rect{c * job.width / columns, r * job.height / rows,
+                                  (c + 1) * job.width / columns, (r + 1) * job.height / rows}));
   return frame;
 }
 
@@ -126,10 +128,18 @@ TEST(Render, EveryPixelIsFiniteAndEvaluationsMatchTheMode) {
     for (std::uint32_t e : f.evals) max_evals = std::max(max_evals, e);
     switch (v.mode) {
       case Mode::point:
-      case Mode::clamp: EXPECT_EQ(max_evals, 1u) << v.name; break;
-      case Mode::gauss: EXPECT_EQ(max_evals, 27u) << v.name; break;
-      case Mode::adaptive: EXPECT_GE(max_evals, 75u) << v.name; break;
-      case Mode::supersample: EXPECT_EQ(max_evals, 9u) << v.name; break;
+      case Mode::clamp:
+        EXPECT_EQ(max_evals, 1u) << v.name;
+        break;
+      case Mode::gauss:
+        EXPECT_EQ(max_evals, 27u) << v.name;
+        break;
+      case Mode::adaptive:
+        EXPECT_GE(max_evals, 75u) << v.name;
+        break;
+      case Mode::supersample:
+        EXPECT_EQ(max_evals, 9u) << v.name;
+        break;
     }
   }
 }

@@ -69,8 +69,9 @@ TEST(Scene, BoxFacesAndRotatedBoxNormals) {
   Scene scene({box({0, 0, 0}, {1, 1, 1})});
   const struct {
     Vec3 origin, normal;
-  } cases[] = {{{0.2, 0.1, 5}, {0, 0, 1}},  {{0.2, 0.1, -5}, {0, 0, -1}}, {{5, 0.3, 0.2}, {1, 0, 0}},
-               {{-5, 0.3, 0.2}, {-1, 0, 0}}, {{0.1, 5, 0.2}, {0, 1, 0}},  {{0.1, -5, 0.2}, {0, -1, 0}}};
+  } cases[] = {{{0.2, 0.1, 5}, {0, 0, 1}}, {{0.2, 0.1, -5}, {0, 0, -1}},
+               {{5, 0.3, 0.2}, {1, 0, 0}}, {{-5, 0.3, 0.2}, {-1, 0, 0}},
+               {{0.1, 5, 0.2}, {0, 1, 0}}, {{0.1, -5, 0.2}, {0, -1, 0}}};
   for (const auto& c : cases) {
     const Ray ray{c.origin, normalize(Vec3{0, 0, 0} - c.origin)};
     const Hit hit = scene.intersect(ray);
@@ -80,7 +81,8 @@ TEST(Scene, BoxFacesAndRotatedBoxNormals) {
     EXPECT_NEAR(hit.exit - hit.t, 2.0 / std::abs(dot(c.normal, ray.direction)), 1e-12);
     EXPECT_NEAR(scene.exit_by_embree(ray, hit), hit.exit, 1e-5 * hit.exit);
   }
-  // A box turned 45 degrees about y shows an edge to a ray along -z: normals lie in the xz plane at 45.
+  // A box turned 45 degrees about y shows an edge to a ray along -z: normals lie in the xz plane
+  // at 45.
   Scene turned({box({0, 0, 0}, {1, 1, 1}, {0, 45, 0})});
   const Ray ray{{0.3, 0.0, 5.0}, {0, 0, -1}};
   const Hit hit = turned.intersect(ray);
