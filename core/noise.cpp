@@ -135,61 +135,50 @@ inline __m256 lerp8(__m256 t, __m256 a, __m256 b) {
   return _mm256_fmadd_ps(t, _mm256_sub_ps(b, a), a);
 }
 
-// The fast path runs a block of points, at up to kLevels octaves, through three passes: the vector
-// split into cells and fractions, the scalar hash, the vector gradients and blend. Each pass keeps
-// its own values in registers. The hash runs kAhead points ahead of the blend in one loop, so that
-// the scalar loads and the vector arithmetic, on different units, overlap; and its narrow stores
-// are read back as a vector only after they have reached the cache (a vector load right behind
-// eight narrow stores waits for them).
-constexpr std::size_t kBlock = 64;
-constexpr int kLevels = 8;
+// The fast path runs a block of lanes through three passes: the vector split into cells and
+// fractions, the scalar hash, the vector gradients and blend. Each pass keeps its own values in
+// registers. The hash runs kAhead lanes ahead of the blend in one loop, so that the scalar loads
+// and the vector arithmetic, on different units, overlap; and its narrow stores are read back as a
+// vector only after they have reached the cache (a vector load right behind eight narrow stores
+// waits for them).
+constexpr std::size_t kBlock = 512;
 constexpr std::size_t kAhead = 16;
 
-// Level n's points are at [n * padded, (n + 1) * padded) of the arrays.
 struct Block {
-  std::size_t count = 0;   // points in the block
+  std::size_t count = 0;   // lanes in use
   std::size_t padded = 0;  // count rounded up to whole vectors
-  int levels = 0;
-  alignas(32) float x[kLevels * kBlock], y[kLevels * kBlock], z[kLevels * kBlock];
-  alignas(32) std::int32_t xy[kLevels * kBlock], zrow[kLevels * kBlock];
-  alignas(32) std::uint32_t word[kLevels * kBlock];
+  alignas(32) float x[kBlock], y[kBlock], z[kBlock];
+  alignas(32) std::int32_t xy[kBlock], zrow[kBlock];
+  alignas(32) std::uint32_t word[kBlock];
 };
 
-// Four lanes of a coordinate array from `i`, times `frequency` (a power of two, so exact); lanes
-// past `count` repeat the last point, so a vector never reads past the caller's array and a
-// point's bits do not depend on its neighbours.
-inline __m256d load4(const double* v, std::size_t i, std::size_t count, __m256d frequency) {
-  if (i + 4 <= count) return _mm256_mul_pd(_mm256_loadu_pd(v + i), frequency);
+// Four lanes of a coordinate array from `i`; lanes past `count` repeat the last point, so a vector
+// never reads past the caller's array and a point's bits do not depend on its neighbours.
+inline __m256d load4(const double* v, std::size_t i, std::size_t count) {
+  if (i + 4 <= count) return _mm256_loadu_pd(v + i);
   alignas(32) double lanes[4];
   for (std::size_t j = 0; j < 4; ++j) lanes[j] = v[std::min(i + j, count - 1)];
-  return _mm256_mul_pd(_mm256_load_pd(lanes), frequency);
+  return _mm256_load_pd(lanes);
 }
 
-// Pass 1: the cells and fractions of points [0, count) of x, y, z at `levels` octaves, level n
-// scaled by frequency 2^n (doubling a double is exact, so octave n sees exactly the point 2^n p).
-void split_block(const double* x, const double* y, const double* z, std::size_t count,
-                 double frequency, int levels, Block& b) {
+// Pass 1: the cells and fractions of points [0, count) of x, y, z (count <= kBlock).
+void split_block(const double* x, const double* y, const double* z, std::size_t count, Block& b) {
   b.count = count;
   b.padded = (count + 7) & ~std::size_t{7};
-  b.levels = levels;
-  std::size_t at = 0;
-  for (int n = 0; n < levels; ++n, frequency *= 2.0) {
-    const __m256d f = _mm256_set1_pd(frequency);
-    for (std::size_t i = 0; i < b.padded; i += 8, at += 8) {
-      const Axis8 ax = split_axis(load4(x, i, count, f), load4(x, i + 4, count, f));
-      const Axis8 ay = split_axis(load4(y, i, count, f), load4(y, i + 4, count, f));
-      const Axis8 az = split_axis(load4(z, i, count, f), load4(z, i + 4, count, f));
-      _mm256_store_ps(b.x + at, ax.fraction);
-      _mm256_store_ps(b.y + at, ay.fraction);
-      _mm256_store_ps(b.z + at, az.fraction);
-      _mm256_store_si256(reinterpret_cast<__m256i*>(b.xy + at),
-                         _mm256_add_epi32(_mm256_slli_epi32(ax.cell, 8), ay.cell));
-      _mm256_store_si256(reinterpret_cast<__m256i*>(b.zrow + at), _mm256_slli_epi32(az.cell, 9));
-    }
+  for (std::size_t i = 0; i < b.padded; i += 8) {
+    const Axis8 ax = split_axis(load4(x, i, count), load4(x, i + 4, count));
+    const Axis8 ay = split_axis(load4(y, i, count), load4(y, i + 4, count));
+    const Axis8 az = split_axis(load4(z, i, count), load4(z, i + 4, count));
+    _mm256_store_ps(b.x + i, ax.fraction);
+    _mm256_store_ps(b.y + i, ay.fraction);
+    _mm256_store_ps(b.z + i, az.fraction);
+    _mm256_store_si256(reinterpret_cast<__m256i*>(b.xy + i),
+                       _mm256_add_epi32(_mm256_slli_epi32(ax.cell, 8), ay.cell));
+    _mm256_store_si256(reinterpret_cast<__m256i*>(b.zrow + i), _mm256_slli_epi32(az.cell, 9));
   }
 }
 
-// Pass 2: the eight gradient codes of points at .. at + 7, three scalar loads a point. Only the
+// Pass 2: the eight gradient codes of lanes at .. at + 7, three scalar loads a lane. Only the
 // first `valid` are hashed: the lanes past them repeat their last point, and so its codes.
 inline void hash8(Block& b, std::size_t at, std::size_t valid) {
   for (std::size_t i = at; i < at + valid; ++i) {
@@ -200,7 +189,7 @@ inline void hash8(Block& b, std::size_t at, std::size_t valid) {
   for (std::size_t i = at + valid; i < at + 8; ++i) b.word[i] = b.word[at + valid - 1];
 }
 
-// Pass 3: the noise at points at .. at + 7.
+// Pass 3: the noise at lanes at .. at + 7.
 inline __m256 blend8(const Block& b, std::size_t at) {
   const __m256i word = _mm256_load_si256(reinterpret_cast<const __m256i*>(b.word + at));
   const __m256 one = _mm256_set1_ps(1.0f);
@@ -218,84 +207,60 @@ inline __m256 blend8(const Block& b, std::size_t at) {
   return lerp8(w, near_z, far_z);
 }
 
-// Passes 2 and 3 over the whole block, level by level: consume(level, i, value) for the points
-// i .. i + 7 of each level.
-template <class Consume>
-inline void hash_and_blend(Block& b, Consume&& consume) {
-  const std::size_t total = static_cast<std::size_t>(b.levels) * b.padded;
-  // The next group to hash: its place in the arrays and its first point's index in its level.
-  std::size_t ahead = 0, ahead_point = 0;
-  const auto hash_next = [&] {
-    hash8(b, ahead, std::min<std::size_t>(8, b.count - ahead_point));
-    ahead += 8;
-    ahead_point = ahead_point + 8 == b.padded ? 0 : ahead_point + 8;
-  };
-  while (ahead < std::min(kAhead, total)) hash_next();
-  std::size_t at = 0;
-  for (int n = 0; n < b.levels; ++n) {
-    for (std::size_t i = 0; i < b.padded; i += 8, at += 8) {
-      if (ahead < total) hash_next();
-      consume(n, i, blend8(b, at));
-    }
-  }
-}
-
+// The noise at points [0, count) of x, y, z (count <= kBlock) into out, which has room for count
+// rounded up to whole vectors.
 void noise_block(const double* x, const double* y, const double* z, std::size_t count, float* out) {
   Block b;
-  split_block(x, y, z, count, 1.0, 1, b);
-  hash_and_blend(b, [&](int, std::size_t i, __m256 value) {
-    if (i + 8 <= count) {
-      _mm256_storeu_ps(out + i, value);
-    } else {
-      alignas(32) float lanes[8];
-      _mm256_store_ps(lanes, value);
-      for (std::size_t j = 0; i + j < count; ++j) out[i + j] = lanes[j];
-    }
-  });
+  split_block(x, y, z, count, b);
+  std::size_t ahead = 0;
+  const auto hash_next = [&] {
+    hash8(b, ahead, std::min<std::size_t>(8, count - ahead));
+    ahead += 8;
+  };
+  while (ahead < std::min(kAhead, b.padded)) hash_next();
+  for (std::size_t at = 0; at < b.padded; at += 8) {
+    if (ahead < b.padded) hash_next();
+    _mm256_store_ps(out + at, blend8(b, at));
+  }
 }
 
-void turbulence_block(const double* x, const double* y, const double* z, std::size_t count,
-                      int octaves, float* out) {
-  alignas(32) float sum[kBlock] = {};
-  const __m256 sign_mask = _mm256_set1_ps(-0.0f);
-  Block b;
-  for (int first = 0; first < octaves; first += kLevels) {
-    const int levels = std::min(kLevels, octaves - first);
-    // Octave n's amplitude 2^-n, exact in float for every octave a texture may have.
-    float amplitude[kLevels];
-    for (int n = 0; n < levels; ++n) amplitude[n] = std::ldexp(1.0f, -(first + n));
-    split_block(x, y, z, count, std::ldexp(1.0, first), levels, b);
-    hash_and_blend(b, [&](int n, std::size_t i, __m256 value) {
-      const __m256 magnitude = _mm256_andnot_ps(sign_mask, value);
-      _mm256_store_ps(sum + i, _mm256_fmadd_ps(magnitude, _mm256_set1_ps(amplitude[n]),
-                                               _mm256_load_ps(sum + i)));
-    });
-  }
-  std::copy(sum, sum + count, out);
-}
-
-// One point's turbulence with its octaves side by side, lane n at 2^n p, instead of one point and
-// seven lanes of padding per octave. The octave values are the batched path's bits (the same
-// coordinates, the same lane operations) and their sum is the same chain of float FMAs, octave 0
-// first, so the result is the batched path's too.
-float turbulence_of_one(double x, double y, double z, int octaves) {
-  float sum = 0.0f;
-  for (int first = 0; first < octaves; first += static_cast<int>(kBlock)) {
-    const std::size_t count = static_cast<std::size_t>(std::min<int>(kBlock, octaves - first));
-    alignas(32) double ox[kBlock], oy[kBlock], oz[kBlock];
-    alignas(32) float value[kBlock];
-    for (std::size_t n = 0; n < count; ++n) {
-      const double frequency = std::ldexp(1.0, first + static_cast<int>(n));
-      ox[n] = x * frequency;
-      oy[n] = y * frequency;
-      oz[n] = z * frequency;
+// Turbulence at `count` points. The octaves go side by side into one block, octave n of point i
+// at lane n * points + i: vectors are padded once a block instead of once an octave (27 points at
+// 8 octaves fill 27 vectors, not 32), and one point's octaves share a vector. Each lane is the
+// noise at exactly 2^n p (doubling a double is exact), and each point's sum is the same chain of
+// float FMAs, octave 0 first, whatever the batch.
+void turbulence_points(const double* x, const double* y, const double* z, std::size_t count,
+                       int octaves, float* out) {
+  constexpr std::size_t kPoints = 64;
+  alignas(32) double ox[kBlock], oy[kBlock], oz[kBlock];
+  alignas(32) float value[kBlock];
+  for (std::size_t begin = 0; begin < count; begin += kPoints) {
+    const std::size_t points = std::min(kPoints, count - begin);
+    const int per_block = static_cast<int>(kBlock / points);
+    alignas(32) float sum[kPoints] = {};
+    for (int first = 0; first < octaves; first += per_block) {
+      const int levels = std::min(per_block, octaves - first);
+      double frequency = std::ldexp(1.0, first);
+      for (int n = 0; n < levels; ++n, frequency *= 2.0) {
+        const std::size_t lane = static_cast<std::size_t>(n) * points;
+        for (std::size_t i = 0; i < points; ++i) {
+          ox[lane + i] = x[begin + i] * frequency;
+          oy[lane + i] = y[begin + i] * frequency;
+          oz[lane + i] = z[begin + i] * frequency;
+        }
+      }
+      noise_block(ox, oy, oz, static_cast<std::size_t>(levels) * points, value);
+      // Octave n's amplitude 2^-n, exact in float for every octave a texture may have.
+      float amplitude = std::ldexp(1.0f, -first);
+      for (int n = 0; n < levels; ++n, amplitude *= 0.5f) {
+        const float* v = value + static_cast<std::size_t>(n) * points;
+        for (std::size_t i = 0; i < points; ++i) {
+          sum[i] = std::fma(std::abs(v[i]), amplitude, sum[i]);
+        }
+      }
     }
-    noise_block(ox, oy, oz, count, value);
-    for (std::size_t n = 0; n < count; ++n) {
-      sum = std::fma(std::abs(value[n]), std::ldexp(1.0f, -(first + static_cast<int>(n))), sum);
-    }
+    std::copy(sum, sum + points, out + begin);
   }
-  return sum;
 }
 
 }  // namespace
@@ -360,8 +325,12 @@ void noise(std::span<const Vec3> points, std::span<float> out) {
 void noise(std::span<const double> x, std::span<const double> y, std::span<const double> z,
            std::span<float> out) {
   assert(x.size() == out.size() && y.size() == out.size() && z.size() == out.size());
-  for (std::size_t i = 0; i < out.size(); i += kBlock) {
-    noise_block(&x[i], &y[i], &z[i], std::min(kBlock, out.size() - i), &out[i]);
+  constexpr std::size_t kChunk = 64;
+  alignas(32) float value[kChunk];
+  for (std::size_t i = 0; i < out.size(); i += kChunk) {
+    const std::size_t count = std::min(kChunk, out.size() - i);
+    noise_block(&x[i], &y[i], &z[i], count, value);
+    std::copy(value, value + count, &out[i]);
   }
 }
 
@@ -375,13 +344,8 @@ float turbulence(const Vec3& p, int octaves) {
 void turbulence(std::span<const double> x, std::span<const double> y, std::span<const double> z,
                 int octaves, std::span<float> out) {
   assert(x.size() == out.size() && y.size() == out.size() && z.size() == out.size());
-  if (out.size() == 1) {
-    out[0] = turbulence_of_one(x[0], y[0], z[0], octaves);
-    return;
-  }
-  for (std::size_t i = 0; i < out.size(); i += kBlock) {
-    turbulence_block(&x[i], &y[i], &z[i], std::min(kBlock, out.size() - i), octaves, &out[i]);
-  }
+  if (out.empty()) return;
+  turbulence_points(x.data(), y.data(), z.data(), out.size(), octaves, out.data());
 }
 
 }  // namespace solidfarm
