@@ -1,6 +1,8 @@
 // Speed of the textures' building blocks, single-threaded, in ns per evaluated point
 // (items_per_second inverted). Batches of 27 and 75 are the quadrature's sizes (Gauss 3x3x3 and
-// the adaptive rule's minimum 5x5x3).
+// the adaptive rule's minimum 5x5x3); one point is what point sampling and clamping ask for.
+// Issue 3's targets on this machine: batched noise <= 4 ns, 8-octave turbulence <= 35 ns a point.
+// The machine is shared: compare medians of --benchmark_repetitions=5.
 #include <benchmark/benchmark.h>
 
 #include <random>
@@ -81,6 +83,29 @@ void BM_TurbulenceOnePoint8(benchmark::State& state) {
 }
 BENCHMARK(BM_TurbulenceOnePoint8);
 
+// Turbulence itself, without a texture's transform and colour: coordinate arrays, as the textures
+// hand them over.
+void BM_TurbulenceBatch8(benchmark::State& state) {
+  const std::size_t batch = static_cast<std::size_t>(state.range(0));
+  const auto points = random_points(kPool);
+  std::vector<double> x, y, z;
+  for (const Vec3& p : points) {
+    x.push_back(p.x);
+    y.push_back(p.y);
+    z.push_back(p.z);
+  }
+  std::vector<float> out(batch);
+  std::size_t i = 0;
+  for (auto _ : state) {
+    turbulence(std::span(x).subspan(i, batch), std::span(y).subspan(i, batch),
+               std::span(z).subspan(i, batch), 8, out);
+    benchmark::DoNotOptimize(out.data());
+    i = (i + batch) % (kPool - batch);
+  }
+  state.SetItemsProcessed(state.iterations() * state.range(0));
+}
+BENCHMARK(BM_TurbulenceBatch8)->Arg(27)->Arg(75)->Arg(256);
+
 // A texture through its batched eval (the quadrature's call), 8 octaves.
 void texture_batch(benchmark::State& state, TextureKind kind, double scale) {
   const std::size_t batch = static_cast<std::size_t>(state.range(0));
@@ -115,6 +140,21 @@ void BM_Bands(benchmark::State& state) {
   texture_batch(state, TextureKind::bands, 1.0);
 }
 BENCHMARK(BM_Bands)->Arg(75);
+
+// Marble at one point: point sampling's call.
+void BM_MarbleOnePoint8(benchmark::State& state) {
+  TextureParams params;
+  params.kind = TextureKind::marble;
+  const Texture texture(params);
+  const auto points = random_points(kPool);
+  std::size_t i = 0;
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(texture.eval(points[i]));
+    i = (i + 1) % kPool;
+  }
+  state.SetItemsProcessed(state.iterations());
+}
+BENCHMARK(BM_MarbleOnePoint8);
 
 void BM_TurbulenceClamped8(benchmark::State& state) {
   TextureParams params;

@@ -4,11 +4,14 @@
 // Two implementations of one function:
 //  - the reference, in double, a literal reading of Perlin's published Java code (his permutation
 //    table, the fade 6t^5 - 15t^4 + 10t^3 and the branching grad()); it is the definition.
-//  - the fast path, in float, eight points at a time in AVX2 (the build pins -march=x86-64-v3, so
-//    every host runs the same instructions and gets the same bits). The lattice cell is found in
-//    double and only the fraction inside the cell goes to float, so points 1e7 units away keep the
-//    reference's accuracy. Every lane computes the same operations, and a batch's tail is padded
-//    into a full vector: a point's result does not depend on the batch it arrives in.
+//  - the fast path, in float, eight lanes at a time in AVX2 (the build pins -march=x86-64-v3 and
+//    nothing dispatches at run time, so every host runs the same instructions and gets the same
+//    bits). The lattice cell is found in double and only the fraction inside the cell goes to
+//    float, so points 1e7 units away keep the reference's accuracy. The hash chain is read with
+//    scalar loads from two precomputed tables (this machine's gathers are slower than the rest of
+//    a point together); docs/textures.md, "Speed", has the design and the figures. Every lane
+//    computes the same operations and a batch's tail is padded with copies of its last point: a
+//    point's result does not depend on the batch it arrives in, nor on its place there.
 #pragma once
 
 #include <array>
@@ -76,7 +79,8 @@ void noise(std::span<const double> x, std::span<const double> y, std::span<const
 /// Fast turbulence at one point: the same bits as the batched call.
 float turbulence(const Vec3& p, int octaves);
 /// Fast turbulence at many points, out[i] = turbulence(points[i], octaves); the octave sum is
-/// accumulated in float, octave 0 first.
+/// accumulated in float, octave 0 first. A batch's octaves share vectors (one point's eight octaves
+/// fill one), so small batches pay little for padding.
 void turbulence(std::span<const double> x, std::span<const double> y, std::span<const double> z,
                 int octaves, std::span<float> out);
 
