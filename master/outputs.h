@@ -1,6 +1,6 @@
 // What a finished run leaves in its folder: per frame an EXR (with the variant's parameters as
-// attributes) and a PNG preview, one contact sheet of the variants, and report.json (its schema:
-// docs/farm.md).
+// attributes) and a PNG preview, one contact sheet of the variants, and the report: report.json,
+// report.md, report.csv, maps/ and the charts (schema and contents: docs/report.md).
 #pragma once
 
 #include <string>
@@ -11,7 +11,9 @@
 
 namespace solidfarm {
 
-/// The report's schema version: bumped on any change a reader would notice.
+/// The report's schema version: bumped on any change a reader would notice. Members added for the
+/// report issue (timing, accuracy, energy, maps) leave every version-1 member as it was, so a
+/// version-1 reader reads them unchanged.
 inline constexpr int kReportVersion = 1;
 
 /// Columns of the contact sheet: 3 when the count is a multiple of 3 (the paper's 3 x 3 sheets),
@@ -22,8 +24,14 @@ int contact_sheet_columns(std::size_t count);
 std::vector<std::string> write_images(const Job& job, const FarmRun& run,
                                       const Dispatcher& dispatcher, const std::string& dir);
 
-/// Writes DIR/report.json and returns its path.
+/// Writes DIR/report.json and what derives from it (report.md, report.csv, maps/, the charts);
+/// returns the path of report.json.
 std::string write_report(const Job& job, const FarmRun& run, const Dispatcher& dispatcher,
                          const std::string& endpoint, const std::string& dir);
+
+/// `solidfarm-master report DIR...`: rebuilds each finished run's report from its report.json and
+/// images; with several folders, also puts them side by side in `out` (comparison.md, .csv, .json
+/// and charts). Returns the files a reader opens first.
+std::vector<std::string> report_runs(const std::vector<std::string>& dirs, const std::string& out);
 
 }  // namespace solidfarm

@@ -1,17 +1,113 @@
+#include "master/report.h"
+
+#include <spawn.h>
+#include <sys/wait.h>
+
 #include <algorithm>
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
 #include <fstream>
+#include <limits>
+#include <map>
+#include <set>
+#include <sstream>
 #include <stdexcept>
 
 #include <fmt/core.h>
-#include <nlohmann/json.hpp>
 
+#include "core/figure1.h"
+#include "core/image.h"
+#include "core/texture.h"
 #include "master/outputs.h"
+
+extern char** environ;
 
 namespace solidfarm {
 namespace {
 
-// Members in the order docs/farm.md lists them: a reader diffing two reports sees them aligned.
-using Json = nlohmann::ordered_json;
+namespace fs = std::filesystem;
+using Json = ReportJson;
+
+// ---------------------------------------------------------------------------------------------
+// Per-pixel figures
+
+bool in_far_half(const TileBuffer& frame, std::size_t pixel) {
+  const long row = static_cast<long>(pixel) / std::max(1, frame.rect.width());
+  return row < frame.rect.height() / 2;
+}
+
+struct ErrorSum {
+  double squares = 0.0, max_abs = 0.0;
+  long pixels = 0;
+  Accuracy accuracy() const {
+    Accuracy a;
+    a.pixels = pixels;
+    a.max_abs = max_abs;
+    a.rmse = pixels > 0 ? std::sqrt(squares / (3.0 * static_cast<double>(pixels))) : 0.0;
+    a.psnr = a.rmse > 0 ? -20.0 * std::log10(a.rmse) : std::numeric_limits<double>::infinity();
+    return a;
+  }
+};
+
+void require_same_size(const TileBuffer& a, const TileBuffer& b) {
+  if (a.rect.width() != b.rect.width() || a.rect.height() != b.rect.height())
+    throw std::invalid_argument(fmt::format("frames of {}x{} and {}x{} cannot be compared",
+                                            a.rect.width(), a.rect.height(), b.rect.width(),
+                                            b.rect.height()));
+}
+
+// JSON has no infinity: identical frames have no finite PSNR, and null says so.
+Json finite_or_null(double x) {
+  return std::isfinite(x) ? Json(x) : Json(nullptr);
+}
+
+Json accuracy_json(const Accuracy& a) {
+  return {{"rmse", a.rmse},
+          {"max_abs", a.max_abs},
+          {"psnr", finite_or_null(a.psnr)},
+          {"pixels", a.pixels}};
+}
+
+Json rgb_json(const Rgb& c) {
+  return Json::array({c.r, c.g, c.b});
+}
+
+// ---------------------------------------------------------------------------------------------
+// Numbers from the frames: what `run` and `report` both compute from the pixels.
+
+Json counts_json(const FrameCounts& c) {
+  const double pixels = static_cast<double>(std::max(1L, c.pixels));
+  return {{"evaluations",
+           {{"total", c.total},
+            {"mean", static_cast<double>(c.total) / pixels},
+            {"max", c.max},
+            {"textured_pixels", c.textured},
+            {"mean_textured", c.textured > 0 ? static_cast<double>(c.textured_total) /
+                                                   static_cast<double>(c.textured)
+                                             : 0.0}}},
+          {"flags", {{"unresolved", c.unresolved}, {"bounded", c.bounded}}},
+          {"mean", rgb_json(c.mean)},
+          {"far_mean", rgb_json(c.far_mean)},
+          {"far_textured_pixels", c.far_textured}};
+}
+
+// Fills the members of a frame's entry that come from its pixels and its comparison frame.
+void set_pixel_figures(Json& entry, const TileBuffer& frame, const TileBuffer* compared) {
+  const long samples = entry.value("samples", 0L);
+  const long full = entry.value("mode", "") == "supersample" ? samples * samples : 0;
+  const Json counts = counts_json(frame_counts(frame, full));
+  for (auto it = counts.begin(); it != counts.end(); ++it) entry[it.key()] = it.value();
+  if (compared) {
+    const FrameAccuracy a = frame_accuracy(frame, *compared);
+    entry["accuracy"] = {{"whole", accuracy_json(a.whole)}, {"far", accuracy_json(a.far)}};
+  } else {
+    entry["accuracy"] = nullptr;
+  }
+}
+
+// ---------------------------------------------------------------------------------------------
+// The live run: timings from the dispatcher's attempts.
 
 Json parameters(const VariantParams& v) {
   return {{"mode", to_string(v.mode)},
@@ -24,7 +120,9 @@ Json parameters(const VariantParams& v) {
           {"tolerance", v.adaptive.tolerance},
           {"max_depth", v.adaptive.max_depth},
           {"budget", v.adaptive.budget},
-          {"samples", v.samples}};
+          {"samples", v.samples},
+          {"fade", v.clamp.fade},
+          {"compensation", to_string(v.clamp.compensation)}};
 }
 
 Json attempt_json(const Attempt& a, const Dispatcher& dispatcher) {
@@ -53,31 +151,62 @@ Json attempt_json(const Attempt& a, const Dispatcher& dispatcher) {
   return j;
 }
 
-Json frame_json(const VariantParams& v, bool reference, const TileBuffer& frame, std::size_t index,
-                const FarmRun& run, const Dispatcher& dispatcher) {
-  long total = 0, most = 0, unresolved = 0, bounded = 0;
-  for (std::size_t p = 0; p < frame.evals.size(); ++p) {
-    total += frame.evals[p];
-    most = std::max(most, static_cast<long>(frame.evals[p]));
-    unresolved += (frame.flags[p] & kUnresolved) != 0;
-    bounded += (frame.flags[p] & kBounded) != 0;
+double median(std::vector<double> x) {
+  if (x.empty()) return 0.0;
+  std::sort(x.begin(), x.end());
+  const std::size_t n = x.size();
+  return n % 2 ? x[n / 2] : 0.5 * (x[n / 2 - 1] + x[n / 2]);
+}
+
+// A frame's timing: the split per attempt summed, per-tile spread, per-worker throughput. CPU
+// time is what the workers' threads were given: a tile's render time times its worker's threads
+// (the protocol carries wall durations only; with one thread a worker, the two agree).
+Json timing_json(std::size_t index, const FarmRun& run, const Dispatcher& dispatcher) {
+  struct PerWorker {
+    long tiles = 0, pixels = 0;
+    double render = 0.0;
+  };
+  std::map<std::size_t, PerWorker> per_worker;
+  std::vector<double> tile_seconds;
+  double queue = 0.0, network = 0.0, render = 0.0, cpu = 0.0;
+  long attempts = 0, lost = 0;
+  for (const Attempt& a : dispatcher.attempts()) {
+    if (a.id.variant != index) continue;
+    ++attempts;
+    if (a.state == AttemptState::lost) ++lost;
+    if (a.state != AttemptState::done) continue;
+    tile_seconds.push_back(a.render_seconds);
+    queue += a.wait_seconds;
+    network += a.network_seconds();
+    render += a.render_seconds;
+    cpu += a.render_seconds * dispatcher.workers()[a.worker].threads;
+    PerWorker& w = per_worker[a.worker];
+    ++w.tiles;
+    w.pixels += dispatcher.tasks()[a.task].rect.area();
+    w.render += a.render_seconds;
   }
-  const double pixels = static_cast<double>(frame.evals.size());
-  Json j = {{"name", v.name}, {"reference", reference}};
-  j.update(parameters(v));
-  j["image"] = v.name + ".exr";
-  j["preview"] = v.name + ".png";
-  j["wall_seconds"] = run.last_receive[index] - run.first_dispatch[index];
-  j["render_seconds"] = dispatcher.render_seconds(index);
-  j["evaluations"] = {{"total", total},
-                      {"mean", pixels > 0 ? static_cast<double>(total) / pixels : 0.0},
-                      {"max", most}};
-  j["flags"] = {{"unresolved", unresolved}, {"bounded", bounded}};
-  Json attempts = Json::array();
-  for (const Attempt& a : dispatcher.attempts())
-    if (a.id.variant == index) attempts.push_back(attempt_json(a, dispatcher));
-  j["attempts"] = std::move(attempts);
-  return j;
+  Json workers = Json::array();
+  for (const auto& [worker, w] : per_worker)
+    workers.push_back(
+        {{"id", dispatcher.workers()[worker].label},
+         {"tiles", w.tiles},
+         {"pixels", w.pixels},
+         {"render_seconds", w.render},
+         {"pixels_per_second", w.render > 0 ? static_cast<double>(w.pixels) / w.render : 0.0}});
+  const auto [least, most] = std::minmax_element(tile_seconds.begin(), tile_seconds.end());
+  return {{"wall_seconds", run.last_receive[index] - run.first_dispatch[index]},
+          {"cpu_seconds", cpu},
+          {"render_seconds", render},
+          {"queue_seconds", queue},
+          {"network_seconds", network},
+          {"tiles", tile_seconds.size()},
+          {"attempts", attempts},
+          {"lost_attempts", lost},
+          {"tile_seconds",
+           {{"min", tile_seconds.empty() ? 0.0 : *least},
+            {"median", median(tile_seconds)},
+            {"max", tile_seconds.empty() ? 0.0 : *most}}},
+          {"workers", std::move(workers)}};
 }
 
 // From the first tile sent to the last result in: the farm's rendering, without start-up.
@@ -88,12 +217,559 @@ double dispatch_wall_seconds(const FarmRun& run) {
   return last - first;
 }
 
+bool same_camera(const CameraParams& a, const CameraParams& b) {
+  return a.eye == b.eye && a.look_at == b.look_at && a.up == b.up && a.view_x == b.view_x &&
+         a.view_y == b.view_y && a.distance == b.distance;
+}
+
+// Which frame a variant is measured against: the job's [reference] when it sees the same view;
+// otherwise (a variant with its own camera) the supersampled variant of that view with the most
+// samples, when there is one finer than the variant itself.
+std::optional<std::size_t> comparison_frame(const Job& job,
+                                            const std::vector<const VariantParams*>& frames,
+                                            std::size_t index) {
+  const VariantParams& v = *frames[index];
+  const CameraParams view = v.camera.value_or(job.camera);
+  const bool is_reference = job.reference && index == job.variants.size();
+  if (is_reference) return std::nullopt;
+  if (job.reference && same_camera(job.reference->camera.value_or(job.camera), view))
+    return job.variants.size();
+  std::optional<std::size_t> best;
+  int best_samples = v.mode == Mode::supersample ? v.samples : 0;
+  for (std::size_t i = 0; i < job.variants.size(); ++i) {
+    const VariantParams& c = job.variants[i];
+    if (i == index || c.mode != Mode::supersample || c.samples <= best_samples) continue;
+    if (!same_camera(c.camera.value_or(job.camera), view)) continue;
+    best = i;
+    best_samples = c.samples;
+  }
+  return best;
+}
+
+// The far field's true mean is known where the shading is one constant: every object a plane
+// (a directional light shades a plane alike everywhere) of one texture and one normal.
+Json energy_json(const Job& job) {
+  Json energy = {{"true_mean", nullptr}, {"standard_error", nullptr}, {"source", "none"}};
+  if (job.objects.empty() || job.textures.empty()) return energy;
+  const ObjectParams& first = job.objects.front();
+  for (const ObjectParams& o : job.objects)
+    if (o.shape != Shape::plane || o.texture != first.texture ||
+        !(normalize(o.normal) == normalize(first.normal)))
+      return energy;
+  const Texture texture(job.textures[first.texture].params);
+  const Vec3 to_light = -normalize(job.light.direction);
+  const double diffuse = std::max(0.0, dot(normalize(first.normal), to_light));
+  const double shading = job.light.ambient + (1.0 - job.light.ambient) * diffuse;
+  energy["true_mean"] = rgb_json(texture.mean() * shading);
+  energy["standard_error"] = rgb_json(texture.mean_standard_error() * shading);
+  energy["source"] = fmt::format("the texture's mean x the plane's shading {:.4f}", shading);
+  return energy;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Files
+
+std::string read_text(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw std::runtime_error("cannot read " + path);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+void write_text(const std::string& path, const std::string& text) {
+  std::ofstream out(path, std::ios::binary);
+  out << text;
+  if (!out.flush()) throw std::runtime_error("cannot write " + path);
+}
+
+void write_floats(const std::string& path, const std::vector<float>& values) {
+  std::ofstream out(path, std::ios::binary);
+  out.write(reinterpret_cast<const char*>(values.data()),
+            static_cast<std::streamsize>(values.size() * sizeof(float)));
+  if (!out.flush()) throw std::runtime_error("cannot write " + path);
+}
+
+// The script sits beside this source file, and the build compiles it by its absolute path: the
+// build tree runs it from the source tree, as the README's commands do.
+std::string charts_script() {
+  if (const char* s = std::getenv("SOLIDFARM_CHARTS")) return s;
+  return (fs::path(__FILE__).parent_path() / "charts.py").string();
+}
+
+// Debian's interpreter, which has python3-matplotlib; a `python3` first on PATH may not.
+std::string python() {
+  if (const char* p = std::getenv("SOLIDFARM_PYTHON")) return p;
+  return "/usr/bin/python3";
+}
+
+void run_charts(const std::vector<std::string>& arguments) {
+  std::vector<std::string> args = {python(), charts_script()};
+  args.insert(args.end(), arguments.begin(), arguments.end());
+  std::vector<char*> argv;
+  for (std::string& a : args) argv.push_back(a.data());
+  argv.push_back(nullptr);
+  pid_t pid = 0;
+  if (posix_spawn(&pid, argv[0], nullptr, nullptr, argv.data(), environ) != 0)
+    throw std::runtime_error("cannot start " + args[0] + " for the charts");
+  int status = 0;
+  while (waitpid(pid, &status, 0) < 0) {
+    if (errno != EINTR) throw std::runtime_error("lost the chart process");
+  }
+  if (!WIFEXITED(status) || WEXITSTATUS(status) != 0)
+    throw std::runtime_error(fmt::format("{} {} {} failed (status {}): the charts are missing",
+                                         args[0], args[1], args[2], status));
+}
+
+// ---------------------------------------------------------------------------------------------
+// Markdown and CSV
+
+double number(const Json& j, double otherwise = std::numeric_limits<double>::quiet_NaN()) {
+  return j.is_number() ? j.get<double>() : otherwise;
+}
+
+std::string fixed(double x, int digits) {
+  if (!std::isfinite(x)) return "n/a";
+  return fmt::format("{:.{}f}", x, digits);
+}
+
+std::string general(double x) {
+  if (!std::isfinite(x)) return "n/a";
+  return fmt::format("{:.4g}", x);
+}
+
+bool has(const Json& j, const char* key) {
+  return j.is_object() && j.contains(key) && !j[key].is_null();
+}
+
+// The figures of a frame that tables show; missing members (an older report) read as n/a.
+struct Row {
+  std::string name, mode;
+  bool reference = false;
+  double wall = NAN, cpu = NAN, render = NAN, queue = NAN, network = NAN;
+  double tile_min = NAN, tile_median = NAN, tile_max = NAN;
+  long tiles = 0, attempts = 0, lost = 0;
+  double evals_mean = NAN, evals_textured = NAN, evals_max = NAN;
+  long unresolved = 0, bounded = 0;
+  double rmse = NAN, max_abs = NAN, psnr = NAN, far_rmse = NAN, far_max_abs = NAN, far_psnr = NAN;
+  double far_mean = NAN;
+  std::string compared_with;
+};
+
+Row row_of(const Json& v) {
+  Row r;
+  r.name = v.value("name", "");
+  r.mode = v.value("mode", "");
+  r.reference = v.value("reference", false);
+  r.wall = number(v["wall_seconds"]);
+  r.render = number(v["render_seconds"]);
+  if (has(v, "timing")) {
+    const Json& t = v["timing"];
+    r.cpu = number(t["cpu_seconds"]);
+    r.queue = number(t["queue_seconds"]);
+    r.network = number(t["network_seconds"]);
+    r.tiles = t.value("tiles", 0L);
+    r.attempts = t.value("attempts", 0L);
+    r.lost = t.value("lost_attempts", 0L);
+    r.tile_min = number(t["tile_seconds"]["min"]);
+    r.tile_median = number(t["tile_seconds"]["median"]);
+    r.tile_max = number(t["tile_seconds"]["max"]);
+  }
+  r.evals_mean = number(v["evaluations"]["mean"]);
+  r.evals_textured = number(v["evaluations"]["mean_textured"]);
+  r.evals_max = number(v["evaluations"]["max"]);
+  r.unresolved = v["flags"].value("unresolved", 0L);
+  r.bounded = v["flags"].value("bounded", 0L);
+  if (has(v, "accuracy")) {
+    const Json& a = v["accuracy"];
+    r.rmse = number(a["whole"]["rmse"]);
+    r.max_abs = number(a["whole"]["max_abs"]);
+    r.psnr = number(a["whole"]["psnr"], std::numeric_limits<double>::infinity());
+    r.far_rmse = number(a["far"]["rmse"]);
+    r.far_max_abs = number(a["far"]["max_abs"]);
+    r.far_psnr = number(a["far"]["psnr"], std::numeric_limits<double>::infinity());
+  }
+  if (has(v, "far_mean")) {
+    const Json& m = v["far_mean"];
+    r.far_mean = (number(m[0]) + number(m[1]) + number(m[2])) / 3.0;
+  }
+  r.compared_with = v.value("compared_with", "");
+  return r;
+}
+
+std::string psnr_text(double psnr) {
+  if (std::isinf(psnr)) return "identical";
+  return fixed(psnr, 2);
+}
+
+std::string parameters_text(const Json& v) {
+  const std::string mode = v.value("mode", "");
+  std::string s = mode;
+  if (mode == "supersample") return fmt::format("supersample {0}x{0}", v.value("samples", 0));
+  if (mode == "point") return s;
+  if (mode == "clamp")
+    return fmt::format("clamp, compensation {}{}", v.value("compensation", "none"),
+                       v.value("fade", false) ? ", fade" : "");
+  s += fmt::format(", {} {}, depth {}, spread {}", v.value("kernel", ""), v.value("weight", ""),
+                   general(number(v["depth"])), general(number(v["spread"])));
+  if (mode == "gauss")
+    s += fmt::format(", order {}{}", v.value("order", 0),
+                     v.value("split_kink", false) ? " split" : "");
+  if (mode == "adaptive")
+    s += fmt::format(", tolerance {}, budget {}", general(number(v["tolerance"])),
+                     v.value("budget", 0L));
+  return s;
+}
+
+// The paper's section 4: figure 8 at 320 x 240 on 17 workstations.
+struct PaperTime {
+  const char* mode;
+  double seconds;
+  const char* evaluations;
+};
+constexpr PaperTime kPaperFigure8[] = {
+    {"point", 45.0, "1"}, {"gauss", 120.0, "27"}, {"adaptive", 360.0, "at least 75"}};
+
+std::string mode_table(const Json& report) {
+  struct Sum {
+    int frames = 0;
+    double wall = 0, cpu = 0, evals = 0;
+  };
+  std::map<std::string, Sum> modes;
+  std::vector<std::string> order;
+  for (const Json& v : report["variants"]) {
+    if (v.value("reference", false)) continue;
+    const Row r = row_of(v);
+    if (!modes.count(r.mode)) order.push_back(r.mode);
+    Sum& s = modes[r.mode];
+    ++s.frames;
+    s.wall += r.wall;
+    s.cpu += std::isfinite(r.cpu) ? r.cpu : r.render;
+    s.evals += r.evals_textured;
+  }
+  const bool figure8 = report["job"].value("name", "") == "figure8";
+  std::string out;
+  if (figure8) {
+    out +=
+        "## The paper's table (section 4, figure 8)\n\n"
+        "The paper timed one 320 x 240 frame per mode on 17 workstations (4 IBM RS/6000 and 13 SGI "
+        "Iris). Here: the mean over this mode's frames of the frame's wall time on this farm, and "
+        "of "
+        "its CPU time summed over the workers; ratios to point sampling for both. Evaluations are "
+        "texture evaluations per textured pixel.\n\n"
+        "| mode | frames | paper | paper / point | wall s | wall / point | CPU s | CPU / point | "
+        "evaluations a pixel (paper) | evaluations a pixel |\n"
+        "|---|---|---|---|---|---|---|---|---|---|\n";
+  } else {
+    out +=
+        "## By mode\n\n"
+        "Means over each mode's frames: wall time, CPU time summed over workers, ratios to point "
+        "sampling, texture evaluations per textured pixel.\n\n"
+        "| mode | frames | wall s | wall / point | CPU s | CPU / point | evaluations a pixel |\n"
+        "|---|---|---|---|---|---|---|\n";
+  }
+  const bool with_point = modes.count("point") > 0;
+  const double point_wall = with_point ? modes["point"].wall / modes["point"].frames : NAN;
+  const double point_cpu = with_point ? modes["point"].cpu / modes["point"].frames : NAN;
+  for (const std::string& mode : order) {
+    const Sum& s = modes[mode];
+    const double wall = s.wall / s.frames, cpu = s.cpu / s.frames, evals = s.evals / s.frames;
+    if (figure8) {
+      const PaperTime* paper = nullptr;
+      for (const PaperTime& p : kPaperFigure8)
+        if (mode == p.mode) paper = &p;
+      out +=
+          fmt::format("| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n", mode, s.frames,
+                      paper ? fmt::format("{:g} s", paper->seconds) : "",
+                      paper ? fixed(paper->seconds / kPaperFigure8[0].seconds, 2) : "",
+                      fixed(wall, 3), fixed(wall / point_wall, 2), fixed(cpu, 3),
+                      fixed(cpu / point_cpu, 2), paper ? paper->evaluations : "", fixed(evals, 1));
+    } else {
+      out += fmt::format("| {} | {} | {} | {} | {} | {} | {} |\n", mode, s.frames, fixed(wall, 3),
+                         fixed(wall / point_wall, 2), fixed(cpu, 3), fixed(cpu / point_cpu, 2),
+                         fixed(evals, 1));
+    }
+  }
+  return out + "\n";
+}
+
+std::string energy_table(const Json& report) {
+  const Json& energy = report.contains("energy") ? report["energy"] : Json();
+  double truth = NAN;
+  std::string source = "the reference frame's far-field mean";
+  if (has(energy, "true_mean")) {
+    const Json& m = energy["true_mean"];
+    truth = (number(m[0]) + number(m[1]) + number(m[2])) / 3.0;
+    source = energy.value("source", "");
+  } else {
+    for (const Json& v : report["variants"])
+      if (v.value("reference", false)) truth = row_of(v).far_mean;
+  }
+  std::string out = fmt::format(
+      "## Energy\n\n"
+      "The far field's mean colour (the mean of the three channels over the textured pixels of the "
+      "top half) against the true mean ({}: {}). Clamping without compensation loses energy there "
+      "(figure 5); the paper's figure 1 shows the same loss for a sum of sines cut to fewer "
+      "terms.\n\n"
+      "| frame | mode | far-field mean | / true mean |\n|---|---|---|---|\n",
+      source, fixed(truth, 4));
+  for (const Json& v : report["variants"]) {
+    const Row r = row_of(v);
+    out += fmt::format("| {} | {} | {} | {} |\n", r.name, parameters_text(v), fixed(r.far_mean, 4),
+                       fixed(r.far_mean / truth, 3));
+  }
+  out +=
+      "\nFigure 1: f(t) = sum of sin(n t), n = 1..N, on [-10, 10]; I = integral of f^2 "
+      "(closed form, core/figure1.h).\n\n| N | I | I / I(20) |\n|---|---|---|\n";
+  const double full = figure1_energy_exact(20, -10.0, 10.0);
+  for (const int n : {20, 15, 10}) {
+    const double energy_n = figure1_energy_exact(n, -10.0, 10.0);
+    out += fmt::format("| {} | {:.4f} | {:.4f} |\n", n, energy_n, energy_n / full);
+  }
+  return out + "\n";
+}
+
+std::string files_section(const Json& report, const std::string& dir) {
+  std::string out = "## Charts and maps\n\n";
+  bool any = false;
+  for (const char* chart : {"chart_time", "chart_tradeoff", "chart_tiles", "chart_tolerance",
+                            "evaluation_maps", "error_maps"}) {
+    if (!fs::exists(fs::path(dir) / (std::string(chart) + ".png"))) continue;
+    any = true;
+    out += fmt::format("- `{0}.png` (`{0}.svg`)\n\n  ![{0}]({0}.png)\n\n", chart);
+  }
+  if (!any) out += "No charts were drawn.\n\n";
+  (void)report;
+  return out;
+}
+
 }  // namespace
+
+// ---------------------------------------------------------------------------------------------
+
+FrameAccuracy frame_accuracy(const TileBuffer& frame, const TileBuffer& reference) {
+  require_same_size(frame, reference);
+  ErrorSum whole, far;
+  const std::size_t pixels = frame.evals.size();
+  for (std::size_t p = 0; p < pixels; ++p) {
+    double squares = 0.0, most = 0.0;
+    for (int c = 0; c < 3; ++c) {
+      const double d = double(frame.rgb[3 * p + c]) - double(reference.rgb[3 * p + c]);
+      squares += d * d;
+      most = std::max(most, std::abs(d));
+    }
+    for (ErrorSum* s : {&whole, in_far_half(frame, p) ? &far : nullptr}) {
+      if (!s) continue;
+      s->squares += squares;
+      s->max_abs = std::max(s->max_abs, most);
+      ++s->pixels;
+    }
+  }
+  return {whole.accuracy(), far.accuracy()};
+}
+
+FrameCounts frame_counts(const TileBuffer& frame, long full_evals) {
+  FrameCounts c;
+  c.pixels = static_cast<long>(frame.evals.size());
+  Rgb sum, far_sum;
+  for (std::size_t p = 0; p < frame.evals.size(); ++p) {
+    c.total += frame.evals[p];
+    c.max = std::max(c.max, static_cast<long>(frame.evals[p]));
+    c.unresolved += (frame.flags[p] & kUnresolved) != 0;
+    c.bounded += (frame.flags[p] & kBounded) != 0;
+    if (frame.evals[p] == 0 || (full_evals > 0 && frame.evals[p] < full_evals)) continue;
+    const Rgb colour{frame.rgb[3 * p], frame.rgb[3 * p + 1], frame.rgb[3 * p + 2]};
+    ++c.textured;
+    c.textured_total += frame.evals[p];
+    sum += colour;
+    if (in_far_half(frame, p)) {
+      ++c.far_textured;
+      far_sum += colour;
+    }
+  }
+  if (c.textured > 0) c.mean = sum * (1.0 / static_cast<double>(c.textured));
+  if (c.far_textured > 0) c.far_mean = far_sum * (1.0 / static_cast<double>(c.far_textured));
+  return c;
+}
+
+std::vector<float> error_map(const TileBuffer& frame, const TileBuffer& reference) {
+  require_same_size(frame, reference);
+  std::vector<float> map(frame.evals.size());
+  for (std::size_t p = 0; p < map.size(); ++p) {
+    float most = 0.0f;
+    for (int c = 0; c < 3; ++c)
+      most = std::max(most, std::abs(frame.rgb[3 * p + c] - reference.rgb[3 * p + c]));
+    map[p] = most;
+  }
+  return map;
+}
+
+double fitted_exponent(const std::vector<double>& x, const std::vector<double>& y) {
+  double sx = 0, sy = 0, sxx = 0, sxy = 0;
+  int n = 0;
+  std::set<double> distinct;
+  for (std::size_t i = 0; i < std::min(x.size(), y.size()); ++i) {
+    if (!(x[i] > 0) || !(y[i] > 0)) continue;
+    const double lx = std::log(x[i]), ly = std::log(y[i]);
+    sx += lx;
+    sy += ly;
+    sxx += lx * lx;
+    sxy += lx * ly;
+    ++n;
+    distinct.insert(x[i]);
+  }
+  if (distinct.size() < 2) return std::numeric_limits<double>::quiet_NaN();
+  return (n * sxy - sx * sy) / (n * sxx - sx * sx);
+}
+
+std::string report_markdown(const ReportJson& report) {
+  const Json& job = report["job"];
+  const Json& farm = report["farm"];
+  std::string out = fmt::format(
+      "# Report: {}\n\n"
+      "Job `{}` ({} x {} pixels, tiles of {}), {} frames on {} workers; the run took {} s, {} s of "
+      "it rendering (first tile sent to last result in). Schema: docs/report.md, version {}.\n\n",
+      job.value("name", ""), job.value("path", ""), job.value("width", 0), job.value("height", 0),
+      job.value("tile", 0), report["variants"].size(), farm["workers"].size(),
+      fixed(number(farm["wall_seconds"]), 2), fixed(number(farm["dispatch_wall_seconds"]), 2),
+      report.value("version", 0));
+
+  out += mode_table(report);
+
+  out +=
+      "## Frames\n\n"
+      "Wall: the frame's first tile sent to its last result in. CPU: render time x threads, summed "
+      "over the workers. Tile times are render times (ms). Evaluations: texture evaluations a "
+      "textured pixel (mean) and the most in one pixel; unresolved: pixels whose quadrature "
+      "stopped "
+      "on its depth limit or budget before its tolerance; bounded: K_surf boxes bounded at grazing "
+      "incidence.\n\n"
+      "| frame | parameters | wall s | CPU s | tiles | tile min / median / max ms | evaluations "
+      "mean | max | unresolved | bounded |\n|---|---|---|---|---|---|---|---|---|---|\n";
+  for (const Json& v : report["variants"]) {
+    const Row r = row_of(v);
+    out += fmt::format("| {}{} | {} | {} | {} | {} | {} / {} / {} | {} | {} | {} | {} |\n", r.name,
+                       r.reference ? " (reference)" : "", parameters_text(v), fixed(r.wall, 3),
+                       fixed(r.cpu, 3), r.tiles, fixed(1e3 * r.tile_min, 2),
+                       fixed(1e3 * r.tile_median, 2), fixed(1e3 * r.tile_max, 2),
+                       fixed(r.evals_textured, 1), fixed(r.evals_max, 0), r.unresolved, r.bounded);
+  }
+
+  out +=
+      "\n## Accuracy\n\n"
+      "Against the frame each is compared with (the job's [reference], or for a variant with its "
+      "own "
+      "view the finest supersampled frame of that view): RMSE and largest absolute error over the "
+      "RGB channels, PSNR with peak 1; the same over the far (top) half.\n\n"
+      "| frame | against | RMSE | max abs | PSNR dB | far RMSE | far max abs | far PSNR dB |\n"
+      "|---|---|---|---|---|---|---|---|\n";
+  for (const Json& v : report["variants"]) {
+    const Row r = row_of(v);
+    if (r.compared_with.empty()) continue;
+    out += fmt::format("| {} | {} | {} | {} | {} | {} | {} | {} |\n", r.name, r.compared_with,
+                       general(r.rmse), general(r.max_abs), psnr_text(r.psnr), general(r.far_rmse),
+                       general(r.far_max_abs), psnr_text(r.far_psnr));
+  }
+
+  out +=
+      "\n## Where the time went\n\n"
+      "Summed over each frame's attempts (lost ones included in the count): waiting in the "
+      "worker's "
+      "queue, on the network both ways, rendering.\n\n"
+      "| frame | attempts | lost | queue s | network s | render s |\n|---|---|---|---|---|---|\n";
+  for (const Json& v : report["variants"]) {
+    const Row r = row_of(v);
+    out += fmt::format("| {} | {} | {} | {} | {} | {} |\n", r.name, r.attempts, r.lost,
+                       fixed(r.queue, 4), fixed(r.network, 4), fixed(r.render, 4));
+  }
+
+  out +=
+      "\n## Workers\n\n| worker | host | threads | tiles | render s | Mpixels/s | farewell |\n"
+      "|---|---|---|---|---|---|---|\n";
+  for (const Json& w : farm["workers"]) {
+    out += fmt::format("| {} | {} | {} | {} | {} | {} | {} |\n", w.value("id", ""),
+                       w.value("host", ""), w.value("threads", 0), w.value("tiles", 0L),
+                       fixed(number(w["render_seconds"]), 3),
+                       fixed(1e-6 * number(w["pixels_per_second"]), 3), w.value("farewell", ""));
+  }
+  out +=
+      "\nPer frame, each worker's tiles and throughput (Mpixels a second of its render time):\n\n"
+      "| frame | workers |\n|---|---|\n";
+  for (const Json& v : report["variants"]) {
+    if (!has(v, "timing")) continue;
+    std::string cells;
+    for (const Json& w : v["timing"]["workers"])
+      cells += fmt::format("{}{}: {} tiles, {}", cells.empty() ? "" : "; ", w.value("id", ""),
+                           w.value("tiles", 0L), fixed(1e-6 * number(w["pixels_per_second"]), 3));
+    out += fmt::format("| {} | {} |\n", v.value("name", ""), cells);
+  }
+  out += '\n';
+  out += energy_table(report);
+  return out;
+}
+
+std::string report_csv(const ReportJson& report) {
+  std::string out =
+      "name,reference,mode,kernel,weight,depth,spread,order,split_kink,tolerance,budget,samples,"
+      "compensation,wall_seconds,cpu_seconds,render_seconds,queue_seconds,network_seconds,tiles,"
+      "attempts,lost_attempts,tile_min_seconds,tile_median_seconds,tile_max_seconds,"
+      "evaluations_total,evaluations_mean,evaluations_mean_textured,evaluations_max,unresolved,"
+      "bounded,compared_with,rmse,max_abs,psnr,far_rmse,far_max_abs,far_psnr,far_mean\n";
+  auto g = [](double x) { return std::isfinite(x) ? fmt::format("{:.9g}", x) : std::string(); };
+  for (const Json& v : report["variants"]) {
+    const Row r = row_of(v);
+    out += fmt::format(
+        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},"
+        "{},{},{},{},{},{},{},{}\n",
+        r.name, r.reference ? 1 : 0, r.mode, v.value("kernel", ""), v.value("weight", ""),
+        g(number(v["depth"])), g(number(v["spread"])), v.value("order", 0),
+        v.value("split_kink", false) ? 1 : 0, g(number(v["tolerance"])), v.value("budget", 0L),
+        v.value("samples", 0), v.value("compensation", "none"), g(r.wall), g(r.cpu), g(r.render),
+        g(r.queue), g(r.network), r.tiles, r.attempts, r.lost, g(r.tile_min), g(r.tile_median),
+        g(r.tile_max), v["evaluations"].value("total", 0L), g(r.evals_mean), g(r.evals_textured),
+        g(r.evals_max), r.unresolved, r.bounded, r.compared_with, g(r.rmse), g(r.max_abs),
+        std::isinf(r.psnr) ? "inf" : g(r.psnr), g(r.far_rmse), g(r.far_max_abs),
+        std::isinf(r.far_psnr) ? "inf" : g(r.far_psnr), g(r.far_mean));
+  }
+  return out;
+}
+
+void write_derived_outputs(const ReportJson& report, const std::vector<TileBuffer>& frames,
+                           const std::string& dir) {
+  const Json& variants = report["variants"];
+  if (frames.size() != variants.size())
+    throw std::invalid_argument("one frame per variant of the report is needed");
+  // The per-pixel maps the charts draw, as raw little-endian float32 (row-major, report["maps"]
+  // gives the size): numpy reads them with fromfile, and nothing is encoded twice.
+  const fs::path maps = fs::path(dir) / "maps";
+  fs::create_directories(maps);
+  std::map<std::string, std::size_t> index;
+  for (std::size_t i = 0; i < variants.size(); ++i) index[variants[i].value("name", "")] = i;
+  for (std::size_t i = 0; i < variants.size(); ++i) {
+    const std::string name = variants[i].value("name", "");
+    std::vector<float> evals(frames[i].evals.begin(), frames[i].evals.end());
+    write_floats((maps / (name + ".evaluations.f32")).string(), evals);
+    const std::string against = variants[i].value("compared_with", "");
+    if (!against.empty() && index.count(against))
+      write_floats((maps / (name + ".error.f32")).string(),
+                   error_map(frames[i], frames[index[against]]));
+  }
+  run_charts({"run", dir});
+  std::string markdown = report_markdown(report);
+  markdown += files_section(report, dir);
+  write_text(dir + "/report.md", markdown);
+  write_text(dir + "/report.csv", report_csv(report));
+}
 
 std::string write_report(const Job& job, const FarmRun& run, const Dispatcher& dispatcher,
                          const std::string& endpoint, const std::string& dir) {
   std::size_t sent = 0, received = 0, done = 0;
   double master_total = 0.0, master_max = 0.0;
+  struct PerWorker {
+    long pixels = 0;
+    double render = 0.0;
+  };
+  std::vector<PerWorker> per_worker(dispatcher.workers().size());
   for (const Attempt& a : dispatcher.attempts()) {
     sent += a.bytes_sent;
     received += a.bytes_received;
@@ -101,21 +777,47 @@ std::string write_report(const Job& job, const FarmRun& run, const Dispatcher& d
     ++done;
     master_total += a.master_seconds;
     master_max = std::max(master_max, a.master_seconds);
+    per_worker[a.worker].pixels += dispatcher.tasks()[a.task].rect.area();
+    per_worker[a.worker].render += a.render_seconds;
   }
   const double tiles = static_cast<double>(std::max<std::size_t>(done, 1));
 
   Json workers = Json::array();
-  for (const WorkerRecord& w : dispatcher.workers())
-    workers.push_back({{"id", w.label},
-                       {"host", w.host},
-                       {"threads", w.threads},
-                       {"tiles", w.tiles_done},
-                       {"farewell", w.farewell}});
-  Json frames = Json::array();
+  for (std::size_t i = 0; i < dispatcher.workers().size(); ++i) {
+    const WorkerRecord& w = dispatcher.workers()[i];
+    const PerWorker& p = per_worker[i];
+    workers.push_back(
+        {{"id", w.label},
+         {"host", w.host},
+         {"threads", w.threads},
+         {"tiles", w.tiles_done},
+         {"farewell", w.farewell},
+         {"pixels", p.pixels},
+         {"render_seconds", p.render},
+         {"pixels_per_second", p.render > 0 ? static_cast<double>(p.pixels) / p.render : 0.0}});
+  }
   const std::vector<const VariantParams*> variants = variants_to_render(job);
-  for (std::size_t i = 0; i < variants.size(); ++i)
-    frames.push_back(
-        frame_json(*variants[i], i >= job.variants.size(), run.frames[i], i, run, dispatcher));
+  Json frames = Json::array();
+  for (std::size_t i = 0; i < variants.size(); ++i) {
+    const VariantParams& v = *variants[i];
+    const bool reference = job.reference && i == job.variants.size();
+    const std::optional<std::size_t> against = comparison_frame(job, variants, i);
+    Json j = {{"name", v.name}, {"reference", reference}};
+    j.update(parameters(v));
+    j["own_camera"] = v.camera.has_value();
+    j["image"] = v.name + ".exr";
+    j["preview"] = v.name + ".png";
+    j["wall_seconds"] = run.last_receive[i] - run.first_dispatch[i];
+    j["render_seconds"] = dispatcher.render_seconds(i);
+    j["compared_with"] = against ? variants[*against]->name : "";
+    set_pixel_figures(j, run.frames[i], against ? &run.frames[*against] : nullptr);
+    j["timing"] = timing_json(i, run, dispatcher);
+    Json attempts = Json::array();
+    for (const Attempt& a : dispatcher.attempts())
+      if (a.id.variant == i) attempts.push_back(attempt_json(a, dispatcher));
+    j["attempts"] = std::move(attempts);
+    frames.push_back(std::move(j));
+  }
 
   Json report = {{"version", kReportVersion},
                  {"job",
@@ -138,13 +840,196 @@ std::string write_report(const Job& job, const FarmRun& run, const Dispatcher& d
                    {"master_seconds_per_tile", master_total / tiles},
                    {"master_seconds_per_tile_max", master_max},
                    {"workers", std::move(workers)}}},
+                 {"energy", energy_json(job)},
+                 {"maps",
+                  {{"folder", "maps"},
+                   {"width", job.width},
+                   {"height", job.height},
+                   {"format", "float32 little-endian, row-major, top row first"}}},
                  {"variants", std::move(frames)}};
 
   const std::string path = dir + "/report.json";
-  std::ofstream out(path, std::ios::binary);
-  out << report.dump(2) << '\n';
-  if (!out.flush()) throw std::runtime_error("cannot write " + path);
+  write_text(path, report.dump(2).append("\n"));
+  write_derived_outputs(report, run.frames, dir);
   return path;
+}
+
+ReportJson rebuild_report(const std::string& dir) {
+  const std::string path = dir + "/report.json";
+  Json report = Json::parse(read_text(path));
+  if (!report.is_object() || !report.contains("variants") || !report["variants"].is_array())
+    throw std::runtime_error(path + " is not a solidfarm report");
+  Json& variants = report["variants"];
+  std::vector<TileBuffer> frames;
+  std::map<std::string, std::size_t> index;
+  for (std::size_t i = 0; i < variants.size(); ++i) {
+    const std::string image = variants[i].value("image", variants[i].value("name", "") + ".exr");
+    frames.push_back(read_exr((fs::path(dir) / image).string()));
+    index[variants[i].value("name", "")] = i;
+  }
+  // A version-1 report names no comparison: every frame then goes against the reference.
+  std::string reference;
+  for (const Json& v : variants)
+    if (v.value("reference", false)) reference = v.value("name", "");
+  for (std::size_t i = 0; i < variants.size(); ++i) {
+    Json& v = variants[i];
+    if (!v.contains("compared_with"))
+      v["compared_with"] = v.value("reference", false) ? "" : reference;
+    const std::string against = v.value("compared_with", "");
+    const bool known = !against.empty() && index.count(against);
+    if (!known) v["compared_with"] = "";
+    set_pixel_figures(v, frames[i], known ? &frames[index[against]] : nullptr);
+  }
+  report["version"] = kReportVersion;
+  if (!report.contains("maps"))
+    report["maps"] = {{"folder", "maps"},
+                      {"width", frames.empty() ? 0 : frames[0].rect.width()},
+                      {"height", frames.empty() ? 0 : frames[0].rect.height()},
+                      {"format", "float32 little-endian, row-major, top row first"}};
+  write_text(path, report.dump(2).append("\n"));
+  write_derived_outputs(report, frames, dir);
+  return report;
+}
+
+void write_comparison(const std::vector<ReportJson>& reports, const std::vector<std::string>& dirs,
+                      const std::string& out) {
+  fs::create_directories(out);
+  // One column per run, labelled by its folder, size and workers; one row per frame name.
+  Json runs = Json::array();
+  std::vector<std::string> names;
+  std::set<std::string> seen;
+  for (std::size_t r = 0; r < reports.size(); ++r) {
+    const Json& report = reports[r];
+    long threads = 0;
+    std::set<std::string> hosts;
+    for (const Json& w : report["farm"]["workers"]) {
+      threads += w.value("threads", 0L);
+      hosts.insert(w.value("host", ""));
+    }
+    Json frames = Json::array();
+    for (const Json& v : report["variants"]) {
+      const Row row = row_of(v);
+      if (seen.insert(row.name).second) names.push_back(row.name);
+      frames.push_back({{"name", row.name},
+                        {"mode", row.mode},
+                        {"tolerance", v["tolerance"]},
+                        {"wall_seconds", row.wall},
+                        {"cpu_seconds", finite_or_null(row.cpu)},
+                        {"evaluations_mean_textured", finite_or_null(row.evals_textured)},
+                        {"rmse", finite_or_null(row.rmse)},
+                        {"far_rmse", finite_or_null(row.far_rmse)}});
+    }
+    const long pixels = report["job"].value("width", 0L) * report["job"].value("height", 0L);
+    runs.push_back({{"dir", dirs[r]},
+                    {"job", report["job"].value("name", "")},
+                    {"width", report["job"].value("width", 0)},
+                    {"height", report["job"].value("height", 0)},
+                    {"pixels", pixels},
+                    {"workers", report["farm"]["workers"].size()},
+                    {"threads", threads},
+                    {"hosts", hosts.size()},
+                    {"wall_seconds", report["farm"]["wall_seconds"]},
+                    {"dispatch_wall_seconds", report["farm"]["dispatch_wall_seconds"]},
+                    {"frames", std::move(frames)}});
+  }
+
+  // Scaling: each frame's time against pixels and against workers, where the runs differ in them.
+  Json scaling = Json::array();
+  for (const std::string& name : names) {
+    std::vector<double> pixels, workers, wall, cpu;
+    for (const Json& run : runs)
+      for (const Json& f : run["frames"])
+        if (f["name"] == name) {
+          pixels.push_back(run["pixels"].get<double>());
+          workers.push_back(run["threads"].get<double>());
+          wall.push_back(number(f["wall_seconds"]));
+          cpu.push_back(number(f["cpu_seconds"]));
+        }
+    scaling.push_back({{"name", name},
+                       {"wall_against_pixels", finite_or_null(fitted_exponent(pixels, wall))},
+                       {"cpu_against_pixels", finite_or_null(fitted_exponent(pixels, cpu))},
+                       {"wall_against_workers", finite_or_null(fitted_exponent(workers, wall))}});
+  }
+  const Json comparison = {{"version", kReportVersion}, {"runs", runs}, {"scaling", scaling}};
+  write_text(out + "/comparison.json", comparison.dump(2).append("\n"));
+
+  std::string md =
+      "# Runs side by side\n\n| run | job | pixels | workers (threads, hosts) | run s | "
+      "rendering s |\n|---|---|---|---|---|---|\n";
+  for (const Json& run : runs)
+    md += fmt::format("| {} | {} | {} x {} | {} ({}, {}) | {} | {} |\n", run.value("dir", ""),
+                      run.value("job", ""), run.value("width", 0), run.value("height", 0),
+                      run["workers"].get<long>(), run["threads"].get<long>(),
+                      run["hosts"].get<long>(), fixed(number(run["wall_seconds"]), 2),
+                      fixed(number(run["dispatch_wall_seconds"]), 2));
+  auto table = [&](const char* title, const char* key, int digits) {
+    std::string t = fmt::format("\n## {}\n\n| frame |", title);
+    for (std::size_t r = 0; r < runs.size(); ++r) t += fmt::format(" run {} |", r + 1);
+    t += "\n|---|";
+    for (std::size_t r = 0; r < runs.size(); ++r) t += "---|";
+    t += "\n";
+    for (const std::string& name : names) {
+      t += fmt::format("| {} |", name);
+      for (const Json& run : runs) {
+        std::string cell = " |";
+        for (const Json& f : run["frames"])
+          if (f["name"] == name)
+            cell = fmt::format(
+                " {} |", digits < 0 ? general(number(f[key])) : fixed(number(f[key]), digits));
+        t += cell;
+      }
+      t += "\n";
+    }
+    return t;
+  };
+  md += table("Frame wall time, s", "wall_seconds", 3);
+  md += table("CPU time summed over workers, s", "cpu_seconds", 3);
+  md += table("Evaluations a textured pixel", "evaluations_mean_textured", 1);
+  md += table("RMSE against the reference", "rmse", -1);
+  md +=
+      "\n## Fitted exponents\n\nThe least-squares slope of log time against log pixels (1: time "
+      "linear in pixels) and against log worker threads (-1: perfect speed-up), over the runs that "
+      "hold the frame; n/a where the runs do not differ in it.\n\n| frame | wall ~ pixels^k | CPU "
+      "~ pixels^k | wall ~ threads^k |\n|---|---|---|---|\n";
+  for (const Json& s : scaling)
+    md += fmt::format(
+        "| {} | {} | {} | {} |\n", s.value("name", ""), fixed(number(s["wall_against_pixels"]), 3),
+        fixed(number(s["cpu_against_pixels"]), 3), fixed(number(s["wall_against_workers"]), 3));
+  run_charts({"compare", out});
+  md += "\n## Charts\n\n";
+  for (const char* chart : {"comparison_time", "comparison_scaling"})
+    if (fs::exists(fs::path(out) / (std::string(chart) + ".png")))
+      md += fmt::format("- `{0}.png` (`{0}.svg`)\n\n  ![{0}]({0}.png)\n\n", chart);
+  write_text(out + "/comparison.md", md);
+
+  std::string csv =
+      "run,dir,pixels,workers,threads,frame,mode,wall_seconds,cpu_seconds,"
+      "evaluations_mean_textured,rmse,far_rmse\n";
+  auto g = [](const Json& x) {
+    return x.is_number() ? fmt::format("{:.9g}", x.get<double>()) : std::string();
+  };
+  for (std::size_t r = 0; r < runs.size(); ++r)
+    for (const Json& f : runs[r]["frames"])
+      csv += fmt::format("{},{},{},{},{},{},{},{},{},{},{},{}\n", r + 1, runs[r].value("dir", ""),
+                         runs[r]["pixels"].get<long>(), runs[r]["workers"].get<long>(),
+                         runs[r]["threads"].get<long>(), f.value("name", ""), f.value("mode", ""),
+                         g(f["wall_seconds"]), g(f["cpu_seconds"]),
+                         g(f["evaluations_mean_textured"]), g(f["rmse"]), g(f["far_rmse"]));
+  write_text(out + "/comparison.csv", csv);
+}
+
+std::vector<std::string> report_runs(const std::vector<std::string>& dirs, const std::string& out) {
+  std::vector<std::string> written;
+  std::vector<ReportJson> reports;
+  for (const std::string& dir : dirs) {
+    reports.push_back(rebuild_report(dir));
+    written.push_back(dir + "/report.md");
+  }
+  if (dirs.size() > 1) {
+    write_comparison(reports, dirs, out);
+    written.push_back(out + "/comparison.md");
+  }
+  return written;
 }
 
 }  // namespace solidfarm

@@ -1,0 +1,330 @@
+#!/usr/bin/python3
+"""The report's charts, drawn with matplotlib from report.json and its raw maps (docs/report.md).
+
+    charts.py run DIR        DIR/report.json, DIR/maps/*.f32 -> DIR/chart_*.{png,svg}, maps
+    charts.py compare OUT    OUT/comparison.json -> OUT/comparison_*.{png,svg}
+
+Run by /usr/bin/python3, which has Debian's python3-matplotlib and python3-numpy.
+"""
+import json
+import math
+import os
+import sys
+
+import matplotlib
+
+matplotlib.use("Agg")  # no display on a farm's master
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.colors import LogNorm  # noqa: E402
+
+MODE_COLOURS = {
+    "point": "#d62728",
+    "clamp": "#ff7f0e",
+    "gauss": "#1f77b4",
+    "adaptive": "#2ca02c",
+    "supersample": "#9467bd",
+}
+# SVG keeps text as text, so a reader can search a chart and it scales for print.
+plt.rcParams["svg.fonttype"] = "none"
+plt.rcParams["font.size"] = 8
+
+
+def save(fig, folder, name):
+    fig.savefig(os.path.join(folder, name + ".png"), dpi=110)
+    fig.savefig(os.path.join(folder, name + ".svg"))
+    plt.close(fig)
+
+
+def number(x):
+    return float(x) if isinstance(x, (int, float)) and not isinstance(x, bool) else math.nan
+
+
+def cpu_seconds(v):
+    timing = v.get("timing") or {}
+    cpu = number(timing.get("cpu_seconds"))
+    return cpu if math.isfinite(cpu) else number(v.get("render_seconds"))
+
+
+def evals_per_pixel(v):
+    e = v.get("evaluations") or {}
+    m = number(e.get("mean_textured"))
+    return m if math.isfinite(m) else number(e.get("mean"))
+
+
+def rmse(v, part="whole"):
+    a = v.get("accuracy")
+    return number(a[part]["rmse"]) if a else math.nan
+
+
+def colour(v):
+    return MODE_COLOURS.get(v.get("mode"), "#7f7f7f")
+
+
+def pareto(points):
+    """Indices of the points no other point beats in both cost and error (lower is better)."""
+    order = sorted(range(len(points)), key=lambda i: (points[i][0], points[i][1]))
+    front, best = [], math.inf
+    for i in order:
+        if points[i][1] < best:
+            front.append(i)
+            best = points[i][1]
+    return front
+
+
+def chart_time(report, folder):
+    frames = report["variants"]
+    names = [v["name"] for v in frames]
+    y = np.arange(len(frames))
+    fig, (left, right) = plt.subplots(
+        1, 2, figsize=(10, 1.2 + 0.22 * len(frames)), sharey=True
+    )
+    left.barh(y, [cpu_seconds(v) for v in frames], color=[colour(v) for v in frames])
+    left.plot([number(v.get("wall_seconds")) for v in frames], y, "k|", markersize=8,
+              label="frame wall time")
+    left.set_xlabel("CPU seconds summed over workers (bars), wall seconds (|)")
+    left.set_xscale("log")
+    left.legend(loc="lower right")
+    right.barh(y, [evals_per_pixel(v) for v in frames], color=[colour(v) for v in frames])
+    right.set_xscale("log")
+    right.set_xlabel("texture evaluations per textured pixel")
+    left.set_yticks(y, names)
+    left.invert_yaxis()
+    for mode, c in MODE_COLOURS.items():
+        right.bar(0, 0, color=c, label=mode)
+    right.legend(loc="lower right")
+    fig.suptitle(f"{report['job']['name']}: cost per frame")
+    fig.tight_layout()
+    save(fig, folder, "chart_time")
+
+
+def chart_tradeoff(report, folder):
+    frames = [v for v in report["variants"] if v.get("accuracy") and rmse(v) > 0]
+    if not frames:
+        return
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5), sharey=True)
+    for ax, cost, label in (
+        (axes[0], cpu_seconds, "CPU seconds summed over workers"),
+        (axes[1], evals_per_pixel, "texture evaluations per textured pixel"),
+    ):
+        points = [(cost(v), rmse(v)) for v in frames]
+        for v, (x, e) in zip(frames, points):
+            ax.scatter(x, e, color=colour(v), s=18, zorder=3)
+        front = pareto(points)
+        xs = [points[i][0] for i in front]
+        es = [points[i][1] for i in front]
+        ax.step(xs, es, where="post", color="black", linewidth=1, zorder=2,
+                label="Pareto front")
+        for i in front:
+            ax.annotate(frames[i]["name"], points[i], fontsize=6, xytext=(3, 3),
+                        textcoords="offset points")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel(label)
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].set_ylabel("RMSE against the reference")
+    for mode, c in MODE_COLOURS.items():
+        axes[1].scatter([], [], color=c, label=mode)
+    axes[1].legend(loc="upper right")
+    fig.suptitle(f"{report['job']['name']}: error against cost, one point a frame")
+    fig.tight_layout()
+    save(fig, folder, "chart_tradeoff")
+
+
+def chart_tiles(report, folder):
+    frames = [v for v in report["variants"] if v.get("attempts")]
+    data = [[1e3 * a["render_seconds"] for a in v["attempts"] if a.get("state") == "done"]
+            for v in frames]
+    if not any(data):
+        return
+    workers = report["farm"]["workers"]
+    fig, (left, right) = plt.subplots(
+        1, 2, figsize=(11, 1.2 + 0.22 * len(frames)),
+        gridspec_kw={"width_ratios": [3, 1]})
+    left.boxplot([d if d else [math.nan] for d in data], vert=False,
+                 labels=[v["name"] for v in frames], flierprops={"markersize": 2})
+    left.set_xscale("log")
+    left.set_xlabel("render time of one tile, ms")
+    left.invert_yaxis()
+    ids = [w["id"] for w in workers]
+    rate = [1e-6 * number(w.get("pixels_per_second")) for w in workers]
+    right.barh(np.arange(len(ids)), rate, color="#1f77b4")
+    right.set_yticks(np.arange(len(ids)), [f"{i}\n{w['tiles']} tiles" for i, w in zip(ids, workers)])
+    right.set_xlabel("Mpixels a second of render time")
+    fig.suptitle(f"{report['job']['name']}: tiles and workers")
+    fig.tight_layout()
+    save(fig, folder, "chart_tiles")
+
+
+def chart_tolerance(report, folder):
+    groups = {}
+    for v in report["variants"]:
+        if v.get("mode") != "adaptive" or v.get("own_camera"):
+            continue
+        key = (v.get("kernel"), v.get("weight"), v.get("depth"), v.get("spread"), v.get("budget"))
+        groups.setdefault(key, []).append(v)
+    groups = {k: g for k, g in groups.items() if len({v["tolerance"] for v in g}) > 1}
+    if not groups:
+        return
+    fig, (left, right) = plt.subplots(1, 2, figsize=(10, 4))
+    for key, group in groups.items():
+        group.sort(key=lambda v: v["tolerance"])
+        t = np.array([v["tolerance"] for v in group])
+        e = np.array([evals_per_pixel(v) for v in group])
+        slope = np.polyfit(np.log(t), np.log(e), 1)[0]
+        label = f"{key[0]} {key[1]} depth {key[2]:g} spread {key[3]:g}: evaluations ~ tol^{slope:.2f}"
+        line = left.plot(t, e, "o-", label=label)[0]
+        errors = np.array([rmse(v) for v in group])
+        if np.all(np.isfinite(errors)) and np.all(errors > 0):
+            s = np.polyfit(np.log(t), np.log(errors), 1)[0]
+            right.plot(t, errors, "o-", color=line.get_color(), label=f"RMSE ~ tol^{s:.2f}")
+    for ax in (left, right):
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("tolerance")
+        ax.grid(True, which="both", alpha=0.3)
+        if ax.lines:
+            ax.legend(fontsize=6)
+    left.set_ylabel("evaluations per textured pixel")
+    right.set_ylabel("RMSE against the reference")
+    fig.suptitle(f"{report['job']['name']}: adaptive quadrature against its tolerance")
+    fig.tight_layout()
+    save(fig, folder, "chart_tolerance")
+
+
+def read_map(report, folder, name, kind):
+    maps = report["maps"]
+    path = os.path.join(folder, maps.get("folder", "maps"), f"{name}.{kind}.f32")
+    if not os.path.exists(path):
+        return None
+    values = np.fromfile(path, dtype="<f4")
+    return values.reshape(maps["height"], maps["width"])
+
+
+def map_grid(report, folder, frames, kind, title, name, norm_for, cmap, label):
+    images = [(v, read_map(report, folder, v["name"], kind)) for v in frames]
+    images = [(v, m) for v, m in images if m is not None]
+    if not images:
+        return
+    columns = 3 if len(images) % 3 == 0 else max(1, math.ceil(math.sqrt(len(images))))
+    rows = math.ceil(len(images) / columns)
+    aspect = report["maps"]["height"] / max(1, report["maps"]["width"])
+    fig, axes = plt.subplots(rows, columns, figsize=(3.6 * columns, 3.6 * aspect * rows + 0.8),
+                             squeeze=False)
+    norm = norm_for([m for _, m in images])
+    for ax in axes.flat:
+        ax.axis("off")
+    shown = None
+    for ax, (v, m) in zip(axes.flat, images):
+        shown = ax.imshow(m, cmap=cmap, norm=norm, interpolation="nearest")
+        ax.set_title(v["name"], fontsize=7)
+    fig.colorbar(shown, ax=axes, shrink=0.8, label=label)
+    fig.suptitle(f"{report['job']['name']}: {title}")
+    save(fig, folder, name)
+
+
+def evaluation_maps(report, folder):
+    frames = [v for v in report["variants"] if v.get("mode") == "adaptive"]
+
+    def norm(maps):
+        top = max(float(m.max()) for m in maps)
+        return LogNorm(vmin=1, vmax=max(top, 2))
+
+    map_grid(report, folder, frames, "evaluations",
+             "texture evaluations per pixel (adaptive frames)", "evaluation_maps", norm,
+             "viridis", "evaluations (log scale)")
+
+
+def error_maps(report, folder):
+    frames = [v for v in report["variants"] if v.get("compared_with")]
+
+    def norm(maps):
+        # One scale for every frame, so that they compare; the 99.9th percentile keeps a few
+        # silhouette pixels from washing the rest out.
+        top = max(float(np.percentile(m, 99.9)) for m in maps)
+        return matplotlib.colors.Normalize(vmin=0, vmax=max(top, 1e-6))
+
+    map_grid(report, folder, frames, "error",
+             "largest channel error against the reference", "error_maps", norm, "magma",
+             "|frame - reference|, max over RGB")
+
+
+def run(folder):
+    with open(os.path.join(folder, "report.json")) as f:
+        report = json.load(f)
+    chart_time(report, folder)
+    chart_tradeoff(report, folder)
+    chart_tiles(report, folder)
+    chart_tolerance(report, folder)
+    evaluation_maps(report, folder)
+    error_maps(report, folder)
+
+
+def compare(folder):
+    with open(os.path.join(folder, "comparison.json")) as f:
+        comparison = json.load(f)
+    runs = comparison["runs"]
+    names = []
+    for r in runs:
+        for fr in r["frames"]:
+            if fr["name"] not in names:
+                names.append(fr["name"])
+    y = np.arange(len(names))
+    height = 0.8 / max(1, len(runs))
+    fig, ax = plt.subplots(figsize=(8, 1.2 + 0.25 * len(names) * max(1, len(runs)) ** 0.5))
+    for k, r in enumerate(runs):
+        wall = {fr["name"]: number(fr["wall_seconds"]) for fr in r["frames"]}
+        ax.barh(y + k * height, [wall.get(n, math.nan) for n in names], height=height,
+                label=f"run {k + 1}: {r['dir']} ({r['width']}x{r['height']}, "
+                      f"{r['workers']} workers)")
+    ax.set_yticks(y + 0.4 - height / 2, names)
+    ax.invert_yaxis()
+    ax.set_xscale("log")
+    ax.set_xlabel("frame wall time, s")
+    ax.legend(fontsize=6)
+    fig.tight_layout()
+    save(fig, folder, "comparison_time")
+
+    pixels = {r["pixels"] for r in runs}
+    threads = {r["threads"] for r in runs}
+    panels = [(key, label) for key, values, label in
+              (("pixels", pixels, "pixels"), ("threads", threads, "worker threads"))
+              if len(values) > 1]
+    if not panels:
+        return
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 4.5), squeeze=False)
+    for ax, (key, label) in zip(axes.flat, panels):
+        for n in names:
+            xs, ts = [], []
+            for r in runs:
+                for fr in r["frames"]:
+                    if fr["name"] == n and number(fr["wall_seconds"]) > 0:
+                        xs.append(r[key])
+                        ts.append(number(fr["wall_seconds"]))
+            if len(set(xs)) < 2:
+                continue
+            order = np.argsort(xs)
+            xs, ts = np.array(xs)[order], np.array(ts)[order]
+            slope = np.polyfit(np.log(xs), np.log(ts), 1)[0]
+            ax.plot(xs, ts, "o-", label=f"{n}: time ~ {label}^{slope:.2f}")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel(label)
+        ax.set_ylabel("frame wall time, s")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=6)
+    fig.suptitle("How cost grows")
+    fig.tight_layout()
+    save(fig, folder, "comparison_scaling")
+
+
+def main(argv):
+    if len(argv) != 3 or argv[1] not in ("run", "compare"):
+        print(__doc__, file=sys.stderr)
+        return 2
+    (run if argv[1] == "run" else compare)(argv[2])
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv))
