@@ -164,6 +164,16 @@ int main(int argc, char** argv) {
   CLI::App* check_command = app.add_subcommand("check", "validate JOB and exit");
   check_command->add_option("job", check_job, "the job file (TOML)")->required();
 
+  std::vector<std::string> report_dirs;
+  std::string report_out = "out/comparison";
+  CLI::App* report_command = app.add_subcommand(
+      "report",
+      "rebuild report.json, report.md, report.csv, maps and charts of finished runs from their "
+      "folders; with several, also put them side by side in --out");
+  report_command->add_option("dirs", report_dirs, "output folders of finished runs")->required();
+  report_command->add_option("--out", report_out, "folder of the side-by-side comparison")
+      ->capture_default_str();
+
   CLI11_PARSE(app, argc, argv);
 
   auto logger = spdlog::stderr_color_mt("master");
@@ -172,6 +182,11 @@ int main(int argc, char** argv) {
   install_stop_handlers();
   try {
     if (*check_command) return check(check_job);
+    if (*report_command) {
+      for (const std::string& file : report_runs(report_dirs, report_out))
+        fmt::print("report: {}\n", file);
+      return 0;
+    }
     return run(options);
   } catch (const JobError& e) {
     fmt::print(stderr, "{}\n", e.what());
