@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cassert>
+#include <climits>
 #include <cmath>
 #include <cstddef>
 
@@ -263,6 +264,54 @@ void turbulence_points(const double* x, const double* y, const double* z, std::s
   }
 }
 
+// One point alone is bound by the latency of its chain, not by throughput, so it runs in scalar
+// registers: the lane operations of split_axis(), hash8() and blend8() one by one (std::fma where
+// they fuse, the same tables, the same order), which round exactly as the vector lanes do.
+struct Axis1 {
+  int cell;
+  float fraction;
+};
+
+inline Axis1 split_one(double v) {
+  const double floor_v = std::floor(v);
+  const double cell = std::fma(-std::floor(floor_v * (1.0 / 256.0)), 256.0, floor_v);
+  // cvttpd2dq gives INT_MIN for NaN and out-of-range values; the mask keeps the tables' bounds.
+  const int truncated = std::isfinite(cell) ? static_cast<int>(cell) : INT_MIN;
+  return {truncated & 255, static_cast<float>(v - floor_v)};
+}
+
+inline float gradient_one(std::uint32_t word, int k, float x, float y, float z) {
+  const std::uint32_t code = word >> (4 * k);
+  const std::size_t h = code & 7;
+  const float dot = std::fma(kFast.gz[h], z, std::fma(kFast.gy[h], y, kFast.gx[h] * x));
+  return (code & 8) != 0 ? -dot : dot;
+}
+
+inline float fade_one(float t) {
+  return t * t * t * std::fma(t, std::fma(t, 6.0f, -15.0f), 10.0f);
+}
+
+inline float lerp_one(float t, float a, float b) {
+  return std::fma(t, b - a, a);
+}
+
+float noise_of_one(const Vec3& p) {
+  const Axis1 ax = split_one(p.x), ay = split_one(p.y), az = split_one(p.z);
+  const std::uint32_t ab = kFast.rows[(ax.cell << 8) + ay.cell];
+  const std::uint16_t* row = kFast.codes + (az.cell << 9);
+  const std::uint32_t word = row[ab & 0xffff] | static_cast<std::uint32_t>(row[ab >> 16]) << 16;
+  const float x = ax.fraction, y = ay.fraction, z = az.fraction;
+  const float x1 = x - 1.0f, y1 = y - 1.0f, z1 = z - 1.0f;
+  const float u = fade_one(x), v = fade_one(y), w = fade_one(z);
+  const float near_z =
+      lerp_one(v, lerp_one(u, gradient_one(word, 0, x, y, z), gradient_one(word, 4, x1, y, z)),
+               lerp_one(u, gradient_one(word, 2, x, y1, z), gradient_one(word, 6, x1, y1, z)));
+  const float far_z =
+      lerp_one(v, lerp_one(u, gradient_one(word, 1, x, y, z1), gradient_one(word, 5, x1, y, z1)),
+               lerp_one(u, gradient_one(word, 3, x, y1, z1), gradient_one(word, 7, x1, y1, z1)));
+  return lerp_one(w, near_z, far_z);
+}
+
 }  // namespace
 
 double noise_gradient(int hash, double x, double y, double z) {
@@ -300,10 +349,7 @@ double turbulence_reference(const Vec3& p, int octaves) {
 }
 
 float noise(const Vec3& p) {
-  float out;
-  noise(std::span<const double>(&p.x, 1), std::span<const double>(&p.y, 1),
-        std::span<const double>(&p.z, 1), std::span<float>(&out, 1));
-  return out;
+  return noise_of_one(p);
 }
 
 void noise(std::span<const Vec3> points, std::span<float> out) {
