@@ -371,6 +371,10 @@ void noise(std::span<const Vec3> points, std::span<float> out) {
 void noise(std::span<const double> x, std::span<const double> y, std::span<const double> z,
            std::span<float> out) {
   assert(x.size() == out.size() && y.size() == out.size() && z.size() == out.size());
+  if (out.size() == 1) {
+    out[0] = noise_of_one({x[0], y[0], z[0]});
+    return;
+  }
   constexpr std::size_t kChunk = 64;
   alignas(32) float value[kChunk];
   for (std::size_t i = 0; i < out.size(); i += kChunk) {
