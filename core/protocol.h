@@ -30,6 +30,17 @@ inline constexpr std::size_t kMaxLabelBytes = 1024;
 /// A worker offers at most this many threads; the master's credit for it is threads + 1.
 inline constexpr int kMaxWorkerThreads = 4096;
 
+/// The largest frame a worker can need to send for a tile of `pixels` pixels (a result: 17 bytes a
+/// pixel and a header), and never less than a READY or GOODBYE with labels at their bound. The
+/// master sets ZMQ_MAXMSGSIZE to this for its job's tile, so no peer can make it take more.
+constexpr std::size_t max_worker_frame_bytes(long pixels) {
+  const std::size_t result = static_cast<std::size_t>(pixels) * 17 + 256;
+  const std::size_t labels = 2 * kMaxLabelBytes + 256;
+  return result > labels ? result : labels;
+}
+/// The largest frame a master sends (the job text and its header): the worker's ZMQ_MAXMSGSIZE.
+inline constexpr std::size_t kMaxMasterFrameBytes = kMaxJobSourceBytes + 256;
+
 /// Identifies one try at one tile: late or repeated results are recognised by it (issue 7).
 struct AttemptId {
   std::uint64_t job = 0;      ///< content hash of the job's source text

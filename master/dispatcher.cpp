@@ -10,8 +10,11 @@ Dispatcher::Dispatcher(std::uint64_t job, std::size_t variants, const std::vecto
   for (std::size_t v = 0; v < variants; ++v)
     for (std::size_t t = 0; t < tiles.size(); ++t) {
       queue_.push_back(tasks_.size());
-      tasks_.push_back(
-          Task{static_cast<std::uint32_t>(v), static_cast<std::uint32_t>(t), tiles[t]});
+      Task task;
+      task.variant = static_cast<std::uint32_t>(v);
+      task.tile = static_cast<std::uint32_t>(t);
+      task.rect = tiles[t];
+      tasks_.push_back(std::move(task));
     }
 }
 
@@ -81,6 +84,8 @@ std::optional<std::size_t> Dispatcher::complete(std::size_t worker, const TileRe
     a.state = AttemptState::lost;
     queue_.push_front(task);
     why = "its rectangle is not the tile's";
+    count_worker_failure(worker);
+    count_tile_failure(worker, task, why);
     return std::nullopt;
   }
   a.state = AttemptState::done;
@@ -97,7 +102,7 @@ std::optional<std::size_t> Dispatcher::complete(std::size_t worker, const TileRe
   return index;
 }
 
-void Dispatcher::lose(std::size_t worker, const std::string& farewell) {
+void Dispatcher::lose(std::size_t worker, const std::string& farewell, bool failed) {
   WorkerRecord& w = workers_[worker];
   if (!w.alive) return;
   w.alive = false;
@@ -107,7 +112,48 @@ void Dispatcher::lose(std::size_t worker, const std::string& farewell) {
     attempts_[*a].state = AttemptState::lost;
     queue_.push_front(attempts_[*a].task);
   }
+  if (failed && !w.held.empty()) {
+    // One incident is one failure of the worker, however many tiles it held; each of those
+    // tiles failed on it once.
+    count_worker_failure(worker);
+    for (std::size_t a : w.held) count_tile_failure(worker, attempts_[a].task, farewell);
+  }
   w.held.clear();
+}
+
+void Dispatcher::restore(std::size_t variant, std::size_t tile) {
+  const std::size_t task = variant * tiles_per_variant_ + tile;
+  Task& t = tasks_.at(task);
+  if (t.done) return;
+  t.done = t.restored = true;
+  std::erase(queue_, task);
+  ++done_;
+  ++restored_;
+}
+
+bool Dispatcher::blocked(const std::string& label) const {
+  return std::any_of(failures_.begin(), failures_.end(),
+                     [&](const auto& f) { return f.first == label && f.second >= kMaxFailures; });
+}
+
+void Dispatcher::count_worker_failure(std::size_t worker) {
+  const std::string& label = workers_[worker].label;
+  auto entry = std::find_if(failures_.begin(), failures_.end(),
+                            [&](const auto& f) { return f.first == label; });
+  if (entry == failures_.end()) entry = failures_.insert(failures_.end(), {label, 0});
+  ++entry->second;
+}
+
+void Dispatcher::count_tile_failure(std::size_t worker, std::size_t task, const std::string& why) {
+  const std::string& label = workers_[worker].label;
+  Task& t = tasks_[task];
+  if (std::find(t.failed_on.begin(), t.failed_on.end(), label) != t.failed_on.end()) return;
+  t.failed_on.push_back(label);
+  if (t.failed_on.size() < static_cast<std::size_t>(kMaxFailures) || !failure_.empty()) return;
+  failure_ = "tile " + std::to_string(t.tile) + " of frame " + std::to_string(t.variant) +
+             " failed on " + std::to_string(t.failed_on.size()) + " workers (";
+  for (std::size_t i = 0; i < t.failed_on.size(); ++i) failure_ += (i ? ", " : "") + t.failed_on[i];
+  failure_ += "), the last time: " + why;
 }
 
 std::size_t Dispatcher::alive() const {

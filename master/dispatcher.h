@@ -10,6 +10,7 @@
 #include <deque>
 #include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "core/protocol.h"
@@ -23,6 +24,8 @@ struct Task {
   Rect rect;
   std::uint32_t attempts = 0;  ///< attempts dispatched so far
   bool done = false;
+  bool restored = false;               ///< done by an earlier run (--resume): never dispatched
+  std::vector<std::string> failed_on;  ///< labels of the workers whose attempts at it failed
 };
 
 enum class AttemptState {
@@ -72,6 +75,10 @@ struct WorkerRecord {
   std::size_t capacity() const { return static_cast<std::size_t>(threads) + 1; }
 };
 
+/// A worker is blocklisted for the job after this many failures; a tile that failed on this many
+/// workers fails the job.
+inline constexpr int kMaxFailures = 3;
+
 class Dispatcher {
  public:
   /// The tasks of every variant (variants.size() of them, the reference last when present),
@@ -91,7 +98,17 @@ class Dispatcher {
   std::optional<std::size_t> complete(std::size_t worker, const TileResult& result, double now,
                                       std::string& why);
   /// The worker is gone: every attempt it held is lost and its tile waits again, first in line.
-  void lose(std::size_t worker, const std::string& farewell);
+  /// `failed` counts it against the worker and its tiles (silence, unreachable); a goodbye, which
+  /// gives the tiles back on purpose, does not.
+  void lose(std::size_t worker, const std::string& farewell, bool failed = true);
+  /// Marks a tile done by an earlier run of the same job (--resume): it is never dispatched.
+  void restore(std::size_t variant, std::size_t tile);
+
+  /// Whether workers with this label are refused: their attempts failed kMaxFailures times.
+  bool blocked(const std::string& label) const;
+  /// Why the job cannot finish (a tile failed on kMaxFailures workers); empty while it can.
+  const std::string& failure() const { return failure_; }
+  std::size_t tiles_restored() const { return restored_; }
 
   bool finished() const { return done_ == tasks_.size(); }
   std::size_t tiles_done() const { return done_; }
@@ -111,9 +128,15 @@ class Dispatcher {
   std::vector<Task> tasks_;
   std::vector<Attempt> attempts_;
   std::vector<WorkerRecord> workers_;
+  void count_worker_failure(std::size_t worker);
+  void count_tile_failure(std::size_t worker, std::size_t task, const std::string& why);
+
   std::deque<std::size_t> queue_;  ///< tasks waiting for a worker
   std::size_t tiles_per_variant_;
   std::size_t done_ = 0;
+  std::size_t restored_ = 0;
+  std::vector<std::pair<std::string, int>> failures_;  ///< per worker label; few workers fail
+  std::string failure_;
 };
 
 }  // namespace solidfarm

@@ -3,12 +3,15 @@
 #include <algorithm>
 #include <cerrno>
 #include <chrono>
+#include <filesystem>
 #include <iterator>
 #include <stdexcept>
 
 #include <spdlog/spdlog.h>
 #include <zmq_addon.hpp>
 
+#include "master/checkpoint.h"
+#include "master/curve.h"
 #include "master/local_workers.h"
 #include "master/progress.h"
 
@@ -21,6 +24,9 @@ using Clock = std::chrono::steady_clock;
 constexpr double kHeartbeatSeconds = 1.0;
 constexpr double kSilenceLimitSeconds = 3 * kHeartbeatSeconds;
 constexpr auto kPollSlice = std::chrono::milliseconds(100);
+// Per peer, messages queued on the master before ZeroMQ stops reading that peer's connection: with
+// ZMQ_MAXMSGSIZE, what one peer can make the master hold. A worker's credit bounds what it sends.
+constexpr int kReceiveHighWater = 64;
 
 }  // namespace
 
@@ -31,18 +37,75 @@ std::vector<const VariantParams*> variants_to_render(const Job& job) {
   return v;
 }
 
-Farm::Farm(const Job& job, const std::string& endpoint)
+namespace {
+FarmOptions at(const std::string& endpoint) {
+  FarmOptions options;
+  options.endpoint = endpoint;
+  return options;
+}
+}  // namespace
+
+Farm::Farm(const Job& job, const std::string& endpoint) : Farm(job, at(endpoint)) {}
+
+Farm::Farm(const Job& job, const FarmOptions& options)
     : job_(job),
       variants_(variants_to_render(job)),
       hash_(job_hash(job.source)),
       job_frame_(encode(JobText{hash_, job.source})),
+      options_(options),
       router_(context_, zmq::socket_type::router),
       dispatcher_(hash_, variants_.size(), split_into_tiles(job.width, job.height, job.tile)) {
+  if (!options.curve.empty()) {
+    if (!curve_available())
+      throw std::runtime_error("--curve: this libzmq was built without CURVE (zmq_has(\"curve\"))");
+    const std::filesystem::path keys(options.curve);
+    zap_ = std::make_unique<ZapHandler>(context_, keys / "allowed");
+    const KeyPair own = read_key_pair(keys, "master");
+    // The embedded workers hold the master's own keys: they run beside it, from its folder.
+    zap_->allow(own.public_key);
+    make_curve_server(router_, own);
+    spdlog::info("CURVE on {}: {} worker keys allowed", options.endpoint, zap_->allowed_keys());
+  } else if (!is_loopback(options.endpoint)) {
+    if (!options.insecure)
+      throw std::runtime_error(options.endpoint +
+                               " can be reached from other hosts: give --curve DIR (keys made by "
+                               "`solidfarm-master keygen DIR`), or --insecure to serve it with "
+                               "no keys at all");
+    spdlog::warn(
+        "--insecure: serving {} with no keys; any peer that reaches it can join, is sent "
+        "the job and can send results",
+        options.endpoint);
+  }
   router_.set(zmq::sockopt::router_mandatory, 1);
   router_.set(zmq::sockopt::linger, 0);
-  router_.set(zmq::sockopt::maxmsgsize, static_cast<std::int64_t>(kMaxMessageBytes));
-  router_.bind(endpoint);
+  const long tile_pixels = static_cast<long>(job.tile) * job.tile;
+  router_.set(zmq::sockopt::maxmsgsize,
+              static_cast<std::int64_t>(max_worker_frame_bytes(tile_pixels)));
+  router_.set(zmq::sockopt::rcvhwm, kReceiveHighWater);
+  router_.bind(options.endpoint);
   endpoint_ = router_.get(zmq::sockopt::last_endpoint);
+  if (!options.out.empty()) checkpoint_ = std::make_unique<Checkpoint>(options.out, options.resume);
+}
+
+Farm::~Farm() = default;
+
+std::size_t Farm::refused_peers() const {
+  return zap_ ? zap_->refused() : 0;
+}
+
+void Farm::restore(FarmRun& run) {
+  if (!checkpoint_ || !options_.resume) return;
+  const std::vector<Rect> tiles = split_into_tiles(job_.width, job_.height, job_.tile);
+  std::size_t skipped = 0;
+  for (const TileResult& r : checkpoint_->load(hash_, variants_.size(), tiles, skipped)) {
+    run.frames[r.id.variant].blit(r.tile);
+    dispatcher_.restore(r.id.variant, r.id.tile);
+  }
+  spdlog::info(
+      "resume: kept {} finished tiles of {} from {} ({} files ignored); rendering the "
+      "other {}",
+      dispatcher_.tiles_restored(), dispatcher_.tile_count(), checkpoint_->folder().string(),
+      skipped, dispatcher_.tile_count() - dispatcher_.tiles_restored());
 }
 
 double Farm::now() const {
@@ -55,6 +118,7 @@ FarmRun Farm::run(LocalWorkers* local, const std::atomic<bool>& stop, std::size_
   run.frames.assign(variants_.size(), TileBuffer(Rect{0, 0, job_.width, job_.height}));
   run.first_dispatch.assign(variants_.size(), -1.0);
   run.last_receive.assign(variants_.size(), 0.0);
+  restore(run);
   Progress progress(dispatcher_.tile_count());
   spdlog::info("job {} ({:016x}): {} tiles in {} frames, waiting for workers on {}", job_.name,
                hash_, dispatcher_.tile_count(), variants_.size(), endpoint_);
@@ -64,12 +128,18 @@ FarmRun Farm::run(LocalWorkers* local, const std::atomic<bool>& stop, std::size_
       say_goodbye("the master was stopped");
       throw std::runtime_error("stopped by a signal before the job was done");
     }
-    zmq::pollitem_t items[] = {{router_.handle(), 0, ZMQ_POLLIN, 0}};
+    if (!dispatcher_.failure().empty()) {
+      say_goodbye("the job failed");
+      throw std::runtime_error("the job failed: " + dispatcher_.failure());
+    }
+    zmq::pollitem_t items[] = {{router_.handle(), 0, ZMQ_POLLIN, 0},
+                               {zap_ ? zap_->socket().handle() : nullptr, 0, ZMQ_POLLIN, 0}};
     try {
-      zmq::poll(items, 1, kPollSlice);
+      zmq::poll(items, zap_ ? 2 : 1, kPollSlice);
     } catch (const zmq::error_t& e) {
       if (e.num() != EINTR) throw;
     }
+    if (zap_ && (items[1].revents & ZMQ_POLLIN)) zap_->answer();
     if (items[0].revents & ZMQ_POLLIN) receive(run);
 
     const double t = now();
@@ -97,6 +167,9 @@ FarmRun Farm::run(LocalWorkers* local, const std::atomic<bool>& stop, std::size_
     progress.update(dispatcher_.tiles_done(), dispatcher_.alive(), now());
   }
   run.wall_seconds = now();
+  // A frame an earlier run finished whole (--resume) was never dispatched in this one.
+  for (std::size_t f = 0; f < variants_.size(); ++f)
+    if (run.first_dispatch[f] < 0.0) run.first_dispatch[f] = run.last_receive[f] = 0.0;
   progress.finish(dispatcher_.alive(), run.wall_seconds);
 
   say_goodbye("the job is done");
@@ -134,6 +207,13 @@ void Farm::handle(const std::string& identity, const zmq::message_t& payload, Fa
   }
   const double t = now();
   if (const auto* ready = std::get_if<Ready>(&*message)) {
+    if (dispatcher_.blocked(ready->worker)) {
+      spdlog::warn("refused worker {}: blocklisted for this job, its attempts failed {} times",
+                   ready->worker, kMaxFailures);
+      send_to(identity, encode(Goodbye{"blocklisted for this job: its attempts failed " +
+                                       std::to_string(kMaxFailures) + " times"}));
+      return;
+    }
     if (!dispatcher_.find(identity))
       spdlog::info("worker {} joined from {} with {} threads", ready->worker, ready->host,
                    ready->threads);
@@ -154,8 +234,11 @@ void Farm::handle(const std::string& identity, const zmq::message_t& payload, Fa
     if (!done) {
       spdlog::warn("dropped a result for variant {} tile {} attempt {} from {}: {}",
                    result->id.variant, result->id.tile, result->id.attempt, w.label, why);
+      retire_if_blocked(*worker);
       return;
     }
+    // On disk before it counts: a master killed after this line keeps the tile on --resume.
+    if (checkpoint_) checkpoint_->write(result->id, payload.to_string_view());
     run.frames[result->id.variant].blit(result->tile);
     run.last_receive[result->id.variant] = t;
     Attempt& a = dispatcher_.attempts()[*done];
@@ -164,7 +247,8 @@ void Farm::handle(const std::string& identity, const zmq::message_t& payload, Fa
   } else if (const auto* bye = std::get_if<Goodbye>(&*message)) {
     spdlog::info("worker {} left ({}): its {} tiles go to others", w.label, bye->reason,
                  w.held.size());
-    dispatcher_.lose(*worker, "said goodbye: " + bye->reason);
+    // Giving tiles back is no failure of the worker's.
+    dispatcher_.lose(*worker, "said goodbye: " + bye->reason, /*failed=*/false);
   } else if (!std::holds_alternative<Heartbeat>(*message)) {
     spdlog::warn("dropped a '{}' from {}: only a master sends those", message_name(*message),
                  w.label);
@@ -181,6 +265,9 @@ void Farm::dispatch(FarmRun& run) {
         bytes += job_frame_.size();
       }
       Attempt& a = dispatcher_.attempts()[*attempt];
+      if (a.id.attempt > 0)
+        spdlog::info("re-dispatched tile {} of frame {} (attempt {}) to {}", a.id.tile,
+                     a.id.variant, a.id.attempt, dispatcher_.workers()[i].label);
       const std::string frame = encode(TileRequest{a.id, dispatcher_.tasks()[a.task].rect});
       if (!send(i, frame)) break;
       a.bytes_sent = bytes + frame.size();
@@ -196,6 +283,24 @@ void Farm::keep_alive() {
   for (std::size_t i = 0; i < dispatcher_.workers().size(); ++i) {
     const WorkerRecord& w = dispatcher_.workers()[i];
     if (w.alive && t - w.sent >= kHeartbeatSeconds) send(i, heartbeat);
+  }
+}
+
+void Farm::retire_if_blocked(std::size_t worker) {
+  WorkerRecord& w = dispatcher_.workers()[worker];
+  if (!w.alive || !dispatcher_.blocked(w.label)) return;
+  spdlog::warn("worker {} is blocklisted for this job: its attempts failed {} times", w.label,
+               kMaxFailures);
+  send(worker, encode(Goodbye{"blocklisted for this job"}));
+  dispatcher_.lose(worker, "blocklisted", /*failed=*/false);
+}
+
+void Farm::send_to(const std::string& identity, const std::string& frame) {
+  try {
+    if (router_.send(zmq::buffer(identity), zmq::send_flags::sndmore | zmq::send_flags::dontwait))
+      router_.send(zmq::buffer(frame), zmq::send_flags::dontwait);
+  } catch (const zmq::error_t&) {
+    // A peer that is not on the farm and already gone: nothing to tell it.
   }
 }
 

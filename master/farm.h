@@ -18,6 +18,22 @@
 namespace solidfarm {
 
 class LocalWorkers;
+class Checkpoint;
+class ZapHandler;
+
+/// How the master guards its endpoint and keeps its tiles (docs/security.md, docs/farm.md).
+struct FarmOptions {
+  std::string endpoint = "tcp://127.0.0.1:*";
+  /// CURVE keys: DIR/master.{public,secret} and the allow-list DIR/allowed/*.public. Empty: none,
+  /// allowed only on loopback or with `insecure`.
+  std::string curve;
+  /// Serve a non-loopback endpoint without keys (warned about).
+  bool insecure = false;
+  /// The output folder: each finished tile goes to DIR/tiles as it arrives. Empty: no checkpoint.
+  std::string out;
+  /// Keep the tiles an earlier run of the same job left in DIR/tiles and render only the rest.
+  bool resume = false;
+};
 
 /// The variants a job renders, in the order the protocol numbers them: the reference last.
 std::vector<const VariantParams*> variants_to_render(const Job& job);
@@ -33,6 +49,10 @@ class Farm {
  public:
   /// Binds the ROUTER to `endpoint` (tcp://127.0.0.1:* picks a port; endpoint() says which).
   Farm(const Job& job, const std::string& endpoint);
+  /// The same, with `options` for security and checkpoints. Throws std::runtime_error for a
+  /// non-loopback endpoint with neither `curve` nor `insecure`.
+  Farm(const Job& job, const FarmOptions& options);
+  ~Farm();
 
   /// The endpoint actually bound.
   const std::string& endpoint() const { return endpoint_; }
@@ -44,8 +64,12 @@ class Farm {
   FarmRun run(LocalWorkers* local, const std::atomic<bool>& stop, std::size_t quorum = 0);
 
   const Dispatcher& dispatcher() const { return dispatcher_; }
+  /// Peers the ZAP handler refused (0 without CURVE).
+  std::size_t refused_peers() const;
 
  private:
+  void restore(FarmRun& run);
+  void retire_if_blocked(std::size_t worker);
   double now() const;
   void receive(FarmRun& run);
   void handle(const std::string& identity, const zmq::message_t& payload, FarmRun& run);
@@ -53,13 +77,18 @@ class Farm {
   void keep_alive();
   void say_goodbye(const std::string& reason);
   bool send(std::size_t worker, const std::string& frame);
+  /// To a peer that is not on the farm (a refused READY); failures are ignored.
+  void send_to(const std::string& identity, const std::string& frame);
 
   const Job& job_;
   std::vector<const VariantParams*> variants_;
   std::uint64_t hash_;
   std::string job_frame_;
+  FarmOptions options_;
   zmq::context_t context_{1};
+  std::unique_ptr<ZapHandler> zap_;  ///< before the router: it must answer the router's first peer
   zmq::socket_t router_;
+  std::unique_ptr<Checkpoint> checkpoint_;
   std::string endpoint_;
   Dispatcher dispatcher_;
   std::chrono::steady_clock::time_point start_;

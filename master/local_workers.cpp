@@ -33,13 +33,15 @@ std::string worker_executable() {
   return (self.parent_path() / "solidfarm-worker").string();
 }
 
-LocalWorkers::LocalWorkers(int count, int threads, const std::string& endpoint) {
+LocalWorkers::LocalWorkers(int count, int threads, const std::string& endpoint,
+                           const std::string& curve) {
   const std::string program = worker_executable();
   if (access(program.c_str(), X_OK) != 0)
     throw std::runtime_error("no worker executable at " + program);
   const std::string threads_text = std::to_string(threads);
   for (int i = 0; i < count; ++i) {
     std::vector<std::string> args = {program, "--connect", endpoint, "--threads", threads_text};
+    if (!curve.empty()) args.insert(args.end(), {"--curve", curve, "--key", "master"});
     std::vector<char*> argv;
     for (std::string& a : args) argv.push_back(a.data());
     argv.push_back(nullptr);

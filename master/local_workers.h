@@ -10,8 +10,9 @@ namespace solidfarm {
 
 class LocalWorkers {
  public:
-  /// Starts `count` workers of `threads` threads each, connecting to `endpoint`.
-  LocalWorkers(int count, int threads, const std::string& endpoint);
+  /// Starts `count` workers of `threads` threads each, connecting to `endpoint`; with `curve`, a
+  /// key folder, they connect with the master's own key pair from it.
+  LocalWorkers(int count, int threads, const std::string& endpoint, const std::string& curve = {});
   /// Reaps them: waits briefly for those told goodbye, then SIGTERM, then SIGKILL.
   ~LocalWorkers();
   LocalWorkers(const LocalWorkers&) = delete;

@@ -14,6 +14,7 @@
 
 #include "core/job.h"
 #include "core/protocol.h"
+#include "master/curve.h"
 #include "master/farm.h"
 #include "master/local_workers.h"
 #include "master/outputs.h"
@@ -45,6 +46,9 @@ struct RunOptions {
   int local_workers = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
   int worker_threads = 1;
   int quorum = 0;
+  std::string curve;     // CURVE keys and allow-list (docs/security.md)
+  bool insecure = false;
+  bool resume = false;
 };
 
 // What the farm adds to the job file's own rules: the job must fit the wire.
@@ -89,12 +93,18 @@ int run(const RunOptions& options) {
   const std::string dir = options.out.empty() ? "out/" + job.name : options.out;
   std::filesystem::create_directories(dir);
 
-  Farm farm(job, embedded ? "tcp://127.0.0.1:*" : options.bind);
+  FarmOptions farm_options;
+  farm_options.endpoint = embedded ? "tcp://127.0.0.1:*" : options.bind;
+  farm_options.curve = options.curve;
+  farm_options.insecure = options.insecure;
+  farm_options.out = dir;
+  farm_options.resume = options.resume;
+  Farm farm(job, farm_options);
   if (!options.endpoint_file.empty()) write_endpoint(options.endpoint_file, farm.endpoint());
   std::unique_ptr<LocalWorkers> local;
   if (options.local_workers > 0)
     local = std::make_unique<LocalWorkers>(options.local_workers, options.worker_threads,
-                                           connectable(farm.endpoint()));
+                                           connectable(farm.endpoint()), options.curve);
   // In the embedded default the run depends on the local workers alone; with --bind, remote
   // workers may still come.
   // The embedded default waits for its own workers: they start in milliseconds, and each then
@@ -111,6 +121,19 @@ int run(const RunOptions& options) {
   fmt::print("images: {}/ ({} files, contact sheet {}/contact_sheet.png)\n", dir, images.size(),
              dir);
   fmt::print("report: {}\n", report);
+  return 0;
+}
+
+int keygen(const std::string& dir, const std::vector<std::string>& names) {
+  for (const std::string& name : names) {
+    const KeyPair pair = write_key_pair(dir, name);
+    if (name != "master") {
+      std::filesystem::create_directories(std::filesystem::path(dir) / "allowed");
+      std::ofstream(std::filesystem::path(dir) / "allowed" / (name + ".public"))
+          << pair.public_key << '\n';
+    }
+    fmt::print("{}/{}.public {}\n", dir, name, pair.public_key);
+  }
   return 0;
 }
 
@@ -159,6 +182,23 @@ int main(int argc, char** argv) {
                    "send no tile before this many workers have joined (default: the local "
                    "workers in the embedded default, else 0)")
       ->check(CLI::Range(0, 4096));
+  run_command->add_option("--curve", options.curve,
+                          "CURVE keys: DIR/master.{public,secret}, and DIR/allowed/*.public, the "
+                          "only workers admitted (see keygen); needed to bind beyond loopback");
+  run_command->add_flag("--insecure", options.insecure,
+                        "bind beyond loopback without keys: any peer that reaches it may join");
+  run_command->add_flag("--resume", options.resume,
+                        "keep the finished tiles an earlier run of this job left in DIR/tiles "
+                        "and render only the rest");
+
+  std::string keygen_dir;
+  std::vector<std::string> keygen_names = {"master", "worker"};
+  CLI::App* keygen_command = app.add_subcommand(
+      "keygen",
+      "write CURVE key pairs DIR/NAME.public and DIR/NAME.secret (Z85 text); each NAME but "
+      "master is also allowed in: its public key is copied to DIR/allowed/");
+  keygen_command->add_option("dir", keygen_dir, "the key folder")->required();
+  keygen_command->add_option("names", keygen_names, "key pair names")->capture_default_str();
 
   std::string check_job;
   CLI::App* check_command = app.add_subcommand("check", "validate JOB and exit");
@@ -182,6 +222,7 @@ int main(int argc, char** argv) {
   install_stop_handlers();
   try {
     if (*check_command) return check(check_job);
+    if (*keygen_command) return keygen(keygen_dir, keygen_names);
     if (*report_command) {
       for (const std::string& file : report_runs(report_dirs, report_out))
         fmt::print("report: {}\n", file);

@@ -43,6 +43,11 @@ int main(int argc, char** argv) {
   app.add_option("--threads", options.threads, "render threads (default: the hardware threads)")
       ->check(CLI::Range(1, 4096))
       ->capture_default_str();
+  app.add_option("--curve", options.curve,
+                 "CURVE key folder: DIR/master.public and this worker's DIR/KEY.public and "
+                 "DIR/KEY.secret (made by solidfarm-master keygen)");
+  app.add_option("--key", options.key, "the name of this worker's key pair in the --curve folder")
+      ->capture_default_str();
   CLI11_PARSE(app, argc, argv);
 
   auto logger = spdlog::stderr_color_mt("worker");

@@ -5,12 +5,15 @@
 #include <algorithm>
 #include <cerrno>
 #include <chrono>
+#include <filesystem>
+#include <stdexcept>
 #include <thread>
 
 #include <spdlog/spdlog.h>
 #include <zmq.hpp>
 
 #include "core/protocol.h"
+#include "master/curve.h"
 #include "worker/render_loop.h"
 
 namespace solidfarm {
@@ -38,14 +41,20 @@ std::string host_name() {
 class Connection {
  public:
   Connection(zmq::context_t& context, const WorkerOptions& options)
-      : context_(context),
-        options_(options),
-        label_(host_name() + ":" + std::to_string(getpid())) {}
+      : context_(context), options_(options), label_(host_name() + ":" + std::to_string(getpid())) {
+    if (!options.curve.empty()) {
+      if (!curve_available()) throw std::runtime_error("--curve: this libzmq has no CURVE");
+      keys_ = read_key_pair(options.curve, options.key);
+      master_key_ = read_key(std::filesystem::path(options.curve) / "master.public");
+    }
+  }
 
   void open() {
     socket_ = zmq::socket_t(context_, zmq::socket_type::dealer);
     socket_.set(zmq::sockopt::linger, 0);
-    socket_.set(zmq::sockopt::maxmsgsize, static_cast<std::int64_t>(kMaxMessageBytes));
+    // Nothing a master legitimately sends is larger than the job.
+    socket_.set(zmq::sockopt::maxmsgsize, static_cast<std::int64_t>(kMaxMasterFrameBytes));
+    if (!master_key_.empty()) make_curve_client(socket_, keys_, master_key_);
     socket_.connect(options_.connect);
     ++session_;
     answered_ = false;
@@ -94,6 +103,8 @@ class Connection {
   zmq::context_t& context_;
   const WorkerOptions& options_;
   std::string label_;
+  KeyPair keys_;
+  std::string master_key_;
   zmq::socket_t socket_;
   std::uint64_t session_ = 0;
   Clock::time_point heard_, sent_;

@@ -11,6 +11,10 @@ namespace solidfarm {
 struct WorkerOptions {
   std::string connect;  ///< the master's endpoint, e.g. tcp://10.0.0.1:5555
   int threads = 1;      ///< the TBB arena's size, and the credit the worker asks for (+1)
+  /// CURVE key folder: DIR/master.public (the master's key) and DIR/<key>.{public,secret} (this
+  /// worker's pair, whose public key must be in the master's allow-list). Empty: no CURVE.
+  std::string curve;
+  std::string key = "worker";
 };
 
 /// Serves the master until it says goodbye (returns 0), `stop` becomes true (says goodbye itself,

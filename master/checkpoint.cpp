@@ -1,0 +1,104 @@
+#include "master/checkpoint.h"
+
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstdio>
+#include <cstring>
+#include <fstream>
+#include <sstream>
+#include <stdexcept>
+#include <system_error>
+
+#include <spdlog/spdlog.h>
+
+namespace solidfarm {
+namespace {
+
+namespace fs = std::filesystem;
+
+constexpr std::string_view kSuffix = ".result";
+constexpr std::string_view kPartial = ".partial";
+
+std::string tile_name(const AttemptId& id) {
+  return "v" + std::to_string(id.variant) + "-t" + std::to_string(id.tile) + std::string(kSuffix);
+}
+
+[[noreturn]] void fail(const std::string& what) {
+  throw std::system_error(errno, std::generic_category(), what);
+}
+
+}  // namespace
+
+Checkpoint::Checkpoint(const fs::path& dir, bool resume) : folder_(dir / "tiles") {
+  if (!resume) fs::remove_all(folder_);
+  fs::create_directories(folder_);
+  // A .partial is a write a crash interrupted: never a tile.
+  for (const fs::directory_entry& e : fs::directory_iterator(folder_))
+    if (e.path().extension() == kPartial) fs::remove(e.path());
+}
+
+void Checkpoint::write(const AttemptId& id, std::string_view frame) const {
+  // No fsync: the rename is atomic against a crash of the master, which is what --resume is for;
+  // after a power loss a torn file fails the decoder on resume and its tile is rendered again.
+  const fs::path path = folder_ / tile_name(id);
+  const std::string partial = path.string() + std::string(kPartial);
+  const int fd = ::open(partial.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (fd < 0) fail("cannot write " + partial);
+  for (std::size_t written = 0; written < frame.size();) {
+    const ssize_t n = ::write(fd, frame.data() + written, frame.size() - written);
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) {
+      const int error = errno;
+      ::close(fd);
+      errno = error;
+      fail("cannot write " + partial);
+    }
+    written += static_cast<std::size_t>(n);
+  }
+  if (::close(fd) != 0) fail("cannot write " + partial);
+  if (std::rename(partial.c_str(), path.c_str()) != 0) fail("cannot rename " + partial);
+}
+
+std::vector<TileResult> Checkpoint::load(std::uint64_t job, std::size_t frames,
+                                         const std::vector<Rect>& tiles,
+                                         std::size_t& skipped) const {
+  std::vector<TileResult> found;
+  skipped = 0;
+  std::size_t largest = 0;
+  for (const Rect& r : tiles) largest = std::max(largest, max_worker_frame_bytes(r.area()));
+  for (const fs::directory_entry& e : fs::directory_iterator(folder_)) {
+    if (e.path().extension() != kSuffix) continue;
+    std::error_code size_error;
+    const auto size = fs::file_size(e.path(), size_error);
+    std::string error;
+    std::optional<Message> message;
+    if (size_error)
+      error = size_error.message();
+    else if (size > largest)
+      error = "larger than any tile of the job";
+    else {
+      std::ifstream in(e.path(), std::ios::binary);
+      std::stringstream bytes;
+      bytes << in.rdbuf();
+      message = decode(bytes.view(), error);
+    }
+    const TileResult* result = message ? std::get_if<TileResult>(&*message) : nullptr;
+    if (message && !result) error = "not a tile result";
+    if (result && result->id.job != job) error = "a tile of another job";
+    if (result && error.empty() &&
+        (result->id.variant >= frames || result->id.tile >= tiles.size() ||
+         result->tile.rect != tiles[result->id.tile]))
+      error = "not a tile of this job's frames";
+    if (!error.empty()) {
+      spdlog::warn("resume: ignored {}: {}", e.path().string(), error);
+      ++skipped;
+      continue;
+    }
+    found.push_back(std::move(*std::get_if<TileResult>(&*message)));
+  }
+  return found;
+}
+
+}  // namespace solidfarm

@@ -1,0 +1,178 @@
+#include "master/curve.h"
+
+#include <sys/stat.h>
+
+#include <algorithm>
+#include <fstream>
+#include <iterator>
+#include <sstream>
+#include <stdexcept>
+
+#include <spdlog/spdlog.h>
+#include <zmq_addon.hpp>
+
+namespace solidfarm {
+namespace {
+
+namespace fs = std::filesystem;
+
+constexpr std::size_t kZ85KeyChars = 40;
+constexpr std::size_t kBinaryKeyBytes = 32;
+constexpr const char* kZapEndpoint = "inproc://zeromq.zap.01";
+
+std::string decode_z85(const std::string& text, const fs::path& where) {
+  std::string binary(kBinaryKeyBytes, '\0');
+  if (text.size() != kZ85KeyChars ||
+      !zmq_z85_decode(reinterpret_cast<std::uint8_t*>(binary.data()), text.c_str()))
+    throw std::runtime_error(where.string() + " is not a CURVE key (40 characters of Z85)");
+  return binary;
+}
+
+void write_text(const fs::path& path, const std::string& text, fs::perms perms) {
+  const fs::path partial = path.string() + ".partial";
+  {
+    std::ofstream out(partial, std::ios::trunc);
+    if (!out) throw std::runtime_error("cannot write " + partial.string());
+    // Tightened before the key goes in, so a secret is never readable by others.
+    fs::permissions(partial, perms);
+    out << text << '\n';
+    if (!out.flush()) throw std::runtime_error("cannot write " + partial.string());
+  }
+  fs::rename(partial, path);
+}
+
+// The host part of tcp://HOST:PORT (brackets kept off an IPv6 address).
+std::string tcp_host(const std::string& address) {
+  std::string host = address.substr(0, address.rfind(':'));
+  // tcp://SOURCE;HOST:PORT connects from SOURCE; a bind has no ';', but be exact either way.
+  if (const auto semicolon = host.find(';'); semicolon != std::string::npos)
+    host = host.substr(semicolon + 1);
+  if (host.size() >= 2 && host.front() == '[' && host.back() == ']')
+    host = host.substr(1, host.size() - 2);
+  return host;
+}
+
+}  // namespace
+
+bool curve_available() {
+  return zmq_has("curve") != 0;
+}
+
+bool is_loopback(const std::string& endpoint) {
+  if (endpoint.starts_with("ipc://") || endpoint.starts_with("inproc://")) return true;
+  if (!endpoint.starts_with("tcp://")) return false;
+  const std::string host = tcp_host(endpoint.substr(6));
+  if (host == "localhost" || host == "::1" || host == "lo") return true;
+  // 127.0.0.0/8, as four decimal parts.
+  unsigned a = 0, b = 0, c = 0, d = 0;
+  char tail = 0;
+  if (std::sscanf(host.c_str(), "%u.%u.%u.%u%c", &a, &b, &c, &d, &tail) == 4)
+    return a == 127 && b < 256 && c < 256 && d < 256;
+  return false;
+}
+
+KeyPair write_key_pair(const fs::path& dir, const std::string& name) {
+  if (!curve_available()) throw std::runtime_error("this libzmq was built without CURVE");
+  if (name.empty() || name.find('/') != std::string::npos || name.starts_with("."))
+    throw std::runtime_error("'" + name + "' is not a key name");
+  fs::create_directories(dir);
+  const fs::path secret = dir / (name + ".secret");
+  if (fs::exists(secret))
+    throw std::runtime_error(secret.string() + " exists: remove it to make a new key pair");
+  char public_text[kZ85KeyChars + 1] = {};
+  char secret_text[kZ85KeyChars + 1] = {};
+  if (zmq_curve_keypair(public_text, secret_text) != 0) throw zmq::error_t();
+  KeyPair pair{public_text, secret_text};
+  write_text(secret, pair.secret_key, fs::perms::owner_read | fs::perms::owner_write);
+  write_text(dir / (name + ".public"), pair.public_key,
+             fs::perms::owner_read | fs::perms::owner_write | fs::perms::group_read |
+                 fs::perms::others_read);
+  return pair;
+}
+
+std::string read_key(const fs::path& file) {
+  std::ifstream in(file);
+  if (!in) throw std::runtime_error("cannot read the key file " + file.string());
+  std::string text;
+  std::getline(in, text);
+  if (!text.empty() && text.back() == '\r') text.pop_back();
+  decode_z85(text, file);
+  return text;
+}
+
+KeyPair read_key_pair(const fs::path& dir, const std::string& name) {
+  return KeyPair{read_key(dir / (name + ".public")), read_key(dir / (name + ".secret"))};
+}
+
+void make_curve_client(zmq::socket_t& socket, const KeyPair& own, const std::string& server_key) {
+  socket.set(zmq::sockopt::curve_serverkey, server_key);
+  socket.set(zmq::sockopt::curve_publickey, own.public_key);
+  socket.set(zmq::sockopt::curve_secretkey, own.secret_key);
+}
+
+void make_curve_server(zmq::socket_t& socket, const KeyPair& own) {
+  socket.set(zmq::sockopt::curve_server, 1);
+  socket.set(zmq::sockopt::curve_secretkey, own.secret_key);
+  // With a domain set, libzmq asks ZAP about every connection, whatever the mechanism.
+  socket.set(zmq::sockopt::zap_domain, "solidfarm");
+}
+
+ZapHandler::ZapHandler(zmq::context_t& context, const fs::path& allowed)
+    : socket_(context, zmq::socket_type::rep) {
+  if (fs::is_directory(allowed))
+    for (const fs::directory_entry& e : fs::directory_iterator(allowed))
+      if (e.path().extension() == ".public")
+        allowed_.push_back(decode_z85(read_key(e.path()), e.path()));
+  if (allowed_.empty())
+    throw std::runtime_error("no worker may join: " + allowed.string() +
+                             " holds no *.public key files");
+  socket_.set(zmq::sockopt::linger, 0);
+  socket_.bind(kZapEndpoint);
+}
+
+void ZapHandler::allow(const std::string& z85) {
+  allowed_.push_back(decode_z85(z85, "an allowed key"));
+}
+
+void ZapHandler::answer() {
+  for (;;) {
+    std::vector<zmq::message_t> request;
+    if (!zmq::recv_multipart(socket_, std::back_inserter(request), zmq::recv_flags::dontwait))
+      return;
+    // RFC 27: version, request id, domain, address, identity, mechanism, credentials...
+    const bool well_formed = request.size() >= 6 && request[0].to_string_view() == "1.0";
+    const bool curve = well_formed && request[5].to_string_view() == "CURVE" &&
+                       request.size() == 7 && request[6].size() == kBinaryKeyBytes;
+    const std::string key = curve ? request[6].to_string() : std::string();
+    const bool admit = curve && std::find(allowed_.begin(), allowed_.end(), key) != allowed_.end();
+    const std::string address = well_formed ? request[3].to_string() : "?";
+    if (admit) {
+      ++admitted_;
+      spdlog::debug("ZAP: admitted a worker from {}", address);
+    } else {
+      ++refused_;
+      // A refused peer retries every reconnect interval: one warning per key, not per try.
+      if (std::find(refused_keys_.begin(), refused_keys_.end(), key) == refused_keys_.end()) {
+        refused_keys_.push_back(key);
+        char z85[kZ85KeyChars + 1] = {};
+        if (curve)
+          zmq_z85_encode(z85, reinterpret_cast<const std::uint8_t*>(key.data()), key.size());
+        spdlog::warn("ZAP: refused a peer from {}: {}", address,
+                     curve ? "its key " + std::string(z85) + " is not in the allow-list"
+                           : std::string("it does not use CURVE"));
+      }
+    }
+    const std::string status = admit ? "200" : "400";
+    const std::string text = admit ? "OK" : "not in the allow-list";
+    std::array<zmq::const_buffer, 6> reply = {
+        zmq::str_buffer("1.0"),
+        zmq::buffer(well_formed ? request[1].data() : nullptr, well_formed ? request[1].size() : 0),
+        zmq::buffer(status),
+        zmq::buffer(text),
+        zmq::str_buffer(""),
+        zmq::str_buffer("")};
+    zmq::send_multipart(socket_, reply);
+  }
+}
+
+}  // namespace solidfarm

@@ -1,0 +1,66 @@
+// CURVE security for the farm (docs/security.md): key pairs as Z85 text files, the master's
+// allow-list of worker public keys, the ZAP handler that admits only those keys, and the rule that
+// a master reachable from other hosts needs keys.
+#pragma once
+
+#include <cstddef>
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include <zmq.hpp>
+
+namespace solidfarm {
+
+/// A CURVE key pair, each key 40 characters of Z85 (32 bytes).
+struct KeyPair {
+  std::string public_key;
+  std::string secret_key;
+};
+
+/// Whether libzmq was built with CURVE (libsodium): zmq_has("curve").
+bool curve_available();
+
+/// Whether an endpoint can be reached from this host only: tcp on 127.0.0.0/8, ::1, localhost or
+/// the loopback interface, or ipc and inproc. tcp://*, 0.0.0.0 and any other address are not.
+bool is_loopback(const std::string& endpoint);
+
+/// Writes DIR/NAME.public and DIR/NAME.secret (mode 0600), refusing to overwrite a secret.
+KeyPair write_key_pair(const std::filesystem::path& dir, const std::string& name);
+/// Reads one Z85 key file (40 characters, a trailing newline allowed), checking that it decodes.
+std::string read_key(const std::filesystem::path& file);
+/// DIR/NAME.public and DIR/NAME.secret.
+KeyPair read_key_pair(const std::filesystem::path& dir, const std::string& name);
+
+/// Sets a client socket up for CURVE against a server whose public key is `server_key`.
+void make_curve_client(zmq::socket_t& socket, const KeyPair& own, const std::string& server_key);
+/// Sets a server socket up for CURVE with `own` keys; ZAP decides whom it admits.
+void make_curve_server(zmq::socket_t& socket, const KeyPair& own);
+
+/// The ZAP handler (RFC 27) on inproc://zeromq.zap.01 of a context: admits a CURVE client only if
+/// its public key is in the allow-list, everything else is refused before it can send a message.
+/// Polled by its owner's loop; it must exist before a CURVE server socket binds.
+class ZapHandler {
+ public:
+  /// Reads the allow-list, every *.public file in `allowed` (none is an error).
+  ZapHandler(zmq::context_t& context, const std::filesystem::path& allowed);
+
+  /// Admits one more key (Z85): the master's own, which its local workers use.
+  void allow(const std::string& z85);
+
+  zmq::socket_t& socket() { return socket_; }
+  /// Answers every request waiting on the socket.
+  void answer();
+  std::size_t admitted() const { return admitted_; }
+  std::size_t refused() const { return refused_; }
+  std::size_t allowed_keys() const { return allowed_.size(); }
+
+ private:
+  zmq::socket_t socket_;
+  std::vector<std::string> allowed_;       ///< 32-byte binary keys
+  std::vector<std::string> refused_keys_;  ///< logged once each, then quietly refused
+  std::size_t admitted_ = 0;
+  std::size_t refused_ = 0;
+};
+
+}  // namespace solidfarm
