@@ -26,3 +26,4 @@ solidfarm_test(cli_test core)
 # these tests run the real executables
 add_dependencies(farm_test solidfarm-master solidfarm-worker)
 add_dependencies(cli_test solidfarm-master solidfarm-worker)
+solidfarm_test(stability_test core_render fmt::fmt)
