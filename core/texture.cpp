@@ -126,8 +126,9 @@ Rgb marble_colour(const TextureParams& params, double x, double turbulence) {
 }
 
 // The batched marble, four lanes of double at a time: glibc's sin and the scalar spline cost 25 ns
-// a point, as much as the 8-octave turbulence under them; these cost about 1 ns. Every lane runs
-// the same instructions, so a point's colour does not depend on its batch.
+// a point, as much as the 8-octave turbulence under them; these, with their loads and stores,
+// about 5 ns. Every lane runs the same instructions, so a point's colour does not depend on its
+// batch.
 
 // sin(v) for |v| <= kSineLimit: v = n pi + r with n the nearest integer to v / pi and
 // |r| <= pi/2 (a hair more where v / pi rounds), sin v = (-1)^n sin r. pi is split in two doubles
