@@ -1,0 +1,345 @@
+// The timing and accuracy report (docs/report.md): its figures on frames built by hand, and a tiny
+// finished run of the real executables: report.json's members, report.md's tables (the paper's
+// figure-8 table among them), report.csv's rows, the charts as PNG and SVG, and
+// `solidfarm-master report DIR DIR` rebuilding both runs and putting them side by side.
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+
+#include <fmt/core.h>
+#include <nlohmann/json.hpp>
+
+#include "core/image.h"
+#include "master/outputs.h"
+#include "master/report.h"
+
+namespace solidfarm {
+namespace {
+
+namespace fs = std::filesystem;
+
+const std::string kMaster = std::string(SOLIDFARM_BIN_DIR) + "/solidfarm-master";
+
+TileBuffer flat_frame(int width, int height, float value) {
+  TileBuffer frame({0, 0, width, height});
+  std::fill(frame.rgb.begin(), frame.rgb.end(), value);
+  std::fill(frame.evals.begin(), frame.evals.end(), 1u);
+  return frame;
+}
+
+TEST(ReportAccuracy, IdenticalFramesHaveZeroErrorAndNoFinitePsnr) {
+  const TileBuffer a = flat_frame(8, 6, 0.4f);
+  const FrameAccuracy accuracy = frame_accuracy(a, a);
+  EXPECT_EQ(accuracy.whole.rmse, 0.0);
+  EXPECT_EQ(accuracy.whole.max_abs, 0.0);
+  EXPECT_TRUE(std::isinf(accuracy.whole.psnr));
+  EXPECT_EQ(accuracy.whole.pixels, 48);
+  EXPECT_EQ(accuracy.far.pixels, 24);
+}
+
+TEST(ReportAccuracy, ConstantOffsetIsItsRmseAndMaxAndPsnr) {
+  const TileBuffer reference = flat_frame(8, 6, 0.25f);
+  const TileBuffer frame = flat_frame(8, 6, 0.75f);
+  const FrameAccuracy accuracy = frame_accuracy(frame, reference);
+  EXPECT_NEAR(accuracy.whole.rmse, 0.5, 1e-12);
+  EXPECT_NEAR(accuracy.whole.max_abs, 0.5, 1e-12);
+  EXPECT_NEAR(accuracy.whole.psnr, 20.0 * std::log10(2.0), 1e-9);
+}
+
+TEST(ReportAccuracy, FarHalfIsTheTopRowsOnly) {
+  const TileBuffer reference = flat_frame(4, 6, 0.5f);
+  TileBuffer frame = reference;
+  // One channel of one pixel in the bottom row: the whole frame sees it, the far half does not.
+  frame.rgb[3 * (5 * 4 + 2) + 1] = 0.9f;
+  const FrameAccuracy accuracy = frame_accuracy(frame, reference);
+  EXPECT_EQ(accuracy.far.rmse, 0.0);
+  EXPECT_NEAR(accuracy.whole.max_abs, 0.4, 1e-6);
+  EXPECT_NEAR(accuracy.whole.rmse, std::sqrt(0.4 * 0.4 / (3.0 * 24.0)), 1e-7);
+  frame.rgb[1] = 0.1f;  // top row
+  EXPECT_NEAR(frame_accuracy(frame, reference).far.max_abs, 0.4, 1e-6);
+}
+
+TEST(ReportAccuracy, FramesOfDifferentSizesAreRefused) {
+  EXPECT_THROW(frame_accuracy(flat_frame(4, 6, 0), flat_frame(6, 4, 0)), std::invalid_argument);
+}
+
+TEST(ReportCounts, SupersampledEdgePixelsDoNotCountAsTextured) {
+  TileBuffer frame = flat_frame(2, 2, 0.5f);
+  frame.evals = {16, 16, 7, 0};  // 4 x 4 samples: one pixel half background, one all background
+  std::fill(frame.rgb.begin() + 6, frame.rgb.begin() + 9, 0.1f);
+  const FrameCounts full = frame_counts(frame, 16);
+  EXPECT_EQ(full.textured, 2);
+  EXPECT_EQ(full.total, 39);
+  EXPECT_EQ(full.textured_total, 32);
+  EXPECT_DOUBLE_EQ(full.mean.r, 0.5);
+  const FrameCounts any = frame_counts(frame);
+  EXPECT_EQ(any.textured, 3);
+  EXPECT_NEAR(any.mean.r, (0.5 + 0.5 + 0.1) / 3.0, 1e-7);
+}
+
+TEST(ReportCounts, FlagsAreCountedByKind) {
+  TileBuffer frame = flat_frame(3, 1, 0.5f);
+  frame.flags = {kUnresolved, kBounded, kUnresolved | kBounded};
+  const FrameCounts c = frame_counts(frame);
+  EXPECT_EQ(c.unresolved, 2);
+  EXPECT_EQ(c.bounded, 2);
+}
+
+TEST(FittedExponent, RecoversAPowerLaw) {
+  const std::vector<double> x = {76800, 307200, 1228800};
+  std::vector<double> y;
+  for (const double p : x) y.push_back(3.0 * std::pow(p, 1.07));
+  EXPECT_NEAR(fitted_exponent(x, y), 1.07, 1e-12);
+  EXPECT_TRUE(std::isnan(fitted_exponent({5, 5}, {1, 2})));
+}
+
+// A tiny job named like figure 8 (so report.md shows the paper's table): point, Gauss, adaptive
+// (two tolerances), clamp, against a 4 x 4 supersampled reference.
+const char* kTinyJob = R"(
+[job]
+name = "figure8"
+width = 48
+height = 36
+tile = 16
+
+[camera]
+eye = [2.7, 2.1, 3.4]
+
+[texture.stone]
+kind = "marble"
+scale = 1.5
+frequency = 6.0
+amplitude = 2.0
+
+[[object]]
+shape = "box"
+texture = "stone"
+
+[reference]
+mode = "supersample"
+samples = 4
+
+[[variant]]
+name = "point"
+mode = "point"
+
+[[variant]]
+name = "clamp"
+mode = "clamp"
+
+[[variant]]
+name = "gauss"
+mode = "gauss"
+
+[[variant]]
+name = "adaptive-1e-2"
+mode = "adaptive"
+tolerance = 1e-2
+
+[[variant]]
+name = "adaptive-1e-3"
+mode = "adaptive"
+tolerance = 1e-3
+)";
+
+std::string read_text(const fs::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+int run_master(const std::string& arguments, const fs::path& log) {
+  const std::string command = fmt::format("{} {} > {} 2>&1", kMaster, arguments, log.string());
+  const int status = std::system(command.c_str());
+  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+}
+
+// One finished run shared by the tests below (rendering it twice would only cost time).
+class ReportRun : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    root_ = fs::temp_directory_path() / fmt::format("report_test_{}", ::getpid());
+    fs::remove_all(root_);
+    fs::create_directories(root_);
+    std::ofstream(root_ / "tiny.toml") << kTinyJob;
+    status_ = run_master(fmt::format("run {} --out {} --local-workers 2",
+                                     (root_ / "tiny.toml").string(), (root_ / "a").string()),
+                         root_ / "run.log");
+    if (status_ == 0)
+      report_ = nlohmann::json::parse(read_text(root_ / "a" / "report.json"), nullptr, false);
+  }
+  static void TearDownTestSuite() { fs::remove_all(root_); }
+
+  void SetUp() override {
+    ASSERT_EQ(status_, 0) << read_text(root_ / "run.log");
+    ASSERT_FALSE(report_.is_discarded());
+  }
+
+  // Each is one property; they share one test so that ctest, which runs every test in its own
+  // process, renders and charts the run once (matplotlib takes seconds).
+  void check_JsonHoldsEveryFigureOfEveryFrame();
+  void check_AccuracyIsTheImagesAgainstTheReference();
+  void check_MarkdownShowsThePapersTableAndEveryFrame();
+  void check_CsvHasOneRowPerFrameUnderItsHeader();
+  void check_ChartsAndMapsAreDrawnAsPngAndSvg();
+  void check_ReportCommandRebuildsTwoRunsAndPutsThemSideBySide();
+
+  static fs::path root_;
+  static int status_;
+  static nlohmann::json report_;
+};
+fs::path ReportRun::root_;
+int ReportRun::status_ = -1;
+nlohmann::json ReportRun::report_;
+
+void ReportRun::check_JsonHoldsEveryFigureOfEveryFrame() {
+  EXPECT_EQ(report_["version"], kReportVersion);
+  const auto& variants = report_["variants"];
+  ASSERT_EQ(variants.size(), 6u);
+  for (const auto& v : variants) {
+    SCOPED_TRACE(v["name"].get<std::string>());
+    for (const char* key : {"mode", "kernel", "weight", "depth", "spread", "order", "tolerance",
+                            "samples", "wall_seconds", "render_seconds", "evaluations", "flags",
+                            "timing", "accuracy", "attempts", "far_mean"})
+      EXPECT_TRUE(v.contains(key)) << key;
+    const auto& t = v["timing"];
+    EXPECT_EQ(t["tiles"], 9);  // 48 x 36 in tiles of 16
+    EXPECT_LE(t["tile_seconds"]["min"].get<double>(), t["tile_seconds"]["median"].get<double>());
+    EXPECT_LE(t["tile_seconds"]["median"].get<double>(), t["tile_seconds"]["max"].get<double>());
+    EXPECT_GE(t["cpu_seconds"].get<double>(), t["render_seconds"].get<double>());
+    long tiles = 0;
+    for (const auto& w : t["workers"]) tiles += w["tiles"].get<long>();
+    EXPECT_EQ(tiles, 9);
+    EXPECT_GE(t["attempts"].get<long>(), 9);
+    const bool reference = v["reference"].get<bool>();
+    EXPECT_EQ(v["accuracy"].is_null(), reference);
+    EXPECT_EQ(v["compared_with"], reference ? "" : "reference");
+  }
+  EXPECT_EQ(variants[0]["evaluations"]["max"], 1);
+  EXPECT_EQ(variants[2]["evaluations"]["max"], 27);
+  EXPECT_GE(variants[4]["evaluations"]["mean_textured"].get<double>(),
+            variants[3]["evaluations"]["mean_textured"].get<double>());
+}
+
+void ReportRun::check_AccuracyIsTheImagesAgainstTheReference() {
+  const TileBuffer reference = read_exr((root_ / "a" / "reference.exr").string());
+  for (const auto& v : report_["variants"]) {
+    if (v["reference"].get<bool>()) continue;
+    const TileBuffer frame = read_exr((root_ / "a" / v["image"].get<std::string>()).string());
+    const FrameAccuracy a = frame_accuracy(frame, reference);
+    EXPECT_DOUBLE_EQ(v["accuracy"]["whole"]["rmse"].get<double>(), a.whole.rmse);
+    EXPECT_DOUBLE_EQ(v["accuracy"]["far"]["max_abs"].get<double>(), a.far.max_abs);
+    EXPECT_GT(a.whole.rmse, 0.0) << "no variant renders the reference's pixels";
+  }
+}
+
+void ReportRun::check_MarkdownShowsThePapersTableAndEveryFrame() {
+  const std::string md = read_text(root_ / "a" / "report.md");
+  for (const char* text : {"The paper's table", "45 s", "2 min", "6 min", "at least 75",
+                           "## Accuracy", "## Energy", "## Workers", "| 20 | 188.6700"})
+    EXPECT_NE(md.find(text), std::string::npos) << text;
+  for (const auto& v : report_["variants"])
+    EXPECT_NE(md.find("| " + v["name"].get<std::string>() + " "), std::string::npos);
+}
+
+void ReportRun::check_CsvHasOneRowPerFrameUnderItsHeader() {
+  std::istringstream csv(read_text(root_ / "a" / "report.csv"));
+  std::string line;
+  std::getline(csv, line);
+  const auto columns = std::count(line.begin(), line.end(), ',');
+  EXPECT_NE(line.find("rmse"), std::string::npos);
+  int rows = 0;
+  while (std::getline(csv, line)) {
+    ++rows;
+    EXPECT_EQ(std::count(line.begin(), line.end(), ','), columns) << line;
+  }
+  EXPECT_EQ(rows, 6);
+}
+
+void ReportRun::check_ChartsAndMapsAreDrawnAsPngAndSvg() {
+  for (const char* chart : {"chart_time", "chart_tradeoff", "chart_tiles", "chart_tolerance",
+                            "evaluation_maps", "error_maps"}) {
+    SCOPED_TRACE(chart);
+    const std::string png = read_text(root_ / "a" / (std::string(chart) + ".png"));
+    ASSERT_GT(png.size(), 8u);
+    EXPECT_EQ(png.substr(1, 3), "PNG");
+    const std::string svg = read_text(root_ / "a" / (std::string(chart) + ".svg"));
+    EXPECT_NE(svg.find("<svg"), std::string::npos);
+  }
+  EXPECT_EQ(fs::file_size(root_ / "a" / "maps" / "adaptive-1e-3.evaluations.f32"),
+            48u * 36u * sizeof(float));
+}
+
+void ReportRun::check_ReportCommandRebuildsTwoRunsAndPutsThemSideBySide() {
+  fs::remove_all(root_ / "b");
+  fs::copy(root_ / "a", root_ / "b", fs::copy_options::recursive);
+  fs::remove(root_ / "b" / "report.md");
+  fs::remove(root_ / "b" / "chart_time.svg");
+  const int status = run_master(fmt::format("report {} {} --out {}", (root_ / "a").string(),
+                                            (root_ / "b").string(), (root_ / "side").string()),
+                                root_ / "report.log");
+  ASSERT_EQ(status, 0) << read_text(root_ / "report.log");
+  EXPECT_TRUE(fs::exists(root_ / "b" / "report.md"));
+  EXPECT_TRUE(fs::exists(root_ / "b" / "chart_time.svg"));
+  const auto rebuilt = nlohmann::json::parse(read_text(root_ / "b" / "report.json"));
+  for (std::size_t i = 0; i < rebuilt["variants"].size(); ++i)
+    EXPECT_EQ(rebuilt["variants"][i]["accuracy"], report_["variants"][i]["accuracy"]);
+  const std::string md = read_text(root_ / "side" / "comparison.md");
+  EXPECT_NE(md.find((root_ / "a").string()), std::string::npos);
+  EXPECT_NE(md.find((root_ / "b").string()), std::string::npos);
+  EXPECT_NE(md.find("| adaptive-1e-3 |"), std::string::npos);
+  std::istringstream csv(read_text(root_ / "side" / "comparison.csv"));
+  std::string line;
+  int rows = -1;
+  while (std::getline(csv, line)) ++rows;
+  EXPECT_EQ(rows, 12);
+  EXPECT_TRUE(fs::exists(root_ / "side" / "comparison_time.png"));
+  EXPECT_TRUE(fs::exists(root_ / "side" / "comparison_time.svg"));
+}
+
+TEST_F(ReportRun, WritesEveryTableChartAndMapAndRebuildsThemSideBySide) {
+  {
+    SCOPED_TRACE("report.json holds every figure of every frame");
+    check_JsonHoldsEveryFigureOfEveryFrame();
+  }
+  {
+    SCOPED_TRACE("accuracy is the images against the reference");
+    check_AccuracyIsTheImagesAgainstTheReference();
+  }
+  {
+    SCOPED_TRACE("report.md shows the paper's table and every frame");
+    check_MarkdownShowsThePapersTableAndEveryFrame();
+  }
+  {
+    SCOPED_TRACE("report.csv has one row per frame under its header");
+    check_CsvHasOneRowPerFrameUnderItsHeader();
+  }
+  {
+    SCOPED_TRACE("charts and maps are drawn as PNG and SVG");
+    check_ChartsAndMapsAreDrawnAsPngAndSvg();
+  }
+  {
+    SCOPED_TRACE("`report A B` rebuilds both runs and puts them side by side");
+    check_ReportCommandRebuildsTwoRunsAndPutsThemSideBySide();
+  }
+}
+
+TEST(ReportCommand, RefusesAFolderWithoutAReport) {
+  const fs::path empty =
+      fs::temp_directory_path() / fmt::format("report_test_empty_{}", ::getpid());
+  fs::create_directories(empty);
+  EXPECT_EQ(run_master(fmt::format("report {}", empty.string()), empty / "e.log"), 1);
+  fs::remove_all(empty);
+}
+
+}  // namespace
+}  // namespace solidfarm
