@@ -121,7 +121,7 @@ def chart_tradeoff(report, folder):
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel(label)
-        ax.grid(True, which="both", alpha=0.3)
+        ax.grid(True, alpha=0.3)
     axes[0].set_ylabel("RMSE against the reference")
     for mode, c in MODE_COLOURS.items():
         axes[1].scatter([], [], color=c, label=mode)
@@ -182,7 +182,7 @@ def chart_tolerance(report, folder):
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("tolerance")
-        ax.grid(True, which="both", alpha=0.3)
+        ax.grid(True, alpha=0.3)
         if ax.lines:
             ax.legend(fontsize=6)
     left.set_ylabel("evaluations per textured pixel")
@@ -311,7 +311,7 @@ def compare(folder):
         ax.set_yscale("log")
         ax.set_xlabel(label)
         ax.set_ylabel("frame wall time, s")
-        ax.grid(True, which="both", alpha=0.3)
+        ax.grid(True, alpha=0.3)
         ax.legend(fontsize=6)
     fig.suptitle("How cost grows")
     fig.tight_layout()

@@ -425,10 +425,12 @@ std::string parameters_text(const Json& v) {
 struct PaperTime {
   const char* mode;
   double seconds;
+  const char* printed;  ///< as the paper gives it
   const char* evaluations;
 };
-constexpr PaperTime kPaperFigure8[] = {
-    {"point", 45.0, "1"}, {"gauss", 120.0, "27"}, {"adaptive", 360.0, "at least 75"}};
+constexpr PaperTime kPaperFigure8[] = {{"point", 45.0, "45 s", "1"},
+                                       {"gauss", 120.0, "2 min", "27"},
+                                       {"adaptive", 360.0, "6 min", "at least 75"}};
 
 std::string mode_table(const Json& report) {
   struct Sum {
@@ -480,7 +482,7 @@ std::string mode_table(const Json& report) {
         if (mode == p.mode) paper = &p;
       out +=
           fmt::format("| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n", mode, s.frames,
-                      paper ? fmt::format("{:g} s", paper->seconds) : "",
+                      paper ? paper->printed : "",
                       paper ? fixed(paper->seconds / kPaperFigure8[0].seconds, 2) : "",
                       fixed(wall, 3), fixed(wall / point_wall, 2), fixed(cpu, 3),
                       fixed(cpu / point_cpu, 2), paper ? paper->evaluations : "", fixed(evals, 1));
