@@ -64,7 +64,7 @@ Farm::Farm(const Job& job, const FarmOptions& options)
     // The embedded workers hold the master's own keys: they run beside it, from its folder.
     zap_->allow(own.public_key);
     make_curve_server(router_, own);
-    spdlog::info("CURVE on {}: {} worker keys allowed", options.endpoint, zap_->allowed_keys());
+    spdlog::info("CURVE on {}: {} worker keys allowed", options.endpoint, zap_->allowed_keys() - 1);
   } else if (!is_loopback(options.endpoint)) {
     if (!options.insecure)
       throw std::runtime_error(options.endpoint +

@@ -29,3 +29,8 @@ add_dependencies(cli_test solidfarm-master solidfarm-worker)
 solidfarm_test(stability_test core_render fmt::fmt)
 solidfarm_test(report_test solidfarm_master_parts nlohmann_json::nlohmann_json fmt::fmt)
 add_dependencies(report_test solidfarm-master solidfarm-worker)
+# issue 7: the farm under failure and attack, real processes and sockets
+solidfarm_test(failure_test core nlohmann_json::nlohmann_json)
+add_dependencies(failure_test solidfarm-master solidfarm-worker)
+solidfarm_test(security_test core solidfarm_curve nlohmann_json::nlohmann_json)
+add_dependencies(security_test solidfarm-master solidfarm-worker)

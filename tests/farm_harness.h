@@ -320,6 +320,67 @@ class Hosts {
   std::string refusal_, failure_;
 };
 
+/// A job long enough (about half a second of rendering, 768 tiles of 8) for a failure to land
+/// mid-frame: the tiny job's sphere at 192 x 128, 3-point Gauss and adaptive Simpson.
+inline fs::path write_long_job(const fs::path& dir) {
+  std::string text = read_text(write_job(dir, 8, /*reference=*/false));
+  const auto set = [&](const std::string& key, const std::string& value) {
+    const std::size_t at = text.find("\n" + key + " = ");
+    text.replace(at, text.find('\n', at + 1) - at, "\n" + key + " = " + value);
+  };
+  set("name", "\"long\"");
+  set("width", "192");
+  set("height", "128");
+  text += R"(
+[[variant]]
+name = "adaptive"
+mode = "adaptive"
+kernel = "surface"
+weight = "box"
+depth = 0.01
+spread = 1.0
+)";
+  const fs::path path = dir / "long.toml";
+  std::ofstream(path) << text;
+  return path;
+}
+
+/// Waits until `process`'s log holds `text` `times` times; false on timeout or if it ended.
+inline bool wait_for_log(const Process& process, const std::string& text, std::size_t times,
+                         std::chrono::milliseconds timeout) {
+  const auto until = std::chrono::steady_clock::now() + timeout;
+  while (std::chrono::steady_clock::now() < until) {
+    if (count(process.output(), text) >= times) return true;
+    std::this_thread::sleep_for(std::chrono::milliseconds(2));
+  }
+  return false;
+}
+
+/// Files in `dir` whose names end with `suffix`.
+inline std::vector<std::string> files_ending(const fs::path& dir, const std::string& suffix) {
+  std::vector<std::string> names;
+  std::error_code error;
+  for (fs::directory_iterator it(dir, error), end; !error && it != end; it.increment(error))
+    if (it->path().filename().string().ends_with(suffix))
+      names.push_back(it->path().filename().string());
+  return names;
+}
+
+/// Every tile of every frame in the report is done exactly once; returns the done attempts'
+/// "v<variant>-t<tile>" names.
+inline std::vector<std::string> done_tiles(const nlohmann::json& report) {
+  std::vector<std::string> names;
+  for (std::size_t v = 0; v < report["variants"].size(); ++v)
+    for (const auto& attempt : report["variants"][v]["attempts"])
+      if (attempt["state"] == "done")
+        // Built up piece by piece: gcc 12 warns falsely (-Wrestrict) about "v" + std::string.
+        names.push_back(std::string(1, 'v')
+                            .append(std::to_string(v))
+                            .append("-t")
+                            .append(std::to_string(attempt["tile"].get<int>())));
+  return names;
+}
+
 /// CURVE key pairs made by `solidfarm-master keygen DIR NAMES...`: every name but master is
 /// allowed.
 inline fs::path make_keys(const fs::path& dir, const std::vector<std::string>& names) {

@@ -1,0 +1,368 @@
+// The farm under failure, with real processes and sockets: a worker killed mid-frame, a worker
+// stopped and continued after its tiles were given away, a rogue peer on the master's port, a
+// master killed mid-job and resumed, workers whose attempts keep failing; on loopback and across
+// network namespaces. Every run that completes must match a single-process render bit for bit,
+// with no tile lost and, after a resume, none rendered twice.
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <signal.h>
+#include <sys/socket.h>
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <array>
+#include <chrono>
+#include <set>
+#include <thread>
+
+#include <zmq.hpp>
+#include <zmq_addon.hpp>
+
+#include "tests/farm_harness.h"
+
+namespace solidfarm {
+namespace {
+
+using namespace farm_harness;
+
+std::size_t total_tiles(const fs::path& job_path) {
+  const Job job = load_job(job_path.string());
+  return (job.variants.size() + (job.reference ? 1 : 0)) *
+         split_into_tiles(job.width, job.height, job.tile).size();
+}
+
+// No tile lost and none done twice: each tile of each frame has exactly one done attempt.
+void expect_each_tile_done_once(const nlohmann::json& report, std::size_t tiles) {
+  const std::vector<std::string> done = done_tiles(report);
+  const std::set<std::string> unique(done.begin(), done.end());
+  EXPECT_EQ(unique.size(), done.size()) << "a tile was accepted twice";
+  EXPECT_EQ(done.size(), tiles);
+}
+
+// A master on loopback with remote workers only, its endpoint read back.
+struct LoopbackFarm {
+  TempDir dir;
+  fs::path job;
+  std::unique_ptr<Process> master;
+  std::string endpoint;
+  std::vector<std::unique_ptr<Process>> workers;
+
+  explicit LoopbackFarm(int quorum, const std::vector<std::string>& extra = {}) {
+    job = write_long_job(dir.path());
+    std::vector<std::string> args = {kMaster,
+                                     "run",
+                                     job.string(),
+                                     "--out",
+                                     out().string(),
+                                     "--bind",
+                                     "tcp://127.0.0.1:*",
+                                     "--local-workers",
+                                     "0",
+                                     "--endpoint-file",
+                                     (dir.path() / "endpoint").string(),
+                                     "--wait-for-workers",
+                                     std::to_string(quorum)};
+    args.insert(args.end(), extra.begin(), extra.end());
+    master = std::make_unique<Process>(args, dir.path() / "master.log");
+    endpoint = wait_for_endpoint(dir.path() / "endpoint", *master);
+  }
+  fs::path out() const { return dir.path() / "out"; }
+  Process& add_worker(int threads = 1) {
+    const std::string name = "worker" + std::to_string(workers.size());
+    workers.push_back(
+        std::make_unique<Process>(std::vector<std::string>{kWorker, "--connect", endpoint,
+                                                           "--threads", std::to_string(threads)},
+                                  dir.path() / (name + ".log")));
+    return *workers.back();
+  }
+};
+
+TEST(Failure, WorkerKilledMidFrameLosesNoTile) {
+  LoopbackFarm farm(2);
+  ASSERT_FALSE(farm.endpoint.empty()) << farm.master->output();
+  Process& victim = farm.add_worker();
+  farm.add_worker();
+  // Mid-frame: once the master has accepted a few tiles.
+  ASSERT_TRUE(wait_for_log(*farm.master, "joined", 2, 10s)) << farm.master->output();
+  while (files_ending(farm.out() / "tiles", ".result").size() < 20 && farm.master->wait(0ms) < 0)
+    std::this_thread::sleep_for(1ms);
+  kill(victim.pid(), SIGKILL);
+  const auto killed = Clock::now();
+  ASSERT_TRUE(wait_for_log(*farm.master, "re-dispatched", 1, 10s)) << farm.master->output();
+  const double seconds = std::chrono::duration<double>(Clock::now() - killed).count();
+  // Paranoid Pirate's bound: dead after 3 s of silence (a refused send finds it sooner).
+  EXPECT_LT(seconds, 3.5);
+  RecordProperty("redispatch_seconds", std::to_string(seconds));
+  ASSERT_EQ(farm.master->wait(60s), 0) << farm.master->output();
+  expect_single_process_pixels(farm.job, farm.out());
+  const nlohmann::json report = read_report(farm.out());
+  expect_each_tile_done_once(report, total_tiles(farm.job));
+  EXPECT_GE(attempts_in_state(report, "lost"), 1u);
+}
+
+TEST(Failure, StoppedWorkerContinuedAfterItsTilesWereGivenAway) {
+  LoopbackFarm farm(2);
+  ASSERT_FALSE(farm.endpoint.empty()) << farm.master->output();
+  Process& stopped = farm.add_worker();
+  farm.add_worker();
+  ASSERT_TRUE(wait_for_log(*farm.master, "joined", 2, 10s)) << farm.master->output();
+  while (files_ending(farm.out() / "tiles", ".result").size() < 20 && farm.master->wait(0ms) < 0)
+    std::this_thread::sleep_for(1ms);
+  kill(stopped.pid(), SIGSTOP);
+  ASSERT_TRUE(wait_for_log(*farm.master, "silent for", 1, 10s)) << farm.master->output();
+  // Its results of the tiles it held now come late, from a worker no longer on the farm.
+  kill(stopped.pid(), SIGCONT);
+  ASSERT_EQ(farm.master->wait(60s), 0) << farm.master->output();
+  expect_single_process_pixels(farm.job, farm.out());
+  const nlohmann::json report = read_report(farm.out());
+  expect_each_tile_done_once(report, total_tiles(farm.job));
+  EXPECT_GE(attempts_in_state(report, "lost"), 1u);
+}
+
+// A TCP connection that is no ZeroMQ peer at all.
+int raw_connect(const std::string& endpoint) {
+  const std::size_t colon = endpoint.rfind(':');
+  sockaddr_in address{};
+  address.sin_family = AF_INET;
+  address.sin_port = htons(static_cast<std::uint16_t>(std::stoi(endpoint.substr(colon + 1))));
+  inet_pton(AF_INET, "127.0.0.1", &address.sin_addr);
+  const int fd = socket(AF_INET, SOCK_STREAM, 0);
+  if (connect(fd, reinterpret_cast<sockaddr*>(&address), sizeof address) != 0) {
+    close(fd);
+    return -1;
+  }
+  timeval timeout{5, 0};
+  setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &timeout, sizeof timeout);
+  setsockopt(fd, SOL_SOCKET, SO_SNDTIMEO, &timeout, sizeof timeout);
+  return fd;
+}
+
+// ZMTP 3.0 as a DEALER with the NULL mechanism, then one frame announcing `announced` bytes.
+// Returns whether the master closed the connection before taking `sent` bytes of it.
+bool master_hangs_up_on_announced_frame(const std::string& endpoint, std::uint64_t announced,
+                                        std::size_t sent) {
+  const int fd = raw_connect(endpoint);
+  if (fd < 0) return false;
+  std::string greeting(64, '\0');
+  greeting[0] = '\xff';
+  greeting[9] = '\x7f';
+  greeting[10] = 3;
+  greeting.replace(12, 4, "NULL");
+  std::string ready =
+      std::string("\x05READY") + '\x0b' + "Socket-Type" + std::string(3, '\0') + '\x06' + "DEALER";
+  std::string handshake = greeting + '\x04' + static_cast<char>(ready.size()) + ready;
+  std::string header(1, '\x02');
+  for (int shift = 56; shift >= 0; shift -= 8)
+    header += static_cast<char>((announced >> shift) & 0xff);
+  const std::string bytes = handshake + header;
+  bool closed = send(fd, bytes.data(), bytes.size(), MSG_NOSIGNAL) < 0;
+  const std::string chunk(64 * 1024, 'x');
+  for (std::size_t n = 0; !closed && n < sent; n += chunk.size())
+    closed = send(fd, chunk.data(), chunk.size(), MSG_NOSIGNAL) < 0;
+  if (!closed) {
+    // Nothing comes back to a peer that has not said READY: EOF or a reset means it hung up, a
+    // timeout that it is still reading.
+    char byte;
+    const ssize_t got = recv(fd, &byte, 1, 0);
+    closed = got == 0 || (got < 0 && errno != EAGAIN && errno != EWOULDBLOCK);
+  }
+  close(fd);
+  return closed;
+}
+
+TEST(Failure, RoguePeerOnTheMastersPortChangesNothing) {
+  LoopbackFarm farm(1);
+  ASSERT_FALSE(farm.endpoint.empty()) << farm.master->output();
+  // Bytes that are not ZeroMQ at all.
+  {
+    const int fd = raw_connect(farm.endpoint);
+    ASSERT_GE(fd, 0);
+    const std::string junk =
+        "GET / HTTP/1.1\r\nHost: solidfarm\r\n\r\n" + std::string(4096, '\x7f');
+    send(fd, junk.data(), junk.size(), MSG_NOSIGNAL);
+    close(fd);
+  }
+  // A frame announced at 1 GiB: the master hangs up long before 64 MiB of it arrive, so it never
+  // holds more than its job's largest frame (ZMQ_MAXMSGSIZE).
+  EXPECT_TRUE(master_hangs_up_on_announced_frame(farm.endpoint, std::uint64_t{1} << 30, 64 << 20));
+  // A ZeroMQ peer: garbage, truncated and oversized messages, many frames, messages before READY.
+  zmq::context_t context;
+  zmq::socket_t rogue(context, zmq::socket_type::dealer);
+  rogue.set(zmq::sockopt::linger, 0);
+  rogue.connect(farm.endpoint);
+  const auto send_frame = [&](const std::string& bytes) {
+    rogue.send(zmq::buffer(bytes), zmq::send_flags::dontwait);
+  };
+  send_frame("\x93\x01\x05garbage");
+  send_frame(encode(Heartbeat{}));
+  const std::string ready = encode(Ready{"rogue:1", "rogue", 1});
+  for (std::size_t n = 1; n < ready.size(); n += 3) send_frame(ready.substr(0, n));
+  std::vector<zmq::const_buffer> many(50, zmq::str_buffer("frame"));
+  zmq::send_multipart(rogue, many, zmq::send_flags::dontwait);
+  TileResult forged;
+  forged.id = AttemptId{job_hash(read_text(farm.job)), 0, 0, 0};
+  forged.tile = TileBuffer(Rect{0, 0, 8, 8});
+  send_frame(encode(forged));                // not on the farm: dropped
+  send_frame(std::string(3 << 20, '\xc1'));  // over the master's bound: it drops the connection
+
+  farm.add_worker(2);
+  ASSERT_EQ(farm.master->wait(60s), 0) << farm.master->output();
+  expect_single_process_pixels(farm.job, farm.out());
+  const nlohmann::json report = read_report(farm.out());
+  expect_each_tile_done_once(report, total_tiles(farm.job));
+  EXPECT_EQ(report["farm"]["workers"].size(), 1u) << report["farm"].dump(1);
+}
+
+// Kills the master once `fraction` of the tiles are on disk; returns the tile files it left.
+std::set<std::string> kill_master_midway(Process& master, const fs::path& tiles, std::size_t at) {
+  while (files_ending(tiles, ".result").size() < at && master.wait(0ms) < 0)
+    std::this_thread::sleep_for(1ms);
+  kill(master.pid(), SIGKILL);
+  master.wait(10s);
+  const std::vector<std::string> left = files_ending(tiles, ".result");
+  std::set<std::string> names;
+  for (const std::string& f : left)
+    names.insert(f.substr(0, f.size() - std::string(".result").size()));
+  return names;
+}
+
+TEST(Failure, MasterKilledMidJobResumesWithoutRenderingAFinishedTileAgain) {
+  TempDir dir;
+  const fs::path job = write_long_job(dir.path());
+  const fs::path out = dir.path() / "out";
+  const std::size_t tiles = total_tiles(job);
+  const std::vector<std::string> run = {
+      kMaster, "run", job.string(), "--out", out.string(), "--local-workers", "2"};
+  Process first(run, dir.path() / "first.log");
+  std::set<std::string> kept = kill_master_midway(first, out / "tiles", tiles / 4);
+  ASSERT_GE(kept.size(), tiles / 4) << first.output();
+  ASSERT_LT(kept.size(), tiles) << "the job finished before the kill";
+  // What a crash can leave besides whole tiles: an interrupted write, and a torn tile (a crash
+  // cannot make one, a failing disk can); both are rendered again.
+  std::ofstream(out / "tiles" / "v0-t0.result.partial") << "half a tile";
+  const std::string torn = *kept.begin();
+  fs::resize_file(out / "tiles" / (torn + ".result"), 100);
+  kept.erase(torn);
+
+  std::vector<std::string> resume = run;
+  resume.push_back("--resume");
+  Process second(resume, dir.path() / "second.log");
+  ASSERT_EQ(second.wait(60s), 0) << second.output();
+  EXPECT_NE(second.output().find("resume: kept " + std::to_string(kept.size())), std::string::npos)
+      << second.output();
+  expect_single_process_pixels(job, out);
+  const std::vector<std::string> rendered = done_tiles(read_report(out));
+  std::size_t twice = 0;
+  for (const std::string& t : rendered) twice += kept.count(t);
+  EXPECT_EQ(twice, 0u) << "tiles rendered twice after the resume";
+  RecordProperty("tiles_rendered_twice", std::to_string(twice));
+  EXPECT_EQ(kept.size() + rendered.size(), tiles);
+  EXPECT_FALSE(fs::exists(out / "tiles" / "v0-t0.result.partial"));
+}
+
+// The test plays workers whose every result is wrong: each is blocklisted after 3 failures, and
+// a tile that failed on 3 workers fails the job with a message naming them.
+TEST(Failure, FailingWorkersAreBlocklistedAndATileFailingOnThreeFailsTheJob) {
+  LoopbackFarm farm(1);
+  ASSERT_FALSE(farm.endpoint.empty()) << farm.master->output();
+  zmq::context_t context;
+  const auto play = [&](const std::string& label) -> std::string {
+    zmq::socket_t fake(context, zmq::socket_type::dealer);
+    fake.set(zmq::sockopt::linger, 0);
+    fake.connect(farm.endpoint);
+    fake.send(zmq::buffer(encode(Ready{label, "fake", 1})));
+    const auto until = Clock::now() + 10s;
+    while (Clock::now() < until) {
+      zmq::pollitem_t item{fake.handle(), 0, ZMQ_POLLIN, 0};
+      zmq::poll(&item, 1, 50ms);
+      zmq::message_t frame;
+      while (fake.recv(frame, zmq::recv_flags::dontwait)) {
+        std::string error;
+        const std::optional<Message> m = decode(frame.to_string_view(), error);
+        if (!m) continue;
+        if (const auto* bye = std::get_if<Goodbye>(&*m)) return bye->reason;
+        if (const auto* tile = std::get_if<TileRequest>(&*m)) {
+          TileResult wrong;
+          wrong.id = tile->id;
+          wrong.tile = TileBuffer(Rect{0, 0, 1, 1});
+          fake.send(zmq::buffer(encode(wrong)));
+        }
+      }
+    }
+    return "";
+  };
+  EXPECT_NE(play("fake:1").find("blocklisted"), std::string::npos);
+  // Blocklisted for the job: a new connection with the same label is refused at once.
+  EXPECT_NE(play("fake:1").find("blocklisted"), std::string::npos);
+  EXPECT_NE(play("fake:2").find("blocklisted"), std::string::npos);
+  play("fake:3");
+  EXPECT_EQ(farm.master->wait(20s), 1) << farm.master->output();
+  const std::string log = farm.master->output();
+  EXPECT_NE(log.find("failed on 3 workers (fake:1, fake:2, fake:3)"), std::string::npos) << log;
+}
+
+// The same failures across hosts: a worker host's worker killed, the master killed and resumed
+// with the workers reconnecting to it, a worker stopped and continued; the master on a
+// non-loopback address with --insecure.
+TEST(Failure, AcrossHostsKilledWorkerKilledMasterAndStoppedWorker) {
+  Hosts hosts;
+  if (!hosts.refusal().empty())
+    GTEST_SKIP() << "the kernel refuses network namespaces: " << hosts.refusal();
+  ASSERT_TRUE(hosts.failure().empty()) << hosts.failure();
+  TempDir dir;
+  const fs::path job = write_long_job(dir.path());
+  const fs::path out = dir.path() / "out";
+  const std::size_t tiles = total_tiles(job);
+  const std::string endpoint = "tcp://" + Hosts::address(0) + ":5555";
+  const auto worker = [&](const std::string& host, const std::string& name) {
+    return std::make_unique<Process>(
+        std::vector<std::string>{"ip", "netns", "exec", hosts.ns(host), kWorker, "--connect",
+                                 endpoint, "--threads", "1"},
+        dir.path() / (name + ".log"));
+  };
+  std::vector<std::string> run = {
+      "ip",     "netns",           "exec",  hosts.ns("master"), kMaster,
+      "run",    job.string(),      "--out", out.string(),       "--bind",
+      endpoint, "--local-workers", "0",     "--insecure",       "--wait-for-workers",
+      "3"};
+  auto victim = worker("worker1", "victim");
+  auto steady = worker("worker1", "steady");
+  auto sleeper = worker("worker2", "sleeper");
+  auto victim2 = worker("worker2", "victim2");
+  run.back() = "4";
+  Process first(run, dir.path() / "first.log");
+  ASSERT_TRUE(wait_for_log(first, "joined", 4, 15s)) << first.output();
+  EXPECT_NE(first.output().find("--insecure"), std::string::npos) << first.output();
+  while (files_ending(out / "tiles", ".result").size() < tiles / 8 && first.wait(0ms) < 0)
+    std::this_thread::sleep_for(1ms);
+  // The tiles the victim held die with it and with the master: the resumed run renders them.
+  kill(victim->pid(), SIGKILL);
+  const std::set<std::string> kept = kill_master_midway(first, out / "tiles", tiles / 4);
+  ASSERT_LT(kept.size(), tiles) << "the job finished before the kill";
+
+  std::vector<std::string> resume = run;
+  resume.back() = "3";  // the victim is gone
+  resume.push_back("--resume");
+  Process second(resume, dir.path() / "second.log");
+  // The workers hear nothing for 3 s, reconnect and say READY to the new master.
+  ASSERT_TRUE(wait_for_log(second, "joined", 3, 20s)) << second.output();
+  while (files_ending(out / "tiles", ".result").size() < kept.size() + 10 && second.wait(0ms) < 0)
+    std::this_thread::sleep_for(1ms);
+  // Both hold tiles the job cannot finish without, so both failures must be noticed.
+  kill(victim2->pid(), SIGKILL);
+  kill(sleeper->pid(), SIGSTOP);
+  ASSERT_TRUE(wait_for_log(second, "re-dispatched", 1, 20s)) << second.output();
+  ASSERT_TRUE(wait_for_log(second, "silent for", 1, 20s)) << second.output();
+  kill(sleeper->pid(), SIGCONT);
+  ASSERT_EQ(second.wait(60s), 0) << second.output();
+  expect_single_process_pixels(job, out);
+  const std::vector<std::string> rendered = done_tiles(read_report(out));
+  std::size_t twice = 0;
+  for (const std::string& t : rendered) twice += kept.count(t);
+  EXPECT_EQ(twice, 0u);
+  EXPECT_EQ(kept.size() + rendered.size(), tiles);
+}
+
+}  // namespace
+}  // namespace solidfarm
