@@ -15,7 +15,7 @@ set(SOLIDFARM_ARCH "x86-64-v3" CACHE STRING "the -march every translation unit i
 
 option(SOLIDFARM_BUILD_TESTS "build the GoogleTest suite" ON)
 option(SOLIDFARM_BUILD_BENCH "build the Google Benchmark programs" ON)
-option(SOLIDFARM_FUZZ "build the libFuzzer targets (needs clang)" OFF)
+option(SOLIDFARM_FUZZ "build the libFuzzer targets (needs clang) and run them as tests" ON)
 
 find_package(embree 3.13 REQUIRED)
 find_package(OpenEXR REQUIRED)
@@ -38,6 +38,9 @@ if(SOLIDFARM_BUILD_TESTS)
   enable_testing()
   find_package(GTest REQUIRED)
   add_subdirectory(tests)
+  if(SOLIDFARM_FUZZ)
+    include(tests/fuzz/fuzz.cmake)
+  endif()
 endif()
 
 if(SOLIDFARM_BUILD_BENCH)
