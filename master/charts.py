@@ -102,30 +102,35 @@ def chart_tradeoff(report, folder):
     frames = [v for v in report["variants"] if v.get("accuracy") and rmse(v) > 0]
     if not frames:
         return
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5), sharey=True)
-    for ax, cost, label in (
-        (axes[0], cpu_seconds, "CPU seconds summed over workers"),
-        (axes[1], evals_per_pixel, "texture evaluations per textured pixel"),
-    ):
-        points = [(cost(v), rmse(v)) for v in frames]
-        for v, (x, e) in zip(frames, points):
-            ax.scatter(x, e, color=colour(v), s=18, zorder=3)
-        front = pareto(points)
-        xs = [points[i][0] for i in front]
-        es = [points[i][1] for i in front]
-        ax.step(xs, es, where="post", color="black", linewidth=1, zorder=2,
-                label="Pareto front")
-        for i in front:
-            ax.annotate(frames[i]["name"], points[i], fontsize=6, xytext=(3, 3),
-                        textcoords="offset points")
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        ax.set_xlabel(label)
-        ax.grid(True, alpha=0.3)
-    axes[0].set_ylabel("RMSE against the reference")
+    # Whole frames, and their interiors: one ray a pixel aliases the silhouettes whatever the
+    # texture filter does, and the interior shows what the filter alone buys.
+    parts = [("whole", "RMSE, whole frame")]
+    if all("interior" in v["accuracy"] and rmse(v, "interior") > 0 for v in frames):
+        parts.append(("interior", "RMSE, interior pixels"))
+    fig, axes = plt.subplots(len(parts), 2, figsize=(11, 4.2 * len(parts)), squeeze=False)
+    for row, (part, ylabel) in enumerate(parts):
+        for col, (cost, label) in enumerate((
+            (cpu_seconds, "CPU seconds summed over workers"),
+            (evals_per_pixel, "texture evaluations per textured pixel"),
+        )):
+            ax = axes[row][col]
+            points = [(cost(v), rmse(v, part)) for v in frames]
+            for v, (x, e) in zip(frames, points):
+                ax.scatter(x, e, color=colour(v), s=18, zorder=3)
+            front = pareto(points)
+            ax.step([points[i][0] for i in front], [points[i][1] for i in front], where="post",
+                    color="black", linewidth=1, zorder=2, label="Pareto front")
+            for i in front:
+                ax.annotate(frames[i]["name"], points[i], fontsize=6, xytext=(3, 3),
+                            textcoords="offset points")
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+            ax.set_xlabel(label)
+            ax.set_ylabel(ylabel)
+            ax.grid(True, alpha=0.3)
     for mode, c in MODE_COLOURS.items():
-        axes[1].scatter([], [], color=c, label=mode)
-    axes[1].legend(loc="upper right")
+        axes[0][1].scatter([], [], color=c, label=mode)
+    axes[0][1].legend(loc="best", fontsize=6)
     fig.suptitle(f"{report['job']['name']}: error against cost, one point a frame")
     fig.tight_layout()
     save(fig, folder, "chart_tradeoff")

@@ -19,6 +19,9 @@ ImageAttributes attributes(const Job& job, const VariantParams& v, double second
           {"order", fmt::format("{}", v.gauss.order)},
           {"tolerance", fmt::format("{}", v.adaptive.tolerance)},
           {"samples", fmt::format("{}", v.samples)},
+          {"budget", fmt::format("{}", v.adaptive.budget)},
+          {"compensation", std::string(to_string(v.clamp.compensation))},
+          {"fade", v.clamp.fade ? "true" : "false"},
           {"render_seconds", fmt::format("{}", seconds)}};
 }
 

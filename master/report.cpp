@@ -93,14 +93,21 @@ Json counts_json(const FrameCounts& c) {
 }
 
 // Fills the members of a frame's entry that come from its pixels and its comparison frame.
-void set_pixel_figures(Json& entry, const TileBuffer& frame, const TileBuffer* compared) {
+// What a frame's entry says of its own full coverage: samples^2 for a supersampled frame.
+long full_evals(const Json& entry) {
   const long samples = entry.value("samples", 0L);
-  const long full = entry.value("mode", "") == "supersample" ? samples * samples : 0;
-  const Json counts = counts_json(frame_counts(frame, full));
+  return entry.value("mode", "") == "supersample" ? samples * samples : 0;
+}
+
+void set_pixel_figures(Json& entry, const TileBuffer& frame, const TileBuffer* compared,
+                       long compared_full) {
+  const Json counts = counts_json(frame_counts(frame, full_evals(entry)));
   for (auto it = counts.begin(); it != counts.end(); ++it) entry[it.key()] = it.value();
   if (compared) {
-    const FrameAccuracy a = frame_accuracy(frame, *compared);
-    entry["accuracy"] = {{"whole", accuracy_json(a.whole)}, {"far", accuracy_json(a.far)}};
+    const FrameAccuracy a = frame_accuracy(frame, *compared, compared_full);
+    entry["accuracy"] = {{"whole", accuracy_json(a.whole)},
+                         {"far", accuracy_json(a.far)},
+                         {"interior", accuracy_json(a.interior)}};
   } else {
     entry["accuracy"] = nullptr;
   }
@@ -246,19 +253,30 @@ std::optional<std::size_t> comparison_frame(const Job& job,
   return best;
 }
 
-// The far field's true mean is known where the shading is one constant: every object a plane
-// (a directional light shades a plane alike everywhere) of one texture and one normal.
+// The far field's true mean is known where the shading is one constant: what the job's camera
+// sees is planes (a directional light shades a plane alike everywhere) of one texture and one
+// normal. Any other object must lie wholly on the far side of the first plane from the eye, where
+// the plane (infinite and opaque) hides it.
 Json energy_json(const Job& job) {
   Json energy = {{"true_mean", nullptr}, {"standard_error", nullptr}, {"source", "none"}};
   if (job.objects.empty() || job.textures.empty()) return energy;
   const ObjectParams& first = job.objects.front();
-  for (const ObjectParams& o : job.objects)
-    if (o.shape != Shape::plane || o.texture != first.texture ||
-        !(normalize(o.normal) == normalize(first.normal)))
-      return energy;
+  if (first.shape != Shape::plane) return energy;
+  const Vec3 n = normalize(first.normal);
+  const double eye_side = dot(job.camera.eye - first.center, n);
+  for (const ObjectParams& o : job.objects) {
+    if (o.shape == Shape::plane) {
+      if (o.texture != first.texture || !(normalize(o.normal) == n)) return energy;
+      continue;
+    }
+    const double reach = o.shape == Shape::sphere ? o.radius : 0.5 * length(o.size);
+    const double side = dot(o.center - first.center, n);
+    const bool hidden = eye_side > 0 ? side + reach < 0 : side - reach > 0;
+    if (!hidden) return energy;
+  }
   const Texture texture(job.textures[first.texture].params);
   const Vec3 to_light = -normalize(job.light.direction);
-  const double diffuse = std::max(0.0, dot(normalize(first.normal), to_light));
+  const double diffuse = std::max(0.0, dot(eye_side >= 0 ? n : -n, to_light));
   const double shading = job.light.ambient + (1.0 - job.light.ambient) * diffuse;
   energy["true_mean"] = rgb_json(texture.mean() * shading);
   energy["standard_error"] = rgb_json(texture.mean_standard_error() * shading);
@@ -352,6 +370,7 @@ struct Row {
   double evals_mean = NAN, evals_textured = NAN, evals_max = NAN;
   long unresolved = 0, bounded = 0;
   double rmse = NAN, max_abs = NAN, psnr = NAN, far_rmse = NAN, far_max_abs = NAN, far_psnr = NAN;
+  double interior_rmse = NAN;
   double far_mean = NAN;
   std::string compared_with;
 };
@@ -388,6 +407,7 @@ Row row_of(const Json& v) {
     r.far_rmse = number(a["far"]["rmse"]);
     r.far_max_abs = number(a["far"]["max_abs"]);
     r.far_psnr = number(a["far"]["psnr"], std::numeric_limits<double>::infinity());
+    if (has(a, "interior")) r.interior_rmse = number(a["interior"]["rmse"]);
   }
   if (has(v, "far_mean")) {
     const Json& m = v["far_mean"];
@@ -507,18 +527,24 @@ std::string energy_table(const Json& report) {
     for (const Json& v : report["variants"])
       if (v.value("reference", false)) truth = row_of(v).far_mean;
   }
+  std::map<std::string, double> far_means;
+  for (const Json& v : report["variants"]) far_means[v.value("name", "")] = row_of(v).far_mean;
   std::string out = fmt::format(
       "## Energy\n\n"
       "The far field's mean colour (the mean of the three channels over the textured pixels of the "
-      "top half) against the true mean ({}: {}). Clamping without compensation loses energy there "
+      "top half) against the true mean ({}: {}); a frame with its own view against the far-field "
+      "mean of the frame it is compared with. Clamping without compensation loses energy there "
       "(figure 5); the paper's figure 1 shows the same loss for a sum of sines cut to fewer "
       "terms.\n\n"
-      "| frame | mode | far-field mean | / true mean |\n|---|---|---|---|\n",
+      "| frame | mode | far-field mean | true mean | ratio |\n|---|---|---|---|---|\n",
       source, fixed(truth, 4));
   for (const Json& v : report["variants"]) {
     const Row r = row_of(v);
-    out += fmt::format("| {} | {} | {} | {} |\n", r.name, parameters_text(v), fixed(r.far_mean, 4),
-                       fixed(r.far_mean / truth, 3));
+    double row_truth = truth;
+    if (v.value("own_camera", false))
+      row_truth = far_means.count(r.compared_with) ? far_means[r.compared_with] : NAN;
+    out += fmt::format("| {} | {} | {} | {} | {} |\n", r.name, parameters_text(v),
+                       fixed(r.far_mean, 4), fixed(row_truth, 4), fixed(r.far_mean / row_truth, 3));
   }
   out +=
       "\nFigure 1: f(t) = sum of sin(n t), n = 1..N, on [-10, 10]; I = integral of f^2 "
@@ -549,9 +575,10 @@ std::string files_section(const Json& report, const std::string& dir) {
 
 // ---------------------------------------------------------------------------------------------
 
-FrameAccuracy frame_accuracy(const TileBuffer& frame, const TileBuffer& reference) {
+FrameAccuracy frame_accuracy(const TileBuffer& frame, const TileBuffer& reference,
+                             long reference_full_evals) {
   require_same_size(frame, reference);
-  ErrorSum whole, far;
+  ErrorSum whole, far, interior;
   const std::size_t pixels = frame.evals.size();
   for (std::size_t p = 0; p < pixels; ++p) {
     double squares = 0.0, most = 0.0;
@@ -560,14 +587,17 @@ FrameAccuracy frame_accuracy(const TileBuffer& frame, const TileBuffer& referenc
       squares += d * d;
       most = std::max(most, std::abs(d));
     }
-    for (ErrorSum* s : {&whole, in_far_half(frame, p) ? &far : nullptr}) {
+    const bool inside = frame.evals[p] > 0 && reference.evals[p] > 0 &&
+                        long(reference.evals[p]) >= reference_full_evals;
+    for (ErrorSum* s :
+         {&whole, in_far_half(frame, p) ? &far : nullptr, inside ? &interior : nullptr}) {
       if (!s) continue;
       s->squares += squares;
       s->max_abs = std::max(s->max_abs, most);
       ++s->pixels;
     }
   }
-  return {whole.accuracy(), far.accuracy()};
+  return {whole.accuracy(), far.accuracy(), interior.accuracy()};
 }
 
 FrameCounts frame_counts(const TileBuffer& frame, long full_evals) {
@@ -662,15 +692,16 @@ std::string report_markdown(const ReportJson& report) {
       "Against the frame each is compared with (the job's [reference], or for a variant with its "
       "own "
       "view the finest supersampled frame of that view): RMSE and largest absolute error over the "
-      "RGB channels, PSNR with peak 1; the same over the far (top) half.\n\n"
-      "| frame | against | RMSE | max abs | PSNR dB | far RMSE | far max abs | far PSNR dB |\n"
-      "|---|---|---|---|---|---|---|---|\n";
+      "RGB channels, PSNR with peak 1; the same over the far (top) half; RMSE over the interior "
+      "(pixels wholly inside the object in the reference: no silhouettes).\n\n"
+      "| frame | against | RMSE | max abs | PSNR dB | far RMSE | far max abs | far PSNR dB | "
+      "interior RMSE |\n|---|---|---|---|---|---|---|---|---|\n";
   for (const Json& v : report["variants"]) {
     const Row r = row_of(v);
     if (r.compared_with.empty()) continue;
-    out += fmt::format("| {} | {} | {} | {} | {} | {} | {} | {} |\n", r.name, r.compared_with,
+    out += fmt::format("| {} | {} | {} | {} | {} | {} | {} | {} | {} |\n", r.name, r.compared_with,
                        general(r.rmse), general(r.max_abs), psnr_text(r.psnr), general(r.far_rmse),
-                       general(r.far_max_abs), psnr_text(r.far_psnr));
+                       general(r.far_max_abs), psnr_text(r.far_psnr), general(r.interior_rmse));
   }
 
   out +=
@@ -716,13 +747,14 @@ std::string report_csv(const ReportJson& report) {
       "compensation,wall_seconds,cpu_seconds,render_seconds,queue_seconds,network_seconds,tiles,"
       "attempts,lost_attempts,tile_min_seconds,tile_median_seconds,tile_max_seconds,"
       "evaluations_total,evaluations_mean,evaluations_mean_textured,evaluations_max,unresolved,"
-      "bounded,compared_with,rmse,max_abs,psnr,far_rmse,far_max_abs,far_psnr,far_mean\n";
+      "bounded,compared_with,rmse,max_abs,psnr,far_rmse,far_max_abs,far_psnr,interior_rmse,"
+      "far_mean\n";
   auto g = [](double x) { return std::isfinite(x) ? fmt::format("{:.9g}", x) : std::string(); };
   for (const Json& v : report["variants"]) {
     const Row r = row_of(v);
     out += fmt::format(
         "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},"
-        "{},{},{},{},{},{},{},{}\n",
+        "{},{},{},{},{},{},{},{},{}\n",
         r.name, r.reference ? 1 : 0, r.mode, v.value("kernel", ""), v.value("weight", ""),
         g(number(v["depth"])), g(number(v["spread"])), v.value("order", 0),
         v.value("split_kink", false) ? 1 : 0, g(number(v["tolerance"])), v.value("budget", 0L),
@@ -731,7 +763,7 @@ std::string report_csv(const ReportJson& report) {
         g(r.tile_max), v["evaluations"].value("total", 0L), g(r.evals_mean), g(r.evals_textured),
         g(r.evals_max), r.unresolved, r.bounded, r.compared_with, g(r.rmse), g(r.max_abs),
         std::isinf(r.psnr) ? "inf" : g(r.psnr), g(r.far_rmse), g(r.far_max_abs),
-        std::isinf(r.far_psnr) ? "inf" : g(r.far_psnr), g(r.far_mean));
+        std::isinf(r.far_psnr) ? "inf" : g(r.far_psnr), g(r.interior_rmse), g(r.far_mean));
   }
   return out;
 }
@@ -812,7 +844,10 @@ std::string write_report(const Job& job, const FarmRun& run, const Dispatcher& d
     j["wall_seconds"] = run.last_receive[i] - run.first_dispatch[i];
     j["render_seconds"] = dispatcher.render_seconds(i);
     j["compared_with"] = against ? variants[*against]->name : "";
-    set_pixel_figures(j, run.frames[i], against ? &run.frames[*against] : nullptr);
+    const long against_full = against && variants[*against]->mode == Mode::supersample
+                                  ? long(variants[*against]->samples) * variants[*against]->samples
+                                  : 0;
+    set_pixel_figures(j, run.frames[i], against ? &run.frames[*against] : nullptr, against_full);
     j["timing"] = timing_json(i, run, dispatcher);
     Json attempts = Json::array();
     for (const Attempt& a : dispatcher.attempts())
@@ -880,7 +915,8 @@ ReportJson rebuild_report(const std::string& dir) {
     const std::string against = v.value("compared_with", "");
     const bool known = !against.empty() && index.count(against);
     if (!known) v["compared_with"] = "";
-    set_pixel_figures(v, frames[i], known ? &frames[index[against]] : nullptr);
+    set_pixel_figures(v, frames[i], known ? &frames[index[against]] : nullptr,
+                      known ? full_evals(variants[index[against]]) : 0);
   }
   report["version"] = kReportVersion;
   if (!report.contains("maps"))

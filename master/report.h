@@ -26,14 +26,19 @@ struct Accuracy {
   long pixels = 0;
 };
 
-/// Over the whole frame, and over its far half: the top rows [0, height / 2), where every job of
-/// the paper looks down on its scene and the footprints are widest (aliasing lives there).
+/// Over the whole frame; over its far half: the top rows [0, height / 2), where every job of the
+/// paper looks down on its scene and the footprints are widest (aliasing lives there); and over
+/// its interior: pixels textured in the frame and wholly covered in the reference, without the
+/// silhouettes, which one ray a pixel aliases whatever the texture filter does.
 struct FrameAccuracy {
-  Accuracy whole, far;
+  Accuracy whole, far, interior;
 };
 
-/// Throws std::invalid_argument when the two frames differ in size.
-FrameAccuracy frame_accuracy(const TileBuffer& frame, const TileBuffer& reference);
+/// `reference_full_evals` > 0 (a supersampled reference: samples^2) says which reference pixels
+/// are wholly covered: those that spent that many evaluations. Throws std::invalid_argument when
+/// the two frames differ in size.
+FrameAccuracy frame_accuracy(const TileBuffer& frame, const TileBuffer& reference,
+                             long reference_full_evals = 0);
 
 /// Per-pixel figures of one frame that need no reference.
 struct FrameCounts {

@@ -67,6 +67,19 @@ TEST(ReportAccuracy, FarHalfIsTheTopRowsOnly) {
   EXPECT_NEAR(frame_accuracy(frame, reference).far.max_abs, 0.4, 1e-6);
 }
 
+TEST(ReportAccuracy, InteriorLeavesOutPixelsTheReferenceCoversOnlyPartly) {
+  TileBuffer reference = flat_frame(2, 2, 0.5f);
+  reference.evals = {16, 16, 9, 0};  // 4 x 4 samples: a silhouette pixel, a background pixel
+  TileBuffer frame = flat_frame(2, 2, 0.5f);
+  frame.evals = {1, 1, 1, 0};
+  frame.rgb[6] = 0.9f;  // the silhouette pixel differs
+  const FrameAccuracy a = frame_accuracy(frame, reference, 16);
+  EXPECT_EQ(a.interior.pixels, 2);
+  EXPECT_EQ(a.interior.rmse, 0.0);
+  EXPECT_GT(a.whole.rmse, 0.0);
+  EXPECT_EQ(frame_accuracy(frame, reference).interior.pixels, 3);
+}
+
 TEST(ReportAccuracy, FramesOfDifferentSizesAreRefused) {
   EXPECT_THROW(frame_accuracy(flat_frame(4, 6, 0), flat_frame(6, 4, 0)), std::invalid_argument);
 }
@@ -224,6 +237,11 @@ void ReportRun::check_JsonHoldsEveryFigureOfEveryFrame() {
     EXPECT_EQ(v["accuracy"].is_null(), reference);
     EXPECT_EQ(v["compared_with"], reference ? "" : "reference");
   }
+  EXPECT_EQ(report_["energy"]["source"], "none") << "a box is not shaded by one constant";
+  // The interior leaves out the silhouette: fewer pixels than the point frame textures.
+  EXPECT_LT(variants[0]["accuracy"]["interior"]["pixels"].get<long>(),
+            variants[0]["evaluations"]["textured_pixels"].get<long>());
+  EXPECT_GT(variants[0]["accuracy"]["interior"]["pixels"].get<long>(), 0);
   EXPECT_EQ(variants[0]["evaluations"]["max"], 1);
   EXPECT_EQ(variants[2]["evaluations"]["max"], 27);
   EXPECT_GE(variants[4]["evaluations"]["mean_textured"].get<double>(),
@@ -238,6 +256,8 @@ void ReportRun::check_AccuracyIsTheImagesAgainstTheReference() {
     const FrameAccuracy a = frame_accuracy(frame, reference);
     EXPECT_DOUBLE_EQ(v["accuracy"]["whole"]["rmse"].get<double>(), a.whole.rmse);
     EXPECT_DOUBLE_EQ(v["accuracy"]["far"]["max_abs"].get<double>(), a.far.max_abs);
+    EXPECT_DOUBLE_EQ(v["accuracy"]["interior"]["rmse"].get<double>(),
+                     frame_accuracy(frame, reference, 16).interior.rmse);
     EXPECT_GT(a.whole.rmse, 0.0) << "no variant renders the reference's pixels";
   }
 }
