@@ -11,6 +11,14 @@
 #include <stdexcept>
 #include <string>
 
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <thread>
+#include <vector>
+
 #include <oneapi/tbb/parallel_for.h>
 #include <oneapi/tbb/task_arena.h>
 #include <nlohmann/json.hpp>
@@ -18,6 +26,7 @@
 #include "core/job.h"
 #include "core/protocol.h"
 #include "core/render.h"
+#include "master/checkpoint.h"
 #include "master/dispatcher.h"
 
 #include <zmq.hpp>
@@ -237,6 +246,122 @@ void BM_MasterCostPerTile(benchmark::State& state) {
       static_cast<double>(std::max<std::int64_t>(1, state.iterations()));
 }
 BENCHMARK(BM_MasterCostPerTile)->Arg(16)->Arg(32)->Arg(64)->Unit(benchmark::kMicrosecond);
+
+// A child process with its output in a file, killed when it goes out of scope.
+class Child {
+ public:
+  Child(std::vector<std::string> args, const fs::path& log) {
+    std::vector<char*> argv;
+    for (std::string& a : args) argv.push_back(a.data());
+    argv.push_back(nullptr);
+    pid_ = fork();
+    if (pid_ == 0) {
+      FILE* out = std::fopen(log.c_str(), "w");
+      if (out) {
+        dup2(fileno(out), STDOUT_FILENO);
+        dup2(fileno(out), STDERR_FILENO);
+      }
+      execv(argv[0], argv.data());
+      _exit(127);
+    }
+  }
+  ~Child() {
+    kill(pid_, SIGKILL);
+    waitpid(pid_, nullptr, 0);
+  }
+  Child(const Child&) = delete;
+  Child& operator=(const Child&) = delete;
+  pid_t pid() const { return pid_; }
+
+ private:
+  pid_t pid_ = -1;
+};
+
+std::size_t occurrences(const std::string& text, const std::string& word) {
+  std::size_t n = 0;
+  for (auto at = text.find(word); at != std::string::npos; at = text.find(word, at + 1)) ++n;
+  return n;
+}
+
+// From a worker's SIGKILL mid-frame to the first of its tiles going out again, seen in the
+// master's log: figure 8's Gauss variants on 2 workers over loopback, each iteration a fresh run
+// killed once 20 tiles are done. Reports the median, fastest and slowest of the iterations.
+void BM_RedispatchAfterWorkerKill(benchmark::State& state) {
+  const fs::path dir =
+      fs::temp_directory_path() / ("solidfarm-kill-bench-" + std::to_string(getpid()));
+  fs::create_directories(dir);
+  const fs::path job_path = dir / "figure8-gauss.toml";
+  std::ofstream(job_path) << figure8_gauss_job();
+  const std::string bin = SOLIDFARM_BIN_DIR;
+  std::vector<double> samples;
+  for (auto _ : state) {
+    fs::remove_all(dir / "out");
+    fs::remove(dir / "endpoint");
+    Child master({bin + "/solidfarm-master", "run", job_path.string(), "--out",
+                  (dir / "out").string(), "--bind", "tcp://127.0.0.1:*", "--local-workers", "0",
+                  "--endpoint-file", (dir / "endpoint").string(), "--wait-for-workers", "2"},
+                 dir / "master.log");
+    const auto until = Clock::now() + std::chrono::seconds(10);
+    while (!fs::exists(dir / "endpoint") && Clock::now() < until)
+      std::this_thread::sleep_for(std::chrono::milliseconds(2));
+    std::string endpoint = read_text(dir / "endpoint");
+    endpoint.erase(endpoint.find_last_not_of(" \n") + 1);
+    Child victim({bin + "/solidfarm-worker", "--connect", endpoint, "--threads", "1"},
+                 dir / "victim.log");
+    Child other({bin + "/solidfarm-worker", "--connect", endpoint, "--threads", "1"},
+                dir / "other.log");
+    std::size_t tiles = 0;
+    while (tiles < 20 && Clock::now() < until + std::chrono::seconds(10)) {
+      std::error_code error;
+      tiles = 0;
+      for (fs::directory_iterator it(dir / "out" / "tiles", error), end; !error && it != end;
+           it.increment(error))
+        ++tiles;
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    }
+    kill(victim.pid(), SIGKILL);
+    const auto killed = Clock::now();
+    while (occurrences(read_text(dir / "master.log"), "re-dispatched") == 0 &&
+           Clock::now() < killed + std::chrono::seconds(10))
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    const double seconds = seconds_since(killed);
+    samples.push_back(seconds);
+    state.SetIterationTime(seconds);
+  }
+  std::sort(samples.begin(), samples.end());
+  if (!samples.empty()) {
+    const std::size_t n = samples.size();
+    state.counters["median_s"] = n % 2 ? samples[n / 2] : (samples[n / 2 - 1] + samples[n / 2]) / 2;
+    state.counters["min_s"] = samples.front();
+    state.counters["max_s"] = samples.back();
+  }
+  fs::remove_all(dir);
+}
+BENCHMARK(BM_RedispatchAfterWorkerKill)
+    ->Iterations(10)
+    ->UseManualTime()
+    ->Unit(benchmark::kMillisecond);
+
+// The checkpoint's share of the master's cost per tile: one accepted result written to
+// DIR/tiles under a temporary name and renamed.
+void BM_CheckpointWrite(benchmark::State& state) {
+  const int edge = static_cast<int>(state.range(0));
+  const fs::path dir =
+      fs::temp_directory_path() / ("solidfarm-checkpoint-bench-" + std::to_string(getpid()));
+  const Checkpoint checkpoint(dir, /*resume=*/false);
+  TileResult r;
+  r.id = {1, 0, 0, 0};
+  r.tile = TileBuffer(Rect{0, 0, edge, edge});
+  const std::string frame = encode(r);
+  std::uint32_t tile = 0;
+  for (auto _ : state) {
+    r.id.tile = tile++ % 720;
+    checkpoint.write(r.id, frame);
+  }
+  state.counters["bytes"] = static_cast<double>(frame.size());
+  fs::remove_all(dir);
+}
+BENCHMARK(BM_CheckpointWrite)->Arg(16)->Arg(32)->Arg(64)->Unit(benchmark::kMicrosecond);
 
 }  // namespace
 }  // namespace solidfarm

@@ -6,6 +6,7 @@
 #include <cerrno>
 #include <cstdio>
 #include <cstring>
+#include <exception>
 #include <fstream>
 #include <sstream>
 #include <stdexcept>
@@ -37,6 +38,57 @@ Checkpoint::Checkpoint(const fs::path& dir, bool resume) : folder_(dir / "tiles"
   // A .partial is a write a crash interrupted: never a tile.
   for (const fs::directory_entry& e : fs::directory_iterator(folder_))
     if (e.path().extension() == kPartial) fs::remove(e.path());
+  writer_ = std::thread([this] { write_queued(); });
+}
+
+Checkpoint::~Checkpoint() {
+  {
+    std::lock_guard lock(mutex_);
+    stopping_ = true;
+  }
+  changed_.notify_all();
+  writer_.join();
+}
+
+void Checkpoint::write_later(const AttemptId& id, std::string_view frame) {
+  {
+    std::lock_guard lock(mutex_);
+    queue_.emplace_back(id, std::string(frame));
+  }
+  changed_.notify_all();
+}
+
+void Checkpoint::flush() {
+  std::unique_lock lock(mutex_);
+  changed_.wait(lock, [&] { return (queue_.empty() && !writing_) || !error_.empty(); });
+  if (!error_.empty()) throw std::runtime_error(error_);
+}
+
+std::string Checkpoint::error() const {
+  std::lock_guard lock(mutex_);
+  return error_;
+}
+
+void Checkpoint::write_queued() {
+  std::unique_lock lock(mutex_);
+  for (;;) {
+    changed_.wait(lock, [&] { return stopping_ || !queue_.empty(); });
+    if (queue_.empty()) return;  // stopping, and everything is written
+    auto [id, frame] = std::move(queue_.front());
+    queue_.pop_front();
+    writing_ = true;
+    lock.unlock();
+    std::string failure;
+    try {
+      write(id, frame);
+    } catch (const std::exception& e) {
+      failure = e.what();
+    }
+    lock.lock();
+    writing_ = false;
+    if (!failure.empty() && error_.empty()) error_ = "the checkpoint: " + failure;
+    changed_.notify_all();
+  }
 }
 
 void Checkpoint::write(const AttemptId& id, std::string_view frame) const {

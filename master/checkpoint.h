@@ -5,11 +5,16 @@
 // reads it back through the same checking decoder as the wire.
 #pragma once
 
+#include <condition_variable>
 #include <cstddef>
 #include <cstdint>
+#include <deque>
 #include <filesystem>
+#include <mutex>
 #include <string>
 #include <string_view>
+#include <thread>
+#include <utility>
 #include <vector>
 
 #include "core/protocol.h"
@@ -18,11 +23,24 @@ namespace solidfarm {
 
 class Checkpoint {
  public:
-  /// Keeps the tiles of DIR/tiles when `resume`, else empties it for a fresh run.
+  /// Keeps the tiles of DIR/tiles when `resume`, else empties it for a fresh run. Starts the
+  /// writer thread.
   Checkpoint(const std::filesystem::path& dir, bool resume);
+  /// Writes what is queued, then stops the writer.
+  ~Checkpoint();
+  Checkpoint(const Checkpoint&) = delete;
+  Checkpoint& operator=(const Checkpoint&) = delete;
 
-  /// Writes one accepted result (its encoded frame) atomically.
+  /// Writes one accepted result (its encoded frame) atomically, now, on the calling thread.
   void write(const AttemptId& id, std::string_view frame) const;
+  /// Queues it for the writer thread instead: a file costs 0.1-0.3 ms, 100 times the master's
+  /// own cost for a tile, and the poll loop must not wait for the disk. A tile still queued
+  /// when the master dies is not on disk, so a resume renders it (once: it was never kept).
+  void write_later(const AttemptId& id, std::string_view frame);
+  /// Waits until every queued tile is on disk; throws what a write failed with.
+  void flush();
+  /// Why a queued write failed, or empty: the run must stop, its tiles are no longer kept.
+  std::string error() const;
 
   /// The tiles of job `job` an earlier run left, decoded and checked against `frames` frames of
   /// `tiles` (their rectangles); files that do not decode, name another job or another
@@ -33,7 +51,16 @@ class Checkpoint {
   const std::filesystem::path& folder() const { return folder_; }
 
  private:
+  void write_queued();
+
   std::filesystem::path folder_;
+  mutable std::mutex mutex_;
+  std::condition_variable changed_;
+  std::deque<std::pair<AttemptId, std::string>> queue_;
+  bool writing_ = false;
+  bool stopping_ = false;
+  std::string error_;
+  std::thread writer_;
 };
 
 }  // namespace solidfarm

@@ -128,6 +128,10 @@ FarmRun Farm::run(LocalWorkers* local, const std::atomic<bool>& stop, std::size_
       say_goodbye("the master was stopped");
       throw std::runtime_error("stopped by a signal before the job was done");
     }
+    if (checkpoint_ && !checkpoint_->error().empty()) {
+      say_goodbye("the master cannot keep its tiles");
+      throw std::runtime_error(checkpoint_->error());
+    }
     if (!dispatcher_.failure().empty()) {
       say_goodbye("the job failed");
       throw std::runtime_error("the job failed: " + dispatcher_.failure());
@@ -167,6 +171,7 @@ FarmRun Farm::run(LocalWorkers* local, const std::atomic<bool>& stop, std::size_
     progress.update(dispatcher_.tiles_done(), dispatcher_.alive(), now());
   }
   run.wall_seconds = now();
+  if (checkpoint_) checkpoint_->flush();
   // A frame an earlier run finished whole (--resume) was never dispatched in this one.
   for (std::size_t f = 0; f < variants_.size(); ++f)
     if (run.first_dispatch[f] < 0.0) run.first_dispatch[f] = run.last_receive[f] = 0.0;
@@ -237,8 +242,7 @@ void Farm::handle(const std::string& identity, const zmq::message_t& payload, Fa
       retire_if_blocked(*worker);
       return;
     }
-    // On disk before it counts: a master killed after this line keeps the tile on --resume.
-    if (checkpoint_) checkpoint_->write(result->id, payload.to_string_view());
+    if (checkpoint_) checkpoint_->write_later(result->id, payload.to_string_view());
     run.frames[result->id.variant].blit(result->tile);
     run.last_receive[result->id.variant] = t;
     Attempt& a = dispatcher_.attempts()[*done];
