@@ -296,5 +296,38 @@ TEST(Protocol, SurvivesCorruptedFrames) {
   EXPECT_GT(decoded, 0);
 }
 
+// The master's ZMQ_MAXMSGSIZE for a job is max_worker_frame_bytes(tile pixels): every frame a
+// worker legitimately sends must fit it, with the largest values each field can hold.
+TEST(Protocol, WorkerFramesFitTheirBound) {
+  for (const Rect rect : {Rect{0, 0, 1, 1}, Rect{0, 0, 8, 8}, Rect{0, 0, 32, 32},
+                          Rect{7, 3, 71, 67}, Rect{0, 0, 1024, 1024}}) {
+    TileResult r;
+    r.id = {UINT64_MAX, UINT32_MAX, UINT32_MAX, UINT32_MAX};
+    r.tile = TileBuffer(
+        Rect{rect.x0 + (1 << 19), rect.y0 + (1 << 19), rect.x1 + (1 << 19), rect.y1 + (1 << 19)});
+    r.tile.seconds = 1e300;
+    r.wait_seconds = 0.1;
+    r.hold_seconds = std::numeric_limits<double>::max();
+    EXPECT_LE(encode(r).size(), max_worker_frame_bytes(rect.area())) << rect.area();
+  }
+  const std::string label(kMaxLabelBytes, 'x');
+  EXPECT_LE(encode(Ready{label, label, kMaxWorkerThreads}).size(), max_worker_frame_bytes(1));
+  EXPECT_LE(encode(Goodbye{label}).size(), max_worker_frame_bytes(1));
+  EXPECT_LE(encode(Heartbeat{}).size(), max_worker_frame_bytes(1));
+}
+
+// The worker's ZMQ_MAXMSGSIZE: the largest job the master may send, with its header, fits.
+TEST(Protocol, LargestJobFitsTheWorkersBound) {
+  const std::string source(kMaxJobSourceBytes, '#');
+  const std::string frame = encode(JobText{job_hash(source), source});
+  EXPECT_LE(frame.size(), kMaxMasterFrameBytes);
+  std::string error;
+  EXPECT_TRUE(decode(frame, error).has_value()) << error;
+  EXPECT_LE(
+      encode(TileRequest{{UINT64_MAX, UINT32_MAX, UINT32_MAX, UINT32_MAX}, Rect{0, 0, 1 << 20, 1}})
+          .size(),
+      kMaxMasterFrameBytes);
+}
+
 }  // namespace
 }  // namespace solidfarm
