@@ -30,6 +30,8 @@ constexpr std::uint32_t kRectFields = 4;
 constexpr std::uint32_t kAttemptFields = 4;
 // The largest coordinate of a rectangle; a frame this wide is far beyond any job.
 constexpr std::int64_t kMaxCoordinate = std::int64_t{1} << 20;
+// Longer than any render (136 years); bounded so that every accepted duration is a plain number.
+constexpr double kMaxDurationSeconds = 4294967296.0;
 
 // msgpack::packer wants a stream with write(); appending to the frame's string saves a copy.
 struct StringStream {
@@ -49,6 +51,17 @@ void pack_bytes(Packer& pk, const std::vector<T>& v) {
   const auto size = static_cast<std::uint32_t>(v.size() * sizeof(T));
   pk.pack_bin(size);
   pk.pack_bin_body(reinterpret_cast<const char*>(v.data()), size);
+}
+
+// Always as float64, appended to the frame past the packer (which writes through at once):
+// msgpack-cxx's pack(double) writes an integral value as an integer, and for 2^64 (what a uint64
+// near its top becomes as a double) it converts out of range, undefined behaviour that
+// tests/fuzz/protocol_fuzz found.
+void pack_seconds(std::string& out, double seconds) {
+  const auto bits = std::bit_cast<std::uint64_t>(seconds);
+  out.push_back(static_cast<char>(0xcb));
+  for (int shift = 56; shift >= 0; shift -= 8)
+    out.push_back(static_cast<char>((bits >> shift) & 0xff));
 }
 
 void pack_header(Packer& pk, Type type, std::uint32_t fields) {
@@ -73,6 +86,7 @@ void pack_rect(Packer& pk, const Rect& r) {
 
 struct Encoder {
   Packer& pk;
+  std::string& out;  ///< the packer's stream's string
 
   void operator()(const Ready& m) const {
     pack_header(pk, Type::ready, 3);
@@ -97,9 +111,9 @@ struct Encoder {
     pack_bytes(pk, m.tile.rgb);
     pack_bytes(pk, m.tile.evals);
     pack_bytes(pk, m.tile.flags);
-    pk.pack(m.tile.seconds);
-    pk.pack(m.wait_seconds);
-    pk.pack(m.hold_seconds);
+    pack_seconds(out, m.tile.seconds);
+    pack_seconds(out, m.wait_seconds);
+    pack_seconds(out, m.hold_seconds);
   }
   void operator()(const Heartbeat&) const { pack_header(pk, Type::heartbeat, 0); }
   void operator()(const Goodbye& m) const {
@@ -136,15 +150,19 @@ class Fields {
 
   double seconds(std::string_view name) {
     const msgpack::object& o = next(name);
-    // msgpack-cxx packs a double with an integral value (0.0, 2.0) as an integer.
-    if (o.type == msgpack::type::POSITIVE_INTEGER) return static_cast<double>(o.via.u64);
-    if (o.type == msgpack::type::NEGATIVE_INTEGER)
-      throw Malformed{fmt_field(name, "is not a finite duration")};
-    if (o.type != msgpack::type::FLOAT64 && o.type != msgpack::type::FLOAT32)
+    double value = 0.0;
+    // Other encoders (and solidfarm's before it packed float64 always) write an integral double
+    // (0.0, 2.0) as an integer.
+    if (o.type == msgpack::type::POSITIVE_INTEGER)
+      value = static_cast<double>(o.via.u64);
+    else if (o.type == msgpack::type::FLOAT64 || o.type == msgpack::type::FLOAT32)
+      value = o.via.f64;
+    else if (o.type != msgpack::type::NEGATIVE_INTEGER)
       throw Malformed{fmt_field(name, "is not a number")};
-    if (!std::isfinite(o.via.f64) || o.via.f64 < 0.0)
-      throw Malformed{fmt_field(name, "is not a finite duration")};
-    return o.via.f64;
+    if (o.type == msgpack::type::NEGATIVE_INTEGER || !std::isfinite(value) || value < 0.0 ||
+        value > kMaxDurationSeconds)
+      throw Malformed{fmt_field(name, "is not a duration (0 to 2^32 s)")};
+    return value;
   }
 
   std::string string(std::string_view name, std::size_t max_bytes) {
@@ -284,7 +302,7 @@ std::string encode(const Message& message) {
   std::string out;
   StringStream stream{&out};
   Packer pk(stream);
-  std::visit(Encoder{pk}, message);
+  std::visit(Encoder{pk, out}, message);
   return out;
 }
 

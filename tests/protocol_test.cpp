@@ -329,5 +329,43 @@ TEST(Protocol, LargestJobFitsTheWorkersBound) {
       kMaxMasterFrameBytes);
 }
 
+// A duration is at most 2^32 s. The fuzzer found the reason: an integer near 2^64 read as a
+// duration became 2^64, which msgpack-cxx then could not pack back.
+TEST(Protocol, DropsDurationsPastTheirBound) {
+  TileResult r;
+  r.id = {1, 0, 0, 0};
+  r.tile = TileBuffer(Rect{0, 0, 1, 1});
+  r.hold_seconds = 4294967296.0;
+  std::string error;
+  EXPECT_TRUE(decode(encode(r), error).has_value()) << error;
+  r.hold_seconds = 4294967297.0;
+  EXPECT_FALSE(decode(encode(r), error).has_value());
+  EXPECT_NE(error.find("hold_seconds"), std::string::npos) << error;
+
+  std::string frame = encode(r);
+  // The last field as the integer 2^64 - 242 instead: uint64 0xcf and eight bytes.
+  frame.resize(frame.size() - 9);
+  frame += std::string("\xcf\xff\xff\xff\xff\xff\xff\xff\x0e", 9);
+  EXPECT_FALSE(decode(frame, error).has_value());
+  EXPECT_NE(error.find("hold_seconds"), std::string::npos) << error;
+}
+
+// Durations travel as float64 whatever their value, so every bit survives (0.0 and 2.0 included).
+TEST(Protocol, DurationsTravelAsFloat64) {
+  for (const double seconds : {0.0, 2.0, 1e-300, 0.1, 4294967296.0}) {
+    TileResult r;
+    r.id = {1, 0, 0, 0};
+    r.tile = TileBuffer(Rect{0, 0, 1, 1});
+    r.tile.seconds = r.wait_seconds = r.hold_seconds = seconds;
+    const std::string frame = encode(r);
+    EXPECT_EQ(static_cast<unsigned char>(frame[frame.size() - 9]), 0xcbu);
+    std::string error;
+    const std::optional<Message> m = decode(frame, error);
+    ASSERT_TRUE(m.has_value()) << error;
+    EXPECT_EQ(std::bit_cast<std::uint64_t>(std::get<TileResult>(*m).hold_seconds),
+              std::bit_cast<std::uint64_t>(seconds));
+  }
+}
+
 }  // namespace
 }  // namespace solidfarm
