@@ -98,31 +98,45 @@ def chart_time(report, folder):
     save(fig, folder, "chart_time")
 
 
+MARKERS = "os^DvP*X"
+
+
 def chart_tradeoff(report, folder):
     frames = [v for v in report["variants"] if v.get("accuracy") and rmse(v) > 0]
     if not frames:
         return
-    # Whole frames, and their interiors: one ray a pixel aliases the silhouettes whatever the
-    # texture filter does, and the interior shows what the filter alone buys.
-    parts = [("whole", "RMSE, whole frame")]
+    # One Pareto front per view: frames are only comparable against the same reference.
+    views = []
+    for v in frames:
+        if v["compared_with"] not in views:
+            views.append(v["compared_with"])
+    # The whole frame; its far half, where aliasing lives; and its interior: one ray a pixel
+    # aliases the silhouettes whatever the texture filter does, and the interior shows what the
+    # filter alone buys.
+    parts = [("whole", "RMSE, whole frame"), ("far", "RMSE, far half")]
     if all("interior" in v["accuracy"] and rmse(v, "interior") > 0 for v in frames):
         parts.append(("interior", "RMSE, interior pixels"))
-    fig, axes = plt.subplots(len(parts), 2, figsize=(11, 4.2 * len(parts)), squeeze=False)
+    fig, axes = plt.subplots(len(parts), 2, figsize=(11, 4.0 * len(parts)), squeeze=False)
     for row, (part, ylabel) in enumerate(parts):
         for col, (cost, label) in enumerate((
             (cpu_seconds, "CPU seconds summed over workers"),
             (evals_per_pixel, "texture evaluations per textured pixel"),
         )):
             ax = axes[row][col]
-            points = [(cost(v), rmse(v, part)) for v in frames]
-            for v, (x, e) in zip(frames, points):
-                ax.scatter(x, e, color=colour(v), s=18, zorder=3)
-            front = pareto(points)
-            ax.step([points[i][0] for i in front], [points[i][1] for i in front], where="post",
-                    color="black", linewidth=1, zorder=2, label="Pareto front")
-            for i in front:
-                ax.annotate(frames[i]["name"], points[i], fontsize=6, xytext=(3, 3),
-                            textcoords="offset points")
+            for k, view in enumerate(views):
+                group = [v for v in frames if v["compared_with"] == view]
+                points = [(cost(v), rmse(v, part)) for v in group]
+                marker = MARKERS[k % len(MARKERS)]
+                for v, (x, e) in zip(group, points):
+                    ax.scatter(x, e, color=colour(v), marker=marker, s=20, zorder=3)
+                front = pareto(points)
+                ax.step([points[i][0] for i in front], [points[i][1] for i in front],
+                        where="post", color="black", linewidth=1, zorder=2,
+                        linestyle=("-", "--", ":", "-.")[k % 4],
+                        label=f"Pareto front against {view}")
+                for i in front:
+                    ax.annotate(group[i]["name"], points[i], fontsize=6, xytext=(3, 3),
+                                textcoords="offset points")
             ax.set_xscale("log")
             ax.set_yscale("log")
             ax.set_xlabel(label)
