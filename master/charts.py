@@ -313,25 +313,29 @@ def compare(folder):
         return
     fig, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 4.5), squeeze=False)
     for ax, (key, label) in zip(axes.flat, panels):
+        # Time against one quantity among runs that agree in the other, never mixing the two.
+        other = "threads" if key == "pixels" else "pixels"
         for n in names:
-            xs, ts = [], []
+            groups = {}
             for r in runs:
                 for fr in r["frames"]:
                     if fr["name"] == n and number(fr["wall_seconds"]) > 0:
-                        xs.append(r[key])
-                        ts.append(number(fr["wall_seconds"]))
-            if len(set(xs)) < 2:
-                continue
-            order = np.argsort(xs)
-            xs, ts = np.array(xs)[order], np.array(ts)[order]
-            slope = np.polyfit(np.log(xs), np.log(ts), 1)[0]
-            ax.plot(xs, ts, "o-", label=f"{n}: time ~ {label}^{slope:.2f}")
+                        groups.setdefault(r[other], []).append((r[key], number(fr["wall_seconds"])))
+            for value, points in groups.items():
+                if len({x for x, _ in points}) < 2:
+                    continue
+                points.sort()
+                xs = np.array([x for x, _ in points], dtype=float)
+                ts = np.array([t for _, t in points])
+                slope = np.polyfit(np.log(xs), np.log(ts), 1)[0]
+                ax.plot(xs, ts, "o-", label=f"{n} ({other} {value}): time ~ {label}^{slope:.2f}")
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel(label)
         ax.set_ylabel("frame wall time, s")
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=6)
+        if ax.lines:
+            ax.legend(fontsize=6)
     fig.suptitle("How cost grows")
     fig.tight_layout()
     save(fig, folder, "comparison_scaling")

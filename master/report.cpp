@@ -971,22 +971,43 @@ void write_comparison(const std::vector<ReportJson>& reports, const std::vector<
                     {"frames", std::move(frames)}});
   }
 
-  // Scaling: each frame's time against pixels and against workers, where the runs differ in them.
+  // Scaling: each frame's time against pixels among runs of one thread count, and against threads
+  // among runs of one pixel count (the group with the most runs), so that one fit never mixes the
+  // two.
+  struct Point {
+    double pixels, threads, wall, cpu;
+  };
+  auto fit = [](const std::vector<Point>& points, bool by_pixels, bool wall) {
+    std::map<double, std::vector<const Point*>> groups;
+    for (const Point& p : points) groups[by_pixels ? p.threads : p.pixels].push_back(&p);
+    double best = std::numeric_limits<double>::quiet_NaN();
+    std::size_t most = 0;
+    for (const auto& [key, group] : groups) {
+      std::vector<double> x, y;
+      for (const Point* p : group) {
+        x.push_back(by_pixels ? p->pixels : p->threads);
+        y.push_back(wall ? p->wall : p->cpu);
+      }
+      const double k = fitted_exponent(x, y);
+      if (std::isfinite(k) && group.size() > most) {
+        best = k;
+        most = group.size();
+      }
+    }
+    return best;
+  };
   Json scaling = Json::array();
   for (const std::string& name : names) {
-    std::vector<double> pixels, workers, wall, cpu;
+    std::vector<Point> points;
     for (const Json& run : runs)
       for (const Json& f : run["frames"])
-        if (f["name"] == name) {
-          pixels.push_back(run["pixels"].get<double>());
-          workers.push_back(run["threads"].get<double>());
-          wall.push_back(number(f["wall_seconds"]));
-          cpu.push_back(number(f["cpu_seconds"]));
-        }
+        if (f["name"] == name)
+          points.push_back({run["pixels"].get<double>(), run["threads"].get<double>(),
+                            number(f["wall_seconds"]), number(f["cpu_seconds"])});
     scaling.push_back({{"name", name},
-                       {"wall_against_pixels", finite_or_null(fitted_exponent(pixels, wall))},
-                       {"cpu_against_pixels", finite_or_null(fitted_exponent(pixels, cpu))},
-                       {"wall_against_workers", finite_or_null(fitted_exponent(workers, wall))}});
+                       {"wall_against_pixels", finite_or_null(fit(points, true, true))},
+                       {"cpu_against_pixels", finite_or_null(fit(points, true, false))},
+                       {"wall_against_workers", finite_or_null(fit(points, false, true))}});
   }
   const Json comparison = {{"version", kReportVersion}, {"runs", runs}, {"scaling", scaling}};
   write_text(out + "/comparison.json", comparison.dump(2).append("\n"));
@@ -1026,8 +1047,9 @@ void write_comparison(const std::vector<ReportJson>& reports, const std::vector<
   md += table("RMSE against the reference", "rmse", -1);
   md +=
       "\n## Fitted exponents\n\nThe least-squares slope of log time against log pixels (1: time "
-      "linear in pixels) and against log worker threads (-1: perfect speed-up), over the runs that "
-      "hold the frame; n/a where the runs do not differ in it.\n\n| frame | wall ~ pixels^k | CPU "
+      "linear in pixels) over the runs of one thread count, and against log worker threads (-1: "
+      "perfect speed-up) over the runs of one pixel count (of the runs that hold the frame, the "
+      "largest such group); n/a where no two such runs differ.\n\n| frame | wall ~ pixels^k | CPU "
       "~ pixels^k | wall ~ threads^k |\n|---|---|---|---|\n";
   for (const Json& s : scaling)
     md += fmt::format(
