@@ -144,6 +144,9 @@ bool master_hangs_up_on_announced_frame(const std::string& endpoint, std::uint64
                                         std::size_t sent) {
   const int fd = raw_connect(endpoint);
   if (fd < 0) return false;
+  // Time enough for the master to read what arrived and hang up, if it is going to.
+  timeval wait{0, 500000};
+  setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &wait, sizeof wait);
   std::string greeting(64, '\0');
   greeting[0] = '\xff';
   greeting[9] = '\x7f';
@@ -159,7 +162,7 @@ bool master_hangs_up_on_announced_frame(const std::string& endpoint, std::uint64
   bool closed = send(fd, bytes.data(), bytes.size(), MSG_NOSIGNAL) < 0;
   const std::string chunk(64 * 1024, 'x');
   for (std::size_t n = 0; !closed && n < sent; n += chunk.size())
-    closed = send(fd, chunk.data(), chunk.size(), MSG_NOSIGNAL) < 0;
+    closed = send(fd, chunk.data(), std::min(chunk.size(), sent - n), MSG_NOSIGNAL) < 0;
   if (!closed) {
     // Nothing comes back to a peer that has not said READY: EOF or a reset means it hung up, a
     // timeout that it is still reading.
@@ -186,6 +189,9 @@ TEST(Failure, RoguePeerOnTheMastersPortChangesNothing) {
   // A frame announced at 1 GiB: the master hangs up long before 64 MiB of it arrive, so it never
   // holds more than its job's largest frame (ZMQ_MAXMSGSIZE).
   EXPECT_TRUE(master_hangs_up_on_announced_frame(farm.endpoint, std::uint64_t{1} << 30, 64 << 20));
+  // The control: the same handshake with a frame it may take keeps the connection (the frame is
+  // no message and is dropped), so the hang-up above is the size bound's doing.
+  EXPECT_FALSE(master_hangs_up_on_announced_frame(farm.endpoint, 1000, 1000));
   // A ZeroMQ peer: garbage, truncated and oversized messages, many frames, messages before READY.
   zmq::context_t context;
   zmq::socket_t rogue(context, zmq::socket_type::dealer);
