@@ -158,17 +158,25 @@ bool master_hangs_up_on_announced_frame(const std::string& endpoint, std::uint64
   std::string header(1, '\x02');
   for (int shift = 56; shift >= 0; shift -= 8)
     header += static_cast<char>((announced >> shift) & 0xff);
-  const std::string bytes = handshake + header;
-  bool closed = send(fd, bytes.data(), bytes.size(), MSG_NOSIGNAL) < 0;
+  // The handshake first, and the master's greeting back, so that what follows is judged as a
+  // frame and not as part of a greeting.
+  bool closed = send(fd, handshake.data(), handshake.size(), MSG_NOSIGNAL) < 0;
+  char reply[64];
+  for (std::size_t got = 0; !closed && got < sizeof reply;) {
+    const ssize_t n = recv(fd, reply + got, sizeof reply - got, 0);
+    if (n <= 0) closed = true;
+    got += n > 0 ? static_cast<std::size_t>(n) : 0;
+  }
+  if (!closed) closed = send(fd, header.data(), header.size(), MSG_NOSIGNAL) < 0;
   const std::string chunk(64 * 1024, 'x');
   for (std::size_t n = 0; !closed && n < sent; n += chunk.size())
     closed = send(fd, chunk.data(), std::min(chunk.size(), sent - n), MSG_NOSIGNAL) < 0;
-  if (!closed) {
-    // Nothing comes back to a peer that has not said READY: EOF or a reset means it hung up, a
-    // timeout that it is still reading.
-    char byte;
-    const ssize_t got = recv(fd, &byte, 1, 0);
-    closed = got == 0 || (got < 0 && errno != EAGAIN && errno != EWOULDBLOCK);
+  // EOF or a reset means it hung up; a timeout, that it is still there.
+  for (char byte[256]; !closed;) {
+    const ssize_t got = recv(fd, byte, sizeof byte, 0);
+    if (got > 0) continue;
+    closed = got == 0 || (errno != EAGAIN && errno != EWOULDBLOCK);
+    break;
   }
   close(fd);
   return closed;
