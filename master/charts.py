@@ -30,9 +30,10 @@ plt.rcParams["svg.fonttype"] = "none"
 plt.rcParams["font.size"] = 8
 
 
-def save(fig, folder, name):
+def save(fig, folder, name, svg=True):
     fig.savefig(os.path.join(folder, name + ".png"), dpi=110)
-    fig.savefig(os.path.join(folder, name + ".svg"))
+    if svg:
+        fig.savefig(os.path.join(folder, name + ".svg"))
     plt.close(fig)
 
 
@@ -239,7 +240,9 @@ def map_grid(report, folder, frames, kind, title, name, norm_for, cmap, label):
         ax.set_title(v["name"], fontsize=7)
     fig.colorbar(shown, ax=axes, shrink=0.8, label=label)
     fig.suptitle(f"{report['job']['name']}: {title}")
-    save(fig, folder, name)
+    # The maps are pictures, not drawings: an SVG would only wrap the same raster, at twice the
+    # time.
+    save(fig, folder, name, svg=False)
 
 
 def evaluation_maps(report, folder):

@@ -49,6 +49,7 @@ struct RunOptions {
   std::string curve;     // CURVE keys and allow-list (docs/security.md)
   bool insecure = false;
   bool resume = false;
+  bool charts = true;  // draw the report's charts (matplotlib) at the end of the run
 };
 
 // What the farm adds to the job file's own rules: the job must fit the wire.
@@ -115,7 +116,8 @@ int run(const RunOptions& options) {
   if (local) local->reap(2.0);
 
   const std::vector<std::string> images = write_images(job, result, farm.dispatcher(), dir);
-  const std::string report = write_report(job, result, farm.dispatcher(), farm.endpoint(), dir);
+  const std::string report =
+      write_report(job, result, farm.dispatcher(), farm.endpoint(), dir, options.charts);
   fmt::print("rendered {} frames of {} in {:.2f} s on {} workers\n", result.frames.size(), job.name,
              result.wall_seconds, farm.dispatcher().workers().size());
   fmt::print("images: {}/ ({} files, contact sheet {}/contact_sheet.png)\n", dir, images.size(),
@@ -190,6 +192,9 @@ int main(int argc, char** argv) {
   run_command->add_flag("--resume", options.resume,
                         "keep the finished tiles an earlier run of this job left in DIR/tiles "
                         "and render only the rest");
+  run_command->add_flag("!--no-charts", options.charts,
+                        "write the report's tables and maps but draw no charts (seconds of "
+                        "matplotlib a run); `report DIR` draws them later");
 
   std::string keygen_dir;
   std::vector<std::string> keygen_names = {"master", "worker"};

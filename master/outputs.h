@@ -28,6 +28,9 @@ std::vector<std::string> write_images(const Job& job, const FarmRun& run,
 /// returns the path of report.json.
 std::string write_report(const Job& job, const FarmRun& run, const Dispatcher& dispatcher,
                          const std::string& endpoint, const std::string& dir);
+/// The same; with `charts` false, no charts are drawn (report.md then lists none).
+std::string write_report(const Job& job, const FarmRun& run, const Dispatcher& dispatcher,
+                         const std::string& endpoint, const std::string& dir, bool charts);
 
 /// `solidfarm-master report DIR...`: rebuilds each finished run's report from its report.json and
 /// images; with several folders, also puts them side by side in `out` (comparison.md, .csv, .json

@@ -560,13 +560,20 @@ std::string energy_table(const Json& report) {
 std::string files_section(const Json& report, const std::string& dir) {
   std::string out = "## Charts and maps\n\n";
   bool any = false;
-  for (const char* chart : {"chart_time", "chart_tradeoff", "chart_tiles", "chart_tolerance",
-                            "evaluation_maps", "error_maps"}) {
+  // Charts come as PNG and SVG; the maps, pictures, as PNG only.
+  for (const auto& [chart, svg] : {std::pair{"chart_time", true},
+                                   {"chart_tradeoff", true},
+                                   {"chart_tiles", true},
+                                   {"chart_tolerance", true},
+                                   {"evaluation_maps", false},
+                                   {"error_maps", false}}) {
     if (!fs::exists(fs::path(dir) / (std::string(chart) + ".png"))) continue;
     any = true;
-    out += fmt::format("- `{0}.png` (`{0}.svg`)\n\n  ![{0}]({0}.png)\n\n", chart);
+    out += fmt::format("- `{0}.png`{1}\n\n  ![{0}]({0}.png)\n\n", chart,
+                       svg ? fmt::format(" (`{}.svg`)", chart) : "");
   }
-  if (!any) out += "No charts were drawn.\n\n";
+  if (!any)
+    out += fmt::format("No charts were drawn (`solidfarm-master report {}` draws them).\n\n", dir);
   (void)report;
   return out;
 }
@@ -769,7 +776,7 @@ std::string report_csv(const ReportJson& report) {
 }
 
 void write_derived_outputs(const ReportJson& report, const std::vector<TileBuffer>& frames,
-                           const std::string& dir) {
+                           const std::string& dir, bool charts) {
   const Json& variants = report["variants"];
   if (frames.size() != variants.size())
     throw std::invalid_argument("one frame per variant of the report is needed");
@@ -788,7 +795,7 @@ void write_derived_outputs(const ReportJson& report, const std::vector<TileBuffe
       write_floats((maps / (name + ".error.f32")).string(),
                    error_map(frames[i], frames[index[against]]));
   }
-  run_charts({"run", dir});
+  if (charts) run_charts({"run", dir});
   std::string markdown = report_markdown(report);
   markdown += files_section(report, dir);
   write_text(dir + "/report.md", markdown);
@@ -797,6 +804,11 @@ void write_derived_outputs(const ReportJson& report, const std::vector<TileBuffe
 
 std::string write_report(const Job& job, const FarmRun& run, const Dispatcher& dispatcher,
                          const std::string& endpoint, const std::string& dir) {
+  return write_report(job, run, dispatcher, endpoint, dir, true);
+}
+
+std::string write_report(const Job& job, const FarmRun& run, const Dispatcher& dispatcher,
+                         const std::string& endpoint, const std::string& dir, bool charts) {
   std::size_t sent = 0, received = 0, done = 0;
   double master_total = 0.0, master_max = 0.0;
   struct PerWorker {
@@ -887,7 +899,7 @@ std::string write_report(const Job& job, const FarmRun& run, const Dispatcher& d
 
   const std::string path = dir + "/report.json";
   write_text(path, report.dump(2).append("\n"));
-  write_derived_outputs(report, run.frames, dir);
+  write_derived_outputs(report, run.frames, dir, charts);
   return path;
 }
 

@@ -63,7 +63,7 @@ std::vector<float> error_map(const TileBuffer& frame, const TileBuffer& referenc
 /// report["variants"], in order): maps/*.f32, report.md, report.csv, the charts. Throws
 /// std::runtime_error when a file cannot be written or the chart script fails.
 void write_derived_outputs(const ReportJson& report, const std::vector<TileBuffer>& frames,
-                           const std::string& dir);
+                           const std::string& dir, bool charts = true);
 
 /// report.md's text (no files touched): the tables of docs/report.md.
 std::string report_markdown(const ReportJson& report);

@@ -286,14 +286,19 @@ void ReportRun::check_CsvHasOneRowPerFrameUnderItsHeader() {
 }
 
 void ReportRun::check_ChartsAndMapsAreDrawnAsPngAndSvg() {
-  for (const char* chart : {"chart_time", "chart_tradeoff", "chart_tiles", "chart_tolerance",
-                            "evaluation_maps", "error_maps"}) {
+  for (const auto& [chart, svg] : {std::pair{"chart_time", true},
+                                   {"chart_tradeoff", true},
+                                   {"chart_tiles", true},
+                                   {"chart_tolerance", true},
+                                   {"evaluation_maps", false},
+                                   {"error_maps", false}}) {
     SCOPED_TRACE(chart);
     const std::string png = read_text(root_ / "a" / (std::string(chart) + ".png"));
     ASSERT_GT(png.size(), 8u);
     EXPECT_EQ(png.substr(1, 3), "PNG");
-    const std::string svg = read_text(root_ / "a" / (std::string(chart) + ".svg"));
-    EXPECT_NE(svg.find("<svg"), std::string::npos);
+    if (!svg) continue;
+    EXPECT_NE(read_text(root_ / "a" / (std::string(chart) + ".svg")).find("<svg"),
+              std::string::npos);
   }
   EXPECT_EQ(fs::file_size(root_ / "a" / "maps" / "adaptive-1e-3.evaluations.f32"),
             48u * 36u * sizeof(float));
@@ -351,6 +356,24 @@ TEST_F(ReportRun, WritesEveryTableChartAndMapAndRebuildsThemSideBySide) {
     SCOPED_TRACE("`report A B` rebuilds both runs and puts them side by side");
     check_ReportCommandRebuildsTwoRunsAndPutsThemSideBySide();
   }
+}
+
+TEST(ReportCommand, RunWithoutChartsWritesTablesAndMapsOnly) {
+  const fs::path root =
+      fs::temp_directory_path() / fmt::format("report_test_no_charts_{}", ::getpid());
+  fs::remove_all(root);
+  fs::create_directories(root);
+  std::ofstream(root / "tiny.toml") << kTinyJob;
+  ASSERT_EQ(run_master(fmt::format("run {} --out {} --local-workers 1 --no-charts",
+                                   (root / "tiny.toml").string(), (root / "out").string()),
+                       root / "run.log"),
+            0)
+      << read_text(root / "run.log");
+  EXPECT_NE(read_text(root / "out" / "report.md").find("No charts were drawn"), std::string::npos);
+  EXPECT_TRUE(fs::exists(root / "out" / "report.csv"));
+  EXPECT_TRUE(fs::exists(root / "out" / "maps" / "gauss.error.f32"));
+  EXPECT_FALSE(fs::exists(root / "out" / "chart_time.png"));
+  fs::remove_all(root);
 }
 
 TEST(ReportCommand, RefusesAFolderWithoutAReport) {
