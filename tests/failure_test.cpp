@@ -52,6 +52,7 @@ struct LoopbackFarm {
     job = write_long_job(dir.path());
     std::vector<std::string> args = {kMaster,
                                      "run",
+                                     "--no-charts",
                                      job.string(),
                                      "--out",
                                      out().string(),
@@ -246,8 +247,8 @@ TEST(Failure, MasterKilledMidJobResumesWithoutRenderingAFinishedTileAgain) {
   const fs::path job = write_long_job(dir.path());
   const fs::path out = dir.path() / "out";
   const std::size_t tiles = total_tiles(job);
-  const std::vector<std::string> run = {
-      kMaster, "run", job.string(), "--out", out.string(), "--local-workers", "2"};
+  const std::vector<std::string> run = {kMaster, "run",        "--no-charts",     job.string(),
+                                        "--out", out.string(), "--local-workers", "2"};
   Process first(run, dir.path() / "first.log");
   std::set<std::string> kept = kill_master_midway(first, out / "tiles", tiles / 4);
   ASSERT_GE(kept.size(), tiles / 4) << first.output();
@@ -335,11 +336,23 @@ TEST(Failure, AcrossHostsKilledWorkerKilledMasterAndStoppedWorker) {
                                  endpoint, "--threads", "1"},
         dir.path() / (name + ".log"));
   };
-  std::vector<std::string> run = {
-      "ip",     "netns",           "exec",  hosts.ns("master"), kMaster,
-      "run",    job.string(),      "--out", out.string(),       "--bind",
-      endpoint, "--local-workers", "0",     "--insecure",       "--wait-for-workers",
-      "3"};
+  std::vector<std::string> run = {"ip",
+                                  "netns",
+                                  "exec",
+                                  hosts.ns("master"),
+                                  kMaster,
+                                  "run",
+                                  "--no-charts",
+                                  job.string(),
+                                  "--out",
+                                  out.string(),
+                                  "--bind",
+                                  endpoint,
+                                  "--local-workers",
+                                  "0",
+                                  "--insecure",
+                                  "--wait-for-workers",
+                                  "3"};
   auto victim = worker("worker1", "victim");
   auto steady = worker("worker1", "steady");
   auto sleeper = worker("worker2", "sleeper");

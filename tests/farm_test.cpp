@@ -24,8 +24,8 @@ using namespace farm_harness;
 TEST(Farm, EmbeddedDefaultMatchesSingleProcessRender) {
   TempDir dir;
   const fs::path job = write_job(dir.path(), 16);
-  Process master({kMaster, "run", job.string(), "--out", (dir.path() / "out").string(),
-                  "--local-workers", "2"},
+  Process master({kMaster, "run", "--no-charts", job.string(), "--out",
+                  (dir.path() / "out").string(), "--local-workers", "2"},
                  dir.path() / "master.log");
   ASSERT_EQ(master.wait(60s), 0) << master.output();
   const std::string said = master.output();
@@ -65,10 +65,11 @@ TEST_P(FarmOverTcp, RemoteWorkersMatchSingleProcessRender) {
     start_workers(bind);
     std::this_thread::sleep_for(200ms);  // let them be up and knocking before the master is
   }
-  Process master({kMaster, "run", job.string(), "--out", (dir.path() / "out").string(), "--bind",
-                  bind, "--local-workers", "0", "--endpoint-file", endpoint_file.string(),
-                  "--wait-for-workers", std::to_string(c.workers)},
-                 dir.path() / "master.log");
+  Process master(
+      {kMaster, "run", "--no-charts", job.string(), "--out", (dir.path() / "out").string(),
+       "--bind", bind, "--local-workers", "0", "--endpoint-file", endpoint_file.string(),
+       "--wait-for-workers", std::to_string(c.workers)},
+      dir.path() / "master.log");
   const std::string endpoint = wait_for_endpoint(endpoint_file, master);
   ASSERT_FALSE(endpoint.empty()) << master.output();
   EXPECT_TRUE(endpoint.starts_with("tcp://127.0.0.1:")) << endpoint;
@@ -103,10 +104,10 @@ TEST(Farm, MasterDropsGarbageAndRedispatchesASilentWorkersTiles) {
   TempDir dir;
   const fs::path job_path = write_job(dir.path(), 16, /*reference=*/false);
   const fs::path endpoint_file = dir.path() / "endpoint";
-  Process master(
-      {kMaster, "run", job_path.string(), "--out", (dir.path() / "out").string(), "--bind",
-       "tcp://127.0.0.1:*", "--local-workers", "0", "--endpoint-file", endpoint_file.string()},
-      dir.path() / "master.log");
+  Process master({kMaster, "run", "--no-charts", job_path.string(), "--out",
+                  (dir.path() / "out").string(), "--bind", "tcp://127.0.0.1:*", "--local-workers",
+                  "0", "--endpoint-file", endpoint_file.string()},
+                 dir.path() / "master.log");
   const std::string endpoint = wait_for_endpoint(endpoint_file, master);
   ASSERT_FALSE(endpoint.empty()) << master.output();
 
@@ -320,7 +321,7 @@ TEST(Farm, CheckValidatesAndBadJobsExitWithTwo) {
   EXPECT_EQ(refused.wait(20s), 2);
   EXPECT_NE(refused.output().find("bad.toml"), std::string::npos) << refused.output();
 
-  Process missing({kMaster, "run", (dir.path() / "absent.toml").string(), "--out",
+  Process missing({kMaster, "run", "--no-charts", (dir.path() / "absent.toml").string(), "--out",
                    (dir.path() / "out").string()},
                   dir.path() / "missing.log");
   EXPECT_EQ(missing.wait(20s), 2) << missing.output();
@@ -341,9 +342,9 @@ TEST(Farm, HostsOnTheirOwnNetworksMatchSingleProcessRender) {
   Process first({"ip", "netns", "exec", hosts.ns("worker1"), kWorker, "--connect", endpoint,
                  "--threads", "1", "--curve", keys, "--key", "worker1"},
                 dir.path() / "worker1.log");
-  Process master({"ip", "netns", "exec", hosts.ns("master"), kMaster, "run", job.string(), "--out",
-                  (dir.path() / "out").string(), "--bind", endpoint, "--local-workers", "0",
-                  "--wait-for-workers", "2", "--curve", keys},
+  Process master({"ip", "netns", "exec", hosts.ns("master"), kMaster, "run", "--no-charts",
+                  job.string(), "--out", (dir.path() / "out").string(), "--bind", endpoint,
+                  "--local-workers", "0", "--wait-for-workers", "2", "--curve", keys},
                  dir.path() / "master.log");
   std::this_thread::sleep_for(300ms);
   Process second({"ip", "netns", "exec", hosts.ns("worker2"), kWorker, "--connect", endpoint,

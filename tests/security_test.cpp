@@ -52,8 +52,8 @@ TEST(Security, NonLoopbackMasterWithoutKeysRefusesToStart) {
   const fs::path job = write_job(dir.path(), 16);
   // Refused before it binds: nothing listens beyond loopback even for a moment.
   for (const char* endpoint : {"tcp://*:0", "tcp://0.0.0.0:0"}) {
-    Process master({kMaster, "run", job.string(), "--out", (dir.path() / "out").string(), "--bind",
-                    endpoint, "--local-workers", "0"},
+    Process master({kMaster, "run", "--no-charts", job.string(), "--out",
+                    (dir.path() / "out").string(), "--bind", endpoint, "--local-workers", "0"},
                    dir.path() / "master.log");
     EXPECT_EQ(master.wait(20s), 1) << master.output();
     EXPECT_NE(master.output().find("--curve"), std::string::npos) << master.output();
@@ -66,9 +66,9 @@ TEST(Security, OnlyWorkersWithAllowedKeysGetTiles) {
   const fs::path keys = make_keys(dir.path(), {"master", "worker", "stranger"});
   fs::remove(keys / "allowed" / "stranger.public");
   const fs::path endpoint_file = dir.path() / "endpoint";
-  Process master({kMaster, "run", job.string(), "--out", (dir.path() / "out").string(), "--bind",
-                  "tcp://127.0.0.1:*", "--local-workers", "0", "--curve", keys.string(),
-                  "--endpoint-file", endpoint_file.string()},
+  Process master({kMaster, "run", "--no-charts", job.string(), "--out",
+                  (dir.path() / "out").string(), "--bind", "tcp://127.0.0.1:*", "--local-workers",
+                  "0", "--curve", keys.string(), "--endpoint-file", endpoint_file.string()},
                  dir.path() / "master.log");
   const std::string endpoint = wait_for_endpoint(endpoint_file, master);
   ASSERT_FALSE(endpoint.empty()) << master.output();
@@ -98,8 +98,8 @@ TEST(Security, EmbeddedWorkersJoinACurveMasterWithItsOwnKeys) {
   TempDir dir;
   const fs::path job = write_job(dir.path(), 16, /*reference=*/false);
   const fs::path keys = make_keys(dir.path(), {"master", "worker"});
-  Process master({kMaster, "run", job.string(), "--out", (dir.path() / "out").string(),
-                  "--local-workers", "2", "--curve", keys.string()},
+  Process master({kMaster, "run", "--no-charts", job.string(), "--out",
+                  (dir.path() / "out").string(), "--local-workers", "2", "--curve", keys.string()},
                  dir.path() / "master.log");
   ASSERT_EQ(master.wait(60s), 0) << master.output();
   expect_single_process_pixels(job, dir.path() / "out");
