@@ -122,7 +122,8 @@ int run(const RunOptions& options) {
              result.wall_seconds, farm.dispatcher().workers().size());
   fmt::print("images: {}/ ({} files, contact sheet {}/contact_sheet.png)\n", dir, images.size(),
              dir);
-  fmt::print("report: {}\n", report);
+  fmt::print("report: {}/report.md (tables), {} (schema: docs/report.md), {}/report.csv{}\n", dir,
+             report, dir, options.charts ? fmt::format(", charts {}/chart_*.png", dir) : "");
   return 0;
 }
 
