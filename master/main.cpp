@@ -14,6 +14,7 @@
 
 #include "core/job.h"
 #include "core/protocol.h"
+#include "core/stop_signal.h"
 #include "master/curve.h"
 #include "master/farm.h"
 #include "master/local_workers.h"
@@ -23,21 +24,6 @@ namespace {
 
 using namespace solidfarm;
 
-std::atomic<bool> stop_requested{false};
-static_assert(std::atomic<bool>::is_always_lock_free, "the signal handler stores into it");
-
-extern "C" void on_stop_signal(int) {
-  stop_requested = true;
-}
-
-void install_stop_handlers() {
-  struct sigaction action {};
-  action.sa_handler = on_stop_signal;
-  sigemptyset(&action.sa_mask);
-  sigaction(SIGTERM, &action, nullptr);
-  sigaction(SIGINT, &action, nullptr);
-}
-
 struct RunOptions {
   std::string job;
   std::string out;
@@ -46,7 +32,7 @@ struct RunOptions {
   int local_workers = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
   int worker_threads = 1;
   int quorum = 0;
-  std::string curve;     // CURVE keys and allow-list (docs/security.md)
+  std::string curve;  // CURVE keys and allow-list (docs/security.md)
   bool insecure = false;
   bool resume = false;
   bool charts = true;  // draw the report's charts (matplotlib) at the end of the run

@@ -9,27 +9,8 @@
 #include <spdlog/spdlog.h>
 #include <CLI/CLI.hpp>
 
+#include "core/stop_signal.h"
 #include "worker/worker.h"
-
-namespace {
-
-std::atomic<bool> stop_requested{false};
-static_assert(std::atomic<bool>::is_always_lock_free, "the signal handler stores into it");
-
-extern "C" void on_stop_signal(int) {
-  stop_requested = true;
-}
-
-// Without SA_RESTART, so that the poll returns at once and the worker says goodbye promptly.
-void install_stop_handlers() {
-  struct sigaction action {};
-  action.sa_handler = on_stop_signal;
-  sigemptyset(&action.sa_mask);
-  sigaction(SIGTERM, &action, nullptr);
-  sigaction(SIGINT, &action, nullptr);
-}
-
-}  // namespace
 
 int main(int argc, char** argv) {
   CLI::App app{
@@ -53,9 +34,9 @@ int main(int argc, char** argv) {
   auto logger = spdlog::stderr_color_mt("worker");
   spdlog::set_default_logger(logger);
   spdlog::cfg::load_env_levels();
-  install_stop_handlers();
+  solidfarm::install_stop_handlers();
   try {
-    return solidfarm::run_worker(options, stop_requested);
+    return solidfarm::run_worker(options, solidfarm::stop_requested);
   } catch (const std::exception& e) {
     spdlog::error("{}", e.what());
     return 1;
