@@ -10,6 +10,7 @@ Camera::Camera(const CameraParams& params, int width, int height)
   forward_ = normalize(params.look_at - params.eye);
   right_ = normalize(cross(forward_, params.up));
   up_ = cross(right_, forward_);
+  theta_ = std::atan(std::max(delta_x(), delta_y()) / params_.distance);
 }
 
 Ray Camera::ray(double x, double y) const {
@@ -17,10 +18,6 @@ Ray Camera::ray(double x, double y) const {
   const double sy = (0.5 - y / height_) * params_.view_y;
   const Vec3 on_plane = forward_ * params_.distance + right_ * sx + up_ * sy;
   return {params_.eye, normalize(on_plane)};
-}
-
-double Camera::theta() const {
-  return std::atan(std::max(delta_x(), delta_y()) / params_.distance);
 }
 
 }  // namespace solidfarm

@@ -26,7 +26,7 @@ class Camera {
   double delta_y() const { return params_.view_y / height_; }
   /// theta = atan(max(Delta_x, Delta_y) / d): the pixel cone's half-angle, one pixel wide in
   /// radius.
-  double theta() const;
+  double theta() const { return theta_; }
 
   const Vec3& eye() const { return params_.eye; }
   const Vec3& right() const { return right_; }
@@ -39,6 +39,7 @@ class Camera {
   CameraParams params_;
   int width_, height_;
   Vec3 forward_, right_, up_;
+  double theta_;  // one number for the whole frame, as in the paper
 };
 
 }  // namespace solidfarm
