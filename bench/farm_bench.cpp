@@ -89,7 +89,7 @@ void BM_FarmAgainstSingleProcess(benchmark::State& state) {
                               job_path.string() + " --out " + (dir / "out").string() +
                               " --local-workers 2 --worker-threads 1 --wait-for-workers 2 > " +
                               (dir / "master.log").string() + " 2>&1";
-  double single = 0.0, farm = 0.0, process = 0.0, bytes = 0.0, master = 0.0;
+  double single = 0.0, farm = 0.0, process = 0.0, bytes = 0.0, master = 0.0, busy = 0.0;
   long frames = 0;
   for (auto _ : state) {
     auto start = Clock::now();
@@ -116,6 +116,11 @@ void BM_FarmAgainstSingleProcess(benchmark::State& state) {
     farm += dispatched;
     bytes += report["farm"]["bytes_per_tile"].get<double>();
     master += report["farm"]["master_seconds_per_tile"].get<double>();
+    // The share of the two workers' dispatch time spent rendering: what the farm's own threads
+    // (sockets, ZeroMQ's I/O, the checkpoint) and the waits for a tile leave to the renders.
+    double rendered = 0.0;
+    for (const auto& v : report["variants"]) rendered += v["render_seconds"].get<double>();
+    busy += rendered / (2.0 * dispatched);
     state.SetIterationTime(dispatched);
   }
   const double n = static_cast<double>(state.iterations());
@@ -128,6 +133,7 @@ void BM_FarmAgainstSingleProcess(benchmark::State& state) {
     state.counters["process_ratio"] = process / single;
     state.counters["bytes_per_tile"] = bytes / n;
     state.counters["master_us_per_tile"] = 1e6 * master / n;
+    state.counters["render_share"] = busy / n;
   }
   fs::remove_all(dir);
 }
@@ -158,13 +164,18 @@ BENCHMARK(BM_SingleProcessByTiles)->Unit(benchmark::kMillisecond);
 
 // One tile at a time through a real worker process: the round trip a tile costs beyond its
 // render, measured on the cheapest tile there is (the top-left corner, background in figure 8).
+// Argument 0: over tcp on loopback, as the farm runs; 1: over a Unix socket (ipc), to tell the
+// TCP stack's share of the round trip from the threads'.
 void BM_TileRoundTrip(benchmark::State& state) {
   const std::string text = figure8_gauss_job();
   const Job job = parse_job(text, "figure8-gauss");
   zmq::context_t context(1);
   zmq::socket_t router(context, zmq::socket_type::router);
   router.set(zmq::sockopt::linger, 0);
-  router.bind("tcp://127.0.0.1:*");
+  const fs::path socket_path =
+      fs::temp_directory_path() / ("solidfarm-roundtrip-" + std::to_string(getpid()));
+  router.bind(state.range(0) == 0 ? std::string("tcp://127.0.0.1:*")
+                                  : "ipc://" + socket_path.string());
   const std::string command = std::string(SOLIDFARM_BIN_DIR) + "/solidfarm-worker --threads 1 " +
                               "--connect " + router.get(zmq::sockopt::last_endpoint) +
                               " 2>/dev/null &";
@@ -196,8 +207,9 @@ void BM_TileRoundTrip(benchmark::State& state) {
   }
   state.counters["render_us"] = 1e6 * render / static_cast<double>(state.iterations());
   send(encode(Goodbye{"benchmark done"}));
+  fs::remove(socket_path);
 }
-BENCHMARK(BM_TileRoundTrip)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_TileRoundTrip)->Arg(0)->Arg(1)->Unit(benchmark::kMicrosecond);
 
 // What the master does with one result: decode and check it, match it to its attempt, copy its
 // pixels into the frame and record it. Tiles of edge state.range(0) over a 320 x 240 frame.

@@ -1,6 +1,7 @@
 #include "master/checkpoint.h"
 
 #include <fcntl.h>
+#include <pthread.h>
 #include <unistd.h>
 
 #include <cerrno>
@@ -70,6 +71,8 @@ std::string Checkpoint::error() const {
 }
 
 void Checkpoint::write_queued() {
+  // Named so that top and perf tell the disk's cost from the poll loop's.
+  pthread_setname_np(pthread_self(), "checkpoint");
   std::unique_lock lock(mutex_);
   for (;;) {
     changed_.wait(lock, [&] { return stopping_ || !queue_.empty(); });

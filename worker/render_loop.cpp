@@ -1,5 +1,6 @@
 #include "worker/render_loop.h"
 
+#include <pthread.h>
 #include <sys/eventfd.h>
 #include <unistd.h>
 
@@ -97,6 +98,8 @@ std::vector<RenderOutcome> RenderLoop::take_finished() {
 }
 
 void RenderLoop::run() {
+  // Named so that top and perf tell the renders from the socket thread and ZeroMQ's.
+  pthread_setname_np(pthread_self(), "render");
   // TBB's default pool is sized to the host; --threads may ask for more (or fewer) than that.
   tbb::global_control parallelism(tbb::global_control::max_allowed_parallelism,
                                   static_cast<std::size_t>(threads_));
