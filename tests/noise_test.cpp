@@ -12,21 +12,10 @@
 #include <vector>
 
 #include "core/noise.h"
+#include "tests/test_points.h"
 
 namespace solidfarm {
 namespace {
-
-std::vector<Vec3> random_points(std::size_t count, double extent, std::uint32_t seed) {
-  std::mt19937_64 rng(seed);
-  std::uniform_real_distribution<double> u(-extent, extent);
-  std::vector<Vec3> points(count);
-  for (Vec3& p : points) p = {u(rng), u(rng), u(rng)};
-  return points;
-}
-
-bool same_bits(float a, float b) {
-  return std::memcmp(&a, &b, sizeof a) == 0;
-}
 
 struct Moments {
   double mean, variance;

@@ -11,17 +11,10 @@
 #include "core/figure1.h"
 #include "core/noise.h"
 #include "core/texture.h"
+#include "tests/test_points.h"
 
 namespace solidfarm {
 namespace {
-
-std::vector<Vec3> random_points(std::size_t count, double extent, std::uint32_t seed) {
-  std::mt19937_64 rng(seed);
-  std::uniform_real_distribution<double> u(-extent, extent);
-  std::vector<Vec3> points(count);
-  for (Vec3& p : points) p = {u(rng), u(rng), u(rng)};
-  return points;
-}
 
 Texture make(TextureKind kind, double scale = 1.0, Vec3 offset = {}) {
   TextureParams params;
@@ -33,10 +26,6 @@ Texture make(TextureKind kind, double scale = 1.0, Vec3 offset = {}) {
 
 constexpr TextureKind kAllKinds[] = {TextureKind::noise, TextureKind::turbulence,
                                      TextureKind::marble, TextureKind::shells, TextureKind::bands};
-
-bool same_bits(const Rgb& a, const Rgb& b) {
-  return std::memcmp(&a, &b, sizeof a) == 0;
-}
 
 Rgb average(const std::vector<Rgb>& colours) {
   Rgb sum;
