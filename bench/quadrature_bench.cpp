@@ -39,7 +39,7 @@ struct Row {
       f.camera_right = {1.0, 0.0, 0.0};
       f.camera_up = normalize(cross(f.camera_right, f.ray_direction));
       f.distance = length(f.hit - eye);
-      f.theta = theta;
+      f.cone = pixel_cone(theta);
       f.entry = f.distance;
       footprints.push_back(f);
     }

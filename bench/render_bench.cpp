@@ -1,12 +1,23 @@
 // Whole-frame figures: figure 8 at 320 x 240 in one process, per mode (point, gauss-3, adaptive at
-// tolerance 1e-3), on the machine's threads, with the evaluations spent, so that the frame time can
-// be set against its floor (evaluations x the benchmarked cost of one, over the cores).
+// tolerance 1e-3), on the machine's threads, with the evaluations spent and the frame's floor:
+// evaluations x the cost of one, over the cores (issue 5). The floor is measured beside every
+// frame: the job's own texture through its batched path on random points in the block (batches
+// of 27, Gauss-3's call; 75, the adaptive rule's smallest; 1 for point sampling), as many
+// evaluations as the frame spent, on the same threads. `vs_floor` is frame time over floor time.
 #include <benchmark/benchmark.h>
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+#include <tbb/task_arena.h>
 
+#include <algorithm>
+#include <chrono>
+#include <random>
 #include <string>
+#include <vector>
 
 #include "core/job.h"
 #include "core/render.h"
+#include "core/texture.h"
 
 namespace solidfarm {
 namespace {
@@ -21,7 +32,45 @@ const Renderer& renderer() {
   return r;
 }
 
-void frame(benchmark::State& state, const std::string& variant_name) {
+// The floor, measured: as many evaluations of the job's texture as the frame spent, in batches
+// of `batch` random points of the block, spread over the same TBB threads. Seconds.
+double floor_seconds(const Texture& texture, const std::vector<Vec3>& pool, long evaluations,
+                     std::size_t batch) {
+  const long calls = evaluations / long(batch);
+  const auto start = std::chrono::steady_clock::now();
+  tbb::parallel_for(tbb::blocked_range<long>(0, calls, 16), [&](const tbb::blocked_range<long>& r) {
+    std::vector<Rgb> out(batch);
+    for (long c = r.begin(); c < r.end(); ++c) {
+      const std::size_t at = std::size_t(c) * batch % (pool.size() - batch);
+      texture.eval(std::span(pool).subspan(at, batch), out);
+      benchmark::DoNotOptimize(out.data());
+    }
+  });
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+}
+
+// The same on the calling thread alone, for a quarter of the evaluations: the cost of one with the
+// other core idle, as the texture benchmarks measure it. Nanoseconds an evaluation.
+double one_thread_ns(const Texture& texture, const std::vector<Vec3>& pool, long evaluations,
+                     std::size_t batch) {
+  const long calls = std::max(1L, evaluations / long(batch) / 4);
+  std::vector<Rgb> out(batch);
+  const auto start = std::chrono::steady_clock::now();
+  for (long c = 0; c < calls; ++c) {
+    const std::size_t at = std::size_t(c) * batch % (pool.size() - batch);
+    texture.eval(std::span(pool).subspan(at, batch), out);
+    benchmark::DoNotOptimize(out.data());
+  }
+  return std::chrono::duration<double, std::nano>(std::chrono::steady_clock::now() - start)
+             .count() /
+         double(calls * long(batch));
+}
+
+// Each iteration renders the frame, then spends its evaluations again as the floor, so the two
+// meet the same load on this shared machine; vs_floor is the ratio of their sums. vs_floor_1t sets
+// the frame against the one-thread cost of an evaluation times the evaluations over the cores (the
+// floor as the issue words it, which assumes two busy cores evaluate as fast as one).
+void frame(benchmark::State& state, const std::string& variant_name, std::size_t batch) {
   const Job& job = figure8();
   const VariantParams* variant = nullptr;
   for (const VariantParams& v : job.variants)
@@ -30,33 +79,55 @@ void frame(benchmark::State& state, const std::string& variant_name) {
     state.SkipWithError(("no variant " + variant_name).c_str());
     return;
   }
-  double evaluations = 0.0;
+  const Texture texture(job.textures.at(0).params);
+  // Uniform in the block the frame shows (figure 8's one object), where the frame's nodes lie.
+  const ObjectParams& block = job.objects.at(0);
+  std::mt19937_64 rng(1991);
+  std::uniform_real_distribution<double> u(-0.5, 0.5);
+  std::vector<Vec3> pool(1 << 14);
+  for (Vec3& p : pool)
+    p = block.center + Vec3{u(rng) * block.size.x, u(rng) * block.size.y, u(rng) * block.size.z};
+
+  long evaluations = 0;
+  double frame_s = 0.0, floor_s = 0.0, one_thread_s = 0.0;
   for (auto _ : state) {
+    const auto start = std::chrono::steady_clock::now();
     const TileBuffer f = renderer().render(*variant, Rect{0, 0, job.width, job.height});
-    evaluations = 0.0;
-    for (auto e : f.evals) evaluations += e;
+    const double seconds =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     benchmark::DoNotOptimize(f.rgb.data());
+    state.SetIterationTime(seconds);
+    frame_s += seconds;
+    evaluations = 0;
+    for (auto e : f.evals) evaluations += long(e);
+    floor_s += floor_seconds(texture, pool, evaluations, batch);
+    one_thread_s += one_thread_ns(texture, pool, evaluations, batch) * 1e-9 * double(evaluations);
   }
-  state.counters["evals_per_pixel"] = evaluations / (double(job.width) * job.height);
-  state.counters["evals_per_s"] =
-      benchmark::Counter(evaluations, benchmark::Counter::kIsIterationInvariantRate);
+  const double cores = tbb::this_task_arena::max_concurrency();
+  const double n = double(state.iterations());
+  state.counters["evals_per_pixel"] = double(evaluations) / (double(job.width) * job.height);
+  state.counters["floor_ms"] = floor_s / n * 1e3;
+  state.counters["eval_ns"] = floor_s / n * cores / double(evaluations) * 1e9;
+  state.counters["eval_ns_1t"] = one_thread_s / n / double(evaluations) * 1e9;
+  state.counters["vs_floor"] = frame_s / floor_s;
+  state.counters["vs_floor_1t"] = frame_s / (one_thread_s / cores);
 }
 
-BENCHMARK_CAPTURE(frame, point, std::string("point-box-s1"))
+BENCHMARK_CAPTURE(frame, point, std::string("point-box-s1"), std::size_t{1})
     ->Unit(benchmark::kMillisecond)
-    ->UseRealTime();
-BENCHMARK_CAPTURE(frame, gauss3_box, std::string("gauss-box-s1"))
+    ->UseManualTime();
+BENCHMARK_CAPTURE(frame, gauss3_box, std::string("gauss-box-s1"), std::size_t{27})
     ->Unit(benchmark::kMillisecond)
-    ->UseRealTime();
-BENCHMARK_CAPTURE(frame, gauss3_volume, std::string("gauss-volume-d0.1"))
+    ->UseManualTime();
+BENCHMARK_CAPTURE(frame, gauss3_volume, std::string("gauss-volume-d0.1"), std::size_t{27})
     ->Unit(benchmark::kMillisecond)
-    ->UseRealTime();
-BENCHMARK_CAPTURE(frame, adaptive_box, std::string("adaptive-box-s1"))
+    ->UseManualTime();
+BENCHMARK_CAPTURE(frame, adaptive_box, std::string("adaptive-box-s1"), std::size_t{75})
     ->Unit(benchmark::kMillisecond)
-    ->UseRealTime();
-BENCHMARK_CAPTURE(frame, adaptive_volume, std::string("adaptive-volume-d0.1"))
+    ->UseManualTime();
+BENCHMARK_CAPTURE(frame, adaptive_volume, std::string("adaptive-volume-d0.1"), std::size_t{75})
     ->Unit(benchmark::kMillisecond)
-    ->UseRealTime();
+    ->UseManualTime();
 
 }  // namespace
 }  // namespace solidfarm

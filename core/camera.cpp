@@ -10,7 +10,7 @@ Camera::Camera(const CameraParams& params, int width, int height)
   forward_ = normalize(params.look_at - params.eye);
   right_ = normalize(cross(forward_, params.up));
   up_ = cross(right_, forward_);
-  theta_ = std::atan(std::max(delta_x(), delta_y()) / params_.distance);
+  cone_ = pixel_cone(std::atan(std::max(delta_x(), delta_y()) / params_.distance));
 }
 
 Ray Camera::ray(double x, double y) const {

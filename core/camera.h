@@ -3,6 +3,7 @@
 // of the circular cone that each pixel's footprint is built from.
 #pragma once
 
+#include "core/footprint.h"
 #include "core/job.h"
 #include "core/vec.h"
 
@@ -26,7 +27,9 @@ class Camera {
   double delta_y() const { return params_.view_y / height_; }
   /// theta = atan(max(Delta_x, Delta_y) / d): the pixel cone's half-angle, one pixel wide in
   /// radius.
-  double theta() const { return theta_; }
+  double theta() const { return cone_.theta; }
+  /// theta with its sine and cosine, taken once for the frame.
+  const PixelCone& cone() const { return cone_; }
 
   const Vec3& eye() const { return params_.eye; }
   const Vec3& right() const { return right_; }
@@ -39,7 +42,7 @@ class Camera {
   CameraParams params_;
   int width_, height_;
   Vec3 forward_, right_, up_;
-  double theta_;  // one number for the whole frame, as in the paper
+  PixelCone cone_;  // one number for the whole frame, as in the paper
 };
 
 }  // namespace solidfarm

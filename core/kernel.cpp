@@ -48,9 +48,9 @@ SurfaceFrame surface_frame(const Footprint& footprint) {
   return {u, cross(u, n), n, std::copysign(1.0, cos_phi), 0.0, true};
 }
 
-MajorAxis major_axis(double distance, double theta, double cos_phi, double sin_phi) {
-  const double radius = distance * std::sin(theta);
-  const double cos_theta = std::cos(theta), sin_theta = std::sin(theta);
+MajorAxis major_axis(double distance, const PixelCone& cone, double cos_phi, double sin_phi) {
+  const double radius = distance * cone.sin_theta;
+  const double cos_theta = cone.cos_theta, sin_theta = cone.sin_theta;
   // cos(theta +- phi) expanded, so phi itself (and acos near 0 or 90 degrees) is never needed.
   const double cos_far = cos_theta * cos_phi - sin_theta * sin_phi;
   const double cos_near = cos_theta * cos_phi + sin_theta * sin_phi;
@@ -62,17 +62,21 @@ MajorAxis major_axis(double distance, double theta, double cos_phi, double sin_p
   return axis;
 }
 
+MajorAxis major_axis(double distance, double theta, double cos_phi, double sin_phi) {
+  return major_axis(distance, pixel_cone(theta), cos_phi, sin_phi);
+}
+
 Box surface_box(const Footprint& footprint, double depth, double spread) {
   const SurfaceFrame frame = surface_frame(footprint);
   const MajorAxis axis =
-      major_axis(footprint.distance, footprint.theta, frame.cos_phi, frame.sin_phi);
+      major_axis(footprint.distance, footprint.cone, frame.cos_phi, frame.sin_phi);
   Box box;
   box.center = footprint.hit + frame.u * (0.5 * (axis.u_a - axis.u_b));
   box.u = frame.u;
   box.v = frame.v;
   box.w = frame.w;
   box.half_u = 0.5 * (axis.u_a + axis.u_b) * spread;
-  box.half_v = footprint.distance * std::sin(footprint.theta) * spread;
+  box.half_v = footprint.distance * footprint.cone.sin_theta * spread;
   box.half_w = depth;
   box.bounded = axis.bounded;
   return box;
@@ -89,7 +93,7 @@ Box ray_box(const Footprint& footprint, double depth, double spread) {
   box.u = perpendicular_from_camera(d, footprint);
   box.v = cross(d, box.u);
   box.w = d;
-  box.half_u = box.half_v = footprint.distance * std::sin(footprint.theta) * spread;
+  box.half_u = box.half_v = footprint.distance * footprint.cone.sin_theta * spread;
   return box;
 }
 

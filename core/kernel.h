@@ -56,6 +56,8 @@ struct MajorAxis {
 
 /// u_A and u_B as the paper gives them while theta + phi stays below 90 degrees; the grazing rule
 /// floors each cosine at kGrazingFloor, so the result is finite, positive and continuous in phi.
+MajorAxis major_axis(double distance, const PixelCone& cone, double cos_phi, double sin_phi);
+/// The same for a bare theta (its sine and cosine taken here).
 MajorAxis major_axis(double distance, double theta, double cos_phi, double sin_phi);
 
 /// The footprint width the clamp mode uses: the box's longer side across the surface, 2 max(u_o,

@@ -79,8 +79,9 @@ struct Renderer::Impl {
   Job job;
   std::vector<Texture> textures;
   std::unique_ptr<Scene> scene;
+  Vec3 to_light;  // unit, towards the light
 
-  explicit Impl(const Job& j) : job(j) {
+  explicit Impl(const Job& j) : job(j), to_light(-normalize(j.light.direction)) {
     for (const NamedTexture& t : job.textures) textures.emplace_back(t.params);
     std::vector<Body> bodies = bodies_of(job);
     if (job.kernel_view.enabled) bodies.push_back(kernel_boxes(bodies));
@@ -96,7 +97,7 @@ struct Renderer::Impl {
     f.camera_right = camera.right();
     f.camera_up = camera.up();
     f.distance = hit.t;
-    f.theta = camera.theta();
+    f.cone = camera.cone();
     f.entry = hit.t;
     f.exit = hit.exit;
     return f;
@@ -126,7 +127,6 @@ struct Renderer::Impl {
   }
 
   Rgb shade(const Hit& hit, const Rgb& colour) const {
-    const Vec3 to_light = -normalize(job.light.direction);
     const double diffuse = std::max(0.0, dot(hit.normal, to_light));
     return colour * (job.light.ambient + (1.0 - job.light.ambient) * diffuse);
   }
@@ -158,11 +158,17 @@ struct Renderer::Impl {
     const Vec3 v = body.rotation.apply_inverse(box.v) * box.half_v;
     const Vec3 w = body.rotation.apply_inverse(box.w) * box.half_w;
     auto integrand = [&](std::span<const Vec3> uvw, std::span<Rgb> out) {
-      thread_local std::vector<Vec3> points;
-      points.resize(uvw.size());
-      for (std::size_t i = 0; i < uvw.size(); ++i)
-        points[i] = c + u * uvw[i].x + v * uvw[i].y + w * uvw[i].z;
-      texture.eval(std::span<const Vec3>(points.data(), points.size()), out);
+      // In chunks on the stack: a point's colour does not depend on the batch it comes in.
+      constexpr std::size_t kChunk = 128;
+      Vec3 points[kChunk];
+      for (std::size_t begin = 0; begin < uvw.size(); begin += kChunk) {
+        const std::size_t count = std::min(kChunk, uvw.size() - begin);
+        for (std::size_t i = 0; i < count; ++i) {
+          const Vec3& n = uvw[begin + i];
+          points[i] = c + u * n.x + v * n.y + w * n.z;
+        }
+        texture.eval(std::span<const Vec3>(points, count), out.subspan(begin, count));
+      }
     };
     QuadratureResult result;
     if (variant.mode == Mode::gauss) {

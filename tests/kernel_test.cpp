@@ -37,7 +37,7 @@ Footprint footprint_at(double phi, double theta, double distance, std::mt19937_6
   f.camera_right = any_perpendicular(f.ray_direction, rng);
   f.camera_up = cross(f.camera_right, f.ray_direction);
   f.distance = distance;
-  f.theta = theta;
+  f.cone = pixel_cone(theta);
   f.entry = distance;
   return f;
 }
@@ -51,7 +51,7 @@ struct Extremes {
 Extremes brute_force_extremes(const Footprint& f, const Vec3& axis) {
   const Vec3 d = normalize(f.hit - f.eye);
   const Vec3 a = f.camera_right, b = cross(d, a);
-  const double ct = std::cos(f.theta), st = std::sin(f.theta);
+  const double ct = std::cos(f.cone.theta), st = std::sin(f.cone.theta);
   auto rim = [&](double psi) { return d * ct + (a * std::cos(psi) + b * std::sin(psi)) * st; };
   auto rim_derivative = [&](double psi) { return (a * -std::sin(psi) + b * std::cos(psi)) * st; };
   auto on_plane = [&](double psi) {
@@ -158,7 +158,7 @@ TEST(SurfaceBox, NormalIncidenceIsSymmetricAndAlignedWithThePixel) {
     const Footprint f = footprint_at(0.0, theta, 2.5, rng);
     const SurfaceFrame frame = surface_frame(f);
     EXPECT_TRUE(frame.normal_incidence);
-    const MajorAxis axis = major_axis(f.distance, f.theta, frame.cos_phi, frame.sin_phi);
+    const MajorAxis axis = major_axis(f.distance, f.cone.theta, frame.cos_phi, frame.sin_phi);
     EXPECT_EQ(axis.u_a, axis.u_b);
     const Box box = surface_box(f, 0.01, 1.0);
     EXPECT_EQ(box.center, f.hit);
@@ -182,7 +182,7 @@ TEST(SurfaceBox, NormalIncidenceRuleFollowsTheCameraForOffAxisPixels) {
   f.camera_right = {1.0, 0.0, 0.0};
   f.camera_up = {0.0, 1.0, 0.0};
   f.distance = 5.0;
-  f.theta = 0.003;
+  f.cone = pixel_cone(0.003);
   const Box box = surface_box(f, 0.01, 1.0);
   EXPECT_NEAR(dot(box.u, box.w), 0.0, 1e-15);
   EXPECT_GT(dot(box.u, f.camera_right), 0.95);
@@ -277,7 +277,7 @@ TEST(RayBox, AlignedWithTheRayAndSquareAcrossIt) {
   EXPECT_NEAR(dot(box.u, box.v), 0.0, 1e-12);
   EXPECT_NEAR(length(box.u - f.camera_right), 0.0, 1e-12);
   EXPECT_EQ(box.half_u, box.half_v);
-  EXPECT_DOUBLE_EQ(box.half_u, 2.0 * f.distance * std::sin(f.theta));
+  EXPECT_DOUBLE_EQ(box.half_u, 2.0 * f.distance * std::sin(f.cone.theta));
   EXPECT_FALSE(box.bounded);
 }
 
