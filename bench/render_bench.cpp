@@ -15,8 +15,10 @@
 #include <string>
 #include <vector>
 
+#include "core/camera.h"
 #include "core/job.h"
 #include "core/render.h"
+#include "core/scene.h"
 #include "core/texture.h"
 
 namespace solidfarm {
@@ -49,6 +51,18 @@ double floor_seconds(const Texture& texture, const std::vector<Vec3>& pool, long
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
 }
 
+// The frame's rays alone: every pixel centre's camera ray cast into the job's scene, over the same
+// TBB threads, without filtering or shading. Seconds.
+double ray_seconds(const Job& job, const Scene& scene, const Camera& camera) {
+  const auto start = std::chrono::steady_clock::now();
+  tbb::parallel_for(tbb::blocked_range<int>(0, job.height), [&](const tbb::blocked_range<int>& r) {
+    for (int y = r.begin(); y < r.end(); ++y)
+      for (int x = 0; x < job.width; ++x)
+        benchmark::DoNotOptimize(scene.intersect(camera.ray(x + 0.5, y + 0.5)));
+  });
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+}
+
 // The same on the calling thread alone, for a quarter of the evaluations: the cost of one with the
 // other core idle, as the texture benchmarks measure it. Nanoseconds an evaluation.
 double one_thread_ns(const Texture& texture, const std::vector<Vec3>& pool, long evaluations,
@@ -70,6 +84,8 @@ double one_thread_ns(const Texture& texture, const std::vector<Vec3>& pool, long
 // meet the same load on this shared machine; vs_floor is the ratio of their sums. vs_floor_1t sets
 // the frame against the one-thread cost of an evaluation times the evaluations over the cores (the
 // floor as the issue words it, which assumes two busy cores evaluate as fast as one).
+// vs_floor_and_rays adds the frame's ray casts to the floor: the whole of point sampling's work
+// is one evaluation and one ray a pixel, so its evaluations alone are no floor for it.
 void frame(benchmark::State& state, const std::string& variant_name, std::size_t batch) {
   const Job& job = figure8();
   const VariantParams* variant = nullptr;
@@ -88,8 +104,11 @@ void frame(benchmark::State& state, const std::string& variant_name, std::size_t
   for (Vec3& p : pool)
     p = block.center + Vec3{u(rng) * block.size.x, u(rng) * block.size.y, u(rng) * block.size.z};
 
+  const Scene scene(bodies_of(job));
+  const Camera camera(job.camera, job.width, job.height);
+
   long evaluations = 0;
-  double frame_s = 0.0, floor_s = 0.0, one_thread_s = 0.0;
+  double frame_s = 0.0, floor_s = 0.0, one_thread_s = 0.0, rays_s = 0.0;
   for (auto _ : state) {
     const auto start = std::chrono::steady_clock::now();
     const TileBuffer f = renderer().render(*variant, Rect{0, 0, job.width, job.height});
@@ -101,6 +120,7 @@ void frame(benchmark::State& state, const std::string& variant_name, std::size_t
     evaluations = 0;
     for (auto e : f.evals) evaluations += long(e);
     floor_s += floor_seconds(texture, pool, evaluations, batch);
+    rays_s += ray_seconds(job, scene, camera);
     one_thread_s += one_thread_ns(texture, pool, evaluations, batch) * 1e-9 * double(evaluations);
   }
   const double cores = tbb::this_task_arena::max_concurrency();
@@ -111,6 +131,8 @@ void frame(benchmark::State& state, const std::string& variant_name, std::size_t
   state.counters["eval_ns_1t"] = one_thread_s / n / double(evaluations) * 1e9;
   state.counters["vs_floor"] = frame_s / floor_s;
   state.counters["vs_floor_1t"] = frame_s / (one_thread_s / cores);
+  state.counters["rays_ms"] = rays_s / n * 1e3;
+  state.counters["vs_floor_and_rays"] = frame_s / (floor_s + rays_s);
 }
 
 BENCHMARK_CAPTURE(frame, point, std::string("point-box-s1"), std::size_t{1})

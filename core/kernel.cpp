@@ -36,10 +36,11 @@ SurfaceFrame surface_frame(const Footprint& footprint) {
   const double sin_phi = length(n_cross_e);
   const double cos_phi = dot(n, e);
   if (sin_phi > kNormalIncidence) {
-    const Vec3 v = n_cross_e / sin_phi;
+    const Vec3 v = n_cross_e * (1.0 / sin_phi);
     // N x V = N (N.E)/|..| - E/|..|: the tangential part of -E, so U already points away from the
-    // eye.
-    const Vec3 u = normalize(cross(n, v));
+    // eye. N and V are unit and perpendicular, so |N x V| = 1 to rounding and U needs no
+    // normalising (one square root and division fewer on every pixel's path).
+    const Vec3 u = cross(n, v);
     return {u, v, n, cos_phi, sin_phi, false};
   }
   // Normal incidence (paper 2.1: "aligned with the pixel"). V = U x N keeps the handedness of the

@@ -158,17 +158,7 @@ struct Renderer::Impl {
     const Vec3 v = body.rotation.apply_inverse(box.v) * box.half_v;
     const Vec3 w = body.rotation.apply_inverse(box.w) * box.half_w;
     auto integrand = [&](std::span<const Vec3> uvw, std::span<Rgb> out) {
-      // In chunks on the stack: a point's colour does not depend on the batch it comes in.
-      constexpr std::size_t kChunk = 128;
-      Vec3 points[kChunk];
-      for (std::size_t begin = 0; begin < uvw.size(); begin += kChunk) {
-        const std::size_t count = std::min(kChunk, uvw.size() - begin);
-        for (std::size_t i = 0; i < count; ++i) {
-          const Vec3& n = uvw[begin + i];
-          points[i] = c + u * n.x + v * n.y + w * n.z;
-        }
-        texture.eval(std::span<const Vec3>(points, count), out.subspan(begin, count));
-      }
+      texture.eval(c, u, v, w, uvw, out);
     };
     QuadratureResult result;
     if (variant.mode == Mode::gauss) {

@@ -346,18 +346,22 @@ Rgb Texture::eval(const Vec3& p) const {
   return out;
 }
 
-void Texture::eval(std::span<const Vec3> points, std::span<Rgb> out) const {
-  const TextureParams& tp = params_;
-  for (std::size_t begin = 0; begin < points.size(); begin += kChunk) {
+namespace {
+
+// The batched path over `count` points, point_at(i) giving the i-th in object space: chunks of
+// texture-space coordinates through the fast path, so no point's colour depends on its batch.
+template <class PointAt>
+void eval_batch(const TextureParams& tp, std::size_t count, PointAt&& point_at, Rgb* out) {
+  for (std::size_t begin = 0; begin < count; begin += kChunk) {
     Chunk q;
-    q.count = std::min(kChunk, points.size() - begin);
+    q.count = std::min(kChunk, count - begin);
     for (std::size_t i = 0; i < q.count; ++i) {
-      const Vec3& p = points[begin + i];
+      const Vec3 p = point_at(begin + i);
       q.x[i] = (p.x - tp.offset.x) * tp.scale;
       q.y[i] = (p.y - tp.offset.y) * tp.scale;
       q.z[i] = (p.z - tp.offset.z) * tp.scale;
     }
-    Rgb* o = out.data() + begin;
+    Rgb* o = out + begin;
     alignas(32) float a[kChunk], b[kChunk];
     switch (tp.kind) {
       case TextureKind::noise:
@@ -402,6 +406,20 @@ void Texture::eval(std::span<const Vec3> points, std::span<Rgb> out) const {
       }
     }
   }
+}
+
+}  // namespace
+
+void Texture::eval(std::span<const Vec3> points, std::span<Rgb> out) const {
+  eval_batch(params_, points.size(), [&](std::size_t i) { return points[i]; }, out.data());
+}
+
+void Texture::eval(const Vec3& origin, const Vec3& a, const Vec3& b, const Vec3& c,
+                   std::span<const Vec3> uvw, std::span<Rgb> out) const {
+  eval_batch(
+      params_, uvw.size(),
+      [&](std::size_t i) { return origin + a * uvw[i].x + b * uvw[i].y + c * uvw[i].z; },
+      out.data());
 }
 
 Rgb Texture::eval_clamped(const Vec3& p, const ClampParams& clamp) const {

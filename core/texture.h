@@ -50,6 +50,11 @@ class Texture {
   /// The same for many points in one call, through the fast (vectorised) path:
   /// out[i] = eval(points[i]) to within 1e-6. points.size() == out.size().
   void eval(std::span<const Vec3> points, std::span<Rgb> out) const;
+  /// The same at points given in a frame, the quadrature's nodes in a kernel box:
+  /// out[i] = eval(origin + a * uvw[i].x + b * uvw[i].y + c * uvw[i].z), each point formed as
+  /// written, as it is read (no array of points in between). uvw.size() == out.size().
+  void eval(const Vec3& origin, const Vec3& a, const Vec3& b, const Vec3& c,
+            std::span<const Vec3> uvw, std::span<Rgb> out) const;
   /// The texture with its octave sum clamped to the footprint width (the `clamp` mode).
   Rgb eval_clamped(const Vec3& p, const ClampParams& clamp) const;
 
