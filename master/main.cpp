@@ -12,6 +12,7 @@
 #include <spdlog/spdlog.h>
 #include <CLI/CLI.hpp>
 
+#include "core/keep_memory.h"
 #include "core/job.h"
 #include "core/protocol.h"
 #include "core/stop_signal.h"
@@ -138,6 +139,7 @@ int check(const std::string& path) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  solidfarm::keep_freed_memory();
   CLI::App app{
       "solidfarm-master: renders solidfarm jobs (paper: Buchanan, \"The Filtering of 3d "
       "Textures\") on a farm of workers over ZeroMQ. Log levels come from SPDLOG_LEVEL."};

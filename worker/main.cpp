@@ -9,10 +9,12 @@
 #include <spdlog/spdlog.h>
 #include <CLI/CLI.hpp>
 
+#include "core/keep_memory.h"
 #include "core/stop_signal.h"
 #include "worker/worker.h"
 
 int main(int argc, char** argv) {
+  solidfarm::keep_freed_memory();
   CLI::App app{
       "solidfarm-worker: renders tiles of solidfarm jobs for a master over ZeroMQ, with TBB on\n"
       "--threads threads, until the master says it is done or SIGTERM arrives. It may be started\n"
