@@ -165,6 +165,7 @@ FarmRun Farm::run(LocalWorkers* local, const std::atomic<bool>& stop, std::size_
     }
     if (dispatcher_.alive() >= quorum) {
       quorum = 0;
+      dispatching_ = true;
       dispatch(run);
     }
     keep_alive();
@@ -223,6 +224,12 @@ void Farm::handle(const std::string& identity, const zmq::message_t& payload, Fa
       spdlog::info("worker {} joined from {} with {} threads", ready->worker, ready->host,
                    ready->threads);
     dispatcher_.ready(identity, *ready, t);
+    // The job goes out at once, so the worker parses it and builds its scene while the master
+    // waits for a quorum or for the worker's first tile.
+    if (const auto joined = dispatcher_.find(identity)) {
+      WorkerRecord& w = dispatcher_.workers()[*joined];
+      if (w.alive && !w.has_job && send(*joined, job_frame_)) w.has_job = true;
+    }
     return;
   }
   const std::optional<std::size_t> worker = dispatcher_.find(identity);
@@ -242,6 +249,9 @@ void Farm::handle(const std::string& identity, const zmq::message_t& payload, Fa
       retire_if_blocked(*worker);
       return;
     }
+    // The worker's next tile first: the round trip is what a worker waits through behind a
+    // cheap tile, so the request leaves before the master assembles and stores this one.
+    if (dispatching_) dispatch(run);
     if (checkpoint_) checkpoint_->write_later(result->id, payload.to_string_view());
     run.frames[result->id.variant].blit(result->tile);
     run.last_receive[result->id.variant] = t;
