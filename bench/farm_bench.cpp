@@ -12,10 +12,14 @@
 #include <string>
 
 #include <signal.h>
+#include <sys/eventfd.h>
+#include <sys/syscall.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
 #include <algorithm>
+#include <atomic>
+#include <cstdint>
 #include <thread>
 #include <vector>
 
@@ -374,6 +378,43 @@ void BM_CheckpointWrite(benchmark::State& state) {
   fs::remove_all(dir);
 }
 BENCHMARK(BM_CheckpointWrite)->Arg(16)->Arg(32)->Arg(64)->Unit(benchmark::kMicrosecond);
+
+// What the machine charges for the two things every message is made of, whatever the transport:
+// a system call (getpid, which does nothing in the kernel) and a thread's wake-up (two threads
+// passing a token through two eventfds: one iteration is two wake-ups). A tile costs the farm
+// about ten wake-ups and several tens of system calls across the master's and the workers' threads
+// (ZeroMQ's I/O threads, the sockets' threads, the render thread's hand-over), so these two
+// figures set the farm's cost per tile on a given machine (docs/farm.md, "Speed").
+void BM_SystemCall(benchmark::State& state) {
+  for (auto _ : state) benchmark::DoNotOptimize(syscall(SYS_getpid));
+}
+BENCHMARK(BM_SystemCall)->Unit(benchmark::kNanosecond);
+
+void BM_ThreadWakeUpPair(benchmark::State& state) {
+  const int ping = eventfd(0, EFD_CLOEXEC), pong = eventfd(0, EFD_CLOEXEC);
+  std::atomic<bool> done{false};
+  std::thread echo([&] {
+    std::uint64_t v = 0;
+    while (read(ping, &v, sizeof v) == sizeof v && !done) {
+      v = 1;
+      if (write(pong, &v, sizeof v) != sizeof v) break;
+    }
+  });
+  for (auto _ : state) {
+    std::uint64_t v = 1;
+    if (write(ping, &v, sizeof v) != sizeof v || read(pong, &v, sizeof v) != sizeof v) {
+      state.SkipWithError("eventfd failed");
+      break;
+    }
+  }
+  done = true;
+  const std::uint64_t v = 1;
+  [[maybe_unused]] const ssize_t n = write(ping, &v, sizeof v);
+  echo.join();
+  close(ping);
+  close(pong);
+}
+BENCHMARK(BM_ThreadWakeUpPair)->Unit(benchmark::kMicrosecond);
 
 }  // namespace
 }  // namespace solidfarm
