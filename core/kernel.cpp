@@ -27,11 +27,16 @@ Vec3 perpendicular_from_camera(const Vec3& axis, const Footprint& footprint) {
   return normalize(projected);
 }
 
+// v / |v| with one division instead of three: this runs on every filtered pixel's path.
+Vec3 unit(const Vec3& v) {
+  return v * (1.0 / length(v));
+}
+
 }  // namespace
 
 SurfaceFrame surface_frame(const Footprint& footprint) {
-  const Vec3 n = normalize(footprint.normal);
-  const Vec3 e = normalize(footprint.eye - footprint.hit);
+  const Vec3 n = unit(footprint.normal);
+  const Vec3 e = unit(footprint.eye - footprint.hit);
   const Vec3 n_cross_e = cross(n, e);
   const double sin_phi = length(n_cross_e);
   const double cos_phi = dot(n, e);
