@@ -34,6 +34,17 @@ const Renderer& renderer() {
   return r;
 }
 
+// Points uniform in the block the frame shows (figure 8's one object), where its nodes lie.
+std::vector<Vec3> block_points(const Job& job) {
+  const ObjectParams& block = job.objects.at(0);
+  std::mt19937_64 rng(1991);
+  std::uniform_real_distribution<double> u(-0.5, 0.5);
+  std::vector<Vec3> pool(1 << 14);
+  for (Vec3& p : pool)
+    p = block.center + Vec3{u(rng) * block.size.x, u(rng) * block.size.y, u(rng) * block.size.z};
+  return pool;
+}
+
 // The floor, measured: as many evaluations of the job's texture as the frame spent, in batches
 // of `batch` random points of the block, spread over the same TBB threads. Seconds.
 double floor_seconds(const Texture& texture, const std::vector<Vec3>& pool, long evaluations,
@@ -51,39 +62,25 @@ double floor_seconds(const Texture& texture, const std::vector<Vec3>& pool, long
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
 }
 
-// The frame's rays alone: every pixel centre's camera ray cast into the job's scene, over the same
-// TBB threads, without filtering or shading. Seconds.
+// The frame's rays alone: every pixel centre's camera ray cast into the job's scene as the
+// renderer casts them (a row at a time as one stream), over the same TBB threads, without
+// filtering or shading. Seconds.
 double ray_seconds(const Job& job, const Scene& scene, const Camera& camera) {
   const auto start = std::chrono::steady_clock::now();
   tbb::parallel_for(tbb::blocked_range<int>(0, job.height), [&](const tbb::blocked_range<int>& r) {
-    for (int y = r.begin(); y < r.end(); ++y)
-      for (int x = 0; x < job.width; ++x)
-        benchmark::DoNotOptimize(scene.intersect(camera.ray(x + 0.5, y + 0.5)));
+    std::vector<Ray> rays(std::size_t(job.width));
+    std::vector<Hit> hits(rays.size());
+    for (int y = r.begin(); y < r.end(); ++y) {
+      for (int x = 0; x < job.width; ++x) rays[std::size_t(x)] = camera.ray(x + 0.5, y + 0.5);
+      scene.intersect(rays, hits);
+      benchmark::DoNotOptimize(hits.data());
+    }
   });
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
 }
 
-// The same on the calling thread alone, for a quarter of the evaluations: the cost of one with the
-// other core idle, as the texture benchmarks measure it. Nanoseconds an evaluation.
-double one_thread_ns(const Texture& texture, const std::vector<Vec3>& pool, long evaluations,
-                     std::size_t batch) {
-  const long calls = std::max(1L, evaluations / long(batch) / 4);
-  std::vector<Rgb> out(batch);
-  const auto start = std::chrono::steady_clock::now();
-  for (long c = 0; c < calls; ++c) {
-    const std::size_t at = std::size_t(c) * batch % (pool.size() - batch);
-    texture.eval(std::span(pool).subspan(at, batch), out);
-    benchmark::DoNotOptimize(out.data());
-  }
-  return std::chrono::duration<double, std::nano>(std::chrono::steady_clock::now() - start)
-             .count() /
-         double(calls * long(batch));
-}
-
 // Each iteration renders the frame, then spends its evaluations again as the floor, so the two
-// meet the same load on this shared machine; vs_floor is the ratio of their sums. vs_floor_1t sets
-// the frame against the one-thread cost of an evaluation times the evaluations over the cores (the
-// floor as the issue words it, which assumes two busy cores evaluate as fast as one).
+// meet the same load on this shared machine; vs_floor is the ratio of their sums.
 // vs_floor_and_rays adds the frame's ray casts to the floor: the whole of point sampling's work
 // is one evaluation and one ray a pixel, so its evaluations alone are no floor for it.
 void frame(benchmark::State& state, const std::string& variant_name, std::size_t batch) {
@@ -96,19 +93,13 @@ void frame(benchmark::State& state, const std::string& variant_name, std::size_t
     return;
   }
   const Texture texture(job.textures.at(0).params);
-  // Uniform in the block the frame shows (figure 8's one object), where the frame's nodes lie.
-  const ObjectParams& block = job.objects.at(0);
-  std::mt19937_64 rng(1991);
-  std::uniform_real_distribution<double> u(-0.5, 0.5);
-  std::vector<Vec3> pool(1 << 14);
-  for (Vec3& p : pool)
-    p = block.center + Vec3{u(rng) * block.size.x, u(rng) * block.size.y, u(rng) * block.size.z};
+  const std::vector<Vec3> pool = block_points(job);
 
   const Scene scene(bodies_of(job));
   const Camera camera(job.camera, job.width, job.height);
 
   long evaluations = 0;
-  double frame_s = 0.0, floor_s = 0.0, one_thread_s = 0.0, rays_s = 0.0;
+  double frame_s = 0.0, floor_s = 0.0, rays_s = 0.0;
   for (auto _ : state) {
     const auto start = std::chrono::steady_clock::now();
     const TileBuffer f = renderer().render(*variant, Rect{0, 0, job.width, job.height});
@@ -121,19 +112,37 @@ void frame(benchmark::State& state, const std::string& variant_name, std::size_t
     for (auto e : f.evals) evaluations += long(e);
     floor_s += floor_seconds(texture, pool, evaluations, batch);
     rays_s += ray_seconds(job, scene, camera);
-    one_thread_s += one_thread_ns(texture, pool, evaluations, batch) * 1e-9 * double(evaluations);
   }
   const double cores = tbb::this_task_arena::max_concurrency();
   const double n = double(state.iterations());
   state.counters["evals_per_pixel"] = double(evaluations) / (double(job.width) * job.height);
   state.counters["floor_ms"] = floor_s / n * 1e3;
   state.counters["eval_ns"] = floor_s / n * cores / double(evaluations) * 1e9;
-  state.counters["eval_ns_1t"] = one_thread_s / n / double(evaluations) * 1e9;
   state.counters["vs_floor"] = frame_s / floor_s;
-  state.counters["vs_floor_1t"] = frame_s / (one_thread_s / cores);
   state.counters["rays_ms"] = rays_s / n * 1e3;
   state.counters["vs_floor_and_rays"] = frame_s / (floor_s + rays_s);
 }
+
+// One evaluation on one thread with the other core idle, as the texture benchmarks measure it: the
+// issue's floor takes this cost times the evaluations over the cores, which assumes two busy cores
+// evaluate as fast as one alone (docs/render.md, "Speed", sets both floors side by side).
+void evaluation_one_thread(benchmark::State& state) {
+  const std::size_t batch = std::size_t(state.range(0));
+  const Texture texture(figure8().textures.at(0).params);
+  const std::vector<Vec3> pool = block_points(figure8());
+  std::vector<Rgb> out(batch);
+  std::size_t at = 0;
+  for (auto _ : state) {
+    texture.eval(std::span(pool).subspan(at, batch), out);
+    benchmark::DoNotOptimize(out.data());
+    at = (at + batch) % (pool.size() - batch);
+  }
+  state.SetItemsProcessed(state.iterations() * state.range(0));
+  state.counters["eval_ns"] = benchmark::Counter(double(state.iterations() * state.range(0)),
+                                                 benchmark::Counter::kIsRate |
+                                                     benchmark::Counter::kInvert);
+}
+BENCHMARK(evaluation_one_thread)->Arg(1)->Arg(27)->Arg(75);
 
 BENCHMARK_CAPTURE(frame, point, std::string("point-box-s1"), std::size_t{1})
     ->Unit(benchmark::kMillisecond)

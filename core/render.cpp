@@ -170,42 +170,44 @@ struct Renderer::Impl {
             std::uint8_t(bounded | (result.unresolved ? kUnresolved : 0))};
   }
 
-  void pixel(const VariantParams& variant, const Camera& camera, int x, int y, float* rgb,
-             std::uint32_t& evals, std::uint8_t& flags) const {
+  // samples x samples stratified jittered rays, point sampled, box filtered.
+  void supersample(const VariantParams& variant, const Camera& camera, int x, int y, float* rgb,
+                   std::uint32_t& evals, std::uint8_t& flags) const {
     Rgb colour;
     long evaluations = 0;
-    std::uint8_t pixel_flags = 0;
-    if (variant.mode == Mode::supersample) {
-      // samples x samples stratified jittered rays, point sampled, box filtered.
-      const int n = variant.samples;
-      for (int sy = 0; sy < n; ++sy) {
-        for (int sx = 0; sx < n; ++sx) {
-          const std::uint64_t k = std::uint64_t(sy) * n + sx;
-          const double jx = jitter(x, y, 2 * k), jy = jitter(x, y, 2 * k + 1);
-          const Ray ray = camera.ray(x + (sx + jx) / n, y + (sy + jy) / n);
-          const Hit hit = scene->intersect(ray);
-          if (!hit.valid) {
-            colour += job.light.background;
-            continue;
-          }
-          const Filtered f = filter(variant, camera, ray, hit);
-          colour += shade(hit, f.colour);
-          evaluations += f.evaluations;
+    const int n = variant.samples;
+    for (int sy = 0; sy < n; ++sy) {
+      for (int sx = 0; sx < n; ++sx) {
+        const std::uint64_t k = std::uint64_t(sy) * n + sx;
+        const double jx = jitter(x, y, 2 * k), jy = jitter(x, y, 2 * k + 1);
+        const Ray ray = camera.ray(x + (sx + jx) / n, y + (sy + jy) / n);
+        const Hit hit = scene->intersect(ray);
+        if (!hit.valid) {
+          colour += job.light.background;
+          continue;
         }
-      }
-      colour *= 1.0 / (double(n) * n);
-    } else {
-      const Ray ray = camera.ray(x + 0.5, y + 0.5);
-      const Hit hit = scene->intersect(ray);
-      if (hit.valid) {
         const Filtered f = filter(variant, camera, ray, hit);
-        colour = shade(hit, f.colour);
-        evaluations = f.evaluations;
-        pixel_flags = f.flags;
-      } else {
-        colour = job.light.background;
+        colour += shade(hit, f.colour);
+        evaluations += f.evaluations;
       }
     }
+    colour *= 1.0 / (double(n) * n);
+    store(colour, evaluations, 0, rgb, evals, flags);
+  }
+
+  // One ray a pixel, through its centre, already cast.
+  void pixel_at(const VariantParams& variant, const Camera& camera, const Ray& ray, const Hit& hit,
+                float* rgb, std::uint32_t& evals, std::uint8_t& flags) const {
+    if (!hit.valid) {
+      store(job.light.background, 0, 0, rgb, evals, flags);
+      return;
+    }
+    const Filtered f = filter(variant, camera, ray, hit);
+    store(shade(hit, f.colour), f.evaluations, f.flags, rgb, evals, flags);
+  }
+
+  static void store(const Rgb& colour, long evaluations, std::uint8_t pixel_flags, float* rgb,
+                    std::uint32_t& evals, std::uint8_t& flags) {
     rgb[0] = float(colour.r);
     rgb[1] = float(colour.g);
     rgb[2] = float(colour.b);
@@ -225,14 +227,37 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect) cons
   TileBuffer tile(rect);
   const Camera camera(variant.camera.value_or(impl_->job.camera), impl_->job.width,
                       impl_->job.height);
+  const auto index = [&](int x, int y) {
+    return std::size_t(y - rect.y0) * std::size_t(rect.width()) + std::size_t(x - rect.x0);
+  };
   tbb::parallel_for(
       tbb::blocked_range2d<int>(rect.y0, rect.y1, 4, rect.x0, rect.x1, 8),
       [&](const tbb::blocked_range2d<int>& r) {
         set_rendering_fp_state();
+        // A row of the task's pixel centres is cast as one coherent stream (supersampling casts
+        // its jittered rays one by one); a ray's hit does not depend on the stream it is in.
+        constexpr int kRow = 64;
+        Ray rays[kRow];
+        Hit hits[kRow];
         for (int y = r.rows().begin(); y < r.rows().end(); ++y) {
-          for (int x = r.cols().begin(); x < r.cols().end(); ++x) {
-            const std::size_t i = std::size_t(y - rect.y0) * rect.width() + (x - rect.x0);
-            impl_->pixel(variant, camera, x, y, &tile.rgb[3 * i], tile.evals[i], tile.flags[i]);
+          for (int x0 = r.cols().begin(); x0 < r.cols().end(); x0 += kRow) {
+            const int x1 = std::min(r.cols().end(), x0 + kRow);
+            if (variant.mode == Mode::supersample) {
+              for (int x = x0; x < x1; ++x) {
+                const std::size_t i = index(x, y);
+                impl_->supersample(variant, camera, x, y, &tile.rgb[3 * i], tile.evals[i],
+                                   tile.flags[i]);
+              }
+              continue;
+            }
+            const std::size_t n = std::size_t(x1 - x0);
+            for (int x = x0; x < x1; ++x) rays[x - x0] = camera.ray(x + 0.5, y + 0.5);
+            impl_->scene->intersect(std::span<const Ray>(rays, n), std::span<Hit>(hits, n));
+            for (int x = x0; x < x1; ++x) {
+              const std::size_t i = index(x, y);
+              impl_->pixel_at(variant, camera, rays[x - x0], hits[x - x0], &tile.rgb[3 * i],
+                              tile.evals[i], tile.flags[i]);
+            }
           }
         }
       });

@@ -2,6 +2,7 @@
 
 #include <embree3/rtcore.h>
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <numbers>
@@ -116,32 +117,42 @@ void plane_bounds(const RTCBoundsFunctionArguments* args) {
     b.lower_z = float(body.center.z) - pad, b.upper_z = float(body.center.z) + pad;
 }
 
+// Embree hands user geometry one ray (rtcIntersect1) or a packet of N (the ray streams of
+// Scene::intersect over a row of pixels); every valid lane is tested on its own.
 void plane_intersect(const RTCIntersectFunctionNArguments* args) {
-  if (args->N != 1 || !args->valid[0]) return;
   const auto& body = *static_cast<const Body*>(args->geometryUserPtr);
-  auto* rayhit = reinterpret_cast<RTCRayHit*>(args->rayhit);
-  RTCRay& r = rayhit->ray;
-  const Ray ray{{r.org_x, r.org_y, r.org_z}, {r.dir_x, r.dir_y, r.dir_z}};
-  const Interval in = plane_interval(body, ray);
-  if (!(in.entry > r.tnear && in.entry < r.tfar)) return;
-  r.tfar = float(in.entry);
-  RTCHit& h = rayhit->hit;
-  h.Ng_x = float(body.normal.x);
-  h.Ng_y = float(body.normal.y);
-  h.Ng_z = float(body.normal.z);
-  h.u = h.v = 0.0f;
-  h.primID = args->primID;
-  h.geomID = args->geomID;
-  h.instID[0] = args->context->instID[0];
+  const unsigned n = args->N;
+  RTCRayN* rays = RTCRayHitN_RayN(args->rayhit, n);
+  RTCHitN* hits = RTCRayHitN_HitN(args->rayhit, n);
+  for (unsigned i = 0; i < n; ++i) {
+    if (args->valid[i] == 0) continue;
+    const Ray ray{{RTCRayN_org_x(rays, n, i), RTCRayN_org_y(rays, n, i), RTCRayN_org_z(rays, n, i)},
+                  {RTCRayN_dir_x(rays, n, i), RTCRayN_dir_y(rays, n, i), RTCRayN_dir_z(rays, n, i)}};
+    const Interval in = plane_interval(body, ray);
+    if (!(in.entry > RTCRayN_tnear(rays, n, i) && in.entry < RTCRayN_tfar(rays, n, i))) continue;
+    RTCRayN_tfar(rays, n, i) = float(in.entry);
+    RTCHitN_Ng_x(hits, n, i) = float(body.normal.x);
+    RTCHitN_Ng_y(hits, n, i) = float(body.normal.y);
+    RTCHitN_Ng_z(hits, n, i) = float(body.normal.z);
+    RTCHitN_u(hits, n, i) = RTCHitN_v(hits, n, i) = 0.0f;
+    RTCHitN_primID(hits, n, i) = args->primID;
+    RTCHitN_geomID(hits, n, i) = args->geomID;
+    RTCHitN_instID(hits, n, i, 0) = args->context->instID[0];
+  }
 }
 
 void plane_occluded(const RTCOccludedFunctionNArguments* args) {
-  if (args->N != 1 || !args->valid[0]) return;
   const auto& body = *static_cast<const Body*>(args->geometryUserPtr);
-  auto* r = reinterpret_cast<RTCRay*>(args->ray);
-  const Ray ray{{r->org_x, r->org_y, r->org_z}, {r->dir_x, r->dir_y, r->dir_z}};
-  const Interval in = plane_interval(body, ray);
-  if (in.entry > r->tnear && in.entry < r->tfar) r->tfar = -std::numeric_limits<float>::infinity();
+  const unsigned n = args->N;
+  for (unsigned i = 0; i < n; ++i) {
+    if (args->valid[i] == 0) continue;
+    RTCRayN* r = args->ray;
+    const Ray ray{{RTCRayN_org_x(r, n, i), RTCRayN_org_y(r, n, i), RTCRayN_org_z(r, n, i)},
+                  {RTCRayN_dir_x(r, n, i), RTCRayN_dir_y(r, n, i), RTCRayN_dir_z(r, n, i)}};
+    const Interval in = plane_interval(body, ray);
+    if (in.entry > RTCRayN_tnear(r, n, i) && in.entry < RTCRayN_tfar(r, n, i))
+      RTCRayN_tfar(r, n, i) = -std::numeric_limits<float>::infinity();
+  }
 }
 
 }  // namespace
@@ -286,6 +297,24 @@ Hit Scene::intersect(const Ray& ray) const {
   rtcInitIntersectContext(&context);
   RTCRayHit rh = embree_ray(ray, 0.0);
   rtcIntersect1(embree_->scene, &context, &rh);
+  return refine(ray, rh);
+}
+
+void Scene::intersect(std::span<const Ray> rays, std::span<Hit> hits) const {
+  constexpr std::size_t kStream = 64;
+  RTCRayHit stream[kStream];
+  for (std::size_t begin = 0; begin < rays.size(); begin += kStream) {
+    const std::size_t count = std::min(kStream, rays.size() - begin);
+    for (std::size_t i = 0; i < count; ++i) stream[i] = embree_ray(rays[begin + i], 0.0);
+    RTCIntersectContext context;
+    rtcInitIntersectContext(&context);
+    context.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
+    rtcIntersect1M(embree_->scene, &context, stream, unsigned(count), sizeof(RTCRayHit));
+    for (std::size_t i = 0; i < count; ++i) hits[begin + i] = refine(rays[begin + i], stream[i]);
+  }
+}
+
+Hit Scene::refine(const Ray& ray, const RTCRayHit& rh) const {
   Hit hit;
   if (rh.hit.geomID == RTC_INVALID_GEOMETRY_ID) return hit;
 

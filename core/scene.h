@@ -6,12 +6,15 @@
 
 #include <array>
 #include <memory>
+#include <span>
 #include <vector>
 
 #include "core/camera.h"
 #include "core/color.h"
 #include "core/job.h"
 #include "core/vec.h"
+
+struct RTCRayHit;  // Embree's ray and hit, for Scene::refine
 
 namespace solidfarm {
 
@@ -62,6 +65,9 @@ class Scene {
 
   /// The nearest hit of a ray from its origin; refined in double.
   Hit intersect(const Ray& ray) const;
+  /// The same for many rays at once, hits[i] for rays[i] (a row of pixels: Embree's coherent ray
+  /// streams). A ray's hit does not depend on the rays beside it. rays.size() == hits.size().
+  void intersect(std::span<const Ray> rays, std::span<Hit> hits) const;
   /// The ray's exit from a closed body as Embree reports it for a ray started just inside: the
   /// cross-check of the closed form in Hit::exit (tests).
   double exit_by_embree(const Ray& ray, const Hit& hit) const;
@@ -70,6 +76,7 @@ class Scene {
 
  private:
   struct Embree;
+  Hit refine(const Ray& ray, const ::RTCRayHit& rh) const;
   std::vector<Body> bodies_;
   std::unique_ptr<Embree> embree_;
 };
