@@ -166,22 +166,24 @@ bool adaptive_simpson_multi(SimpsonWorkspace<Value>& ws, int count, double a, do
   ws.values.resize(ws.abscissae.size());
   eval(std::span<const Abscissa>(ws.abscissae), std::span<Value>(ws.values));
 
-  auto process = [&](const Interval& s, const Value& f_left, const Value& f_right) {
-    const double h = s.b - s.a, mid = 0.5 * (s.a + s.b);
-    const Value left = (h / 12.0) * (s.fa + 4.0 * f_left + s.fm);
-    const Value right = (h / 12.0) * (s.fm + 4.0 * f_right + s.fb);
+  // The interval's fields one by one rather than an Interval: a temporary of 168 bytes, written
+  // field by field and copied on in vector-wide loads, stalls on every store it reads back.
+  auto process = [&](int integral, double ia, double ib, const Value& fa, const Value& fm,
+                     const Value& fb, const Value& whole, double tol, int depth,
+                     const Value& f_left, const Value& f_right) {
+    const double h = ib - ia, mid = 0.5 * (ia + ib);
+    const Value left = (h / 12.0) * (fa + 4.0 * f_left + fm);
+    const Value right = (h / 12.0) * (fm + 4.0 * f_right + fb);
     const Value halves = left + right;
-    const Value difference = halves - s.whole;
-    if (error(difference) <= 15.0 * s.tolerance) {
-      results[s.integral] += halves + (1.0 / 15.0) * difference;
-    } else if (s.depth >= max_depth) {
-      results[s.integral] += halves;
+    const Value difference = halves - whole;
+    if (error(difference) <= 15.0 * tol) {
+      results[integral] += halves + (1.0 / 15.0) * difference;
+    } else if (depth >= max_depth) {
+      results[integral] += halves;
       unresolved = true;
     } else {
-      ws.next.push_back(
-          {s.integral, s.a, mid, s.fa, f_left, s.fm, left, 0.5 * s.tolerance, s.depth + 1});
-      ws.next.push_back(
-          {s.integral, mid, s.b, s.fm, f_right, s.fb, right, 0.5 * s.tolerance, s.depth + 1});
+      ws.next.emplace_back(integral, ia, mid, fa, f_left, fm, left, 0.5 * tol, depth + 1);
+      ws.next.emplace_back(integral, mid, ib, fm, f_right, fb, right, 0.5 * tol, depth + 1);
     }
   };
 
@@ -189,7 +191,7 @@ bool adaptive_simpson_multi(SimpsonWorkspace<Value>& ws, int count, double a, do
   for (int i = 0; i < count; ++i) {
     const Value* v = ws.values.data() + 5 * i;
     const Value whole = ((b - a) / 6.0) * (v[0] + 4.0 * v[2] + v[4]);
-    process(Interval{i, a, b, v[0], v[2], v[4], whole, tolerance, 0}, v[1], v[3]);
+    process(i, a, b, v[0], v[2], v[4], whole, tolerance, 0, v[1], v[3]);
   }
   while (!ws.next.empty()) {
     std::swap(ws.pending, ws.next);
@@ -206,8 +208,11 @@ bool adaptive_simpson_multi(SimpsonWorkspace<Value>& ws, int count, double a, do
     }
     ws.values.resize(ws.abscissae.size());
     eval(std::span<const Abscissa>(ws.abscissae), std::span<Value>(ws.values));
-    for (std::size_t j = 0; j < ws.pending.size(); ++j)
-      process(ws.pending[j], ws.values[2 * j], ws.values[2 * j + 1]);
+    for (std::size_t j = 0; j < ws.pending.size(); ++j) {
+      const Interval& s = ws.pending[j];
+      process(s.integral, s.a, s.b, s.fa, s.fm, s.fb, s.whole, s.tolerance, s.depth,
+              ws.values[2 * j], ws.values[2 * j + 1]);
+    }
   }
   return unresolved;
 }
