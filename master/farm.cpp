@@ -165,7 +165,6 @@ FarmRun Farm::run(LocalWorkers* local, const std::atomic<bool>& stop, std::size_
     }
     if (dispatcher_.alive() >= quorum) {
       quorum = 0;
-      dispatching_ = true;
       dispatch(run);
     }
     keep_alive();
@@ -249,9 +248,6 @@ void Farm::handle(const std::string& identity, const zmq::message_t& payload, Fa
       retire_if_blocked(*worker);
       return;
     }
-    // The worker's next tile first: the round trip is what a worker waits through behind a
-    // cheap tile, so the request leaves before the master assembles and stores this one.
-    if (dispatching_) dispatch(run);
     if (checkpoint_) checkpoint_->write_later(result->id, payload.to_string_view());
     run.frames[result->id.variant].blit(result->tile);
     run.last_receive[result->id.variant] = t;

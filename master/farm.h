@@ -89,7 +89,6 @@ class Farm {
   std::unique_ptr<ZapHandler> zap_;  ///< before the router: it must answer the router's first peer
   zmq::socket_t router_;
   std::unique_ptr<Checkpoint> checkpoint_;
-  bool dispatching_ = false;  ///< the quorum has joined: results are answered with tiles at once
   std::string endpoint_;
   Dispatcher dispatcher_;
   std::chrono::steady_clock::time_point start_;
