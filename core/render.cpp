@@ -236,7 +236,7 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect) cons
         set_rendering_fp_state();
         // A row of the task's pixel centres is cast as one coherent stream (supersampling casts
         // its jittered rays one by one); a ray's hit does not depend on the stream it is in.
-        constexpr int kRow = 64;
+        constexpr int kRow = 32;
         Ray rays[kRow];
         Hit hits[kRow];
         for (int y = r.rows().begin(); y < r.rows().end(); ++y) {
