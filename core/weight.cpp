@@ -17,19 +17,9 @@ double gaussian_normalisation() {
 
 }  // namespace
 
-double weight_1d(Weight weight, double t) {
-  if (!(std::abs(t) <= 1.0)) return 0.0;
-  switch (weight) {
-    case Weight::box:
-      return 0.5;
-    case Weight::bartlett:
-      return 1.0 - std::abs(t);
-    case Weight::gaussian: {
-      static const double normalisation = gaussian_normalisation();
-      return normalisation * std::exp(-t * t / (2.0 * kGaussianSigma * kGaussianSigma));
-    }
-  }
-  return 0.0;
+double gaussian_weight_1d(double t) {
+  static const double normalisation = gaussian_normalisation();
+  return normalisation * std::exp(-t * t / (2.0 * kGaussianSigma * kGaussianSigma));
 }
 
 bool has_kink(Weight weight) {
