@@ -56,6 +56,24 @@ TEST(Texture, BatchIsBitIdenticalToPointEvalWhateverTheBatch) {
   }
 }
 
+TEST(Texture, EvalInAFrameIsEvalAtTheMappedPoints) {
+  // The quadrature's call: nodes in box coordinates, mapped as the texture reads them, must give
+  // the bits of the same points formed first and evaluated as an array.
+  const Vec3 origin{0.31, -0.72, 0.05}, a{0.011, 0.002, -0.004}, b{-0.003, 0.009, 0.001},
+      c{0.0005, 0.0002, 0.004};
+  const auto nodes = random_points(131, 1.0, 7);
+  for (TextureKind kind : kAllKinds) {
+    const Texture texture = make(kind, 2.5, {0.1, 0.2, -0.3});
+    std::vector<Vec3> points;
+    for (const Vec3& n : nodes) points.push_back(origin + a * n.x + b * n.y + c * n.z);
+    std::vector<Rgb> expected(points.size()), mapped(points.size());
+    texture.eval(points, expected);
+    texture.eval(origin, a, b, c, nodes, mapped);
+    for (std::size_t i = 0; i < points.size(); ++i)
+      ASSERT_TRUE(same_bits(mapped[i], expected[i])) << int(kind) << " node " << i;
+  }
+}
+
 TEST(Texture, NoiseIsGreyHalfPlusHalfNoise) {
   const Texture texture = make(TextureKind::noise);
   for (const Vec3& p : random_points(200, 20.0, 5)) {
