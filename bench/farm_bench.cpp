@@ -414,7 +414,7 @@ void BM_ThreadWakeUpPair(benchmark::State& state) {
   close(ping);
   close(pong);
 }
-BENCHMARK(BM_ThreadWakeUpPair)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_ThreadWakeUpPair)->Unit(benchmark::kMicrosecond)->UseRealTime();
 
 }  // namespace
 }  // namespace solidfarm

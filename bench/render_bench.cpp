@@ -63,18 +63,14 @@ double floor_seconds(const Texture& texture, const std::vector<Vec3>& pool, long
 }
 
 // The frame's rays alone: every pixel centre's camera ray cast into the job's scene as the
-// renderer casts them (a row at a time as one stream), over the same TBB threads, without
-// filtering or shading. Seconds.
+// renderer casts it (one rtcIntersect1 a pixel), over the same TBB threads, without filtering or
+// shading. Seconds.
 double ray_seconds(const Job& job, const Scene& scene, const Camera& camera) {
   const auto start = std::chrono::steady_clock::now();
   tbb::parallel_for(tbb::blocked_range<int>(0, job.height), [&](const tbb::blocked_range<int>& r) {
-    std::vector<Ray> rays(std::size_t(job.width));
-    std::vector<Hit> hits(rays.size());
-    for (int y = r.begin(); y < r.end(); ++y) {
-      for (int x = 0; x < job.width; ++x) rays[std::size_t(x)] = camera.ray(x + 0.5, y + 0.5);
-      scene.intersect(rays, hits);
-      benchmark::DoNotOptimize(hits.data());
-    }
+    for (int y = r.begin(); y < r.end(); ++y)
+      for (int x = 0; x < job.width; ++x)
+        benchmark::DoNotOptimize(scene.intersect(camera.ray(x + 0.5, y + 0.5)));
   });
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
 }
@@ -138,9 +134,10 @@ void evaluation_one_thread(benchmark::State& state) {
     at = (at + batch) % (pool.size() - batch);
   }
   state.SetItemsProcessed(state.iterations() * state.range(0));
-  state.counters["eval_ns"] = benchmark::Counter(double(state.iterations() * state.range(0)),
-                                                 benchmark::Counter::kIsRate |
-                                                     benchmark::Counter::kInvert);
+  // Time per evaluation (Google Benchmark prints it scaled, e.g. "35.0ns"; JSON holds seconds).
+  state.counters["per_evaluation"] = benchmark::Counter(
+      double(state.iterations() * state.range(0)),
+      benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
 }
 BENCHMARK(evaluation_one_thread)->Arg(1)->Arg(27)->Arg(75);
 

@@ -234,30 +234,20 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect) cons
       tbb::blocked_range2d<int>(rect.y0, rect.y1, 4, rect.x0, rect.x1, 8),
       [&](const tbb::blocked_range2d<int>& r) {
         set_rendering_fp_state();
-        // A row of the task's pixel centres is cast as one coherent stream (supersampling casts
-        // its jittered rays one by one); a ray's hit does not depend on the stream it is in.
-        constexpr int kRow = 32;
-        Ray rays[kRow];
-        Hit hits[kRow];
         for (int y = r.rows().begin(); y < r.rows().end(); ++y) {
-          for (int x0 = r.cols().begin(); x0 < r.cols().end(); x0 += kRow) {
-            const int x1 = std::min(r.cols().end(), x0 + kRow);
+          for (int x = r.cols().begin(); x < r.cols().end(); ++x) {
+            const std::size_t i = index(x, y);
             if (variant.mode == Mode::supersample) {
-              for (int x = x0; x < x1; ++x) {
-                const std::size_t i = index(x, y);
-                impl_->supersample(variant, camera, x, y, &tile.rgb[3 * i], tile.evals[i],
-                                   tile.flags[i]);
-              }
+              impl_->supersample(variant, camera, x, y, &tile.rgb[3 * i], tile.evals[i],
+                                 tile.flags[i]);
               continue;
             }
-            const std::size_t n = std::size_t(x1 - x0);
-            for (int x = x0; x < x1; ++x) rays[x - x0] = camera.ray(x + 0.5, y + 0.5);
-            impl_->scene->intersect(std::span<const Ray>(rays, n), std::span<Hit>(hits, n));
-            for (int x = x0; x < x1; ++x) {
-              const std::size_t i = index(x, y);
-              impl_->pixel_at(variant, camera, rays[x - x0], hits[x - x0], &tile.rgb[3 * i],
-                              tile.evals[i], tile.flags[i]);
-            }
+            // One ray a pixel, cast alone: Embree's ray streams and packets take other edge
+            // tests than rtcIntersect1, and which they take depends on the rays beside it, so a
+            // silhouette pixel could change with the tiling (docs/render.md, "Speed").
+            const Ray ray = camera.ray(x + 0.5, y + 0.5);
+            impl_->pixel_at(variant, camera, ray, impl_->scene->intersect(ray), &tile.rgb[3 * i],
+                            tile.evals[i], tile.flags[i]);
           }
         }
       });

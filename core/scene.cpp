@@ -2,7 +2,6 @@
 
 #include <embree3/rtcore.h>
 
-#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <numbers>
@@ -117,8 +116,8 @@ void plane_bounds(const RTCBoundsFunctionArguments* args) {
     b.lower_z = float(body.center.z) - pad, b.upper_z = float(body.center.z) + pad;
 }
 
-// Embree hands user geometry one ray (rtcIntersect1) or a packet of N (the ray streams of
-// Scene::intersect over a row of pixels); every valid lane is tested on its own.
+// Embree hands user geometry one ray (rtcIntersect1, all the renderer casts) or a packet of N
+// (streams and packets); every valid lane is tested on its own.
 void plane_intersect(const RTCIntersectFunctionNArguments* args) {
   const auto& body = *static_cast<const Body*>(args->geometryUserPtr);
   const unsigned n = args->N;
@@ -298,20 +297,6 @@ Hit Scene::intersect(const Ray& ray) const {
   RTCRayHit rh = embree_ray(ray, 0.0);
   rtcIntersect1(embree_->scene, &context, &rh);
   return refine(ray, rh);
-}
-
-void Scene::intersect(std::span<const Ray> rays, std::span<Hit> hits) const {
-  constexpr std::size_t kStream = 64;
-  RTCRayHit stream[kStream];
-  for (std::size_t begin = 0; begin < rays.size(); begin += kStream) {
-    const std::size_t count = std::min(kStream, rays.size() - begin);
-    for (std::size_t i = 0; i < count; ++i) stream[i] = embree_ray(rays[begin + i], 0.0);
-    RTCIntersectContext context;
-    rtcInitIntersectContext(&context);
-    context.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
-    rtcIntersect1M(embree_->scene, &context, stream, unsigned(count), sizeof(RTCRayHit));
-    for (std::size_t i = 0; i < count; ++i) hits[begin + i] = refine(rays[begin + i], stream[i]);
-  }
 }
 
 Hit Scene::refine(const Ray& ray, const RTCRayHit& rh) const {

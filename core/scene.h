@@ -6,7 +6,6 @@
 
 #include <array>
 #include <memory>
-#include <span>
 #include <vector>
 
 #include "core/camera.h"
@@ -65,9 +64,6 @@ class Scene {
 
   /// The nearest hit of a ray from its origin; refined in double.
   Hit intersect(const Ray& ray) const;
-  /// The same for many rays at once, hits[i] for rays[i] (a row of pixels: Embree's coherent ray
-  /// streams). A ray's hit does not depend on the rays beside it. rays.size() == hits.size().
-  void intersect(std::span<const Ray> rays, std::span<Hit> hits) const;
   /// The ray's exit from a closed body as Embree reports it for a ray started just inside: the
   /// cross-check of the closed form in Hit::exit (tests).
   double exit_by_embree(const Ray& ray, const Hit& hit) const;

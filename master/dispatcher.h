@@ -65,7 +65,6 @@ struct WorkerRecord {
   std::uint32_t threads = 1;
   bool alive = true;
   bool has_job = false;           ///< the job text was sent on this connection
-  std::size_t unbilled_bytes = 0;  ///< sent outside a tile (the job at READY): the next tile's
   double heard = 0.0;             ///< the last message from it
   double sent = 0.0;              ///< the last message to it
   std::vector<std::size_t> held;  ///< attempts in flight on it

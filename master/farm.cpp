@@ -6,7 +6,6 @@
 #include <filesystem>
 #include <iterator>
 #include <stdexcept>
-#include <utility>
 
 #include <spdlog/spdlog.h>
 #include <zmq_addon.hpp>
@@ -224,15 +223,6 @@ void Farm::handle(const std::string& identity, const zmq::message_t& payload, Fa
       spdlog::info("worker {} joined from {} with {} threads", ready->worker, ready->host,
                    ready->threads);
     dispatcher_.ready(identity, *ready, t);
-    // The job goes out at once, so the worker parses it and builds its scene while the master
-    // waits for a quorum or for the worker's first tile.
-    if (const auto joined = dispatcher_.find(identity)) {
-      WorkerRecord& w = dispatcher_.workers()[*joined];
-      if (w.alive && !w.has_job && send(*joined, job_frame_)) {
-        w.has_job = true;
-        w.unbilled_bytes += job_frame_.size();  // counted with its first tile's bytes_sent
-      }
-    }
     return;
   }
   const std::optional<std::size_t> worker = dispatcher_.find(identity);
@@ -272,7 +262,7 @@ void Farm::handle(const std::string& identity, const zmq::message_t& payload, Fa
 void Farm::dispatch(FarmRun& run) {
   for (std::size_t i = 0; i < dispatcher_.workers().size(); ++i) {
     while (const auto attempt = dispatcher_.assign(i, now())) {
-      std::size_t bytes = std::exchange(dispatcher_.workers()[i].unbilled_bytes, 0);
+      std::size_t bytes = 0;
       if (!dispatcher_.workers()[i].has_job) {
         if (!send(i, job_frame_)) break;
         dispatcher_.workers()[i].has_job = true;

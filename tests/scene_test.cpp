@@ -1,10 +1,7 @@
 // The scene and the camera: rays hit what they should, in double, out to the horizon.
 #include <gtest/gtest.h>
 
-#include <algorithm>
 #include <cmath>
-#include <span>
-#include <vector>
 #include <numbers>
 
 #include "core/camera.h"
@@ -127,51 +124,6 @@ TEST(Scene, EyeInsideSphereSeesTheInsideSurface) {
   EXPECT_TRUE(hit.bounded_eye_inside);
   EXPECT_NEAR(hit.t, 1.5, 1e-12);
   EXPECT_NEAR(hit.normal.z, 1.0, 1e-12);  // turned to face the eye
-}
-
-TEST(Scene, RayStreamsHitWhatSingleRaysHit) {
-  // The renderer casts a row of pixel centres as one stream; each ray's hit must be the one its
-  // own rtcIntersect1 gives, whatever the stream's length and the rays beside it (silhouettes of
-  // a sphere and a rotated box included, and the plane, whose user geometry Embree then calls
-  // with packets).
-  Scene scene({sphere({0, 0.3, 0}, 1.0), box({1.4, -0.2, -0.6}, {0.3, 0.5, 0.3}, {10, 30, 0}),
-               plane({0, -0.7, 0}, {0, 1, 0})});
-  CameraParams params;
-  params.eye = {3.0, 2.0, 4.0};
-  params.look_at = {0.0, 0.6, 0.0};  // the horizon across the frame: misses above it
-  params.view_x = 1.6;
-  params.view_y = 1.2;
-  const int width = 160, height = 120;
-  const Camera camera(params, width, height);
-  std::vector<Ray> rays;
-  for (int y = 0; y < height; ++y)
-    for (int x = 0; x < width; ++x) rays.push_back(camera.ray(x + 0.5, y + 0.5));
-  std::vector<Hit> single;
-  for (const Ray& r : rays) single.push_back(scene.intersect(r));
-  int hits = 0;
-  for (const Hit& h : single) hits += h.valid;
-  ASSERT_GT(hits, int(rays.size()) / 2);
-  ASSERT_LT(hits, int(rays.size()));
-  for (const std::size_t stream : {std::size_t{1}, std::size_t{7}, std::size_t{64}, std::size_t{333}}) {
-    std::vector<Hit> streamed(rays.size());
-    for (std::size_t begin = 0; begin < rays.size(); begin += stream) {
-      const std::size_t n = std::min(stream, rays.size() - begin);
-      scene.intersect(std::span<const Ray>(rays.data() + begin, n),
-                      std::span<Hit>(streamed.data() + begin, n));
-    }
-    for (std::size_t i = 0; i < rays.size(); ++i) {
-      const Hit& a = single[i];
-      const Hit& b = streamed[i];
-      ASSERT_EQ(a.valid, b.valid) << "ray " << i << " stream " << stream;
-      if (!a.valid) continue;
-      ASSERT_EQ(a.body, b.body) << "ray " << i << " stream " << stream;
-      ASSERT_EQ(a.t, b.t) << "ray " << i << " stream " << stream;
-      ASSERT_EQ(a.normal.x, b.normal.x);
-      ASSERT_EQ(a.normal.y, b.normal.y);
-      ASSERT_EQ(a.normal.z, b.normal.z);
-      ASSERT_EQ(a.exit, b.exit);
-    }
-  }
 }
 
 TEST(Camera, ThetaFollowsThePaper) {
