@@ -63,14 +63,24 @@ double floor_seconds(const Texture& texture, const std::vector<Vec3>& pool, long
 }
 
 // The frame's rays alone: every pixel centre's camera ray cast into the job's scene as the
-// renderer casts it (one rtcIntersect1 a pixel), over the same TBB threads, without filtering or
-// shading. Seconds.
+// renderer casts them (packets of eight columns, Scene::intersect8), over the same TBB threads,
+// without filtering or shading. Seconds.
 double ray_seconds(const Job& job, const Scene& scene, const Camera& camera) {
   const auto start = std::chrono::steady_clock::now();
   tbb::parallel_for(tbb::blocked_range<int>(0, job.height), [&](const tbb::blocked_range<int>& r) {
-    for (int y = r.begin(); y < r.end(); ++y)
-      for (int x = 0; x < job.width; ++x)
-        benchmark::DoNotOptimize(scene.intersect(camera.ray(x + 0.5, y + 0.5)));
+    for (int y = r.begin(); y < r.end(); ++y) {
+      for (int base = 0; base < job.width; base += 8) {
+        Ray rays[8];
+        bool active[8];
+        Hit hits[8];
+        for (int k = 0; k < 8; ++k) {
+          active[k] = base + k < job.width;
+          if (active[k]) rays[k] = camera.ray(base + k + 0.5, y + 0.5);
+        }
+        scene.intersect8(rays, active, hits);
+        benchmark::DoNotOptimize(hits);
+      }
+    }
   });
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
 }

@@ -234,20 +234,35 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect) cons
       tbb::blocked_range2d<int>(rect.y0, rect.y1, 4, rect.x0, rect.x1, 8),
       [&](const tbb::blocked_range2d<int>& r) {
         set_rendering_fp_state();
+        const int width = impl_->job.width;
         for (int y = r.rows().begin(); y < r.rows().end(); ++y) {
-          for (int x = r.cols().begin(); x < r.cols().end(); ++x) {
-            const std::size_t i = index(x, y);
-            if (variant.mode == Mode::supersample) {
+          if (variant.mode == Mode::supersample) {
+            for (int x = r.cols().begin(); x < r.cols().end(); ++x) {
+              const std::size_t i = index(x, y);
               impl_->supersample(variant, camera, x, y, &tile.rgb[3 * i], tile.evals[i],
                                  tile.flags[i]);
-              continue;
             }
-            // One ray a pixel, cast alone: Embree's ray streams and packets take other edge
-            // tests than rtcIntersect1, and which they take depends on the rays beside it, so a
-            // silhouette pixel could change with the tiling (docs/render.md, "Speed").
-            const Ray ray = camera.ray(x + 0.5, y + 0.5);
-            impl_->pixel_at(variant, camera, ray, impl_->scene->intersect(ray), &tile.rgb[3 * i],
-                            tile.evals[i], tile.flags[i]);
+            continue;
+          }
+          // The pixel centres go to Embree eight at a time, as the packet of absolute columns
+          // 8k..8k+7 however the tile or the task cuts the row: a lane's hit may depend on its
+          // packet (Scene::intersect8), so every pixel meets Embree in the same packet every
+          // time; a tile's edge only costs the rays of its packets' other columns.
+          for (int base = r.cols().begin() / 8 * 8; base < r.cols().end(); base += 8) {
+            Ray rays[8];
+            bool active[8];
+            Hit hits[8];
+            for (int k = 0; k < 8; ++k) {
+              active[k] = base + k < width;
+              if (active[k]) rays[k] = camera.ray(base + k + 0.5, y + 0.5);
+            }
+            impl_->scene->intersect8(rays, active, hits);
+            for (int x = std::max(base, r.cols().begin()); x < std::min(base + 8, r.cols().end());
+                 ++x) {
+              const std::size_t i = index(x, y);
+              impl_->pixel_at(variant, camera, rays[x - base], hits[x - base], &tile.rgb[3 * i],
+                              tile.evals[i], tile.flags[i]);
+            }
           }
         }
       });

@@ -116,8 +116,8 @@ void plane_bounds(const RTCBoundsFunctionArguments* args) {
     b.lower_z = float(body.center.z) - pad, b.upper_z = float(body.center.z) + pad;
 }
 
-// Embree hands user geometry one ray (rtcIntersect1, all the renderer casts) or a packet of N
-// (streams and packets); every valid lane is tested on its own.
+// Embree hands user geometry one ray (rtcIntersect1) or a packet of N (rtcIntersect8, the
+// renderer's rows of pixel centres); every valid lane is tested on its own.
 void plane_intersect(const RTCIntersectFunctionNArguments* args) {
   const auto& body = *static_cast<const Body*>(args->geometryUserPtr);
   const unsigned n = args->N;
@@ -297,6 +297,34 @@ Hit Scene::intersect(const Ray& ray) const {
   RTCRayHit rh = embree_ray(ray, 0.0);
   rtcIntersect1(embree_->scene, &context, &rh);
   return refine(ray, rh);
+}
+
+void Scene::intersect8(const Ray (&rays)[8], const bool (&active)[8], Hit (&hits)[8]) const {
+  alignas(32) int valid[8];
+  RTCRayHit8 packet{};
+  for (int i = 0; i < 8; ++i) {
+    valid[i] = active[i] ? -1 : 0;
+    packet.ray.org_x[i] = float(rays[i].origin.x);
+    packet.ray.org_y[i] = float(rays[i].origin.y);
+    packet.ray.org_z[i] = float(rays[i].origin.z);
+    packet.ray.dir_x[i] = float(rays[i].direction.x);
+    packet.ray.dir_y[i] = float(rays[i].direction.y);
+    packet.ray.dir_z[i] = float(rays[i].direction.z);
+    packet.ray.tnear[i] = 0.0f;
+    packet.ray.tfar[i] = std::numeric_limits<float>::infinity();
+    packet.ray.mask[i] = ~0u;
+    packet.hit.geomID[i] = RTC_INVALID_GEOMETRY_ID;
+    packet.hit.instID[0][i] = RTC_INVALID_GEOMETRY_ID;
+  }
+  RTCIntersectContext context;
+  rtcInitIntersectContext(&context);
+  context.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
+  rtcIntersect8(valid, embree_->scene, &context, &packet);
+  for (int i = 0; i < 8; ++i) {
+    if (!active[i]) continue;
+    const RTCRayHit one = rtcGetRayHitFromRayHitN(reinterpret_cast<RTCRayHitN*>(&packet), 8, i);
+    hits[i] = refine(rays[i], one);
+  }
 }
 
 Hit Scene::refine(const Ray& ray, const RTCRayHit& rh) const {

@@ -64,6 +64,12 @@ class Scene {
 
   /// The nearest hit of a ray from its origin; refined in double.
   Hit intersect(const Ray& ray) const;
+  /// Eight rays as one Embree packet (rtcIntersect8); lanes not `active` are left out and their
+  /// hits untouched. A lane's hit may depend on the packet it is in (Embree's packet traversal
+  /// tests triangle edges otherwise than rtcIntersect1, and its order follows the packet), so a
+  /// caller that needs the same bits every time must form each packet the same way every time:
+  /// the renderer's are the pixel centres at absolute columns 8k..8k+7 of a row.
+  void intersect8(const Ray (&rays)[8], const bool (&active)[8], Hit (&hits)[8]) const;
   /// The ray's exit from a closed body as Embree reports it for a ray started just inside: the
   /// cross-check of the closed form in Hit::exit (tests).
   double exit_by_embree(const Ray& ray, const Hit& hit) const;

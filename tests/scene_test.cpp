@@ -126,6 +126,53 @@ TEST(Scene, EyeInsideSphereSeesTheInsideSurface) {
   EXPECT_NEAR(hit.normal.z, 1.0, 1e-12);  // turned to face the eye
 }
 
+TEST(Scene, PacketsOfEightHitWhatSingleRaysHit) {
+  // The renderer's packets: eight pixel centres of a row. Each lane's body and hit must be the
+  // single ray's (the hit is refined in closed form from the body, so t and N match to the bit);
+  // Embree's packet and single-ray edge tests may round differently only for a ray grazing a
+  // triangle's edge, which a few silhouette pixels of a 160 x 120 frame might be.
+  Scene scene({sphere({0, 0.3, 0}, 1.0), box({1.4, -0.2, -0.6}, {0.3, 0.5, 0.3}, {10, 30, 0}),
+               plane({0, -0.7, 0}, {0, 1, 0})});
+  CameraParams params;
+  params.eye = {3.0, 2.0, 4.0};
+  params.look_at = {0.0, 0.6, 0.0};  // the horizon across the frame: misses above it
+  params.view_x = 1.6;
+  params.view_y = 1.2;
+  const int width = 160, height = 120;
+  const Camera camera(params, width, height);
+  int hits = 0, differ = 0;
+  for (int y = 0; y < height; ++y) {
+    for (int base = 0; base < width; base += 8) {
+      Ray rays[8];
+      bool active[8];
+      Hit packet[8];
+      for (int k = 0; k < 8; ++k) {
+        rays[k] = camera.ray(base + k + 0.5, y + 0.5);
+        active[k] = k != 3 || y % 2 == 0;  // some lanes left out
+      }
+      scene.intersect8(rays, active, packet);
+      for (int k = 0; k < 8; ++k) {
+        if (!active[k]) continue;
+        const Hit single = scene.intersect(rays[k]);
+        hits += single.valid;
+        if (single.valid != packet[k].valid || single.body != packet[k].body) {
+          ++differ;
+          continue;
+        }
+        if (!single.valid) continue;
+        ASSERT_EQ(single.t, packet[k].t) << "pixel " << base + k << ", " << y;
+        ASSERT_EQ(single.normal.x, packet[k].normal.x);
+        ASSERT_EQ(single.normal.y, packet[k].normal.y);
+        ASSERT_EQ(single.normal.z, packet[k].normal.z);
+        ASSERT_EQ(single.exit, packet[k].exit);
+      }
+    }
+  }
+  EXPECT_GT(hits, width * height / 2);  // the bodies and the plane...
+  EXPECT_LT(hits, width * height * 15 / 16);  // ...and the sky above the horizon
+  EXPECT_LE(differ, 4) << "lanes whose body differs from the single ray's";
+}
+
 TEST(Camera, ThetaFollowsThePaper) {
   CameraParams params;
   params.view_x = 0.8;
