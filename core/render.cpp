@@ -6,6 +6,7 @@
 #include <xmmintrin.h>
 
 #include <algorithm>
+#include <cassert>
 #include <chrono>
 #include <cmath>
 #include <cstring>
@@ -227,28 +228,32 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect) cons
   TileBuffer tile(rect);
   const Camera camera(variant.camera.value_or(impl_->job.camera), impl_->job.width,
                       impl_->job.height);
+  const int width = impl_->job.width;
+  assert(rect.x0 >= 0 && rect.y0 >= 0 && rect.x1 <= width && rect.y1 <= impl_->job.height);
   const auto index = [&](int x, int y) {
     return std::size_t(y - rect.y0) * std::size_t(rect.width()) + std::size_t(x - rect.x0);
   };
+  // The pixel centres go to Embree eight at a time, as the packet of absolute columns 8k..8k+7
+  // however the tile or the task cuts the row: a lane's hit may depend on its packet
+  // (Scene::intersect8), so every pixel meets Embree in the same packet every time. The tasks
+  // split the rect's rows and its packets, so only a tile's edge casts rays outside it.
+  const int first_packet = rect.x0 / 8, end_packet = (rect.x1 + 7) / 8;
   tbb::parallel_for(
-      tbb::blocked_range2d<int>(rect.y0, rect.y1, 4, rect.x0, rect.x1, 8),
+      tbb::blocked_range2d<int>(rect.y0, rect.y1, 4, first_packet, end_packet, 1),
       [&](const tbb::blocked_range2d<int>& r) {
         set_rendering_fp_state();
-        const int width = impl_->job.width;
         for (int y = r.rows().begin(); y < r.rows().end(); ++y) {
-          if (variant.mode == Mode::supersample) {
-            for (int x = r.cols().begin(); x < r.cols().end(); ++x) {
-              const std::size_t i = index(x, y);
-              impl_->supersample(variant, camera, x, y, &tile.rgb[3 * i], tile.evals[i],
-                                 tile.flags[i]);
+          for (int packet = r.cols().begin(); packet < r.cols().end(); ++packet) {
+            const int base = 8 * packet;
+            const int x0 = std::max(base, rect.x0), x1 = std::min(base + 8, rect.x1);
+            if (variant.mode == Mode::supersample) {
+              for (int x = x0; x < x1; ++x) {
+                const std::size_t i = index(x, y);
+                impl_->supersample(variant, camera, x, y, &tile.rgb[3 * i], tile.evals[i],
+                                   tile.flags[i]);
+              }
+              continue;
             }
-            continue;
-          }
-          // The pixel centres go to Embree eight at a time, as the packet of absolute columns
-          // 8k..8k+7 however the tile or the task cuts the row: a lane's hit may depend on its
-          // packet (Scene::intersect8), so every pixel meets Embree in the same packet every
-          // time; a tile's edge only costs the rays of its packets' other columns.
-          for (int base = r.cols().begin() / 8 * 8; base < r.cols().end(); base += 8) {
             Ray rays[8];
             bool active[8];
             Hit hits[8];
@@ -257,8 +262,7 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect) cons
               if (active[k]) rays[k] = camera.ray(base + k + 0.5, y + 0.5);
             }
             impl_->scene->intersect8(rays, active, hits);
-            for (int x = std::max(base, r.cols().begin()); x < std::min(base + 8, r.cols().end());
-                 ++x) {
+            for (int x = x0; x < x1; ++x) {
               const std::size_t i = index(x, y);
               impl_->pixel_at(variant, camera, rays[x - base], hits[x - base], &tile.rgb[3 * i],
                               tile.evals[i], tile.flags[i]);

@@ -19,7 +19,7 @@ namespace {
 const char* kSmallJob = R"(
 [job]
 name = "small"
-width = 40
+width = 43  # not a multiple of 8: the last packet of each row has lanes past the frame
 height = 30
 tile = 16
 

@@ -1,8 +1,14 @@
 // The scene and the camera: rays hit what they should, in double, out to the horizon.
 #include <gtest/gtest.h>
 
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <array>
 #include <cmath>
+#include <cstring>
 #include <numbers>
+#include <vector>
 
 #include "core/camera.h"
 #include "core/scene.h"
@@ -126,11 +132,17 @@ TEST(Scene, EyeInsideSphereSeesTheInsideSurface) {
   EXPECT_NEAR(hit.normal.z, 1.0, 1e-12);  // turned to face the eye
 }
 
-TEST(Scene, PacketsOfEightHitWhatSingleRaysHit) {
-  // The renderer's packets: eight pixel centres of a row. Each lane's body and hit must be the
-  // single ray's (the hit is refined in closed form from the body, so t and N match to the bit);
-  // Embree's packet and single-ray edge tests may round differently only for a ray grazing a
-  // triangle's edge, which a few silhouette pixels of a 160 x 120 frame might be.
+bool same_hit(const Hit& a, const Hit& b) {
+  return a.valid == b.valid && a.body == b.body && std::memcmp(&a.t, &b.t, sizeof a.t) == 0 &&
+         std::memcmp(&a.exit, &b.exit, sizeof a.exit) == 0 &&
+         std::memcmp(&a.point, &b.point, sizeof a.point) == 0 &&
+         std::memcmp(&a.normal, &b.normal, sizeof a.normal) == 0;
+}
+
+TEST(Scene, PacketsOfEightAreRepeatableAndHitWhatSingleRaysHit) {
+  // The renderer's packets: the pixel centres of columns 8k..8k+7 of a row, lanes past the frame
+  // left out (157 columns: the last packet has three). What the renderer relies on is that the
+  // same packet gives the same bits every time, on any thread, whatever was cast before it.
   Scene scene({sphere({0, 0.3, 0}, 1.0), box({1.4, -0.2, -0.6}, {0.3, 0.5, 0.3}, {10, 30, 0}),
                plane({0, -0.7, 0}, {0, 1, 0})});
   CameraParams params;
@@ -138,39 +150,56 @@ TEST(Scene, PacketsOfEightHitWhatSingleRaysHit) {
   params.look_at = {0.0, 0.6, 0.0};  // the horizon across the frame: misses above it
   params.view_x = 1.6;
   params.view_y = 1.2;
-  const int width = 160, height = 120;
+  const int width = 157, height = 120, packets_a_row = (width + 7) / 8;
   const Camera camera(params, width, height);
-  int hits = 0, differ = 0;
+  struct Packet {
+    Ray rays[8];
+    bool active[8];
+  };
+  std::vector<Packet> packets;
   for (int y = 0; y < height; ++y) {
     for (int base = 0; base < width; base += 8) {
-      Ray rays[8];
-      bool active[8];
-      Hit packet[8];
+      Packet p{};
       for (int k = 0; k < 8; ++k) {
-        rays[k] = camera.ray(base + k + 0.5, y + 0.5);
-        active[k] = k != 3 || y % 2 == 0;  // some lanes left out
+        p.active[k] = base + k < width;
+        if (p.active[k]) p.rays[k] = camera.ray(base + k + 0.5, y + 0.5);
       }
-      scene.intersect8(rays, active, packet);
-      for (int k = 0; k < 8; ++k) {
-        if (!active[k]) continue;
-        const Hit single = scene.intersect(rays[k]);
-        hits += single.valid;
-        if (single.valid != packet[k].valid || single.body != packet[k].body) {
-          ++differ;
-          continue;
-        }
-        if (!single.valid) continue;
-        ASSERT_EQ(single.t, packet[k].t) << "pixel " << base + k << ", " << y;
-        ASSERT_EQ(single.normal.x, packet[k].normal.x);
-        ASSERT_EQ(single.normal.y, packet[k].normal.y);
-        ASSERT_EQ(single.normal.z, packet[k].normal.z);
-        ASSERT_EQ(single.exit, packet[k].exit);
-      }
+      packets.push_back(p);
     }
   }
-  EXPECT_GT(hits, width * height / 2);  // the bodies and the plane...
-  EXPECT_LT(hits, width * height * 15 / 16);  // ...and the sky above the horizon
-  EXPECT_LE(differ, 4) << "lanes whose body differs from the single ray's";
+  ASSERT_EQ(packets.size(), std::size_t(packets_a_row) * height);
+  std::vector<std::array<Hit, 8>> first(packets.size());
+  for (std::size_t i = 0; i < packets.size(); ++i) {
+    Hit hits[8];
+    scene.intersect8(packets[i].rays, packets[i].active, hits);
+    std::copy(hits, hits + 8, first[i].begin());
+  }
+  // Again, backwards, on the TBB threads.
+  std::vector<std::array<Hit, 8>> again(packets.size());
+  tbb::parallel_for(std::size_t{0}, packets.size(), [&](std::size_t j) {
+    const std::size_t i = packets.size() - 1 - j;
+    Hit hits[8];
+    scene.intersect8(packets[i].rays, packets[i].active, hits);
+    std::copy(hits, hits + 8, again[i].begin());
+  });
+  int lanes = 0, hits = 0, unlike_single = 0;
+  for (std::size_t i = 0; i < packets.size(); ++i) {
+    for (int k = 0; k < 8; ++k) {
+      if (!packets[i].active[k]) continue;
+      ++lanes;
+      ASSERT_TRUE(same_hit(first[i][k], again[i][k])) << "packet " << i << " lane " << k;
+      const Hit single = scene.intersect(packets[i].rays[k]);
+      hits += single.valid;
+      // Embree's packet and single-ray edge tests may round differently for a ray grazing a
+      // triangle's edge; the renderer never mixes the two for one pixel, so this is a bound on
+      // how often, not a requirement.
+      unlike_single += !same_hit(single, first[i][k]);
+    }
+  }
+  EXPECT_EQ(lanes, width * height);
+  EXPECT_GT(hits, lanes / 2);           // the bodies and the plane...
+  EXPECT_LT(hits, lanes * 15 / 16);     // ...and the sky above the horizon
+  EXPECT_LE(unlike_single, 4) << "lanes whose hit is not the single ray's";
 }
 
 TEST(Camera, ThetaFollowsThePaper) {
