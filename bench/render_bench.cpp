@@ -83,10 +83,7 @@ double ray_seconds(const Job& job, const Scene& scene, const Camera& camera) {
         Ray rays[8];
         bool active[8];
         Hit hits[8];
-        for (int k = 0; k < 8; ++k) {
-          active[k] = base + k < job.width;
-          if (active[k]) rays[k] = camera.ray(base + k + 0.5, y + 0.5);
-        }
+        camera.centre_packet(base, y, rays, active);
         scene.intersect8(rays, active, hits);
         benchmark::DoNotOptimize(hits);
       }

@@ -20,4 +20,11 @@ Ray Camera::ray(double x, double y) const {
   return {params_.eye, on_plane * (1.0 / length(on_plane))};
 }
 
+void Camera::centre_packet(int base, int y, Ray (&rays)[8], bool (&active)[8]) const {
+  for (int k = 0; k < 8; ++k) {
+    active[k] = base + k < width_;
+    if (active[k]) rays[k] = ray(base + k + 0.5, y + 0.5);
+  }
+}
+
 }  // namespace solidfarm

@@ -21,6 +21,10 @@ class Camera {
   /// The ray from the eye through image point (x, y) in pixel units: (0, 0) is the top-left corner
   /// of the image, (width, height) the bottom-right; a pixel's centre is (i + 0.5, j + 0.5).
   Ray ray(double x, double y) const;
+  /// The rays through the centres of pixels base..base+7 of row y, as the renderer hands them to
+  /// Embree (Scene::intersect8): active[k] is false, and rays[k] left as it was, for a column
+  /// past the frame's width.
+  void centre_packet(int base, int y, Ray (&rays)[8], bool (&active)[8]) const;
 
   /// Delta_x = view_x / res_x and Delta_y = view_y / res_y (the paper prints view_x / res_y).
   double delta_x() const { return params_.view_x / width_; }

@@ -228,8 +228,8 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect) cons
   TileBuffer tile(rect);
   const Camera camera(variant.camera.value_or(impl_->job.camera), impl_->job.width,
                       impl_->job.height);
-  const int width = impl_->job.width;
-  assert(rect.x0 >= 0 && rect.y0 >= 0 && rect.x1 <= width && rect.y1 <= impl_->job.height);
+  assert(rect.x0 >= 0 && rect.y0 >= 0 && rect.x1 <= impl_->job.width &&
+         rect.y1 <= impl_->job.height);
   const auto index = [&](int x, int y) {
     return std::size_t(y - rect.y0) * std::size_t(rect.width()) + std::size_t(x - rect.x0);
   };
@@ -257,10 +257,7 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect) cons
             Ray rays[8];
             bool active[8];
             Hit hits[8];
-            for (int k = 0; k < 8; ++k) {
-              active[k] = base + k < width;
-              if (active[k]) rays[k] = camera.ray(base + k + 0.5, y + 0.5);
-            }
+            camera.centre_packet(base, y, rays, active);
             impl_->scene->intersect8(rays, active, hits);
             for (int x = x0; x < x1; ++x) {
               const std::size_t i = index(x, y);

@@ -160,10 +160,7 @@ TEST(Scene, PacketsOfEightAreRepeatableAndHitWhatSingleRaysHit) {
   for (int y = 0; y < height; ++y) {
     for (int base = 0; base < width; base += 8) {
       Packet p{};
-      for (int k = 0; k < 8; ++k) {
-        p.active[k] = base + k < width;
-        if (p.active[k]) p.rays[k] = camera.ray(base + k + 0.5, y + 0.5);
-      }
+      camera.centre_packet(base, y, p.rays, p.active);
       packets.push_back(p);
     }
   }
