@@ -17,7 +17,7 @@ Ray Camera::ray(double x, double y) const {
   const double sx = (x / width_ - 0.5) * params_.view_x;
   const double sy = (0.5 - y / height_) * params_.view_y;
   const Vec3 on_plane = forward_ * params_.distance + right_ * sx + up_ * sy;
-  return {params_.eye, on_plane * (1.0 / length(on_plane))};
+  return {params_.eye, unit(on_plane)};
 }
 
 void Camera::centre_packet(int base, int y, Ray (&rays)[8], bool (&active)[8]) const {

@@ -27,11 +27,6 @@ Vec3 perpendicular_from_camera(const Vec3& axis, const Footprint& footprint) {
   return normalize(projected);
 }
 
-// v / |v| with one division instead of three: this runs on every filtered pixel's path.
-Vec3 unit(const Vec3& v) {
-  return v * (1.0 / length(v));
-}
-
 }  // namespace
 
 SurfaceFrame surface_frame(const Footprint& footprint) {

@@ -45,6 +45,9 @@ constexpr Vec3 cross(const Vec3& a, const Vec3& b) {
 }
 inline double length(const Vec3& a) { return std::sqrt(dot(a, a)); }
 inline Vec3 normalize(const Vec3& a) { return a / length(a); }
+/// a / |a| with one division instead of three (the per-pixel paths: camera rays, K_surf's frame);
+/// it may differ from normalize() in the last bit.
+inline Vec3 unit(const Vec3& a) { return a * (1.0 / length(a)); }
 inline bool is_finite(const Vec3& a) {
   return std::isfinite(a.x) && std::isfinite(a.y) && std::isfinite(a.z);
 }
