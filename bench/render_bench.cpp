@@ -5,8 +5,6 @@
 // of 27, Gauss-3's call; 75, the adaptive rule's smallest; 1 for point sampling), as many
 // evaluations as the frame spent, on the same threads. `vs_floor` is frame time over floor time.
 #include <benchmark/benchmark.h>
-#include <pmmintrin.h>
-#include <xmmintrin.h>
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 #include <tbb/task_arena.h>
@@ -36,12 +34,6 @@ const Renderer& renderer() {
   return r;
 }
 
-// The floating-point state the renderer's tasks run under (FTZ and DAZ, as Embree asks).
-void rendering_fp_state() {
-  _MM_SET_FLUSH_ZERO_MODE(_MM_FLUSH_ZERO_ON);
-  _MM_SET_DENORMALS_ZERO_MODE(_MM_DENORMALS_ZERO_ON);
-}
-
 // Points uniform in the block the frame shows (figure 8's one object), where its nodes lie.
 std::vector<Vec3> block_points(const Job& job) {
   const ObjectParams& block = job.objects.at(0);
@@ -60,7 +52,7 @@ double floor_seconds(const Texture& texture, const std::vector<Vec3>& pool, long
   const long calls = evaluations / long(batch);
   const auto start = std::chrono::steady_clock::now();
   tbb::parallel_for(tbb::blocked_range<long>(0, calls, 16), [&](const tbb::blocked_range<long>& r) {
-    rendering_fp_state();
+    set_rendering_fp_state();
     std::vector<Rgb> out(batch);
     for (long c = r.begin(); c < r.end(); ++c) {
       const std::size_t at = std::size_t(c) * batch % (pool.size() - batch);
@@ -77,7 +69,7 @@ double floor_seconds(const Texture& texture, const std::vector<Vec3>& pool, long
 double ray_seconds(const Job& job, const Scene& scene, const Camera& camera) {
   const auto start = std::chrono::steady_clock::now();
   tbb::parallel_for(tbb::blocked_range<int>(0, job.height), [&](const tbb::blocked_range<int>& r) {
-    rendering_fp_state();
+    set_rendering_fp_state();
     for (int y = r.begin(); y < r.end(); ++y) {
       for (int base = 0; base < job.width; base += 8) {
         Ray rays[8];
@@ -144,7 +136,7 @@ void evaluation_one_thread(benchmark::State& state) {
   const Texture texture(figure8().textures.at(0).params);
   const std::vector<Vec3> pool = block_points(figure8());
   std::vector<Rgb> out(batch);
-  rendering_fp_state();
+  set_rendering_fp_state();
   std::size_t at = 0;
   for (auto _ : state) {
     texture.eval(std::span(pool).subspan(at, batch), out);

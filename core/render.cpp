@@ -38,6 +38,11 @@ void TileBuffer::blit(const TileBuffer& tile) {
   }
 }
 
+void set_rendering_fp_state() {
+  _MM_SET_FLUSH_ZERO_MODE(_MM_FLUSH_ZERO_ON);
+  _MM_SET_DENORMALS_ZERO_MODE(_MM_DENORMALS_ZERO_ON);
+}
+
 std::vector<Rect> split_into_tiles(int width, int height, int edge) {
   std::vector<Rect> tiles;
   for (int y = 0; y < height; y += edge)
@@ -65,13 +70,6 @@ double jitter(std::uint64_t x, std::uint64_t y, std::uint64_t k) {
   z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
   z ^= z >> 31;
   return double(z >> 11) * 0x1.0p-53;
-}
-
-/// Flush denormals, as Embree asks of every rendering thread; set on every task so that each
-/// pixel is computed under the same floating-point state whichever thread runs it.
-void set_rendering_fp_state() {
-  _MM_SET_FLUSH_ZERO_MODE(_MM_FLUSH_ZERO_ON);
-  _MM_SET_DENORMALS_ZERO_MODE(_MM_DENORMALS_ZERO_ON);
 }
 
 }  // namespace

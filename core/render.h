@@ -44,6 +44,11 @@ struct TileBuffer {
 /// The frame's tiles, row by row, each `edge` pixels square (smaller at the right and bottom).
 std::vector<Rect> split_into_tiles(int width, int height, int edge);
 
+/// Flush denormals (FTZ and DAZ), as Embree asks of every rendering thread. The renderer sets it
+/// on every task, so each pixel is computed under the same floating-point state whichever thread
+/// runs it; a benchmark that times the texture or the rays beside a frame sets it the same way.
+void set_rendering_fp_state();
+
 /// A job's scene, built once (Embree), ready to render any variant's pixels on any thread.
 class Renderer {
  public:
