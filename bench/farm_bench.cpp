@@ -27,9 +27,9 @@
 #include <oneapi/tbb/task_arena.h>
 #include <nlohmann/json.hpp>
 
-#include "core/job.h"
-#include "core/protocol.h"
-#include "core/render.h"
+#include "core/job/job.h"
+#include "core/protocol/protocol.h"
+#include "core/render/render.h"
 #include "master/checkpoint.h"
 #include "master/dispatcher.h"
 

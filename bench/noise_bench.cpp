@@ -8,8 +8,8 @@
 #include <random>
 #include <vector>
 
-#include "core/noise.h"
-#include "core/texture.h"
+#include "core/texture/noise.h"
+#include "core/texture/texture.h"
 
 namespace solidfarm {
 namespace {

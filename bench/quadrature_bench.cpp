@@ -8,9 +8,9 @@
 #include <vector>
 
 #include "core/footprint.h"
-#include "core/kernel.h"
-#include "core/quadrature.h"
-#include "core/texture.h"
+#include "core/quadrature/kernel.h"
+#include "core/quadrature/quadrature.h"
+#include "core/texture/texture.h"
 
 namespace solidfarm {
 namespace {

@@ -15,11 +15,11 @@
 #include <string>
 #include <vector>
 
-#include "core/camera.h"
-#include "core/job.h"
-#include "core/render.h"
-#include "core/scene.h"
-#include "core/texture.h"
+#include "core/render/camera.h"
+#include "core/job/job.h"
+#include "core/render/render.h"
+#include "core/render/scene.h"
+#include "core/texture/texture.h"
 
 namespace solidfarm {
 namespace {

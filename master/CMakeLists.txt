@@ -1,12 +1,9 @@
-# CURVE keys and the ZAP allow-list: the master serves with them, the worker connects with them.
-add_library(solidfarm_curve STATIC curve.cpp)
-target_link_libraries(solidfarm_curve PUBLIC core)
 
 # The master's parts as a library: the executable and the farm benchmark run the same code.
 add_library(solidfarm_master_parts STATIC
   farm.cpp dispatcher.cpp checkpoint.cpp local_workers.cpp progress.cpp images.cpp report.cpp)
 target_link_libraries(solidfarm_master_parts
-  PUBLIC core solidfarm_curve PRIVATE nlohmann_json::nlohmann_json)
+  PUBLIC core core_curve PRIVATE nlohmann_json::nlohmann_json)
 
 add_executable(solidfarm-master main.cpp)
 target_link_libraries(solidfarm-master PRIVATE solidfarm_master_parts CLI11::CLI11)

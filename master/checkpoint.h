@@ -17,7 +17,7 @@
 #include <utility>
 #include <vector>
 
-#include "core/protocol.h"
+#include "core/protocol/protocol.h"
 
 namespace solidfarm {
 

@@ -11,7 +11,7 @@
 #include <zmq_addon.hpp>
 
 #include "master/checkpoint.h"
-#include "master/curve.h"
+#include "core/curve/curve.h"
 #include "master/local_workers.h"
 #include "master/progress.h"
 

@@ -11,8 +11,8 @@
 
 #include <zmq.hpp>
 
-#include "core/job.h"
-#include "core/render.h"
+#include "core/job/job.h"
+#include "core/render/render.h"
 #include "master/dispatcher.h"
 
 namespace solidfarm {

@@ -2,7 +2,7 @@
 
 #include <fmt/core.h>
 
-#include "core/image.h"
+#include "core/render/image.h"
 #include "master/outputs.h"
 
 namespace solidfarm {

@@ -13,10 +13,10 @@
 #include <CLI/CLI.hpp>
 
 #include "core/keep_memory.h"
-#include "core/job.h"
-#include "core/protocol.h"
+#include "core/job/job.h"
+#include "core/protocol/protocol.h"
 #include "core/stop_signal.h"
-#include "master/curve.h"
+#include "core/curve/curve.h"
 #include "master/farm.h"
 #include "master/local_workers.h"
 #include "master/outputs.h"

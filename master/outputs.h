@@ -6,7 +6,7 @@
 #include <string>
 #include <vector>
 
-#include "core/job.h"
+#include "core/job/job.h"
 #include "master/farm.h"
 
 namespace solidfarm {

@@ -16,9 +16,9 @@
 
 #include <fmt/core.h>
 
-#include "core/figure1.h"
-#include "core/image.h"
-#include "core/texture.h"
+#include "core/texture/figure1.h"
+#include "core/render/image.h"
+#include "core/texture/texture.h"
 #include "master/outputs.h"
 
 extern char** environ;
@@ -548,7 +548,7 @@ std::string energy_table(const Json& report) {
   }
   out +=
       "\nFigure 1: f(t) = sum of sin(n t), n = 1..N, on [-10, 10]; I = integral of f^2 "
-      "(closed form, core/figure1.h).\n\n| N | I | I / I(20) |\n|---|---|---|\n";
+      "(closed form, core/texture/figure1.h).\n\n| N | I | I / I(20) |\n|---|---|---|\n";
   const double full = figure1_energy_exact(20, -10.0, 10.0);
   for (const int n : {20, 15, 10}) {
     const double energy_n = figure1_energy_exact(n, -10.0, 10.0);

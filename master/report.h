@@ -10,7 +10,7 @@
 #include <nlohmann/json.hpp>
 
 #include "core/color.h"
-#include "core/render.h"
+#include "core/render/render.h"
 
 namespace solidfarm {
 

@@ -32,5 +32,5 @@ add_dependencies(report_test solidfarm-master solidfarm-worker)
 # issue 7: the farm under failure and attack, real processes and sockets
 solidfarm_test(failure_test core nlohmann_json::nlohmann_json)
 add_dependencies(failure_test solidfarm-master solidfarm-worker)
-solidfarm_test(security_test core solidfarm_curve nlohmann_json::nlohmann_json)
+solidfarm_test(security_test core core_curve nlohmann_json::nlohmann_json)
 add_dependencies(security_test solidfarm-master solidfarm-worker)

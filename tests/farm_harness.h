@@ -27,10 +27,10 @@
 #include <zmq.hpp>
 #include <zmq_addon.hpp>
 
-#include "core/image.h"
-#include "core/job.h"
-#include "core/protocol.h"
-#include "core/render.h"
+#include "core/render/image.h"
+#include "core/job/job.h"
+#include "core/protocol/protocol.h"
+#include "core/render/render.h"
 
 namespace solidfarm::farm_harness {
 

@@ -12,7 +12,7 @@
 #include <filesystem>
 #include <fstream>
 
-#include "core/image.h"
+#include "core/render/image.h"
 
 namespace solidfarm {
 namespace {

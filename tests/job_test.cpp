@@ -1,6 +1,6 @@
 // The job file: the example reads as it states, absent keys take the documented defaults,
 // and every malformed file of tests/jobs/ fails at the line:col its first line states.
-#include "core/job.h"
+#include "core/job/job.h"
 
 #include <gtest/gtest.h>
 

@@ -7,7 +7,7 @@
 #include <vector>
 
 #include "core/footprint.h"
-#include "core/kernel.h"
+#include "core/quadrature/kernel.h"
 #include "core/vec.h"
 
 namespace solidfarm {

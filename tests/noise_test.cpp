@@ -11,7 +11,7 @@
 #include <random>
 #include <vector>
 
-#include "core/noise.h"
+#include "core/texture/noise.h"
 #include "tests/test_points.h"
 
 namespace solidfarm {

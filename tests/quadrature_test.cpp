@@ -9,12 +9,12 @@
 #include <vector>
 
 #include "core/color.h"
-#include "core/figure1.h"
-#include "core/kernel.h"
-#include "core/quadrature.h"
-#include "core/texture.h"
+#include "core/texture/figure1.h"
+#include "core/quadrature/kernel.h"
+#include "core/quadrature/quadrature.h"
+#include "core/texture/texture.h"
 #include "core/vec.h"
-#include "core/weight.h"
+#include "core/quadrature/weight.h"
 
 namespace solidfarm {
 namespace {

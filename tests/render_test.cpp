@@ -9,9 +9,9 @@
 #include <filesystem>
 #include <map>
 
-#include "core/job.h"
-#include "core/render.h"
-#include "core/texture.h"
+#include "core/job/job.h"
+#include "core/render/render.h"
+#include "core/texture/texture.h"
 
 namespace solidfarm {
 namespace {

@@ -17,7 +17,7 @@
 #include <fmt/core.h>
 #include <nlohmann/json.hpp>
 
-#include "core/image.h"
+#include "core/render/image.h"
 #include "master/outputs.h"
 #include "master/report.h"
 

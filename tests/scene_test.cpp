@@ -10,8 +10,8 @@
 #include <numbers>
 #include <vector>
 
-#include "core/camera.h"
-#include "core/scene.h"
+#include "core/render/camera.h"
+#include "core/render/scene.h"
 
 namespace solidfarm {
 namespace {

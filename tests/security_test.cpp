@@ -4,7 +4,7 @@
 
 #include <gtest/gtest.h>
 
-#include "master/curve.h"
+#include "core/curve/curve.h"
 #include "tests/farm_harness.h"
 
 namespace solidfarm {

@@ -13,8 +13,8 @@
 
 #include <fmt/core.h>
 
-#include "core/job.h"
-#include "core/render.h"
+#include "core/job/job.h"
+#include "core/render/render.h"
 
 namespace solidfarm {
 namespace {

@@ -8,9 +8,9 @@
 #include <stdexcept>
 #include <vector>
 
-#include "core/figure1.h"
-#include "core/noise.h"
-#include "core/texture.h"
+#include "core/texture/figure1.h"
+#include "core/texture/noise.h"
+#include "core/texture/texture.h"
 #include "tests/test_points.h"
 
 namespace solidfarm {

@@ -13,7 +13,7 @@
 #include <oneapi/tbb/global_control.h>
 #include <oneapi/tbb/task_arena.h>
 
-#include "core/job.h"
+#include "core/job/job.h"
 
 namespace solidfarm {
 

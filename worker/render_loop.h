@@ -13,7 +13,7 @@
 #include <thread>
 #include <vector>
 
-#include "core/protocol.h"
+#include "core/protocol/protocol.h"
 
 namespace solidfarm {
 

@@ -12,8 +12,8 @@
 #include <spdlog/spdlog.h>
 #include <zmq.hpp>
 
-#include "core/protocol.h"
-#include "master/curve.h"
+#include "core/protocol/protocol.h"
+#include "core/curve/curve.h"
 #include "worker/render_loop.h"
 
 namespace solidfarm {

@@ -31,21 +31,21 @@ set(instrumented -fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recov
 # What the decoder needs but is not fuzzed (TileBuffer lives with the renderer) comes from the
 # main build, compiled by g++: both compilers use libstdc++, and clang 14 rejects some of the
 # renderer's constexpr AVX2 tables.
-set(SOLIDFARM_MAIN_BUILD "" CACHE PATH "the main (g++) build folder, holding core/libcore_*.a")
-if(NOT EXISTS "${SOLIDFARM_MAIN_BUILD}/core/libcore_render.a")
+set(SOLIDFARM_MAIN_BUILD "" CACHE PATH "the main (g++) build folder, holding core/*/libcore_*.a")
+if(NOT EXISTS "${SOLIDFARM_MAIN_BUILD}/core/render/libcore_render.a")
   message(FATAL_ERROR "set SOLIDFARM_MAIN_BUILD to a main build folder with core built")
 endif()
 add_library(fuzz_renderer INTERFACE)
 target_link_libraries(fuzz_renderer INTERFACE
-  "${SOLIDFARM_MAIN_BUILD}/core/libcore_render.a" "${SOLIDFARM_MAIN_BUILD}/core/libcore_texture.a"
-  "${SOLIDFARM_MAIN_BUILD}/core/libcore_quadrature.a" embree TBB::tbb)
+  "${SOLIDFARM_MAIN_BUILD}/core/render/libcore_render.a" "${SOLIDFARM_MAIN_BUILD}/core/texture/libcore_texture.a"
+  "${SOLIDFARM_MAIN_BUILD}/core/quadrature/libcore_quadrature.a" embree TBB::tbb)
 
-add_library(fuzz_job STATIC ${core}/job.cpp)
+add_library(fuzz_job STATIC ${core}/job/job.cpp)
 target_include_directories(fuzz_job PUBLIC "${SOLIDFARM_ROOT}")
 target_compile_options(fuzz_job PUBLIC "-march=${SOLIDFARM_ARCH}" PRIVATE ${instrumented})
 target_link_libraries(fuzz_job PRIVATE tomlplusplus::tomlplusplus)
 
-add_executable(protocol_fuzz protocol_fuzz.cpp ${core}/protocol.cpp)
+add_executable(protocol_fuzz protocol_fuzz.cpp ${core}/protocol/protocol.cpp)
 target_compile_definitions(protocol_fuzz PRIVATE MSGPACK_NO_BOOST)
 target_compile_options(protocol_fuzz PRIVATE ${instrumented})
 target_link_options(protocol_fuzz PRIVATE -fsanitize=fuzzer,address,undefined)

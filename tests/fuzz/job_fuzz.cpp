@@ -1,11 +1,11 @@
-// libFuzzer target: the job-file parser (core/job.h) on any text. It must never crash, read out of
+// libFuzzer target: the job-file parser (core/job/job.h) on any text. It must never crash, read out of
 // bounds or throw anything but a JobError; a job it accepts must parse again from its own source.
 #include <cstddef>
 #include <cstdint>
 #include <cstdlib>
 #include <string_view>
 
-#include "core/job.h"
+#include "core/job/job.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   using namespace solidfarm;

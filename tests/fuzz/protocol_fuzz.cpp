@@ -1,4 +1,4 @@
-// libFuzzer target: the one decoder (core/protocol.h) on any bytes. It must never crash, read out
+// libFuzzer target: the one decoder (core/protocol/protocol.h) on any bytes. It must never crash, read out
 // of bounds or throw; whatever it accepts must encode and decode back to the same bytes.
 #include <cstddef>
 #include <cstdint>
@@ -6,7 +6,7 @@
 #include <string>
 #include <string_view>
 
-#include "core/protocol.h"
+#include "core/protocol/protocol.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   using namespace solidfarm;

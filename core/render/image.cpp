@@ -1,4 +1,4 @@
-#include "core/image.h"
+#include "core/render/image.h"
 
 #include <ImfChannelList.h>
 #include <ImfFrameBuffer.h>

@@ -1,4 +1,4 @@
-#include "core/texture.h"
+#include "core/texture/texture.h"
 
 #include <immintrin.h>
 
@@ -11,7 +11,7 @@
 #include <stdexcept>
 #include <string>
 
-#include "core/noise.h"
+#include "core/texture/noise.h"
 
 namespace solidfarm {
 namespace {

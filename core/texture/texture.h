@@ -2,7 +2,7 @@
 // (section 1.1 and section 5; READING.md points 11-13), chosen and parameterised by name in a job.
 //
 // CONTRACT (shared by the renderer, the job parser and the quadrature): the names and signatures
-// below are used elsewhere; extend, do not rename. Names as the job file spells them: core/job.h.
+// below are used elsewhere; extend, do not rename. Names as the job file spells them: core/job/job.h.
 #pragma once
 
 #include <memory>

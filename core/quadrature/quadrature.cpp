@@ -1,5 +1,5 @@
 // Gauss-Legendre rules and the tabulated axis rules of paper section 3 (docs/quadrature.md).
-#include "core/quadrature.h"
+#include "core/quadrature/quadrature.h"
 
 #include <cmath>
 #include <numbers>

@@ -1,4 +1,4 @@
-#include "master/curve.h"
+#include "core/curve/curve.h"
 
 #include <sys/stat.h>
 

@@ -6,7 +6,7 @@
 #include <utility>
 #include <vector>
 
-#include "core/render.h"
+#include "core/render/render.h"
 
 namespace solidfarm {
 

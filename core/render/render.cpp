@@ -1,4 +1,4 @@
-#include "core/render.h"
+#include "core/render/render.h"
 
 #include <pmmintrin.h>
 #include <tbb/blocked_range2d.h>
@@ -12,11 +12,11 @@
 #include <cstring>
 #include <optional>
 
-#include "core/camera.h"
-#include "core/kernel.h"
-#include "core/quadrature.h"
-#include "core/scene.h"
-#include "core/texture.h"
+#include "core/render/camera.h"
+#include "core/quadrature/kernel.h"
+#include "core/quadrature/quadrature.h"
+#include "core/render/scene.h"
+#include "core/texture/texture.h"
 
 namespace solidfarm {
 

@@ -4,7 +4,7 @@
 #pragma once
 
 #include "core/footprint.h"
-#include "core/job.h"
+#include "core/job/job.h"
 #include "core/vec.h"
 
 namespace solidfarm {

@@ -8,9 +8,9 @@
 #include <memory>
 #include <vector>
 
-#include "core/camera.h"
+#include "core/render/camera.h"
 #include "core/color.h"
-#include "core/job.h"
+#include "core/job/job.h"
 #include "core/vec.h"
 
 struct RTCRayHit;  // Embree's ray and hit, for Scene::refine

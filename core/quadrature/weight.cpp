@@ -1,5 +1,5 @@
 // The filter weights of paper section 2 (READING.md point 8; docs/quadrature.md).
-#include "core/weight.h"
+#include "core/quadrature/weight.h"
 
 #include <cmath>
 #include <numbers>

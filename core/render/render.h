@@ -9,7 +9,7 @@
 #include <vector>
 
 #include "core/color.h"
-#include "core/job.h"
+#include "core/job/job.h"
 
 namespace solidfarm {
 

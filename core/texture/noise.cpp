@@ -1,4 +1,4 @@
-#include "core/noise.h"
+#include "core/texture/noise.h"
 
 #include <immintrin.h>
 

@@ -11,10 +11,10 @@
 #include <vector>
 
 #include "core/color.h"
-#include "core/quadrature.h"
-#include "core/texture.h"
+#include "core/quadrature/quadrature.h"
+#include "core/texture/texture.h"
 #include "core/vec.h"
-#include "core/weight.h"
+#include "core/quadrature/weight.h"
 
 namespace solidfarm {
 

@@ -1,7 +1,7 @@
 // The job file: TOML read with toml++, checked key by key against docs/jobs.md. Every error points
 // at the offending key or value (file:line:col), names the table it sits in, and says what is
 // allowed.
-#include "core/job.h"
+#include "core/job/job.h"
 
 #include <algorithm>
 #include <array>

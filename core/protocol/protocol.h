@@ -12,7 +12,7 @@
 #include <string_view>
 #include <variant>
 
-#include "core/render.h"
+#include "core/render/render.h"
 
 namespace solidfarm {
 

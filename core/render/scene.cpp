@@ -1,4 +1,4 @@
-#include "core/scene.h"
+#include "core/render/scene.h"
 
 #include <embree3/rtcore.h>
 

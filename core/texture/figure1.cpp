@@ -1,4 +1,4 @@
-#include "core/figure1.h"
+#include "core/texture/figure1.h"
 
 #include <array>
 #include <cmath>

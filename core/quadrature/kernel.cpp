@@ -1,5 +1,5 @@
 // K_surf and K_ray (paper section 2; READING.md points 3-7; docs/kernels.md).
-#include "core/kernel.h"
+#include "core/quadrature/kernel.h"
 
 #include <algorithm>
 #include <cmath>

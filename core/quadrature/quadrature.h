@@ -24,7 +24,7 @@
 
 #include "core/color.h"
 #include "core/vec.h"
-#include "core/weight.h"
+#include "core/quadrature/weight.h"
 
 namespace solidfarm {
 
