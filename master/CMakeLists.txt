@@ -4,6 +4,8 @@ add_library(solidfarm_master_parts STATIC
   farm.cpp dispatcher.cpp checkpoint.cpp local_workers.cpp progress.cpp images.cpp report.cpp)
 target_link_libraries(solidfarm_master_parts
   PUBLIC core core_curve PRIVATE nlohmann_json::nlohmann_json)
+target_compile_definitions(solidfarm_master_parts
+  PRIVATE SOLIDFARM_CHARTS_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/charts.py")
 
 add_executable(solidfarm-master main.cpp)
 target_link_libraries(solidfarm-master PRIVATE solidfarm_master_parts CLI11::CLI11)

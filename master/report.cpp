@@ -308,11 +308,12 @@ void write_floats(const std::string& path, const std::vector<float>& values) {
   if (!out.flush()) throw std::runtime_error("cannot write " + path);
 }
 
-// The script sits beside this source file, and the build compiles it by its absolute path: the
-// build tree runs it from the source tree, as the README's commands do.
+// The script sits in the source tree, which the build tree runs it from, as the README's commands
+// do. Its absolute path comes from CMake, not __FILE__: a compiler launcher (ccache's base_dir)
+// may compile the file by a relative path.
 std::string charts_script() {
   if (const char* s = std::getenv("SOLIDFARM_CHARTS")) return s;
-  return (fs::path(__FILE__).parent_path() / "charts.py").string();
+  return SOLIDFARM_CHARTS_SCRIPT;
 }
 
 // Debian's interpreter, which has python3-matplotlib; a `python3` first on PATH may not.
