@@ -30,6 +30,7 @@
 #include "core/job/job.h"
 #include "core/protocol/protocol.h"
 #include "core/render/render.h"
+#include "core/render/tile_check.h"
 #include "master/checkpoint.h"
 #include "master/dispatcher.h"
 
@@ -227,19 +228,24 @@ void BM_MasterCostPerTile(benchmark::State& state) {
     r.id = {hash, 0, t, 0};
     r.tile = TileBuffer(tiles[t]);
     for (std::size_t i = 0; i < r.tile.rgb.size(); ++i)
-      r.tile.rgb[i] = static_cast<float>(i) * 1e-3f;
+      r.tile.rgb[i] = static_cast<float>(i % 1000) * 1e-3f;
     for (std::size_t i = 0; i < r.tile.evals.size(); ++i) r.tile.evals[i] = 27;
     frames.push_back(encode(r));
   }
   TileBuffer frame(Rect{0, 0, 320, 240});
-  auto dispatcher = std::make_unique<Dispatcher>(hash, 1, tiles);
-  std::size_t worker = dispatcher->ready("w", Ready{"w", "h", 1}, 0.0);
+  // The results are checked as the master checks them: a Gauss-3 variant's (27 evaluations).
+  const Job job;
+  VariantParams variant;
+  variant.mode = Mode::gauss;
+  const Peer peer{"w", "connection 1", ""};
+  auto dispatcher = std::make_unique<Dispatcher>(hash, std::vector<double>{1e-6}, tiles);
+  std::size_t worker = dispatcher->ready(peer, Ready{"w", "h", 1}, 0.0);
   std::size_t bytes = 0;
   for (auto _ : state) {
     if (dispatcher->finished()) {
       state.PauseTiming();
-      dispatcher = std::make_unique<Dispatcher>(hash, 1, tiles);
-      worker = dispatcher->ready("w", Ready{"w", "h", 1}, 0.0);
+      dispatcher = std::make_unique<Dispatcher>(hash, std::vector<double>{1e-6}, tiles);
+      worker = dispatcher->ready(peer, Ready{"w", "h", 1}, 0.0);
       state.ResumeTiming();
     }
     const std::size_t attempt = *dispatcher->assign(worker, 0.0);
@@ -252,7 +258,8 @@ void BM_MasterCostPerTile(benchmark::State& state) {
     }
     const auto& result = std::get<TileResult>(*message);
     std::string why;
-    if (!dispatcher->complete(worker, result, 1.0, why)) state.SkipWithError(why.c_str());
+    const std::string problem = check_tile(job, variant, result.tile);
+    if (!dispatcher->complete(worker, result, problem, 1.0, why)) state.SkipWithError(why.c_str());
     frame.blit(result.tile);
     bytes += bytes_in.size();
     benchmark::DoNotOptimize(frame.rgb.data());

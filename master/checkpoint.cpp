@@ -31,6 +31,30 @@ std::string tile_name(const AttemptId& id) {
   throw std::system_error(errno, std::generic_category(), what);
 }
 
+constexpr std::size_t kHeaderBytes = kTileFileMagic.size() + 8;
+
+// The header before a frame: the magic and the frame's checksum (FNV-1a 64, as job_hash).
+std::string header_of(std::string_view frame) {
+  std::string header(kTileFileMagic);
+  const std::uint64_t sum = job_hash(frame);
+  for (int byte = 0; byte < 8; ++byte) header.push_back(static_cast<char>((sum >> (8 * byte)) & 0xff));
+  return header;
+}
+
+// The frame inside a tile file's bytes, or nothing with `error` saying why not.
+std::optional<std::string_view> frame_of(std::string_view bytes, std::string& error) {
+  if (bytes.size() < kHeaderBytes || !bytes.starts_with(kTileFileMagic)) {
+    error = "not a solidfarm tile file";
+    return std::nullopt;
+  }
+  const std::string_view frame = bytes.substr(kHeaderBytes);
+  if (bytes.substr(0, kHeaderBytes) != header_of(frame)) {
+    error = "its checksum does not match its content";
+    return std::nullopt;
+  }
+  return frame;
+}
+
 }  // namespace
 
 Checkpoint::Checkpoint(const fs::path& dir, bool resume) : folder_(dir / "tiles") {
@@ -101,8 +125,10 @@ void Checkpoint::write(const AttemptId& id, std::string_view frame) const {
   const std::string partial = path.string() + std::string(kPartial);
   const int fd = ::open(partial.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
   if (fd < 0) fail("cannot write " + partial);
-  for (std::size_t written = 0; written < frame.size();) {
-    const ssize_t n = ::write(fd, frame.data() + written, frame.size() - written);
+  std::string bytes = header_of(frame);
+  bytes.append(frame);
+  for (std::size_t written = 0; written < bytes.size();) {
+    const ssize_t n = ::write(fd, bytes.data() + written, bytes.size() - written);
     if (n < 0 && errno == EINTR) continue;
     if (n < 0) {
       const int error = errno;
@@ -116,13 +142,14 @@ void Checkpoint::write(const AttemptId& id, std::string_view frame) const {
   if (std::rename(partial.c_str(), path.c_str()) != 0) fail("cannot rename " + partial);
 }
 
-std::vector<TileResult> Checkpoint::load(std::uint64_t job, std::size_t frames,
-                                         const std::vector<Rect>& tiles,
-                                         std::size_t& skipped) const {
+std::vector<TileResult> Checkpoint::load(
+    std::uint64_t job, std::size_t frames, const std::vector<Rect>& tiles,
+    const std::function<std::string(const TileResult&)>& check, std::size_t& skipped) const {
   std::vector<TileResult> found;
   skipped = 0;
   std::size_t largest = 0;
-  for (const Rect& r : tiles) largest = std::max(largest, max_worker_frame_bytes(r.area()));
+  for (const Rect& r : tiles)
+    largest = std::max(largest, kHeaderBytes + max_worker_frame_bytes(r.area()));
   for (const fs::directory_entry& e : fs::directory_iterator(folder_)) {
     if (e.path().extension() != kSuffix) continue;
     std::error_code size_error;
@@ -137,7 +164,8 @@ std::vector<TileResult> Checkpoint::load(std::uint64_t job, std::size_t frames,
       std::ifstream in(e.path(), std::ios::binary);
       std::stringstream bytes;
       bytes << in.rdbuf();
-      message = decode(bytes.view(), error);
+      if (const std::optional<std::string_view> frame = frame_of(bytes.view(), error))
+        message = decode(*frame, error);
     }
     const TileResult* result = message ? std::get_if<TileResult>(&*message) : nullptr;
     if (message && !result) error = "not a tile result";
@@ -146,6 +174,7 @@ std::vector<TileResult> Checkpoint::load(std::uint64_t job, std::size_t frames,
         (result->id.variant >= frames || result->id.tile >= tiles.size() ||
          result->tile.rect != tiles[result->id.tile]))
       error = "not a tile of this job's frames";
+    if (result && error.empty()) error = check(*result);
     if (!error.empty()) {
       spdlog::warn("resume: ignored {}: {}", e.path().string(), error);
       ++skipped;

@@ -1,8 +1,10 @@
 // Each finished tile as its own file in DIR/tiles, written as it arrives, so that a master killed
 // mid-job and started again with --resume keeps every finished tile and renders only the rest. A
-// tile file is the result frame exactly as the worker sent it (protocol.h's schema), written under
-// a temporary name and renamed: a crash leaves either the whole tile or none of it, and a resume
-// reads it back through the same checking decoder as the wire.
+// tile file is a header (kTileFileMagic, then the FNV-1a 64 of the frame, little-endian) and the
+// result frame exactly as the worker sent it (protocol.h's schema), written under a temporary name
+// and renamed: a crash leaves either the whole tile or none of it. A resume reads it back through
+// the checksum, the same checking decoder as the wire, and the same check of its pixels as a
+// worker's result: a file from disk is no more trusted than a peer.
 #pragma once
 
 #include <condition_variable>
@@ -10,6 +12,7 @@
 #include <cstdint>
 #include <deque>
 #include <filesystem>
+#include <functional>
 #include <mutex>
 #include <string>
 #include <string_view>
@@ -20,6 +23,9 @@
 #include "core/protocol/protocol.h"
 
 namespace solidfarm {
+
+/// The first bytes of a tile file: its format and version.
+inline constexpr std::string_view kTileFileMagic = "SFTILE2\n";
 
 class Checkpoint {
  public:
@@ -43,10 +49,13 @@ class Checkpoint {
   std::string error() const;
 
   /// The tiles of job `job` an earlier run left, decoded and checked against `frames` frames of
-  /// `tiles` (their rectangles); files that do not decode, name another job or another
-  /// rectangle are skipped and counted in `skipped`.
+  /// `tiles` (their rectangles) and by `check` (empty, or what is wrong with its pixels); files
+  /// whose checksum fails, that do not decode, name another job or another rectangle, or fail
+  /// `check` are skipped (rendered again) and counted in `skipped`.
   std::vector<TileResult> load(std::uint64_t job, std::size_t frames,
-                               const std::vector<Rect>& tiles, std::size_t& skipped) const;
+                               const std::vector<Rect>& tiles,
+                               const std::function<std::string(const TileResult&)>& check,
+                               std::size_t& skipped) const;
 
   const std::filesystem::path& folder() const { return folder_; }
 

@@ -4,10 +4,30 @@
 
 namespace solidfarm {
 
-Dispatcher::Dispatcher(std::uint64_t job, std::size_t variants, const std::vector<Rect>& tiles)
-    : job_(job), tiles_per_variant_(tiles.size()) {
-  tasks_.reserve(variants * tiles.size());
-  for (std::size_t v = 0; v < variants; ++v)
+const char* state_name(AttemptState state) {
+  switch (state) {
+    case AttemptState::in_flight:
+      return "in_flight";
+    case AttemptState::done:
+      return "done";
+    case AttemptState::lost:
+      return "lost";
+    case AttemptState::superseded:
+      return "superseded";
+    case AttemptState::rejected:
+      return "rejected";
+  }
+  return "?";
+}
+
+Dispatcher::Dispatcher(std::uint64_t job, const std::vector<double>& estimate_seconds_per_pixel,
+                       const std::vector<Rect>& tiles)
+    : job_(job),
+      estimate_(estimate_seconds_per_pixel),
+      slowest_(estimate_seconds_per_pixel.size(), 0.0),
+      tiles_per_variant_(tiles.size()) {
+  tasks_.reserve(estimate_.size() * tiles.size());
+  for (std::size_t v = 0; v < estimate_.size(); ++v)
     for (std::size_t t = 0; t < tiles.size(); ++t) {
       queue_.push_back(tasks_.size());
       Task task;
@@ -18,23 +38,25 @@ Dispatcher::Dispatcher(std::uint64_t job, std::size_t variants, const std::vecto
     }
 }
 
-std::size_t Dispatcher::ready(const std::string& identity, const Ready& ready, double now) {
-  if (const auto known = find(identity)) {
+std::size_t Dispatcher::ready(const Peer& peer, const Ready& ready, double now) {
+  if (const auto known = find(peer.identity)) {
     WorkerRecord& w = workers_[*known];
     w.threads = ready.threads;
+    w.credit = std::min<std::size_t>(w.credit, w.threads + 1);
     w.heard = now;
     return *known;
   }
-  for (std::size_t i = 0; i < workers_.size(); ++i)
-    if (workers_[i].alive && workers_[i].label == ready.worker)
-      lose(i, "reconnected as a new connection");
   WorkerRecord w;
-  w.identity = identity;
+  w.identity = peer.identity;
+  w.peer = peer.name;
+  w.address = peer.address;
   w.label = ready.worker;
   w.host = ready.host;
   w.threads = ready.threads;
+  w.credit = std::min<std::size_t>(kInitialCredit, w.threads + 1);
   w.heard = now;
   w.sent = now;
+  w.seconds_per_pixel.assign(estimate_.size(), 0.0);
   workers_.push_back(std::move(w));
   return workers_.size() - 1;
 }
@@ -45,24 +67,73 @@ std::optional<std::size_t> Dispatcher::find(const std::string& identity) const {
   return std::nullopt;
 }
 
+double Dispatcher::expected_seconds_per_pixel(std::size_t worker, std::size_t variant) const {
+  const double own = workers_[worker].seconds_per_pixel[variant];
+  if (own > 0.0) return own;
+  if (slowest_[variant] > 0.0) return slowest_[variant];
+  return estimate_[variant];
+}
+
 std::optional<std::size_t> Dispatcher::assign(std::size_t worker, double now) {
   WorkerRecord& w = workers_[worker];
-  if (!w.alive || w.held.size() >= w.capacity() || queue_.empty()) return std::nullopt;
-  const std::size_t task = queue_.front();
-  queue_.pop_front();
-  Task& t = tasks_[task];
+  if (!w.alive || w.held.size() >= w.capacity()) return std::nullopt;
+  const auto holds = [&](std::size_t task) {
+    return std::any_of(w.held.begin(), w.held.end(),
+                       [&](std::size_t a) { return attempts_[a].task == task; });
+  };
+  std::optional<std::size_t> chosen;
+  for (auto it = queue_.begin(); it != queue_.end();) {
+    const Task& t = tasks_[*it];
+    if (t.done || t.in_flight >= kMaxAttemptsInFlight) {
+      it = queue_.erase(it);  // finished meanwhile, or retried enough already
+      continue;
+    }
+    if (holds(*it)) {  // its retry is for another worker
+      ++it;
+      continue;
+    }
+    chosen = *it;
+    queue_.erase(it);
+    break;
+  }
+  if (!chosen) return std::nullopt;
+  Task& t = tasks_[*chosen];
   Attempt a;
   a.id = AttemptId{job_, t.variant, t.tile, t.attempts++};
-  a.task = task;
+  a.task = *chosen;
   a.worker = worker;
   a.dispatch = now;
+  // The worker renders its tiles one after another: this one waits for those it already holds.
+  const double expected = expected_seconds_per_pixel(worker, t.variant) *
+                          static_cast<double>(t.rect.area()) *
+                          static_cast<double>(w.held.size() + 1);
+  const bool measured = w.seconds_per_pixel[t.variant] > 0.0 || slowest_[t.variant] > 0.0;
+  double budget = std::max(kMinDeadlineSeconds, kDeadlineSlack * expected);
+  if (!measured) budget = std::min(budget, kMaxFirstDeadlineSeconds);
+  a.deadline = now + budget;
+  ++t.in_flight;
   attempts_.push_back(a);
   w.held.push_back(attempts_.size() - 1);
   return attempts_.size() - 1;
 }
 
+void Dispatcher::release(std::size_t attempt) {
+  Attempt& a = attempts_[attempt];
+  std::erase(workers_[a.worker].held, attempt);
+  Task& t = tasks_[a.task];
+  if (t.in_flight > 0) --t.in_flight;
+}
+
+void Dispatcher::requeue(std::size_t task) {
+  const Task& t = tasks_[task];
+  if (t.done || t.in_flight >= kMaxAttemptsInFlight) return;
+  if (std::find(queue_.begin(), queue_.end(), task) != queue_.end()) return;
+  queue_.push_front(task);
+}
+
 std::optional<std::size_t> Dispatcher::complete(std::size_t worker, const TileResult& result,
-                                                double now, std::string& why) {
+                                                std::string_view problem, double now,
+                                                std::string& why) {
   const AttemptId& id = result.id;
   const std::size_t task = static_cast<std::size_t>(id.variant) * tiles_per_variant_ + id.tile;
   if (id.job != job_ || id.tile >= tiles_per_variant_ || task >= tasks_.size()) {
@@ -77,19 +148,27 @@ std::optional<std::size_t> Dispatcher::complete(std::size_t worker, const TileRe
     return std::nullopt;
   }
   const std::size_t index = *held;
-  w.held.erase(held);
   Attempt& a = attempts_[index];
+  a.receive = now;
+  release(index);
+  if (tasks_[task].done) {
+    // Another attempt finished first (this one had passed its deadline): the first result wins.
+    a.state = AttemptState::superseded;
+    why = "late: another attempt at the tile finished first";
+    return std::nullopt;
+  }
   if (result.tile.rect != tasks_[task].rect) {
     // A result for the right attempt with the wrong pixels cannot be assembled: try again.
-    a.state = AttemptState::lost;
-    queue_.push_front(task);
+    reject(index);
     why = "its rectangle is not the tile's";
-    count_worker_failure(worker);
-    count_tile_failure(worker, task, why);
+    return std::nullopt;
+  }
+  if (!problem.empty()) {
+    reject(index);
+    why = std::string(problem);
     return std::nullopt;
   }
   a.state = AttemptState::done;
-  a.receive = now;
   a.wait_seconds = result.wait_seconds;
   a.render_seconds = result.tile.seconds;
   a.hold_seconds = result.hold_seconds;
@@ -99,26 +178,79 @@ std::optional<std::size_t> Dispatcher::complete(std::size_t worker, const TileRe
   tasks_[task].done = true;
   ++w.tiles_done;
   ++done_;
+  // Credit grows with what the worker has shown it returns, up to what it says it can hold.
+  w.credit = std::min<std::size_t>(w.credit + 1, static_cast<std::size_t>(w.threads) + 1);
+  const double per_pixel = a.render_seconds / static_cast<double>(tasks_[task].rect.area());
+  double& own = w.seconds_per_pixel[id.variant];
+  own = std::max(own, per_pixel);
+  slowest_[id.variant] = std::max(slowest_[id.variant], per_pixel);
+  // Any other attempt at the tile still out there is now only late.
+  for (std::size_t other = 0; other < attempts_.size(); ++other)
+    if (attempts_[other].task == task && attempts_[other].state == AttemptState::in_flight &&
+        other != index)
+      attempts_[other].state = AttemptState::superseded;
   return index;
 }
 
-void Dispatcher::lose(std::size_t worker, const std::string& farewell, bool failed) {
+void Dispatcher::reject(std::size_t attempt) {
+  // The result has arrived, so complete() has already released the attempt.
+  Attempt& a = attempts_[attempt];
+  a.state = AttemptState::rejected;
+  WorkerRecord& w = workers_[a.worker];
+  w.credit = std::max<std::size_t>(1, w.credit / 2);
+  requeue(a.task);
+  count_worker_failure(a.worker);
+}
+
+bool Dispatcher::fail(std::size_t worker, const TileFailed& failed, std::string& why) {
+  WorkerRecord& w = workers_[worker];
+  const auto held = std::find_if(w.held.begin(), w.held.end(),
+                                 [&](std::size_t a) { return attempts_[a].id == failed.id; });
+  if (held == w.held.end()) {
+    why = "the worker does not hold it";
+    return false;
+  }
+  const std::size_t index = *held;
+  Attempt& a = attempts_[index];
+  release(index);
+  const bool superseded = a.state == AttemptState::superseded;
+  a.state = AttemptState::rejected;
+  if (superseded) return true;  // the tile is done: nothing to retry, nothing to count
+  requeue(a.task);
+  count_tile_failure(worker, a.task, failed.reason);
+  return true;
+}
+
+void Dispatcher::lose(std::size_t worker, const std::string& farewell) {
   WorkerRecord& w = workers_[worker];
   if (!w.alive) return;
   w.alive = false;
   w.farewell = farewell;
   // Back to the front, in their original order, so the frame in progress finishes first.
-  for (auto a = w.held.rbegin(); a != w.held.rend(); ++a) {
-    attempts_[*a].state = AttemptState::lost;
-    queue_.push_front(attempts_[*a].task);
+  const std::vector<std::size_t> held = std::exchange(w.held, {});
+  for (auto a = held.rbegin(); a != held.rend(); ++a) {
+    Attempt& attempt = attempts_[*a];
+    Task& t = tasks_[attempt.task];
+    if (t.in_flight > 0) --t.in_flight;
+    if (attempt.state == AttemptState::in_flight) attempt.state = AttemptState::lost;
+    requeue(attempt.task);
   }
-  if (failed && !w.held.empty()) {
-    // One incident is one failure of the worker, however many tiles it held; each of those
-    // tiles failed on it once.
-    count_worker_failure(worker);
-    for (std::size_t a : w.held) count_tile_failure(worker, attempts_[a].task, farewell);
+}
+
+std::vector<std::size_t> Dispatcher::expire(double now) {
+  std::vector<std::size_t> expired;
+  for (WorkerRecord& w : workers_) {
+    if (!w.alive) continue;
+    for (std::size_t index : w.held) {
+      Attempt& a = attempts_[index];
+      if (a.expired || a.state != AttemptState::in_flight || now < a.deadline) continue;
+      a.expired = true;
+      w.credit = std::max<std::size_t>(1, w.credit / 2);
+      requeue(a.task);
+      expired.push_back(index);
+    }
   }
-  w.held.clear();
+  return expired;
 }
 
 void Dispatcher::restore(std::size_t variant, std::size_t tile) {
@@ -131,29 +263,29 @@ void Dispatcher::restore(std::size_t variant, std::size_t tile) {
   ++restored_;
 }
 
-bool Dispatcher::blocked(const std::string& label) const {
+bool Dispatcher::blocked(const std::string& peer) const {
   return std::any_of(failures_.begin(), failures_.end(),
-                     [&](const auto& f) { return f.first == label && f.second >= kMaxFailures; });
+                     [&](const auto& f) { return f.first == peer && f.second >= kMaxFailures; });
 }
 
 void Dispatcher::count_worker_failure(std::size_t worker) {
-  const std::string& label = workers_[worker].label;
+  const std::string& peer = workers_[worker].peer;
   auto entry = std::find_if(failures_.begin(), failures_.end(),
-                            [&](const auto& f) { return f.first == label; });
-  if (entry == failures_.end()) entry = failures_.insert(failures_.end(), {label, 0});
+                            [&](const auto& f) { return f.first == peer; });
+  if (entry == failures_.end()) entry = failures_.insert(failures_.end(), {peer, 0});
   ++entry->second;
 }
 
 void Dispatcher::count_tile_failure(std::size_t worker, std::size_t task, const std::string& why) {
-  const std::string& label = workers_[worker].label;
+  const std::string& peer = workers_[worker].peer;
   Task& t = tasks_[task];
-  if (std::find(t.failed_on.begin(), t.failed_on.end(), label) != t.failed_on.end()) return;
-  t.failed_on.push_back(label);
+  if (std::find(t.failed_on.begin(), t.failed_on.end(), peer) != t.failed_on.end()) return;
+  t.failed_on.push_back(peer);
   if (t.failed_on.size() < static_cast<std::size_t>(kMaxFailures) || !failure_.empty()) return;
   failure_ = "tile " + std::to_string(t.tile) + " of frame " + std::to_string(t.variant) +
-             " failed on " + std::to_string(t.failed_on.size()) + " workers (";
+             " could not be rendered by " + std::to_string(t.failed_on.size()) + " workers (";
   for (std::size_t i = 0; i < t.failed_on.size(); ++i) failure_ += (i ? ", " : "") + t.failed_on[i];
-  failure_ += "), the last time: " + why;
+  failure_ += "), the last saying: " + why;
 }
 
 std::size_t Dispatcher::alive() const {

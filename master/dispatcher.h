@@ -1,7 +1,8 @@
 // The master's bookkeeping, without sockets: which tiles wait, which attempt of which tile each
-// worker holds, and the credit that bounds it (a worker holds at most threads + 1 tiles). Every
-// try at a tile is an Attempt with its own state and times, so a lost worker's tiles go back to
-// the queue and a late result is recognised and dropped.
+// worker holds, the credit that bounds it, and each attempt's deadline. Every try at a tile is an
+// Attempt with its own state and times, so a lost worker's tiles go back to the queue, a tile whose
+// deadline passed is tried again elsewhere (the first result to arrive wins), and a late or
+// duplicate result is recognised and dropped. docs/farm.md "Deadlines, credit and identities".
 #pragma once
 
 #include <algorithm>
@@ -10,6 +11,7 @@
 #include <deque>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <utility>
 #include <vector>
 
@@ -22,17 +24,23 @@ struct Task {
   std::uint32_t variant = 0;
   std::uint32_t tile = 0;
   Rect rect;
-  std::uint32_t attempts = 0;  ///< attempts dispatched so far
+  std::uint32_t attempts = 0;   ///< attempts dispatched so far
+  std::uint32_t in_flight = 0;  ///< attempts dispatched and neither answered nor lost
   bool done = false;
   bool restored = false;               ///< done by an earlier run (--resume): never dispatched
-  std::vector<std::string> failed_on;  ///< labels of the workers whose attempts at it failed
+  std::vector<std::string> failed_on;  ///< peers that said they could not render it
 };
 
 enum class AttemptState {
-  in_flight,  ///< dispatched, no result yet
-  done,       ///< its result was assembled into the frame
-  lost,       ///< its worker died, left or could not be reached: the tile went back to the queue
+  in_flight,   ///< dispatched, no result yet
+  done,        ///< its result was assembled into the frame
+  lost,        ///< its worker died, left or could not be reached: the tile went back to the queue
+  superseded,  ///< another attempt at the tile finished first; its result, if any, is dropped
+  rejected,    ///< its result failed the checks, or the worker could not render it
 };
+
+/// The name report.json and the logs give a state.
+const char* state_name(AttemptState state);
 
 /// One try at one tile. Times are seconds since the run began, on the master's clock, except the
 /// three durations the worker measured on its own clock.
@@ -42,6 +50,8 @@ struct Attempt {
   std::size_t worker = 0;
   AttemptState state = AttemptState::in_flight;
   double dispatch = 0.0;        ///< the request left the master
+  double deadline = 0.0;        ///< past it, the tile is dispatched again elsewhere
+  bool expired = false;         ///< the deadline passed while it was in flight
   double receive = 0.0;         ///< the result arrived at the master
   double wait_seconds = 0.0;    ///< worker: queued before its render began
   double render_seconds = 0.0;  ///< worker: rendering
@@ -58,55 +68,87 @@ struct Attempt {
   double end() const { return start() + render_seconds; }
 };
 
+/// What the master knows of a connection, and what the connection merely says of itself.
+struct Peer {
+  std::string identity;  ///< the ROUTER's routing id: one connection, chosen by ZeroMQ
+  /// Who it is, as far as the master can check: under CURVE the key's name in the allow-list (the
+  /// ZAP User-Id); without CURVE, the connection itself. Blocklists and failures count by it.
+  std::string name;
+  std::string address;  ///< the connection's remote address (ZeroMQ's Peer-Address), or empty
+};
+
 struct WorkerRecord {
   std::string identity;  ///< the ROUTER's routing id
-  std::string label;     ///< what the worker calls itself (host:pid)
-  std::string host;
-  std::uint32_t threads = 1;
+  std::string peer;      ///< Peer::name: the checked identity
+  std::string address;
+  std::string label;  ///< what the worker calls itself (host:pid): shown, never trusted
+  std::string host;   ///< likewise
+  std::uint32_t threads = 1;  ///< what it claims; its credit never exceeds threads + 1
+  std::size_t credit = 2;     ///< what the master lets it hold (docs/farm.md)
   bool alive = true;
   bool has_job = false;           ///< the job text was sent on this connection
   double heard = 0.0;             ///< the last message from it
   double sent = 0.0;              ///< the last message to it
-  std::vector<std::size_t> held;  ///< attempts in flight on it
+  std::vector<std::size_t> held;  ///< attempts dispatched to it and not yet answered
   long tiles_done = 0;
-  std::string farewell;  ///< why it is no longer alive
+  std::vector<double> seconds_per_pixel;  ///< per variant, the slowest of its accepted tiles
+  std::string farewell;                   ///< why it is no longer alive
 
-  /// Credit-based flow control: the most tiles it may hold.
-  std::size_t capacity() const { return static_cast<std::size_t>(threads) + 1; }
+  /// Credit-based flow control: the most attempts it may hold.
+  std::size_t capacity() const { return credit; }
 };
 
-/// A worker is blocklisted for the job after this many failures; a tile that failed on this many
-/// workers fails the job.
+/// A peer is blocklisted for the job after this many failed results; a tile that this many peers
+/// could not render fails the job.
 inline constexpr int kMaxFailures = 3;
+/// A worker's credit before it has returned anything: one tile rendering, one waiting.
+inline constexpr std::size_t kInitialCredit = 2;
+/// At most this many attempts at one tile are in flight at once (the first and one retry).
+inline constexpr std::uint32_t kMaxAttemptsInFlight = 2;
+/// An attempt's deadline: kDeadlineSlack times its expected time, and never less than this.
+inline constexpr double kMinDeadlineSeconds = 5.0;
+inline constexpr double kDeadlineSlack = 4.0;
+/// Before any tile of a variant has come back, the job's own estimate stands in, and a deadline
+/// from it is never more than this.
+inline constexpr double kMaxFirstDeadlineSeconds = 120.0;
 
 class Dispatcher {
  public:
   /// The tasks of every variant (variants.size() of them, the reference last when present),
-  /// `tiles` each, in dispatch order: variant by variant, row by row.
-  Dispatcher(std::uint64_t job, std::size_t variants, const std::vector<Rect>& tiles);
+  /// `tiles` each, in dispatch order: variant by variant, row by row. `estimate_seconds_per_pixel`
+  /// holds, per variant, the job's own estimate of a pixel's render time (before any is measured).
+  Dispatcher(std::uint64_t job, const std::vector<double>& estimate_seconds_per_pixel,
+             const std::vector<Rect>& tiles);
 
-  /// A READY from `identity`: a new worker, or the same one again (its record is refreshed).
-  /// A new identity with the label of a live worker replaces it: that worker reconnected.
-  std::size_t ready(const std::string& identity, const Ready& ready, double now);
-  /// The live worker with this routing id.
+  /// A READY on a connection: a new worker, or the same connection again (its record is
+  /// refreshed). Nothing the READY says identifies it: `peer` is what the master checked.
+  std::size_t ready(const Peer& peer, const Ready& ready, double now);
+  /// The live worker on this connection.
   std::optional<std::size_t> find(const std::string& identity) const;
 
   /// The next attempt for `worker` if it has credit and a tile waits; the attempt is in flight.
   std::optional<std::size_t> assign(std::size_t worker, double now);
   /// Checks a result against the attempt it names. Returns the attempt, now done, or nothing with
-  /// `why` saying why it is dropped (unknown, late, from another worker, wrong rectangle).
-  std::optional<std::size_t> complete(std::size_t worker, const TileResult& result, double now,
-                                      std::string& why);
-  /// The worker is gone: every attempt it held is lost and its tile waits again, first in line.
-  /// `failed` counts it against the worker and its tiles (silence, unreachable); a goodbye, which
-  /// gives the tiles back on purpose, does not.
-  void lose(std::size_t worker, const std::string& farewell, bool failed = true);
+  /// `why` saying why it is dropped (unknown, late, from another worker, wrong rectangle, or the
+  /// `problem` the master's checks of its pixels found). A wrong rectangle or a problem rejects
+  /// the attempt: the tile waits again, and the failure counts against the worker, not the job.
+  std::optional<std::size_t> complete(std::size_t worker, const TileResult& result,
+                                      std::string_view problem, double now, std::string& why);
+  /// The worker says it could not render the attempt: the tile waits again and the failure counts
+  /// against the tile (kMaxFailures peers fail the job). False if it names no attempt it holds.
+  bool fail(std::size_t worker, const TileFailed& failed, std::string& why);
+  /// The worker is gone (silent, unreachable, said goodbye): every attempt it held is lost and its
+  /// tile waits again, first in line. Going away is no failure of the worker's or the tiles'.
+  void lose(std::size_t worker, const std::string& farewell);
+  /// Attempts in flight past their deadline: each is marked expired, its worker's credit halves,
+  /// and its tile waits again (if fewer than kMaxAttemptsInFlight are in flight). Returns them.
+  std::vector<std::size_t> expire(double now);
   /// Marks a tile done by an earlier run of the same job (--resume): it is never dispatched.
   void restore(std::size_t variant, std::size_t tile);
 
-  /// Whether workers with this label are refused: their attempts failed kMaxFailures times.
-  bool blocked(const std::string& label) const;
-  /// Why the job cannot finish (a tile failed on kMaxFailures workers); empty while it can.
+  /// Whether this peer (a checked name) is refused: its results failed kMaxFailures times.
+  bool blocked(const std::string& peer) const;
+  /// Why the job cannot finish (a tile failed on kMaxFailures peers); empty while it can.
   const std::string& failure() const { return failure_; }
   std::size_t tiles_restored() const { return restored_; }
 
@@ -116,6 +158,9 @@ class Dispatcher {
   std::size_t alive() const;
   /// A frame's render time: what its accepted attempts spent rendering, summed over workers.
   double render_seconds(std::size_t variant) const;
+  /// The seconds a pixel of `variant` is expected to take on `worker`: its own slowest tile of
+  /// the variant, else the slowest any worker returned, else the job's estimate.
+  double expected_seconds_per_pixel(std::size_t worker, std::size_t variant) const;
 
   const std::vector<Task>& tasks() const { return tasks_; }
   const std::vector<Attempt>& attempts() const { return attempts_; }
@@ -124,18 +169,26 @@ class Dispatcher {
   std::vector<WorkerRecord>& workers() { return workers_; }
 
  private:
-  std::uint64_t job_;
-  std::vector<Task> tasks_;
-  std::vector<Attempt> attempts_;
-  std::vector<WorkerRecord> workers_;
+  /// Takes the attempt off its worker's list and its task's in-flight count.
+  void release(std::size_t attempt);
+  void reject(std::size_t attempt);
+  /// The task waits again, first in line, unless it is done or enough attempts are in flight.
+  void requeue(std::size_t task);
   void count_worker_failure(std::size_t worker);
   void count_tile_failure(std::size_t worker, std::size_t task, const std::string& why);
 
-  std::deque<std::size_t> queue_;  ///< tasks waiting for a worker
+  std::uint64_t job_;
+  std::vector<double> estimate_;  ///< per variant, the job's estimate of a pixel's seconds
+  std::vector<double> slowest_;   ///< per variant, the slowest pixel any worker returned
+  std::vector<Task> tasks_;
+  std::vector<Attempt> attempts_;
+  std::vector<WorkerRecord> workers_;
+
+  std::deque<std::size_t> queue_;  ///< tasks waiting for a worker (done ones are skipped)
   std::size_t tiles_per_variant_;
   std::size_t done_ = 0;
   std::size_t restored_ = 0;
-  std::vector<std::pair<std::string, int>> failures_;  ///< per worker label; few workers fail
+  std::vector<std::pair<std::string, int>> failures_;  ///< per peer; few peers fail
   std::string failure_;
 };
 

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cerrno>
+#include <cmath>
 #include <chrono>
 #include <filesystem>
 #include <iterator>
@@ -10,8 +11,9 @@
 #include <spdlog/spdlog.h>
 #include <zmq_addon.hpp>
 
-#include "master/checkpoint.h"
 #include "core/curve/curve.h"
+#include "core/render/tile_check.h"
+#include "master/checkpoint.h"
 #include "master/local_workers.h"
 #include "master/progress.h"
 
@@ -27,6 +29,55 @@ constexpr auto kPollSlice = std::chrono::milliseconds(100);
 // Per peer, messages queued on the master before ZeroMQ stops reading that peer's connection: with
 // ZMQ_MAXMSGSIZE, what one peer can make the master hold. A worker's credit bounds what it sends.
 constexpr int kReceiveHighWater = 64;
+
+// The job's own estimate of a pixel's render time, for deadlines before any tile has come back
+// (docs/farm.md "Deadlines"): the most texture evaluations the variant's mode can spend on a
+// pixel, at a pessimistic 1 us each (one thread; measured: 40 ns), plus 2 us for its rays.
+constexpr double kEstimateSecondsPerEvaluation = 1e-6;
+constexpr double kEstimateSecondsPerRay = 2e-6;
+
+double estimate_seconds_per_pixel(const VariantParams& v) {
+  double evaluations = 1.0, rays = 1.0;
+  switch (v.mode) {
+    case Mode::point:
+    case Mode::clamp:
+      break;
+    case Mode::gauss:
+      evaluations = std::pow(v.gauss.order * (v.gauss.split_kink ? 2.0 : 1.0), 3.0);
+      break;
+    case Mode::adaptive:
+      evaluations = static_cast<double>(v.adaptive.budget);
+      break;
+    case Mode::supersample:
+      evaluations = rays = static_cast<double>(v.samples) * v.samples;
+      break;
+  }
+  return evaluations * kEstimateSecondsPerEvaluation + rays * kEstimateSecondsPerRay;
+}
+
+std::vector<double> estimates(const std::vector<const VariantParams*>& variants) {
+  std::vector<double> e;
+  for (const VariantParams* v : variants) e.push_back(estimate_seconds_per_pixel(*v));
+  return e;
+}
+
+// A ZeroMQ message property (ZAP's User-Id, Peer-Address), or empty where the connection has none.
+std::string property(const zmq::message_t& message, const char* name) {
+  const char* value = zmq_msg_gets(message.handle(), name);
+  return value ? std::string(value) : std::string();
+}
+
+// What `--bind` must look like before the loopback rule can judge it.
+bool is_endpoint(const std::string& endpoint) {
+  if (endpoint.starts_with("ipc://")) return endpoint.size() > 6;
+  if (!endpoint.starts_with("tcp://")) return false;
+  const std::size_t colon = endpoint.rfind(':');
+  if (colon == std::string::npos || colon < 6 || colon + 1 >= endpoint.size()) return false;
+  const std::string port = endpoint.substr(colon + 1);
+  return port == "*" || (port.size() <= 5 && std::all_of(port.begin(), port.end(), [](char c) {
+                           return c >= '0' && c <= '9';
+                         }));
+}
 
 }  // namespace
 
@@ -54,17 +105,31 @@ Farm::Farm(const Job& job, const FarmOptions& options)
       job_frame_(encode(JobText{hash_, job.source})),
       options_(options),
       router_(context_, zmq::socket_type::router),
-      dispatcher_(hash_, variants_.size(), split_into_tiles(job.width, job.height, job.tile)) {
-  if (!options.curve.empty()) {
+      dispatcher_(hash_, estimates(variants_), split_into_tiles(job.width, job.height, job.tile)) {
+  if (!is_endpoint(options.endpoint))
+    throw std::runtime_error("'" + options.endpoint +
+                             "' is not an endpoint: give tcp://HOST:PORT (tcp://*:5555, "
+                             "tcp://10.0.0.1:5555, tcp://127.0.0.1:*) or ipc://PATH");
+  if (!options.curve.empty() || options.run_keys) {
     if (!curve_available())
       throw std::runtime_error("--curve: this libzmq was built without CURVE (zmq_has(\"curve\"))");
-    const std::filesystem::path keys(options.curve);
-    zap_ = std::make_unique<ZapHandler>(context_, keys / "allowed");
-    const KeyPair own = read_key_pair(keys, "master");
-    // The embedded workers hold the master's own keys: they run beside it, from its folder.
-    zap_->allow(own.public_key);
+    KeyPair own;
+    if (!options.curve.empty()) {
+      const std::filesystem::path keys(options.curve);
+      zap_ = std::make_unique<ZapHandler>(context_, keys / "allowed");
+      own = read_key_pair(keys, "master");
+    } else {
+      zap_ = std::make_unique<ZapHandler>(context_);
+      own = *options.run_keys;
+    }
+    const std::size_t listed = zap_->allowed_keys();
+    // The workers this master starts itself hold a key of this run's, made for them alone.
+    for (std::size_t i = 0; i < options.local_keys.size(); ++i)
+      zap_->allow(options.local_keys[i], local_key_name(i));
     make_curve_server(router_, own);
-    spdlog::info("CURVE on {}: {} worker keys allowed", options.endpoint, zap_->allowed_keys() - 1);
+    server_key_ = own.public_key;
+    spdlog::info("CURVE on {}: {} worker keys allowed{}", options.endpoint, listed,
+                 options.local_keys.empty() ? "" : ", and this run's own local workers");
   } else if (!is_loopback(options.endpoint)) {
     if (!options.insecure)
       throw std::runtime_error(options.endpoint +
@@ -82,7 +147,15 @@ Farm::Farm(const Job& job, const FarmOptions& options)
   router_.set(zmq::sockopt::maxmsgsize,
               static_cast<std::int64_t>(max_worker_frame_bytes(tile_pixels)));
   router_.set(zmq::sockopt::rcvhwm, kReceiveHighWater);
-  router_.bind(options.endpoint);
+  try {
+    router_.bind(options.endpoint);
+  } catch (const zmq::error_t& e) {
+    throw std::runtime_error(
+        "cannot bind " + options.endpoint + ": " + e.what() +
+        (e.num() == EADDRINUSE ? " (another program, perhaps another master, listens there: "
+                                 "stop it or choose another port)"
+                               : ""));
+  }
   endpoint_ = router_.get(zmq::sockopt::last_endpoint);
   if (!options.out.empty()) checkpoint_ = std::make_unique<Checkpoint>(options.out, options.resume);
 }
@@ -97,7 +170,10 @@ void Farm::restore(FarmRun& run) {
   if (!checkpoint_ || !options_.resume) return;
   const std::vector<Rect> tiles = split_into_tiles(job_.width, job_.height, job_.tile);
   std::size_t skipped = 0;
-  for (const TileResult& r : checkpoint_->load(hash_, variants_.size(), tiles, skipped)) {
+  const auto check = [&](const TileResult& r) {
+    return check_tile(job_, *variants_[r.id.variant], r.tile);
+  };
+  for (const TileResult& r : checkpoint_->load(hash_, variants_.size(), tiles, check, skipped)) {
     run.frames[r.id.variant].blit(r.tile);
     dispatcher_.restore(r.id.variant, r.id.tile);
   }
@@ -150,10 +226,19 @@ FarmRun Farm::run(LocalWorkers* local, const std::atomic<bool>& stop, std::size_
     for (std::size_t i = 0; i < dispatcher_.workers().size(); ++i) {
       const WorkerRecord& w = dispatcher_.workers()[i];
       if (w.alive && t - w.heard > kSilenceLimitSeconds) {
-        spdlog::warn("worker {} silent for {:.1f} s: its {} tiles go to others", w.label,
-                     t - w.heard, w.held.size());
+        spdlog::warn("worker {} ({}) silent for {:.1f} s: its {} tiles go to others", w.label,
+                     w.peer, t - w.heard, w.held.size());
+        // Silence is the network's or the worker's going away, not a fault of its tiles.
         dispatcher_.lose(i, "silent");
       }
+    }
+    for (std::size_t a : dispatcher_.expire(t)) {
+      const Attempt& attempt = dispatcher_.attempts()[a];
+      const WorkerRecord& w = dispatcher_.workers()[attempt.worker];
+      spdlog::warn(
+          "tile {} of frame {} on {} ({}) passed its deadline of {:.1f} s: dispatched again "
+          "elsewhere, the first result wins",
+          attempt.id.tile, attempt.id.variant, w.label, w.peer, attempt.deadline - attempt.dispatch);
     }
     if (local && (quorum > 0 || dispatcher_.alive() == 0)) {
       const std::size_t running = local->running();
@@ -168,7 +253,7 @@ FarmRun Farm::run(LocalWorkers* local, const std::atomic<bool>& stop, std::size_
       dispatch(run);
     }
     keep_alive();
-    progress.update(dispatcher_.tiles_done(), dispatcher_.alive(), now());
+    progress.update(dispatcher_.tiles_done(), dispatcher_.alive(), now(), endpoint_);
   }
   run.wall_seconds = now();
   if (checkpoint_) checkpoint_->flush();
@@ -184,7 +269,7 @@ FarmRun Farm::run(LocalWorkers* local, const std::atomic<bool>& stop, std::size_
 void Farm::say_goodbye(const std::string& reason) {
   // LINGER is 0 so that nothing stale outlives the run; goodbyes may take a moment to leave.
   router_.set(zmq::sockopt::linger, 1000);
-  const std::string goodbye = encode(Goodbye{reason});
+  const std::string goodbye = encode(Goodbye{reason, false});
   for (std::size_t i = 0; i < dispatcher_.workers().size(); ++i)
     if (dispatcher_.workers()[i].alive) send(i, goodbye);
 }
@@ -198,11 +283,31 @@ void Farm::receive(FarmRun& run) {
       spdlog::warn("dropped a message of {} frames, not one", parts.size() - 1);
       continue;
     }
-    handle(parts[0].to_string(), parts[1], run);
+    handle(peer_of(parts[0].to_string(), parts[1]), parts[1], run);
   }
 }
 
-void Farm::handle(const std::string& identity, const zmq::message_t& payload, FarmRun& run) {
+Peer Farm::peer_of(const std::string& identity, const zmq::message_t& payload) {
+  Peer peer;
+  peer.identity = identity;
+  peer.address = property(payload, "Peer-Address");
+  if (zap_) {
+    // Set by the ZAP handler from the key the connection proved it holds.
+    peer.name = "key " + property(payload, "User-Id");
+    return peer;
+  }
+  // Without CURVE, the master can check nothing but the connection itself.
+  for (const WorkerRecord& w : dispatcher_.workers())
+    if (w.identity == identity) {
+      peer.name = w.peer;
+      return peer;
+    }
+  peer.name = "connection " + std::to_string(++connections_);
+  return peer;
+}
+
+void Farm::handle(const Peer& peer, const zmq::message_t& payload, FarmRun& run) {
+  const std::string& identity = peer.identity;
   const auto cost_start = Clock::now();
   std::string error;
   std::optional<Message> message = decode(payload.to_string_view(), error);
@@ -212,17 +317,20 @@ void Farm::handle(const std::string& identity, const zmq::message_t& payload, Fa
   }
   const double t = now();
   if (const auto* ready = std::get_if<Ready>(&*message)) {
-    if (dispatcher_.blocked(ready->worker)) {
-      spdlog::warn("refused worker {}: blocklisted for this job, its attempts failed {} times",
-                   ready->worker, kMaxFailures);
-      send_to(identity, encode(Goodbye{"blocklisted for this job: its attempts failed " +
-                                       std::to_string(kMaxFailures) + " times"}));
+    if (dispatcher_.blocked(peer.name)) {
+      spdlog::warn("refused worker {} ({}): blocklisted for this job, its results failed {} times",
+                   ready->worker, peer.name, kMaxFailures);
+      send_to(identity, encode(Goodbye{"blocklisted for this job: its results failed the "
+                                       "master's checks " +
+                                           std::to_string(kMaxFailures) + " times",
+                                       true}));
       return;
     }
     if (!dispatcher_.find(identity))
-      spdlog::info("worker {} joined from {} with {} threads", ready->worker, ready->host,
+      spdlog::info("worker {} ({}) joined, saying it is {} on {} with {} threads", peer.name,
+                   peer.address.empty() ? "local" : peer.address, ready->worker, ready->host,
                    ready->threads);
-    dispatcher_.ready(identity, *ready, t);
+    dispatcher_.ready(peer, *ready, t);
     return;
   }
   const std::optional<std::size_t> worker = dispatcher_.find(identity);
@@ -234,29 +342,50 @@ void Farm::handle(const std::string& identity, const zmq::message_t& payload, Fa
   WorkerRecord& w = dispatcher_.workers()[*worker];
   w.heard = t;
   if (const auto* result = std::get_if<TileResult>(&*message)) {
+    accept(*worker, *result, payload, run, cost_start);
+  } else if (const auto* failed = std::get_if<TileFailed>(&*message)) {
     std::string why;
-    const std::optional<std::size_t> done = dispatcher_.complete(*worker, *result, t, why);
-    if (!done) {
-      spdlog::warn("dropped a result for variant {} tile {} attempt {} from {}: {}",
-                   result->id.variant, result->id.tile, result->id.attempt, w.label, why);
-      retire_if_blocked(*worker);
-      return;
-    }
-    if (checkpoint_) checkpoint_->write_later(result->id, payload.to_string_view());
-    run.frames[result->id.variant].blit(result->tile);
-    run.last_receive[result->id.variant] = t;
-    Attempt& a = dispatcher_.attempts()[*done];
-    a.bytes_received = payload.size();
-    a.master_seconds = std::chrono::duration<double>(Clock::now() - cost_start).count();
+    if (dispatcher_.fail(*worker, *failed, why))
+      spdlog::warn("worker {} ({}) could not render tile {} of frame {}: {}", w.label, w.peer,
+                   failed->id.tile, failed->id.variant, failed->reason);
+    else
+      spdlog::warn("dropped a failure report for tile {} of frame {} from {}: {}",
+                   failed->id.tile, failed->id.variant, w.label, why);
   } else if (const auto* bye = std::get_if<Goodbye>(&*message)) {
     spdlog::info("worker {} left ({}): its {} tiles go to others", w.label, bye->reason,
                  w.held.size());
     // Giving tiles back is no failure of the worker's.
-    dispatcher_.lose(*worker, "said goodbye: " + bye->reason, /*failed=*/false);
+    dispatcher_.lose(*worker, "said goodbye: " + bye->reason);
   } else if (!std::holds_alternative<Heartbeat>(*message)) {
     spdlog::warn("dropped a '{}' from {}: only a master sends those", message_name(*message),
                  w.label);
   }
+}
+
+void Farm::accept(std::size_t worker, const TileResult& result, const zmq::message_t& payload,
+                  FarmRun& run, Clock::time_point cost_start) {
+  // The pixels are checked before anything else believes them; a variant out of range is
+  // complete()'s to refuse.
+  const std::string problem =
+      result.id.variant < variants_.size() && result.id.job == hash_
+          ? check_tile(job_, *variants_[result.id.variant], result.tile)
+          : std::string();
+  std::string why;
+  const double t = now();
+  const std::optional<std::size_t> done = dispatcher_.complete(worker, result, problem, t, why);
+  if (!done) {
+    spdlog::warn("dropped a result for frame {} tile {} attempt {} from {} ({}): {}",
+                 result.id.variant, result.id.tile, result.id.attempt,
+                 dispatcher_.workers()[worker].label, dispatcher_.workers()[worker].peer, why);
+    retire_if_blocked(worker);
+    return;
+  }
+  if (checkpoint_) checkpoint_->write_later(result.id, payload.to_string_view());
+  run.frames[result.id.variant].blit(result.tile);
+  run.last_receive[result.id.variant] = t;
+  Attempt& a = dispatcher_.attempts()[*done];
+  a.bytes_received = payload.size();
+  a.master_seconds = std::chrono::duration<double>(Clock::now() - cost_start).count();
 }
 
 void Farm::dispatch(FarmRun& run) {
@@ -292,11 +421,13 @@ void Farm::keep_alive() {
 
 void Farm::retire_if_blocked(std::size_t worker) {
   WorkerRecord& w = dispatcher_.workers()[worker];
-  if (!w.alive || !dispatcher_.blocked(w.label)) return;
-  spdlog::warn("worker {} is blocklisted for this job: its attempts failed {} times", w.label,
-               kMaxFailures);
-  send(worker, encode(Goodbye{"blocklisted for this job"}));
-  dispatcher_.lose(worker, "blocklisted", /*failed=*/false);
+  if (!w.alive || !dispatcher_.blocked(w.peer)) return;
+  spdlog::warn("worker {} ({}) is blocklisted for this job: its results failed the checks {} times",
+               w.label, w.peer, kMaxFailures);
+  send(worker, encode(Goodbye{"blocklisted for this job: its results failed the master's checks " +
+                                  std::to_string(kMaxFailures) + " times",
+                              true}));
+  dispatcher_.lose(worker, "blocklisted");
 }
 
 void Farm::send_to(const std::string& identity, const std::string& frame) {

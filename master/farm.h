@@ -6,11 +6,13 @@
 #include <atomic>
 #include <chrono>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include <zmq.hpp>
 
+#include "core/curve/curve.h"
 #include "core/job/job.h"
 #include "core/render/render.h"
 #include "master/dispatcher.h"
@@ -25,8 +27,13 @@ class ZapHandler;
 struct FarmOptions {
   std::string endpoint = "tcp://127.0.0.1:*";
   /// CURVE keys: DIR/master.{public,secret} and the allow-list DIR/allowed/*.public. Empty: none,
-  /// allowed only on loopback or with `insecure`.
+  /// allowed only on loopback or with `insecure`, or `run_keys`.
   std::string curve;
+  /// Without `curve`: serve CURVE with this per-run key pair (the embedded default).
+  std::optional<KeyPair> run_keys;
+  /// Public keys admitted besides the allow-list, named local-1, local-2, ...: the per-run keys
+  /// of the workers this master starts itself.
+  std::vector<std::string> local_keys;
   /// Serve a non-loopback endpoint without keys (warned about).
   bool insecure = false;
   /// The output folder: each finished tile goes to DIR/tiles as it arrives. Empty: no checkpoint.
@@ -64,6 +71,8 @@ class Farm {
   FarmRun run(LocalWorkers* local, const std::atomic<bool>& stop, std::size_t quorum = 0);
 
   const Dispatcher& dispatcher() const { return dispatcher_; }
+  /// The public key the master serves CURVE with (empty without CURVE): local workers need it.
+  const std::string& server_key() const { return server_key_; }
   /// Peers the ZAP handler refused (0 without CURVE).
   std::size_t refused_peers() const;
 
@@ -72,7 +81,11 @@ class Farm {
   void retire_if_blocked(std::size_t worker);
   double now() const;
   void receive(FarmRun& run);
-  void handle(const std::string& identity, const zmq::message_t& payload, FarmRun& run);
+  void handle(const Peer& peer, const zmq::message_t& payload, FarmRun& run);
+  void accept(std::size_t worker, const TileResult& result, const zmq::message_t& payload,
+              FarmRun& run, std::chrono::steady_clock::time_point cost_start);
+  /// What the master can check of the sender of `payload` on connection `identity`.
+  Peer peer_of(const std::string& identity, const zmq::message_t& payload);
   void dispatch(FarmRun& run);
   void keep_alive();
   void say_goodbye(const std::string& reason);
@@ -82,6 +95,7 @@ class Farm {
 
   const Job& job_;
   std::vector<const VariantParams*> variants_;
+  std::size_t connections_ = 0;  ///< connections seen, to name peers without CURVE
   std::uint64_t hash_;
   std::string job_frame_;
   FarmOptions options_;
@@ -90,6 +104,7 @@ class Farm {
   zmq::socket_t router_;
   std::unique_ptr<Checkpoint> checkpoint_;
   std::string endpoint_;
+  std::string server_key_;
   Dispatcher dispatcher_;
   std::chrono::steady_clock::time_point start_;
 };

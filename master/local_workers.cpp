@@ -5,7 +5,10 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
+#include <iterator>
+#include <string_view>
 #include <chrono>
 #include <cstring>
 #include <filesystem>
@@ -25,6 +28,10 @@ std::string describe(int status) {
 
 }  // namespace
 
+std::string local_key_name(std::size_t i) {
+  return "local-" + std::to_string(i + 1);
+}
+
 std::string worker_executable() {
   std::error_code error;
   const std::filesystem::path self = std::filesystem::read_symlink("/proc/self/exe", error);
@@ -34,14 +41,34 @@ std::string worker_executable() {
 }
 
 LocalWorkers::LocalWorkers(int count, int threads, const std::string& endpoint,
-                           const std::string& curve) {
+                           const std::optional<LocalKeys>& keys) {
   const std::string program = worker_executable();
   if (access(program.c_str(), X_OK) != 0)
     throw std::runtime_error("no worker executable at " + program);
   const std::string threads_text = std::to_string(threads);
+  if (keys && keys->workers.size() != static_cast<std::size_t>(count))
+    throw std::logic_error("LocalWorkers: one key pair per worker");
+  // The environment is built before fork: between fork and exec only async-signal-safe calls.
+  std::vector<std::string> inherited;
+  for (char** e = environ; *e; ++e) {
+    const std::string_view entry(*e);
+    if (std::none_of(std::begin(kKeyEnvironment), std::end(kKeyEnvironment),
+                     [&](const char* name) { return entry.starts_with(std::string(name) + "="); }))
+      inherited.emplace_back(entry);
+  }
   for (int i = 0; i < count; ++i) {
+    std::vector<std::string> environment = inherited;
+    if (keys) {
+      const KeyPair& own = keys->workers[static_cast<std::size_t>(i)];
+      environment.push_back(std::string(kKeyEnvironment[0]) + "=" + keys->server_key);
+      environment.push_back(std::string(kKeyEnvironment[1]) + "=" + own.public_key);
+      environment.push_back(std::string(kKeyEnvironment[2]) + "=" + own.secret_key);
+    }
+    std::vector<char*> envp;
+    for (std::string& e : environment) envp.push_back(e.data());
+    envp.push_back(nullptr);
     std::vector<std::string> args = {program, "--connect", endpoint, "--threads", threads_text};
-    if (!curve.empty()) args.insert(args.end(), {"--curve", curve, "--key", "master"});
+    if (keys) args.push_back("--keys-from-environment");
     std::vector<char*> argv;
     for (std::string& a : args) argv.push_back(a.data());
     argv.push_back(nullptr);
@@ -57,7 +84,7 @@ LocalWorkers::LocalWorkers(int count, int threads, const std::string& endpoint,
       // master that is killed outright: it would look for it forever.
       prctl(PR_SET_PDEATHSIG, SIGTERM);
       if (getppid() != parent) _exit(127);
-      execv(program.c_str(), argv.data());
+      execve(program.c_str(), argv.data(), envp.data());
       _exit(127);
     }
     running_.push_back(pid);

@@ -3,16 +3,32 @@
 #pragma once
 
 #include <sys/types.h>
+#include <optional>
 #include <string>
 #include <vector>
 
+#include "core/curve/curve.h"
+
 namespace solidfarm {
+
+/// The CURVE keys the local workers connect with: the master's public key and, per worker, a
+/// pair made for it alone in this run (so that each has an identity of its own). They reach the
+/// workers through their environment (kKeyEnvironment), which only the same user and root can
+/// read, never through argv.
+struct LocalKeys {
+  std::string server_key;
+  std::vector<KeyPair> workers;  ///< one per local worker
+};
+
+/// The name the master's allow-list gives local worker `i`'s key (0-based): "local-1", ...
+std::string local_key_name(std::size_t i);
 
 class LocalWorkers {
  public:
-  /// Starts `count` workers of `threads` threads each, connecting to `endpoint`; with `curve`, a
-  /// key folder, they connect with the master's own key pair from it.
-  LocalWorkers(int count, int threads, const std::string& endpoint, const std::string& curve = {});
+  /// Starts `count` workers of `threads` threads each, connecting to `endpoint`; with `keys`
+  /// (`count` pairs), over CURVE with them.
+  LocalWorkers(int count, int threads, const std::string& endpoint,
+               const std::optional<LocalKeys>& keys = std::nullopt);
   /// Reaps them: waits briefly for those told goodbye, then SIGTERM, then SIGKILL.
   ~LocalWorkers();
   LocalWorkers(const LocalWorkers&) = delete;

@@ -87,12 +87,29 @@ int run(const RunOptions& options) {
   farm_options.insecure = options.insecure;
   farm_options.out = dir;
   farm_options.resume = options.resume;
+  // The embedded default's port is on loopback, where any local process could reach it: it
+  // serves CURVE with keys made for this run, and admits only the workers it starts, which get
+  // theirs through their environment (docs/security.md "The embedded default").
+  std::optional<LocalKeys> local_keys;
+  if (embedded && !curve_available())
+    spdlog::warn("this libzmq has no CURVE: the embedded default's loopback port admits any "
+                 "local process");
+  else if (embedded || !options.curve.empty())
+    local_keys.emplace();
+  if (local_keys) {
+    for (int i = 0; i < options.local_workers; ++i) {
+      local_keys->workers.push_back(make_key_pair());
+      farm_options.local_keys.push_back(local_keys->workers.back().public_key);
+    }
+    if (embedded) farm_options.run_keys = make_key_pair();
+  }
   Farm farm(job, farm_options);
   if (!options.endpoint_file.empty()) write_endpoint(options.endpoint_file, farm.endpoint());
+  if (local_keys) local_keys->server_key = farm.server_key();
   std::unique_ptr<LocalWorkers> local;
   if (options.local_workers > 0)
     local = std::make_unique<LocalWorkers>(options.local_workers, options.worker_threads,
-                                           connectable(farm.endpoint()), options.curve);
+                                           connectable(farm.endpoint()), local_keys);
   // In the embedded default the run depends on the local workers alone; with --bind, remote
   // workers may still come.
   // The embedded default waits for its own workers: they start in milliseconds, and each then

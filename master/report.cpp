@@ -134,9 +134,7 @@ Json parameters(const VariantParams& v) {
 
 Json attempt_json(const Attempt& a, const Dispatcher& dispatcher) {
   const Rect& r = dispatcher.tasks()[a.task].rect;
-  const char* state = a.state == AttemptState::done   ? "done"
-                      : a.state == AttemptState::lost ? "lost"
-                                                      : "in_flight";
+  const char* state = state_name(a.state);
   Json j = {{"tile", a.id.tile},
             {"attempt", a.id.attempt},
             {"rect", {r.x0, r.y0, r.x1, r.y1}},
@@ -835,6 +833,8 @@ std::string write_report(const Job& job, const FarmRun& run, const Dispatcher& d
     const PerWorker& p = per_worker[i];
     workers.push_back(
         {{"id", w.label},
+         {"peer", w.peer},
+         {"address", w.address},
          {"host", w.host},
          {"threads", w.threads},
          {"tiles", w.tiles_done},

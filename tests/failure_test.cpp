@@ -276,47 +276,6 @@ TEST(Failure, MasterKilledMidJobResumesWithoutRenderingAFinishedTileAgain) {
   EXPECT_FALSE(fs::exists(out / "tiles" / "v0-t0.result.partial"));
 }
 
-// The test plays workers whose every result is wrong: each is blocklisted after 3 failures, and
-// a tile that failed on 3 workers fails the job with a message naming them.
-TEST(Failure, FailingWorkersAreBlocklistedAndATileFailingOnThreeFailsTheJob) {
-  LoopbackFarm farm(1);
-  ASSERT_FALSE(farm.endpoint.empty()) << farm.master->output();
-  zmq::context_t context;
-  const auto play = [&](const std::string& label) -> std::string {
-    zmq::socket_t fake(context, zmq::socket_type::dealer);
-    fake.set(zmq::sockopt::linger, 0);
-    fake.connect(farm.endpoint);
-    fake.send(zmq::buffer(encode(Ready{label, "fake", 1})));
-    const auto until = Clock::now() + 10s;
-    while (Clock::now() < until) {
-      zmq::pollitem_t item{fake.handle(), 0, ZMQ_POLLIN, 0};
-      zmq::poll(&item, 1, 50ms);
-      zmq::message_t frame;
-      while (fake.recv(frame, zmq::recv_flags::dontwait)) {
-        std::string error;
-        const std::optional<Message> m = decode(frame.to_string_view(), error);
-        if (!m) continue;
-        if (const auto* bye = std::get_if<Goodbye>(&*m)) return bye->reason;
-        if (const auto* tile = std::get_if<TileRequest>(&*m)) {
-          TileResult wrong;
-          wrong.id = tile->id;
-          wrong.tile = TileBuffer(Rect{0, 0, 1, 1});
-          fake.send(zmq::buffer(encode(wrong)));
-        }
-      }
-    }
-    return "";
-  };
-  EXPECT_NE(play("fake:1").find("blocklisted"), std::string::npos);
-  // Blocklisted for the job: a new connection with the same label is refused at once.
-  EXPECT_NE(play("fake:1").find("blocklisted"), std::string::npos);
-  EXPECT_NE(play("fake:2").find("blocklisted"), std::string::npos);
-  play("fake:3");
-  EXPECT_EQ(farm.master->wait(20s), 1) << farm.master->output();
-  const std::string log = farm.master->output();
-  EXPECT_NE(log.find("failed on 3 workers (fake:1, fake:2, fake:3)"), std::string::npos) << log;
-}
-
 // The same failures across hosts: a worker host's worker killed, the master killed and resumed
 // with the workers reconnecting to it, a worker stopped and continued; the master on a
 // non-loopback address with --insecure.

@@ -121,6 +121,29 @@ TEST(Protocol, WholeSecondDurationsRoundTrip) {
 TEST(Protocol, HeartbeatAndGoodbyeRoundTrip) {
   round_trip(Heartbeat{});
   EXPECT_EQ(round_trip(Goodbye{"SIGTERM"}).reason, "SIGTERM");
+  EXPECT_FALSE(round_trip(Goodbye{"done", false}).refused);
+  EXPECT_TRUE(round_trip(Goodbye{"blocklisted", true}).refused);
+}
+
+TEST(Protocol, TileFailedRoundTrips) {
+  const TileFailed failed = round_trip(TileFailed{{7, 1, 2, 3}, "the renderer failed: x"});
+  EXPECT_EQ(failed.id, (AttemptId{7, 1, 2, 3}));
+  EXPECT_EQ(failed.reason, "the renderer failed: x");
+}
+
+// Issue 12: one byte of a label that was not UTF-8 made the master fail after rendering
+// everything (its JSON writer threw on the report). Every string is checked at the decoder.
+TEST(Protocol, DropsStringsThatAreNotUtf8) {
+  EXPECT_FALSE(rejected(encode(Ready{"w\xc3\xa9rker \xe2\x82\xac \xf0\x9f\x98\x80", "h", 1})));
+  for (const std::string bad : {"\xff", "a\xc3", "\xc0\xaf", "\xe0\x80\xaf", "\xed\xa0\x80",
+                                "\xf4\x90\x80\x80", "\xf8\x88\x80\x80\x80", "\x80"}) {
+    EXPECT_FALSE(is_utf8(bad)) << bad.size();
+    EXPECT_TRUE(rejected(encode(Ready{bad, "h", 1})));
+    EXPECT_TRUE(rejected(encode(Ready{"w", bad, 1})));
+    EXPECT_TRUE(rejected(encode(Goodbye{bad})));
+    EXPECT_TRUE(rejected(encode(TileFailed{{}, bad})));
+    EXPECT_TRUE(rejected(encode(JobText{job_hash(bad), bad})));
+  }
 }
 
 TEST(Protocol, MessageNamesFollowTheSchema) {
@@ -130,6 +153,7 @@ TEST(Protocol, MessageNamesFollowTheSchema) {
   EXPECT_EQ(message_name(TileResult{}), "result");
   EXPECT_EQ(message_name(Heartbeat{}), "heartbeat");
   EXPECT_EQ(message_name(Goodbye{}), "goodbye");
+  EXPECT_EQ(message_name(TileFailed{}), "failed");
 }
 
 TEST(Protocol, JobHashIsFnv1a64) {
@@ -312,7 +336,9 @@ TEST(Protocol, WorkerFramesFitTheirBound) {
   }
   const std::string label(kMaxLabelBytes, 'x');
   EXPECT_LE(encode(Ready{label, label, kMaxWorkerThreads}).size(), max_worker_frame_bytes(1));
-  EXPECT_LE(encode(Goodbye{label}).size(), max_worker_frame_bytes(1));
+  EXPECT_LE(encode(Goodbye{label, true}).size(), max_worker_frame_bytes(1));
+  EXPECT_LE(encode(TileFailed{{UINT64_MAX, UINT32_MAX, UINT32_MAX, UINT32_MAX}, label}).size(),
+            max_worker_frame_bytes(1));
   EXPECT_LE(encode(Heartbeat{}).size(), max_worker_frame_bytes(1));
 }
 

@@ -88,10 +88,18 @@ TEST(Security, OnlyWorkersWithAllowedKeysGetTiles) {
   const nlohmann::json report = read_report(dir.path() / "out");
   ASSERT_EQ(report["farm"]["workers"].size(), 1u) << report["farm"].dump(1);
   EXPECT_EQ(idle_workers(report), 0u);
-  // The refused never heard the master: no job, no tile, no goodbye.
-  EXPECT_EQ(stranger.wait(0ms), -1) << stranger.output();
+  // The refused never heard the master: no job, no tile, no goodbye. The one with a key that is
+  // not allowed says so, naming the key to add, and exits; the one without CURVE says the
+  // handshake failed and what the master may want, once, and keeps trying.
+  EXPECT_EQ(stranger.wait(10s), 1) << stranger.output();
   EXPECT_EQ(stranger.output().find("goodbye"), std::string::npos) << stranger.output();
+  EXPECT_NE(stranger.output().find("refused this worker's key (" +
+                                   (keys / "stranger.public").string()),
+            std::string::npos)
+      << stranger.output();
+  EXPECT_EQ(stranger.output().find("pipe is full"), std::string::npos) << stranger.output();
   EXPECT_EQ(plain.output().find("goodbye"), std::string::npos) << plain.output();
+  EXPECT_EQ(count(plain.output(), "handshake did not complete"), 1u) << plain.output();
 }
 
 TEST(Security, EmbeddedWorkersJoinACurveMasterWithItsOwnKeys) {

@@ -156,7 +156,14 @@ RenderOutcome RenderLoop::process(Item& item) {
   const Clock::time_point start = Clock::now();
   TileResult result;
   result.id = request.id;
-  result.tile = loaded_->renderer->render(*variant, r);
+  try {
+    result.tile = loaded_->renderer->render(*variant, r);
+  } catch (const std::exception& e) {
+    std::string reason = std::string("the renderer failed: ") + e.what();
+    if (reason.size() > kMaxLabelBytes || !is_utf8(reason)) reason = "the renderer failed";
+    outcome.frame = encode(TileFailed{request.id, reason});
+    return outcome;
+  }
   const Clock::time_point end = Clock::now();
   result.tile.seconds = seconds_between(start, end);
   result.wait_seconds = seconds_between(item.arrived, start);

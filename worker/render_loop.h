@@ -17,11 +17,13 @@
 
 namespace solidfarm {
 
-/// What the render thread hands back: an encoded result frame, or why it cannot go on.
+/// What the render thread hands back: an encoded frame for the master, or why it cannot go on.
 struct RenderOutcome {
   std::uint64_t session = 0;  ///< the connection the request came on; stale ones are dropped
-  std::string frame;          ///< an encoded TileResult, empty on failure
-  std::string error;          ///< a job that does not parse, a tile outside its frame
+  /// An encoded TileResult, or a TileFailed when the renderer threw on the tile (the worker goes
+  /// on: one tile it cannot render is the tile's problem, not the worker's).
+  std::string frame;
+  std::string error;  ///< the worker cannot go on: a job that does not parse
 };
 
 class RenderLoop {

@@ -5,12 +5,16 @@
 #include <algorithm>
 #include <cerrno>
 #include <chrono>
+#include <cstdlib>
+#include <cstring>
+#include <iterator>
 #include <filesystem>
 #include <stdexcept>
 #include <thread>
 
 #include <spdlog/spdlog.h>
 #include <zmq.hpp>
+#include <zmq_addon.hpp>
 
 #include "core/protocol/protocol.h"
 #include "core/curve/curve.h"
@@ -32,6 +36,14 @@ constexpr auto kGoodbyeLinger = 1000ms;
 // How often the loop looks at the stop flag when nothing else wakes it.
 constexpr auto kPollSlice = 100ms;
 
+std::string take_environment(const char* name) {
+  const char* value = std::getenv(name);
+  if (!value) throw std::runtime_error(std::string("--keys-from-environment: ") + name + " is not set");
+  std::string text = value;
+  unsetenv(name);  // not handed on to anything this process starts
+  return text;
+}
+
 std::string host_name() {
   char name[256] = {};
   if (gethostname(name, sizeof name - 1) != 0) return "unknown";
@@ -45,7 +57,16 @@ class Connection {
     if (!options.curve.empty()) {
       if (!curve_available()) throw std::runtime_error("--curve: this libzmq has no CURVE");
       keys_ = read_key_pair(options.curve, options.key);
-      master_key_ = read_key(std::filesystem::path(options.curve) / "master.public");
+      master_key_file_ = (std::filesystem::path(options.curve) / "master.public").string();
+      master_key_ = read_key(master_key_file_);
+      own_key_file_ =
+          (std::filesystem::path(options.curve) / (options.key + ".public")).string();
+    } else if (options.keys_from_environment) {
+      master_key_ = take_environment(kKeyEnvironment[0]);
+      keys_.public_key = take_environment(kKeyEnvironment[1]);
+      keys_.secret_key = take_environment(kKeyEnvironment[2]);
+      master_key_file_ = "the master's key from the environment";
+      own_key_file_ = "this run's local key";
     }
   }
 
@@ -55,15 +76,67 @@ class Connection {
     // Nothing a master legitimately sends is larger than the job.
     socket_.set(zmq::sockopt::maxmsgsize, static_cast<std::int64_t>(kMaxMasterFrameBytes));
     if (!master_key_.empty()) make_curve_client(socket_, keys_, master_key_);
-    socket_.connect(options_.connect);
+    // The socket's own events tell a refused key and a failed handshake from a silent master.
     ++session_;
+    const std::string monitor = "inproc://worker-monitor-" + std::to_string(session_);
+    if (zmq_socket_monitor(socket_.handle(), monitor.c_str(),
+                           ZMQ_EVENT_CONNECTED | ZMQ_EVENT_DISCONNECTED |
+                               ZMQ_EVENT_HANDSHAKE_SUCCEEDED | ZMQ_EVENT_HANDSHAKE_FAILED_AUTH |
+                               ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL |
+                               ZMQ_EVENT_HANDSHAKE_FAILED_NO_DETAIL) != 0)
+      throw zmq::error_t();
+    monitor_ = zmq::socket_t(context_, zmq::socket_type::pair);
+    monitor_.set(zmq::sockopt::linger, 0);
+    monitor_.connect(monitor);
+    socket_.connect(options_.connect);
     answered_ = false;
+    handshaken_ = false;
+    warned_handshake_ = false;
     say_ready();
     spdlog::info("connecting to {} as {} with {} threads (session {})", options_.connect, label_,
                  options_.threads, session_);
   }
 
-  void close() { socket_.close(); }
+  void close() {
+    zmq_socket_monitor(socket_.handle(), nullptr, 0);
+    monitor_.close();
+    socket_.close();
+  }
+
+  /// Reads the socket's events. Returns why the worker must stop (the master refused its key), or
+  /// empty; a handshake that failed otherwise is said once per connection, and ZeroMQ retries.
+  std::string read_events() {
+    for (;;) {
+      std::vector<zmq::message_t> event;
+      if (!zmq::recv_multipart(monitor_, std::back_inserter(event), zmq::recv_flags::dontwait))
+        return {};
+      if (event.empty() || event[0].size() < 6) continue;
+      std::uint16_t type = 0;
+      std::uint32_t value = 0;
+      std::memcpy(&type, event[0].data(), 2);
+      std::memcpy(&value, static_cast<const char*>(event[0].data()) + 2, 4);
+      if (type == ZMQ_EVENT_HANDSHAKE_SUCCEEDED) {
+        handshaken_ = true;
+      } else if (type == ZMQ_EVENT_HANDSHAKE_FAILED_AUTH) {
+        return "the master at " + options_.connect + " refused this worker's key (" +
+               own_key_file_ + ", status " + std::to_string(value) +
+               "): ask the master's operator to copy it into the master's allowed/ folder";
+      } else if ((type == ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL ||
+                  type == ZMQ_EVENT_HANDSHAKE_FAILED_NO_DETAIL ||
+                  (type == ZMQ_EVENT_DISCONNECTED && !handshaken_)) &&
+                 !warned_handshake_) {
+        warned_handshake_ = true;
+        spdlog::error(
+            "reached {} but the {} handshake did not complete: {}; retrying", options_.connect,
+            master_key_.empty() ? "ZeroMQ" : "CURVE",
+            master_key_.empty() ? "the master may require CURVE keys (--curve DIR --key NAME)"
+                                : "is " + master_key_file_ +
+                                      " that master's public key? A master started with "
+                                      "other keys cannot read this worker's hello");
+      }
+    }
+  }
+  zmq::socket_t& monitor() { return monitor_; }
 
   /// The last message: unlike every other, worth waiting a moment for on the way out.
   void say_goodbye(const std::string& reason) {
@@ -83,7 +156,8 @@ class Connection {
     send_frame(frame);
   }
   void send_frame(const std::string& frame) {
-    if (!socket_.send(zmq::buffer(frame), zmq::send_flags::dontwait))
+    // Before the handshake there is no pipe to the master yet: ZeroMQ has nowhere to queue.
+    if (!socket_.send(zmq::buffer(frame), zmq::send_flags::dontwait) && handshaken_)
       spdlog::warn("the master's pipe is full, a message was dropped");
     sent_ = Clock::now();
   }
@@ -105,7 +179,11 @@ class Connection {
   std::string label_;
   KeyPair keys_;
   std::string master_key_;
+  std::string master_key_file_, own_key_file_;  ///< for messages
   zmq::socket_t socket_;
+  zmq::socket_t monitor_;
+  bool handshaken_ = false;
+  bool warned_handshake_ = false;
   std::uint64_t session_ = 0;
   Clock::time_point heard_, sent_;
   bool answered_ = false;
@@ -133,12 +211,19 @@ int run_worker(const WorkerOptions& options, const std::atomic<bool>& stop) {
       return 0;
     }
     zmq::pollitem_t items[] = {{connection.socket().handle(), 0, ZMQ_POLLIN, 0},
-                               {nullptr, renderer.wake_fd(), ZMQ_POLLIN, 0}};
+                               {nullptr, renderer.wake_fd(), ZMQ_POLLIN, 0},
+                               {connection.monitor().handle(), 0, ZMQ_POLLIN, 0}};
     try {
-      zmq::poll(items, 2, std::chrono::milliseconds(kPollSlice));
+      zmq::poll(items, 3, std::chrono::milliseconds(kPollSlice));
     } catch (const zmq::error_t& e) {
       if (e.num() != EINTR) throw;
       continue;  // a signal: the loop's top looks at `stop`
+    }
+    if (items[2].revents & ZMQ_POLLIN) {
+      if (const std::string refused = connection.read_events(); !refused.empty()) {
+        spdlog::error("{}", refused);
+        return 1;
+      }
     }
 
     if (items[0].revents & ZMQ_POLLIN) {
@@ -158,6 +243,10 @@ int run_worker(const WorkerOptions& options, const std::atomic<bool>& stop) {
         } else if (auto* tile = std::get_if<TileRequest>(&*message)) {
           renderer.submit(connection.session(), *tile, Clock::now());
         } else if (auto* bye = std::get_if<Goodbye>(&*message)) {
+          if (bye->refused) {
+            spdlog::error("the master refused this worker: {}", bye->reason);
+            return 1;
+          }
           spdlog::info("the master said goodbye: {}", bye->reason);
           return 0;
         } else if (!std::holds_alternative<Heartbeat>(*message)) {

@@ -15,10 +15,14 @@ struct WorkerOptions {
   /// worker's pair, whose public key must be in the master's allow-list). Empty: no CURVE.
   std::string curve;
   std::string key = "worker";
+  /// CURVE keys from the environment (the master's embedded local workers: kKeyEnvironment in
+  /// master/local_workers.h) instead of a folder.
+  bool keys_from_environment = false;
 };
 
 /// Serves the master until it says goodbye (returns 0), `stop` becomes true (says goodbye itself,
-/// returns 0), or the job cannot be used (returns 1).
+/// returns 0), or it cannot serve: the job cannot be used, the master refused its key or
+/// blocklisted it (returns 1, with the reason logged).
 int run_worker(const WorkerOptions& options, const std::atomic<bool>& stop);
 
 }  // namespace solidfarm

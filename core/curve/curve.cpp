@@ -79,10 +79,7 @@ KeyPair write_key_pair(const fs::path& dir, const std::string& name) {
   const fs::path secret = dir / (name + ".secret");
   if (fs::exists(secret))
     throw std::runtime_error(secret.string() + " exists: remove it to make a new key pair");
-  char public_text[kZ85KeyChars + 1] = {};
-  char secret_text[kZ85KeyChars + 1] = {};
-  if (zmq_curve_keypair(public_text, secret_text) != 0) throw zmq::error_t();
-  KeyPair pair{public_text, secret_text};
+  const KeyPair pair = make_key_pair();
   write_text(secret, pair.secret_key, fs::perms::owner_read | fs::perms::owner_write);
   write_text(dir / (name + ".public"), pair.public_key,
              fs::perms::owner_read | fs::perms::owner_write | fs::perms::group_read |
@@ -117,21 +114,31 @@ void make_curve_server(zmq::socket_t& socket, const KeyPair& own) {
   socket.set(zmq::sockopt::zap_domain, "solidfarm");
 }
 
-ZapHandler::ZapHandler(zmq::context_t& context, const fs::path& allowed)
-    : socket_(context, zmq::socket_type::rep) {
-  if (fs::is_directory(allowed))
-    for (const fs::directory_entry& e : fs::directory_iterator(allowed))
-      if (e.path().extension() == ".public")
-        allowed_.push_back(decode_z85(read_key(e.path()), e.path()));
-  if (allowed_.empty())
-    throw std::runtime_error("no worker may join: " + allowed.string() +
-                             " holds no *.public key files");
+KeyPair make_key_pair() {
+  if (!curve_available()) throw std::runtime_error("this libzmq was built without CURVE");
+  char public_text[kZ85KeyChars + 1] = {};
+  char secret_text[kZ85KeyChars + 1] = {};
+  if (zmq_curve_keypair(public_text, secret_text) != 0) throw zmq::error_t();
+  return KeyPair{public_text, secret_text};
+}
+
+ZapHandler::ZapHandler(zmq::context_t& context) : socket_(context, zmq::socket_type::rep) {
   socket_.set(zmq::sockopt::linger, 0);
   socket_.bind(kZapEndpoint);
 }
 
-void ZapHandler::allow(const std::string& z85) {
+ZapHandler::ZapHandler(zmq::context_t& context, const fs::path& allowed) : ZapHandler(context) {
+  if (fs::is_directory(allowed))
+    for (const fs::directory_entry& e : fs::directory_iterator(allowed))
+      if (e.path().extension() == ".public") allow(read_key(e.path()), e.path().stem().string());
+  if (allowed_.empty())
+    throw std::runtime_error("no worker may join: " + allowed.string() +
+                             " holds no *.public key files");
+}
+
+void ZapHandler::allow(const std::string& z85, const std::string& name) {
   allowed_.push_back(decode_z85(z85, "an allowed key"));
+  names_.push_back(name);
 }
 
 void ZapHandler::answer() {
@@ -144,7 +151,10 @@ void ZapHandler::answer() {
     const bool curve = well_formed && request[5].to_string_view() == "CURVE" &&
                        request.size() == 7 && request[6].size() == kBinaryKeyBytes;
     const std::string key = curve ? request[6].to_string() : std::string();
-    const bool admit = curve && std::find(allowed_.begin(), allowed_.end(), key) != allowed_.end();
+    const auto found = curve ? std::find(allowed_.begin(), allowed_.end(), key) : allowed_.end();
+    const bool admit = found != allowed_.end();
+    const std::string user = admit ? names_[static_cast<std::size_t>(found - allowed_.begin())]
+                                   : std::string();
     const std::string address = well_formed ? request[3].to_string() : "?";
     if (admit) {
       ++admitted_;
@@ -169,7 +179,7 @@ void ZapHandler::answer() {
         zmq::buffer(well_formed ? request[1].data() : nullptr, well_formed ? request[1].size() : 0),
         zmq::buffer(status),
         zmq::buffer(text),
-        zmq::str_buffer(""),
+        zmq::buffer(user),  // the User-Id every message of the connection carries
         zmq::str_buffer("")};
     zmq::send_multipart(socket_, reply);
   }

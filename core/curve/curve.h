@@ -18,6 +18,12 @@ struct KeyPair {
   std::string secret_key;
 };
 
+/// The environment variables that hand a master's local workers their keys (the master's public
+/// key, the worker's public and secret key): an environment is readable only by its own user and
+/// root, unlike argv.
+inline constexpr const char* kKeyEnvironment[3] = {
+    "SOLIDFARM_CURVE_SERVER_KEY", "SOLIDFARM_CURVE_PUBLIC_KEY", "SOLIDFARM_CURVE_SECRET_KEY"};
+
 /// Whether libzmq was built with CURVE (libsodium): zmq_has("curve").
 bool curve_available();
 
@@ -37,16 +43,24 @@ void make_curve_client(zmq::socket_t& socket, const KeyPair& own, const std::str
 /// Sets a server socket up for CURVE with `own` keys; ZAP decides whom it admits.
 void make_curve_server(zmq::socket_t& socket, const KeyPair& own);
 
+/// A fresh key pair, made in memory (zmq_curve_keypair): the embedded default's per-run keys.
+KeyPair make_key_pair();
+
 /// The ZAP handler (RFC 27) on inproc://zeromq.zap.01 of a context: admits a CURVE client only if
 /// its public key is in the allow-list, everything else is refused before it can send a message.
-/// Polled by its owner's loop; it must exist before a CURVE server socket binds.
+/// An admitted connection's User-Id (ZeroMQ's message property) is its key's name: the only
+/// identity the master trusts. Polled by its owner's loop; it must exist before a CURVE server
+/// socket binds.
 class ZapHandler {
  public:
-  /// Reads the allow-list, every *.public file in `allowed` (none is an error).
+  /// An empty allow-list: keys are admitted with allow().
+  explicit ZapHandler(zmq::context_t& context);
+  /// Reads the allow-list, every *.public file in `allowed` (none is an error); a key's name is
+  /// its file's name without .public.
   ZapHandler(zmq::context_t& context, const std::filesystem::path& allowed);
 
-  /// Admits one more key (Z85): the master's own, which its local workers use.
-  void allow(const std::string& z85);
+  /// Admits one more key (Z85) under `name`.
+  void allow(const std::string& z85, const std::string& name);
 
   zmq::socket_t& socket() { return socket_; }
   /// Answers every request waiting on the socket.
@@ -58,6 +72,7 @@ class ZapHandler {
  private:
   zmq::socket_t socket_;
   std::vector<std::string> allowed_;       ///< 32-byte binary keys
+  std::vector<std::string> names_;         ///< each allowed key's name, its User-Id
   std::vector<std::string> refused_keys_;  ///< logged once each, then quietly refused
   std::size_t admitted_ = 0;
   std::size_t refused_ = 0;

@@ -21,10 +21,12 @@ enum class Type : std::uint8_t {
   tile = 3,
   result = 4,
   heartbeat = 5,
-  goodbye = 6
+  goodbye = 6,
+  failed = 7
 };
-constexpr std::string_view kTypeNames[] = {"ready",  "job",       "tile",
-                                           "result", "heartbeat", "goodbye"};
+constexpr std::string_view kTypeNames[] = {"ready",     "job",     "tile",  "result",
+                                           "heartbeat", "goodbye", "failed"};
+constexpr std::uint8_t kLastType = 7;
 
 constexpr std::uint32_t kRectFields = 4;
 constexpr std::uint32_t kAttemptFields = 4;
@@ -117,7 +119,13 @@ struct Encoder {
   }
   void operator()(const Heartbeat&) const { pack_header(pk, Type::heartbeat, 0); }
   void operator()(const Goodbye& m) const {
-    pack_header(pk, Type::goodbye, 1);
+    pack_header(pk, Type::goodbye, 2);
+    pack_string(pk, m.reason);
+    pk.pack(m.refused);
+  }
+  void operator()(const TileFailed& m) const {
+    pack_header(pk, Type::failed, kAttemptFields + 1);
+    pack_attempt(pk, m.id);
     pack_string(pk, m.reason);
   }
 };
@@ -165,11 +173,21 @@ class Fields {
     return value;
   }
 
+  // Every string: a label that is not UTF-8 would reach the logs and report.json (whose JSON
+  // writer throws on it after the whole job was rendered).
   std::string string(std::string_view name, std::size_t max_bytes) {
     const msgpack::object& o = next(name);
     if (o.type != msgpack::type::STR) throw Malformed{fmt_field(name, "is not a string")};
     if (o.via.str.size > max_bytes) throw Malformed{fmt_field(name, "is too long")};
-    return std::string(o.via.str.ptr, o.via.str.size);
+    const std::string_view text(o.via.str.ptr, o.via.str.size);
+    if (!is_utf8(text)) throw Malformed{fmt_field(name, "is not UTF-8")};
+    return std::string(text);
+  }
+
+  bool boolean(std::string_view name) {
+    const msgpack::object& o = next(name);
+    if (o.type != msgpack::type::BOOLEAN) throw Malformed{fmt_field(name, "is not a boolean")};
+    return o.via.boolean;
   }
 
   /// Fills `out` (already sized from the rectangle) from a binary field of exactly its length.
@@ -232,7 +250,9 @@ constexpr std::uint32_t arity(Type type) {
     case Type::heartbeat:
       return 0;
     case Type::goodbye:
-      return 1;
+      return 2;
+    case Type::failed:
+      return kAttemptFields + 1;
   }
   return 0;
 }
@@ -277,8 +297,18 @@ Message decode_body(Type type, Fields& f) {
     }
     case Type::heartbeat:
       return Heartbeat{};
-    case Type::goodbye:
-      return Goodbye{f.string("reason", kMaxLabelBytes)};
+    case Type::goodbye: {
+      Goodbye m;
+      m.reason = f.string("reason", kMaxLabelBytes);
+      m.refused = f.boolean("refused");
+      return m;
+    }
+    case Type::failed: {
+      TileFailed m;
+      m.id = f.attempt();
+      m.reason = f.string("reason", kMaxLabelBytes);
+      return m;
+    }
   }
   throw Malformed{"unknown message type"};
 }
@@ -287,6 +317,34 @@ Message decode_body(Type type, Fields& f) {
 
 std::string_view message_name(const Message& message) {
   return kTypeNames[message.index()];
+}
+
+bool is_utf8(std::string_view text) {
+  const auto* p = reinterpret_cast<const unsigned char*>(text.data());
+  const auto* end = p + text.size();
+  const auto continuation = [&](const unsigned char* q) { return q < end && (*q & 0xc0) == 0x80; };
+  while (p < end) {
+    const unsigned char c = *p;
+    if (c < 0x80) {
+      ++p;
+    } else if (c >= 0xc2 && c <= 0xdf) {  // 0xc0, 0xc1: overlong
+      if (!continuation(p + 1)) return false;
+      p += 2;
+    } else if (c >= 0xe0 && c <= 0xef) {
+      if (!continuation(p + 1) || !continuation(p + 2)) return false;
+      if (c == 0xe0 && p[1] < 0xa0) return false;   // overlong
+      if (c == 0xed && p[1] >= 0xa0) return false;  // U+D800..U+DFFF, surrogates
+      p += 3;
+    } else if (c >= 0xf0 && c <= 0xf4) {
+      if (!continuation(p + 1) || !continuation(p + 2) || !continuation(p + 3)) return false;
+      if (c == 0xf0 && p[1] < 0x90) return false;   // overlong
+      if (c == 0xf4 && p[1] >= 0x90) return false;  // past U+10FFFF
+      p += 4;
+    } else {
+      return false;
+    }
+  }
+  return true;
 }
 
 std::uint64_t job_hash(std::string_view source) {
@@ -328,7 +386,7 @@ std::optional<Message> decode(std::string_view bytes, std::string& error) {
     if (version != kProtocolVersion)
       throw Malformed{"protocol version " + std::to_string(version) + ", expected " +
                       std::to_string(kProtocolVersion)};
-    const auto code = f.integer<std::uint8_t>("type", 1, 6);
+    const auto code = f.integer<std::uint8_t>("type", 1, kLastType);
     const auto type = static_cast<Type>(code);
     if (f.size() != 2 + arity(type))
       throw Malformed{"a '" + std::string(kTypeNames[code - 1]) + "' message with " +

@@ -17,7 +17,8 @@
 namespace solidfarm {
 
 /// Bumped on any change of the schema; a message of another version is dropped.
-inline constexpr std::uint32_t kProtocolVersion = 1;
+/// 2: Goodbye says whether the peer is refused; TileFailed; every string must be UTF-8.
+inline constexpr std::uint32_t kProtocolVersion = 2;
 
 /// ZMQ_MAXMSGSIZE on both ends, and the decoder's own bound: nothing larger is even read.
 inline constexpr std::size_t kMaxMessageBytes = std::size_t{32} << 20;
@@ -83,9 +84,21 @@ struct Heartbeat {};
 /// Both ways: the master is done with the worker, or the worker is leaving (SIGTERM, a bad job).
 struct Goodbye {
   std::string reason;
+  /// master -> worker: the master will not take this worker's work (blocklisted, refused); the
+  /// worker says why and exits non-zero instead of coming back.
+  bool refused = false;
 };
 
-using Message = std::variant<Ready, JobText, TileRequest, TileResult, Heartbeat, Goodbye>;
+/// worker -> master: this attempt could not be rendered (the renderer threw); the worker goes on.
+/// It counts against the tile, not the worker: a tile that fails on kMaxFailures workers fails
+/// the job.
+struct TileFailed {
+  AttemptId id;
+  std::string reason;
+};
+
+using Message =
+    std::variant<Ready, JobText, TileRequest, TileResult, Heartbeat, Goodbye, TileFailed>;
 
 /// The message's type as logs and docs/farm.md name it ("ready", "job", "tile", ...).
 std::string_view message_name(const Message& message);
@@ -96,9 +109,13 @@ std::uint64_t job_hash(std::string_view source);
 /// The one encoder: the bytes of one ZeroMQ frame.
 std::string encode(const Message& message);
 
+/// Whether `text` is well-formed UTF-8 (no overlong forms, no surrogates, nothing past U+10FFFF).
+bool is_utf8(std::string_view text);
+
 /// The one decoder. Returns the message, or nothing with `error` saying what was wrong: a garbled,
 /// truncated, oversized, trailing-byte or wrong-version frame, a field of the wrong type, a length
-/// that disagrees with the rectangle, a value out of range. It never throws.
+/// that disagrees with the rectangle, a value out of range, a string that is not UTF-8. It never
+/// throws.
 std::optional<Message> decode(std::string_view bytes, std::string& error);
 
 }  // namespace solidfarm

@@ -1,0 +1,78 @@
+#include "core/render/tile_check.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+
+#include "core/quadrature/quadrature.h"
+
+namespace solidfarm {
+namespace {
+
+struct Allowed {
+  std::uint32_t fewest = 0;  ///< of a textured pixel (a background or flat pixel spends 0)
+  std::uint32_t most = 0;
+  std::uint8_t flags = 0;  ///< the bits the variant can set
+};
+
+Allowed allowed(const VariantParams& v) {
+  const std::uint8_t bounded = v.kernel == KernelKind::surface ? kBounded : 0;
+  switch (v.mode) {
+    case Mode::point:
+      return {1, 1, 0};
+    case Mode::clamp:
+      return {1, 1, bounded};
+    case Mode::gauss: {
+      const auto points = static_cast<std::uint32_t>(v.gauss.order * (v.gauss.split_kink ? 2 : 1));
+      return {points * points * points, points * points * points, bounded};
+    }
+    case Mode::adaptive: {
+      const long most = std::max(v.adaptive.budget, adaptive_minimum_evaluations(1.0));
+      return {static_cast<std::uint32_t>(adaptive_minimum_evaluations(0.0)),
+              static_cast<std::uint32_t>(std::min<long>(most, UINT32_MAX)),
+              static_cast<std::uint8_t>(bounded | kUnresolved)};
+    }
+    case Mode::supersample: {
+      // Each sample spends 0 (background) or 1.
+      const auto samples = static_cast<std::uint32_t>(v.samples) * static_cast<std::uint32_t>(v.samples);
+      return {1, samples, 0};
+    }
+  }
+  return {};
+}
+
+std::string at(const TileBuffer& tile, std::size_t i) {
+  const int width = tile.rect.width();
+  return "pixel (" + std::to_string(tile.rect.x0 + static_cast<int>(i) % width) + ", " +
+         std::to_string(tile.rect.y0 + static_cast<int>(i) / width) + ")";
+}
+
+}  // namespace
+
+std::string check_tile(const Job& job, const VariantParams& variant, const TileBuffer& tile) {
+  const std::size_t pixels = static_cast<std::size_t>(std::max(0L, tile.rect.area()));
+  if (tile.rgb.size() != 3 * pixels || tile.evals.size() != pixels || tile.flags.size() != pixels)
+    return "its buffers do not match its rectangle";
+  const Rgb& b = job.light.background;
+  const double most_value = std::max({kMaxChannelValue, b.r, b.g, b.b});
+  const Allowed a = allowed(variant);
+  for (std::size_t i = 0; i < pixels; ++i) {
+    for (int c = 0; c < 3; ++c) {
+      const float value = tile.rgb[3 * i + static_cast<std::size_t>(c)];
+      if (!std::isfinite(value) || value < 0.0f || value > most_value)
+        return at(tile, i) + " has the channel value " + std::to_string(value) +
+               ", outside [0, " + std::to_string(most_value) + "]";
+    }
+    const std::uint32_t e = tile.evals[i];
+    if (e != 0 && (e < a.fewest || e > a.most))
+      return at(tile, i) + " spent " + std::to_string(e) + " evaluations; a '" + variant.name +
+             "' pixel spends 0 or " + std::to_string(a.fewest) +
+             (a.most != a.fewest ? " to " + std::to_string(a.most) : std::string());
+    if (tile.flags[i] & ~a.flags)
+      return at(tile, i) + " carries flags " + std::to_string(tile.flags[i]) +
+             " that variant '" + variant.name + "' cannot set";
+  }
+  return {};
+}
+
+}  // namespace solidfarm

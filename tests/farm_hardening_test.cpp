@@ -1,0 +1,428 @@
+// Issue 12's farm half, with real processes and sockets on loopback: no peer may stall the job,
+// forge an identity or evict a worker; results and checkpoints are checked before they are
+// believed; the network's silence is not a fault of the tiles; every refusal says why. Each test
+// failed on the farm before these fixes (the comment above it says how).
+#include <signal.h>
+
+#include <gtest/gtest.h>
+
+#include <chrono>
+#include <cmath>
+#include <functional>
+#include <limits>
+#include <thread>
+
+#include <zmq.hpp>
+#include <zmq_addon.hpp>
+
+#include "master/checkpoint.h"  // kTileFileMagic: the test plants tile files
+#include "master/dispatcher.h"  // kInitialCredit, kMaxFailures
+#include "tests/farm_harness.h"
+
+namespace solidfarm {
+namespace {
+
+using namespace farm_harness;
+
+// A master on loopback with remote workers only (no keys), its endpoint read back.
+struct Farm {
+  TempDir dir;
+  fs::path job;
+  std::unique_ptr<Process> master;
+  std::string endpoint;
+  std::vector<std::unique_ptr<Process>> workers;
+
+  explicit Farm(int quorum, const std::function<fs::path(const fs::path&)>& make_job = write_long_job) {
+    job = make_job(dir.path());
+    master = std::make_unique<Process>(
+        std::vector<std::string>{kMaster, "run", "--no-charts", job.string(), "--out",
+                                 out().string(), "--bind", "tcp://127.0.0.1:*", "--local-workers",
+                                 "0", "--endpoint-file", (dir.path() / "endpoint").string(),
+                                 "--wait-for-workers", std::to_string(quorum)},
+        dir.path() / "master.log");
+    endpoint = wait_for_endpoint(dir.path() / "endpoint", *master);
+  }
+  fs::path out() const { return dir.path() / "out"; }
+  Process& add_worker(int threads = 1) {
+    const std::string name = "worker" + std::to_string(workers.size());
+    workers.push_back(
+        std::make_unique<Process>(std::vector<std::string>{kWorker, "--connect", endpoint,
+                                                           "--threads", std::to_string(threads)},
+                                  dir.path() / (name + ".log")));
+    return *workers.back();
+  }
+};
+
+// A peer that speaks the protocol and does what `on_tile` says with each tile it is sent; it
+// heartbeats like a worker, so only what it does with tiles can tell it from one.
+struct FakeWorker {
+  zmq::context_t context;
+  zmq::socket_t socket{context, zmq::socket_type::dealer};
+  std::size_t tiles = 0;
+  std::optional<Goodbye> goodbye;
+
+  FakeWorker(const std::string& endpoint, const Ready& ready, const fs::path& keys = {},
+             const std::string& key = {}) {
+    socket.set(zmq::sockopt::linger, 0);
+    if (!keys.empty()) {
+      socket.set(zmq::sockopt::curve_serverkey, read_text(keys / "master.public").substr(0, 40));
+      socket.set(zmq::sockopt::curve_publickey, read_text(keys / (key + ".public")).substr(0, 40));
+      socket.set(zmq::sockopt::curve_secretkey, read_text(keys / (key + ".secret")).substr(0, 40));
+    }
+    socket.connect(endpoint);
+    socket.send(zmq::buffer(encode(ready)));
+  }
+  void send(const Message& m) { socket.send(zmq::buffer(encode(m)), zmq::send_flags::dontwait); }
+  // Serves for `span` or until a goodbye.
+  void serve(std::chrono::milliseconds span, const std::function<void(const TileRequest&)>& on_tile) {
+    const auto until = Clock::now() + span;
+    auto beat = Clock::now();
+    while (Clock::now() < until && !goodbye) {
+      zmq::pollitem_t item{socket.handle(), 0, ZMQ_POLLIN, 0};
+      zmq::poll(&item, 1, 50ms);
+      zmq::message_t frame;
+      while (socket.recv(frame, zmq::recv_flags::dontwait)) {
+        std::string error;
+        const std::optional<Message> m = decode(frame.to_string_view(), error);
+        if (!m) continue;
+        if (const auto* bye = std::get_if<Goodbye>(&*m)) goodbye = *bye;
+        if (const auto* tile = std::get_if<TileRequest>(&*m)) {
+          ++tiles;
+          if (on_tile) on_tile(*tile);
+        }
+      }
+      if (Clock::now() - beat > 500ms) {
+        send(Heartbeat{});
+        beat = Clock::now();
+      }
+    }
+  }
+};
+
+std::size_t workers_in(const nlohmann::json& report) { return report["farm"]["workers"].size(); }
+
+// Before: the peer's credit was its claimed threads + 1, so it took all 24 of 24 tiles... here,
+// every tile of the long job, and the master waited for it forever.
+TEST(FarmHardening, APeerThatHeartbeatsButNeverAnswersStallsNothing) {
+  Farm farm(1);
+  ASSERT_FALSE(farm.endpoint.empty()) << farm.master->output();
+  FakeWorker hoarder(farm.endpoint, Ready{"hoarder", "fake", kMaxWorkerThreads});
+  hoarder.serve(300ms, nullptr);  // it joins first and takes what it is given
+  Process& real = farm.add_worker(2);
+  std::thread keep_beating([&] { hoarder.serve(40s, nullptr); });
+  const int status = farm.master->wait(40s);
+  keep_beating.join();
+  ASSERT_EQ(status, 0) << farm.master->output();
+  EXPECT_EQ(real.wait(10s), 0) << real.output();
+  // Credit is the master's to give: two tiles before the peer has returned anything.
+  EXPECT_LE(hoarder.tiles, kInitialCredit);
+  EXPECT_NE(farm.master->output().find("passed its deadline"), std::string::npos);
+  expect_single_process_pixels(farm.job, farm.out());
+}
+
+// Before: any result of the right rectangle was assembled, NaN and all (exit 0).
+TEST(FarmHardening, ResultsWithImpossiblePixelsAreRejectedAndTheirSenderBlocklisted) {
+  Farm farm(1);
+  ASSERT_FALSE(farm.endpoint.empty()) << farm.master->output();
+  FakeWorker liar(farm.endpoint, Ready{"liar", "fake", 1});
+  std::size_t sent = 0;
+  liar.serve(10s, [&](const TileRequest& tile) {
+    TileResult r;
+    r.id = tile.id;
+    r.tile = TileBuffer(tile.rect);
+    // One garbage value a result, each of another kind.
+    if (sent % 3 == 0) r.tile.rgb[0] = std::numeric_limits<float>::quiet_NaN();
+    if (sent % 3 == 1) r.tile.evals[0] = 5;  // neither point's 1 nor Gauss-3's 27
+    if (sent % 3 == 2) r.tile.flags[0] = 0x80;
+    ++sent;
+    liar.send(r);
+  });
+  ASSERT_TRUE(liar.goodbye.has_value()) << farm.master->output();
+  EXPECT_TRUE(liar.goodbye->refused);
+  EXPECT_NE(liar.goodbye->reason.find("blocklisted"), std::string::npos) << liar.goodbye->reason;
+  EXPECT_EQ(sent, static_cast<std::size_t>(kMaxFailures));
+  // The job is not failed by a liar: a real worker finishes it, bit for bit.
+  Process& real = farm.add_worker(2);
+  ASSERT_EQ(farm.master->wait(60s), 0) << farm.master->output();
+  EXPECT_EQ(real.wait(10s), 0) << real.output();
+  expect_single_process_pixels(farm.job, farm.out());
+  const nlohmann::json report = read_report(farm.out());
+  std::size_t rejected = 0;
+  for (const auto& v : report["variants"])
+    for (const auto& a : v["attempts"]) rejected += a["state"] == "rejected";
+  EXPECT_EQ(rejected, static_cast<std::size_t>(kMaxFailures));
+}
+
+// Before: a READY bearing a live worker's label replaced it ("reconnected as a new connection"):
+// its tiles were taken from it and its results dropped. Two workers that call themselves the same
+// (containers both named vm:1) knocked each other off the same way.
+TEST(FarmHardening, ALabelIsNotAnIdentity) {
+  Farm farm(2);
+  ASSERT_FALSE(farm.endpoint.empty()) << farm.master->output();
+  Process& real = farm.add_worker(1);
+  ASSERT_TRUE(wait_for_log(*farm.master, "joined", 1, 10s)) << farm.master->output();
+  char host[256] = {};
+  gethostname(host, sizeof host - 1);
+  const std::string label = std::string(host) + ":" + std::to_string(real.pid());
+  FakeWorker impostor(farm.endpoint, Ready{label, host, 1});
+  // It answers nothing, until the master's goodbye: its tiles pass their deadline and go to the
+  // real worker, which keeps its place throughout.
+  impostor.serve(40s, nullptr);
+  ASSERT_EQ(farm.master->wait(30s), 0) << farm.master->output();
+  EXPECT_EQ(real.wait(10s), 0) << real.output();
+  EXPECT_EQ(farm.master->output().find("reconnected"), std::string::npos) << farm.master->output();
+  const nlohmann::json report = read_report(farm.out());
+  ASSERT_EQ(workers_in(report), 2u);
+  // Both call themselves the same; the master names them by their connections.
+  EXPECT_EQ(report["farm"]["workers"][0]["id"], report["farm"]["workers"][1]["id"]);
+  EXPECT_NE(report["farm"]["workers"][0]["peer"], report["farm"]["workers"][1]["peer"]);
+  for (const auto& w : report["farm"]["workers"])
+    if (w["peer"] == "connection 1") {
+      EXPECT_EQ(w["farewell"], "") << w.dump();
+      EXPECT_GT(w["tiles"].get<int>(), 0) << w.dump();
+    }
+  expect_single_process_pixels(farm.job, farm.out());
+}
+
+// Before: the embedded default listened on loopback for anyone; a local process supplied 133 of
+// 160 tiles, NaN ones too. Now it serves CURVE with this run's keys: only its own workers join.
+TEST(FarmHardening, TheEmbeddedDefaultAdmitsOnlyTheWorkersItStarted) {
+  TempDir dir;
+  const fs::path job = write_long_job(dir.path());
+  Process master({kMaster, "run", "--no-charts", job.string(), "--out", (dir.path() / "out").string(),
+                  "--local-workers", "1", "--endpoint-file", (dir.path() / "endpoint").string()},
+                 dir.path() / "master.log");
+  const std::string endpoint = wait_for_endpoint(dir.path() / "endpoint", master);
+  ASSERT_FALSE(endpoint.empty()) << master.output();
+  FakeWorker plain(endpoint, Ready{"rogue", "rogue", 1});
+  std::size_t forged = 0;
+  plain.serve(2s, [&](const TileRequest&) { ++forged; });
+  EXPECT_EQ(plain.tiles, 0u);
+  EXPECT_EQ(forged, 0u);
+  ASSERT_EQ(master.wait(60s), 0) << master.output();
+  const nlohmann::json report = read_report(dir.path() / "out");
+  ASSERT_EQ(workers_in(report), 1u) << report["farm"].dump(1);
+  EXPECT_EQ(report["farm"]["workers"][0]["peer"], "key local-1");
+  expect_single_process_pixels(job, dir.path() / "out");
+}
+
+// A job of a few seconds on one thread: the long job's sphere at 576 x 384.
+fs::path write_longer_job(const fs::path& dir) {
+  std::string text = read_text(write_long_job(dir));
+  const auto set = [&](const std::string& key, const std::string& value) {
+    const std::size_t at = text.find("\n" + key + " = ");
+    text.replace(at, text.find('\n', at + 1) - at, "\n" + key + " = " + value);
+  };
+  set("width", "576");
+  set("height", "384");
+  set("tile", "16");
+  const fs::path path = dir / "longer.toml";
+  std::ofstream(path) << text;
+  return path;
+}
+
+// Before: a worker that fell silent while holding tiles counted a failure each time; three link
+// drops blocklisted the only worker, which exited 0, and the master waited forever.
+TEST(FarmHardening, SilenceIsNotAFailure) {
+  Farm farm(1, write_longer_job);
+  ASSERT_FALSE(farm.endpoint.empty()) << farm.master->output();
+  Process& worker = farm.add_worker(1);
+  for (int drop = 0; drop < 3; ++drop) {
+    ASSERT_TRUE(wait_for_log(*farm.master, "joined", static_cast<std::size_t>(drop + 1), 20s))
+        << farm.master->output();
+    std::this_thread::sleep_for(200ms);
+    kill(worker.pid(), SIGSTOP);
+    ASSERT_TRUE(wait_for_log(*farm.master, "silent for", static_cast<std::size_t>(drop + 1), 10s))
+        << farm.master->output();
+    kill(worker.pid(), SIGCONT);
+  }
+  ASSERT_EQ(farm.master->wait(60s), 0) << farm.master->output();
+  EXPECT_EQ(worker.wait(10s), 0) << worker.output();
+  EXPECT_EQ(farm.master->output().find("blocklisted"), std::string::npos);
+  expect_single_process_pixels(farm.job, farm.out());
+}
+
+// Before: a tile lost on three workers that died (SIGKILL churn) failed the whole job. Each
+// "worker" here takes the first tiles and vanishes without a word, as a killed one does, so the
+// same tiles are lost on all three.
+TEST(FarmHardening, WorkersThatDieFailNoTile) {
+  Farm farm(1);
+  ASSERT_FALSE(farm.endpoint.empty()) << farm.master->output();
+  for (int death = 0; death < kMaxFailures; ++death) {
+    {
+      FakeWorker doomed(farm.endpoint, Ready{"doomed", "fake", 1});
+      doomed.serve(300ms, nullptr);
+      ASSERT_EQ(doomed.tiles, kInitialCredit) << farm.master->output();
+    }
+    // Found gone by its silence, or by the heartbeat that cannot reach it.
+    ASSERT_TRUE(wait_for_log(*farm.master, "its tiles go to others",
+                             static_cast<std::size_t>(death + 1), 10s))
+        << farm.master->output();
+  }
+  Process& survivor = farm.add_worker(2);
+  ASSERT_EQ(farm.master->wait(60s), 0) << farm.master->output();
+  EXPECT_EQ(survivor.wait(10s), 0) << survivor.output();
+  expect_single_process_pixels(farm.job, farm.out());
+}
+
+// A tile that workers say they cannot render fails the job once kMaxFailures peers said so, with
+// a message naming them; the refusal goodbye makes a real worker exit non-zero and say why.
+TEST(FarmHardening, ATileNoWorkerCanRenderFailsTheJobByName) {
+  Farm farm(1);
+  ASSERT_FALSE(farm.endpoint.empty()) << farm.master->output();
+  for (int peer = 0; peer < kMaxFailures; ++peer) {
+    FakeWorker failing(farm.endpoint, Ready{"failing", "fake", 1});
+    bool reported = false;
+    failing.serve(3s, [&](const TileRequest& tile) {
+      if (tile.id.tile == 0 && tile.id.variant == 0 && !reported) {
+        failing.send(TileFailed{tile.id, "the renderer failed: test"});
+        reported = true;
+        failing.goodbye = Goodbye{"stop serving", false};
+      }
+    });
+    ASSERT_TRUE(reported) << farm.master->output();
+    failing.send(Goodbye{"leaving", false});
+  }
+  ASSERT_EQ(farm.master->wait(20s), 1) << farm.master->output();
+  const std::string log = farm.master->output();
+  EXPECT_NE(log.find("could not be rendered by 3 workers (connection 1"), std::string::npos) << log;
+  EXPECT_NE(log.find("the renderer failed: test"), std::string::npos) << log;
+}
+
+TEST(FarmHardening, ARefusedWorkerExitsNonZeroAndSaysWhy) {
+  zmq::context_t context;
+  zmq::socket_t master(context, zmq::socket_type::router);
+  master.set(zmq::sockopt::linger, 0);
+  master.bind("tcp://127.0.0.1:*");
+  const std::string endpoint = master.get(zmq::sockopt::last_endpoint);
+  TempDir dir;
+  Process worker({kWorker, "--connect", endpoint, "--threads", "1"}, dir.path() / "worker.log");
+  std::vector<zmq::message_t> ready;
+  zmq::pollitem_t item{master.handle(), 0, ZMQ_POLLIN, 0};
+  ASSERT_EQ(zmq::poll(&item, 1, 10s), 1);
+  ASSERT_TRUE(zmq::recv_multipart(master, std::back_inserter(ready)));
+  const std::string bye = encode(Goodbye{"blocklisted for this job: test", true});
+  std::array<zmq::const_buffer, 2> reply = {zmq::buffer(ready[0].data(), ready[0].size()),
+                                            zmq::buffer(bye)};
+  zmq::send_multipart(master, reply);
+  EXPECT_EQ(worker.wait(10s), 1) << worker.output();
+  EXPECT_NE(worker.output().find("the master refused this worker: blocklisted for this job: test"),
+            std::string::npos)
+      << worker.output();
+}
+
+// Before: --resume kept whatever decoded, 384 planted NaN pixels too (exit 0).
+TEST(FarmHardening, ResumeChecksEveryTileFileAndRendersAgainWhatFails) {
+  TempDir dir;
+  const fs::path job = write_job(dir.path(), 16);
+  const fs::path out = dir.path() / "out";
+  const std::vector<std::string> run = {kMaster, "run", "--no-charts", job.string(), "--out",
+                                        out.string(), "--local-workers", "1"};
+  {
+    Process first(run, dir.path() / "first.log");
+    ASSERT_EQ(first.wait(60s), 0) << first.output();
+  }
+  const fs::path tiles = out / "tiles";
+  // One file torn by a flipped byte; one whose pixels are NaN under a checksum made to match.
+  {
+    std::string bytes = read_text(tiles / "v0-t0.result");
+    bytes[bytes.size() / 2] = static_cast<char>(bytes[bytes.size() / 2] ^ 0x5a);
+    std::ofstream(tiles / "v0-t0.result", std::ios::binary) << bytes;
+  }
+  {
+    const std::string bytes = read_text(tiles / "v1-t1.result");
+    ASSERT_TRUE(bytes.starts_with(kTileFileMagic));
+    std::string error;
+    std::optional<Message> m = decode(std::string_view(bytes).substr(kTileFileMagic.size() + 8), error);
+    ASSERT_TRUE(m) << error;
+    TileResult r = std::get<TileResult>(*m);
+    for (float& value : r.tile.rgb) value = std::numeric_limits<float>::quiet_NaN();
+    const std::string frame = encode(r);
+    std::string planted(kTileFileMagic);
+    const std::uint64_t sum = job_hash(frame);
+    for (int byte = 0; byte < 8; ++byte) planted.push_back(static_cast<char>((sum >> (8 * byte)) & 0xff));
+    planted += frame;
+    std::ofstream(tiles / "v1-t1.result", std::ios::binary) << planted;
+  }
+  std::vector<std::string> resume = run;
+  resume.push_back("--resume");
+  Process second(resume, dir.path() / "second.log");
+  ASSERT_EQ(second.wait(60s), 0) << second.output();
+  const std::string log = second.output();
+  EXPECT_NE(log.find("v0-t0.result: its checksum does not match"), std::string::npos) << log;
+  EXPECT_NE(log.find("v1-t1.result: pixel"), std::string::npos) << log;
+  EXPECT_EQ(done_tiles(read_report(out)).size(), 2u);
+  expect_single_process_pixels(job, out);
+}
+
+// Under CURVE the identity is the key: a blocklisted key is refused on every new connection.
+TEST(FarmHardening, ABlocklistedKeyIsRefusedOnEveryConnection) {
+  TempDir dir;
+  const fs::path job = write_long_job(dir.path());
+  const fs::path keys = make_keys(dir.path(), {"master", "liar", "worker"});
+  Process master({kMaster, "run", "--no-charts", job.string(), "--out", (dir.path() / "out").string(),
+                  "--bind", "tcp://127.0.0.1:*", "--local-workers", "0", "--curve", keys.string(),
+                  "--endpoint-file", (dir.path() / "endpoint").string()},
+                 dir.path() / "master.log");
+  const std::string endpoint = wait_for_endpoint(dir.path() / "endpoint", master);
+  ASSERT_FALSE(endpoint.empty()) << master.output();
+  const auto lie = [&](const std::string& label) {
+    FakeWorker liar(endpoint, Ready{label, "fake", 1}, keys, "liar");
+    liar.serve(10s, [&](const TileRequest& tile) {
+      TileResult r;
+      r.id = tile.id;
+      r.tile = TileBuffer(tile.rect);
+      r.tile.rgb[0] = -1.0f;
+      liar.send(r);
+    });
+    return liar.goodbye;
+  };
+  const std::optional<Goodbye> first = lie("liar:1");
+  ASSERT_TRUE(first && first->refused) << master.output();
+  // Another connection, another label, the same key: refused at READY.
+  const std::optional<Goodbye> again = lie("somebody-else:2");
+  ASSERT_TRUE(again && again->refused) << master.output();
+  EXPECT_NE(master.output().find("refused worker somebody-else:2 (key liar)"), std::string::npos)
+      << master.output();
+  Process real({kWorker, "--connect", endpoint, "--threads", "2", "--curve", keys.string()},
+               dir.path() / "worker.log");
+  ASSERT_EQ(master.wait(60s), 0) << master.output();
+  expect_single_process_pixels(job, dir.path() / "out");
+}
+
+// Before: "the job has no [[object]]"-grade messages for a port in use and an endpoint that is no
+// endpoint ("garbage can be reached from other hosts").
+TEST(FarmHardening, BindProblemsNameTheEndpoint) {
+  TempDir dir;
+  const fs::path job = write_job(dir.path(), 16);
+  zmq::context_t context;
+  zmq::socket_t squatter(context, zmq::socket_type::router);
+  squatter.bind("tcp://127.0.0.1:*");
+  const std::string taken = squatter.get(zmq::sockopt::last_endpoint);
+  Process in_use({kMaster, "run", "--no-charts", job.string(), "--out", (dir.path() / "a").string(),
+                  "--bind", taken, "--local-workers", "0"},
+                 dir.path() / "in_use.log");
+  EXPECT_EQ(in_use.wait(10s), 1);
+  EXPECT_NE(in_use.output().find("cannot bind " + taken), std::string::npos) << in_use.output();
+  EXPECT_NE(in_use.output().find("choose another port"), std::string::npos) << in_use.output();
+  Process garbage({kMaster, "run", "--no-charts", job.string(), "--out", (dir.path() / "b").string(),
+                   "--bind", "garbage", "--local-workers", "0"},
+                  dir.path() / "garbage.log");
+  EXPECT_EQ(garbage.wait(10s), 1);
+  EXPECT_NE(garbage.output().find("'garbage' is not an endpoint"), std::string::npos)
+      << garbage.output();
+  EXPECT_EQ(garbage.output().find("other hosts"), std::string::npos) << garbage.output();
+}
+
+// Before: "ETA 20 s" with no worker at all, for ever.
+TEST(FarmHardening, AMasterWithNoWorkerSaysSo) {
+  Farm farm(0);
+  ASSERT_FALSE(farm.endpoint.empty()) << farm.master->output();
+  EXPECT_TRUE(wait_for_log(*farm.master, "no worker for", 1, 15s)) << farm.master->output();
+  EXPECT_NE(farm.master->output().find("waiting for workers to connect to " + farm.endpoint),
+            std::string::npos)
+      << farm.master->output();
+}
+
+}  // namespace
+}  // namespace solidfarm

@@ -1,0 +1,108 @@
+// check_tile (core/render/tile_check.h): the master's check of a worker's result. It must accept
+// every tile the renderer really makes (every job in jobs/, every variant, rendered here) and
+// refuse each kind of impossible pixel.
+#include "core/render/tile_check.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <limits>
+#include <string>
+
+#include "core/job/job.h"
+#include "core/render/render.h"
+
+namespace solidfarm {
+namespace {
+
+// Every job file the project ships, rendered small: each variant's tile passes the check.
+TEST(TileCheck, AcceptsEveryTileTheRendererMakes) {
+  for (const char* name : {"figure4", "figure5", "figure6", "figure7", "figure8", "stability",
+                           "tradeoff", "scaling"}) {
+    Job job = load_job(std::string(SOLIDFARM_SOURCE_DIR) + "/jobs/" + name + ".toml");
+    const Renderer renderer(job);
+    // A band across the frame's middle, rows to the horizon included where the camera sees one.
+    const Rect rect{0, job.height / 3, job.width, job.height / 3 + 3};
+    std::vector<const VariantParams*> variants;
+    for (const VariantParams& v : job.variants) variants.push_back(&v);
+    if (job.reference) variants.push_back(&*job.reference);
+    for (const VariantParams* v : variants) {
+      const TileBuffer tile = renderer.render(*v, rect);
+      EXPECT_EQ(check_tile(job, *v, tile), "") << name << " variant " << v->name;
+    }
+  }
+}
+
+struct Tiny {
+  Job job = parse_job(R"([job]
+name = "t"
+width = 8
+height = 8
+tile = 8
+[camera]
+eye = [0.0, 0.5, 4.0]
+look_at = [0.0, 0.0, 0.0]
+[texture.stone]
+kind = "marble"
+[[object]]
+shape = "sphere"
+texture = "stone"
+[[variant]]
+name = "gauss"
+mode = "gauss"
+[[variant]]
+name = "point"
+mode = "point"
+[[variant]]
+name = "adaptive"
+mode = "adaptive"
+kernel = "ray"
+)",
+                      "tiny");
+  Renderer renderer{job};
+  TileBuffer render(std::size_t v) const { return renderer.render(job.variants[v], {0, 0, 8, 8}); }
+};
+
+TEST(TileCheck, RefusesEachKindOfImpossiblePixel) {
+  const Tiny t;
+  const VariantParams& gauss = t.job.variants[0];
+  const TileBuffer good = t.render(0);
+  ASSERT_EQ(check_tile(t.job, gauss, good), "");
+  const std::size_t centre = 4 * 8 + 4;  // on the sphere
+  ASSERT_EQ(good.evals[centre], 27u);
+  const auto refused = [&](auto&& spoil) {
+    TileBuffer bad = good;
+    spoil(bad);
+    return !check_tile(t.job, gauss, bad).empty();
+  };
+  EXPECT_TRUE(refused([](TileBuffer& b) { b.rgb[0] = std::numeric_limits<float>::quiet_NaN(); }));
+  EXPECT_TRUE(refused([](TileBuffer& b) { b.rgb[5] = std::numeric_limits<float>::infinity(); }));
+  EXPECT_TRUE(refused([](TileBuffer& b) { b.rgb[7] = -1e-3f; }));
+  EXPECT_TRUE(refused([](TileBuffer& b) { b.rgb[9] = static_cast<float>(kMaxChannelValue) * 1.01f; }));
+  EXPECT_TRUE(refused([&](TileBuffer& b) { b.evals[centre] = 26; }));
+  EXPECT_TRUE(refused([&](TileBuffer& b) { b.evals[centre] = 28; }));
+  EXPECT_TRUE(refused([&](TileBuffer& b) { b.flags[centre] = kUnresolved; }));  // not adaptive
+  EXPECT_TRUE(refused([&](TileBuffer& b) { b.flags[centre] = 0x80; }));
+  EXPECT_TRUE(refused([&](TileBuffer& b) { b.evals.pop_back(); }));
+  // Point sampling spends one evaluation and sets no flag.
+  const VariantParams& point = t.job.variants[1];
+  TileBuffer p = t.render(1);
+  ASSERT_EQ(check_tile(t.job, point, p), "");
+  p.flags[centre] = kBounded;
+  EXPECT_NE(check_tile(t.job, point, p), "");
+  // K_ray boxes are never bounded; an adaptive pixel may be unresolved, and spends at most its
+  // budget.
+  const VariantParams& adaptive = t.job.variants[2];
+  TileBuffer a = t.render(2);
+  ASSERT_EQ(check_tile(t.job, adaptive, a), "");
+  a.flags[centre] = kUnresolved;
+  EXPECT_EQ(check_tile(t.job, adaptive, a), "");
+  a.flags[centre] = kBounded;
+  EXPECT_NE(check_tile(t.job, adaptive, a), "");
+  a.flags[centre] = 0;
+  a.evals[centre] = static_cast<std::uint32_t>(adaptive.adaptive.budget) + 1;
+  EXPECT_NE(check_tile(t.job, adaptive, a), "");
+}
+
+}  // namespace
+}  // namespace solidfarm
