@@ -90,8 +90,11 @@ void BM_FarmAgainstSingleProcess(benchmark::State& state) {
     text.replace(at, end - at, "\ntile = " + std::to_string(state.range(0)));
   }
   std::ofstream(job_path) << text;
+  // Argument 1: 0 is the embedded default, which serves CURVE with per-run keys; 1 binds the same
+  // loopback port without keys, so the pair measures what the encryption costs.
+  const std::string plain = state.range(1) != 0 ? " --bind tcp://127.0.0.1:*" : "";
   const std::string command = std::string(SOLIDFARM_BIN_DIR) + "/solidfarm-master run " +
-                              job_path.string() + " --out " + (dir / "out").string() +
+                              job_path.string() + " --out " + (dir / "out").string() + plain +
                               " --local-workers 2 --worker-threads 1 --wait-for-workers 2 > " +
                               (dir / "master.log").string() + " 2>&1";
   double single = 0.0, farm = 0.0, process = 0.0, bytes = 0.0, master = 0.0, busy = 0.0;
@@ -143,8 +146,10 @@ void BM_FarmAgainstSingleProcess(benchmark::State& state) {
   fs::remove_all(dir);
 }
 BENCHMARK(BM_FarmAgainstSingleProcess)
-    ->Arg(0)
-    ->Arg(64)
+    ->Args({0, 0})
+    ->Args({0, 1})
+    ->Args({64, 0})
+    ->Args({64, 1})
     ->UseManualTime()
     ->Unit(benchmark::kMillisecond);
 

@@ -414,6 +414,34 @@ TEST(FarmHardening, BindProblemsNameTheEndpoint) {
   EXPECT_EQ(garbage.output().find("other hosts"), std::string::npos) << garbage.output();
 }
 
+// Before: a worker given the wrong master.public waited silently forever.
+TEST(FarmHardening, AWorkerWithTheWrongMasterKeySaysWhatToCheck) {
+  TempDir dir;
+  const fs::path job = write_job(dir.path(), 16);
+  const fs::path keys = make_keys(dir.path(), {"master", "worker"});
+  fs::create_directories(dir.path() / "other");
+  const fs::path other = make_keys(dir.path() / "other", {"master"});
+  // The worker's own key is allowed, but the master key it was given is another master's.
+  fs::create_directories(dir.path() / "worker-keys");
+  for (const char* f : {"worker.public", "worker.secret"})
+    fs::copy_file(keys / f, dir.path() / "worker-keys" / f);
+  fs::copy_file(other / "master.public", dir.path() / "worker-keys" / "master.public");
+  Process master({kMaster, "run", "--no-charts", job.string(), "--out", (dir.path() / "out").string(),
+                  "--bind", "tcp://127.0.0.1:*", "--local-workers", "0", "--curve", keys.string(),
+                  "--endpoint-file", (dir.path() / "endpoint").string()},
+                 dir.path() / "master.log");
+  const std::string endpoint = wait_for_endpoint(dir.path() / "endpoint", master);
+  ASSERT_FALSE(endpoint.empty()) << master.output();
+  Process worker({kWorker, "--connect", endpoint, "--threads", "1", "--curve",
+                  (dir.path() / "worker-keys").string()},
+                 dir.path() / "worker.log");
+  EXPECT_TRUE(wait_for_log(worker, "handshake did not complete", 1, 10s)) << worker.output();
+  EXPECT_NE(worker.output().find("is " + (dir.path() / "worker-keys" / "master.public").string() +
+                                 " that master's public key?"),
+            std::string::npos)
+      << worker.output();
+}
+
 // Before: "ETA 20 s" with no worker at all, for ever.
 TEST(FarmHardening, AMasterWithNoWorkerSaysSo) {
   Farm farm(0);
