@@ -101,6 +101,9 @@ struct WorkerRecord {
 /// A peer is blocklisted for the job after this many failed results; a tile that this many peers
 /// could not render fails the job.
 inline constexpr int kMaxFailures = 3;
+/// The most workers alive at once: a READY past it is refused, so that a flood of connections
+/// cannot grow the master's records without bound.
+inline constexpr std::size_t kMaxWorkers = 4096;
 /// A worker's credit before it has returned anything: one tile rendering, one waiting.
 inline constexpr std::size_t kInitialCredit = 2;
 /// At most this many attempts at one tile are in flight at once (the first and one retry).

@@ -312,6 +312,18 @@ void Farm::handle(const Peer& peer, const zmq::message_t& payload, FarmRun& run)
   std::string error;
   std::optional<Message> message = decode(payload.to_string_view(), error);
   if (!message) {
+    const std::optional<std::uint32_t> version = message_version(payload.to_string_view());
+    if (version && *version != kProtocolVersion && *version >= 1) {
+      // A peer of another version cannot read this one's goodbye, but a version 1 worker can
+      // read its own: tell it what is wrong instead of leaving it to wait.
+      spdlog::warn("{} speaks protocol version {}, this master {}: told it to update", peer.name,
+                   *version, kProtocolVersion);
+      if (*version == 1)
+        send_to(identity, encode_version1_goodbye(
+                              "this master speaks solidfarm protocol version " +
+                              std::to_string(kProtocolVersion) + ": update solidfarm-worker"));
+      return;
+    }
     spdlog::warn("dropped a message of {} bytes: {}", payload.size(), error);
     return;
   }
@@ -324,6 +336,12 @@ void Farm::handle(const Peer& peer, const zmq::message_t& payload, FarmRun& run)
                                        "master's checks " +
                                            std::to_string(kMaxFailures) + " times",
                                        true}));
+      return;
+    }
+    if (!dispatcher_.find(identity) && dispatcher_.alive() >= kMaxWorkers) {
+      spdlog::warn("refused worker {} ({}): the farm already has {} workers", ready->worker,
+                   peer.name, kMaxWorkers);
+      send_to(identity, encode(Goodbye{"the farm is full", true}));
       return;
     }
     if (!dispatcher_.find(identity))

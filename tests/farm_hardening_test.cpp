@@ -63,7 +63,8 @@ struct FakeWorker {
 
   FakeWorker(const std::string& endpoint, const Ready& ready, const fs::path& keys = {},
              const std::string& key = {}) {
-    socket.set(zmq::sockopt::linger, 0);
+    // What it sent last (a failure report, a goodbye) must leave before the socket closes.
+    socket.set(zmq::sockopt::linger, 1000);
     if (!keys.empty()) {
       socket.set(zmq::sockopt::curve_serverkey, read_text(keys / "master.public").substr(0, 40));
       socket.set(zmq::sockopt::curve_publickey, read_text(keys / (key + ".public")).substr(0, 40));
@@ -412,6 +413,59 @@ TEST(FarmHardening, BindProblemsNameTheEndpoint) {
   EXPECT_NE(garbage.output().find("'garbage' is not an endpoint"), std::string::npos)
       << garbage.output();
   EXPECT_EQ(garbage.output().find("other hosts"), std::string::npos) << garbage.output();
+}
+
+// Peers of another protocol version are told so instead of being left to wait: a version 1 worker
+// gets a goodbye it can read, and a worker that hears another version exits 1 saying so.
+TEST(FarmHardening, PeersOfAnotherVersionAreToldSo) {
+  Farm farm(1);
+  ASSERT_FALSE(farm.endpoint.empty()) << farm.master->output();
+  zmq::context_t context;
+  zmq::socket_t old(context, zmq::socket_type::dealer);
+  old.set(zmq::sockopt::linger, 0);
+  old.connect(farm.endpoint);
+  msgpack::sbuffer ready;
+  msgpack::packer<msgpack::sbuffer> pk(ready);
+  pk.pack_array(5);
+  pk.pack(1);
+  pk.pack(1);
+  pk.pack(std::string("old:1"));
+  pk.pack(std::string("old"));
+  pk.pack(1);
+  old.send(zmq::buffer(ready.data(), ready.size()));
+  zmq::pollitem_t item{old.handle(), 0, ZMQ_POLLIN, 0};
+  ASSERT_EQ(zmq::poll(&item, 1, 10s), 1) << farm.master->output();
+  zmq::message_t reply;
+  ASSERT_TRUE(old.recv(reply));
+  const msgpack::object_handle h = msgpack::unpack(static_cast<const char*>(reply.data()), reply.size());
+  ASSERT_EQ(h.get().via.array.size, 3u);
+  EXPECT_EQ(h.get().via.array.ptr[0].as<int>(), 1);
+  EXPECT_EQ(h.get().via.array.ptr[1].as<int>(), 6);
+  EXPECT_NE(h.get().via.array.ptr[2].as<std::string>().find("update solidfarm-worker"),
+            std::string::npos);
+
+  zmq::socket_t newer(context, zmq::socket_type::router);
+  newer.set(zmq::sockopt::linger, 0);
+  newer.bind("tcp://127.0.0.1:*");
+  Process worker({kWorker, "--connect", newer.get(zmq::sockopt::last_endpoint), "--threads", "1"},
+                 farm.dir.path() / "newer-worker.log");
+  std::vector<zmq::message_t> hello;
+  zmq::pollitem_t from_worker{newer.handle(), 0, ZMQ_POLLIN, 0};
+  ASSERT_EQ(zmq::poll(&from_worker, 1, 10s), 1);
+  ASSERT_TRUE(zmq::recv_multipart(newer, std::back_inserter(hello)));
+  msgpack::sbuffer future;
+  msgpack::packer<msgpack::sbuffer> fk(future);
+  fk.pack_array(2);
+  fk.pack(kProtocolVersion + 1);
+  fk.pack(5);
+  std::array<zmq::const_buffer, 2> parts = {zmq::buffer(hello[0].data(), hello[0].size()),
+                                            zmq::buffer(future.data(), future.size())};
+  zmq::send_multipart(newer, parts);
+  EXPECT_EQ(worker.wait(10s), 1) << worker.output();
+  EXPECT_NE(worker.output().find("the master speaks solidfarm protocol version " +
+                                 std::to_string(kProtocolVersion + 1)),
+            std::string::npos)
+      << worker.output();
 }
 
 // Before: a worker given the wrong master.public waited silently forever.

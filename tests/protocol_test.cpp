@@ -186,6 +186,28 @@ TEST(Protocol, DropsAnotherVersion) {
   EXPECT_NE(error.find("version"), std::string::npos) << error;
 }
 
+TEST(Protocol, TellsTheVersionOfAnyMessage) {
+  EXPECT_EQ(message_version(encode(Heartbeat{})), kProtocolVersion);
+  EXPECT_EQ(message_version(encode(sample_result())), kProtocolVersion);
+  EXPECT_EQ(message_version(packed([](auto& pk) {
+              pk.pack_array(2);
+              pk.pack(std::uint32_t{200});
+              pk.pack(std::uint8_t{5});
+            })),
+            200u);
+  EXPECT_FALSE(message_version("").has_value());
+  EXPECT_FALSE(message_version("\x92").has_value());
+  EXPECT_FALSE(message_version("garbage").has_value());
+  // Version 1's goodbye, the one message an old worker can read: [1, 6, reason].
+  const std::string old = encode_version1_goodbye("update");
+  const msgpack::object_handle h = msgpack::unpack(old.data(), old.size());
+  ASSERT_EQ(h.get().type, msgpack::type::ARRAY);
+  ASSERT_EQ(h.get().via.array.size, 3u);
+  EXPECT_EQ(h.get().via.array.ptr[0].as<int>(), 1);
+  EXPECT_EQ(h.get().via.array.ptr[1].as<int>(), 6);
+  EXPECT_EQ(h.get().via.array.ptr[2].as<std::string>(), "update");
+}
+
 TEST(Protocol, DropsUnknownTypeAndWrongArity) {
   EXPECT_TRUE(rejected(packed([](auto& pk) {
     pk.pack_array(2);

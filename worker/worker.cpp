@@ -234,6 +234,14 @@ int run_worker(const WorkerOptions& options, const std::atomic<bool>& stop) {
         std::string error;
         std::optional<Message> message = decode(frame.to_string_view(), error);
         if (!message) {
+          const std::optional<std::uint32_t> version = message_version(frame.to_string_view());
+          if (version && *version != kProtocolVersion) {
+            spdlog::error(
+                "the master speaks solidfarm protocol version {}, this worker {}: run the same "
+                "solidfarm build on both",
+                *version, kProtocolVersion);
+            return 1;
+          }
           spdlog::warn("dropped a message from the master: {}", error);
           continue;
         }

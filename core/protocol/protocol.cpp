@@ -319,6 +319,36 @@ std::string_view message_name(const Message& message) {
   return kTypeNames[message.index()];
 }
 
+std::optional<std::uint32_t> message_version(std::string_view bytes) {
+  if (bytes.size() < 2) return std::nullopt;
+  const auto b = [&](std::size_t i) { return static_cast<unsigned char>(bytes[i]); };
+  // fixarray (0x90-0x9f), array 16 (0xdc) or array 32 (0xdd), then a positive integer.
+  std::size_t at = 0;
+  if (b(0) >= 0x90 && b(0) <= 0x9f)
+    at = 1;
+  else if (b(0) == 0xdc)
+    at = 3;
+  else if (b(0) == 0xdd)
+    at = 5;
+  else
+    return std::nullopt;
+  if (at >= bytes.size()) return std::nullopt;
+  if (b(at) <= 0x7f) return b(at);  // positive fixint
+  if (b(at) == 0xcc && at + 1 < bytes.size()) return b(at + 1);
+  return std::nullopt;
+}
+
+std::string encode_version1_goodbye(std::string_view reason) {
+  std::string out;
+  StringStream stream{&out};
+  Packer pk(stream);
+  pk.pack_array(3);
+  pk.pack(std::uint32_t{1});
+  pk.pack(static_cast<std::uint8_t>(Type::goodbye));
+  pack_string(pk, reason);
+  return out;
+}
+
 bool is_utf8(std::string_view text) {
   const auto* p = reinterpret_cast<const unsigned char*>(text.data());
   const auto* end = p + text.size();

@@ -109,6 +109,12 @@ std::uint64_t job_hash(std::string_view source);
 /// The one encoder: the bytes of one ZeroMQ frame.
 std::string encode(const Message& message);
 
+/// The protocol version a frame says it is in, if it starts like a solidfarm message (a msgpack
+/// array whose first element is an unsigned integer): what a peer of another version is told.
+std::optional<std::uint32_t> message_version(std::string_view bytes);
+/// A goodbye in version 1's schema ([1, 6, reason]), the one message an old peer can read.
+std::string encode_version1_goodbye(std::string_view reason);
+
 /// Whether `text` is well-formed UTF-8 (no overlong forms, no surrogates, nothing past U+10FFFF).
 bool is_utf8(std::string_view text);
 
