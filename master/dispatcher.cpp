@@ -171,6 +171,7 @@ std::optional<std::size_t> Dispatcher::complete(std::size_t worker, const TileRe
   a.state = AttemptState::done;
   a.wait_seconds = result.wait_seconds;
   a.render_seconds = result.tile.seconds;
+  a.cpu_seconds = result.tile.cpu_seconds;
   a.hold_seconds = result.hold_seconds;
   long evaluations = 0;
   for (std::uint32_t e : result.tile.evals) evaluations += e;

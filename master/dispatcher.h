@@ -54,7 +54,8 @@ struct Attempt {
   bool expired = false;         ///< the deadline passed while it was in flight
   double receive = 0.0;         ///< the result arrived at the master
   double wait_seconds = 0.0;    ///< worker: queued before its render began
-  double render_seconds = 0.0;  ///< worker: rendering
+  double render_seconds = 0.0;  ///< worker: rendering, wall time
+  double cpu_seconds = 0.0;     ///< worker: its render threads' CPU time for the tile
   double hold_seconds = 0.0;    ///< worker: from the request's arrival to the result's departure
   long evaluations = 0;
   std::size_t bytes_sent = 0;      ///< request frames (and the job text, when it went with it)

@@ -184,7 +184,7 @@ Json timing_json(std::size_t index, const FarmRun& run, const Dispatcher& dispat
     queue += a.wait_seconds;
     network += a.network_seconds();
     render += a.render_seconds;
-    cpu += a.render_seconds * dispatcher.workers()[a.worker].threads;
+    cpu += a.cpu_seconds;  // measured on the worker's render threads, not wall times threads
     PerWorker& w = per_worker[a.worker];
     ++w.tiles;
     w.pixels += dispatcher.tasks()[a.task].rect.area();

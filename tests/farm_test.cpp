@@ -2,6 +2,7 @@
 // over tcp on loopback and across network namespaces, checked bit for bit against an in-process
 // render of the same job.
 #include <signal.h>
+#include <sys/resource.h>
 
 #include <gtest/gtest.h>
 
@@ -45,6 +46,33 @@ struct TcpCase {
 };
 
 class FarmOverTcp : public testing::TestWithParam<TcpCase> {};
+
+// report.json's cpu_seconds is the CPU time the workers' render threads spent (issue 15), never
+// more than every process of the run used (getrusage over the master and its workers). Before, it
+// was each tile's wall time times its worker's threads: with more threads than cores (here 2
+// workers of 4 threads on this 2-core machine) that claimed more CPU than the machine has.
+TEST(Farm, CpuSecondsAreCpuTime) {
+  TempDir dir;
+  const fs::path job = write_long_job(dir.path());
+  rusage before{};
+  getrusage(RUSAGE_CHILDREN, &before);
+  Process master({kMaster, "run", "--no-charts", job.string(), "--out", (dir.path() / "out").string(),
+                  "--local-workers", "2", "--worker-threads", "4"},
+                 dir.path() / "master.log");
+  ASSERT_EQ(master.wait(120s), 0) << master.output();
+  rusage after{};
+  getrusage(RUSAGE_CHILDREN, &after);
+  const auto seconds = [](const timeval& t) { return double(t.tv_sec) + 1e-6 * double(t.tv_usec); };
+  const double used = seconds(after.ru_utime) - seconds(before.ru_utime) + seconds(after.ru_stime) -
+                      seconds(before.ru_stime);
+  const nlohmann::json report = read_report(dir.path() / "out");
+  double cpu = 0.0;
+  for (const auto& v : report["variants"]) cpu += v["timing"]["cpu_seconds"].get<double>();
+  RecordProperty("cpu_seconds", std::to_string(cpu));
+  RecordProperty("rusage_seconds", std::to_string(used));
+  EXPECT_GT(cpu, 0.0);
+  EXPECT_LE(cpu, used) << "the report claims more CPU than the run's processes used";
+}
 
 TEST_P(FarmOverTcp, RemoteWorkersMatchSingleProcessRender) {
   const TcpCase c = GetParam();

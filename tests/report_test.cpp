@@ -228,7 +228,10 @@ void ReportRun::check_JsonHoldsEveryFigureOfEveryFrame() {
     EXPECT_EQ(t["tiles"], 9);  // 48 x 36 in tiles of 16
     EXPECT_LE(t["tile_seconds"]["min"].get<double>(), t["tile_seconds"]["median"].get<double>());
     EXPECT_LE(t["tile_seconds"]["median"].get<double>(), t["tile_seconds"]["max"].get<double>());
-    EXPECT_GE(t["cpu_seconds"].get<double>(), t["render_seconds"].get<double>());
+    // CPU time is measured (the render threads' clocks), so a loaded machine makes it less than
+    // the wall time; one render thread a worker spends at most its wall time, and some CPU.
+    EXPECT_GT(t["cpu_seconds"].get<double>(), 0.0);
+    EXPECT_LE(t["cpu_seconds"].get<double>(), t["render_seconds"].get<double>() * 1.01 + 1e-4);
     long tiles = 0;
     for (const auto& w : t["workers"]) tiles += w["tiles"].get<long>();
     EXPECT_EQ(tiles, 9);

@@ -10,8 +10,13 @@
 #include <system_error>
 #include <variant>
 
+#include <time.h>
+
+#include <algorithm>
+
 #include <oneapi/tbb/global_control.h>
 #include <oneapi/tbb/task_arena.h>
+#include <oneapi/tbb/task_scheduler_observer.h>
 
 #include "core/job/job.h"
 
@@ -29,6 +34,63 @@ struct RenderLoop::Loaded {
   std::uint64_t hash = 0;
   Job job;
   std::unique_ptr<Renderer> renderer;
+};
+
+// The CPU time of the threads that work in the render arena (report.json's cpu_seconds): a
+// thread's own CPU clock is read when it enters the arena and when it leaves it, and the render
+// thread reads the clocks of those still inside when a tile ends (pthread_getcpuclockid). That is a
+// few clock reads a tile, against two for each of its TBB tasks were the tasks timed. The work
+// before a tile (parsing a job, building its scene) is not the tile's: spent() is called once
+// before each render to drop it.
+class RenderLoop::ThreadClocks : public tbb::task_scheduler_observer {
+ public:
+  explicit ThreadClocks(tbb::task_arena& arena) : tbb::task_scheduler_observer(arena) {
+    observe(true);
+  }
+  ~ThreadClocks() override { observe(false); }
+
+  void on_scheduler_entry(bool) override {
+    clockid_t clock;
+    if (pthread_getcpuclockid(pthread_self(), &clock) != 0) return;
+    std::lock_guard lock(mutex_);
+    inside_.push_back({pthread_self(), clock, read(clock)});
+  }
+  void on_scheduler_exit(bool) override {
+    std::lock_guard lock(mutex_);
+    const auto self = std::find_if(inside_.begin(), inside_.end(), [](const Thread& t) {
+      return pthread_equal(t.id, pthread_self());
+    });
+    if (self == inside_.end()) return;
+    left_ += std::max(0.0, read(self->clock) - self->last);
+    inside_.erase(self);
+  }
+
+  /// What the arena's threads spent since the last call, in seconds.
+  double spent() {
+    std::lock_guard lock(mutex_);
+    double sum = std::exchange(left_, 0.0);
+    for (Thread& t : inside_) {
+      const double now = read(t.clock);
+      sum += std::max(0.0, now - t.last);
+      t.last = now;
+    }
+    return sum;
+  }
+
+ private:
+  struct Thread {
+    pthread_t id;
+    clockid_t clock;
+    double last;  ///< its clock when last read
+  };
+  static double read(clockid_t clock) {
+    timespec t{};
+    if (clock_gettime(clock, &t) != 0) return 0.0;
+    return static_cast<double>(t.tv_sec) + 1e-9 * static_cast<double>(t.tv_nsec);
+  }
+  std::mutex mutex_;
+  std::vector<Thread> inside_;  ///< the threads in the arena now
+  double left_ = 0.0;           ///< what threads that have left spent since the last call
 };
 
 namespace {
@@ -104,6 +166,8 @@ void RenderLoop::run() {
   tbb::global_control parallelism(tbb::global_control::max_allowed_parallelism,
                                   static_cast<std::size_t>(threads_));
   tbb::task_arena arena(threads_);
+  ThreadClocks clocks(arena);
+  clocks_ = &clocks;
   for (;;) {
     Item item;
     {
@@ -153,6 +217,7 @@ RenderOutcome RenderLoop::process(Item& item) {
     outcome.error = "a tile outside the job's variants or frame";
     return outcome;
   }
+  clocks_->spent();  // what came before the tile is not its cost
   const Clock::time_point start = Clock::now();
   TileResult result;
   result.id = request.id;
@@ -166,6 +231,7 @@ RenderOutcome RenderLoop::process(Item& item) {
   }
   const Clock::time_point end = Clock::now();
   result.tile.seconds = seconds_between(start, end);
+  result.tile.cpu_seconds = clocks_->spent();
   result.wait_seconds = seconds_between(item.arrived, start);
   result.hold_seconds = seconds_between(item.arrived, Clock::now());
   outcome.frame = encode(result);

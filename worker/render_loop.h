@@ -50,6 +50,7 @@ class RenderLoop {
  private:
   struct Item;
   struct Loaded;
+  class ThreadClocks;
   void run();
   RenderOutcome process(Item& item);
 
@@ -61,6 +62,7 @@ class RenderLoop {
   std::vector<RenderOutcome> finished_;
   bool stopping_ = false;
   std::unique_ptr<Loaded> loaded_;  ///< the latest job, touched by the render thread only
+  ThreadClocks* clocks_ = nullptr;  ///< the render arena's threads' CPU clocks (render thread)
   std::thread thread_;
 };
 

@@ -107,7 +107,7 @@ struct Encoder {
     pack_rect(pk, m.rect);
   }
   void operator()(const TileResult& m) const {
-    pack_header(pk, Type::result, kAttemptFields + kRectFields + 6);
+    pack_header(pk, Type::result, kAttemptFields + kRectFields + 7);
     pack_attempt(pk, m.id);
     pack_rect(pk, m.tile.rect);
     pack_bytes(pk, m.tile.rgb);
@@ -116,6 +116,7 @@ struct Encoder {
     pack_seconds(out, m.tile.seconds);
     pack_seconds(out, m.wait_seconds);
     pack_seconds(out, m.hold_seconds);
+    pack_seconds(out, m.tile.cpu_seconds);
   }
   void operator()(const Heartbeat&) const { pack_header(pk, Type::heartbeat, 0); }
   void operator()(const Goodbye& m) const {
@@ -246,7 +247,7 @@ constexpr std::uint32_t arity(Type type) {
     case Type::tile:
       return kAttemptFields + kRectFields;
     case Type::result:
-      return kAttemptFields + kRectFields + 6;
+      return kAttemptFields + kRectFields + 7;
     case Type::heartbeat:
       return 0;
     case Type::goodbye:
@@ -293,6 +294,7 @@ Message decode_body(Type type, Fields& f) {
       m.tile.seconds = f.seconds("render_seconds");
       m.wait_seconds = f.seconds("wait_seconds");
       m.hold_seconds = f.seconds("hold_seconds");
+      m.tile.cpu_seconds = f.seconds("cpu_seconds");
       return m;
     }
     case Type::heartbeat:

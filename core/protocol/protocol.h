@@ -17,7 +17,8 @@
 namespace solidfarm {
 
 /// Bumped on any change of the schema; a message of another version is dropped.
-/// 2: Goodbye says whether the peer is refused; TileFailed; every string must be UTF-8.
+/// 2: Goodbye says whether the peer is refused; TileFailed; every string must be UTF-8; a result
+///    carries the CPU time its render threads spent.
 inline constexpr std::uint32_t kProtocolVersion = 2;
 
 /// ZMQ_MAXMSGSIZE on both ends, and the decoder's own bound: nothing larger is even read.
@@ -73,7 +74,8 @@ struct TileRequest {
 /// worker -> master: the rendered tile and where its time went, on the worker's clock.
 struct TileResult {
   AttemptId id;
-  TileBuffer tile{Rect{}};    ///< rect, rgb, evals, flags; tile.seconds is the render time
+  TileBuffer tile{Rect{}};    ///< rect, rgb, evals, flags; tile.seconds is the render's wall
+                              ///< time, tile.cpu_seconds its render threads' CPU time
   double wait_seconds = 0.0;  ///< from the request's arrival to the start of its render
   double hold_seconds = 0.0;  ///< from the request's arrival to the result's departure
 };

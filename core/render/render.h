@@ -34,7 +34,8 @@ struct TileBuffer {
   std::vector<float> rgb;
   std::vector<std::uint32_t> evals;
   std::vector<std::uint8_t> flags;
-  double seconds = 0.0;  ///< wall time spent rendering it
+  double seconds = 0.0;      ///< wall time spent rendering it
+  double cpu_seconds = 0.0;  ///< CPU time its rendering threads spent (the worker measures it)
 
   explicit TileBuffer(const Rect& r = {});
   /// Copies `tile` into this buffer at the tile's place (this covers the whole frame).
