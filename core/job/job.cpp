@@ -3,6 +3,10 @@
 // allowed.
 #include "core/job/job.h"
 
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
 #include <algorithm>
 #include <array>
 #include <cerrno>
@@ -10,10 +14,8 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
-#include <fstream>
 #include <initializer_list>
 #include <limits>
-#include <sstream>
 #include <utility>
 
 #include <toml++/toml.h>
@@ -136,6 +138,42 @@ std::string_view to_string(Shape shape) {
 }
 
 // ---------------------------------------------------------------------------------------------
+// Names of files in a run's folder.
+
+std::string file_name_problem(std::string_view name) {
+  const bool portable = !name.empty() && name.size() <= kMaxFileNameLength && name.front() != '.' &&
+                        std::all_of(name.begin(), name.end(), [](char c) {
+                          return (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') ||
+                                 (c >= '0' && c <= '9') || c == '.' || c == '_' || c == '-';
+                        });
+  if (portable) return {};
+  std::string shown;  // at most the first 80 bytes, for a name from an untrusted report
+  for (char c : name.substr(0, 80)) shown += (c >= ' ' && c <= '~') ? c : '?';
+  return "must be 1 to " + std::to_string(kMaxFileNameLength) +
+         " letters, digits, '.', '_' or '-', not starting with '.' (it names a folder or file), "
+         "got \"" +
+         shown + (name.size() > 80 ? "...\"" : "\"");
+}
+
+std::string variant_name_problem(std::string_view name) {
+  std::string problem = file_name_problem(name);
+  if (!problem.empty()) return problem;
+  // The run's own files in DIR (master/images.cpp, master/report.cpp, master/charts.py): a
+  // variant of one of these names would have its PNG overwritten, or overwrite it.
+  constexpr std::array<std::string_view, 3> kReserved{"contact_sheet", "evaluation_maps",
+                                                      "error_maps"};
+  constexpr std::array<std::string_view, 2> kReservedPrefixes{"chart_", "comparison_"};
+  const bool reserved =
+      std::find(kReserved.begin(), kReserved.end(), name) != kReserved.end() ||
+      std::any_of(kReservedPrefixes.begin(), kReservedPrefixes.end(),
+                  [&](std::string_view prefix) { return name.starts_with(prefix); });
+  if (!reserved) return {};
+  return "\"" + std::string(name) +
+         "\" is reserved: the run writes its own files under it (contact_sheet, evaluation_maps, "
+         "error_maps and every name starting chart_ or comparison_ are reserved)";
+}
+
+// ---------------------------------------------------------------------------------------------
 // Reading typed, checked values out of toml++ tables.
 
 namespace {
@@ -151,9 +189,24 @@ constexpr int kMaxAdaptiveDepth = 30;
 constexpr long kMinBudget = 75;
 constexpr int kMaxSamples = 64;
 constexpr int kMaxKernelViewResolution = 256;
-constexpr std::size_t kMaxNameLength = 64;
 // Below this sine of the angle between `up` and the view direction the camera frame is undefined.
 constexpr double kParallelSine = 1e-6;
+
+// What the renderer can hold (docs/jobs.md, "Where the limits come from"). Embree is handed every
+// coordinate, direction and radius as a float and squares them in its tests: with every point
+// within 1e9 of the origin and every length in [1e-9, 1e9], the lengths and their squares (1e-18
+// to 1e18) are normal floats, with 1e20 of headroom below FLT_MAX.
+constexpr double kMaxCoordinate = 1e9;
+constexpr double kMinLength = 1e-9;
+// Neighbouring pixels' rays differ by about the pixel angle; below float's resolution of a unit
+// direction (2^-24, 6e-8) they are the same ray, and the frame is one colour.
+constexpr double kMinPixelAngle = 1e-6;
+// A double sum of an integral normalised to [0, 1] cannot resolve its own error below about 1e-15:
+// with a smaller tolerance every pixel runs to its budget or depth limit.
+constexpr double kMinTolerance = 1e-12;
+// 2^20 evaluations a pixel, 50 times the default: the most one adaptive pixel may cost, so that a
+// tile of a frame has a bound a farm can plan for (1 Mi x 50 ns = 50 ms a pixel).
+constexpr std::int64_t kMaxBudget = std::int64_t{1} << 20;
 
 std::string show(double value) {
   std::array<char, 64> buffer{};
@@ -304,6 +357,40 @@ constexpr Bound kNonNegative{0.0, std::numeric_limits<double>::infinity(), false
 constexpr Bound kUnitClosed{0.0, 1.0, false, false};
 constexpr Bound kUnitOpenLow{0.0, 1.0, true, false};
 
+/// How large a number may be, beyond its Bound: what the renderer's float geometry can hold.
+enum class Scale {
+  any,         ///< no limit beyond the Bound
+  coordinate,  ///< |x| <= kMaxCoordinate: a point, an offset, an angle, an amplitude
+  length,      ///< kMinLength <= x <= kMaxCoordinate: a size, a radius, a window, a scale
+  extent,      ///< x <= kMaxCoordinate, 0 allowed: a depth, a colour
+};
+
+void check_scale(const Section& section, const toml::node& node, std::string_view label,
+                 double value, Scale scale) {
+  const std::string why = ": the renderer holds geometry as floats, and their squares must stay "
+                          "finite (docs/jobs.md)";
+  switch (scale) {
+    case Scale::any:
+      return;
+    case Scale::coordinate:
+      if (std::abs(value) > kMaxCoordinate)
+        section.fail(node, label,
+                     "must be at most " + show(kMaxCoordinate) + " in magnitude, got " +
+                         show(value) + why);
+      return;
+    case Scale::length:
+      if (value < kMinLength)
+        section.fail(node, label,
+                     "must be at least " + show(kMinLength) + ", got " + show(value) + why);
+      [[fallthrough]];
+    case Scale::extent:
+      if (value > kMaxCoordinate)
+        section.fail(node, label,
+                     "must be at most " + show(kMaxCoordinate) + ", got " + show(value) + why);
+      return;
+  }
+}
+
 /// A number where a number is wanted: an integer is fine where a float is wanted.
 double to_number(const Section& section, const toml::node& node, std::string_view label) {
   if (auto value = node.value_exact<double>()) return *value;
@@ -311,11 +398,13 @@ double to_number(const Section& section, const toml::node& node, std::string_vie
   section.fail(node, label, "must be a number, got " + describe(node));
 }
 
-bool read(const Section& section, std::string_view key, double& out, Bound bound) {
+bool read(const Section& section, std::string_view key, double& out, Bound bound,
+          Scale scale = Scale::any) {
   const toml::node* node = section.find(key);
   if (!node) return false;
   double value = to_number(section, *node, key);
   if (!bound.contains(value)) section.fail(*node, key, bound.describe() + ", got " + show(value));
+  check_scale(section, *node, key, value, scale);
   out = value;
   return true;
 }
@@ -370,7 +459,7 @@ bool read(const Section& section, std::string_view key, E& out,
 /// The numbers of an array of exactly `count` finite numbers, each checked against `bound`.
 template <std::size_t count>
 bool read_numbers(const Section& section, std::string_view key, std::array<double, count>& out,
-                  Bound bound) {
+                  Bound bound, Scale scale) {
   const toml::node* node = section.find(key);
   if (!node) return false;
   const toml::array* array = node->as_array();
@@ -387,21 +476,59 @@ bool read_numbers(const Section& section, std::string_view key, std::array<doubl
     if (!bound.contains(value)) {
       section.fail(element, label, bound.describe() + ", got " + show(value));
     }
+    check_scale(section, element, label, value, scale);
     out[i] = value;
   }
   return true;
 }
 
+/// What a vector of the job is: a point (eye, centre, offset, or the angles of a rotation), the
+/// positive edge lengths of a box, or a direction (up, a normal, the light's), whose length does
+/// not matter but which must survive normalisation.
 enum class VecRule { any, non_zero, positive };
+
+std::string show(const Vec3& v) {
+  std::string text = "[";
+  text += show(v.x);
+  text += ", ";
+  text += show(v.y);
+  text += ", ";
+  text += show(v.z);
+  text += "]";
+  return text;
+}
+
+}  // namespace
+
+bool has_direction(const Vec3& v) {
+  const Vec3 u = normalize(v);
+  if (!is_finite(u) || std::abs(length(u) - 1.0) > 1e-9) return false;
+  // What Embree is handed: the float of each component.
+  const double x = static_cast<float>(u.x), y = static_cast<float>(u.y),
+               z = static_cast<float>(u.z);
+  return std::abs(std::sqrt(x * x + y * y + z * z) - 1.0) < 1e-6;
+}
+
+namespace {
 
 bool read(const Section& section, std::string_view key, Vec3& out, VecRule rule) {
   std::array<double, 3> numbers{};
-  if (!read_numbers(section, key, numbers, rule == VecRule::positive ? kPositive : kFinite)) {
-    return false;
-  }
+  const Bound bound = rule == VecRule::positive ? kPositive : kFinite;
+  const Scale scale = rule == VecRule::positive ? Scale::length
+                      : rule == VecRule::any    ? Scale::coordinate
+                                                : Scale::any;
+  if (!read_numbers(section, key, numbers, bound, scale)) return false;
   Vec3 value{numbers[0], numbers[1], numbers[2]};
   if (rule == VecRule::non_zero && value == Vec3{}) {
     section.fail(*section.find(key), key, "must not be the zero vector");
+  }
+  // 1e-320 or 1e308 is finite and not zero, but its square under- or overflows: normalised, it is
+  // NaN or zero, and the renderer's rays or shading with it.
+  if (rule == VecRule::non_zero && !has_direction(value)) {
+    section.fail(*section.find(key), key,
+                 "= " + show(value) +
+                     " has no direction: normalised in double it is not a finite unit vector "
+                     "(scale it towards 1)");
   }
   out = value;
   return true;
@@ -409,31 +536,22 @@ bool read(const Section& section, std::string_view key, Vec3& out, VecRule rule)
 
 bool read(const Section& section, std::string_view key, Rgb& out) {
   std::array<double, 3> numbers{};
-  if (!read_numbers(section, key, numbers, kNonNegative)) return false;
+  if (!read_numbers(section, key, numbers, kNonNegative, Scale::extent)) return false;
   out = Rgb{numbers[0], numbers[1], numbers[2]};
   return true;
 }
 
-/// Names become folder and file names of the output: keep them to a portable, harmless alphabet.
-bool read_file_name(const Section& section, std::string_view key, std::string& out) {
+/// Names become folder and file names of the output: checked by the functions the report checks
+/// an untrusted report.json's names with (file_name_problem, variant_name_problem).
+bool read_file_name(const Section& section, std::string_view key, std::string& out,
+                    bool names_a_frame) {
   std::string text;
   if (!read(section, key, text)) return false;
-  bool portable = !text.empty() && text.size() <= kMaxNameLength && text.front() != '.' &&
-                  std::all_of(text.begin(), text.end(), [](char c) {
-                    return (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') ||
-                           (c >= '0' && c <= '9') || c == '.' || c == '_' || c == '-';
-                  });
-  if (!portable) {
-    section.fail(*section.find(key), key,
-                 "must be 1 to " + std::to_string(kMaxNameLength) +
-                     " letters, digits, '.', '_' or '-', not starting with '.' (it names a "
-                     "folder or file), got " +
-                     quoted(text));
-  }
+  const std::string problem = names_a_frame ? variant_name_problem(text) : file_name_problem(text);
+  if (!problem.empty()) section.fail(*section.find(key), key, problem);
   out = text;
   return true;
 }
-
 /// A sub-table such as [variant.camera]: absent, or a table.
 const toml::table* sub_table(const Section& section, std::string_view key) {
   const toml::node* node = section.find(key);
@@ -448,7 +566,7 @@ const toml::table* sub_table(const Section& section, std::string_view key) {
 void read_job_table(const Reader& reader, const toml::table* table, Job& job) {
   if (!table) return;
   Section section(reader, *table, "[job]", {"name", "width", "height", "tile"});
-  read_file_name(section, "name", job.name);
+  read_file_name(section, "name", job.name, false);
   read(section, "width", job.width, 1, kMaxResolution);
   read(section, "height", job.height, 1, kMaxResolution);
   read(section, "tile", job.tile, 1, kMaxTile);
@@ -459,20 +577,29 @@ void read_job_table(const Reader& reader, const toml::table* table, Job& job) {
                               std::to_string(job.height) + " = " + std::to_string(pixels) +
                               " pixels; at most " + std::to_string(kMaxPixels) + " are allowed");
   }
+  const long tiles = tiles_per_frame(job);
+  if (tiles > kMaxTilesPerFrame) {
+    section.reader().fail(section.where("tile"),
+                          "[job] tile " + std::to_string(job.tile) + " cuts the frame into " +
+                              std::to_string(tiles) + " tiles; at most " +
+                              std::to_string(kMaxTilesPerFrame) +
+                              " a frame: the master keeps a record, a result and a checkpoint "
+                              "file for each (docs/jobs.md); use a larger tile");
+  }
 }
 
 /// A camera table; keys it does not give keep the values of `camera` (the defaults, or the job's
 /// camera for a variant's own view).
-CameraParams read_camera(const Section& section, CameraParams camera) {
+CameraParams read_camera(const Section& section, CameraParams camera, int width, int height) {
   read(section, "eye", camera.eye, VecRule::any);
   read(section, "look_at", camera.look_at, VecRule::any);
   read(section, "up", camera.up, VecRule::non_zero);
   std::array<double, 2> view{camera.view_x, camera.view_y};
-  if (read_numbers(section, "view", view, kPositive)) {
+  if (read_numbers(section, "view", view, kPositive, Scale::length)) {
     camera.view_x = view[0];
     camera.view_y = view[1];
   }
-  read(section, "distance", camera.distance, kPositive);
+  read(section, "distance", camera.distance, kPositive, Scale::length);
 
   // The frame needs a view direction and an up that is not along it; blame whichever key this
   // table gave, the table itself when it inherited both.
@@ -485,14 +612,36 @@ CameraParams read_camera(const Section& section, CameraParams camera) {
   Vec3 direction = camera.look_at - camera.eye;
   if (direction == Vec3{}) {
     section.reader().fail(blame({"look_at", "eye"}),
-                          section.name() + " eye and look_at must differ, both are [" +
-                              show(camera.eye.x) + ", " + show(camera.eye.y) + ", " +
-                              show(camera.eye.z) + "]");
+                          section.name() + " eye and look_at must differ, both are " +
+                              show(camera.eye));
+  }
+  if (!has_direction(direction)) {
+    section.reader().fail(blame({"look_at", "eye"}),
+                          section.name() + " look_at - eye = " + show(direction) +
+                              " has no direction: normalised in double it is not a finite unit "
+                              "vector");
   }
   if (length(cross(normalize(direction), normalize(camera.up))) < kParallelSine) {
     section.reader().fail(
         blame({"up", "look_at", "eye"}),
         section.name() + " up must not be parallel to the view direction look_at - eye");
+  }
+  // The frame as the renderer builds it (Camera's constructor, core/render/camera.cpp): an up that
+  // is a direction and not along the view can still give a `right` whose square underflows.
+  if (!has_direction(cross(normalize(direction), camera.up))) {
+    section.reader().fail(blame({"up", "look_at", "eye"}),
+                          section.name() + " up = " + show(camera.up) + " and look_at - eye = " +
+                              show(direction) + " give no camera frame: their cross product " +
+                              "has no direction");
+  }
+  const double theta =
+      std::atan(std::max(camera.view_x / width, camera.view_y / height) / camera.distance);
+  if (!(theta >= kMinPixelAngle)) {
+    section.reader().fail(
+        blame({"distance", "view"}),
+        section.name() + " the pixel angle theta = atan(max(view_x / width, view_y / height) / " +
+            "distance) = " + show(theta) + " rad is below " + show(kMinPixelAngle) +
+            ": neighbouring pixels would cast the same float ray");
   }
   return camera;
 }
@@ -538,12 +687,12 @@ std::vector<NamedTexture> read_textures(const Reader& reader, const toml::node* 
     NamedTexture texture{name, {}};
     TextureParams& params = texture.params;
     read(section, "kind", params.kind, kTextureKinds);
-    read(section, "scale", params.scale, kPositive);
+    read(section, "scale", params.scale, kPositive, Scale::length);
     read(section, "offset", params.offset, VecRule::any);
     read(section, "octaves", params.octaves, 1, kMaxOctaves);
-    read(section, "frequency", params.frequency, kPositive);
-    read(section, "amplitude", params.amplitude, kFinite);
-    read(section, "high_frequency", params.high_frequency, kPositive);
+    read(section, "frequency", params.frequency, kPositive, Scale::length);
+    read(section, "amplitude", params.amplitude, kFinite, Scale::coordinate);
+    read(section, "high_frequency", params.high_frequency, kPositive, Scale::length);
     textures.push_back(std::move(texture));
   }
   return textures;
@@ -604,7 +753,7 @@ ObjectParams read_object(const Reader& reader, const toml::table& table, std::si
 
   read(section, "center", object.center, VecRule::any);
   read(section, "size", object.size, VecRule::positive);
-  read(section, "radius", object.radius, kPositive);
+  read(section, "radius", object.radius, kPositive, Scale::length);
   read(section, "normal", object.normal, VecRule::non_zero);
   read(section, "rotation", object.rotation, VecRule::any);
 
@@ -625,27 +774,40 @@ ObjectParams read_object(const Reader& reader, const toml::table& table, std::si
 
 /// A [[variant]] or the [reference]; `job_camera` is what a [variant.camera] table starts from.
 VariantParams read_variant(const Section& section, const CameraParams& job_camera,
-                           const std::string& camera_name) {
+                           const std::string& camera_name, int width, int height) {
   VariantParams variant;
   variant.line = static_cast<int>(section.table().source().begin.line);
-  read_file_name(section, "name", variant.name);
+  read_file_name(section, "name", variant.name, true);
   read(section, "mode", variant.mode, kModes);
   read(section, "kernel", variant.kernel, kKernels);
   read(section, "weight", variant.weight, kWeights);
-  read(section, "depth", variant.depth, kNonNegative);
-  read(section, "spread", variant.spread, kPositive);
+  read(section, "depth", variant.depth, kNonNegative, Scale::extent);
+  read(section, "spread", variant.spread, kPositive, Scale::length);
   read(section, "order", variant.gauss.order, 1, kMaxGaussOrder);
   read(section, "split_kink", variant.gauss.split_kink);
-  read(section, "tolerance", variant.adaptive.tolerance, kUnitOpenLow);
+  if (read(section, "tolerance", variant.adaptive.tolerance, kUnitOpenLow) &&
+      variant.adaptive.tolerance < kMinTolerance) {
+    section.fail(*section.find("tolerance"), "tolerance",
+                 "must be at least " + show(kMinTolerance) + ", got " +
+                     show(variant.adaptive.tolerance) +
+                     ": below it no double-precision sum resolves its own error, and every "
+                     "pixel would run to its budget");
+  }
   read(section, "max_depth", variant.adaptive.max_depth, 1, kMaxAdaptiveDepth);
-  read(section, "budget", variant.adaptive.budget, kMinBudget,
-       std::numeric_limits<std::int64_t>::max());
+  if (read(section, "budget", variant.adaptive.budget, kMinBudget,
+           std::numeric_limits<std::int64_t>::max()) &&
+      variant.adaptive.budget > kMaxBudget) {
+    section.fail(*section.find("budget"), "budget",
+                 "must be at most " + std::to_string(kMaxBudget) +
+                     " evaluations a pixel (docs/jobs.md), got " +
+                     std::to_string(variant.adaptive.budget));
+  }
   read(section, "samples", variant.samples, 1, kMaxSamples);
   read(section, "fade", variant.clamp.fade);
   read(section, "compensation", variant.clamp.compensation, kCompensations);
   if (const toml::table* camera = sub_table(section, "camera")) {
     Section camera_section(section.reader(), *camera, camera_name, kCameraKeys);
-    variant.camera = read_camera(camera_section, job_camera);
+    variant.camera = read_camera(camera_section, job_camera, width, height);
   }
   return variant;
 }
@@ -662,8 +824,8 @@ KernelView read_kernel_view(const Reader& reader, const toml::table* table, std:
   view.enabled = true;
   read(section, "width", view.width, 1, kMaxKernelViewResolution);
   read(section, "height", view.height, 1, kMaxKernelViewResolution);
-  read(section, "depth", view.depth, kNonNegative);
-  read(section, "spread", view.spread, kPositive);
+  read(section, "depth", view.depth, kNonNegative, Scale::extent);
+  read(section, "spread", view.spread, kPositive, Scale::length);
   read(section, "object", view.object, 0, std::numeric_limits<int>::max());
   read(section, "shrink", view.shrink, kUnitOpenLow);
   if (static_cast<std::size_t>(view.object) >= objects) {
@@ -672,6 +834,18 @@ KernelView read_kernel_view(const Reader& reader, const toml::table* table, std:
                      std::to_string(objects - 1) + " in file order");
   }
   return view;
+}
+
+/// The run's frames (variants and reference) times the tiles of a frame, against kMaxTilesPerRun:
+/// `section` is the table of the frame that would go past it.
+void require_tiles_for(const Section& section, std::size_t frames, long tiles) {
+  const long total = static_cast<long>(frames) * tiles;
+  if (total <= kMaxTilesPerRun) return;
+  section.fail_table("is frame " + std::to_string(frames) + " of " + std::to_string(tiles) +
+                     " tiles: " + std::to_string(total) + " tiles in all, and a run may have at most " +
+                     std::to_string(kMaxTilesPerRun) +
+                     " (the master keeps a record, a result and a checkpoint file for each; "
+                     "docs/jobs.md): use a larger [job] tile or fewer variants");
 }
 
 const toml::table* top_table(const Reader& reader, const toml::table& root, std::string_view key) {
@@ -714,7 +888,8 @@ Job parse_job(std::string_view text, std::string_view path) {
   read_job_table(reader, top_table(reader, root, "job"), job);
 
   if (const toml::table* camera = top_table(reader, root, "camera")) {
-    job.camera = read_camera(Section(reader, *camera, "[camera]", kCameraKeys), CameraParams{});
+    job.camera = read_camera(Section(reader, *camera, "[camera]", kCameraKeys), CameraParams{},
+                             job.width, job.height);
   }
   job.light = read_light(reader, top_table(reader, root, "light"));
   job.textures = read_textures(reader, root.get("texture"));
@@ -733,7 +908,8 @@ Job parse_job(std::string_view text, std::string_view path) {
   }
   for (std::size_t i = 0; i < variants.size(); ++i) {
     Section section(reader, *variants[i], "[[variant]] " + std::to_string(i), kVariantKeys);
-    VariantParams variant = read_variant(section, job.camera, "[variant.camera]");
+    VariantParams variant =
+        read_variant(section, job.camera, "[variant.camera]", job.width, job.height);
     if (variant.name.empty()) section.fail_table("needs a name (its image's file name)");
     for (const VariantParams& earlier : job.variants) {
       if (earlier.name == variant.name) {
@@ -742,12 +918,14 @@ Job parse_job(std::string_view text, std::string_view path) {
                          std::to_string(earlier.line));
       }
     }
+    require_tiles_for(section, job.variants.size() + 1, tiles_per_frame(job));
     job.variants.push_back(std::move(variant));
   }
 
   if (const toml::table* reference = top_table(reader, root, "reference")) {
     Section section(reader, *reference, "[reference]", kVariantKeys);
-    VariantParams variant = read_variant(section, job.camera, "[reference.camera]");
+    VariantParams variant =
+        read_variant(section, job.camera, "[reference.camera]", job.width, job.height);
     if (variant.name.empty()) variant.name = "reference";
     for (const VariantParams& other : job.variants) {
       if (other.name == variant.name) {
@@ -757,6 +935,7 @@ Job parse_job(std::string_view text, std::string_view path) {
                                                "; the reference needs its own");
       }
     }
+    require_tiles_for(section, job.variants.size() + 1, tiles_per_frame(job));
     job.reference = std::move(variant);
   }
 
@@ -765,15 +944,49 @@ Job parse_job(std::string_view text, std::string_view path) {
   return job;
 }
 
+long tiles_per_frame(const Job& job) {
+  const long across = (job.width + job.tile - 1) / job.tile;
+  const long down = (job.height + job.tile - 1) / job.tile;
+  return across * down;
+}
+
 Job load_job(const std::string& path) {
-  std::ifstream file(path, std::ios::binary);
-  if (!file)
-    throw JobError(path, 0, 0, "cannot read the job file: " + std::string(std::strerror(errno)));
-  std::ostringstream text;
-  text << file.rdbuf();
-  if (file.bad())
-    throw JobError(path, 0, 0, "cannot read the job file: " + std::string(std::strerror(errno)));
-  return parse_job(text.str(), path);
+  auto cannot = [&](const std::string& why) { return JobError(path, 0, 0, why); };
+  // O_NONBLOCK: opening a FIFO without a writer must not hang; only a regular file is read.
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC | O_NONBLOCK | O_NOCTTY);
+  if (fd < 0) throw cannot("cannot read the job file: " + std::string(std::strerror(errno)));
+  struct Closer {
+    int fd;
+    ~Closer() { ::close(fd); }
+  } closer{fd};
+  struct stat status {};
+  if (::fstat(fd, &status) != 0)
+    throw cannot("cannot read the job file: " + std::string(std::strerror(errno)));
+  if (S_ISDIR(status.st_mode)) throw cannot("is a directory, not a job file");
+  if (!S_ISREG(status.st_mode)) {
+    const char* what = S_ISFIFO(status.st_mode)   ? "a FIFO"
+                       : S_ISCHR(status.st_mode)  ? "a character device"
+                       : S_ISBLK(status.st_mode)  ? "a block device"
+                       : S_ISSOCK(status.st_mode) ? "a socket"
+                                                  : "not a regular file";
+    throw cannot(std::string("is ") + what + ", not a job file: a job is a regular TOML file");
+  }
+  // At most one byte past the limit: enough to tell a file that is too large, whatever its size
+  // (a file may grow after fstat, and /proc's files say they are empty).
+  std::string text(kMaxJobFileBytes + 1, '\0');
+  std::size_t size = 0;
+  while (size < text.size()) {
+    const ssize_t n = ::read(fd, text.data() + size, text.size() - size);
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) throw cannot("cannot read the job file: " + std::string(std::strerror(errno)));
+    if (n == 0) break;
+    size += static_cast<std::size_t>(n);
+  }
+  if (size > kMaxJobFileBytes)
+    throw cannot("the job file is larger than " + std::to_string(kMaxJobFileBytes) +
+                 " bytes, the most a job may be (the farm sends it to every worker)");
+  text.resize(size);
+  return parse_job(text, path);
 }
 
 }  // namespace solidfarm

@@ -108,10 +108,36 @@ class JobError : public std::runtime_error {
   int line_, column_;
 };
 
+/// The largest job file: what the farm sends a worker (core/protocol's kMaxJobSourceBytes).
+inline constexpr std::size_t kMaxJobFileBytes = std::size_t{4} << 20;
+/// Tiles a frame, and tiles a run (frames x tiles a frame): the master keeps a task, attempts, a
+/// result and a checkpoint file for each (docs/jobs.md, "Where the limits come from").
+inline constexpr long kMaxTilesPerFrame = long{1} << 16;
+inline constexpr long kMaxTilesPerRun = long{1} << 18;
+/// Names of files in a run's folder: the job's and the variants'.
+inline constexpr std::size_t kMaxFileNameLength = 64;
+
 /// Parses and validates a job from its text; `path` is only used in messages.
 Job parse_job(std::string_view text, std::string_view path);
 /// Reads and parses a job file; a file that cannot be read is a JobError too (line 0).
 Job load_job(const std::string& path);
+
+/// The tiles of a frame: ceil(width / tile) x ceil(height / tile).
+long tiles_per_frame(const Job& job);
+
+/// Whether the renderer can normalise `v`: normalize(v) is a finite unit vector in double and in
+/// float. False for a zero vector and for one whose square under- or overflows (1e-320, 1e308).
+bool has_direction(const Vec3& v);
+
+/// Why `name` cannot name a file or folder in a run's folder, or empty when it can: 1 to 64
+/// letters, digits, '.', '_' or '-', not starting with '.'. The job parser and the report (which
+/// reads report.json files from other machines) check names with it. The text follows the key in
+/// a message: "name <problem>".
+std::string file_name_problem(std::string_view name);
+/// The same for a frame's name (a variant's or the reference's): it names DIR/<name>.exr, .png and
+/// maps/<name>.*, so it must not be one of the run's own files either (contact_sheet,
+/// evaluation_maps, error_maps, chart_*, comparison_*: docs/jobs.md).
+std::string variant_name_problem(std::string_view name);
 
 // The names the job file uses, and back. parse_* return false for an unknown name.
 bool parse_texture_kind(std::string_view name, TextureKind& kind);
