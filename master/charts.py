@@ -30,6 +30,20 @@ plt.rcParams["svg.fonttype"] = "none"
 plt.rcParams["font.size"] = 8
 
 
+# A chart with a row per frame shows at most this many frames; more go on further pages,
+# NAME_2.png, NAME_3.png, ...: matplotlib refuses an image past 2^16 pixels a side, and a label
+# a row is only readable at this density anyway.
+FRAMES_A_PAGE = 60
+# The same for the grids of per-pixel maps.
+MAPS_A_PAGE = 36
+
+
+def pages(items, per_page):
+    """(page name suffix, slice of items) for each page: "" for the first, "_2", "_3", ..."""
+    chunks = [items[i:i + per_page] for i in range(0, len(items), per_page)] or [[]]
+    return [("" if k == 0 else f"_{k + 1}", chunk) for k, chunk in enumerate(chunks)]
+
+
 def save(fig, folder, name, svg=True):
     fig.savefig(os.path.join(folder, name + ".png"), dpi=110)
     if svg:
@@ -74,7 +88,11 @@ def pareto(points):
 
 
 def chart_time(report, folder):
-    frames = report["variants"]
+    for suffix, frames in pages(report["variants"], FRAMES_A_PAGE):
+        chart_time_page(report, folder, frames, "chart_time" + suffix)
+
+
+def chart_time_page(report, folder, frames, chart):
     names = [v["name"] for v in frames]
     y = np.arange(len(frames))
     fig, (left, right) = plt.subplots(
@@ -96,7 +114,7 @@ def chart_time(report, folder):
     right.legend(loc="lower right")
     fig.suptitle(f"{report['job']['name']}: cost per frame")
     fig.tight_layout()
-    save(fig, folder, "chart_time")
+    save(fig, folder, chart)
 
 
 MARKERS = "os^DvP*X"
@@ -153,6 +171,11 @@ def chart_tradeoff(report, folder):
 
 def chart_tiles(report, folder):
     frames = [v for v in report["variants"] if v.get("attempts")]
+    for suffix, page in pages(frames, FRAMES_A_PAGE):
+        chart_tiles_page(report, folder, page, "chart_tiles" + suffix)
+
+
+def chart_tiles_page(report, folder, frames, chart):
     data = [[1e3 * a["render_seconds"] for a in v["attempts"] if a.get("state") == "done"]
             for v in frames]
     if not any(data):
@@ -173,7 +196,7 @@ def chart_tiles(report, folder):
     right.set_xlabel("Mpixels a second of render time")
     fig.suptitle(f"{report['job']['name']}: tiles and workers")
     fig.tight_layout()
-    save(fig, folder, "chart_tiles")
+    save(fig, folder, chart)
 
 
 def chart_tolerance(report, folder):
@@ -226,12 +249,18 @@ def map_grid(report, folder, frames, kind, title, name, norm_for, cmap, label):
     images = [(v, m) for v, m in images if m is not None]
     if not images:
         return
+    # One colour scale over every page, so that the pages compare.
+    norm = norm_for([m for _, m in images])
+    for suffix, page in pages(images, MAPS_A_PAGE):
+        map_grid_page(report, folder, page, title, name + suffix, norm, cmap, label)
+
+
+def map_grid_page(report, folder, images, title, name, norm, cmap, label):
     columns = 3 if len(images) % 3 == 0 else max(1, math.ceil(math.sqrt(len(images))))
     rows = math.ceil(len(images) / columns)
     aspect = report["maps"]["height"] / max(1, report["maps"]["width"])
     fig, axes = plt.subplots(rows, columns, figsize=(3.6 * columns, 3.6 * aspect * rows + 0.8),
                              squeeze=False)
-    norm = norm_for([m for _, m in images])
     for ax in axes.flat:
         ax.axis("off")
     shown = None
@@ -271,26 +300,50 @@ def error_maps(report, folder):
              "|frame - reference|, max over RGB")
 
 
+def draw(charts, *args):
+    """Draws each chart on its own: one that fails is a warning naming it, and the rest are still
+    drawn. Returns the number that failed."""
+    failed = 0
+    for chart in charts:
+        try:
+            chart(*args)
+        except Exception as e:  # noqa: BLE001 - any failure of one chart is reported, not fatal
+            plt.close("all")
+            print(f"charts.py: warning: {chart.__name__} was not drawn: {type(e).__name__}: {e}",
+                  file=sys.stderr)
+            failed += 1
+    return failed
+
+
 def run(folder):
     with open(os.path.join(folder, "report.json")) as f:
         report = json.load(f)
-    chart_time(report, folder)
-    chart_tradeoff(report, folder)
-    chart_tiles(report, folder)
-    chart_tolerance(report, folder)
-    evaluation_maps(report, folder)
-    error_maps(report, folder)
+    return draw((chart_time, chart_tradeoff, chart_tiles, chart_tolerance, evaluation_maps,
+                 error_maps), report, folder)
 
 
 def compare(folder):
     with open(os.path.join(folder, "comparison.json")) as f:
         comparison = json.load(f)
-    runs = comparison["runs"]
+    return draw((comparison_time, comparison_scaling), comparison, folder)
+
+
+def frame_names(runs):
     names = []
     for r in runs:
         for fr in r["frames"]:
             if fr["name"] not in names:
                 names.append(fr["name"])
+    return names
+
+
+def comparison_time(comparison, folder):
+    runs = comparison["runs"]
+    for suffix, names in pages(frame_names(runs), FRAMES_A_PAGE):
+        comparison_time_page(runs, names, folder, "comparison_time" + suffix)
+
+
+def comparison_time_page(runs, names, folder, chart):
     y = np.arange(len(names))
     height = 0.8 / max(1, len(runs))
     fig, ax = plt.subplots(figsize=(8, 1.2 + 0.25 * len(names) * max(1, len(runs)) ** 0.5))
@@ -305,8 +358,12 @@ def compare(folder):
     ax.set_xlabel("frame wall time, s")
     ax.legend(fontsize=6)
     fig.tight_layout()
-    save(fig, folder, "comparison_time")
+    save(fig, folder, chart)
 
+
+def comparison_scaling(comparison, folder):
+    runs = comparison["runs"]
+    names = frame_names(runs)
     pixels = {r["pixels"] for r in runs}
     threads = {r["threads"] for r in runs}
     panels = [(key, label) for key, values, label in
@@ -348,8 +405,9 @@ def main(argv):
     if len(argv) != 3 or argv[1] not in ("run", "compare"):
         print(__doc__, file=sys.stderr)
         return 2
-    (run if argv[1] == "run" else compare)(argv[2])
-    return 0
+    failed = (run if argv[1] == "run" else compare)(argv[2])
+    # 3: some charts were not drawn (the warnings above name them); the others are.
+    return 3 if failed else 0
 
 
 if __name__ == "__main__":

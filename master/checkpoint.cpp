@@ -27,6 +27,32 @@ std::string tile_name(const AttemptId& id) {
   return "v" + std::to_string(id.variant) + "-t" + std::to_string(id.tile) + std::string(kSuffix);
 }
 
+// A name tile_name() gives, with or without kPartial: v<digits>-t<digits>.result[.partial].
+bool is_tile_file_name(std::string_view name) {
+  if (name.ends_with(kPartial)) name.remove_suffix(kPartial.size());
+  if (!name.ends_with(kSuffix)) return false;
+  name.remove_suffix(kSuffix.size());
+  const auto digits = [&](char lead) {
+    if (name.empty() || name.front() != lead) return false;
+    name.remove_prefix(1);
+    std::size_t n = 0;
+    while (n < name.size() && name[n] >= '0' && name[n] <= '9') ++n;
+    if (n == 0 || n > 10) return false;
+    name.remove_prefix(n);
+    return true;
+  };
+  if (!digits('v') || name.empty() || name.front() != '-') return false;
+  name.remove_prefix(1);
+  return digits('t') && name.empty();
+}
+
+// A file name from the folder, shown safely in a message.
+std::string quote(const std::string& name) {
+  std::string shown = "\"";
+  for (char c : name.substr(0, 80)) shown += (c >= ' ' && c <= '~') ? c : '?';
+  return shown + (name.size() > 80 ? "...\"" : "\"");
+}
+
 [[noreturn]] void fail(const std::string& what) {
   throw std::system_error(errno, std::generic_category(), what);
 }
@@ -34,11 +60,29 @@ std::string tile_name(const AttemptId& id) {
 }  // namespace
 
 Checkpoint::Checkpoint(const fs::path& dir, bool resume) : folder_(dir / "tiles") {
-  if (!resume) fs::remove_all(folder_);
+  // DIR/tiles holds this program's checkpoints and nothing else: a run removes only files it
+  // recognises by name as its own (a fresh run every tile, any run a .partial, which a crash
+  // interrupted), and refuses a folder that holds anything else before it removes anything.
+  std::error_code error;
+  const fs::file_status status = fs::symlink_status(folder_, error);
+  if (fs::exists(status) && !fs::is_directory(status))
+    throw std::runtime_error(folder_.string() +
+                             " is not a folder: the run keeps its checkpoints there; move it "
+                             "away or choose another --out");
   fs::create_directories(folder_);
-  // A .partial is a write a crash interrupted: never a tile.
-  for (const fs::directory_entry& e : fs::directory_iterator(folder_))
-    if (e.path().extension() == kPartial) fs::remove(e.path());
+  std::vector<fs::path> remove;
+  for (const fs::directory_entry& e : fs::directory_iterator(folder_)) {
+    const std::string name = e.path().filename().string();
+    const bool tile = e.is_regular_file() && !e.is_symlink() && is_tile_file_name(name);
+    if (!tile)
+      throw std::runtime_error(
+          folder_.string() + " holds " + quote(name) +
+          ", which is not a checkpoint of this program (vN-tM.result or vN-tM.result.partial): "
+          "a run removes its own checkpoints there, so it keeps nothing else; move it away or "
+          "choose another --out");
+    if (!resume || name.ends_with(kPartial)) remove.push_back(e.path());
+  }
+  for (const fs::path& path : remove) fs::remove(path);
   writer_ = std::thread([this] { write_queued(); });
 }
 

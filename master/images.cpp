@@ -1,8 +1,10 @@
 #include <cmath>
+#include <stdexcept>
 
 #include <fmt/core.h>
 
 #include "core/render/image.h"
+#include "core/stop_signal.h"
 #include "master/outputs.h"
 
 namespace solidfarm {
@@ -38,6 +40,9 @@ std::vector<std::string> write_images(const Job& job, const FarmRun& run,
   std::vector<std::string> paths;
   std::vector<const TileBuffer*> sheet;
   for (std::size_t i = 0; i < variants.size(); ++i) {
+    // A SIGTERM while the images are written stops the run; every file written is whole.
+    if (stop_requested)
+      throw std::runtime_error("stopped by a signal while writing the images in " + dir);
     const VariantParams& v = *variants[i];
     TileBuffer frame = run.frames[i];
     frame.seconds = dispatcher.render_seconds(i);

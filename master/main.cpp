@@ -1,7 +1,13 @@
 // solidfarm-master: validates a job, or renders every variant of it on a farm of workers and
 // writes the images and the timing report. Exit status: 0 done, 2 a bad or unreadable job, 1 any
 // other failure.
+#include <fcntl.h>
+#include <sys/file.h>
+#include <unistd.h>
+
+#include <cerrno>
 #include <csignal>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <thread>
@@ -17,6 +23,7 @@
 #include "core/protocol/protocol.h"
 #include "core/stop_signal.h"
 #include "core/curve/curve.h"
+#include "master/dispatcher.h"
 #include "master/farm.h"
 #include "master/local_workers.h"
 #include "master/outputs.h"
@@ -24,6 +31,9 @@
 namespace {
 
 using namespace solidfarm;
+
+// `check` warns of a job whose worst case is longer than this (docs/jobs.md).
+constexpr double kWarnCoreHours = 24.0;
 
 struct RunOptions {
   std::string job;
@@ -37,6 +47,45 @@ struct RunOptions {
   bool insecure = false;
   bool resume = false;
   bool charts = true;  // draw the report's charts (matplotlib) at the end of the run
+};
+
+static_assert(kMaxJobFileBytes == kMaxJobSourceBytes, "a job file the parser takes fits the wire");
+
+// One run a folder: an exclusive flock on DIR/.lock, held until the run ends (the kernel drops it
+// when the process dies, however it dies). The holder writes its pid into the file, so a refused
+// run can name it. The file stays: removing it would race with the next run's lock.
+class FolderLock {
+ public:
+  explicit FolderLock(const std::string& dir) {
+    const std::string path = dir + "/.lock";
+    fd_ = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC | O_NOFOLLOW, 0644);
+    if (fd_ < 0)
+      throw std::runtime_error("cannot open " + path + ": " + std::strerror(errno));
+    if (::flock(fd_, LOCK_EX | LOCK_NB) != 0) {
+      const int error = errno;
+      std::string holder(32, '\0');
+      const ssize_t n = ::pread(fd_, holder.data(), holder.size() - 1, 0);
+      holder.resize(n > 0 ? static_cast<std::size_t>(n) : 0);
+      while (!holder.empty() && (holder.back() == '\n' || holder.back() == '\0')) holder.pop_back();
+      ::close(fd_);
+      if (error != EWOULDBLOCK)
+        throw std::runtime_error("cannot lock " + path + ": " + std::strerror(error));
+      throw std::runtime_error(fmt::format(
+          "{} is in use by another run (pid {}, which holds {}): wait for it to end, or choose "
+          "another --out",
+          dir, holder.empty() ? "unknown" : holder, path));
+    }
+    const std::string pid = std::to_string(::getpid()) + "\n";
+    if (::ftruncate(fd_, 0) != 0 ||
+        ::pwrite(fd_, pid.data(), pid.size(), 0) != static_cast<ssize_t>(pid.size()))
+      spdlog::warn("cannot write the pid into {}: {}", path, std::strerror(errno));
+  }
+  ~FolderLock() { ::close(fd_); }
+  FolderLock(const FolderLock&) = delete;
+  FolderLock& operator=(const FolderLock&) = delete;
+
+ private:
+  int fd_ = -1;
 };
 
 // What the farm adds to the job file's own rules: the job must fit the wire.
@@ -80,6 +129,7 @@ int run(const RunOptions& options) {
         "at least 1");
   const std::string dir = options.out.empty() ? "out/" + job.name : options.out;
   std::filesystem::create_directories(dir);
+  const FolderLock lock(dir);
 
   FarmOptions farm_options;
   farm_options.endpoint = embedded ? "tcp://127.0.0.1:*" : options.bind;
@@ -101,7 +151,8 @@ int run(const RunOptions& options) {
   const FarmRun result =
       farm.run(embedded ? local.get() : nullptr, stop_requested, static_cast<std::size_t>(quorum));
   if (local) local->reap(2.0);
-
+  // A SIGTERM from here on stops the images and the report too (images.cpp, report.cpp): the
+  // files written so far are whole, and the run exits 1.
   const std::vector<std::string> images = write_images(job, result, farm.dispatcher(), dir);
   const std::string report =
       write_report(job, result, farm.dispatcher(), farm.endpoint(), dir, options.charts);
@@ -119,12 +170,66 @@ int keygen(const std::string& dir, const std::vector<std::string>& names) {
     const KeyPair pair = write_key_pair(dir, name);
     if (name != "master") {
       std::filesystem::create_directories(std::filesystem::path(dir) / "allowed");
-      std::ofstream(std::filesystem::path(dir) / "allowed" / (name + ".public"))
-          << pair.public_key << '\n';
+      write_key_file(std::filesystem::path(dir) / "allowed" / (name + ".public"), pair.public_key,
+                     0644);
     }
     fmt::print("{}/{}.public {}\n", dir, name, pair.public_key);
   }
   return 0;
+}
+
+// The most texture evaluations one pixel of a frame may cost (docs/jobs.md).
+double worst_evaluations_a_pixel(const VariantParams& v) {
+  switch (v.mode) {
+    case Mode::gauss: {
+      const double points = v.gauss.order * (v.gauss.split_kink ? 2.0 : 1.0);
+      return points * points * points;
+    }
+    case Mode::adaptive:
+      return static_cast<double>(v.adaptive.budget);
+    case Mode::supersample:
+      return static_cast<double>(v.samples) * v.samples;
+    case Mode::point:
+    case Mode::clamp:
+      break;
+  }
+  return 1.0;
+}
+
+// What a run of the job will cost the master and the disk, from the job alone.
+void print_estimate(const Job& job) {
+  const std::vector<const VariantParams*> frames = variants_to_render(job);
+  const std::vector<Rect> tiles = split_into_tiles(job.width, job.height, job.tile);
+  const double pixels = static_cast<double>(job.width) * job.height;
+  std::size_t checkpoint_bytes = 0;
+  for (const Rect& r : tiles) checkpoint_bytes += max_worker_frame_bytes(r.area());
+  checkpoint_bytes *= frames.size();
+  const std::size_t all_tiles = tiles.size() * frames.size();
+  // A frame's buffers: RGB floats, a 32-bit evaluation count and a flag byte a pixel; a tile's
+  // record: its Task and (at least) one Attempt, and its attempt's entry in report.json.
+  const double frame_bytes = pixels * (3 * sizeof(float) + sizeof(std::uint32_t) + 1);
+  const double record_bytes = static_cast<double>(sizeof(Task) + sizeof(Attempt));
+  constexpr double kMiB = 1024.0 * 1024.0;
+  fmt::print(
+      "estimate: {} frames x {} tiles = {} tiles; DIR/tiles: {} checkpoint files, at most {:.1f} "
+      "MiB; master memory: {:.1f} MiB of frames and {:.1f} MiB of tile records (plus report.json, "
+      "a few hundred bytes a tile)\n",
+      frames.size(), tiles.size(), all_tiles, all_tiles,
+      static_cast<double>(checkpoint_bytes) / kMiB,
+      frame_bytes * static_cast<double>(frames.size()) / kMiB,
+      record_bytes * static_cast<double>(all_tiles) / kMiB);
+  double evaluations = 0.0;
+  for (const VariantParams* v : frames) evaluations += pixels * worst_evaluations_a_pixel(*v);
+  // docs/quadrature.md measures about 107 ns a texture evaluation on one core.
+  const double core_hours = evaluations * 107e-9 / 3600.0;
+  fmt::print("estimate: at most {:.3g} texture evaluations, about {:.3g} core-hours at 107 ns each\n",
+             evaluations, core_hours);
+  if (core_hours > kWarnCoreHours)
+    fmt::print(stderr,
+               "{}: warning: the run may take up to {:.3g} core-hours (more than {}): the "
+               "adaptive budgets, Gauss orders and supersampling of its frames bound each pixel's "
+               "cost, and every pixel may reach its bound\n",
+               job.path, core_hours, kWarnCoreHours);
 }
 
 int check(const std::string& path) {
@@ -133,6 +238,7 @@ int check(const std::string& path) {
   fmt::print("{}: job {} is valid: {} variants{}, {}x{} pixels, {} tiles a frame\n", path, job.name,
              job.variants.size(), job.reference ? " and a reference" : "", job.width, job.height,
              tiles);
+  print_estimate(job);
   return 0;
 }
 

@@ -1,7 +1,9 @@
 #include "master/report.h"
 
-#include <spawn.h>
+#include <signal.h>
+#include <sys/prctl.h>
 #include <sys/wait.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <cmath>
@@ -13,11 +15,15 @@
 #include <set>
 #include <sstream>
 #include <stdexcept>
+#include <thread>
 
 #include <fmt/core.h>
+#include <spdlog/spdlog.h>
 
 #include "core/texture/figure1.h"
+#include "core/job/job.h"
 #include "core/render/image.h"
+#include "core/stop_signal.h"
 #include "core/texture/texture.h"
 #include "master/outputs.h"
 
@@ -28,6 +34,44 @@ namespace {
 
 namespace fs = std::filesystem;
 using Json = ReportJson;
+
+// ---------------------------------------------------------------------------------------------
+// Reading report.json, which `report DIR` may have been given from another machine: every member
+// is read through these, which give null, "", 0 or false for a member that is missing or of
+// another type. (nlohmann's const operator[] on a missing key is undefined behaviour, and value()
+// throws on a member of another type.)
+
+const Json& at(const Json& j, const char* key) {
+  static const Json kNull;
+  if (!j.is_object()) return kNull;
+  const auto it = j.find(key);
+  return it == j.end() ? kNull : *it;
+}
+
+const Json& element(const Json& j, std::size_t index) {
+  static const Json kNull;
+  return j.is_array() && index < j.size() ? j[index] : kNull;
+}
+
+std::string text(const Json& j, const char* key, const std::string& otherwise = "") {
+  const Json& member = at(j, key);
+  return member.is_string() ? member.get<std::string>() : otherwise;
+}
+
+/// An integer member, clamped to +-2^53 (a double's exact integers); 0 when it is not one.
+long integer(const Json& j, const char* key) {
+  constexpr long kLargest = 1L << 53;
+  const Json& member = at(j, key);
+  if (member.is_number_unsigned())
+    return static_cast<long>(std::min<std::uint64_t>(member.get<std::uint64_t>(), kLargest));
+  if (member.is_number_integer()) return std::clamp(member.get<long>(), -kLargest, kLargest);
+  return 0;
+}
+
+bool flag(const Json& j, const char* key) {
+  const Json& member = at(j, key);
+  return member.is_boolean() && member.get<bool>();
+}
 
 // ---------------------------------------------------------------------------------------------
 // Per-pixel figures
@@ -95,8 +139,8 @@ Json counts_json(const FrameCounts& c) {
 // Fills the members of a frame's entry that come from its pixels and its comparison frame.
 // What a frame's entry says of its own full coverage: samples^2 for a supersampled frame.
 long full_evals(const Json& entry) {
-  const long samples = entry.value("samples", 0L);
-  return entry.value("mode", "") == "supersample" ? samples * samples : 0;
+  const long samples = integer(entry, "samples");
+  return text(entry, "mode") == "supersample" ? samples * samples : 0;
 }
 
 void set_pixel_figures(Json& entry, const TileBuffer& frame, const TileBuffer* compared,
@@ -295,17 +339,21 @@ std::string read_text(const std::string& path) {
   return s.str();
 }
 
+// Every file of the report is written whole under a temporary name and renamed (image.h), so a
+// full disk or a kill leaves the previous file or none, never a truncated one.
 void write_text(const std::string& path, const std::string& text) {
-  std::ofstream out(path, std::ios::binary);
-  out << text;
-  if (!out.flush()) throw std::runtime_error("cannot write " + path);
+  write_file_atomically(path, text);
 }
 
 void write_floats(const std::string& path, const std::vector<float>& values) {
-  std::ofstream out(path, std::ios::binary);
-  out.write(reinterpret_cast<const char*>(values.data()),
-            static_cast<std::streamsize>(values.size() * sizeof(float)));
-  if (!out.flush()) throw std::runtime_error("cannot write " + path);
+  write_file_atomically(path, std::string_view(reinterpret_cast<const char*>(values.data()),
+                                               values.size() * sizeof(float)));
+}
+
+void stop_if_requested(const std::string& dir) {
+  if (stop_requested)
+    throw std::runtime_error("stopped by a signal while writing the report in " + dir +
+                             ": the files written so far are whole, the rest are missing");
 }
 
 // The script sits beside this source file, and the build compiles it by its absolute path: the
@@ -321,22 +369,46 @@ std::string python() {
   return "/usr/bin/python3";
 }
 
-void run_charts(const std::vector<std::string>& arguments) {
+// Draws charts with charts.py: false (and a warning) when the script fails, since a chart never
+// costs the report; a SIGTERM or SIGINT to the master ends the script and stops the run.
+bool run_charts(const std::vector<std::string>& arguments) {
   std::vector<std::string> args = {python(), charts_script()};
   args.insert(args.end(), arguments.begin(), arguments.end());
   std::vector<char*> argv;
   for (std::string& a : args) argv.push_back(a.data());
   argv.push_back(nullptr);
-  pid_t pid = 0;
-  if (posix_spawn(&pid, argv[0], nullptr, nullptr, argv.data(), environ) != 0)
-    throw std::runtime_error("cannot start " + args[0] + " for the charts");
-  int status = 0;
-  while (waitpid(pid, &status, 0) < 0) {
-    if (errno != EINTR) throw std::runtime_error("lost the chart process");
+  const pid_t parent = ::getpid();
+  const pid_t pid = ::fork();
+  if (pid < 0) throw std::runtime_error("cannot start " + args[0] + " for the charts");
+  if (pid == 0) {
+    // Only async-signal-safe calls between fork and exec (the master has threads). The script
+    // dies with the master, however the master dies (SIGKILL included).
+    ::prctl(PR_SET_PDEATHSIG, SIGKILL);
+    if (::getppid() != parent) ::_exit(127);
+    ::execve(argv[0], argv.data(), environ);
+    ::_exit(127);
   }
-  if (!WIFEXITED(status) || WEXITSTATUS(status) != 0)
-    throw std::runtime_error(fmt::format("{} {} {} failed (status {}): the charts are missing",
-                                         args[0], args[1], args[2], status));
+  int status = 0;
+  for (;;) {
+    const pid_t done = ::waitpid(pid, &status, WNOHANG);
+    if (done == pid) break;
+    if (done < 0 && errno != EINTR) throw std::runtime_error("lost the chart process");
+    if (stop_requested) {
+      ::kill(pid, SIGTERM);
+      while (::waitpid(pid, &status, 0) < 0 && errno == EINTR) {
+      }
+      throw std::runtime_error("stopped by a signal while drawing the charts (" + args[1] +
+                               " " + arguments.front() + " " + arguments.back() +
+                               "): the report's tables are written, the charts are not");
+    }
+    // Polled rather than blocking, so that a signal just before a blocking wait is not missed.
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  if (WIFEXITED(status) && WEXITSTATUS(status) == 0) return true;
+  spdlog::warn("the charts: {} {} {} {} failed (status {}); the report's tables are written, and "
+               "the charts it names above are missing",
+               args[0], args[1], arguments.front(), arguments.back(), status);
+  return false;
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -377,43 +449,43 @@ struct Row {
 
 Row row_of(const Json& v) {
   Row r;
-  r.name = v.value("name", "");
-  r.mode = v.value("mode", "");
-  r.reference = v.value("reference", false);
-  r.wall = number(v["wall_seconds"]);
-  r.render = number(v["render_seconds"]);
+  r.name = text(v, "name");
+  r.mode = text(v, "mode");
+  r.reference = flag(v, "reference");
+  r.wall = number(at(v, "wall_seconds"));
+  r.render = number(at(v, "render_seconds"));
   if (has(v, "timing")) {
-    const Json& t = v["timing"];
-    r.cpu = number(t["cpu_seconds"]);
-    r.queue = number(t["queue_seconds"]);
-    r.network = number(t["network_seconds"]);
-    r.tiles = t.value("tiles", 0L);
-    r.attempts = t.value("attempts", 0L);
-    r.lost = t.value("lost_attempts", 0L);
-    r.tile_min = number(t["tile_seconds"]["min"]);
-    r.tile_median = number(t["tile_seconds"]["median"]);
-    r.tile_max = number(t["tile_seconds"]["max"]);
+    const Json& t = at(v, "timing");
+    r.cpu = number(at(t, "cpu_seconds"));
+    r.queue = number(at(t, "queue_seconds"));
+    r.network = number(at(t, "network_seconds"));
+    r.tiles = integer(t, "tiles");
+    r.attempts = integer(t, "attempts");
+    r.lost = integer(t, "lost_attempts");
+    r.tile_min = number(at(at(t, "tile_seconds"), "min"));
+    r.tile_median = number(at(at(t, "tile_seconds"), "median"));
+    r.tile_max = number(at(at(t, "tile_seconds"), "max"));
   }
-  r.evals_mean = number(v["evaluations"]["mean"]);
-  r.evals_textured = number(v["evaluations"]["mean_textured"]);
-  r.evals_max = number(v["evaluations"]["max"]);
-  r.unresolved = v["flags"].value("unresolved", 0L);
-  r.bounded = v["flags"].value("bounded", 0L);
+  r.evals_mean = number(at(at(v, "evaluations"), "mean"));
+  r.evals_textured = number(at(at(v, "evaluations"), "mean_textured"));
+  r.evals_max = number(at(at(v, "evaluations"), "max"));
+  r.unresolved = integer(at(v, "flags"), "unresolved");
+  r.bounded = integer(at(v, "flags"), "bounded");
   if (has(v, "accuracy")) {
-    const Json& a = v["accuracy"];
-    r.rmse = number(a["whole"]["rmse"]);
-    r.max_abs = number(a["whole"]["max_abs"]);
-    r.psnr = number(a["whole"]["psnr"], std::numeric_limits<double>::infinity());
-    r.far_rmse = number(a["far"]["rmse"]);
-    r.far_max_abs = number(a["far"]["max_abs"]);
-    r.far_psnr = number(a["far"]["psnr"], std::numeric_limits<double>::infinity());
-    if (has(a, "interior")) r.interior_rmse = number(a["interior"]["rmse"]);
+    const Json& a = at(v, "accuracy");
+    r.rmse = number(at(at(a, "whole"), "rmse"));
+    r.max_abs = number(at(at(a, "whole"), "max_abs"));
+    r.psnr = number(at(at(a, "whole"), "psnr"), std::numeric_limits<double>::infinity());
+    r.far_rmse = number(at(at(a, "far"), "rmse"));
+    r.far_max_abs = number(at(at(a, "far"), "max_abs"));
+    r.far_psnr = number(at(at(a, "far"), "psnr"), std::numeric_limits<double>::infinity());
+    if (has(a, "interior")) r.interior_rmse = number(at(at(a, "interior"), "rmse"));
   }
   if (has(v, "far_mean")) {
-    const Json& m = v["far_mean"];
-    r.far_mean = (number(m[0]) + number(m[1]) + number(m[2])) / 3.0;
+    const Json& m = at(v, "far_mean");
+    r.far_mean = (number(element(m, 0)) + number(element(m, 1)) + number(element(m, 2))) / 3.0;
   }
-  r.compared_with = v.value("compared_with", "");
+  r.compared_with = text(v, "compared_with");
   return r;
 }
 
@@ -423,21 +495,21 @@ std::string psnr_text(double psnr) {
 }
 
 std::string parameters_text(const Json& v) {
-  const std::string mode = v.value("mode", "");
+  const std::string mode = text(v, "mode");
   std::string s = mode;
-  if (mode == "supersample") return fmt::format("supersample {0}x{0}", v.value("samples", 0));
+  if (mode == "supersample") return fmt::format("supersample {0}x{0}", integer(v, "samples"));
   if (mode == "point") return s;
   if (mode == "clamp")
-    return fmt::format("clamp, compensation {}{}", v.value("compensation", "none"),
-                       v.value("fade", false) ? ", fade" : "");
-  s += fmt::format(", {} {}, depth {}, spread {}", v.value("kernel", ""), v.value("weight", ""),
-                   general(number(v["depth"])), general(number(v["spread"])));
+    return fmt::format("clamp, compensation {}{}", text(v, "compensation", "none"),
+                       flag(v, "fade") ? ", fade" : "");
+  s += fmt::format(", {} {}, depth {}, spread {}", text(v, "kernel"), text(v, "weight"),
+                   general(number(at(v, "depth"))), general(number(at(v, "spread"))));
   if (mode == "gauss")
-    s += fmt::format(", order {}{}", v.value("order", 0),
-                     v.value("split_kink", false) ? " split" : "");
+    s += fmt::format(", order {}{}", integer(v, "order"),
+                     flag(v, "split_kink") ? " split" : "");
   if (mode == "adaptive")
-    s += fmt::format(", tolerance {}, budget {}", general(number(v["tolerance"])),
-                     v.value("budget", 0L));
+    s += fmt::format(", tolerance {}, budget {}", general(number(at(v, "tolerance"))),
+                     integer(v, "budget"));
   return s;
 }
 
@@ -459,8 +531,8 @@ std::string mode_table(const Json& report) {
   };
   std::map<std::string, Sum> modes;
   std::vector<std::string> order;
-  for (const Json& v : report["variants"]) {
-    if (v.value("reference", false)) continue;
+  for (const Json& v : at(report, "variants")) {
+    if (flag(v, "reference")) continue;
     const Row r = row_of(v);
     if (!modes.count(r.mode)) order.push_back(r.mode);
     Sum& s = modes[r.mode];
@@ -469,7 +541,7 @@ std::string mode_table(const Json& report) {
     s.cpu += std::isfinite(r.cpu) ? r.cpu : r.render;
     s.evals += r.evals_textured;
   }
-  const bool figure8 = report["job"].value("name", "") == "figure8";
+  const bool figure8 = text(at(report, "job"), "name") == "figure8";
   std::string out;
   if (figure8) {
     out +=
@@ -516,19 +588,19 @@ std::string mode_table(const Json& report) {
 }
 
 std::string energy_table(const Json& report) {
-  const Json& energy = report.contains("energy") ? report["energy"] : Json();
+  const Json& energy = at(report, "energy");
   double truth = NAN;
   std::string source = "the reference frame's far-field mean";
   if (has(energy, "true_mean")) {
-    const Json& m = energy["true_mean"];
-    truth = (number(m[0]) + number(m[1]) + number(m[2])) / 3.0;
-    source = energy.value("source", "");
+    const Json& m = at(energy, "true_mean");
+    truth = (number(element(m, 0)) + number(element(m, 1)) + number(element(m, 2))) / 3.0;
+    source = text(energy, "source");
   } else {
-    for (const Json& v : report["variants"])
-      if (v.value("reference", false)) truth = row_of(v).far_mean;
+    for (const Json& v : at(report, "variants"))
+      if (flag(v, "reference")) truth = row_of(v).far_mean;
   }
   std::map<std::string, double> far_means;
-  for (const Json& v : report["variants"]) far_means[v.value("name", "")] = row_of(v).far_mean;
+  for (const Json& v : at(report, "variants")) far_means[text(v, "name")] = row_of(v).far_mean;
   std::string out = fmt::format(
       "## Energy\n\n"
       "The far field's mean colour (the mean of the three channels over the textured pixels of the "
@@ -538,10 +610,10 @@ std::string energy_table(const Json& report) {
       "terms.\n\n"
       "| frame | mode | far-field mean | true mean | ratio |\n|---|---|---|---|---|\n",
       source, fixed(truth, 4));
-  for (const Json& v : report["variants"]) {
+  for (const Json& v : at(report, "variants")) {
     const Row r = row_of(v);
     double row_truth = truth;
-    if (v.value("own_camera", false))
+    if (flag(v, "own_camera"))
       row_truth = far_means.count(r.compared_with) ? far_means[r.compared_with] : NAN;
     out += fmt::format("| {} | {} | {} | {} | {} |\n", r.name, parameters_text(v),
                        fixed(r.far_mean, 4), fixed(row_truth, 4), fixed(r.far_mean / row_truth, 3));
@@ -557,7 +629,9 @@ std::string energy_table(const Json& report) {
   return out + "\n";
 }
 
-std::string files_section(const Json& report, const std::string& dir) {
+// `drawn`: the charts were drawn just now. A chart of many frames comes in pages (charts.py):
+// NAME.png, NAME_2.png, ...
+std::string files_section(const std::string& dir, bool drawn) {
   std::string out = "## Charts and maps\n\n";
   bool any = false;
   // Charts come as PNG and SVG; the maps, pictures, as PNG only.
@@ -567,14 +641,16 @@ std::string files_section(const Json& report, const std::string& dir) {
                                    {"chart_tolerance", true},
                                    {"evaluation_maps", false},
                                    {"error_maps", false}}) {
-    if (!fs::exists(fs::path(dir) / (std::string(chart) + ".png"))) continue;
-    any = true;
-    out += fmt::format("- `{0}.png`{1}\n\n  ![{0}]({0}.png)\n\n", chart,
-                       svg ? fmt::format(" (`{}.svg`)", chart) : "");
+    for (int page = 1; drawn; ++page) {
+      const std::string name = page == 1 ? chart : fmt::format("{}_{}", chart, page);
+      if (!fs::exists(fs::path(dir) / (name + ".png"))) break;
+      any = true;
+      out += fmt::format("- `{0}.png`{1}\n\n  ![{0}]({0}.png)\n\n", name,
+                         svg ? fmt::format(" (`{}.svg`)", name) : "");
+    }
   }
   if (!any)
     out += fmt::format("No charts were drawn (`solidfarm-master report {}` draws them).\n\n", dir);
-  (void)report;
   return out;
 }
 
@@ -662,16 +738,16 @@ double fitted_exponent(const std::vector<double>& x, const std::vector<double>& 
 }
 
 std::string report_markdown(const ReportJson& report) {
-  const Json& job = report["job"];
-  const Json& farm = report["farm"];
+  const Json& job = at(report, "job");
+  const Json& farm = at(report, "farm");
   std::string out = fmt::format(
       "# Report: {}\n\n"
       "Job `{}` ({} x {} pixels, tiles of {}), {} frames on {} workers; the run took {} s, {} s of "
       "it rendering (first tile sent to last result in). Schema: docs/report.md, version {}.\n\n",
-      job.value("name", ""), job.value("path", ""), job.value("width", 0), job.value("height", 0),
-      job.value("tile", 0), report["variants"].size(), farm["workers"].size(),
-      fixed(number(farm["wall_seconds"]), 2), fixed(number(farm["dispatch_wall_seconds"]), 2),
-      report.value("version", 0));
+      text(job, "name"), text(job, "path"), integer(job, "width"), integer(job, "height"),
+      integer(job, "tile"), at(report, "variants").size(), at(farm, "workers").size(),
+      fixed(number(at(farm, "wall_seconds")), 2), fixed(number(at(farm, "dispatch_wall_seconds")), 2),
+      integer(report, "version"));
 
   out += mode_table(report);
 
@@ -685,7 +761,7 @@ std::string report_markdown(const ReportJson& report) {
       "incidence.\n\n"
       "| frame | parameters | wall s | CPU s | tiles | tile min / median / max ms | evaluations "
       "mean | max | unresolved | bounded |\n|---|---|---|---|---|---|---|---|---|---|\n";
-  for (const Json& v : report["variants"]) {
+  for (const Json& v : at(report, "variants")) {
     const Row r = row_of(v);
     out += fmt::format("| {}{} | {} | {} | {} | {} | {} / {} / {} | {} | {} | {} | {} |\n", r.name,
                        r.reference ? " (reference)" : "", parameters_text(v), fixed(r.wall, 3),
@@ -703,7 +779,7 @@ std::string report_markdown(const ReportJson& report) {
       "(pixels wholly inside the object in the reference: no silhouettes).\n\n"
       "| frame | against | RMSE | max abs | PSNR dB | far RMSE | far max abs | far PSNR dB | "
       "interior RMSE |\n|---|---|---|---|---|---|---|---|---|\n";
-  for (const Json& v : report["variants"]) {
+  for (const Json& v : at(report, "variants")) {
     const Row r = row_of(v);
     if (r.compared_with.empty()) continue;
     out += fmt::format("| {} | {} | {} | {} | {} | {} | {} | {} | {} |\n", r.name, r.compared_with,
@@ -717,7 +793,7 @@ std::string report_markdown(const ReportJson& report) {
       "worker's "
       "queue, on the network both ways, rendering.\n\n"
       "| frame | attempts | lost | queue s | network s | render s |\n|---|---|---|---|---|---|\n";
-  for (const Json& v : report["variants"]) {
+  for (const Json& v : at(report, "variants")) {
     const Row r = row_of(v);
     out += fmt::format("| {} | {} | {} | {} | {} | {} |\n", r.name, r.attempts, r.lost,
                        fixed(r.queue, 4), fixed(r.network, 4), fixed(r.render, 4));
@@ -726,22 +802,22 @@ std::string report_markdown(const ReportJson& report) {
   out +=
       "\n## Workers\n\n| worker | host | threads | tiles | render s | Mpixels/s | farewell |\n"
       "|---|---|---|---|---|---|---|\n";
-  for (const Json& w : farm["workers"]) {
-    out += fmt::format("| {} | {} | {} | {} | {} | {} | {} |\n", w.value("id", ""),
-                       w.value("host", ""), w.value("threads", 0), w.value("tiles", 0L),
-                       fixed(number(w["render_seconds"]), 3),
-                       fixed(1e-6 * number(w["pixels_per_second"]), 3), w.value("farewell", ""));
+  for (const Json& w : at(farm, "workers")) {
+    out += fmt::format("| {} | {} | {} | {} | {} | {} | {} |\n", text(w, "id"),
+                       text(w, "host"), integer(w, "threads"), integer(w, "tiles"),
+                       fixed(number(at(w, "render_seconds")), 3),
+                       fixed(1e-6 * number(at(w, "pixels_per_second")), 3), text(w, "farewell"));
   }
   out +=
       "\nPer frame, each worker's tiles and throughput (Mpixels a second of its render time):\n\n"
       "| frame | workers |\n|---|---|\n";
-  for (const Json& v : report["variants"]) {
+  for (const Json& v : at(report, "variants")) {
     if (!has(v, "timing")) continue;
     std::string cells;
-    for (const Json& w : v["timing"]["workers"])
-      cells += fmt::format("{}{}: {} tiles, {}", cells.empty() ? "" : "; ", w.value("id", ""),
-                           w.value("tiles", 0L), fixed(1e-6 * number(w["pixels_per_second"]), 3));
-    out += fmt::format("| {} | {} |\n", v.value("name", ""), cells);
+    for (const Json& w : at(at(v, "timing"), "workers"))
+      cells += fmt::format("{}{}: {} tiles, {}", cells.empty() ? "" : "; ", text(w, "id"),
+                           integer(w, "tiles"), fixed(1e-6 * number(at(w, "pixels_per_second")), 3));
+    out += fmt::format("| {} | {} |\n", text(v, "name"), cells);
   }
   out += '\n';
   out += energy_table(report);
@@ -757,17 +833,17 @@ std::string report_csv(const ReportJson& report) {
       "bounded,compared_with,rmse,max_abs,psnr,far_rmse,far_max_abs,far_psnr,interior_rmse,"
       "far_mean\n";
   auto g = [](double x) { return std::isfinite(x) ? fmt::format("{:.9g}", x) : std::string(); };
-  for (const Json& v : report["variants"]) {
+  for (const Json& v : at(report, "variants")) {
     const Row r = row_of(v);
     out += fmt::format(
         "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},"
         "{},{},{},{},{},{},{},{},{}\n",
-        r.name, r.reference ? 1 : 0, r.mode, v.value("kernel", ""), v.value("weight", ""),
-        g(number(v["depth"])), g(number(v["spread"])), v.value("order", 0),
-        v.value("split_kink", false) ? 1 : 0, g(number(v["tolerance"])), v.value("budget", 0L),
-        v.value("samples", 0), v.value("compensation", "none"), g(r.wall), g(r.cpu), g(r.render),
+        r.name, r.reference ? 1 : 0, r.mode, text(v, "kernel"), text(v, "weight"),
+        g(number(at(v, "depth"))), g(number(at(v, "spread"))), integer(v, "order"),
+        flag(v, "split_kink") ? 1 : 0, g(number(at(v, "tolerance"))), integer(v, "budget"),
+        integer(v, "samples"), text(v, "compensation", "none"), g(r.wall), g(r.cpu), g(r.render),
         g(r.queue), g(r.network), r.tiles, r.attempts, r.lost, g(r.tile_min), g(r.tile_median),
-        g(r.tile_max), v["evaluations"].value("total", 0L), g(r.evals_mean), g(r.evals_textured),
+        g(r.tile_max), integer(at(v, "evaluations"), "total"), g(r.evals_mean), g(r.evals_textured),
         g(r.evals_max), r.unresolved, r.bounded, r.compared_with, g(r.rmse), g(r.max_abs),
         std::isinf(r.psnr) ? "inf" : g(r.psnr), g(r.far_rmse), g(r.far_max_abs),
         std::isinf(r.far_psnr) ? "inf" : g(r.far_psnr), g(r.interior_rmse), g(r.far_mean));
@@ -777,7 +853,7 @@ std::string report_csv(const ReportJson& report) {
 
 void write_derived_outputs(const ReportJson& report, const std::vector<TileBuffer>& frames,
                            const std::string& dir, bool charts) {
-  const Json& variants = report["variants"];
+  const Json& variants = at(report, "variants");
   if (frames.size() != variants.size())
     throw std::invalid_argument("one frame per variant of the report is needed");
   // The per-pixel maps the charts draw, as raw little-endian float32 (row-major, report["maps"]
@@ -785,21 +861,25 @@ void write_derived_outputs(const ReportJson& report, const std::vector<TileBuffe
   const fs::path maps = fs::path(dir) / "maps";
   fs::create_directories(maps);
   std::map<std::string, std::size_t> index;
-  for (std::size_t i = 0; i < variants.size(); ++i) index[variants[i].value("name", "")] = i;
+  for (std::size_t i = 0; i < variants.size(); ++i) index[text(element(variants, i), "name")] = i;
   for (std::size_t i = 0; i < variants.size(); ++i) {
-    const std::string name = variants[i].value("name", "");
+    const std::string name = text(element(variants, i), "name");
     std::vector<float> evals(frames[i].evals.begin(), frames[i].evals.end());
     write_floats((maps / (name + ".evaluations.f32")).string(), evals);
-    const std::string against = variants[i].value("compared_with", "");
+    const std::string against = text(element(variants, i), "compared_with");
     if (!against.empty() && index.count(against))
       write_floats((maps / (name + ".error.f32")).string(),
                    error_map(frames[i], frames[index[against]]));
   }
-  if (charts) run_charts({"run", dir});
-  std::string markdown = report_markdown(report);
-  markdown += files_section(report, dir);
-  write_text(dir + "/report.md", markdown);
+  // The tables first: a chart that fails, or a run stopped while drawing, never costs them.
+  stop_if_requested(dir);
+  const std::string markdown = report_markdown(report);
+  write_text(dir + "/report.md", markdown + files_section(dir, false));
   write_text(dir + "/report.csv", report_csv(report));
+  if (!charts) return;
+  stop_if_requested(dir);
+  run_charts({"run", dir});
+  write_text(dir + "/report.md", markdown + files_section(dir, true));
 }
 
 std::string write_report(const Job& job, const FarmRun& run, const Dispatcher& dispatcher,
@@ -903,39 +983,67 @@ std::string write_report(const Job& job, const FarmRun& run, const Dispatcher& d
   return path;
 }
 
+void check_report(const ReportJson& report, const std::string& where) {
+  const auto fail = [&](const std::string& what) {
+    throw std::runtime_error(where + " is not a solidfarm report: " + what);
+  };
+  if (!report.is_object()) fail("it is not a JSON object");
+  const Json& variants = at(report, "variants");
+  if (!variants.is_array()) fail("it has no array \"variants\"");
+  for (std::size_t i = 0; i < variants.size(); ++i) {
+    const Json& v = variants[i];
+    const std::string frame = fmt::format("variants[{}]", i);
+    if (!v.is_object()) fail(frame + " is not an object");
+    const Json& name = at(v, "name");
+    if (!name.is_string()) fail(frame + " has no name");
+    // The job parser's own rule: the name becomes DIR/<name>.exr, .png and maps/<name>.*.
+    if (const std::string problem = variant_name_problem(name.get<std::string>()); !problem.empty())
+      fail(frame + " name " + problem);
+    for (const char* key : {"image", "preview"}) {
+      const Json& file = at(v, key);
+      if (file.is_null()) continue;
+      if (!file.is_string()) fail(frame + " " + key + " is not a string");
+      if (const std::string problem = file_name_problem(file.get<std::string>()); !problem.empty())
+        fail(frame + " " + key + " " + problem);
+    }
+    const Json& against = at(v, "compared_with");
+    if (!against.is_null() && !against.is_string()) fail(frame + " compared_with is not a string");
+  }
+}
+
 ReportJson rebuild_report(const std::string& dir) {
   const std::string path = dir + "/report.json";
   Json report = Json::parse(read_text(path));
-  if (!report.is_object() || !report.contains("variants") || !report["variants"].is_array())
-    throw std::runtime_error(path + " is not a solidfarm report");
+  check_report(report, path);
   Json& variants = report["variants"];
   std::vector<TileBuffer> frames;
   std::map<std::string, std::size_t> index;
   for (std::size_t i = 0; i < variants.size(); ++i) {
-    const std::string image = variants[i].value("image", variants[i].value("name", "") + ".exr");
+    const std::string name = text(variants[i], "name");
+    const std::string image = text(variants[i], "image", name + ".exr");
     frames.push_back(read_exr((fs::path(dir) / image).string()));
-    index[variants[i].value("name", "")] = i;
+    index[name] = i;
   }
   // A version-1 report names no comparison: every frame then goes against the reference.
   std::string reference;
   for (const Json& v : variants)
-    if (v.value("reference", false)) reference = v.value("name", "");
+    if (flag(v, "reference")) reference = text(v, "name");
   for (std::size_t i = 0; i < variants.size(); ++i) {
     Json& v = variants[i];
-    if (!v.contains("compared_with"))
-      v["compared_with"] = v.value("reference", false) ? "" : reference;
-    const std::string against = v.value("compared_with", "");
+    if (!v.contains("compared_with")) v["compared_with"] = flag(v, "reference") ? "" : reference;
+    const std::string against = text(v, "compared_with");
     const bool known = !against.empty() && index.count(against);
     if (!known) v["compared_with"] = "";
     set_pixel_figures(v, frames[i], known ? &frames[index[against]] : nullptr,
                       known ? full_evals(variants[index[against]]) : 0);
   }
   report["version"] = kReportVersion;
-  if (!report.contains("maps"))
-    report["maps"] = {{"folder", "maps"},
-                      {"width", frames.empty() ? 0 : frames[0].rect.width()},
-                      {"height", frames.empty() ? 0 : frames[0].rect.height()},
-                      {"format", "float32 little-endian, row-major, top row first"}};
+  // What the charts read the maps by comes from the frames, never from the file: the maps are
+  // always written to DIR/maps.
+  report["maps"] = {{"folder", "maps"},
+                    {"width", frames.empty() ? 0 : frames[0].rect.width()},
+                    {"height", frames.empty() ? 0 : frames[0].rect.height()},
+                    {"format", "float32 little-endian, row-major, top row first"}};
   write_text(path, report.dump(2).append("\n"));
   write_derived_outputs(report, frames, dir);
   return report;
@@ -952,34 +1060,36 @@ void write_comparison(const std::vector<ReportJson>& reports, const std::vector<
     const Json& report = reports[r];
     long threads = 0;
     std::set<std::string> hosts;
-    for (const Json& w : report["farm"]["workers"]) {
-      threads += w.value("threads", 0L);
-      hosts.insert(w.value("host", ""));
+    for (const Json& w : at(at(report, "farm"), "workers")) {
+      threads += std::clamp(integer(w, "threads"), 0L, 1L << 20);
+      hosts.insert(text(w, "host"));
     }
     Json frames = Json::array();
-    for (const Json& v : report["variants"]) {
+    for (const Json& v : at(report, "variants")) {
       const Row row = row_of(v);
       if (seen.insert(row.name).second) names.push_back(row.name);
       frames.push_back({{"name", row.name},
                         {"mode", row.mode},
-                        {"tolerance", v["tolerance"]},
+                        {"tolerance", at(v, "tolerance")},
                         {"wall_seconds", row.wall},
                         {"cpu_seconds", finite_or_null(row.cpu)},
                         {"evaluations_mean_textured", finite_or_null(row.evals_textured)},
                         {"rmse", finite_or_null(row.rmse)},
                         {"far_rmse", finite_or_null(row.far_rmse)}});
     }
-    const long pixels = report["job"].value("width", 0L) * report["job"].value("height", 0L);
+    // Clamped: a report from elsewhere may hold any integer, and the product must not overflow.
+    const long pixels = std::clamp(integer(at(report, "job"), "width"), 0L, 1L << 20) *
+                        std::clamp(integer(at(report, "job"), "height"), 0L, 1L << 20);
     runs.push_back({{"dir", dirs[r]},
-                    {"job", report["job"].value("name", "")},
-                    {"width", report["job"].value("width", 0)},
-                    {"height", report["job"].value("height", 0)},
+                    {"job", text(at(report, "job"), "name")},
+                    {"width", integer(at(report, "job"), "width")},
+                    {"height", integer(at(report, "job"), "height")},
                     {"pixels", pixels},
-                    {"workers", report["farm"]["workers"].size()},
+                    {"workers", at(at(report, "farm"), "workers").size()},
                     {"threads", threads},
                     {"hosts", hosts.size()},
-                    {"wall_seconds", report["farm"]["wall_seconds"]},
-                    {"dispatch_wall_seconds", report["farm"]["dispatch_wall_seconds"]},
+                    {"wall_seconds", at(at(report, "farm"), "wall_seconds")},
+                    {"dispatch_wall_seconds", at(at(report, "farm"), "dispatch_wall_seconds")},
                     {"frames", std::move(frames)}});
   }
 
@@ -1067,11 +1177,7 @@ void write_comparison(const std::vector<ReportJson>& reports, const std::vector<
     md += fmt::format(
         "| {} | {} | {} | {} |\n", s.value("name", ""), fixed(number(s["wall_against_pixels"]), 3),
         fixed(number(s["cpu_against_pixels"]), 3), fixed(number(s["wall_against_workers"]), 3));
-  run_charts({"compare", out});
-  md += "\n## Charts\n\n";
-  for (const char* chart : {"comparison_time", "comparison_scaling"})
-    if (fs::exists(fs::path(out) / (std::string(chart) + ".png")))
-      md += fmt::format("- `{0}.png` (`{0}.svg`)\n\n  ![{0}]({0}.png)\n\n", chart);
+  // The tables first: a chart that fails never costs them.
   write_text(out + "/comparison.md", md);
 
   std::string csv =
@@ -1088,6 +1194,16 @@ void write_comparison(const std::vector<ReportJson>& reports, const std::vector<
                          g(f["wall_seconds"]), g(f["cpu_seconds"]),
                          g(f["evaluations_mean_textured"]), g(f["rmse"]), g(f["far_rmse"]));
   write_text(out + "/comparison.csv", csv);
+  stop_if_requested(out);
+  if (!run_charts({"compare", out})) return;
+  md += "\n## Charts\n\n";
+  for (const char* chart : {"comparison_time", "comparison_scaling"})
+    for (int page = 1;; ++page) {
+      const std::string name = page == 1 ? chart : fmt::format("{}_{}", chart, page);
+      if (!fs::exists(fs::path(out) / (name + ".png"))) break;
+      md += fmt::format("- `{0}.png` (`{0}.svg`)\n\n  ![{0}]({0}.png)\n\n", name);
+    }
+  write_text(out + "/comparison.md", md);
 }
 
 std::vector<std::string> report_runs(const std::vector<std::string>& dirs, const std::string& out) {

@@ -70,6 +70,13 @@ std::string report_markdown(const ReportJson& report);
 /// report.csv's text: a header and one row per frame, the reference included.
 std::string report_csv(const ReportJson& report);
 
+/// Throws std::runtime_error naming `where` unless `report` is what the report can be rebuilt
+/// from: an object whose "variants" is an array of objects, each with a name the job parser would
+/// accept (variant_name_problem, core/job/job.h) and "image" and "preview" plain file names. A
+/// report.json may come from another machine; every other member may be missing or of any type,
+/// and reads as n/a.
+void check_report(const ReportJson& report, const std::string& where);
+
 /// Re-reads DIR/report.json and DIR's EXR files, recomputes every per-frame figure from the
 /// pixels (evaluations, flags, accuracy, means), writes report.json at the current version and
 /// the derived outputs. Returns the report.

@@ -1,6 +1,11 @@
 #include "core/curve/curve.h"
 
+#include <fcntl.h>
 #include <sys/stat.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
 
 #include <algorithm>
 #include <fstream>
@@ -28,18 +33,6 @@ std::string decode_z85(const std::string& text, const fs::path& where) {
   return binary;
 }
 
-void write_text(const fs::path& path, const std::string& text, fs::perms perms) {
-  const fs::path partial = path.string() + ".partial";
-  {
-    std::ofstream out(partial, std::ios::trunc);
-    if (!out) throw std::runtime_error("cannot write " + partial.string());
-    // Tightened before the key goes in, so a secret is never readable by others.
-    fs::permissions(partial, perms);
-    out << text << '\n';
-    if (!out.flush()) throw std::runtime_error("cannot write " + partial.string());
-  }
-  fs::rename(partial, path);
-}
 
 // The host part of tcp://HOST:PORT (brackets kept off an IPv6 address).
 std::string tcp_host(const std::string& address) {
@@ -53,6 +46,42 @@ std::string tcp_host(const std::string& address) {
 }
 
 }  // namespace
+
+void write_key_file(const fs::path& path, const std::string& key, mode_t mode) {
+  // O_EXCL and O_NOFOLLOW: a file or symlink planted at the temporary name is refused, never
+  // written through; the mode is the file's from its first byte (fchmod: whatever the umask).
+  const fs::path partial = path.string() + ".partial";
+  const int fd = ::open(partial.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_NOFOLLOW | O_CLOEXEC, mode);
+  if (fd < 0) {
+    const int error = errno;
+    throw std::runtime_error("cannot create " + partial.string() + ": " + std::strerror(error) +
+                             (error == EEXIST ? " (an interrupted keygen, or a file planted there: "
+                                                "remove it and run keygen again)"
+                                              : ""));
+  }
+  const std::string text = key + '\n';
+  bool ok = ::fchmod(fd, mode) == 0;
+  for (std::size_t written = 0; ok && written < text.size();) {
+    const ssize_t n = ::write(fd, text.data() + written, text.size() - written);
+    if (n < 0 && errno == EINTR) continue;
+    ok = n > 0;
+    if (ok) written += static_cast<std::size_t>(n);
+  }
+  ok = ::fsync(fd) == 0 && ok;
+  const int error = errno;
+  ok = ::close(fd) == 0 && ok;
+  if (!ok) {
+    ::unlink(partial.c_str());
+    throw std::runtime_error("cannot write " + partial.string() + ": " + std::strerror(error));
+  }
+  // rename replaces a symlink at `path` itself, never the file it points at.
+  if (::rename(partial.c_str(), path.c_str()) != 0) {
+    const int rename_error = errno;
+    ::unlink(partial.c_str());
+    throw std::runtime_error("cannot rename " + partial.string() + ": " +
+                             std::strerror(rename_error));
+  }
+}
 
 bool curve_available() {
   return zmq_has("curve") != 0;
@@ -83,10 +112,8 @@ KeyPair write_key_pair(const fs::path& dir, const std::string& name) {
   char secret_text[kZ85KeyChars + 1] = {};
   if (zmq_curve_keypair(public_text, secret_text) != 0) throw zmq::error_t();
   KeyPair pair{public_text, secret_text};
-  write_text(secret, pair.secret_key, fs::perms::owner_read | fs::perms::owner_write);
-  write_text(dir / (name + ".public"), pair.public_key,
-             fs::perms::owner_read | fs::perms::owner_write | fs::perms::group_read |
-                 fs::perms::others_read);
+  write_key_file(secret, pair.secret_key, 0600);
+  write_key_file(dir / (name + ".public"), pair.public_key, 0644);
   return pair;
 }
 

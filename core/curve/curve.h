@@ -3,6 +3,8 @@
 // a master reachable from other hosts needs keys.
 #pragma once
 
+#include <sys/types.h>
+
 #include <cstddef>
 #include <filesystem>
 #include <string>
@@ -25,7 +27,11 @@ bool curve_available();
 /// the loopback interface, or ipc and inproc. tcp://*, 0.0.0.0 and any other address are not.
 bool is_loopback(const std::string& endpoint);
 
-/// Writes DIR/NAME.public and DIR/NAME.secret (mode 0600), refusing to overwrite a secret.
+/// Writes `key` and a newline to `path` with `mode` from the first byte: created under
+/// path.partial with O_CREAT | O_EXCL | O_NOFOLLOW (a planted file or symlink there is refused),
+/// every write checked, then renamed over `path`.
+void write_key_file(const std::filesystem::path& path, const std::string& key, mode_t mode);
+/// Writes DIR/NAME.public (0644) and DIR/NAME.secret (0600), refusing to overwrite a secret.
 KeyPair write_key_pair(const std::filesystem::path& dir, const std::string& name);
 /// Reads one Z85 key file (40 characters, a trailing newline allowed), checking that it decodes.
 std::string read_key(const std::filesystem::path& file);

@@ -1,20 +1,74 @@
 #include "core/render/image.h"
 
+#include <fcntl.h>
+#include <unistd.h>
+
 #include <ImfChannelList.h>
 #include <ImfFrameBuffer.h>
 #include <ImfHeader.h>
 #include <ImfInputFile.h>
+#include <ImfIO.h>
 #include <ImfOutputFile.h>
 #include <ImfStringAttribute.h>
 #include <png.h>
 
 #include <algorithm>
+#include <cerrno>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <memory>
 #include <stdexcept>
 
 namespace solidfarm {
+
+void write_file_atomically(const std::string& path, std::string_view bytes) {
+  const std::string partial = path + ".partial";
+  const auto fail = [&](const std::string& what, int error) {
+    ::unlink(partial.c_str());
+    throw std::runtime_error("cannot write " + path + ": " + what + ": " + std::strerror(error));
+  };
+  // O_NOFOLLOW: a symlink at the temporary name is not written through.
+  const int fd = ::open(partial.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC | O_NOFOLLOW, 0644);
+  if (fd < 0) throw std::runtime_error("cannot write " + path + ": " + std::strerror(errno));
+  for (std::size_t written = 0; written < bytes.size();) {
+    const ssize_t n = ::write(fd, bytes.data() + written, bytes.size() - written);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) {
+      const int error = n < 0 ? errno : EIO;
+      ::close(fd);
+      fail("write", error);
+    }
+    written += static_cast<std::size_t>(n);
+  }
+  // close reports a deferred write error (NFS, a full disk on some file systems).
+  if (::close(fd) != 0) fail("close", errno);
+  if (::rename(partial.c_str(), path.c_str()) != 0) fail("rename", errno);
+}
+
+namespace {
+
+// OpenEXR writes into memory, so that the file itself goes through write_file_atomically: the
+// library's own file stream does not report a failed close.
+class MemoryStream : public Imf::OStream {
+ public:
+  MemoryStream() : Imf::OStream("memory") {}
+  void write(const char c[], int n) override {
+    const std::size_t end = position_ + static_cast<std::size_t>(n);
+    if (bytes_.size() < end) bytes_.resize(end);
+    std::memcpy(bytes_.data() + position_, c, static_cast<std::size_t>(n));
+    position_ = end;
+  }
+  std::uint64_t tellp() override { return position_; }
+  void seekp(std::uint64_t position) override { position_ = static_cast<std::size_t>(position); }
+  const std::string& bytes() const { return bytes_; }
+
+ private:
+  std::string bytes_;
+  std::size_t position_ = 0;
+};
+
+}  // namespace
 
 void write_exr(const std::string& path, const TileBuffer& frame,
                const ImageAttributes& attributes) {
@@ -40,9 +94,13 @@ void write_exr(const std::string& path, const TileBuffer& frame,
                          sizeof(std::uint32_t), sizeof(std::uint32_t) * w));
     fb.insert("flags", Imf::Slice(Imf::UINT, reinterpret_cast<char*>(flags.data()),
                                   sizeof(unsigned), sizeof(unsigned) * w));
-    Imf::OutputFile file(path.c_str(), header);
-    file.setFrameBuffer(fb);
-    file.writePixels(h);
+    MemoryStream stream;
+    {
+      Imf::OutputFile file(stream, header);
+      file.setFrameBuffer(fb);
+      file.writePixels(h);
+    }  // the file is complete once OutputFile has written its line offsets, in its destructor
+    write_file_atomically(path, stream.bytes());
   } catch (const std::exception& e) {
     throw std::runtime_error("cannot write " + path + ": " + e.what());
   }
@@ -84,9 +142,14 @@ std::uint8_t srgb_byte(float linear) {
   return std::uint8_t(std::lround(255.0 * s));
 }
 
+void append_bytes(png_structp png, png_bytep data, png_size_t size) {
+  static_cast<std::string*>(png_get_io_ptr(png))->append(reinterpret_cast<const char*>(data), size);
+}
+
 void write_png_rgb8(const std::string& path, int w, int h, const std::vector<std::uint8_t>& rgb8) {
-  std::unique_ptr<FILE, int (*)(FILE*)> file(std::fopen(path.c_str(), "wb"), &std::fclose);
-  if (!file) throw std::runtime_error("cannot write " + path);
+  // Encoded into memory, then written whole under a temporary name and renamed: a full disk is an
+  // error, never a 0-byte or truncated PNG.
+  std::string bytes;
   png_structp png = png_create_write_struct(PNG_LIBPNG_VER_STRING, nullptr, nullptr, nullptr);
   png_infop info = png ? png_create_info_struct(png) : nullptr;
   if (!png || !info) {
@@ -97,7 +160,7 @@ void write_png_rgb8(const std::string& path, int w, int h, const std::vector<std
     png_destroy_write_struct(&png, &info);
     throw std::runtime_error("cannot write " + path + ": libpng error");
   }
-  png_init_io(png, file.get());
+  png_set_write_fn(png, &bytes, append_bytes, nullptr);
   png_set_IHDR(png, info, png_uint_32(w), png_uint_32(h), 8, PNG_COLOR_TYPE_RGB, PNG_INTERLACE_NONE,
                PNG_COMPRESSION_TYPE_DEFAULT, PNG_FILTER_TYPE_DEFAULT);
   png_set_sRGB(png, info, PNG_sRGB_INTENT_PERCEPTUAL);
@@ -106,6 +169,7 @@ void write_png_rgb8(const std::string& path, int w, int h, const std::vector<std
     png_write_row(png, const_cast<png_bytep>(rgb8.data() + std::size_t(y) * 3 * w));
   png_write_end(png, nullptr);
   png_destroy_write_struct(&png, &info);
+  write_file_atomically(path, bytes);
 }
 
 }  // namespace

@@ -3,6 +3,7 @@
 #pragma once
 
 #include <string>
+#include <string_view>
 #include <utility>
 #include <vector>
 
@@ -13,11 +14,15 @@ namespace solidfarm {
 /// Header attributes written into an EXR file as strings: (name, value).
 using ImageAttributes = std::vector<std::pair<std::string, std::string>>;
 
-/// Writes a whole frame as an EXR file; throws std::runtime_error naming the path on failure.
+/// Writes `bytes` to path.partial (O_NOFOLLOW), checking every write and the close, and renames it
+/// over `path`: a reader, a crash or a full disk never leaves a truncated file at `path`. Throws
+/// std::runtime_error naming the path and the reason; the temporary file is removed.
+void write_file_atomically(const std::string& path, std::string_view bytes);
+/// Writes a whole frame as an EXR file (atomically, as above); throws std::runtime_error naming the path on failure.
 void write_exr(const std::string& path, const TileBuffer& frame, const ImageAttributes& attributes);
 /// Reads back the RGB, evals and flags channels of an EXR file written by write_exr.
 TileBuffer read_exr(const std::string& path);
-/// Writes the frame's RGB as an 8-bit sRGB PNG.
+/// Writes the frame's RGB as an 8-bit sRGB PNG (atomically).
 void write_png(const std::string& path, const TileBuffer& frame);
 /// Lays frames out in a grid of `columns` (row by row), with a thin gap, as one PNG.
 void write_contact_sheet(const std::string& path, const std::vector<const TileBuffer*>& frames,
