@@ -30,10 +30,11 @@ plt.rcParams["svg.fonttype"] = "none"
 plt.rcParams["font.size"] = 8
 
 
-# A chart with a row per frame shows at most this many frames; more go on further pages,
+# A chart with a row per frame shows at most this many frames (a 45-inch page at 0.22 inch a
+# row); more go on further pages,
 # NAME_2.png, NAME_3.png, ...: matplotlib refuses an image past 2^16 pixels a side, and a label
 # a row is only readable at this density anyway.
-FRAMES_A_PAGE = 60
+FRAMES_A_PAGE = 200
 # The same for the grids of per-pixel maps.
 MAPS_A_PAGE = 36
 
@@ -53,6 +54,12 @@ def save(fig, folder, name, svg=True):
 
 def number(x):
     return float(x) if isinstance(x, (int, float)) and not isinstance(x, bool) else math.nan
+
+
+def job_name(report):
+    # A report.json from elsewhere may lack any member but the frames' names (docs/report.md).
+    job = report.get("job")
+    return job.get("name", "?") if isinstance(job, dict) else "?"
 
 
 def cpu_seconds(v):
@@ -112,7 +119,7 @@ def chart_time_page(report, folder, frames, chart):
     for mode, c in MODE_COLOURS.items():
         right.bar(0, 0, color=c, label=mode)
     right.legend(loc="lower right")
-    fig.suptitle(f"{report['job']['name']}: cost per frame")
+    fig.suptitle(f"{job_name(report)}: cost per frame")
     fig.tight_layout()
     save(fig, folder, chart)
 
@@ -164,7 +171,7 @@ def chart_tradeoff(report, folder):
     for mode, c in MODE_COLOURS.items():
         axes[0][1].scatter([], [], color=c, label=mode)
     axes[0][1].legend(loc="best", fontsize=6)
-    fig.suptitle(f"{report['job']['name']}: error against cost, one point a frame")
+    fig.suptitle(f"{job_name(report)}: error against cost, one point a frame")
     fig.tight_layout()
     save(fig, folder, "chart_tradeoff")
 
@@ -180,7 +187,7 @@ def chart_tiles_page(report, folder, frames, chart):
             for v in frames]
     if not any(data):
         return
-    workers = report["farm"]["workers"]
+    workers = (report.get("farm") or {}).get("workers") or []
     fig, (left, right) = plt.subplots(
         1, 2, figsize=(11, 1.2 + 0.22 * len(frames)),
         gridspec_kw={"width_ratios": [3, 1]})
@@ -194,7 +201,7 @@ def chart_tiles_page(report, folder, frames, chart):
     right.barh(np.arange(len(ids)), rate, color="#1f77b4")
     right.set_yticks(np.arange(len(ids)), [f"{i}\n{w['tiles']} tiles" for i, w in zip(ids, workers)])
     right.set_xlabel("Mpixels a second of render time")
-    fig.suptitle(f"{report['job']['name']}: tiles and workers")
+    fig.suptitle(f"{job_name(report)}: tiles and workers")
     fig.tight_layout()
     save(fig, folder, chart)
 
@@ -230,7 +237,7 @@ def chart_tolerance(report, folder):
             ax.legend(fontsize=6)
     left.set_ylabel("evaluations per textured pixel")
     right.set_ylabel("RMSE against the reference")
-    fig.suptitle(f"{report['job']['name']}: adaptive quadrature against its tolerance")
+    fig.suptitle(f"{job_name(report)}: adaptive quadrature against its tolerance")
     fig.tight_layout()
     save(fig, folder, "chart_tolerance")
 
@@ -268,7 +275,7 @@ def map_grid_page(report, folder, images, title, name, norm, cmap, label):
         shown = ax.imshow(m, cmap=cmap, norm=norm, interpolation="nearest")
         ax.set_title(v["name"], fontsize=7)
     fig.colorbar(shown, ax=axes, shrink=0.8, label=label)
-    fig.suptitle(f"{report['job']['name']}: {title}")
+    fig.suptitle(f"{job_name(report)}: {title}")
     # The maps are pictures, not drawings: an SVG would only wrap the same raster, at twice the
     # time.
     save(fig, folder, name, svg=False)
