@@ -5,8 +5,13 @@
 #include <ImfInputFile.h>
 #include <ImfStringAttribute.h>
 
+#include <signal.h>
+#include <sys/resource.h>
+#include <sys/wait.h>
 #include <unistd.h>
+
 #include <cmath>
+#include <functional>
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
@@ -74,6 +79,69 @@ TEST(Image, UnwritablePathIsAClearError) {
     EXPECT_NE(std::string(e.what()).find("/nonexistent/dir/x.exr"), std::string::npos);
   }
   EXPECT_THROW(write_png("/nonexistent/dir/x.png", f), std::runtime_error);
+}
+
+// A full disk, as write() meets it: in a child process whose files may grow to `limit` bytes
+// (RLIMIT_FSIZE; write fails with EFBIG, and SIGXFSZ is ignored). The child exits 0 when `write`
+// threw, left no file at `path` but its earlier contents, and no temporary file. /dev/full cannot
+// stand in: the writers put a temporary file beside the path and rename it.
+void expect_full_disk_leaves_no_file(const std::string& path, rlim_t limit,
+                                     const std::function<void()>& write) {
+  std::filesystem::remove(path);
+  { std::ofstream(path) << "old"; }
+  const pid_t pid = fork();
+  if (pid == 0) {
+    ::signal(SIGXFSZ, SIG_IGN);
+    const rlimit small{limit, limit};
+    ::setrlimit(RLIMIT_FSIZE, &small);
+    bool threw = false;
+    try {
+      write();
+    } catch (const std::runtime_error&) {
+      threw = true;
+    }
+    std::ifstream in(path);
+    std::string contents((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    const bool clean = contents == "old" && !std::filesystem::exists(path + ".partial");
+    ::_exit(threw ? (clean ? 0 : 2) : 1);
+  }
+  int status = 0;
+  ASSERT_EQ(::waitpid(pid, &status, 0), pid);
+  ASSERT_TRUE(WIFEXITED(status));
+  EXPECT_NE(WEXITSTATUS(status), 1) << path << ": the write on a full disk did not fail";
+  EXPECT_NE(WEXITSTATUS(status), 2) << path << ": a failed write left a file behind";
+  EXPECT_EQ(WEXITSTATUS(status), 0);
+}
+
+// Before (measured with 1b11672's image.cpp): write_png left the FILE's buffer to fclose, whose
+// failure it ignored, and write_exr let OpenEXR write the path itself; both returned normally on a
+// full disk and left a truncated 64-byte file in place of the old one (the child exits 1).
+TEST(Image, AFullDiskIsAnErrorAndLeavesNoFile) {
+  const auto dir = temp_dir();
+  const TileBuffer f = pattern(16, 16);
+  expect_full_disk_leaves_no_file((dir / "full.png").string(), 64,
+                                  [&] { write_png((dir / "full.png").string(), f); });
+  expect_full_disk_leaves_no_file((dir / "full.exr").string(), 64,
+                                  [&] { write_exr((dir / "full.exr").string(), f, {}); });
+  expect_full_disk_leaves_no_file((dir / "sheet.png").string(), 64, [&] {
+    write_contact_sheet((dir / "sheet.png").string(), {&f, &f}, 2);
+  });
+  expect_full_disk_leaves_no_file((dir / "report.md").string(), 64, [&] {
+    write_file_atomically((dir / "report.md").string(), std::string(1000, 'x'));
+  });
+  std::filesystem::remove_all(dir);
+}
+
+TEST(Image, WritesAreWholeAndReplaceTheOldFile) {
+  const auto dir = temp_dir();
+  const std::string path = (dir / "a.txt").string();
+  std::ofstream(path) << "old";
+  write_file_atomically(path, "new contents");
+  std::ifstream in(path);
+  std::string contents((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  EXPECT_EQ(contents, "new contents");
+  EXPECT_FALSE(std::filesystem::exists(path + ".partial"));
+  std::filesystem::remove_all(dir);
 }
 
 TEST(Image, PngAndContactSheetSizes) {

@@ -376,6 +376,45 @@ TEST(ReportCommand, RunWithoutChartsWritesTablesAndMapsOnly) {
   fs::remove_all(root);
 }
 
+// A report.json from another machine (docs/report.md): any member may be missing or of another
+// type, and the tables read it as n/a; names are checked by the job parser's rule.
+TEST(ReportUntrusted, TablesOfAnyShapeOfReportReadAsNa) {
+  const std::vector<nlohmann::ordered_json> shapes = {
+      nlohmann::ordered_json::parse(R"({"variants": [{"name": "a"}]})"),
+      nlohmann::ordered_json::parse(R"({"variants": [{"name": "a", "timing": 3, "accuracy": [1],
+        "evaluations": "x", "flags": {"unresolved": -1e300}, "far_mean": [1]}],
+        "job": [], "farm": {"workers": 7}, "energy": {"true_mean": [null]}})"),
+      nlohmann::ordered_json::parse(R"({"variants": 5, "job": {"width": 18446744073709551615}})"),
+      nlohmann::ordered_json::parse(R"([1, 2, 3])"),
+      nlohmann::ordered_json::parse(R"("text")")};
+  for (const auto& report : shapes) {
+    const std::string md = report_markdown(report);
+    const std::string csv = report_csv(report);
+    EXPECT_NE(md.find("# Report"), std::string::npos) << report.dump();
+    EXPECT_NE(csv.find("name,reference"), std::string::npos) << report.dump();
+  }
+  EXPECT_NE(report_markdown(shapes[0]).find("| n/a | n/a | 0 | n/a / n/a / n/a |"), std::string::npos)
+      << report_markdown(shapes[0]);
+}
+
+TEST(ReportUntrusted, NamesAreCheckedAsTheJobParserChecksThem) {
+  const auto with_name = [](const std::string& name) {
+    return nlohmann::ordered_json{{"variants", {{{"name", name}}}}};
+  };
+  EXPECT_NO_THROW(check_report(with_name("gauss-box.3"), "r.json"));
+  for (const std::string& name :
+       std::vector<std::string>{"../../../X", "a/b", ".hidden", "", "contact_sheet", "chart_time",
+                                "error_maps", std::string(65, 'a')})
+    EXPECT_THROW(check_report(with_name(name), "r.json"), std::runtime_error) << name;
+  EXPECT_THROW(check_report(nlohmann::ordered_json::parse(R"({"variants": [3]})"), "r.json"),
+               std::runtime_error);
+  EXPECT_THROW(check_report(nlohmann::ordered_json::parse(
+                                R"({"variants": [{"name": "a", "image": "../a.exr"}]})"),
+                            "r.json"),
+               std::runtime_error);
+  EXPECT_THROW(check_report(nlohmann::ordered_json::parse("[]"), "r.json"), std::runtime_error);
+}
+
 TEST(ReportCommand, RefusesAFolderWithoutAReport) {
   const fs::path empty =
       fs::temp_directory_path() / fmt::format("report_test_empty_{}", ::getpid());
