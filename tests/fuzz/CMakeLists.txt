@@ -56,3 +56,23 @@ add_executable(job_fuzz job_fuzz.cpp)
 target_compile_options(job_fuzz PRIVATE ${instrumented})
 target_link_options(job_fuzz PRIVATE -fsanitize=fuzzer,address,undefined)
 target_link_libraries(job_fuzz PRIVATE fuzz_job)
+
+# The report's reading of report.json (master/report.cpp, instrumented); the rest of what the
+# master links (farm, dispatcher, checkpoints, images) comes from the main build's g++ archives,
+# as the renderer does above: the linker takes from them only what report.cpp calls.
+find_package(nlohmann_json REQUIRED)
+find_package(fmt REQUIRED)
+find_package(spdlog REQUIRED)
+find_package(OpenEXR REQUIRED)
+find_package(PNG REQUIRED)
+find_package(cppzmq REQUIRED)
+add_executable(report_fuzz report_fuzz.cpp ${SOLIDFARM_ROOT}/master/report.cpp)
+target_compile_definitions(report_fuzz PRIVATE MSGPACK_NO_BOOST)
+target_compile_options(report_fuzz PRIVATE "-march=${SOLIDFARM_ARCH}" ${instrumented})
+target_link_options(report_fuzz PRIVATE -fsanitize=fuzzer,address,undefined)
+target_include_directories(report_fuzz PRIVATE "${SOLIDFARM_ROOT}")
+target_link_libraries(report_fuzz PRIVATE
+  fuzz_job "${SOLIDFARM_MAIN_BUILD}/master/libsolidfarm_master_parts.a"
+  "${SOLIDFARM_MAIN_BUILD}/core/protocol/libcore_protocol.a"
+  "${SOLIDFARM_MAIN_BUILD}/core/curve/libcore_curve.a" fuzz_renderer
+  nlohmann_json::nlohmann_json fmt::fmt spdlog::spdlog OpenEXR::OpenEXR PNG::PNG cppzmq msgpackc-cxx)

@@ -16,13 +16,13 @@ ExternalProject_Add(solidfarm_fuzz
   CMAKE_GENERATOR Ninja
   CMAKE_ARGS -DCMAKE_CXX_COMPILER=${SOLIDFARM_CLANGXX} -DCMAKE_BUILD_TYPE=RelWithDebInfo
              -DSOLIDFARM_ARCH=${SOLIDFARM_ARCH} -DSOLIDFARM_MAIN_BUILD=${CMAKE_BINARY_DIR}
-  DEPENDS core_render core_texture core_quadrature
+  DEPENDS core_render core_texture core_quadrature core_protocol core_curve solidfarm_master_parts
   BUILD_ALWAYS ON
   INSTALL_COMMAND "")
 
 # Seconds each target runs in the suite; longer by hand (tests/fuzz/CMakeLists.txt says how).
 set(SOLIDFARM_FUZZ_SECONDS 20 CACHE STRING "how long each fuzz test runs")
-foreach(target protocol job)
+foreach(target protocol job report)
   set(work "${SOLIDFARM_FUZZ_BIN}/work-${target}")
   # New inputs go to the work folder (the first); the committed seeds are only read.
   add_test(NAME fuzz.${target}
