@@ -13,6 +13,7 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -23,7 +24,9 @@
 #include <nlohmann/json.hpp>
 
 #include "core/job/job.h"
+#include "core/render/camera.h"
 #include "core/render/image.h"
+#include "core/render/render.h"
 #include "tests/farm_harness.h"
 
 namespace solidfarm {
@@ -108,6 +111,100 @@ class ScopedEnv {
   const char* name_;
   std::optional<std::string> old_;
 };
+
+// ---------------------------------------------------------------------------------------------
+// Item 1: every number of a job is hostile. Each geometric input in turn takes each of a list of
+// extreme values; a job the parser accepts must render (point sampling and 3-point Gauss, 8 x 6)
+// to finite pixels, with finite unit camera rays, and without Embree's assertions (which abort
+// the process, and this test with it). Before: eye = [1e308, 0, 0], look_at = [5e-324, 0, 0],
+// up = [1e-320, 0, 0] and their siblings were accepted, and Embree aborted every worker (measured
+// with 1b11672's parser and renderer: "Assertion `all(valid, ray.valid())' failed"); a plane
+// normal of [1e308, 1e308, 0] and distance = 1e200 rendered all-zero frames.
+
+constexpr double kHostile[] = {1e308, -1e308, 1e200, 1e10,  1e9,    -1e9,  1e-9,
+                               1e-10, 1e-200, 1e-320, 5e-324, -5e-324, 0.0,  1.0};
+
+std::string toml_number(double x) {
+  return fmt::format("{:.17g}", x) + (std::isfinite(x) && x == std::floor(x) && std::abs(x) < 1e15
+                                          ? ".0"
+                                          : "");
+}
+
+// The tiny job with one line of its text replaced (KEY = VALUE in TABLE, added if absent).
+std::string hostile_job(const std::string& table, const std::string& line) {
+  std::string camera = "eye = [0.0, 0.5, 4.0]\nlook_at = [0.0, 0.0, 0.0]\nup = [0.0, 1.0, 0.0]\n";
+  std::string sphere = "shape = \"sphere\"\nradius = 1.0\ncenter = [0.0, 0.0, 0.0]\n";
+  std::string plane = "shape = \"plane\"\nnormal = [0.0, 1.0, 0.0]\ncenter = [0.0, -1.0, 0.0]\n";
+  std::string box = "shape = \"box\"\nsize = [0.5, 0.5, 0.5]\ncenter = [1.0, 0.0, 0.0]\n";
+  std::string texture = "kind = \"marble\"\n";
+  std::string light = "direction = [-1.0, -2.0, -1.5]\n";
+  std::string* target = table == "camera"   ? &camera
+                        : table == "sphere" ? &sphere
+                        : table == "plane"  ? &plane
+                        : table == "box"    ? &box
+                        : table == "light"  ? &light
+                                            : &texture;
+  const std::string key = line.substr(0, line.find(' '));
+  const std::size_t at = target->find(key + " = ");
+  if (at == std::string::npos)
+    *target += line + "\n";
+  else
+    target->replace(at, target->find('\n', at) - at, line);
+  return "[job]\nwidth = 8\nheight = 6\ntile = 8\n[camera]\n" + camera + "[light]\n" + light +
+         "[texture.stone]\n" + texture + "[[object]]\ntexture = \"stone\"\n" + sphere +
+         "[[object]]\ntexture = \"stone\"\n" + plane + "[[object]]\ntexture = \"stone\"\n" + box +
+         "[[variant]]\nname = \"point\"\n[[variant]]\nname = \"gauss\"\nmode = \"gauss\"\n";
+}
+
+TEST(HardeningGeometry, EveryAcceptedHostileJobRendersFinitePixels) {
+  struct Slot {
+    const char* table;
+    const char* format;  // {} is the hostile number
+  };
+  const Slot slots[] = {
+      {"camera", "eye = [{}, 0.0, 0.0]"},        {"camera", "look_at = [{}, 0.0, 0.0]"},
+      {"camera", "look_at = [0.0, 0.5, {}]"},    {"camera", "up = [{}, 0.0, 0.0]"},
+      {"camera", "up = [{0}, {0}, {0}]"},        {"camera", "view = [{}, 0.6]"},
+      {"camera", "view = [{0}, {0}]"},           {"camera", "distance = {}"},
+      {"sphere", "radius = {}"},                 {"sphere", "center = [0.0, {}, 0.0]"},
+      {"sphere", "rotation = [{}, 0.0, 0.0]"},   {"plane", "normal = [{0}, {0}, 0.0]"},
+      {"plane", "normal = [0.0, {}, 0.0]"},      {"plane", "center = [0.0, {}, 0.0]"},
+      {"box", "size = [{}, 1.0, 1.0]"},          {"box", "center = [{}, 0.0, 0.0]"},
+      {"box", "rotation = [0.0, {}, 0.0]"},      {"light", "direction = [{}, 0.0, 0.0]"},
+      {"light", "direction = [{0}, {0}, {0}]"},  {"texture", "scale = {}"},
+      {"texture", "offset = [{}, 0.0, 0.0]"},    {"texture", "frequency = {}"},
+      {"texture", "amplitude = {}"}};
+  int accepted = 0, refused = 0;
+  for (const Slot& slot : slots) {
+    for (const double x : kHostile) {
+      const std::string line = fmt::format(fmt::runtime(slot.format), toml_number(x));
+      const std::string text = hostile_job(slot.table, line);
+      Job job;
+      try {
+        job = parse_job(text, "hostile.toml");
+      } catch (const JobError&) {
+        ++refused;
+        continue;
+      }
+      ++accepted;
+      SCOPED_TRACE(line);
+      const Camera camera(job.camera, job.width, job.height);
+      for (double y : {0.5, 5.5})
+        for (double px : {0.5, 7.5}) {
+          const Ray ray = camera.ray(px, y);
+          ASSERT_TRUE(is_finite(ray.direction) && std::abs(length(ray.direction) - 1.0) < 1e-6);
+        }
+      const Renderer renderer(job);
+      for (const VariantParams& v : job.variants) {
+        const TileBuffer frame = renderer.render(v, Rect{0, 0, job.width, job.height});
+        for (float c : frame.rgb) ASSERT_TRUE(std::isfinite(c)) << v.name;
+      }
+    }
+  }
+  // The list holds both: ordinary values the parser takes, extreme ones it refuses.
+  EXPECT_GT(accepted, 100);
+  EXPECT_GT(refused, 100);
+}
 
 // ---------------------------------------------------------------------------------------------
 // Item 3: the job file is read as a bounded regular file.
