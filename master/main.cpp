@@ -210,14 +210,17 @@ void print_estimate(const Job& job) {
   const double frame_bytes = pixels * (3 * sizeof(float) + sizeof(std::uint32_t) + 1);
   const double record_bytes = static_cast<double>(sizeof(Task) + sizeof(Attempt));
   constexpr double kMiB = 1024.0 * 1024.0;
+  // report.json holds each attempt: about 480 bytes of text (a tiny run's report, issue 12).
+  constexpr double kReportBytesPerAttempt = 480.0;
+  const double tile_count = static_cast<double>(all_tiles);
   fmt::print(
       "estimate: {} frames x {} tiles = {} tiles; DIR/tiles: {} checkpoint files, at most {:.1f} "
-      "MiB; master memory: {:.1f} MiB of frames and {:.1f} MiB of tile records (plus report.json, "
-      "a few hundred bytes a tile)\n",
+      "MiB; master memory: {:.1f} MiB of frames and {:.1f} MiB of tile records; report.json: "
+      "about {:.1f} MiB\n",
       frames.size(), tiles.size(), all_tiles, all_tiles,
       static_cast<double>(checkpoint_bytes) / kMiB,
-      frame_bytes * static_cast<double>(frames.size()) / kMiB,
-      record_bytes * static_cast<double>(all_tiles) / kMiB);
+      frame_bytes * static_cast<double>(frames.size()) / kMiB, record_bytes * tile_count / kMiB,
+      kReportBytesPerAttempt * tile_count / kMiB);
   double evaluations = 0.0;
   for (const VariantParams* v : frames) evaluations += pixels * worst_evaluations_a_pixel(*v);
   // docs/quadrature.md measures about 107 ns a texture evaluation on one core.
