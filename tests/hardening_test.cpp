@@ -138,7 +138,10 @@ std::string hostile_job(const std::string& table, const std::string& line) {
   std::string box = "shape = \"box\"\nsize = [0.5, 0.5, 0.5]\ncenter = [1.0, 0.0, 0.0]\n";
   std::string texture = "kind = \"marble\"\n";
   std::string light = "direction = [-1.0, -2.0, -1.5]\n";
-  std::string* target = table == "camera"   ? &camera
+  // Figure 6's boxes drawn over the plane, whose far footprints are the widest.
+  std::string kernel_view = "width = 4\nheight = 3\nobject = 1\n";
+  std::string* target = table == "camera"        ? &camera
+                        : table == "kernel_view" ? &kernel_view
                         : table == "sphere" ? &sphere
                         : table == "plane"  ? &plane
                         : table == "box"    ? &box
@@ -153,7 +156,8 @@ std::string hostile_job(const std::string& table, const std::string& line) {
   return "[job]\nwidth = 8\nheight = 6\ntile = 8\n[camera]\n" + camera + "[light]\n" + light +
          "[texture.stone]\n" + texture + "[[object]]\ntexture = \"stone\"\n" + sphere +
          "[[object]]\ntexture = \"stone\"\n" + plane + "[[object]]\ntexture = \"stone\"\n" + box +
-         "[[variant]]\nname = \"point\"\n[[variant]]\nname = \"gauss\"\nmode = \"gauss\"\n";
+         "[[variant]]\nname = \"point\"\n[[variant]]\nname = \"gauss\"\nmode = \"gauss\"\n" +
+         "[kernel_view]\n" + kernel_view;
 }
 
 TEST(HardeningGeometry, EveryAcceptedHostileJobRendersFinitePixels) {
@@ -173,7 +177,8 @@ TEST(HardeningGeometry, EveryAcceptedHostileJobRendersFinitePixels) {
       {"box", "rotation = [0.0, {}, 0.0]"},      {"light", "direction = [{}, 0.0, 0.0]"},
       {"light", "direction = [{0}, {0}, {0}]"},  {"texture", "scale = {}"},
       {"texture", "offset = [{}, 0.0, 0.0]"},    {"texture", "frequency = {}"},
-      {"texture", "amplitude = {}"}};
+      {"texture", "amplitude = {}"},             {"kernel_view", "spread = {}"},
+      {"kernel_view", "depth = {}"},             {"kernel_view", "shrink = {}"}};
   int accepted = 0, refused = 0;
   for (const Slot& slot : slots) {
     for (const double x : kHostile) {
