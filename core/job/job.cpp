@@ -158,19 +158,18 @@ std::string file_name_problem(std::string_view name) {
 std::string variant_name_problem(std::string_view name) {
   std::string problem = file_name_problem(name);
   if (!problem.empty()) return problem;
-  // The run's own files in DIR (master/images.cpp, master/report.cpp, master/charts.py): a
-  // variant of one of these names would have its PNG overwritten, or overwrite it.
-  constexpr std::array<std::string_view, 3> kReserved{"contact_sheet", "evaluation_maps",
-                                                      "error_maps"};
-  constexpr std::array<std::string_view, 2> kReservedPrefixes{"chart_", "comparison_"};
+  // The run's own files in DIR (master/images.cpp, master/report.cpp, master/charts.py, whose
+  // charts and map grids come in pages NAME_2, NAME_3, ...): a variant named like one of them
+  // would have its PNG overwritten, or overwrite it.
+  constexpr std::array<std::string_view, 5> kReservedPrefixes{
+      "contact_sheet", "chart_", "comparison_", "evaluation_maps", "error_maps"};
   const bool reserved =
-      std::find(kReserved.begin(), kReserved.end(), name) != kReserved.end() ||
       std::any_of(kReservedPrefixes.begin(), kReservedPrefixes.end(),
                   [&](std::string_view prefix) { return name.starts_with(prefix); });
   if (!reserved) return {};
   return "\"" + std::string(name) +
-         "\" is reserved: the run writes its own files under it (contact_sheet, evaluation_maps, "
-         "error_maps and every name starting chart_ or comparison_ are reserved)";
+         "\" is reserved: the run writes its own files under it (every name starting "
+         "contact_sheet, chart_, comparison_, evaluation_maps or error_maps is reserved)";
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -205,7 +204,7 @@ constexpr double kMinPixelAngle = 1e-6;
 // with a smaller tolerance every pixel runs to its budget or depth limit.
 constexpr double kMinTolerance = 1e-12;
 // 2^20 evaluations a pixel, 50 times the default: the most one adaptive pixel may cost, so that a
-// tile of a frame has a bound a farm can plan for (1 Mi x 50 ns = 50 ms a pixel).
+// tile of a frame has a bound a farm can plan for (1 Mi x docs/quadrature.md's 107 ns = 0.11 s).
 constexpr std::int64_t kMaxBudget = std::int64_t{1} << 20;
 
 std::string show(double value) {
