@@ -216,6 +216,113 @@ TEST(Render, FarFieldOfTheFigure4PlaneConvergesToTheMeanOnlyWhenFiltered) {
   EXPECT_NEAR(compensated.mean, truth, 0.1 * truth);
 }
 
+// docs/render.md's pixel-to-ray mapping, object frames and shading, written out here from the docs
+// alone (no Camera, no Scene): every point pixel of a rotated sphere and a plane recomputed to 1e-6.
+TEST(Render, APointPixelIsRecomputedFromTheDocsAlone) {
+  const Job job = parse_job(R"(
+[job]
+name = "docs"
+width = 37
+height = 23
+[camera]
+eye = [0.3, 1.2, 4.0]
+look_at = [0.1, -0.2, 0.0]
+up = [0.2, 1.0, 0.1]
+view = [0.9, 0.5]
+distance = 1.3
+[light]
+direction = [-1.0, -2.0, -0.5]
+ambient = 0.3
+[texture.stone]
+kind = "marble"
+scale = 2.5
+offset = [0.3, -0.2, 0.1]
+[texture.ground]
+kind = "turbulence"
+scale = 3.0
+offset = [0.1, 0.2, 0.3]
+[[object]]
+shape = "sphere"
+center = [0.2, 0.1, 0.3]
+radius = 0.8
+rotation = [20.0, 35.0, -50.0]
+texture = "stone"
+[[object]]
+shape = "plane"
+center = [0.5, -0.6, 0.2]
+normal = [0.0, 1.0, 0.0]
+texture = "ground"
+[[variant]]
+name = "point"
+mode = "point"
+)",
+                            "docs.toml");
+  const Renderer renderer(job);
+  const TileBuffer f = renderer.render(job.variants[0], Rect{0, 0, job.width, job.height});
+  const CameraParams& c = job.camera;
+  const Vec3 forward = normalize(c.look_at - c.eye);
+  const Vec3 right = normalize(cross(forward, c.up));
+  const Vec3 up = cross(right, forward);
+  const Vec3 to_light = -normalize(job.light.direction);
+  // R = Rz Ry Rx, extrinsic about x, then y, then z; world to object is R^T (p - centre).
+  const double k = std::acos(-1.0) / 180.0;
+  const Vec3 a = job.objects[0].rotation * k;
+  auto rx = [&](const Vec3& p) {
+    return Vec3{p.x, std::cos(a.x) * p.y - std::sin(a.x) * p.z,
+                std::sin(a.x) * p.y + std::cos(a.x) * p.z};
+  };
+  auto ry = [&](const Vec3& p) {
+    return Vec3{std::cos(a.y) * p.x + std::sin(a.y) * p.z, p.y,
+                -std::sin(a.y) * p.x + std::cos(a.y) * p.z};
+  };
+  auto rz = [&](const Vec3& p) {
+    return Vec3{std::cos(a.z) * p.x - std::sin(a.z) * p.y,
+                std::sin(a.z) * p.x + std::cos(a.z) * p.y, p.z};
+  };
+  const Vec3 columns[3] = {rz(ry(rx({1, 0, 0}))), rz(ry(rx({0, 1, 0}))), rz(ry(rx({0, 0, 1})))};
+  const Texture stone(job.textures[0].params), ground(job.textures[1].params);
+  int compared = 0;
+  for (int j = 0; j < job.height; ++j) {
+    for (int i = 0; i < job.width; ++i) {
+      const double sx = ((i + 0.5) / job.width - 0.5) * c.view_x;
+      const double sy = (0.5 - (j + 0.5) / job.height) * c.view_y;
+      const Vec3 d = normalize(forward * c.distance + right * sx + up * sy);
+      // The sphere's near root, the plane's t; the nearer positive one is seen.
+      const ObjectParams& sphere = job.objects[0];
+      const ObjectParams& plane = job.objects[1];
+      const Vec3 oc = c.eye - sphere.center;
+      const double b = dot(oc, d), disc = b * b - (dot(oc, oc) - sphere.radius * sphere.radius);
+      const double t_sphere = disc > 0 ? -b - std::sqrt(disc) : INFINITY;
+      const Vec3 n_plane = normalize(plane.normal);
+      const double t_plane = dot(plane.center - c.eye, n_plane) / dot(d, n_plane);
+      const bool sees_sphere = t_sphere > 0 && (t_plane <= 0 || t_sphere < t_plane);
+      const bool sees_plane = !sees_sphere && t_plane > 0;
+      const std::size_t index = std::size_t(j) * job.width + i;
+      if (!sees_sphere && !sees_plane) continue;
+      // Pixels too close to the silhouette to call which body Embree's float test found.
+      if (disc > 0 && std::abs(std::sqrt(disc)) < 1e-3) continue;
+      const Vec3 p = c.eye + d * (sees_sphere ? t_sphere : t_plane);
+      Rgb colour;
+      Vec3 n;
+      if (sees_sphere) {
+        const Vec3 q = p - sphere.center;
+        colour = stone.eval(Vec3{dot(columns[0], q), dot(columns[1], q), dot(columns[2], q)});
+        n = normalize(q);
+      } else {
+        colour = ground.eval(p - plane.center);  // a plane's frame: a translation only
+        n = dot(d, n_plane) < 0 ? n_plane : -n_plane;
+      }
+      const double shading =
+          job.light.ambient + (1.0 - job.light.ambient) * std::max(0.0, dot(n, to_light));
+      EXPECT_NEAR(f.rgb[3 * index], colour.r * shading, 1e-6) << i << "," << j;
+      EXPECT_NEAR(f.rgb[3 * index + 1], colour.g * shading, 1e-6) << i << "," << j;
+      EXPECT_NEAR(f.rgb[3 * index + 2], colour.b * shading, 1e-6) << i << "," << j;
+      ++compared;
+    }
+  }
+  EXPECT_GT(compared, job.width * job.height / 2);
+}
+
 TEST(Render, NoNanOrInfinityInAnyFigureJob) {
   int jobs = 0;
   for (const auto& entry :
