@@ -217,6 +217,7 @@ TEST(Job, AbsentKeysTakeTheDefaults) {
   EXPECT_EQ(parsed.adaptive.tolerance, variant.adaptive.tolerance);
   EXPECT_EQ(parsed.adaptive.max_depth, variant.adaptive.max_depth);
   EXPECT_EQ(parsed.adaptive.budget, variant.adaptive.budget);
+  EXPECT_EQ(parsed.adaptive.rule, AdaptiveRule::genz_malik) << "the resolving rule by default";
   EXPECT_EQ(parsed.samples, 4);
   EXPECT_EQ(parsed.clamp.fade, false);
   EXPECT_EQ(parsed.clamp.compensation, Compensation::none);
@@ -465,6 +466,19 @@ INSTANTIATE_TEST_SUITE_P(Corpus, MalformedJob, testing::ValuesIn(corpus("bad-"))
 
 TEST(JobCorpus, HoldsAtLeastThirtyMalformedFiles) {
   EXPECT_GE(corpus("bad-").size(), 30u);
+}
+
+TEST(Job, AdaptiveRuleKeyNamesTheRule) {
+  for (const auto& [name, rule] : {std::pair{"genz-malik", AdaptiveRule::genz_malik},
+                                   std::pair{"paper", AdaptiveRule::paper}}) {
+    const Job job = parse_job(std::string(kMinimal) + "mode = \"adaptive\"\nrule = \"" + name +
+                                  "\"\n",
+                              "rule.toml");
+    EXPECT_EQ(job.variants[0].adaptive.rule, rule) << name;
+    AdaptiveRule back;
+    ASSERT_TRUE(parse_adaptive_rule(to_string(rule), back));
+    EXPECT_EQ(back, rule);
+  }
 }
 
 TEST(JobCorpus, ValidFilesParse) {

@@ -10,6 +10,7 @@
 
 #include "core/color.h"
 #include "core/texture/figure1.h"
+#include "core/quadrature/cubature.h"
 #include "core/quadrature/kernel.h"
 #include "core/quadrature/quadrature.h"
 #include "core/texture/texture.h"
@@ -352,6 +353,122 @@ TEST(AdaptiveSimpson1d, CubicsNeedOnlyTheFirstFivePoints) {
       [](double t) { return 1 + t - 2 * t * t + 3 * t * t * t; }, -1.0, 2.0, 1e-12, 20);
   EXPECT_EQ(r.evaluations, 5);
   EXPECT_NEAR(r.value, 3.0 + 1.5 - 6.0 + 11.25, 1e-13);
+}
+
+// ---------------------------------------------------------------------------------------------
+// The resolving rule (core/quadrature/cubature.h).
+
+// The mean of x^a y^b z^c over [-1,1]^3.
+double monomial_mean(int a, int b, int c) {
+  auto axis = [](int k) { return k % 2 ? 0.0 : 1.0 / (k + 1.0); };
+  return axis(a) * axis(b) * axis(c);
+}
+
+TEST(Cubature, GenzMalikIsExactForDegreeSevenAndNotEight) {
+  const AdaptiveParams loose{1.0, 10, 20000};  // no refinement: one cell, 33 nodes
+  for (int a = 0; a <= 8; ++a) {
+    for (int b = 0; a + b <= 8; ++b) {
+      for (int c = 0; a + b + c <= 8; ++c) {
+        Integrand f = grey([=](const Vec3& p) {
+          return std::pow(p.x, a) * std::pow(p.y, b) * std::pow(p.z, c);
+        });
+        const QuadratureResult r =
+            integrate_cubature(f, Weight::box, loose, Vec3{1, 1, 1}, Panels{});
+        ASSERT_EQ(r.evaluations, 33);
+        if (a + b + c <= 7) {
+          EXPECT_NEAR(r.value.r, monomial_mean(a, b, c), 1e-14) << a << b << c;
+        }
+      }
+    }
+  }
+  // Degree 8 is where the rule stops being exact: x^8 and x^4 y^4 both miss.
+  for (const auto& [a, b] : {std::pair{8, 0}, std::pair{4, 4}}) {
+    Integrand f = grey([=](const Vec3& p) { return std::pow(p.x, a) * std::pow(p.y, b); });
+    const QuadratureResult r = integrate_cubature(f, Weight::box, loose, Vec3{1, 1, 1}, Panels{});
+    EXPECT_GT(std::abs(r.value.r - monomial_mean(a, b, 0)), 1e-4) << a << b;
+  }
+}
+
+TEST(Cubature, MeetsItsToleranceOnSmoothIntegrands) {
+  for (Integrand f : smooth_integrands()) {
+    for (const Weight weight : kWeights) {
+      const Rgb exact = reference(f, weight);
+      for (const double tolerance : {1e-2, 1e-3, 1e-4, 1e-5, 1e-6}) {
+        const Panels panels = resolving_panels(Vec3{1, 1, 0.2}, 1.0, weight, 1000);
+        const QuadratureResult r = integrate_cubature(
+            f, weight, AdaptiveParams{tolerance, 20, 10000000}, Vec3{1, 1, 0.2}, panels);
+        EXPECT_LE(max_abs_diff(r.value, exact), tolerance)
+            << "weight " << int(weight) << " tolerance " << tolerance;
+        EXPECT_FALSE(r.unresolved);
+        EXPECT_FALSE(r.coarse);
+      }
+    }
+  }
+}
+
+TEST(Cubature, APrioriCellsFollowTheWavelengthAndStayEvenForBartlett) {
+  const Panels box = resolving_panels(Vec3{1.0, 0.3, 0.01}, 0.1, Weight::box, 1000);
+  EXPECT_EQ(box.u, 5);  // 1.0 / (2 x 0.1)
+  EXPECT_EQ(box.v, 2);
+  EXPECT_EQ(box.w, 1);
+  const Panels tent = resolving_panels(Vec3{1.0, 0.3, 0.01}, 0.1, Weight::bartlett, 1000);
+  EXPECT_EQ(tent.u, 6);
+  EXPECT_EQ(tent.v, 2);
+  EXPECT_EQ(tent.w, 2);
+  const Panels none = resolving_panels(Vec3{1e6, 1.0, 1.0}, INFINITY, Weight::box, 1000);
+  EXPECT_EQ(none.u, 1);
+  const Panels capped = resolving_panels(Vec3{1e6, 1.0, 1.0}, 1e-3, Weight::box, 1000);
+  EXPECT_EQ(capped.u, 1000);
+  EXPECT_DOUBLE_EQ(cubature_minimum_evaluations(box), 33.0 * 10);
+}
+
+TEST(Cubature, FlagsCoarseWhenTheBudgetCannotAffordTheGrid) {
+  Integrand f = smooth_integrands()[2];
+  const Panels grid{20, 10, 5};  // 1000 cells, 33,000 evaluations
+  const QuadratureResult r =
+      integrate_cubature(f, Weight::box, AdaptiveParams{1e-3, 10, 20000}, Vec3{2, 1, 0.5}, grid);
+  EXPECT_TRUE(r.coarse);
+  EXPECT_TRUE(r.unresolved);
+  EXPECT_LE(r.evaluations, 20000);
+  EXPECT_EQ(f.evaluations, r.evaluations);
+  const QuadratureResult fits =
+      integrate_cubature(f, Weight::box, AdaptiveParams{1e-3, 10, 40000}, Vec3{2, 1, 0.5}, grid);
+  EXPECT_FALSE(fits.coarse);
+}
+
+TEST(Cubature, StopsWithinItsBudgetOnADiscontinuity) {
+  Integrand f = shells_across_the_outer_shell(0.01);
+  for (const long budget : {500L, 3000L, 20000L}) {
+    f.evaluations = 0;
+    const QuadratureResult r = integrate_cubature(f, Weight::box, AdaptiveParams{1e-6, 40, budget},
+                                                  Vec3{0.1, 0.1, 0.02}, Panels{});
+    EXPECT_TRUE(r.unresolved) << "budget " << budget;
+    EXPECT_FALSE(r.coarse);
+    EXPECT_LE(r.evaluations, budget);
+    EXPECT_GT(r.evaluations, budget - 66) << "the budget should be used, not abandoned";
+    EXPECT_EQ(f.evaluations, r.evaluations);
+  }
+}
+
+TEST(Cubature, SameIntegrandGivesTheSameBits) {
+  Integrand f = shells_across_the_outer_shell(0.01);
+  const AdaptiveParams params{1e-4, 10, 5000};
+  const QuadratureResult a =
+      integrate_cubature(f, Weight::gaussian, params, Vec3{0.1, 0.1, 0.02}, Panels{2, 2, 1});
+  const QuadratureResult b =
+      integrate_cubature(f, Weight::gaussian, params, Vec3{0.1, 0.1, 0.02}, Panels{2, 2, 1});
+  EXPECT_EQ(a.value, b.value);
+  EXPECT_EQ(a.evaluations, b.evaluations);
+}
+
+TEST(Cubature, PaperStartSeesAWavelengthOnlyWithTwoNodesToIt) {
+  // 5 nodes over u and v: spacing length / 4 against half the wavelength.
+  EXPECT_TRUE(paper_start_sees(Vec3{0.2, 0.2, 0.01}, 0.05, 0.1));
+  EXPECT_FALSE(paper_start_sees(Vec3{0.21, 0.2, 0.01}, 0.05, 0.1));
+  // A thin w has 3 nodes: spacing length / 2.
+  EXPECT_TRUE(paper_start_sees(Vec3{0.2, 0.2, 0.2}, 0.5, 0.2));
+  EXPECT_FALSE(paper_start_sees(Vec3{0.2, 0.2, 0.21}, 0.5, 0.2));
+  EXPECT_TRUE(paper_start_sees(Vec3{1e9, 1e9, 1e9}, 1.0, INFINITY));
 }
 
 }  // namespace

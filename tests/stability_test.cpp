@@ -203,10 +203,11 @@ TEST(Stability, SpreadEightWithManyOctavesStaysWithinBudget) {
 // Returns the pixels still unresolved with an unlimited budget.
 long expect_flags_exactly_where_budget_acted(const Scene& scene, const std::string& extra,
                                              long budget, bool budget_must_act) {
+  // The paper's rule: these cases are about adaptive Simpson's budget and depth limit.
   const Job job = make_job(scene, fmt::format("[[variant]]\nname = \"tight\"\nmode = \"adaptive\"\n"
-                                              "budget = {1}\n{0}\n"
+                                              "rule = \"paper\"\nbudget = {1}\n{0}\n"
                                               "[[variant]]\nname = \"free\"\nmode = \"adaptive\"\n"
-                                              "budget = 1000000\n{0}\n",
+                                              "rule = \"paper\"\nbudget = 1000000\n{0}\n",
                                               extra, budget));
   const Renderer renderer(job);
   const TileBuffer tight = render(renderer, job.variants[0]);

@@ -2,6 +2,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
 #include <cstdint>
 #include <cstring>
 #include <random>
@@ -231,6 +232,61 @@ TEST(Texture, RejectsParametersItCannotEvaluate) {
                })),
                std::invalid_argument);
   EXPECT_NO_THROW(Texture(with([](TextureParams& p) { p.octaves = kMaxOctaves; })));
+}
+
+// kNoiseBound is what the resolving rule's a-priori resolution rests on: |noise| never passes it.
+// Searched where the noise is largest (near the cell centres, where all eight wavelets can add up)
+// and at random, then climbed from the best points.
+TEST(Texture, NoiseStaysWithinItsBound) {
+  std::mt19937_64 random(16);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  double largest = 0.0;
+  Vec3 best;
+  for (int i = 0; i < 400000; ++i) {
+    const Vec3 cell{std::floor(256 * unit(random)), std::floor(256 * unit(random)),
+                    std::floor(256 * unit(random))};
+    const Vec3 p = cell + (i % 2 ? Vec3{0.5, 0.5, 0.5} + Vec3{unit(random) - 0.5, unit(random) - 0.5,
+                                                                unit(random) - 0.5} *
+                                                           0.4
+                                 : Vec3{unit(random), unit(random), unit(random)});
+    const double v = std::abs(noise_reference(p));
+    if (v > largest) largest = v, best = p;
+  }
+  // Climb from the best point found: the largest value nearby, step by step.
+  for (double step = 0.05; step > 1e-6; step *= 0.5) {
+    for (int k = 0; k < 200; ++k) {
+      const Vec3 q = best + Vec3{unit(random) - 0.5, unit(random) - 0.5, unit(random) - 0.5} * step;
+      const double v = std::abs(noise_reference(q));
+      if (v > largest) largest = v, best = q;
+    }
+  }
+  std::printf("largest |noise| found: %.4f (bound %.4f)\n", largest, kNoiseBound);
+  EXPECT_LT(largest, kNoiseBound);
+  EXPECT_GT(largest, 0.9) << "the search must reach the noise's peaks";
+}
+
+TEST(Texture, FinestWavelengthIsTheFinestOctaveThatCanMoveTheColour) {
+  TextureParams params;
+  params.kind = TextureKind::turbulence;
+  params.scale = 4.0;
+  params.octaves = 8;
+  const Texture turbulence(params);
+  EXPECT_DOUBLE_EQ(turbulence.finest_wavelength(), std::ldexp(1.0, -7) / 4.0);
+  // Octave 7 spans 2^-7 kNoiseBound = 0.0096: under a swing of 1e-2 it is left out.
+  EXPECT_DOUBLE_EQ(turbulence.finest_wavelength(1e-2), std::ldexp(1.0, -6) / 4.0);
+  EXPECT_DOUBLE_EQ(turbulence.finest_wavelength(1e-3), std::ldexp(1.0, -7) / 4.0);
+  EXPECT_TRUE(std::isinf(turbulence.finest_wavelength(2.0)));
+  EXPECT_DOUBLE_EQ(make(TextureKind::noise, 3.0).finest_wavelength(), 1.0 / 3.0);
+  EXPECT_TRUE(std::isinf(make(TextureKind::noise, 3.0).finest_wavelength(kNoiseBound)));
+  EXPECT_DOUBLE_EQ(make(TextureKind::bands, 2.0).finest_wavelength(), 1.0 / 32.0);
+  EXPECT_DOUBLE_EQ(make(TextureKind::shells).finest_wavelength(), std::ldexp(1.0, -7) / 10.0);
+  // Marble's stripe, 2 pi / k, is coarser than its turbulence; only the octaves decide.
+  EXPECT_DOUBLE_EQ(make(TextureKind::marble).finest_wavelength(), std::ldexp(1.0, -7));
+  TextureParams flat;
+  flat.kind = TextureKind::marble;
+  flat.frequency = 0.0;
+  flat.amplitude = 0.0;
+  EXPECT_TRUE(std::isinf(Texture(flat).finest_wavelength()));
 }
 
 TEST(Clamp, KeepsOctavesNoShorterThanTheWidth) {

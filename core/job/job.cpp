@@ -61,6 +61,8 @@ constexpr std::array<Name<Mode>, 5> kModes{{{Mode::point, "point"},
                                             {Mode::gauss, "gauss"},
                                             {Mode::adaptive, "adaptive"},
                                             {Mode::supersample, "supersample"}}};
+constexpr std::array<Name<AdaptiveRule>, 2> kAdaptiveRules{
+    {{AdaptiveRule::genz_malik, "genz-malik"}, {AdaptiveRule::paper, "paper"}}};
 constexpr std::array<Name<KernelKind>, 2> kKernels{
     {{KernelKind::surface, "surface"}, {KernelKind::ray, "ray"}}};
 constexpr std::array<Name<Shape>, 3> kShapes{
@@ -109,6 +111,9 @@ bool parse_weight(std::string_view name, Weight& weight) {
 bool parse_mode(std::string_view name, Mode& mode) {
   return lookup(kModes, name, mode);
 }
+bool parse_adaptive_rule(std::string_view name, AdaptiveRule& rule) {
+  return lookup(kAdaptiveRules, name, rule);
+}
 bool parse_kernel(std::string_view name, KernelKind& kernel) {
   return lookup(kKernels, name, kernel);
 }
@@ -127,6 +132,9 @@ std::string_view to_string(Weight weight) {
 }
 std::string_view to_string(Mode mode) {
   return name_of(kModes, mode);
+}
+std::string_view to_string(AdaptiveRule rule) {
+  return name_of(kAdaptiveRules, rule);
 }
 std::string_view to_string(KernelKind kernel) {
   return name_of(kKernels, kernel);
@@ -640,6 +648,7 @@ VariantParams read_variant(const Section& section, const CameraParams& job_camer
   read(section, "max_depth", variant.adaptive.max_depth, 1, kMaxAdaptiveDepth);
   read(section, "budget", variant.adaptive.budget, kMinBudget,
        std::numeric_limits<std::int64_t>::max());
+  read(section, "rule", variant.adaptive.rule, kAdaptiveRules);
   read(section, "samples", variant.samples, 1, kMaxSamples);
   read(section, "fade", variant.clamp.fade);
   read(section, "compensation", variant.clamp.compensation, kCompensations);
@@ -652,7 +661,7 @@ VariantParams read_variant(const Section& section, const CameraParams& job_camer
 
 const std::initializer_list<std::string_view> kVariantKeys = {
     "name",      "mode",      "kernel", "weight",  "depth", "spread",       "order", "split_kink",
-    "tolerance", "max_depth", "budget", "samples", "fade",  "compensation", "camera"};
+    "tolerance", "max_depth", "budget", "rule",    "samples", "fade", "compensation", "camera"};
 
 KernelView read_kernel_view(const Reader& reader, const toml::table* table, std::size_t objects) {
   KernelView view;

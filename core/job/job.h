@@ -62,7 +62,7 @@ struct VariantParams {
   double depth = 0.01;      ///< K_surf: half-height w_o; K_ray: penetration depth
   double spread = 1.0;      ///< scales u_o and v_o
   GaussParams gauss;        ///< order (key `order`), split_kink (key `split_kink`)
-  AdaptiveParams adaptive;  ///< tolerance, max_depth, budget
+  AdaptiveParams adaptive;  ///< tolerance, max_depth, budget, rule (`genz-malik` or `paper`)
   int samples = 4;          ///< supersample: samples x samples a pixel
   ClampParams
       clamp;  ///< fade (key `fade`), compensation (key `compensation`); width from the pixel
@@ -118,12 +118,14 @@ bool parse_texture_kind(std::string_view name, TextureKind& kind);
 bool parse_compensation(std::string_view name, Compensation& compensation);
 bool parse_weight(std::string_view name, Weight& weight);
 bool parse_mode(std::string_view name, Mode& mode);
+bool parse_adaptive_rule(std::string_view name, AdaptiveRule& rule);
 bool parse_kernel(std::string_view name, KernelKind& kernel);
 bool parse_shape(std::string_view name, Shape& shape);
 std::string_view to_string(TextureKind kind);
 std::string_view to_string(Compensation compensation);
 std::string_view to_string(Weight weight);
 std::string_view to_string(Mode mode);
+std::string_view to_string(AdaptiveRule rule);
 std::string_view to_string(KernelKind kernel);
 std::string_view to_string(Shape shape);
 

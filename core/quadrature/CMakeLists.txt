@@ -1,3 +1,3 @@
 # Paper sections 2 and 3: footprint kernels, weights, quadrature. Pure.
-add_library(core_quadrature kernel.cpp weight.cpp quadrature.cpp)
+add_library(core_quadrature kernel.cpp weight.cpp quadrature.cpp cubature.cpp)
 target_link_libraries(core_quadrature PUBLIC core_headers)

@@ -33,6 +33,7 @@ struct QuadratureResult {
   long evaluations = 0;  ///< integrand evaluations (nodes) spent
   bool unresolved =
       false;  ///< adaptive: stopped on the depth limit or the budget, not the tolerance
+  bool coarse = false;  ///< the rule's nodes could not see the texture's detail (cubature.h)
 };
 
 struct GaussParams {
@@ -40,10 +41,17 @@ struct GaussParams {
   bool split_kink = false;  ///< split each axis at 0 (Bartlett's kink): 2 x order points per axis
 };
 
+/// Which adaptive rule `mode = "adaptive"` runs (job key `rule`).
+enum class AdaptiveRule {
+  genz_malik,  ///< the resolving rule (core/quadrature/cubature.h): a-priori cells, Genz-Malik
+  paper,       ///< the paper's nested adaptive Simpson (integrate_adaptive), kept bit for bit
+};
+
 struct AdaptiveParams {
   double tolerance = 1e-3;  ///< bound on the error of the normalised integral, max over channels
-  int max_depth = 10;       ///< recursion depth limit of each 1-d adaptive Simpson
+  int max_depth = 10;       ///< recursion depth limit of each 1-d adaptive rule
   long budget = 20000;      ///< evaluations per pixel
+  AdaptiveRule rule = AdaptiveRule::genz_malik;
 };
 
 inline constexpr int kMaxGaussOrder = 8;

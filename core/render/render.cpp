@@ -14,6 +14,7 @@
 
 #include "core/render/camera.h"
 #include "core/quadrature/kernel.h"
+#include "core/quadrature/cubature.h"
 #include "core/quadrature/quadrature.h"
 #include "core/render/scene.h"
 #include "core/texture/texture.h"
@@ -163,10 +164,23 @@ struct Renderer::Impl {
     if (variant.mode == Mode::gauss) {
       result = integrate_gauss(integrand, variant.weight, variant.gauss);
     } else {
-      result = integrate_adaptive(integrand, variant.weight, variant.adaptive, w_aspect(box));
+      // What the nodes must see: the texture's finest octave that can move the colour by more
+      // than the tolerance, against the box's edges (object space: the map is rigid).
+      const AdaptiveParams& params = variant.adaptive;
+      const double wavelength = texture.finest_wavelength(params.tolerance);
+      const Vec3 lengths{2.0 * box.half_u, 2.0 * box.half_v, 2.0 * box.half_w};
+      if (params.rule == AdaptiveRule::paper) {
+        result = integrate_adaptive(integrand, variant.weight, params, w_aspect(box));
+        result.coarse = !paper_start_sees(lengths, w_aspect(box), wavelength);
+      } else {
+        const Panels panels =
+            resolving_panels(lengths, wavelength, variant.weight, std::max(params.budget, 1L));
+        result = integrate_cubature(integrand, variant.weight, params, lengths, panels);
+      }
     }
     return {result.value, result.evaluations,
-            std::uint8_t(bounded | (result.unresolved ? kUnresolved : 0))};
+            std::uint8_t(bounded | (result.unresolved ? kUnresolved : 0) |
+                         (result.coarse ? kCoarseNodes : 0))};
   }
 
   // samples x samples stratified jittered rays, point sampled, box filtered.

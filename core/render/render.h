@@ -26,7 +26,13 @@ struct Rect {
 enum PixelFlag : std::uint8_t {
   kUnresolved = 1,  ///< adaptive quadrature stopped on its depth limit or budget
   kBounded = 2,     ///< the K_surf box was bounded by the grazing-incidence rule
+  /// adaptive: the rule's nodes could not see the texture's detail (Texture::finest_wavelength at
+  /// the tolerance): the paper's 5-point start was coarser than it, or the resolving rule's budget
+  /// could not afford its a-priori panels (it then carries kUnresolved too). docs/quadrature.md.
+  kCoarseNodes = 4,
 };
+/// Every bit a pixel's flags may carry: a reader of tiles can reject any other.
+inline constexpr std::uint8_t kAllPixelFlags = kUnresolved | kBounded | kCoarseNodes;
 
 /// One rendered rectangle: RGB (float, row-major, 3 per pixel), texture evaluations and flags.
 struct TileBuffer {

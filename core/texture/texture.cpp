@@ -7,7 +7,9 @@
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
+#include <limits>
 #include <mutex>
+#include <numbers>
 #include <stdexcept>
 #include <string>
 
@@ -448,6 +450,65 @@ Rgb Texture::eval_clamped(const Vec3& p, const ClampParams& clamp) const {
     }
   }
   return {};
+}
+
+namespace {
+
+// The steepest slope of marble's colour spline in s, any channel, over s in [-1, 1]: how far a change
+// of its sine's argument can move the colour. Taken once from the spline's cubics.
+double marble_spline_slope() {
+  static const double slope = [] {
+    double steepest = 0.0;
+    constexpr int kSteps = 4096;
+    for (int i = 0; i < kSteps; ++i) {
+      const double s0 = -1.0 + 2.0 * i / kSteps, s1 = -1.0 + 2.0 * (i + 1) / kSteps;
+      const Rgb d = (marble_spline(s1) - marble_spline(s0)) * (1.0 / (s1 - s0));
+      steepest = std::max({steepest, std::abs(d.r), std::abs(d.g), std::abs(d.b)});
+    }
+    return 1.01 * steepest;  // a hair over the sampled steepest, for the cubics between samples
+  }();
+  return slope;
+}
+
+}  // namespace
+
+double Texture::finest_wavelength(double swing) const {
+  const TextureParams& tp = params_;
+  double finest = std::numeric_limits<double>::infinity();
+  // An octave of texture-space wavelength `wavelength` whose values span `range`.
+  auto octave = [&](double wavelength, double range) {
+    if (range > swing) finest = std::min(finest, wavelength / tp.scale);
+  };
+  // Turbulence's octave n: |noise(2^n q)| / 2^n, wavelength 2^-n, range 2^-n kNoiseBound, times
+  // `gain` (the colour's slope in t) and at `frequency` times texture space.
+  auto turbulence_octaves = [&](double gain, double frequency) {
+    for (int n = 0; n < tp.octaves; ++n)
+      octave(std::ldexp(1.0, -n) / frequency, gain * std::ldexp(kNoiseBound, -n));
+  };
+  switch (tp.kind) {
+    case TextureKind::noise:
+      octave(1.0, kNoiseBound);  // 0.5 + 0.5 noise spans kNoiseBound
+      break;
+    case TextureKind::turbulence:
+      turbulence_octaves(1.0, 1.0);
+      break;
+    case TextureKind::marble: {
+      // sin(k x + a t): the stripe has wavelength 2 pi / k and can span the whole spline; the
+      // turbulence moves the sine's argument by a t, the colour by at most the spline's slope.
+      const double slope = marble_spline_slope();
+      if (tp.frequency != 0.0) octave(2.0 * std::numbers::pi / std::abs(tp.frequency), 2.0 * slope);
+      turbulence_octaves(slope * std::abs(tp.amplitude), 1.0);
+      break;
+    }
+    case TextureKind::shells:
+      turbulence_octaves(1.0, kShellCoreFrequency);
+      break;
+    case TextureKind::bands:
+      octave(1.0 / tp.frequency, kBandGain * kNoiseBound);
+      octave(1.0 / tp.high_frequency, kBandGain * kNoiseBound);
+      break;
+  }
+  return finest;
 }
 
 Rgb Texture::mean() const {

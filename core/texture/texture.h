@@ -65,6 +65,15 @@ class Texture {
   /// The standard error of mean(), per channel: zero where mean() is exact.
   Rgb mean_standard_error() const;
 
+  /// What the texture knows of its own detail, for a rule that must resolve it: the shortest
+  /// wavelength, in object space (the texture's scale undone), among its octaves whose values can
+  /// move a colour channel by more than `swing` (the octave's range: amplitude x kNoiseBound for
+  /// an octave of |noise|). An octave whose range is at most `swing` moves the normalised integral
+  /// of any positive rule by at most its range, so a rule may leave it unresolved at a tolerance of
+  /// that size. swing = 0 gives the finest octave's wavelength; +infinity when no octave is left.
+  /// The shells' boundaries are steps, not octaves: they are not in it (docs/textures.md).
+  double finest_wavelength(double swing = 0.0) const;
+
   const TextureParams& params() const { return params_; }
 
  private:
@@ -72,6 +81,11 @@ class Texture {
   TextureParams params_;
   std::shared_ptr<MeanCache> mean_;  // shared by copies: a texture's parameters never change
 };
+
+/// A bound on |noise(p)|: gradient noise in N dimensions with gradients of length g stays within
+/// g sqrt(N) / 2; Perlin's improved noise has N = 3 and g = sqrt(2). Tested against the noise's
+/// largest value found on lattice-cell centres and random points (texture_test).
+inline constexpr double kNoiseBound = 1.2247448713915890;  // sqrt(3/2)
 
 /// The most octaves a texture may sum: 2^30 p still has a fraction for the hit points of a scene.
 inline constexpr int kMaxOctaves = 30;
