@@ -18,6 +18,7 @@
 
 #include "core/texture/figure1.h"
 #include "core/render/image.h"
+#include "core/quadrature/quadrature.h"
 #include "core/texture/texture.h"
 #include "master/outputs.h"
 
@@ -253,10 +254,15 @@ std::optional<std::size_t> comparison_frame(const Job& job,
   return best;
 }
 
-// The far field's true mean is known where the shading is one constant: what the job's camera
-// sees is planes (a directional light shades a plane alike everywhere) of one texture and one
-// normal. Any other object must lie wholly on the far side of the first plane from the eye, where
-// the plane (infinite and opaque) hides it.
+// The far field's target is known where the shading is one constant: what the job's camera sees
+// is planes (a directional light shades a plane alike everywhere) of one texture and one normal.
+// Any other object must lie wholly on the far side of the first plane from the eye, where the
+// plane (infinite and opaque) hides it. The target is the mean of what the pixels see: the
+// texture over the plane itself (Texture::plane_mean: one slice of the noise lattice when the
+// plane lies along a lattice axis, whose mean is not the 3-d mean), and for a frame that filters
+// over K_surf, the slab the boxes cover, |w| <= depth weighted by F across it. K_ray's boxes run
+// into the body along the ray, depth cos(phi) below the surface: in the far field, at grazing phi,
+// the plane itself. A frame with its own camera is compared with its comparison frame instead.
 Json energy_json(const Job& job) {
   Json energy = {{"true_mean", nullptr}, {"standard_error", nullptr}, {"source", "none"}};
   if (job.objects.empty() || job.textures.empty()) return energy;
@@ -274,13 +280,50 @@ Json energy_json(const Job& job) {
     const bool hidden = eye_side > 0 ? side + reach < 0 : side - reach > 0;
     if (!hidden) return energy;
   }
-  const Texture texture(job.textures[first.texture].params);
+  const Texture texture(job.textures[std::size_t(first.texture)].params);
   const Vec3 to_light = -normalize(job.light.direction);
   const double diffuse = std::max(0.0, dot(eye_side >= 0 ? n : -n, to_light));
   const double shading = job.light.ambient + (1.0 - job.light.ambient) * diffuse;
-  energy["true_mean"] = rgb_json(texture.mean() * shading);
-  energy["standard_error"] = rgb_json(texture.mean_standard_error() * shading);
-  energy["source"] = fmt::format("the texture's mean x the plane's shading {:.4f}", shading);
+  const MeanEstimate plane = texture.plane_mean(n);
+  energy["true_mean"] = rgb_json(plane.mean * shading);
+  energy["standard_error"] = rgb_json(plane.standard_error * shading);
+  energy["space_mean"] = rgb_json(texture.mean() * shading);
+  energy["source"] = fmt::format(
+      "the texture's mean over the plane (Texture::plane_mean) x the plane's shading {:.4f}",
+      shading);
+  // The slab a K_surf frame's boxes cover: its mean by the F-weighted split 8-point Gauss rule
+  // across it (16 planes), each plane by Monte Carlo; the errors add (the planes share their
+  // in-plane points, so they are not independent).
+  std::map<std::pair<double, int>, MeanEstimate> slabs;
+  auto slab = [&](double depth, Weight weight) {
+    const auto key = std::make_pair(depth, int(weight));
+    if (auto found = slabs.find(key); found != slabs.end()) return found->second;
+    const detail::AxisRule& rule = detail::gauss_axis(weight, GaussParams{8, true});
+    MeanEstimate m;
+    for (int k = 0; k < rule.count; ++k) {
+      const MeanEstimate at = texture.plane_mean(n, depth * rule.t[std::size_t(k)]);
+      const double a = rule.a[std::size_t(k)] / rule.sum;
+      m.mean += at.mean * a;
+      m.standard_error += at.standard_error * a;
+    }
+    return slabs[key] = m;
+  };
+  std::vector<const VariantParams*> frames;
+  for (const VariantParams& v : job.variants) frames.push_back(&v);
+  if (job.reference) frames.push_back(&*job.reference);
+  Json targets = Json::object();
+  for (const VariantParams* v : frames) {
+    const bool filters_a_slab = (v->mode == Mode::gauss || v->mode == Mode::adaptive) &&
+                                v->kernel == KernelKind::surface && v->depth > 0.0;
+    const MeanEstimate m = filters_a_slab ? slab(v->depth, v->weight) : plane;
+    targets[v->name] = {
+        {"mean", rgb_json(m.mean * shading)},
+        {"standard_error", rgb_json(m.standard_error * shading)},
+        {"surface", filters_a_slab ? fmt::format("the slab w in [-{0}, {0}] ({1} weight)",
+                                                 v->depth, to_string(v->weight))
+                                   : std::string("the plane")}};
+  }
+  energy["frames"] = std::move(targets);
   return energy;
 }
 
@@ -517,12 +560,13 @@ std::string mode_table(const Json& report) {
 
 std::string energy_table(const Json& report) {
   const Json& energy = report.contains("energy") ? report["energy"] : Json();
-  double truth = NAN;
+  auto grey = [](const Json& m) { return (number(m[0]) + number(m[1]) + number(m[2])) / 3.0; };
+  double truth = NAN, space = NAN;
   std::string source = "the reference frame's far-field mean";
   if (has(energy, "true_mean")) {
-    const Json& m = energy["true_mean"];
-    truth = (number(m[0]) + number(m[1]) + number(m[2])) / 3.0;
+    truth = grey(energy["true_mean"]);
     source = energy.value("source", "");
+    if (has(energy, "space_mean")) space = grey(energy["space_mean"]);
   } else {
     for (const Json& v : report["variants"])
       if (v.value("reference", false)) truth = row_of(v).far_mean;
@@ -532,19 +576,32 @@ std::string energy_table(const Json& report) {
   std::string out = fmt::format(
       "## Energy\n\n"
       "The far field's mean colour (the mean of the three channels over the textured pixels of the "
-      "top half) against the true mean ({}: {}); a frame with its own view against the far-field "
-      "mean of the frame it is compared with. Clamping without compensation loses energy there "
-      "(figure 5); the paper's figure 1 shows the same loss for a sum of sines cut to fewer "
-      "terms.\n\n"
-      "| frame | mode | far-field mean | true mean | ratio |\n|---|---|---|---|---|\n",
-      source, fixed(truth, 4));
+      "top half) against the mean of what its pixels see ({}: {}; over the slab a K_surf frame's "
+      "boxes cover, for that frame; the texture's 3-d mean would be {}); a frame with its own view "
+      "against the far-field mean of the frame it is compared with. Clamping without compensation "
+      "loses energy there (figure 5); the paper's figure 1 shows the same loss for a sum of sines "
+      "cut to fewer terms.\n\n"
+      "| frame | mode | far-field mean | target | standard error | surface | ratio |\n"
+      "|---|---|---|---|---|---|---|\n",
+      source, fixed(truth, 4), fixed(space, 4));
+  const Json frames = has(energy, "frames") ? energy["frames"] : Json::object();
   for (const Json& v : report["variants"]) {
     const Row r = row_of(v);
-    double row_truth = truth;
-    if (v.value("own_camera", false))
+    double row_truth = truth, row_error = NAN;
+    std::string surface = frames.empty() ? "" : "the plane";
+    if (frames.contains(r.name)) {
+      row_truth = grey(frames[r.name]["mean"]);
+      row_error = grey(frames[r.name]["standard_error"]);
+      surface = frames[r.name].value("surface", "");
+    }
+    if (v.value("own_camera", false)) {
       row_truth = far_means.count(r.compared_with) ? far_means[r.compared_with] : NAN;
-    out += fmt::format("| {} | {} | {} | {} | {} |\n", r.name, parameters_text(v),
-                       fixed(r.far_mean, 4), fixed(row_truth, 4), fixed(r.far_mean / row_truth, 3));
+      row_error = NAN;
+      surface = "frame " + r.compared_with;
+    }
+    out += fmt::format("| {} | {} | {} | {} | {} | {} | {} |\n", r.name, parameters_text(v),
+                       fixed(r.far_mean, 4), fixed(row_truth, 4), fixed(row_error, 4), surface,
+                       fixed(r.far_mean / row_truth, 3));
   }
   out +=
       "\nFigure 1: f(t) = sum of sin(n t), n = 1..N, on [-10, 10]; I = integral of f^2 "
@@ -579,6 +636,10 @@ std::string files_section(const Json& report, const std::string& dir) {
 }
 
 }  // namespace
+
+ReportJson energy_targets(const Job& job) {
+  return energy_json(job);
+}
 
 // ---------------------------------------------------------------------------------------------
 

@@ -56,6 +56,11 @@ struct FrameCounts {
 /// pull its means down.
 FrameCounts frame_counts(const TileBuffer& frame, long full_evals = 0);
 
+/// report.json's "energy": the far field's target for each frame, the mean of what its pixels see
+/// (a plane's own mean, or the slab a K_surf frame's boxes cover), with its standard error; the
+/// source "none" where the shading is not one constant (docs/report.md).
+ReportJson energy_targets(const Job& job);
+
 /// max over channels |frame - reference| per pixel, row-major: the error map.
 std::vector<float> error_map(const TileBuffer& frame, const TileBuffer& reference);
 

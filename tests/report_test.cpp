@@ -17,7 +17,9 @@
 #include <fmt/core.h>
 #include <nlohmann/json.hpp>
 
+#include "core/job/job.h"
 #include "core/render/image.h"
+#include "core/texture/texture.h"
 #include "master/outputs.h"
 #include "master/report.h"
 
@@ -104,6 +106,28 @@ TEST(ReportCounts, FlagsAreCountedByKind) {
   const FrameCounts c = frame_counts(frame);
   EXPECT_EQ(c.unresolved, 2);
   EXPECT_EQ(c.bounded, 2);
+}
+
+// Figure 5's plane is one slice of the noise lattice: its target is the plane's own mean, the
+// K_surf frames' the slab their boxes cover, and neither is the texture's 3-d mean.
+TEST(ReportEnergy, APlanesTargetIsWhatItsPixelsSee) {
+  const Job job = load_job(std::string(SOLIDFARM_SOURCE_DIR) + "/jobs/figure5.toml");
+  const ReportJson energy = energy_targets(job);
+  const Texture texture(job.textures[0].params);
+  const MeanEstimate plane = texture.plane_mean({0.0, 1.0, 0.0});
+  ASSERT_TRUE(energy["true_mean"].is_array());
+  EXPECT_DOUBLE_EQ(energy["true_mean"][0].get<double>(), plane.mean.r);  // shading 1
+  EXPECT_DOUBLE_EQ(energy["standard_error"][0].get<double>(), plane.standard_error.r);
+  EXPECT_NEAR(plane.mean.r, 0.4581, 4 * plane.standard_error.r);
+  EXPECT_DOUBLE_EQ(energy["space_mean"][0].get<double>(), texture.mean().r);
+  const ReportJson& frames = energy["frames"];
+  EXPECT_EQ(frames["point"]["surface"], "the plane");
+  EXPECT_EQ(frames["clamp-compensated"]["surface"], "the plane");
+  EXPECT_EQ(frames["gauss"]["surface"], "the slab w in [-0.01, 0.01] (box weight)");
+  const double slab = frames["gauss"]["mean"][0].get<double>();
+  EXPECT_NEAR(slab, 0.4560, 4 * plane.standard_error.r);
+  EXPECT_LT(slab, plane.mean.r) << "the slab reaches heights where the slice is darker";
+  EXPECT_GT(plane.mean.r - texture.mean().r, 20 * plane.standard_error.r);
 }
 
 TEST(FittedExponent, RecoversAPowerLaw) {

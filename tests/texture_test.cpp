@@ -289,6 +289,51 @@ TEST(Texture, FinestWavelengthIsTheFinestOctaveThatCanMoveTheColour) {
   EXPECT_TRUE(std::isinf(Texture(flat).finest_wavelength()));
 }
 
+// Figure 5's plane: y = 0 under turbulence of scale 4 offset by 0.1 in y, one slice of the noise
+// lattice (q_y = -0.4). Its mean is the sum of its octaves' slice means, not the 3-d mean.
+TEST(Texture, APlaneAlongTheLatticeHasItsSlicesMeanNotTheSpatialOne) {
+  TextureParams params;
+  params.kind = TextureKind::turbulence;
+  params.scale = 4.0;
+  params.octaves = 8;
+  params.offset = {0.0, 0.1, 0.0};
+  const Texture texture(params);
+  const MeanEstimate plane = texture.plane_mean({0.0, 1.0, 0.0});
+  const std::vector<double> octaves = texture.slice_octave_means({0.0, 1.0, 0.0});
+  ASSERT_EQ(octaves.size(), 8u);
+  double sum = 0.0;
+  for (std::size_t n = 0; n < octaves.size(); ++n) sum += std::ldexp(octaves[n], -int(n));
+  std::printf("plane %.4f +- %.4f, octave slices sum %.4f, 3-d mean %.4f; octaves:", plane.mean.r,
+              plane.standard_error.r, sum, texture.mean().r);
+  for (const double m : octaves) std::printf(" %.4f", m);
+  std::printf("\n");
+  EXPECT_NEAR(plane.mean.r, sum, 4 * plane.standard_error.r + 1e-3);
+  EXPECT_GT(plane.mean.r - texture.mean().r, 10 * plane.standard_error.r)
+      << "the slice is brighter than space";
+  for (const double m : octaves) EXPECT_GT(std::abs(m - kMeanAbsNoise), 0.003);
+  // A plane in general position passes through every height of the lattice: the spatial mean.
+  const MeanEstimate tilted = texture.plane_mean({0.3, 1.0, 0.2});
+  EXPECT_NEAR(tilted.mean.r, texture.mean().r, 4 * tilted.standard_error.r + 1e-3);
+  EXPECT_TRUE(texture.slice_octave_means({0.3, 1.0, 0.2}).empty());
+}
+
+TEST(Clamp, MeanCompensationOnASliceUsesTheSlicesOctaveMeans) {
+  TextureParams params;
+  params.kind = TextureKind::turbulence;
+  params.scale = 4.0;
+  params.offset = {0.0, 0.1, 0.0};
+  const Texture texture(params);
+  const std::vector<double> octaves = texture.slice_octave_means({0.0, 1.0, 0.0});
+  ClampParams clamp;
+  clamp.width = 1e6;  // every octave dropped
+  clamp.compensation = Compensation::mean;
+  EXPECT_NEAR(texture.eval_clamped({0.3, 0.0, 0.7}, clamp).r, texture.mean().r, 1e-12);
+  double expected = 0.0;
+  for (std::size_t n = 0; n < octaves.size(); ++n) expected += std::ldexp(octaves[n], -int(n));
+  EXPECT_NEAR(texture.eval_clamped({0.3, 0.0, 0.7}, clamp, octaves).r, expected, 1e-12);
+  EXPECT_NEAR(expected, texture.plane_mean({0.0, 1.0, 0.0}).mean.r, 2e-3);
+}
+
 TEST(Clamp, KeepsOctavesNoShorterThanTheWidth) {
   EXPECT_EQ(clamp_octave_weight(0.25, 0.25, false), 1.0);
   EXPECT_EQ(clamp_octave_weight(0.25, 0.2500001, false), 0.0);

@@ -80,11 +80,27 @@ struct Renderer::Impl {
   std::vector<Texture> textures;
   std::unique_ptr<Scene> scene;
   Vec3 to_light;  // unit, towards the light
+  /// Per body: a plane along a lattice axis of its texture is one slice of the noise lattice,
+  /// whose octaves have their own means; compensated clamping puts those back (empty elsewhere).
+  std::vector<std::vector<double>> slice_octave_means;
 
   explicit Impl(const Job& j) : job(j), to_light(-normalize(j.light.direction)) {
     for (const NamedTexture& t : job.textures) textures.emplace_back(t.params);
     std::vector<Body> bodies = bodies_of(job);
     if (job.kernel_view.enabled) bodies.push_back(kernel_boxes(bodies));
+    slice_octave_means.resize(bodies.size());
+    bool compensated = false;
+    for (const VariantParams& v : job.variants)
+      compensated |= v.mode == Mode::clamp && v.clamp.compensation != Compensation::none;
+    if (job.reference)
+      compensated |= job.reference->mode == Mode::clamp &&
+                     job.reference->clamp.compensation != Compensation::none;
+    for (std::size_t i = 0; compensated && i < bodies.size(); ++i) {
+      const Body& b = bodies[i];
+      if (b.shape == Shape::plane && b.texture >= 0 && !b.soup)
+        slice_octave_means[i] = textures[std::size_t(b.texture)].slice_octave_means(
+            b.rotation.apply_inverse(b.normal));
+    }
     scene = std::make_unique<Scene>(std::move(bodies));
   }
 
@@ -149,7 +165,8 @@ struct Renderer::Impl {
       // The footprint's width on the surface, from the same pixel cone (docs/kernels.md).
       ClampParams clamp = variant.clamp;
       clamp.width = clamp_width(box);
-      return {texture.eval_clamped(p_object, clamp), 1, bounded};
+      return {texture.eval_clamped(p_object, clamp, slice_octave_means[std::size_t(hit.body)]), 1,
+              bounded};
     }
 
     // The box in the texture's object space (a rigid map, so the normalised integral is the same).

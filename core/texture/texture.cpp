@@ -12,6 +12,7 @@
 #include <numbers>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 #include "core/texture/noise.h"
 
@@ -89,7 +90,7 @@ struct Octave {
 };
 
 Rgb clamped_octave_sum(std::span<const Octave> octaves, const Vec3& q, double width,
-                       const ClampParams& clamp) {
+                       const ClampParams& clamp, std::span<const double> octave_means) {
   std::array<double, kMaxOctaves> weight{}, value{};
   double all = 0.0, kept = 0.0;
   for (std::size_t n = 0; n < octaves.size(); ++n) {
@@ -105,21 +106,24 @@ Rgb clamped_octave_sum(std::span<const Octave> octaves, const Vec3& q, double wi
   Rgb sum;
   for (std::size_t n = 0; n < octaves.size(); ++n) {
     const double a = octaves[n].amplitude, w = weight[n], v = value[n];
+    // A dropped octave's mean where the pixels are: on a lattice slice its own (ClampParams).
+    const double mean = n < octave_means.size() ? octave_means[n] : kMeanAbsNoise;
     double contribution = a * w * v;
-    if (compensation == Compensation::mean) contribution += a * (1.0 - w) * kMeanAbsNoise;
+    if (compensation == Compensation::mean) contribution += a * (1.0 - w) * mean;
     if (compensation == Compensation::scale) contribution *= all / kept;
     sum += octaves[n].colour * contribution;
   }
   return sum;
 }
 
-double clamped_turbulence(const Vec3& q, int octaves, double width, const ClampParams& clamp) {
+double clamped_turbulence(const Vec3& q, int octaves, double width, const ClampParams& clamp,
+                          std::span<const double> octave_means) {
   std::array<Octave, kMaxOctaves> list;
   for (int n = 0; n < octaves; ++n) {
     list[static_cast<std::size_t>(n)] = {std::ldexp(1.0, n), std::ldexp(1.0, -n), kWhite};
   }
   return clamped_octave_sum(std::span(list.data(), static_cast<std::size_t>(octaves)), q, width,
-                            clamp)
+                            clamp, octave_means)
       .r;
 }
 
@@ -424,7 +428,8 @@ void Texture::eval(const Vec3& origin, const Vec3& a, const Vec3& b, const Vec3&
       out.data());
 }
 
-Rgb Texture::eval_clamped(const Vec3& p, const ClampParams& clamp) const {
+Rgb Texture::eval_clamped(const Vec3& p, const ClampParams& clamp,
+                          std::span<const double> octave_means) const {
   const TextureParams& tp = params_;
   const Vec3 q = (p - tp.offset) * tp.scale;
   const double width = clamp.width * tp.scale;
@@ -434,19 +439,19 @@ Rgb Texture::eval_clamped(const Vec3& p, const ClampParams& clamp) const {
       // every compensation keeps the grey base and the kept part of the octave.
       return grey(0.5 + 0.5 * clamp_octave_weight(1.0, width, clamp.fade) * noise(q));
     case TextureKind::turbulence:
-      return grey(clamped_turbulence(q, tp.octaves, width, clamp));
+      return grey(clamped_turbulence(q, tp.octaves, width, clamp, octave_means));
     case TextureKind::marble:
-      return marble_colour(tp, q.x, clamped_turbulence(q, tp.octaves, width, clamp));
+      return marble_colour(tp, q.x, clamped_turbulence(q, tp.octaves, width, clamp, octave_means));
     case TextureKind::shells: {
       const double r = length(q);
       if (r > kShellInner) return shells_colour(r, 0.0);
       return shells_colour(r, clamped_turbulence(q * kShellCoreFrequency, tp.octaves,
-                                                 width * kShellCoreFrequency, clamp));
+                                                 width * kShellCoreFrequency, clamp, octave_means));
     }
     case TextureKind::bands: {
       const std::array<Octave, 2> bands = {{{tp.frequency, 1.0, kBandLowColour * kBandGain},
                                             {tp.high_frequency, 1.0, kBandHighColour * kBandGain}}};
-      return clamped_octave_sum(bands, q, width, clamp);
+      return clamped_octave_sum(bands, q, width, clamp, octave_means);
     }
   }
   return {};
@@ -509,6 +514,116 @@ double Texture::finest_wavelength(double swing) const {
       break;
   }
   return finest;
+}
+
+namespace {
+
+// Two unit vectors spanning the plane with unit normal n: the lattice axes when n is one, so that
+// a square of the plane is a whole number of the noise's periods.
+void plane_axes(const Vec3& n, Vec3& a, Vec3& b, int& lattice_axis) {
+  lattice_axis = -1;
+  for (int k = 0; k < 3; ++k)
+    if (n[(k + 1) % 3] == 0.0 && n[(k + 2) % 3] == 0.0) lattice_axis = k;
+  const Vec3 axes[3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}};
+  if (lattice_axis >= 0) {
+    a = axes[(lattice_axis + 1) % 3];
+    b = axes[(lattice_axis + 2) % 3];
+    return;
+  }
+  int least = 0;  // the axis most nearly in the plane
+  for (int k = 1; k < 3; ++k)
+    if (std::abs(n[k]) < std::abs(n[least])) least = k;
+  a = normalize(cross(n, axes[least]));
+  b = cross(n, a);
+}
+
+// The mean and standard error of f over one jittered point in each of strata x strata cells of
+// the square origin + [0, side)^2 spanned by a and b, evaluated in batches by `batch`.
+template <class Batch>
+MeanEstimate stratified_square_mean(const Vec3& origin, const Vec3& a, const Vec3& b, double side,
+                                    int strata, Batch&& batch) {
+  std::uint64_t state = kMeanSeed;
+  std::vector<Vec3> points;
+  std::vector<Rgb> colours;
+  points.reserve(std::size_t(strata) * 4);
+  Rgb sum, sum_sq;
+  const double cell = side / strata;
+  for (int i = 0; i < strata; ++i) {
+    points.clear();
+    for (int j = 0; j < strata; ++j) {
+      const double s = (i + uniform01(state)) * cell, t = (j + uniform01(state)) * cell;
+      points.push_back(origin + a * s + b * t);
+    }
+    colours.resize(points.size());
+    batch(points, colours);
+    for (const Rgb& c : colours) {
+      sum += c;
+      sum_sq += c * c;
+    }
+  }
+  const double n = double(strata) * strata;
+  const Rgb mean = sum * (1.0 / n);
+  const Rgb variance = sum_sq * (1.0 / n) - mean * mean;
+  auto root = [n](double v) { return std::sqrt(std::max(v, 0.0) / (n - 1.0)); };
+  return {mean, {root(variance.r), root(variance.g), root(variance.b)}};
+}
+
+constexpr int kPlaneStrata = 512;  // 2^18 points on a plane
+constexpr int kSliceStrata = 256;  // 2^16 points on an octave's slice
+
+}  // namespace
+
+MeanEstimate Texture::plane_mean(const Vec3& normal, double height) const {
+  const Vec3 n = normalize(normal);
+  Vec3 a, b;
+  int lattice_axis;
+  plane_axes(n, a, b, lattice_axis);
+  // 256 texture-space units a side: the noise's period along the lattice axes.
+  const double side = 256.0 / params_.scale;
+  return stratified_square_mean(n * height, a, b, side, kPlaneStrata,
+                                [&](std::span<const Vec3> p, std::span<Rgb> out) { eval(p, out); });
+}
+
+std::vector<double> Texture::slice_octave_means(const Vec3& normal) const {
+  const TextureParams& tp = params_;
+  const Vec3 n = normalize(normal);
+  Vec3 a, b;
+  int axis;
+  plane_axes(n, a, b, axis);
+  std::vector<double> frequencies;
+  switch (tp.kind) {
+    case TextureKind::noise:
+      return {};  // one signed octave: its compensation adds nothing (eval_clamped)
+    case TextureKind::turbulence:
+    case TextureKind::marble:
+    case TextureKind::shells:
+      for (int k = 0; k < tp.octaves; ++k)
+        frequencies.push_back(std::ldexp(tp.kind == TextureKind::shells ? kShellCoreFrequency : 1.0, k));
+      break;
+    case TextureKind::bands:
+      frequencies = {tp.frequency, tp.high_frequency};
+      break;
+  }
+  if (axis < 0) return {};
+  // The plane through the object-space origin is q_axis = -offset_axis x scale in texture space.
+  const double height = -tp.offset[axis] * tp.scale;
+  std::vector<double> means;
+  for (const double f : frequencies) {
+    // |noise| on the slice f q_axis = f height, over one period of the other two axes.
+    Vec3 origin{};
+    (axis == 0 ? origin.x : axis == 1 ? origin.y : origin.z) = f * height;
+    const MeanEstimate m = stratified_square_mean(
+        origin, a, b, 256.0, kSliceStrata, [](std::span<const Vec3> p, std::span<Rgb> out) {
+          std::vector<float> v(p.size());
+          noise(p, v);
+          for (std::size_t i = 0; i < p.size(); ++i) {
+            const double x = std::abs(double(v[i]));
+            out[i] = {x, x, x};
+          }
+        });
+    means.push_back(m.mean.r);
+  }
+  return means;
 }
 
 Rgb Texture::mean() const {

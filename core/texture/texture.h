@@ -7,6 +7,7 @@
 
 #include <memory>
 #include <span>
+#include <vector>
 
 #include "core/color.h"
 #include "core/vec.h"
@@ -40,6 +41,12 @@ struct ClampParams {
   Compensation compensation = Compensation::none;
 };
 
+/// A mean colour estimated over a surface, with its standard error per channel (zero if exact).
+struct MeanEstimate {
+  Rgb mean;
+  Rgb standard_error;
+};
+
 /// A texture ready to evaluate. Immutable after construction, so any thread may use it.
 class Texture {
  public:
@@ -56,7 +63,11 @@ class Texture {
   void eval(const Vec3& origin, const Vec3& a, const Vec3& b, const Vec3& c,
             std::span<const Vec3> uvw, std::span<Rgb> out) const;
   /// The texture with its octave sum clamped to the footprint width (the `clamp` mode).
-  Rgb eval_clamped(const Vec3& p, const ClampParams& clamp) const;
+  /// `octave_means`: the mean of each octave's |noise| where the pixels are (slice_octave_means),
+  /// in the order the texture sums its octaves, for the `mean` compensation (and `scale`'s fallback);
+  /// empty: the 3-d mean kMeanAbsNoise for every octave.
+  Rgb eval_clamped(const Vec3& p, const ClampParams& clamp,
+                   std::span<const double> octave_means = {}) const;
 
   /// The texture's true spatial mean colour: exact from kMeanAbsNoise for noise, turbulence and
   /// bands; a deterministic Monte Carlo estimate for marble (over the noise's period) and shells
@@ -64,6 +75,23 @@ class Texture {
   Rgb mean() const;
   /// The standard error of mean(), per channel: zero where mean() is exact.
   Rgb mean_standard_error() const;
+
+  /// The texture's mean over the plane of object space {p : p . n = height}, n = the unit
+  /// `normal` (a plane object's own frame puts it through the origin: docs/render.md): what the
+  /// pixels of a plane see, where the 3-d mean() is the mean over all of space. Monte Carlo,
+  /// one jittered point in each of 512 x 512 strata of a 256 x 256 square of texture space on the
+  /// plane (the noise's period, so unbiased for a plane along a lattice axis), splitmix64 seed
+  /// 1991; the standard error from the samples' spread (an upper bound under stratification).
+  MeanEstimate plane_mean(const Vec3& normal, double height = 0.0) const;
+  /// Where a plane of object space through the origin with `normal` lies along a lattice axis of
+  /// texture space (its normal is an axis there, so it is one slice q_axis = const of the noise
+  /// lattice): the mean of |noise| of each of the texture's clamped octaves on that slice, in the
+  /// order clamping sums them (turbulence's octave n at frequency 2^n, the shells' core at 10 x 2^n,
+  /// bands' low then high channel; none for noise). Empty for any other plane. One octave of
+  /// |noise| on a slice has a mean that depends on the slice's fractional height in the lattice,
+  /// 0.2158 to 0.2375 (docs/textures.md), against the 3-d kMeanAbsNoise = 0.2204. Measured as
+  /// plane_mean is, 2^16 points an octave.
+  std::vector<double> slice_octave_means(const Vec3& normal) const;
 
   /// What the texture knows of its own detail, for a rule that must resolve it: the shortest
   /// wavelength, in object space (the texture's scale undone), among its octaves whose values can
