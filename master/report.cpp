@@ -10,6 +10,7 @@
 #include <fstream>
 #include <limits>
 #include <map>
+#include <random>
 #include <set>
 #include <sstream>
 #include <stdexcept>
@@ -263,9 +264,59 @@ std::optional<std::size_t> comparison_frame(const Job& job,
 // over K_surf, the slab the boxes cover, |w| <= depth weighted by F across it. K_ray's boxes run
 // into the body along the ray, depth cos(phi) below the surface: in the far field, at grazing phi,
 // the plane itself. A frame with its own camera is compared with its comparison frame instead.
+// The texture's mean over an object's own surface, in its object space (docs/render.md): a plane's
+// by Texture::plane_mean; a sphere's and a box's by Monte Carlo, 2^18 points uniform by area
+// (std::mt19937_64, seed 1991), with the standard error from their spread.
+MeanEstimate surface_mean(const ObjectParams& object, const Texture& texture) {
+  if (object.shape == Shape::plane) return texture.plane_mean(object.normal);
+  constexpr int kPoints = 1 << 18;
+  std::mt19937_64 random(1991);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  const Vec3 h = object.size * 0.5;
+  const double faces[3] = {h.y * h.z, h.x * h.z, h.x * h.y};  // area of a face across x, y, z
+  std::vector<Vec3> points(kPoints);
+  for (Vec3& p : points) {
+    if (object.shape == Shape::sphere) {
+      const double z = 2.0 * unit(random) - 1.0, phi = 2.0 * std::acos(-1.0) * unit(random);
+      const double r = std::sqrt(std::max(0.0, 1.0 - z * z));
+      p = Vec3{r * std::cos(phi), r * std::sin(phi), z} * object.radius;
+      continue;
+    }
+    const double pick = unit(random) * (faces[0] + faces[1] + faces[2]);
+    const int axis = pick < faces[0] ? 0 : pick < faces[0] + faces[1] ? 1 : 2;
+    const double a = 2.0 * unit(random) - 1.0, b = 2.0 * unit(random) - 1.0;
+    const double side = unit(random) < 0.5 ? -1.0 : 1.0;
+    p = axis == 0 ? Vec3{side * h.x, a * h.y, b * h.z}
+                  : axis == 1 ? Vec3{a * h.x, side * h.y, b * h.z} : Vec3{a * h.x, b * h.y, side * h.z};
+  }
+  std::vector<Rgb> colours(points.size());
+  texture.eval(points, colours);
+  Rgb sum, sum_sq;
+  for (const Rgb& c : colours) {
+    sum += c;
+    sum_sq += c * c;
+  }
+  const double n = kPoints;
+  const Rgb mean = sum * (1.0 / n), variance = sum_sq * (1.0 / n) - mean * mean;
+  auto root = [n](double v) { return std::sqrt(std::max(v, 0.0) / (n - 1.0)); };
+  return {mean, {root(variance.r), root(variance.g), root(variance.b)}};
+}
+
 Json energy_json(const Job& job) {
   Json energy = {{"true_mean", nullptr}, {"standard_error", nullptr}, {"source", "none"}};
   if (job.objects.empty() || job.textures.empty()) return energy;
+  // Every object's own surface mean, unshaded: what its pixels see of the texture, wherever the
+  // shading is not one constant and the table has to fall back on the reference frame.
+  Json surfaces = Json::array();
+  for (std::size_t i = 0; i < job.objects.size(); ++i) {
+    const ObjectParams& o = job.objects[i];
+    const MeanEstimate m = surface_mean(o, Texture(job.textures[std::size_t(o.texture)].params));
+    surfaces.push_back({{"object", i},
+                        {"shape", to_string(o.shape)},
+                        {"mean", rgb_json(m.mean)},
+                        {"standard_error", rgb_json(m.standard_error)}});
+  }
+  energy["surfaces"] = std::move(surfaces);
   const ObjectParams& first = job.objects.front();
   if (first.shape != Shape::plane) return energy;
   const Vec3 n = normalize(first.normal);
@@ -602,6 +653,16 @@ std::string energy_table(const Json& report) {
     out += fmt::format("| {} | {} | {} | {} | {} | {} | {} |\n", r.name, parameters_text(v),
                        fixed(r.far_mean, 4), fixed(row_truth, 4), fixed(row_error, 4), surface,
                        fixed(r.far_mean / row_truth, 3));
+  }
+  if (has(energy, "surfaces") && !energy["surfaces"].empty()) {
+    out += "\nEach object's texture over its own surface, unshaded (what its pixels see of it):\n\n"
+           "| object | shape | mean (r, g, b) | standard error |\n|---|---|---|---|\n";
+    for (const Json& o : energy["surfaces"]) {
+      const Json& m = o["mean"];
+      out += fmt::format("| {} | {} | {}, {}, {} | {} |\n", o.value("object", 0),
+                         o.value("shape", ""), fixed(number(m[0]), 4), fixed(number(m[1]), 4),
+                         fixed(number(m[2]), 4), fixed(grey(o["standard_error"]), 4));
+    }
   }
   out +=
       "\nFigure 1: f(t) = sum of sin(n t), n = 1..N, on [-10, 10]; I = integral of f^2 "

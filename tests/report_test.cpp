@@ -7,6 +7,8 @@
 
 #include <gtest/gtest.h>
 
+#include <cstdio>
+
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
@@ -128,6 +130,34 @@ TEST(ReportEnergy, APlanesTargetIsWhatItsPixelsSee) {
   EXPECT_NEAR(slab, 0.4560, 4 * plane.standard_error.r);
   EXPECT_LT(slab, plane.mean.r) << "the slab reaches heights where the slice is darker";
   EXPECT_GT(plane.mean.r - texture.mean().r, 20 * plane.standard_error.r);
+  ASSERT_EQ(energy["surfaces"].size(), 1u);
+  EXPECT_DOUBLE_EQ(energy["surfaces"][0]["mean"][0].get<double>(), plane.mean.r);
+}
+
+// A sphere or a box is not shaded by one constant: no frame target, but each object's own surface
+// mean with its standard error (a constant texture's is itself, exactly).
+TEST(ReportEnergy, ASpheresAndABoxsSurfaceMeansAreReported) {
+  Job job = load_job(std::string(SOLIDFARM_SOURCE_DIR) + "/jobs/figure8.toml");
+  ObjectParams sphere = job.objects[0];
+  sphere.shape = Shape::sphere;
+  sphere.radius = 0.7;
+  job.objects.push_back(sphere);
+  const ReportJson energy = energy_targets(job);
+  EXPECT_EQ(energy["source"], "none");
+  ASSERT_EQ(energy["surfaces"].size(), 2u);
+  for (const ReportJson& s : energy["surfaces"]) {
+    const double mean = s["mean"][1].get<double>(), error = s["standard_error"][1].get<double>();
+    EXPECT_GT(error, 0.0);
+    EXPECT_LT(error, 2e-3);
+    EXPECT_GT(mean, 0.2);
+    EXPECT_LT(mean, 1.0);
+  }
+  EXPECT_EQ(energy["surfaces"][0]["shape"], "box");
+  EXPECT_EQ(energy["surfaces"][1]["shape"], "sphere");
+  // Marble over the block's faces is not marble's mean over its period: the faces see their own.
+  const double box = energy["surfaces"][0]["mean"][1].get<double>();
+  const double space = Texture(job.textures[0].params).mean().g;
+  std::printf("marble block's faces %.4f, marble's mean over its period %.4f\n", box, space);
 }
 
 TEST(FittedExponent, RecoversAPowerLaw) {
