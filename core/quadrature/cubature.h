@@ -18,7 +18,7 @@
 //    budget or a cell reaches the depth limit.
 // A global rule spends its evaluations where the error is, where a nested one must meet a share of
 // the tolerance at every inner integral (a nested 7-point Gauss-Kronrod version of this rule, tried
-// first, spent 2 to 3 times as much on the test planes).
+// first, spent 3 to 10 times as much on the test planes: docs/quadrature.md).
 //
 // The integrand and the normalisation are those of quadrature.h: sum(F f) / sum(F).
 #pragma once
