@@ -74,6 +74,12 @@ mode = "adaptive"
 tolerance = 1e-2
 
 [[variant]]
+name = "adaptive-paper"
+mode = "adaptive"
+rule = "paper"
+tolerance = 1e-2
+
+[[variant]]
 name = "ray"
 mode = "gauss"
 kernel = "ray"
