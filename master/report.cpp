@@ -12,6 +12,7 @@
 #include <fstream>
 #include <limits>
 #include <map>
+#include <random>
 #include <set>
 #include <sstream>
 #include <stdexcept>
@@ -23,6 +24,7 @@
 #include "core/texture/figure1.h"
 #include "core/job/job.h"
 #include "core/render/image.h"
+#include "core/quadrature/quadrature.h"
 #include "core/stop_signal.h"
 #include "core/texture/texture.h"
 #include "master/outputs.h"
@@ -130,7 +132,7 @@ Json counts_json(const FrameCounts& c) {
             {"mean_textured", c.textured > 0 ? static_cast<double>(c.textured_total) /
                                                    static_cast<double>(c.textured)
                                              : 0.0}}},
-          {"flags", {{"unresolved", c.unresolved}, {"bounded", c.bounded}}},
+          {"flags", {{"unresolved", c.unresolved}, {"bounded", c.bounded}, {"coarse", c.coarse}}},
           {"mean", rgb_json(c.mean)},
           {"far_mean", rgb_json(c.far_mean)},
           {"far_textured_pixels", c.far_textured}};
@@ -295,13 +297,68 @@ std::optional<std::size_t> comparison_frame(const Job& job,
   return best;
 }
 
-// The far field's true mean is known where the shading is one constant: what the job's camera
-// sees is planes (a directional light shades a plane alike everywhere) of one texture and one
-// normal. Any other object must lie wholly on the far side of the first plane from the eye, where
-// the plane (infinite and opaque) hides it.
+// The far field's target is known where the shading is one constant: what the job's camera sees
+// is planes (a directional light shades a plane alike everywhere) of one texture and one normal.
+// Any other object must lie wholly on the far side of the first plane from the eye, where the
+// plane (infinite and opaque) hides it. The target is the mean of what the pixels see: the
+// texture over the plane itself (Texture::plane_mean: one slice of the noise lattice when the
+// plane lies along a lattice axis, whose mean is not the 3-d mean), and for a frame that filters
+// over K_surf, the slab the boxes cover, |w| <= depth weighted by F across it. K_ray's boxes run
+// into the body along the ray, depth cos(phi) below the surface: in the far field, at grazing phi,
+// the plane itself. A frame with its own camera is compared with its comparison frame instead.
+// The texture's mean over an object's own surface, in its object space (docs/render.md): a plane's
+// by Texture::plane_mean; a sphere's and a box's by Monte Carlo, 2^18 points uniform by area
+// (std::mt19937_64, seed 1991), with the standard error from their spread.
+MeanEstimate surface_mean(const ObjectParams& object, const Texture& texture) {
+  if (object.shape == Shape::plane) return texture.plane_mean(object.normal);
+  constexpr int kPoints = 1 << 18;
+  std::mt19937_64 random(1991);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  const Vec3 h = object.size * 0.5;
+  const double faces[3] = {h.y * h.z, h.x * h.z, h.x * h.y};  // area of a face across x, y, z
+  std::vector<Vec3> points(kPoints);
+  for (Vec3& p : points) {
+    if (object.shape == Shape::sphere) {
+      const double z = 2.0 * unit(random) - 1.0, phi = 2.0 * std::acos(-1.0) * unit(random);
+      const double r = std::sqrt(std::max(0.0, 1.0 - z * z));
+      p = Vec3{r * std::cos(phi), r * std::sin(phi), z} * object.radius;
+      continue;
+    }
+    const double pick = unit(random) * (faces[0] + faces[1] + faces[2]);
+    const int axis = pick < faces[0] ? 0 : pick < faces[0] + faces[1] ? 1 : 2;
+    const double a = 2.0 * unit(random) - 1.0, b = 2.0 * unit(random) - 1.0;
+    const double side = unit(random) < 0.5 ? -1.0 : 1.0;
+    p = axis == 0 ? Vec3{side * h.x, a * h.y, b * h.z}
+                  : axis == 1 ? Vec3{a * h.x, side * h.y, b * h.z} : Vec3{a * h.x, b * h.y, side * h.z};
+  }
+  std::vector<Rgb> colours(points.size());
+  texture.eval(points, colours);
+  Rgb sum, sum_sq;
+  for (const Rgb& c : colours) {
+    sum += c;
+    sum_sq += c * c;
+  }
+  const double n = kPoints;
+  const Rgb mean = sum * (1.0 / n), variance = sum_sq * (1.0 / n) - mean * mean;
+  auto root = [n](double v) { return std::sqrt(std::max(v, 0.0) / (n - 1.0)); };
+  return {mean, {root(variance.r), root(variance.g), root(variance.b)}};
+}
+
 Json energy_json(const Job& job) {
   Json energy = {{"true_mean", nullptr}, {"standard_error", nullptr}, {"source", "none"}};
   if (job.objects.empty() || job.textures.empty()) return energy;
+  // Every object's own surface mean, unshaded: what its pixels see of the texture, wherever the
+  // shading is not one constant and the table has to fall back on the reference frame.
+  Json surfaces = Json::array();
+  for (std::size_t i = 0; i < job.objects.size(); ++i) {
+    const ObjectParams& o = job.objects[i];
+    const MeanEstimate m = surface_mean(o, Texture(job.textures[std::size_t(o.texture)].params));
+    surfaces.push_back({{"object", i},
+                        {"shape", to_string(o.shape)},
+                        {"mean", rgb_json(m.mean)},
+                        {"standard_error", rgb_json(m.standard_error)}});
+  }
+  energy["surfaces"] = std::move(surfaces);
   const ObjectParams& first = job.objects.front();
   if (first.shape != Shape::plane) return energy;
   const Vec3 n = normalize(first.normal);
@@ -316,13 +373,50 @@ Json energy_json(const Job& job) {
     const bool hidden = eye_side > 0 ? side + reach < 0 : side - reach > 0;
     if (!hidden) return energy;
   }
-  const Texture texture(job.textures[first.texture].params);
+  const Texture texture(job.textures[std::size_t(first.texture)].params);
   const Vec3 to_light = -normalize(job.light.direction);
   const double diffuse = std::max(0.0, dot(eye_side >= 0 ? n : -n, to_light));
   const double shading = job.light.ambient + (1.0 - job.light.ambient) * diffuse;
-  energy["true_mean"] = rgb_json(texture.mean() * shading);
-  energy["standard_error"] = rgb_json(texture.mean_standard_error() * shading);
-  energy["source"] = fmt::format("the texture's mean x the plane's shading {:.4f}", shading);
+  const MeanEstimate plane = texture.plane_mean(n);
+  energy["true_mean"] = rgb_json(plane.mean * shading);
+  energy["standard_error"] = rgb_json(plane.standard_error * shading);
+  energy["space_mean"] = rgb_json(texture.mean() * shading);
+  energy["source"] = fmt::format(
+      "the texture's mean over the plane (Texture::plane_mean) x the plane's shading {:.4f}",
+      shading);
+  // The slab a K_surf frame's boxes cover: its mean by the F-weighted split 8-point Gauss rule
+  // across it (16 planes), each plane by Monte Carlo; the errors add (the planes share their
+  // in-plane points, so they are not independent).
+  std::map<std::pair<double, int>, MeanEstimate> slabs;
+  auto slab = [&](double depth, Weight weight) {
+    const auto key = std::make_pair(depth, int(weight));
+    if (auto found = slabs.find(key); found != slabs.end()) return found->second;
+    const detail::AxisRule& rule = detail::gauss_axis(weight, GaussParams{8, true});
+    MeanEstimate m;
+    for (int k = 0; k < rule.count; ++k) {
+      const MeanEstimate at = texture.plane_mean(n, depth * rule.t[std::size_t(k)]);
+      const double a = rule.a[std::size_t(k)] / rule.sum;
+      m.mean += at.mean * a;
+      m.standard_error += at.standard_error * a;
+    }
+    return slabs[key] = m;
+  };
+  std::vector<const VariantParams*> frames;
+  for (const VariantParams& v : job.variants) frames.push_back(&v);
+  if (job.reference) frames.push_back(&*job.reference);
+  Json targets = Json::object();
+  for (const VariantParams* v : frames) {
+    const bool filters_a_slab = (v->mode == Mode::gauss || v->mode == Mode::adaptive) &&
+                                v->kernel == KernelKind::surface && v->depth > 0.0;
+    const MeanEstimate m = filters_a_slab ? slab(v->depth, v->weight) : plane;
+    targets[v->name] = {
+        {"mean", rgb_json(m.mean * shading)},
+        {"standard_error", rgb_json(m.standard_error * shading)},
+        {"surface", filters_a_slab ? fmt::format("the slab w in [-{0}, {0}] ({1} weight)",
+                                                 v->depth, to_string(v->weight))
+                                   : std::string("the plane")}};
+  }
+  energy["frames"] = std::move(targets);
   return energy;
 }
 
@@ -439,7 +533,7 @@ struct Row {
   double tile_min = NAN, tile_median = NAN, tile_max = NAN;
   long tiles = 0, attempts = 0, lost = 0;
   double evals_mean = NAN, evals_textured = NAN, evals_max = NAN;
-  long unresolved = 0, bounded = 0;
+  long unresolved = 0, bounded = 0, coarse = 0;
   double rmse = NAN, max_abs = NAN, psnr = NAN, far_rmse = NAN, far_max_abs = NAN, far_psnr = NAN;
   double interior_rmse = NAN;
   double far_mean = NAN;
@@ -470,6 +564,7 @@ Row row_of(const Json& v) {
   r.evals_max = number(at(at(v, "evaluations"), "max"));
   r.unresolved = integer(at(v, "flags"), "unresolved");
   r.bounded = integer(at(v, "flags"), "bounded");
+  r.coarse = integer(at(v, "flags"), "coarse");
   if (has(v, "accuracy")) {
     const Json& a = at(v, "accuracy");
     r.rmse = number(at(at(a, "whole"), "rmse"));
@@ -588,12 +683,16 @@ std::string mode_table(const Json& report) {
 
 std::string energy_table(const Json& report) {
   const Json& energy = at(report, "energy");
-  double truth = NAN;
+  // Every member through the checked accessors: a report.json may come from another machine.
+  const auto grey = [](const Json& m) {
+    return (number(element(m, 0)) + number(element(m, 1)) + number(element(m, 2))) / 3.0;
+  };
+  double truth = NAN, space = NAN;
   std::string source = "the reference frame's far-field mean";
   if (has(energy, "true_mean")) {
-    const Json& m = at(energy, "true_mean");
-    truth = (number(element(m, 0)) + number(element(m, 1)) + number(element(m, 2))) / 3.0;
+    truth = grey(at(energy, "true_mean"));
     source = text(energy, "source");
+    if (has(energy, "space_mean")) space = grey(at(energy, "space_mean"));
   } else {
     for (const Json& v : at(report, "variants"))
       if (flag(v, "reference")) truth = row_of(v).far_mean;
@@ -603,19 +702,44 @@ std::string energy_table(const Json& report) {
   std::string out = fmt::format(
       "## Energy\n\n"
       "The far field's mean colour (the mean of the three channels over the textured pixels of the "
-      "top half) against the true mean ({}: {}); a frame with its own view against the far-field "
-      "mean of the frame it is compared with. Clamping without compensation loses energy there "
-      "(figure 5); the paper's figure 1 shows the same loss for a sum of sines cut to fewer "
-      "terms.\n\n"
-      "| frame | mode | far-field mean | true mean | ratio |\n|---|---|---|---|---|\n",
-      source, fixed(truth, 4));
+      "top half) against the mean of what its pixels see ({}: {}; over the slab a K_surf frame's "
+      "boxes cover, for that frame; the texture's 3-d mean would be {}); a frame with its own view "
+      "against the far-field mean of the frame it is compared with. Clamping without compensation "
+      "loses energy there (figure 5); the paper's figure 1 shows the same loss for a sum of sines "
+      "cut to fewer terms.\n\n"
+      "| frame | mode | far-field mean | target | standard error | surface | ratio |\n"
+      "|---|---|---|---|---|---|---|\n",
+      source, fixed(truth, 4), fixed(space, 4));
+  const Json& frames = at(energy, "frames");
+  const bool targets = frames.is_object() && !frames.empty();
   for (const Json& v : at(report, "variants")) {
     const Row r = row_of(v);
-    double row_truth = truth;
-    if (flag(v, "own_camera"))
+    double row_truth = truth, row_error = NAN;
+    std::string surface = targets ? "the plane" : "";
+    if (const Json& target = at(frames, r.name.c_str()); target.is_object()) {
+      row_truth = grey(at(target, "mean"));
+      row_error = grey(at(target, "standard_error"));
+      surface = text(target, "surface");
+    }
+    if (flag(v, "own_camera")) {
       row_truth = far_means.count(r.compared_with) ? far_means[r.compared_with] : NAN;
-    out += fmt::format("| {} | {} | {} | {} | {} |\n", r.name, parameters_text(v),
-                       fixed(r.far_mean, 4), fixed(row_truth, 4), fixed(r.far_mean / row_truth, 3));
+      row_error = NAN;
+      surface = "frame " + r.compared_with;
+    }
+    out += fmt::format("| {} | {} | {} | {} | {} | {} | {} |\n", r.name, parameters_text(v),
+                       fixed(r.far_mean, 4), fixed(row_truth, 4), fixed(row_error, 4), surface,
+                       fixed(r.far_mean / row_truth, 3));
+  }
+  const Json& surfaces = at(energy, "surfaces");
+  if (surfaces.is_array() && !surfaces.empty()) {
+    out += "\nEach object's texture over its own surface, unshaded (what its pixels see of it):\n\n"
+           "| object | shape | mean (r, g, b) | standard error |\n|---|---|---|---|\n";
+    for (const Json& o : surfaces) {
+      const Json& m = at(o, "mean");
+      out += fmt::format("| {} | {} | {}, {}, {} | {} |\n", integer(o, "object"), text(o, "shape"),
+                         fixed(number(element(m, 0)), 4), fixed(number(element(m, 1)), 4),
+                         fixed(number(element(m, 2)), 4), fixed(grey(at(o, "standard_error")), 4));
+    }
   }
   out +=
       "\nFigure 1: f(t) = sum of sin(n t), n = 1..N, on [-10, 10]; I = integral of f^2 "
@@ -655,6 +779,10 @@ std::string files_section(const std::string& dir, bool drawn) {
 
 }  // namespace
 
+ReportJson energy_targets(const Job& job) {
+  return energy_json(job);
+}
+
 // ---------------------------------------------------------------------------------------------
 
 FrameAccuracy frame_accuracy(const TileBuffer& frame, const TileBuffer& reference,
@@ -691,6 +819,7 @@ FrameCounts frame_counts(const TileBuffer& frame, long full_evals) {
     c.max = std::max(c.max, static_cast<long>(frame.evals[p]));
     c.unresolved += (frame.flags[p] & kUnresolved) != 0;
     c.bounded += (frame.flags[p] & kBounded) != 0;
+    c.coarse += (frame.flags[p] & kCoarseNodes) != 0;
     if (frame.evals[p] == 0 || (full_evals > 0 && frame.evals[p] < full_evals)) continue;
     const Rgb colour{frame.rgb[3 * p], frame.rgb[3 * p + 1], frame.rgb[3 * p + 2]};
     ++c.textured;
@@ -752,21 +881,22 @@ std::string report_markdown(const ReportJson& report) {
 
   out +=
       "## Frames\n\n"
-      "Wall: the frame's first tile sent to its last result in. CPU: render time x threads, summed "
-      "over the workers. Tile times are render times (ms). Evaluations: texture evaluations a "
-      "textured pixel (mean) and the most in one pixel; unresolved: pixels whose quadrature "
-      "stopped "
-      "on its depth limit or budget before its tolerance; bounded: K_surf boxes bounded at grazing "
-      "incidence.\n\n"
+      "Wall: the frame's first tile sent to its last result in. CPU: the CPU time of the workers' "
+      "render threads, summed. Tile times are render times (ms). Evaluations: texture evaluations "
+      "a textured pixel (mean) and the most in one pixel; unresolved: pixels whose quadrature "
+      "stopped on its depth limit or budget before its tolerance; bounded: K_surf boxes bounded "
+      "at grazing incidence; coarse: adaptive pixels whose nodes could not see the texture's "
+      "finest detail (docs/quadrature.md).\n\n"
       "| frame | parameters | wall s | CPU s | tiles | tile min / median / max ms | evaluations "
-      "mean | max | unresolved | bounded |\n|---|---|---|---|---|---|---|---|---|---|\n";
+      "mean | max | unresolved | bounded | coarse |\n|---|---|---|---|---|---|---|---|---|---|---|\n";
   for (const Json& v : at(report, "variants")) {
     const Row r = row_of(v);
-    out += fmt::format("| {}{} | {} | {} | {} | {} | {} / {} / {} | {} | {} | {} | {} |\n", r.name,
-                       r.reference ? " (reference)" : "", parameters_text(v), fixed(r.wall, 3),
-                       fixed(r.cpu, 3), r.tiles, fixed(1e3 * r.tile_min, 2),
+    out += fmt::format("| {}{} | {} | {} | {} | {} | {} / {} / {} | {} | {} | {} | {} | {} |\n",
+                       r.name, r.reference ? " (reference)" : "", parameters_text(v),
+                       fixed(r.wall, 3), fixed(r.cpu, 3), r.tiles, fixed(1e3 * r.tile_min, 2),
                        fixed(1e3 * r.tile_median, 2), fixed(1e3 * r.tile_max, 2),
-                       fixed(r.evals_textured, 1), fixed(r.evals_max, 0), r.unresolved, r.bounded);
+                       fixed(r.evals_textured, 1), fixed(r.evals_max, 0), r.unresolved, r.bounded,
+                       r.coarse);
   }
 
   out +=
@@ -829,21 +959,21 @@ std::string report_csv(const ReportJson& report) {
       "compensation,wall_seconds,cpu_seconds,render_seconds,queue_seconds,network_seconds,tiles,"
       "attempts,lost_attempts,tile_min_seconds,tile_median_seconds,tile_max_seconds,"
       "evaluations_total,evaluations_mean,evaluations_mean_textured,evaluations_max,unresolved,"
-      "bounded,compared_with,rmse,max_abs,psnr,far_rmse,far_max_abs,far_psnr,interior_rmse,"
+      "bounded,coarse,compared_with,rmse,max_abs,psnr,far_rmse,far_max_abs,far_psnr,interior_rmse,"
       "far_mean\n";
   auto g = [](double x) { return std::isfinite(x) ? fmt::format("{:.9g}", x) : std::string(); };
   for (const Json& v : at(report, "variants")) {
     const Row r = row_of(v);
     out += fmt::format(
         "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},"
-        "{},{},{},{},{},{},{},{},{}\n",
+        "{},{},{},{},{},{},{},{},{},{}\n",
         r.name, r.reference ? 1 : 0, r.mode, text(v, "kernel"), text(v, "weight"),
         g(number(at(v, "depth"))), g(number(at(v, "spread"))), integer(v, "order"),
         flag(v, "split_kink") ? 1 : 0, g(number(at(v, "tolerance"))), integer(v, "budget"),
         integer(v, "samples"), text(v, "compensation", "none"), g(r.wall), g(r.cpu), g(r.render),
         g(r.queue), g(r.network), r.tiles, r.attempts, r.lost, g(r.tile_min), g(r.tile_median),
         g(r.tile_max), integer(at(v, "evaluations"), "total"), g(r.evals_mean), g(r.evals_textured),
-        g(r.evals_max), r.unresolved, r.bounded, r.compared_with, g(r.rmse), g(r.max_abs),
+        g(r.evals_max), r.unresolved, r.bounded, r.coarse, r.compared_with, g(r.rmse), g(r.max_abs),
         std::isinf(r.psnr) ? "inf" : g(r.psnr), g(r.far_rmse), g(r.far_max_abs),
         std::isinf(r.far_psnr) ? "inf" : g(r.far_psnr), g(r.interior_rmse), g(r.far_mean));
   }

@@ -46,7 +46,7 @@ struct FrameCounts {
   long textured = 0;  ///< pixels that evaluated the texture at least once
   long total = 0, max = 0;
   long textured_total = 0;  ///< evaluations of the textured pixels
-  long unresolved = 0, bounded = 0;
+  long unresolved = 0, bounded = 0, coarse = 0;
   Rgb mean;      ///< over the textured pixels
   Rgb far_mean;  ///< over the textured pixels of the far half
   long far_textured = 0;
@@ -55,6 +55,11 @@ struct FrameCounts {
 /// sample of which hit a textured body, so that edge pixels blended with the background do not
 /// pull its means down.
 FrameCounts frame_counts(const TileBuffer& frame, long full_evals = 0);
+
+/// report.json's "energy": the far field's target for each frame, the mean of what its pixels see
+/// (a plane's own mean, or the slab a K_surf frame's boxes cover), with its standard error; the
+/// source "none" where the shading is not one constant (docs/report.md).
+ReportJson energy_targets(const Job& job);
 
 /// max over channels |frame - reference| per pixel, row-major: the error map.
 std::vector<float> error_map(const TileBuffer& frame, const TileBuffer& reference);

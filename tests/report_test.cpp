@@ -7,6 +7,8 @@
 
 #include <gtest/gtest.h>
 
+#include <cstdio>
+
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
@@ -17,7 +19,9 @@
 #include <fmt/core.h>
 #include <nlohmann/json.hpp>
 
+#include "core/job/job.h"
 #include "core/render/image.h"
+#include "core/texture/texture.h"
 #include "master/outputs.h"
 #include "master/report.h"
 
@@ -104,6 +108,56 @@ TEST(ReportCounts, FlagsAreCountedByKind) {
   const FrameCounts c = frame_counts(frame);
   EXPECT_EQ(c.unresolved, 2);
   EXPECT_EQ(c.bounded, 2);
+}
+
+// Figure 5's plane is one slice of the noise lattice: its target is the plane's own mean, the
+// K_surf frames' the slab their boxes cover, and neither is the texture's 3-d mean.
+TEST(ReportEnergy, APlanesTargetIsWhatItsPixelsSee) {
+  const Job job = load_job(std::string(SOLIDFARM_SOURCE_DIR) + "/jobs/figure5.toml");
+  const ReportJson energy = energy_targets(job);
+  const Texture texture(job.textures[0].params);
+  const MeanEstimate plane = texture.plane_mean({0.0, 1.0, 0.0});
+  ASSERT_TRUE(energy["true_mean"].is_array());
+  EXPECT_DOUBLE_EQ(energy["true_mean"][0].get<double>(), plane.mean.r);  // shading 1
+  EXPECT_DOUBLE_EQ(energy["standard_error"][0].get<double>(), plane.standard_error.r);
+  EXPECT_NEAR(plane.mean.r, 0.4581, 4 * plane.standard_error.r);
+  EXPECT_DOUBLE_EQ(energy["space_mean"][0].get<double>(), texture.mean().r);
+  const ReportJson& frames = energy["frames"];
+  EXPECT_EQ(frames["point"]["surface"], "the plane");
+  EXPECT_EQ(frames["clamp-compensated"]["surface"], "the plane");
+  EXPECT_EQ(frames["gauss"]["surface"], "the slab w in [-0.01, 0.01] (box weight)");
+  const double slab = frames["gauss"]["mean"][0].get<double>();
+  EXPECT_NEAR(slab, 0.4560, 4 * plane.standard_error.r);
+  EXPECT_LT(slab, plane.mean.r) << "the slab reaches heights where the slice is darker";
+  EXPECT_GT(plane.mean.r - texture.mean().r, 20 * plane.standard_error.r);
+  ASSERT_EQ(energy["surfaces"].size(), 1u);
+  EXPECT_DOUBLE_EQ(energy["surfaces"][0]["mean"][0].get<double>(), plane.mean.r);
+}
+
+// A sphere or a box is not shaded by one constant: no frame target, but each object's own surface
+// mean with its standard error (a constant texture's is itself, exactly).
+TEST(ReportEnergy, ASpheresAndABoxsSurfaceMeansAreReported) {
+  Job job = load_job(std::string(SOLIDFARM_SOURCE_DIR) + "/jobs/figure8.toml");
+  ObjectParams sphere = job.objects[0];
+  sphere.shape = Shape::sphere;
+  sphere.radius = 0.7;
+  job.objects.push_back(sphere);
+  const ReportJson energy = energy_targets(job);
+  EXPECT_EQ(energy["source"], "none");
+  ASSERT_EQ(energy["surfaces"].size(), 2u);
+  for (const ReportJson& s : energy["surfaces"]) {
+    const double mean = s["mean"][1].get<double>(), error = s["standard_error"][1].get<double>();
+    EXPECT_GT(error, 0.0);
+    EXPECT_LT(error, 2e-3);
+    EXPECT_GT(mean, 0.2);
+    EXPECT_LT(mean, 1.0);
+  }
+  EXPECT_EQ(energy["surfaces"][0]["shape"], "box");
+  EXPECT_EQ(energy["surfaces"][1]["shape"], "sphere");
+  // Marble over the block's faces is not marble's mean over its period: the faces see their own.
+  const double box = energy["surfaces"][0]["mean"][1].get<double>();
+  const double space = Texture(job.textures[0].params).mean().g;
+  std::printf("marble block's faces %.4f, marble's mean over its period %.4f\n", box, space);
 }
 
 TEST(FittedExponent, RecoversAPowerLaw) {

@@ -57,6 +57,11 @@ mode = "point"
 name = "adaptive"
 mode = "adaptive"
 kernel = "ray"
+rule = "paper"
+[[variant]]
+name = "resolving"
+mode = "adaptive"
+budget = 2000
 )",
                       "tiny");
   Renderer renderer{job};
@@ -102,6 +107,18 @@ TEST(TileCheck, RefusesEachKindOfImpossiblePixel) {
   a.flags[centre] = 0;
   a.evals[centre] = static_cast<std::uint32_t>(adaptive.adaptive.budget) + 1;
   EXPECT_NE(check_tile(t.job, adaptive, a), "");
+  a.evals[centre] = 74;  // less than the paper's first pass
+  EXPECT_NE(check_tile(t.job, adaptive, a), "");
+  // The resolving rule spends whole Genz-Malik cells, at least one, and may flag coarse nodes.
+  const VariantParams& resolving = t.job.variants[3];
+  TileBuffer g = t.render(3);
+  ASSERT_EQ(check_tile(t.job, resolving, g), "");
+  g.flags[centre] = kCoarseNodes | kUnresolved | kBounded;
+  EXPECT_EQ(check_tile(t.job, resolving, g), "");
+  g.evals[centre] = 32;
+  EXPECT_NE(check_tile(t.job, resolving, g), "");
+  g.evals[centre] = 2001;
+  EXPECT_NE(check_tile(t.job, resolving, g), "");
 }
 
 }  // namespace

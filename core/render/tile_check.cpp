@@ -4,6 +4,7 @@
 #include <cmath>
 #include <cstdint>
 
+#include "core/quadrature/cubature.h"
 #include "core/quadrature/quadrature.h"
 
 namespace solidfarm {
@@ -27,10 +28,16 @@ Allowed allowed(const VariantParams& v) {
       return {points * points * points, points * points * points, bounded};
     }
     case Mode::adaptive: {
-      const long most = std::max(v.adaptive.budget, adaptive_minimum_evaluations(1.0));
-      return {static_cast<std::uint32_t>(adaptive_minimum_evaluations(0.0)),
+      // The paper's rule starts with 5 x 5 x 3 (75) or 5^3 nodes; the resolving rule with one
+      // Genz-Malik cell. Neither spends past its budget, or past its first pass when the budget
+      // is smaller.
+      const bool paper = v.adaptive.rule == AdaptiveRule::paper;
+      const long fewest = paper ? adaptive_minimum_evaluations(0.0) : detail::kCellNodes;
+      const long first = paper ? adaptive_minimum_evaluations(1.0) : detail::kCellNodes;
+      const long most = std::max(v.adaptive.budget, first);
+      return {static_cast<std::uint32_t>(fewest),
               static_cast<std::uint32_t>(std::min<long>(most, UINT32_MAX)),
-              static_cast<std::uint8_t>(bounded | kUnresolved)};
+              static_cast<std::uint8_t>(bounded | kUnresolved | kCoarseNodes)};
     }
     case Mode::supersample: {
       // Each sample spends 0 (background) or 1.
