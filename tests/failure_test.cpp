@@ -40,45 +40,6 @@ void expect_each_tile_done_once(const nlohmann::json& report, std::size_t tiles)
   EXPECT_EQ(done.size(), tiles);
 }
 
-// A master on loopback with remote workers only, its endpoint read back.
-struct LoopbackFarm {
-  TempDir dir;
-  fs::path job;
-  std::unique_ptr<Process> master;
-  std::string endpoint;
-  std::vector<std::unique_ptr<Process>> workers;
-
-  explicit LoopbackFarm(int quorum, const std::vector<std::string>& extra = {}) {
-    job = write_long_job(dir.path());
-    std::vector<std::string> args = {kMaster,
-                                     "run",
-                                     "--no-charts",
-                                     job.string(),
-                                     "--out",
-                                     out().string(),
-                                     "--bind",
-                                     "tcp://127.0.0.1:*",
-                                     "--local-workers",
-                                     "0",
-                                     "--endpoint-file",
-                                     (dir.path() / "endpoint").string(),
-                                     "--wait-for-workers",
-                                     std::to_string(quorum)};
-    args.insert(args.end(), extra.begin(), extra.end());
-    master = std::make_unique<Process>(args, dir.path() / "master.log");
-    endpoint = wait_for_endpoint(dir.path() / "endpoint", *master);
-  }
-  fs::path out() const { return dir.path() / "out"; }
-  Process& add_worker(int threads = 1) {
-    const std::string name = "worker" + std::to_string(workers.size());
-    workers.push_back(
-        std::make_unique<Process>(std::vector<std::string>{kWorker, "--connect", endpoint,
-                                                           "--threads", std::to_string(threads)},
-                                  dir.path() / (name + ".log")));
-    return *workers.back();
-  }
-};
-
 TEST(Failure, WorkerKilledMidFrameLosesNoTile) {
   LoopbackFarm farm(2);
   ASSERT_FALSE(farm.endpoint.empty()) << farm.master->output();

@@ -24,35 +24,6 @@ namespace {
 
 using namespace farm_harness;
 
-// A master on loopback with remote workers only (no keys), its endpoint read back.
-struct Farm {
-  TempDir dir;
-  fs::path job;
-  std::unique_ptr<Process> master;
-  std::string endpoint;
-  std::vector<std::unique_ptr<Process>> workers;
-
-  explicit Farm(int quorum, const std::function<fs::path(const fs::path&)>& make_job = write_long_job) {
-    job = make_job(dir.path());
-    master = std::make_unique<Process>(
-        std::vector<std::string>{kMaster, "run", "--no-charts", job.string(), "--out",
-                                 out().string(), "--bind", "tcp://127.0.0.1:*", "--local-workers",
-                                 "0", "--endpoint-file", (dir.path() / "endpoint").string(),
-                                 "--wait-for-workers", std::to_string(quorum)},
-        dir.path() / "master.log");
-    endpoint = wait_for_endpoint(dir.path() / "endpoint", *master);
-  }
-  fs::path out() const { return dir.path() / "out"; }
-  Process& add_worker(int threads = 1) {
-    const std::string name = "worker" + std::to_string(workers.size());
-    workers.push_back(
-        std::make_unique<Process>(std::vector<std::string>{kWorker, "--connect", endpoint,
-                                                           "--threads", std::to_string(threads)},
-                                  dir.path() / (name + ".log")));
-    return *workers.back();
-  }
-};
-
 // A peer that speaks the protocol and does what `on_tile` says with each tile it is sent; it
 // heartbeats like a worker, so only what it does with tiles can tell it from one.
 struct FakeWorker {
@@ -105,7 +76,7 @@ std::size_t workers_in(const nlohmann::json& report) { return report["farm"]["wo
 // Before: the peer's credit was its claimed threads + 1, so it took all 24 of 24 tiles... here,
 // every tile of the long job, and the master waited for it forever.
 TEST(FarmHardening, APeerThatHeartbeatsButNeverAnswersStallsNothing) {
-  Farm farm(1);
+  LoopbackFarm farm(1);
   ASSERT_FALSE(farm.endpoint.empty()) << farm.master->output();
   FakeWorker hoarder(farm.endpoint, Ready{"hoarder", "fake", kMaxWorkerThreads});
   hoarder.serve(300ms, nullptr);  // it joins first and takes what it is given
@@ -123,7 +94,7 @@ TEST(FarmHardening, APeerThatHeartbeatsButNeverAnswersStallsNothing) {
 
 // Before: any result of the right rectangle was assembled, NaN and all (exit 0).
 TEST(FarmHardening, ResultsWithImpossiblePixelsAreRejectedAndTheirSenderBlocklisted) {
-  Farm farm(1);
+  LoopbackFarm farm(1);
   ASSERT_FALSE(farm.endpoint.empty()) << farm.master->output();
   FakeWorker liar(farm.endpoint, Ready{"liar", "fake", 1});
   std::size_t sent = 0;
@@ -158,7 +129,7 @@ TEST(FarmHardening, ResultsWithImpossiblePixelsAreRejectedAndTheirSenderBlocklis
 // its tiles were taken from it and its results dropped. Two workers that call themselves the same
 // (containers both named vm:1) knocked each other off the same way.
 TEST(FarmHardening, ALabelIsNotAnIdentity) {
-  Farm farm(2);
+  LoopbackFarm farm(2);
   ASSERT_FALSE(farm.endpoint.empty()) << farm.master->output();
   Process& real = farm.add_worker(1);
   ASSERT_TRUE(wait_for_log(*farm.master, "joined", 1, 10s)) << farm.master->output();
@@ -210,13 +181,9 @@ TEST(FarmHardening, TheEmbeddedDefaultAdmitsOnlyTheWorkersItStarted) {
 // A job of a few seconds on one thread: the long job's sphere at 576 x 384.
 fs::path write_longer_job(const fs::path& dir) {
   std::string text = read_text(write_long_job(dir));
-  const auto set = [&](const std::string& key, const std::string& value) {
-    const std::size_t at = text.find("\n" + key + " = ");
-    text.replace(at, text.find('\n', at + 1) - at, "\n" + key + " = " + value);
-  };
-  set("width", "576");
-  set("height", "384");
-  set("tile", "16");
+  set_key(text, "width", "576");
+  set_key(text, "height", "384");
+  set_key(text, "tile", "16");
   const fs::path path = dir / "longer.toml";
   std::ofstream(path) << text;
   return path;
@@ -225,7 +192,7 @@ fs::path write_longer_job(const fs::path& dir) {
 // Before: a worker that fell silent while holding tiles counted a failure each time; three link
 // drops blocklisted the only worker, which exited 0, and the master waited forever.
 TEST(FarmHardening, SilenceIsNotAFailure) {
-  Farm farm(1, write_longer_job);
+  LoopbackFarm farm(1, {}, write_longer_job);
   ASSERT_FALSE(farm.endpoint.empty()) << farm.master->output();
   Process& worker = farm.add_worker(1);
   for (int drop = 0; drop < 3; ++drop) {
@@ -247,7 +214,7 @@ TEST(FarmHardening, SilenceIsNotAFailure) {
 // "worker" here takes the first tiles and vanishes without a word, as a killed one does, so the
 // same tiles are lost on all three.
 TEST(FarmHardening, WorkersThatDieFailNoTile) {
-  Farm farm(1);
+  LoopbackFarm farm(1);
   ASSERT_FALSE(farm.endpoint.empty()) << farm.master->output();
   for (int death = 0; death < kMaxFailures; ++death) {
     {
@@ -269,7 +236,7 @@ TEST(FarmHardening, WorkersThatDieFailNoTile) {
 // A tile that workers say they cannot render fails the job once kMaxFailures peers said so, with
 // a message naming them; the refusal goodbye makes a real worker exit non-zero and say why.
 TEST(FarmHardening, ATileNoWorkerCanRenderFailsTheJobByName) {
-  Farm farm(1);
+  LoopbackFarm farm(1);
   ASSERT_FALSE(farm.endpoint.empty()) << farm.master->output();
   for (int peer = 0; peer < kMaxFailures; ++peer) {
     FakeWorker failing(farm.endpoint, Ready{"failing", "fake", 1});
@@ -418,7 +385,7 @@ TEST(FarmHardening, BindProblemsNameTheEndpoint) {
 // Peers of another protocol version are told so instead of being left to wait: a version 1 worker
 // gets a goodbye it can read, and a worker that hears another version exits 1 saying so.
 TEST(FarmHardening, PeersOfAnotherVersionAreToldSo) {
-  Farm farm(1);
+  LoopbackFarm farm(1);
   ASSERT_FALSE(farm.endpoint.empty()) << farm.master->output();
   zmq::context_t context;
   zmq::socket_t old(context, zmq::socket_type::dealer);
@@ -498,7 +465,7 @@ TEST(FarmHardening, AWorkerWithTheWrongMasterKeySaysWhatToCheck) {
 
 // Before: "ETA 20 s" with no worker at all, for ever.
 TEST(FarmHardening, AMasterWithNoWorkerSaysSo) {
-  Farm farm(0);
+  LoopbackFarm farm(0);
   ASSERT_FALSE(farm.endpoint.empty()) << farm.master->output();
   EXPECT_TRUE(wait_for_log(*farm.master, "no worker for", 1, 15s)) << farm.master->output();
   EXPECT_NE(farm.master->output().find("waiting for workers to connect to " + farm.endpoint),

@@ -16,6 +16,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <optional>
 #include <sstream>
 #include <string>
@@ -322,15 +323,17 @@ class Hosts {
 
 /// A job long enough (about half a second of rendering, 768 tiles of 8) for a failure to land
 /// mid-frame: the tiny job's sphere at 192 x 128, 3-point Gauss and adaptive Simpson.
+/// Sets the first `key = ...` line of a job's text to `key = value`.
+inline void set_key(std::string& text, const std::string& key, const std::string& value) {
+  const std::size_t at = text.find("\n" + key + " = ");
+  text.replace(at, text.find('\n', at + 1) - at, "\n" + key + " = " + value);
+}
+
 inline fs::path write_long_job(const fs::path& dir) {
   std::string text = read_text(write_job(dir, 8, /*reference=*/false));
-  const auto set = [&](const std::string& key, const std::string& value) {
-    const std::size_t at = text.find("\n" + key + " = ");
-    text.replace(at, text.find('\n', at + 1) - at, "\n" + key + " = " + value);
-  };
-  set("name", "\"long\"");
-  set("width", "192");
-  set("height", "128");
+  set_key(text, "name", "\"long\"");
+  set_key(text, "width", "192");
+  set_key(text, "height", "128");
   text += R"(
 [[variant]]
 name = "adaptive"
@@ -344,6 +347,47 @@ spread = 1.0
   std::ofstream(path) << text;
   return path;
 }
+
+/// A master on loopback with remote workers only (no keys), its endpoint read back; the job is
+/// made in its folder by `make_job`.
+struct LoopbackFarm {
+  TempDir dir;
+  fs::path job;
+  std::unique_ptr<Process> master;
+  std::string endpoint;
+  std::vector<std::unique_ptr<Process>> workers;
+
+  explicit LoopbackFarm(int quorum, const std::vector<std::string>& extra = {},
+                        const std::function<fs::path(const fs::path&)>& make_job = write_long_job) {
+    job = make_job(dir.path());
+    std::vector<std::string> args = {kMaster,
+                                     "run",
+                                     "--no-charts",
+                                     job.string(),
+                                     "--out",
+                                     out().string(),
+                                     "--bind",
+                                     "tcp://127.0.0.1:*",
+                                     "--local-workers",
+                                     "0",
+                                     "--endpoint-file",
+                                     (dir.path() / "endpoint").string(),
+                                     "--wait-for-workers",
+                                     std::to_string(quorum)};
+    args.insert(args.end(), extra.begin(), extra.end());
+    master = std::make_unique<Process>(args, dir.path() / "master.log");
+    endpoint = wait_for_endpoint(dir.path() / "endpoint", *master);
+  }
+  fs::path out() const { return dir.path() / "out"; }
+  Process& add_worker(int threads = 1) {
+    const std::string name = "worker" + std::to_string(workers.size());
+    workers.push_back(
+        std::make_unique<Process>(std::vector<std::string>{kWorker, "--connect", endpoint,
+                                                           "--threads", std::to_string(threads)},
+                                  dir.path() / (name + ".log")));
+    return *workers.back();
+  }
+};
 
 /// Waits until `process`'s log holds `text` `times` times; false on timeout or if it ended.
 inline bool wait_for_log(const Process& process, const std::string& text, std::size_t times,
