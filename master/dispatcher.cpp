@@ -84,8 +84,8 @@ std::optional<std::size_t> Dispatcher::assign(std::size_t worker, double now) {
   std::optional<std::size_t> chosen;
   for (auto it = queue_.begin(); it != queue_.end();) {
     const Task& t = tasks_[*it];
-    if (t.done || t.in_flight >= kMaxAttemptsInFlight) {
-      it = queue_.erase(it);  // finished meanwhile, or retried enough already
+    if (t.done || t.fresh > 0) {
+      it = queue_.erase(it);  // finished meanwhile, or another worker took it meanwhile
       continue;
     }
     if (holds(*it)) {  // its retry is for another worker
@@ -111,7 +111,7 @@ std::optional<std::size_t> Dispatcher::assign(std::size_t worker, double now) {
   double budget = std::max(kMinDeadlineSeconds, kDeadlineSlack * expected);
   if (!measured) budget = std::min(budget, kMaxFirstDeadlineSeconds);
   a.deadline = now + budget;
-  ++t.in_flight;
+  ++t.fresh;
   attempts_.push_back(a);
   w.held.push_back(attempts_.size() - 1);
   return attempts_.size() - 1;
@@ -120,13 +120,12 @@ std::optional<std::size_t> Dispatcher::assign(std::size_t worker, double now) {
 void Dispatcher::release(std::size_t attempt) {
   Attempt& a = attempts_[attempt];
   std::erase(workers_[a.worker].held, attempt);
-  Task& t = tasks_[a.task];
-  if (t.in_flight > 0) --t.in_flight;
+  if (!a.expired && a.state == AttemptState::in_flight) --tasks_[a.task].fresh;
 }
 
 void Dispatcher::requeue(std::size_t task) {
   const Task& t = tasks_[task];
-  if (t.done || t.in_flight >= kMaxAttemptsInFlight) return;
+  if (t.done || t.fresh > 0) return;
   if (std::find(queue_.begin(), queue_.end(), task) != queue_.end()) return;
   queue_.push_front(task);
 }
@@ -231,9 +230,10 @@ void Dispatcher::lose(std::size_t worker, const std::string& farewell) {
   const std::vector<std::size_t> held = std::exchange(w.held, {});
   for (auto a = held.rbegin(); a != held.rend(); ++a) {
     Attempt& attempt = attempts_[*a];
-    Task& t = tasks_[attempt.task];
-    if (t.in_flight > 0) --t.in_flight;
-    if (attempt.state == AttemptState::in_flight) attempt.state = AttemptState::lost;
+    if (attempt.state == AttemptState::in_flight) {
+      if (!attempt.expired) --tasks_[attempt.task].fresh;
+      attempt.state = AttemptState::lost;
+    }
     requeue(attempt.task);
   }
 }
@@ -246,6 +246,7 @@ std::vector<std::size_t> Dispatcher::expire(double now) {
       Attempt& a = attempts_[index];
       if (a.expired || a.state != AttemptState::in_flight || now < a.deadline) continue;
       a.expired = true;
+      --tasks_[a.task].fresh;
       w.credit = std::max<std::size_t>(1, w.credit / 2);
       requeue(a.task);
       expired.push_back(index);

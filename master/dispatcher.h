@@ -25,7 +25,9 @@ struct Task {
   std::uint32_t tile = 0;
   Rect rect;
   std::uint32_t attempts = 0;   ///< attempts dispatched so far
-  std::uint32_t in_flight = 0;  ///< attempts dispatched and neither answered nor lost
+  /// Attempts in flight whose deadline has not passed: a task with one waits for it. Expired
+  /// attempts stay in flight (their result still counts) but do not hold the tile back.
+  std::uint32_t fresh = 0;
   bool done = false;
   bool restored = false;               ///< done by an earlier run (--resume): never dispatched
   std::vector<std::string> failed_on;  ///< peers that said they could not render it
@@ -107,8 +109,6 @@ inline constexpr int kMaxFailures = 3;
 inline constexpr std::size_t kMaxWorkers = 4096;
 /// A worker's credit before it has returned anything: one tile rendering, one waiting.
 inline constexpr std::size_t kInitialCredit = 2;
-/// At most this many attempts at one tile are in flight at once (the first and one retry).
-inline constexpr std::uint32_t kMaxAttemptsInFlight = 2;
 /// An attempt's deadline: kDeadlineSlack times its expected time, and never less than this.
 inline constexpr double kMinDeadlineSeconds = 5.0;
 inline constexpr double kDeadlineSlack = 4.0;
@@ -145,7 +145,7 @@ class Dispatcher {
   /// tile waits again, first in line. Going away is no failure of the worker's or the tiles'.
   void lose(std::size_t worker, const std::string& farewell);
   /// Attempts in flight past their deadline: each is marked expired, its worker's credit halves,
-  /// and its tile waits again (if fewer than kMaxAttemptsInFlight are in flight). Returns them.
+  /// and its tile waits again (for a worker that does not hold it). Returns them.
   std::vector<std::size_t> expire(double now);
   /// Marks a tile done by an earlier run of the same job (--resume): it is never dispatched.
   void restore(std::size_t variant, std::size_t tile);
@@ -173,10 +173,10 @@ class Dispatcher {
   std::vector<WorkerRecord>& workers() { return workers_; }
 
  private:
-  /// Takes the attempt off its worker's list and its task's in-flight count.
+  /// Takes the attempt off its worker's list, and off its task's fresh count if it was fresh.
   void release(std::size_t attempt);
   void reject(std::size_t attempt);
-  /// The task waits again, first in line, unless it is done or enough attempts are in flight.
+  /// The task waits again, first in line, unless it is done or a fresh attempt is in flight.
   void requeue(std::size_t task);
   void count_worker_failure(std::size_t worker);
   void count_tile_failure(std::size_t worker, std::size_t task, const std::string& why);
