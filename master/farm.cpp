@@ -79,6 +79,13 @@ bool is_endpoint(const std::string& endpoint) {
                          }));
 }
 
+// What a blocklisted peer is told, at its last result and at every READY after it.
+std::string blocklisted_goodbye() {
+  return encode(Goodbye{"blocklisted for this job: its results failed the master's checks " +
+                            std::to_string(kMaxFailures) + " times",
+                        true});
+}
+
 }  // namespace
 
 std::vector<const VariantParams*> variants_to_render(const Job& job) {
@@ -296,17 +303,19 @@ Peer Farm::peer_of(const std::string& identity, const zmq::message_t& payload) {
     peer.name = "key " + property(payload, "User-Id");
     return peer;
   }
-  // Without CURVE, the master can check nothing but the connection itself.
+  // Without CURVE, the master can check nothing but the connection itself; a connection is
+  // named when its READY makes it a worker.
   for (const WorkerRecord& w : dispatcher_.workers())
     if (w.identity == identity) {
       peer.name = w.peer;
       return peer;
     }
-  peer.name = "connection " + std::to_string(++connections_);
   return peer;
 }
 
-void Farm::handle(const Peer& peer, const zmq::message_t& payload, FarmRun& run) {
+
+void Farm::handle(const Peer& sender, const zmq::message_t& payload, FarmRun& run) {
+  Peer peer = sender;
   const std::string& identity = peer.identity;
   const auto cost_start = Clock::now();
   std::string error;
@@ -316,8 +325,8 @@ void Farm::handle(const Peer& peer, const zmq::message_t& payload, FarmRun& run)
     if (version && *version != kProtocolVersion && *version >= 1) {
       // A peer of another version cannot read this one's goodbye, but a version 1 worker can
       // read its own: tell it what is wrong instead of leaving it to wait.
-      spdlog::warn("{} speaks protocol version {}, this master {}: told it to update", peer.name,
-                   *version, kProtocolVersion);
+      spdlog::warn("a peer ({}) speaks protocol version {}, this master {}: told it to update",
+                   peer.address.empty() ? "local" : peer.address, *version, kProtocolVersion);
       if (*version == 1)
         send_to(identity, encode_version1_goodbye(
                               "this master speaks solidfarm protocol version " +
@@ -329,13 +338,11 @@ void Farm::handle(const Peer& peer, const zmq::message_t& payload, FarmRun& run)
   }
   const double t = now();
   if (const auto* ready = std::get_if<Ready>(&*message)) {
+    if (peer.name.empty()) peer.name = "connection " + std::to_string(++connections_);
     if (dispatcher_.blocked(peer.name)) {
       spdlog::warn("refused worker {} ({}): blocklisted for this job, its results failed {} times",
                    ready->worker, peer.name, kMaxFailures);
-      send_to(identity, encode(Goodbye{"blocklisted for this job: its results failed the "
-                                       "master's checks " +
-                                           std::to_string(kMaxFailures) + " times",
-                                       true}));
+      send_to(identity, blocklisted_goodbye());
       return;
     }
     if (!dispatcher_.find(identity) && dispatcher_.alive() >= kMaxWorkers) {
@@ -442,9 +449,7 @@ void Farm::retire_if_blocked(std::size_t worker) {
   if (!w.alive || !dispatcher_.blocked(w.peer)) return;
   spdlog::warn("worker {} ({}) is blocklisted for this job: its results failed the checks {} times",
                w.label, w.peer, kMaxFailures);
-  send(worker, encode(Goodbye{"blocklisted for this job: its results failed the master's checks " +
-                                  std::to_string(kMaxFailures) + " times",
-                              true}));
+  send(worker, blocklisted_goodbye());
   dispatcher_.lose(worker, "blocklisted");
 }
 

@@ -81,10 +81,11 @@ class Farm {
   void retire_if_blocked(std::size_t worker);
   double now() const;
   void receive(FarmRun& run);
-  void handle(const Peer& peer, const zmq::message_t& payload, FarmRun& run);
+  void handle(const Peer& sender, const zmq::message_t& payload, FarmRun& run);
   void accept(std::size_t worker, const TileResult& result, const zmq::message_t& payload,
               FarmRun& run, std::chrono::steady_clock::time_point cost_start);
-  /// What the master can check of the sender of `payload` on connection `identity`.
+  /// What the master can check of the sender of `payload` on connection `identity` (without
+  /// CURVE, a connection that has not said READY has no name yet).
   Peer peer_of(const std::string& identity, const zmq::message_t& payload);
   void dispatch(FarmRun& run);
   void keep_alive();
