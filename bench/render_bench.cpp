@@ -1,6 +1,7 @@
 // Whole-frame figures: figure 8 at 320 x 240 in one process, per mode (point, gauss-3, adaptive at
 // tolerance 1e-3), on the machine's threads, with the evaluations spent and the frame's floor:
-// evaluations x the cost of one, over the cores (issue 5). The floor is measured beside every
+// evaluations x the cost of one, over the cores (issue 5). The supersampler, new and old (issue
+// 14), against the same floor with its samples^2 rays a pixel. The floor is measured beside every
 // frame: the job's own texture through its batched path on random points in the block (batches
 // of 27, Gauss-3's call; 75, the adaptive rule's smallest; 1 for point sampling), as many
 // evaluations as the frame spent, on the same threads. `vs_floor` is frame time over floor time.
@@ -11,6 +12,8 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
+#include <cstring>
 #include <random>
 #include <string>
 #include <vector>
@@ -65,23 +68,168 @@ double floor_seconds(const Texture& texture, const std::vector<Vec3>& pool, long
 
 // The frame's rays alone: every pixel centre's camera ray cast into the job's scene as the
 // renderer casts them (packets of eight columns, Scene::intersect8), over the same TBB threads,
-// without filtering or shading. Seconds.
-double ray_seconds(const Job& job, const Scene& scene, const Camera& camera) {
+// without filtering or shading. With `samples` > 1, samples x samples rays a pixel at the centres
+// of its strata, in packets of eight of the pixel's samples as the supersampler casts them.
+// Seconds.
+double ray_seconds(const Job& job, const Scene& scene, const Camera& camera, int samples = 1) {
   const auto start = std::chrono::steady_clock::now();
   tbb::parallel_for(tbb::blocked_range<int>(0, job.height), [&](const tbb::blocked_range<int>& r) {
     set_rendering_fp_state();
     for (int y = r.begin(); y < r.end(); ++y) {
-      for (int base = 0; base < job.width; base += 8) {
-        Ray rays[8];
-        bool active[8];
-        Hit hits[8];
-        camera.centre_packet(base, y, rays, active);
-        scene.intersect8(rays, active, hits);
-        benchmark::DoNotOptimize(hits);
+      if (samples == 1) {
+        for (int base = 0; base < job.width; base += 8) {
+          Ray rays[8];
+          bool active[8];
+          Hit hits[8];
+          camera.centre_packet(base, y, rays, active);
+          scene.intersect8(rays, active, hits);
+          benchmark::DoNotOptimize(hits);
+        }
+        continue;
+      }
+      const int count = samples * samples;
+      for (int x = 0; x < job.width; ++x) {
+        for (int j = 0; j < count; j += 8) {
+          Ray rays[8];
+          bool active[8];
+          Hit hits[8];
+          for (int lane = 0; lane < 8; ++lane) {
+            const int k = j + lane;
+            active[lane] = k < count;
+            if (active[lane])
+              rays[lane] = camera.ray(x + (k % samples + 0.5) / samples,
+                                      y + (k / samples + 0.5) / samples);
+          }
+          scene.intersect8(rays, active, hits);
+          benchmark::DoNotOptimize(hits);
+        }
       }
     }
   });
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+}
+
+// The supersampler as it was before its rays went to Embree in packets and its evaluations through
+// the batched path (issue 14, section 3): one rtcIntersect1 ray and one scalar evaluation a
+// sample, copied from the old renderer (its jitter, its shading), so one run can time both and
+// count the pixels whose bits the new path changed.
+double old_jitter(std::uint64_t x, std::uint64_t y, std::uint64_t k) {
+  std::uint64_t z = x * 0x9E3779B97F4A7C15ull ^
+                    (y + 0x632BE59BD9B4E019ull) * 0xBF58476D1CE4E5B9ull ^
+                    (k + 1) * 0x94D049BB133111EBull;
+  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+  z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+  z ^= z >> 31;
+  return double(z >> 11) * 0x1.0p-53;
+}
+
+TileBuffer old_supersample_frame(const Job& job, const Scene& scene,
+                                 const std::vector<Texture>& textures, const VariantParams& v) {
+  const Camera camera(v.camera.value_or(job.camera), job.width, job.height);
+  const Vec3 to_light = -normalize(job.light.direction);
+  TileBuffer frame(Rect{0, 0, job.width, job.height});
+  tbb::parallel_for(tbb::blocked_range<int>(0, job.height), [&](const tbb::blocked_range<int>& r) {
+    set_rendering_fp_state();
+    for (int y = r.begin(); y < r.end(); ++y) {
+      for (int x = 0; x < job.width; ++x) {
+        Rgb colour;
+        long evaluations = 0;
+        const int n = v.samples;
+        for (int sy = 0; sy < n; ++sy) {
+          for (int sx = 0; sx < n; ++sx) {
+            const std::uint64_t k = std::uint64_t(sy) * n + sx;
+            const double jx = old_jitter(x, y, 2 * k), jy = old_jitter(x, y, 2 * k + 1);
+            const Ray ray = camera.ray(x + (sx + jx) / n, y + (sy + jy) / n);
+            const Hit hit = scene.intersect(ray);
+            if (!hit.valid) {
+              colour += job.light.background;
+              continue;
+            }
+            const Body& body = scene.bodies()[hit.body];
+            Rgb c = body.colour;
+            if (body.texture >= 0) {
+              c = textures[std::size_t(body.texture)].eval(body.to_object(hit.point));
+              ++evaluations;
+            }
+            const double diffuse = std::max(0.0, dot(hit.normal, to_light));
+            colour += c * (job.light.ambient + (1.0 - job.light.ambient) * diffuse);
+          }
+        }
+        colour *= 1.0 / (double(n) * n);
+        const std::size_t i = std::size_t(y) * std::size_t(job.width) + std::size_t(x);
+        frame.rgb[3 * i] = float(colour.r);
+        frame.rgb[3 * i + 1] = float(colour.g);
+        frame.rgb[3 * i + 2] = float(colour.b);
+        frame.evals[i] = std::uint32_t(evaluations);
+      }
+    }
+  });
+  return frame;
+}
+
+// Figure 8's reference with `samples` x `samples` a pixel (16 is the job's own reference).
+VariantParams supersample_variant(int samples) {
+  VariantParams v = *figure8().reference;
+  v.samples = samples;
+  v.name = "supersample-" + std::to_string(samples);
+  return v;
+}
+
+// The supersampler, new (the renderer) and old (old_supersample_frame) on the same frame in the
+// same iteration, each against the floor: its evaluations in batches of samples^2 (new) or 1
+// (old) plus samples^2 rays a pixel in packets. `changed_pixels`: pixels whose RGB bits differ
+// between the two; `max_change` the largest channel difference.
+void supersample(benchmark::State& state, int samples, bool old_path) {
+  const Job& job = figure8();
+  const VariantParams variant = supersample_variant(samples);
+  const Texture texture(job.textures.at(0).params);
+  std::vector<Texture> textures;
+  for (const NamedTexture& t : job.textures) textures.emplace_back(t.params);
+  const std::vector<Vec3> pool = block_points(job);
+  const Scene scene(bodies_of(job));
+  const Camera camera(job.camera, job.width, job.height);
+  const std::size_t batch = old_path ? 1 : std::size_t(samples) * std::size_t(samples);
+
+  long evaluations = 0, changed = 0;
+  double frame_s = 0.0, floor_s = 0.0, rays_s = 0.0, max_change = 0.0;
+  for (auto _ : state) {
+    const auto start = std::chrono::steady_clock::now();
+    const TileBuffer f = old_path ? old_supersample_frame(job, scene, textures, variant)
+                                  : renderer().render(variant, Rect{0, 0, job.width, job.height});
+    const double seconds =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    benchmark::DoNotOptimize(f.rgb.data());
+    state.SetIterationTime(seconds);
+    frame_s += seconds;
+    evaluations = 0;
+    for (auto e : f.evals) evaluations += long(e);
+    floor_s += floor_seconds(texture, pool, evaluations, batch);
+    rays_s += ray_seconds(job, scene, camera, samples);
+    if (old_path) {
+      const TileBuffer now = renderer().render(variant, Rect{0, 0, job.width, job.height});
+      changed = 0;
+      for (std::size_t i = 0; i < f.evals.size(); ++i) {
+        bool differs = false;
+        for (std::size_t c = 3 * i; c < 3 * i + 3; ++c) {
+          differs |= std::memcmp(&f.rgb[c], &now.rgb[c], sizeof(float)) != 0;
+          max_change = std::max(max_change, double(std::abs(f.rgb[c] - now.rgb[c])));
+        }
+        changed += differs ? 1 : 0;
+      }
+    }
+  }
+  const double cores = tbb::this_task_arena::max_concurrency();
+  const double n = double(state.iterations());
+  const double samples_total = double(job.width) * job.height * samples * samples;
+  state.counters["evals_per_pixel"] = double(evaluations) / (double(job.width) * job.height);
+  state.counters["ns_per_sample"] = frame_s / n * cores / samples_total * 1e9;
+  state.counters["floor_ms"] = floor_s / n * 1e3;
+  state.counters["rays_ms"] = rays_s / n * 1e3;
+  state.counters["vs_floor_and_rays"] = frame_s / (floor_s + rays_s);
+  if (old_path) {
+    state.counters["changed_pixels"] = double(changed);
+    state.counters["max_change"] = max_change;
+  }
 }
 
 // Each iteration renders the frame, then spends its evaluations again as the floor, so the two
@@ -150,6 +298,20 @@ void evaluation_one_thread(benchmark::State& state) {
       benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
 }
 BENCHMARK(evaluation_one_thread)->Arg(1)->Arg(27)->Arg(75);
+
+BENCHMARK_CAPTURE(supersample, new_4x4, 4, false)->Unit(benchmark::kMillisecond)->UseManualTime();
+BENCHMARK_CAPTURE(supersample, old_4x4, 4, true)->Unit(benchmark::kMillisecond)->UseManualTime();
+BENCHMARK_CAPTURE(supersample, new_8x8, 8, false)->Unit(benchmark::kMillisecond)->UseManualTime();
+BENCHMARK_CAPTURE(supersample, old_8x8, 8, true)->Unit(benchmark::kMillisecond)->UseManualTime();
+// The job's reference, 16 x 16: `changed_pixels` is the count the report gives (one iteration).
+BENCHMARK_CAPTURE(supersample, new_16x16, 16, false)
+    ->Unit(benchmark::kMillisecond)
+    ->UseManualTime()
+    ->Iterations(1);
+BENCHMARK_CAPTURE(supersample, old_16x16, 16, true)
+    ->Unit(benchmark::kMillisecond)
+    ->UseManualTime()
+    ->Iterations(1);
 
 BENCHMARK_CAPTURE(frame, point, std::string("point-box-s1"), std::size_t{1})
     ->Unit(benchmark::kMillisecond)

@@ -89,6 +89,18 @@ depth = 0.3
 name = "supersample"
 mode = "supersample"
 samples = 3
+
+# The supersampler's rays go to Embree in packets of eight of a pixel's samples: 16 fills two
+# packets, 25 leaves a partial one.
+[[variant]]
+name = "supersample-4"
+mode = "supersample"
+samples = 4
+
+[[variant]]
+name = "supersample-5"
+mode = "supersample"
+samples = 5
 )";
 
 bool same_bits(const TileBuffer& a, const TileBuffer& b) {
@@ -144,7 +156,7 @@ TEST(Render, EveryPixelIsFiniteAndEvaluationsMatchTheMode) {
         EXPECT_GE(max_evals, 75u) << v.name;
         break;
       case Mode::supersample:
-        EXPECT_EQ(max_evals, 9u) << v.name;
+        EXPECT_EQ(max_evals, std::uint32_t(v.samples * v.samples)) << v.name;
         break;
     }
   }

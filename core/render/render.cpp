@@ -200,26 +200,77 @@ struct Renderer::Impl {
                          (result.coarse ? kCoarseNodes : 0))};
   }
 
-  // samples x samples stratified jittered rays, point sampled, box filtered.
-  void supersample(const VariantParams& variant, const Camera& camera, int x, int y, float* rgb,
-                   std::uint32_t& evals, std::uint8_t& flags) const {
-    Rgb colour;
-    long evaluations = 0;
+  /// What one pixel's supersamples need, reused from pixel to pixel by a task (its thread).
+  struct SampleScratch {
+    std::vector<Ray> rays;
+    std::vector<Hit> hits;
+    std::vector<Rgb> colours;  ///< texture colour of each sample (unshaded)
+    std::vector<Vec3> points;  ///< one body's hit points in its texture's object space
+    std::vector<Rgb> values;   ///< their colours, from the texture's batched path
+    std::vector<int> which;    ///< the samples those points belong to
+  };
+
+  // samples x samples stratified jittered rays, point sampled, box filtered. The samples go to
+  // Embree eight at a time as the packet of the pixel's sample indices 8j..8j+7 (the pixel and the
+  // index choose it, never the tile: a lane's hit may depend on its packet, Scene::intersect8).
+  // Their texture evaluations go through the batched path, one call per body the pixel sees; each
+  // sample is shaded with its own hit's normal, and the sum runs in sample order.
+  void supersample(const VariantParams& variant, const Camera& camera, int x, int y,
+                   SampleScratch& s, float* rgb, std::uint32_t& evals,
+                   std::uint8_t& flags) const {
     const int n = variant.samples;
-    for (int sy = 0; sy < n; ++sy) {
-      for (int sx = 0; sx < n; ++sx) {
-        const std::uint64_t k = std::uint64_t(sy) * n + sx;
-        const double jx = jitter(x, y, 2 * k), jy = jitter(x, y, 2 * k + 1);
-        const Ray ray = camera.ray(x + (sx + jx) / n, y + (sy + jy) / n);
-        const Hit hit = scene->intersect(ray);
-        if (!hit.valid) {
-          colour += job.light.background;
+    const int count = n * n;
+    const int packets = (count + 7) / 8;
+    s.rays.resize(std::size_t(packets) * 8);
+    s.hits.resize(std::size_t(count));
+    s.colours.resize(std::size_t(count));
+    for (int k = 0; k < count; ++k) {
+      const int sx = k % n, sy = k / n;
+      const std::uint64_t index = std::uint64_t(k);
+      const double jx = jitter(x, y, 2 * index), jy = jitter(x, y, 2 * index + 1);
+      s.rays[std::size_t(k)] = camera.ray(x + (sx + jx) / n, y + (sy + jy) / n);
+    }
+    for (int j = 0; j < packets; ++j) {
+      Ray rays[8];
+      bool active[8];
+      Hit hits[8];
+      for (int lane = 0; lane < 8; ++lane) {
+        active[lane] = 8 * j + lane < count;
+        rays[lane] = s.rays[std::size_t(8 * j + lane)];
+      }
+      scene->intersect8(rays, active, hits);
+      for (int lane = 0; lane < 8 && active[lane]; ++lane)
+        s.hits[std::size_t(8 * j + lane)] = hits[lane];
+    }
+
+    // The texture colours, one batched call per textured body the samples hit.
+    long evaluations = 0;
+    const std::vector<Body>& bodies = scene->bodies();
+    for (std::size_t b = 0; b < bodies.size(); ++b) {
+      s.points.clear();
+      s.which.clear();
+      for (int k = 0; k < count; ++k) {
+        const Hit& hit = s.hits[std::size_t(k)];
+        if (!hit.valid || std::size_t(hit.body) != b) continue;
+        if (bodies[b].texture < 0) {
+          s.colours[std::size_t(k)] = bodies[b].colour;
           continue;
         }
-        const Filtered f = filter(variant, camera, ray, hit);
-        colour += shade(hit, f.colour);
-        evaluations += f.evaluations;
+        s.points.push_back(bodies[b].to_object(hit.point));
+        s.which.push_back(k);
       }
+      if (s.points.empty()) continue;
+      s.values.resize(s.points.size());
+      textures[std::size_t(bodies[b].texture)].eval(s.points, s.values);
+      for (std::size_t i = 0; i < s.which.size(); ++i)
+        s.colours[std::size_t(s.which[i])] = s.values[i];
+      evaluations += long(s.points.size());
+    }
+
+    Rgb colour;
+    for (int k = 0; k < count; ++k) {
+      const Hit& hit = s.hits[std::size_t(k)];
+      colour += hit.valid ? shade(hit, s.colours[std::size_t(k)]) : job.light.background;
     }
     colour *= 1.0 / (double(n) * n);
     store(colour, evaluations, 0, rgb, evals, flags);
@@ -271,6 +322,7 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect) cons
       tbb::blocked_range2d<int>(rect.y0, rect.y1, 4, first_packet, end_packet, 1),
       [&](const tbb::blocked_range2d<int>& r) {
         set_rendering_fp_state();
+        Impl::SampleScratch scratch;
         for (int y = r.rows().begin(); y < r.rows().end(); ++y) {
           for (int packet = r.cols().begin(); packet < r.cols().end(); ++packet) {
             const int base = 8 * packet;
@@ -278,8 +330,8 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect) cons
             if (variant.mode == Mode::supersample) {
               for (int x = x0; x < x1; ++x) {
                 const std::size_t i = index(x, y);
-                impl_->supersample(variant, camera, x, y, &tile.rgb[3 * i], tile.evals[i],
-                                   tile.flags[i]);
+                impl_->supersample(variant, camera, x, y, scratch, &tile.rgb[3 * i],
+                                   tile.evals[i], tile.flags[i]);
               }
               continue;
             }
