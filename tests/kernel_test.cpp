@@ -8,6 +8,7 @@
 
 #include "core/footprint.h"
 #include "core/quadrature/kernel.h"
+#include "core/quadrature/quadrature.h"
 #include "core/vec.h"
 
 namespace solidfarm {
@@ -311,6 +312,199 @@ TEST(Box, ClampWidthIsTheLongerSideAcrossTheSurface) {
   const Box ray = ray_box(footprint_at(0.3, 0.01, 2.0, rng), 0.5, 1.0);
   EXPECT_DOUBLE_EQ(clamp_width(ray), 2.0 * ray.half_v);
   EXPECT_DOUBLE_EQ(w_aspect(oblique), 0.5 / oblique.half_v);
+}
+
+// A pinhole camera written out from docs/render.md (no Camera: this test links the kernels only):
+// image point (x, y) in pixels looks along D(x, y) = F d + R sx + U sy, sx = (x / W - 1/2) view_x,
+// sy = (1/2 - y / H) view_y, F, R, U in a random orientation of space.
+struct Pinhole {
+  Vec3 eye, forward, right, up;
+  double distance = 1.0, view_x = 0.8, view_y = 0.6;
+  int width = 320, height = 240;
+
+  Vec3 direction(double x, double y) const {
+    return forward * distance + right * ((x / width - 0.5) * view_x) +
+           up * ((0.5 - y / height) * view_y);
+  }
+  // Where the ray through (x, y) meets the plane through p with normal n: the exact map.
+  Vec3 on_plane(double x, double y, const Vec3& p, const Vec3& n) const {
+    const Vec3 d = direction(x, y);
+    return eye + d * (dot(p - eye, n) / dot(d, n));
+  }
+};
+
+Pinhole random_pinhole(std::mt19937_64& rng) {
+  Pinhole c;
+  c.eye = random_unit(rng) * 2.0;
+  c.forward = random_unit(rng);
+  c.right = any_perpendicular(c.forward, rng);
+  c.up = cross(c.right, c.forward);
+  return c;
+}
+
+// The pixel (x, y)'s footprint on a plane seen at incidence phi, `s` from the eye.
+struct PixelScene {
+  Pinhole camera;
+  Footprint f;
+  Vec3 ray_dx, ray_dy;
+};
+PixelScene pixel_scene(double x, double y, double phi, double s, std::mt19937_64& rng) {
+  PixelScene p;
+  p.camera = random_pinhole(rng);
+  const Vec3 d = p.camera.direction(x, y);
+  const Vec3 r = normalize(d);
+  const Vec3 tangent = any_perpendicular(r, rng);
+  Footprint& f = p.f;
+  f.eye = p.camera.eye;
+  f.ray_direction = r;
+  f.distance = s;
+  f.hit = f.eye + r * s;
+  f.normal = normalize(-r * std::cos(phi) + tangent * std::sin(phi));
+  f.camera_right = p.camera.right;
+  f.camera_up = p.camera.up;
+  f.cone = pixel_cone(0.0025);
+  f.entry = s;
+  f.exit = s + 0.5;
+  p.ray_dx = p.camera.right * (p.camera.view_x / p.camera.width / length(d));
+  p.ray_dy = p.camera.up * (-p.camera.view_y / p.camera.height / length(d));
+  return p;
+}
+
+// The pixel kernel's axes are the camera map's derivatives on the plane at the pixel centre, times
+// the filter's radius: checked against central differences of the exact map (ray meets plane).
+TEST(PixelBox, AxesAreTheDerivativesOfTheCameraMapOntoTheTangentPlane) {
+  std::mt19937_64 rng(41);
+  for (const double phi : {0.0, 0.4, 1.0, 1.45}) {
+    for (const Weight weight : {Weight::box, Weight::bartlett, Weight::gaussian}) {
+      const double x = 123.5, y = 57.5;
+      const PixelScene p = pixel_scene(x, y, phi, 3.0, rng);
+      const Box box = pixel_box(p.f, p.ray_dx, p.ray_dy, weight, 0.0, 1.0);
+      const double h = 1e-3, radius = pixel_filter_radius(weight);
+      const Vec3 qx = (p.camera.on_plane(x + h, y, p.f.hit, p.f.normal) -
+                       p.camera.on_plane(x - h, y, p.f.hit, p.f.normal)) /
+                      (2 * h);
+      const Vec3 qy = (p.camera.on_plane(x, y + h, p.f.hit, p.f.normal) -
+                       p.camera.on_plane(x, y - h, p.f.hit, p.f.normal)) /
+                      (2 * h);
+      const double scale = length(qx) + length(qy);
+      EXPECT_LT(length(box.u * box.half_u - qx * radius), 1e-7 * scale) << phi;
+      EXPECT_LT(length(box.v * box.half_v - qy * radius), 1e-7 * scale) << phi;
+      EXPECT_NEAR(dot(box.u, p.f.normal), 0.0, 1e-12);
+      EXPECT_NEAR(dot(box.v, p.f.normal), 0.0, 1e-12);
+      EXPECT_NEAR(dot(box.center - p.f.hit, p.f.normal), 0.0, 1e-12);  // depth 0: the surface
+      EXPECT_EQ(box.half_w, 0.0);
+      EXPECT_FALSE(box.bounded);
+    }
+  }
+}
+
+TEST(PixelBox, TheFilterRadiusIsHalfAPixelForTheBoxAndOneForBartlettAndGaussian) {
+  EXPECT_EQ(pixel_filter_radius(Weight::box), 0.5);
+  EXPECT_EQ(pixel_filter_radius(Weight::bartlett), 1.0);
+  EXPECT_EQ(pixel_filter_radius(Weight::gaussian), 1.0);
+}
+
+// The third axis runs along the ray from P_h, min(depth, exit - entry) long, as K_ray's.
+TEST(PixelBox, DepthRunsAlongTheRayAndStopsAtTheExit) {
+  std::mt19937_64 rng(43);
+  const PixelScene p = pixel_scene(10.5, 200.5, 0.7, 2.0, rng);
+  const Box inside = pixel_box(p.f, p.ray_dx, p.ray_dy, Weight::box, 0.2, 1.0);
+  EXPECT_NEAR(length(inside.w - p.f.ray_direction), 0.0, 1e-12);
+  EXPECT_DOUBLE_EQ(inside.half_w, 0.1);
+  const Box surface = pixel_box(p.f, p.ray_dx, p.ray_dy, Weight::box, 0.0, 1.0);
+  EXPECT_NEAR(length(inside.center - (surface.center + p.f.ray_direction * 0.1)), 0.0, 1e-12);
+  const Box cut = pixel_box(p.f, p.ray_dx, p.ray_dy, Weight::box, 2.0, 1.0);
+  EXPECT_DOUBLE_EQ(cut.half_w, 0.25);  // the exit is 0.5 past the entry
+  // `spread` scales the footprint across the surface, not along the ray.
+  const Box spread = pixel_box(p.f, p.ray_dx, p.ray_dy, Weight::box, 0.2, 2.0);
+  EXPECT_DOUBLE_EQ(spread.half_u, 2.0 * inside.half_u);
+  EXPECT_DOUBLE_EQ(spread.half_w, inside.half_w);
+}
+
+// Near grazing the map's factor 1 / cos(phi) is floored as K_surf's grazing rule floors its
+// cosines: finite, flagged.
+TEST(PixelBox, GrazingIsBoundedAndFinite) {
+  std::mt19937_64 rng(47);
+  for (const double phi : {kPi / 2 - 1e-4, kPi / 2, kPi / 2 + 1e-3}) {
+    const PixelScene p = pixel_scene(160.5, 120.5, phi, 5.0, rng);
+    const Box box = pixel_box(p.f, p.ray_dx, p.ray_dy, Weight::gaussian, 0.1, 1.0);
+    EXPECT_TRUE(box.bounded) << phi;
+    EXPECT_TRUE(std::isfinite(box.half_u) && std::isfinite(box.half_v)) << phi;
+    EXPECT_TRUE(std::isfinite(box.center.x + box.u.x + box.v.x + box.w.x)) << phi;
+  }
+}
+
+// The centroid of the pixel's exact footprint on the plane: the filter's weighted mean of the
+// camera map (ray meets plane) over the filter's support, by 8-point Gauss per axis (the map is
+// smooth over a pixel: converged far below the figures tested).
+Vec3 exact_centroid(const PixelScene& p, double x, double y, Weight weight) {
+  const double radius = pixel_filter_radius(weight);
+  auto integrand = [&](std::span<const Vec3> uvw, std::span<Rgb> out) {
+    for (std::size_t i = 0; i < uvw.size(); ++i) {
+      const Vec3 q = p.camera.on_plane(x + radius * uvw[i].x, y + radius * uvw[i].y, p.f.hit,
+                                       p.f.normal);
+      out[i] = Rgb{q.x, q.y, q.z};
+    }
+  };
+  // Bartlett: split at its kink, so each half is a polynomial weight the rule integrates exactly.
+  const Rgb c = integrate_gauss(integrand, weight, GaussParams{8, has_kink(weight)}).value;
+  return {c.r, c.g, c.b};
+}
+
+// The kernel's centre is the exact footprint's centroid to fourth order: the perspective moves the
+// centroid off P_h by a second-order term, which the kernel puts back.
+TEST(PixelBox, CentreIsTheExactFootprintsCentroid) {
+  std::mt19937_64 rng(59);
+  for (const double phi : {0.3, 0.9, 1.3}) {
+    for (const Weight weight : {Weight::box, Weight::bartlett, Weight::gaussian}) {
+      const double x = 301.5, y = 12.5;  // off-centre, where the perspective bends the footprint
+      const PixelScene p = pixel_scene(x, y, phi, 3.0, rng);
+      const Box box = pixel_box(p.f, p.ray_dx, p.ray_dy, weight, 0.0, 1.0);
+      const Vec3 exact = exact_centroid(p, x, y, weight);
+      const double off = length(p.f.hit - exact), error = length(box.center - exact);
+      EXPECT_GT(off, 1e-9) << phi;  // the second-order term the kernel must correct is there
+      EXPECT_LT(error, 1e-3 * off) << phi << " off " << off << " error " << error;
+    }
+  }
+}
+
+// A texture linear in space, built through the integrand: over the pixel kernel (an affine image
+// of the pixel filter's support) Gauss-2 is exact, to 1e-12, for every weight, on the surface and
+// along the ray. The kernel's exact value is the texture at its centre (each weight is symmetric).
+// The pixel's own (the filter's mean of the texture over the exact footprint, and along the ray)
+// is the texture at the exact centroid moved r half_w along the ray, which the centre meets to
+// fourth order in the pixel: measured here 4e-14 to 3e-10 against 1e-7 to 1e-5 for a kernel
+// centred at P_h.
+TEST(PixelBox, GaussTwoIsExactForATextureLinearInSpace) {
+  std::mt19937_64 rng(53);
+  const Vec3 gr{0.3, -1.1, 0.7}, gg{-0.2, 0.4, 0.9}, gb{1.3, 0.05, -0.6};
+  auto texture = [&](const Vec3& p) {
+    return Rgb{0.5 + dot(gr, p), 0.25 + dot(gg, p), -0.1 + dot(gb, p)};
+  };
+  for (const double phi : {0.0, 0.6, 1.2}) {
+    for (const Weight weight : {Weight::box, Weight::bartlett, Weight::gaussian}) {
+      for (const double depth : {0.0, 0.3}) {
+        const PixelScene p = pixel_scene(77.5, 33.5, phi, 4.0, rng);
+        const Box box = pixel_box(p.f, p.ray_dx, p.ray_dy, weight, depth, 1.0);
+        auto integrand = [&](std::span<const Vec3> uvw, std::span<Rgb> out) {
+          for (std::size_t i = 0; i < uvw.size(); ++i)
+            out[i] = texture(box.point(uvw[i].x, uvw[i].y, uvw[i].z));
+        };
+        const QuadratureResult result = integrate_gauss(integrand, weight, GaussParams{2, false});
+        const Rgb exact = texture(box.center);
+        EXPECT_NEAR(result.value.r, exact.r, 1e-12) << phi << " " << depth;
+        EXPECT_NEAR(result.value.g, exact.g, 1e-12) << phi << " " << depth;
+        EXPECT_NEAR(result.value.b, exact.b, 1e-12) << phi << " " << depth;
+        const Rgb pixel =
+            texture(exact_centroid(p, 77.5, 33.5, weight) + p.f.ray_direction * box.half_w);
+        const Rgb first_order = texture(p.f.hit + p.f.ray_direction * box.half_w);
+        // Against the pixel the residual is of fourth order: a thousandth of a P_h-centred kernel's.
+        const double bound = 1e-12 + 1e-3 * std::abs(first_order.r - pixel.r);
+        EXPECT_NEAR(result.value.r, pixel.r, bound) << phi << " " << depth;
+        EXPECT_EQ(result.evaluations, 8);
+      }
+    }
+  }
 }
 
 }  // namespace

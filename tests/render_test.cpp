@@ -5,6 +5,7 @@
 #include <tbb/task_arena.h>
 
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <map>
@@ -84,6 +85,27 @@ name = "ray"
 mode = "gauss"
 kernel = "ray"
 depth = 0.3
+
+[[variant]]
+name = "pixel-gauss"
+mode = "gauss"
+kernel = "pixel"
+
+[[variant]]
+name = "pixel-adaptive-volume"
+mode = "adaptive"
+kernel = "pixel"
+weight = "gaussian"
+depth = 0.2
+tolerance = 1e-2
+
+[[variant]]
+name = "pixel-adaptive-paper"
+mode = "adaptive"
+rule = "paper"
+kernel = "pixel"
+weight = "bartlett"
+tolerance = 1e-2
 
 [[variant]]
 name = "supersample"
@@ -339,6 +361,78 @@ mode = "point"
     }
   }
   EXPECT_GT(compared, job.width * job.height / 2);
+}
+
+// The pixel kernel is the pixel's own footprint: on a plane, Gauss-8 over it must find what a
+// 32 x 32 supersample of the same pixels finds (a smooth texture, ambient 1 so the image is in the
+// texture's units). A 20 x 15 window of a 320 x 240 frame, every pixel on the plane, none near its
+// horizon.
+TEST(Render, PixelKernelGaussMatchesTheSupersampleOnAPlane) {
+  const Job job = parse_job(R"(
+[job]
+name = "pixel"
+width = 320
+height = 240
+[camera]
+eye = [0.3, 2.0, 3.0]
+look_at = [0.0, 0.0, 0.0]
+view = [0.8, 0.6]
+[light]
+ambient = 1.0
+[texture.smooth]
+kind = "noise"
+scale = 8.0
+[[object]]
+shape = "plane"
+center = [0.0, 0.0, 0.0]
+normal = [0.0, 1.0, 0.0]
+texture = "smooth"
+[[variant]]
+name = "pixel-gauss-8"
+mode = "gauss"
+kernel = "pixel"
+depth = 0.0
+order = 8
+[[variant]]
+name = "pixel-gauss-2"
+mode = "gauss"
+kernel = "pixel"
+depth = 0.0
+order = 2
+[[variant]]
+name = "surface-gauss-8"
+mode = "gauss"
+kernel = "surface"
+depth = 0.0
+order = 8
+[[variant]]
+name = "supersample-32"
+mode = "supersample"
+samples = 32
+)",
+                            "pixel.toml");
+  const Renderer renderer(job);
+  const Rect all{150, 150, 170, 165};
+  const TileBuffer reference = renderer.render(job.variants[3], all);
+  auto largest_difference = [&](const VariantParams& v) {
+    const TileBuffer f = renderer.render(v, all);
+    double most = 0.0;
+    for (std::size_t i = 0; i < f.evals.size(); ++i) {
+      EXPECT_EQ(reference.evals[i], 1024u) << "pixel " << i << " is not the plane's";
+      for (std::size_t c = 3 * i; c < 3 * i + 3; ++c)
+        most = std::max(most, std::abs(double(f.rgb[c]) - double(reference.rgb[c])));
+    }
+    return most;
+  };
+  const double gauss8 = largest_difference(job.variants[0]);
+  const double gauss2 = largest_difference(job.variants[1]);
+  const double surface = largest_difference(job.variants[2]);
+  std::printf("pixel Gauss-8 %.3g, pixel Gauss-2 %.3g, K_surf Gauss-8 %.3g against 32 x 32\n",
+              gauss8, gauss2, surface);
+  EXPECT_LT(gauss8, 1e-4);
+  // K_surf's box is a wider filter than the pixel: it cannot meet the supersample (the test can
+  // tell a footprint that is not the pixel's).
+  EXPECT_GT(surface, 10 * gauss8);
 }
 
 TEST(Render, NoNanOrInfinityInAnyFigureJob) {

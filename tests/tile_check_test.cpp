@@ -123,3 +123,51 @@ TEST(TileCheck, RefusesEachKindOfImpossiblePixel) {
 
 }  // namespace
 }  // namespace solidfarm
+
+namespace solidfarm {
+namespace {
+
+// The pixel kernel bounds its map near grazing as K_surf does (flag 2), and spends Gauss's n^3:
+// a plane to its horizon has such pixels, and the check must accept them (and nothing else).
+TEST(TileCheck, ThePixelKernelMayBeBoundedNearGrazing) {
+  const Job job = parse_job(R"([job]
+name = "p"
+width = 64
+height = 48
+[camera]
+eye = [0.0, 1.0, 0.0]
+# Tilted up so that row 24's centres look 0.0005 rad under the horizon: cos(phi) < kGrazingFloor.
+look_at = [0.0, 1.0575, -10.0]
+[texture.ground]
+kind = "turbulence"
+[[object]]
+shape = "plane"
+center = [0.0, 0.0, 0.0]
+normal = [0.0, 1.0, 0.0]
+texture = "ground"
+[[variant]]
+name = "pixel"
+mode = "gauss"
+kernel = "pixel"
+order = 2
+)",
+                            "p");
+  const Renderer renderer(job);
+  const VariantParams& v = job.variants[0];
+  const TileBuffer tile = renderer.render(v, {0, 0, job.width, job.height});
+  EXPECT_EQ(check_tile(job, v, tile), "");
+  long bounded = 0;
+  for (std::size_t i = 0; i < tile.flags.size(); ++i) {
+    bounded += (tile.flags[i] & kBounded) ? 1 : 0;
+    if (tile.evals[i] != 0) {
+      EXPECT_EQ(tile.evals[i], 8u);
+    }
+  }
+  EXPECT_GT(bounded, 0);
+  TileBuffer bad = tile;
+  bad.flags[bad.flags.size() - 1] = kUnresolved;  // Gauss never stops early
+  EXPECT_NE(check_tile(job, v, bad), "");
+}
+
+}  // namespace
+}  // namespace solidfarm

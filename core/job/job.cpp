@@ -65,8 +65,8 @@ constexpr std::array<Name<Mode>, 5> kModes{{{Mode::point, "point"},
                                             {Mode::supersample, "supersample"}}};
 constexpr std::array<Name<AdaptiveRule>, 2> kAdaptiveRules{
     {{AdaptiveRule::genz_malik, "genz-malik"}, {AdaptiveRule::paper, "paper"}}};
-constexpr std::array<Name<KernelKind>, 2> kKernels{
-    {{KernelKind::surface, "surface"}, {KernelKind::ray, "ray"}}};
+constexpr std::array<Name<KernelKind>, 3> kKernels{
+    {{KernelKind::surface, "surface"}, {KernelKind::ray, "ray"}, {KernelKind::pixel, "pixel"}}};
 constexpr std::array<Name<Shape>, 3> kShapes{
     {{Shape::plane, "plane"}, {Shape::sphere, "sphere"}, {Shape::box, "box"}}};
 

@@ -52,7 +52,9 @@ struct NamedTexture {
 };
 
 enum class Mode { point, clamp, gauss, adaptive, supersample };
-enum class KernelKind { surface, ray };
+/// surface: K_surf (paper 2.1); ray: K_ray (2.2); pixel: the pixel filter's own footprint on the
+/// tangent plane (issue 14, docs/kernels.md), not in the paper.
+enum class KernelKind { surface, ray, pixel };
 
 struct VariantParams {
   std::string name;

@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <numbers>
 
 namespace solidfarm {
 
@@ -95,6 +96,66 @@ Box ray_box(const Footprint& footprint, double depth, double spread) {
   box.v = cross(d, box.u);
   box.w = d;
   box.half_u = box.half_v = footprint.distance * footprint.cone.sin_theta * spread;
+  return box;
+}
+
+double pixel_filter_radius(Weight weight) {
+  return weight == Weight::box ? 0.5 : 1.0;
+}
+
+double pixel_filter_second_moment(Weight weight) {
+  switch (weight) {
+    case Weight::box:
+      return 1.0 / 3.0;
+    case Weight::bartlett:
+      return 1.0 / 6.0;
+    case Weight::gaussian: {
+      // The normal truncated at +-a (a = 1 / sigma sigmas): sigma^2 (1 - 2 a phi(a) / erf(a / sqrt 2)).
+      const double sigma = kGaussianSigma, a = 1.0 / sigma;
+      const double phi = std::exp(-0.5 * a * a) / std::sqrt(2.0 * std::numbers::pi);
+      return sigma * sigma * (1.0 - 2.0 * a * phi / std::erf(a / std::sqrt(2.0)));
+    }
+  }
+  return 0.0;
+}
+
+Box pixel_box(const Footprint& footprint, const Vec3& ray_dx, const Vec3& ray_dy, Weight weight,
+              double depth, double spread) {
+  const Vec3 r = normalize(footprint.ray_direction);
+  const Vec3 n = unit(footprint.normal);
+  const Vec3 to_hit = r * footprint.distance;  // P_h - eye
+  // The ray through image point x meets the tangent plane at q(x) = eye + D(x) tau(x), tau =
+  // ((P_h - eye) . N) / (D . N); its derivative at the centre is
+  //   dq/dx = d_h D_x / |D| - (P_h - eye) (D_x . N) / (D . N),
+  // D_x / |D| = ray_dx and D . N = |D| (r . N). N faces the eye, so r . N = -cos(phi) < 0; near
+  // grazing the cosine is floored as K_surf's grazing rule floors cos(theta + phi).
+  const double cos_phi = -dot(r, n);
+  Box box;
+  box.bounded = !(cos_phi >= kGrazingFloor);
+  const double r_dot_n = -std::fmax(cos_phi, kGrazingFloor);
+  const Vec3 jx = ray_dx * footprint.distance - to_hit * (dot(ray_dx, n) / r_dot_n);
+  const Vec3 jy = ray_dy * footprint.distance - to_hit * (dot(ray_dy, n) / r_dot_n);
+  const double radius = pixel_filter_radius(weight) * spread;
+  // The map is not affine on a plane: q_xx = -2 (g_x / g) q_x with g = D . N (and so for y), so the
+  // exact footprint's centroid lies off P_h by -m2 ((g_x / g) q_x + (g_y / g) q_y), m2 the filter's
+  // second moment in pixels^2 (q_xy averages out under a separable symmetric filter). The kernel is
+  // centred there: its centroid is the exact one's to fourth order in the pixel, so a texture linear
+  // in space gets a plane's pixel value to that order, while its nodes stay an affine image of the
+  // filter's (docs/kernels.md, "The pixel kernel").
+  const double m2 = radius * radius * pixel_filter_second_moment(weight);
+  const Vec3 centroid = footprint.hit - (jx * (dot(ray_dx, n) / r_dot_n) +
+                                         jy * (dot(ray_dy, n) / r_dot_n)) * m2;
+  const double half = radius;
+  const double lx = length(jx), ly = length(jy);
+  box.u = lx > 0.0 ? jx / lx : perpendicular_from_camera(n, footprint);
+  box.v = ly > 0.0 ? jy / ly : cross(box.u, n);
+  box.half_u = lx * half;
+  box.half_v = ly * half;
+  // The third axis as K_ray's: from P_h into the object along the ray, cut at the exit.
+  const double extent = std::min(depth, footprint.exit - footprint.entry);
+  box.half_w = 0.5 * std::max(extent, 0.0);
+  box.w = r;
+  box.center = centroid + r * box.half_w;
   return box;
 }
 

@@ -6,6 +6,7 @@
 #pragma once
 
 #include "core/footprint.h"
+#include "core/quadrature/weight.h"
 #include "core/vec.h"
 
 namespace solidfarm {
@@ -29,6 +30,26 @@ Box surface_box(const Footprint& footprint, double depth, double spread);
 /// K_ray, section 2.2: aligned with the ray, from the entry point to entry + depth, cut at the
 /// exit.
 Box ray_box(const Footprint& footprint, double depth, double spread);
+
+/// The pixel's own footprint (`kernel = "pixel"`, docs/kernels.md): the pixel filter's support in
+/// image coordinates mapped onto the tangent plane at P_h through the camera, to first order (the
+/// map's Jacobian at the pixel centre), so that the normalised integral over box coordinates
+/// [-1, 1]^2 with the 1-d weight is the pixel filter's average of the texture over that footprint.
+/// Its centre is the exact footprint's centroid on the tangent plane to fourth order in the pixel
+/// (P_h moved by the map's second-order term averaged under the filter), not P_h itself.
+/// `ray_dx`, `ray_dy`: the derivatives of the ray direction through image point (x, y) per pixel,
+/// taken before normalising and divided by that direction's length (Camera::image_derivatives).
+/// U and V are the unit images of the image's x and y axes: a parallelogram, not orthogonal in
+/// general. W runs along the ray from P_h, as K_ray's does: min(depth, exit - entry) long.
+/// `bounded`: the ray met the plane within kGrazingFloor of grazing, where the map was bounded.
+Box pixel_box(const Footprint& footprint, const Vec3& ray_dx, const Vec3& ray_dy, Weight weight,
+              double depth, double spread);
+/// Half the pixel filter's support, in pixels: box 1/2 (the pixel itself), Bartlett 1 (a tent one
+/// pixel in radius), Gaussian 1 (sigma = kGaussianSigma = 1/2 pixel, truncated at 2 sigma).
+double pixel_filter_radius(Weight weight);
+/// The 1-d weight's second moment over box coordinates [-1, 1]: box 1/3, Bartlett 1/6, the
+/// truncated Gaussian's variance (0.1934...).
+double pixel_filter_second_moment(Weight weight);
 
 /// Below this |N x E| (= sin phi) the eye is taken to look straight down the normal: the paper's
 /// cross-product frame has no direction left and the box is aligned with the pixel instead.

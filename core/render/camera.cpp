@@ -20,6 +20,12 @@ Ray Camera::ray(double x, double y) const {
   return {params_.eye, unit(on_plane)};
 }
 
+void Camera::image_derivatives(const Vec3& direction, Vec3& dx, Vec3& dy) const {
+  const double inverse_length = dot(direction, forward_) / params_.distance;  // 1 / |D|
+  dx = right_ * (params_.view_x / width_ * inverse_length);
+  dy = up_ * (-params_.view_y / height_ * inverse_length);
+}
+
 void Camera::centre_packet(int base, int y, Ray (&rays)[8], bool (&active)[8]) const {
   for (int k = 0; k < 8; ++k) {
     active[k] = base + k < width_;

@@ -26,6 +26,12 @@ class Camera {
   /// past the frame's width.
   void centre_packet(int base, int y, Ray (&rays)[8], bool (&active)[8]) const;
 
+  /// The derivatives per pixel of the ray direction D(x, y) (the point on the image plane, before
+  /// normalising) divided by |D|, for the unit ray `direction`: D_x = right view_x / res_x and
+  /// D_y = -up view_y / res_y are the same everywhere, and |D| = d / (direction . forward).
+  /// The pixel kernel's Jacobian is built from them (pixel_box).
+  void image_derivatives(const Vec3& direction, Vec3& dx, Vec3& dy) const;
+
   /// Delta_x = view_x / res_x and Delta_y = view_y / res_y (the paper prints view_x / res_y).
   double delta_x() const { return params_.view_x / width_; }
   double delta_y() const { return params_.view_y / height_; }

@@ -147,6 +147,21 @@ struct Renderer::Impl {
     return colour * (job.light.ambient + (1.0 - job.light.ambient) * diffuse);
   }
 
+  Box kernel_box(const VariantParams& variant, const Camera& camera, const Footprint& f) const {
+    switch (variant.kernel) {
+      case KernelKind::surface:
+        return surface_box(f, variant.depth, variant.spread);
+      case KernelKind::ray:
+        return ray_box(f, variant.depth, variant.spread);
+      case KernelKind::pixel: {
+        Vec3 dx, dy;
+        camera.image_derivatives(f.ray_direction, dx, dy);
+        return pixel_box(f, dx, dy, variant.weight, variant.depth, variant.spread);
+      }
+    }
+    return {};
+  }
+
   Filtered filter(const VariantParams& variant, const Camera& camera, const Ray& ray,
                   const Hit& hit) const {
     const Body& body = scene->bodies()[hit.body];
@@ -157,9 +172,7 @@ struct Renderer::Impl {
       return {texture.eval(p_object), 1, 0};
 
     const Footprint f = footprint(camera, ray, hit);
-    const Box box = variant.kernel == KernelKind::surface
-                        ? surface_box(f, variant.depth, variant.spread)
-                        : ray_box(f, variant.depth, variant.spread);
+    const Box box = kernel_box(variant, camera, f);
     const std::uint8_t bounded = box.bounded ? kBounded : 0;
     if (variant.mode == Mode::clamp) {
       // The footprint's width on the surface, from the same pixel cone (docs/kernels.md).

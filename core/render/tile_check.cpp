@@ -17,7 +17,8 @@ struct Allowed {
 };
 
 Allowed allowed(const VariantParams& v) {
-  const std::uint8_t bounded = v.kernel == KernelKind::surface ? kBounded : 0;
+  // K_surf and the pixel kernel bound their extent near grazing; K_ray never does.
+  const std::uint8_t bounded = v.kernel != KernelKind::ray ? kBounded : 0;
   switch (v.mode) {
     case Mode::point:
       return {1, 1, 0};
