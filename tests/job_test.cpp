@@ -385,7 +385,7 @@ TEST(JobNames, RoundTripThroughTheirNames) {
     ASSERT_TRUE(parse_mode(to_string(mode), back));
     EXPECT_EQ(back, mode);
   }
-  for (auto kernel : {KernelKind::surface, KernelKind::ray}) {
+  for (auto kernel : {KernelKind::surface, KernelKind::ray, KernelKind::pixel}) {
     KernelKind back{};
     ASSERT_TRUE(parse_kernel(to_string(kernel), back));
     EXPECT_EQ(back, kernel);
@@ -412,6 +412,7 @@ TEST(JobNames, UnknownNamesAreRejected) {
   EXPECT_FALSE(parse_shape("cube", shape));
   EXPECT_EQ(to_string(Mode::supersample), "supersample");
   EXPECT_EQ(to_string(KernelKind::ray), "ray");
+  EXPECT_EQ(to_string(KernelKind::pixel), "pixel");
 }
 
 // ---------------------------------------------------------------------------------------------
