@@ -134,6 +134,8 @@ class Connection {
                                       " that master's public key? A master started with "
                                       "other keys cannot read this worker's hello");
       }
+      // ZeroMQ reconnects by itself; until the next handshake there is no pipe to the master.
+      if (type == ZMQ_EVENT_DISCONNECTED) handshaken_ = false;
     }
   }
   zmq::socket_t& monitor() { return monitor_; }
