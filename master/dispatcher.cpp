@@ -27,9 +27,12 @@ Dispatcher::Dispatcher(std::uint64_t job, const std::vector<double>& estimate_se
       slowest_(estimate_seconds_per_pixel.size(), 0.0),
       tiles_per_variant_(tiles.size()) {
   tasks_.reserve(estimate_.size() * tiles.size());
+  pending_.resize(estimate_.size());
+  opened_.assign(estimate_.size(), false);
+  done_in_frame_.resize(estimate_.size());
   for (std::size_t v = 0; v < estimate_.size(); ++v)
     for (std::size_t t = 0; t < tiles.size(); ++t) {
-      queue_.push_back(tasks_.size());
+      pending_[v].push_back(tasks_.size());
       Task task;
       task.variant = static_cast<std::uint32_t>(v);
       task.tile = static_cast<std::uint32_t>(t);
@@ -74,27 +77,66 @@ double Dispatcher::expected_seconds_per_pixel(std::size_t worker, std::size_t va
   return estimate_[variant];
 }
 
-std::optional<std::size_t> Dispatcher::assign(std::size_t worker, double now) {
-  WorkerRecord& w = workers_[worker];
-  if (!w.alive || w.held.size() >= w.capacity()) return std::nullopt;
+std::optional<std::size_t> Dispatcher::take(std::deque<std::size_t>& queue,
+                                            const WorkerRecord& w) {
   const auto holds = [&](std::size_t task) {
     return std::any_of(w.held.begin(), w.held.end(),
                        [&](std::size_t a) { return attempts_[a].task == task; });
   };
-  std::optional<std::size_t> chosen;
-  for (auto it = queue_.begin(); it != queue_.end();) {
+  for (auto it = queue.begin(); it != queue.end();) {
     const Task& t = tasks_[*it];
     if (t.done || t.fresh > 0) {
-      it = queue_.erase(it);  // finished meanwhile, or another worker took it meanwhile
+      it = queue.erase(it);  // finished meanwhile, or another worker took it meanwhile
       continue;
     }
     if (holds(*it)) {  // its retry is for another worker
       ++it;
       continue;
     }
-    chosen = *it;
-    queue_.erase(it);
-    break;
+    const std::size_t chosen = *it;
+    queue.erase(it);
+    return chosen;
+  }
+  return std::nullopt;
+}
+
+void Dispatcher::order_by_estimate(std::size_t frame) {
+  std::vector<double> relative(tiles_per_variant_, 0.0), measured(tiles_per_variant_, 0.0);
+  const auto per_pixel = [&](std::size_t a) {
+    return attempts_[a].render_seconds / static_cast<double>(tasks_[attempts_[a].task].rect.area());
+  };
+  for (std::size_t g = frame >= 3 ? frame - 3 : 0; g < frame; ++g) {
+    const std::vector<std::size_t>& done = done_in_frame_[g];
+    if (done.empty()) continue;
+    double mean = 0.0;
+    for (std::size_t a : done) mean += per_pixel(a);
+    mean /= static_cast<double>(done.size());
+    if (!(mean > 0.0)) continue;
+    for (std::size_t a : done) {
+      relative[attempts_[a].id.tile] += per_pixel(a) / mean;
+      measured[attempts_[a].id.tile] += 1.0;
+    }
+  }
+  const auto cost = [&](std::size_t task) {
+    const Task& t = tasks_[task];
+    const double r = measured[t.tile] > 0.0 ? relative[t.tile] / measured[t.tile] : 1.0;
+    return r * static_cast<double>(t.rect.area());
+  };
+  std::stable_sort(pending_[frame].begin(), pending_[frame].end(),
+                   [&](std::size_t a, std::size_t b) { return cost(a) > cost(b); });
+}
+
+std::optional<std::size_t> Dispatcher::assign(std::size_t worker, double now) {
+  WorkerRecord& w = workers_[worker];
+  if (!w.alive || w.held.size() >= w.capacity()) return std::nullopt;
+  std::optional<std::size_t> chosen = take(retry_, w);
+  for (; !chosen && current_ < pending_.size(); ++current_) {
+    if (!opened_[current_]) {
+      order_by_estimate(current_);
+      opened_[current_] = true;
+    }
+    chosen = take(pending_[current_], w);
+    if (chosen) break;  // the frame may have more
   }
   if (!chosen) return std::nullopt;
   Task& t = tasks_[*chosen];
@@ -126,8 +168,8 @@ void Dispatcher::release(std::size_t attempt) {
 void Dispatcher::requeue(std::size_t task) {
   const Task& t = tasks_[task];
   if (t.done || t.fresh > 0) return;
-  if (std::find(queue_.begin(), queue_.end(), task) != queue_.end()) return;
-  queue_.push_front(task);
+  if (std::find(retry_.begin(), retry_.end(), task) != retry_.end()) return;
+  retry_.push_front(task);
 }
 
 std::optional<std::size_t> Dispatcher::complete(std::size_t worker, const TileResult& result,
@@ -176,6 +218,7 @@ std::optional<std::size_t> Dispatcher::complete(std::size_t worker, const TileRe
   for (std::uint32_t e : result.tile.evals) evaluations += e;
   a.evaluations = evaluations;
   tasks_[task].done = true;
+  done_in_frame_[id.variant].push_back(index);
   ++w.tiles_done;
   ++done_;
   // Credit grows with what the worker has shown it returns, up to what it says it can hold.
@@ -259,8 +302,7 @@ void Dispatcher::restore(std::size_t variant, std::size_t tile) {
   const std::size_t task = variant * tiles_per_variant_ + tile;
   Task& t = tasks_.at(task);
   if (t.done) return;
-  t.done = t.restored = true;
-  std::erase(queue_, task);
+  t.done = t.restored = true;  // assign() drops it from its frame's pending tiles
   ++done_;
   ++restored_;
 }

@@ -178,6 +178,13 @@ class Dispatcher {
   void reject(std::size_t attempt);
   /// The task waits again, first in line, unless it is done or a fresh attempt is in flight.
   void requeue(std::size_t task);
+  /// Orders frame `frame`'s pending tiles by their estimated cost, dearest first: each tile's
+  /// pixels times its seconds a pixel relative to its frame's mean, averaged over the tiles of the
+  /// same index accepted in the (at most 3) frames before it; 1 where none was measured. Ties keep
+  /// tile order. So no worker idles behind one dear tile at a frame's end.
+  void order_by_estimate(std::size_t frame);
+  /// The first task in `queue` that `worker` may take (dropping done and taken ones).
+  std::optional<std::size_t> take(std::deque<std::size_t>& queue, const WorkerRecord& worker);
   void count_worker_failure(std::size_t worker);
   void count_tile_failure(std::size_t worker, std::size_t task, const std::string& why);
 
@@ -188,7 +195,15 @@ class Dispatcher {
   std::vector<Attempt> attempts_;
   std::vector<WorkerRecord> workers_;
 
-  std::deque<std::size_t> queue_;  ///< tasks waiting for a worker (done ones are skipped)
+  /// Tiles that go out again (lost, expired, rejected, failed), first in line; done ones and
+  /// ones with a fresh attempt are skipped.
+  std::deque<std::size_t> retry_;
+  /// Per frame, its tiles not yet dispatched: in tile order until the frame opens (its first tile
+  /// goes out), then dearest first (order_by_estimate). Done ones (--resume) are skipped.
+  std::vector<std::deque<std::size_t>> pending_;
+  std::vector<bool> opened_;
+  std::size_t current_ = 0;  ///< the first frame with tiles not yet dispatched
+  std::vector<std::vector<std::size_t>> done_in_frame_;  ///< accepted attempts, per frame
   std::size_t tiles_per_variant_;
   std::size_t done_ = 0;
   std::size_t restored_ = 0;

@@ -74,6 +74,58 @@ TEST(Farm, CpuSecondsAreCpuTime) {
   EXPECT_LE(cpu, used) << "the report claims more CPU than the run's processes used";
 }
 
+// Issue 15, dearest first: a frame's tiles go out by their estimated cost, which the frames before
+// it measured. Here only the middle tile of 3 x 3 holds the sphere (512 evaluations a pixel), so
+// the second frame sends it first; in tile order it would go fifth.
+TEST(Farm, TilesGoOutDearestFirst) {
+  TempDir dir;
+  const fs::path job = dir.path() / "dear.toml";
+  std::ofstream(job) << R"([job]
+name = "dear"
+width = 48
+height = 48
+tile = 16
+[camera]
+eye = [0.0, 0.0, 5.0]
+look_at = [0.0, 0.0, 0.0]
+view = [0.8, 0.8]
+[texture.stone]
+kind = "marble"
+[[object]]
+shape = "sphere"
+radius = 0.5
+texture = "stone"
+[[variant]]
+name = "first"
+mode = "gauss"
+order = 8
+[[variant]]
+name = "second"
+mode = "gauss"
+order = 8
+)";
+  Process master({kMaster, "run", "--no-charts", job.string(), "--out", (dir.path() / "out").string(),
+                  "--local-workers", "1"},
+                 dir.path() / "master.log");
+  ASSERT_EQ(master.wait(60s), 0) << master.output();
+  const nlohmann::json report = read_report(dir.path() / "out");
+  const auto first_dispatched = [&](std::size_t frame) {
+    int tile = -1;
+    double earliest = 1e300;
+    for (const auto& a : report["variants"][frame]["attempts"])
+      if (a["dispatch"].get<double>() < earliest) {
+        earliest = a["dispatch"].get<double>();
+        tile = a["tile"].get<int>();
+      }
+    return tile;
+  };
+  // The first frame knows nothing yet: tile order. The dear tile is the middle one.
+  EXPECT_EQ(first_dispatched(0), 0);
+  EXPECT_GT(report["variants"][0]["attempts"][4]["evaluations"].get<long>(), 0);
+  EXPECT_EQ(first_dispatched(1), 4);
+  expect_single_process_pixels(job, dir.path() / "out");
+}
+
 TEST_P(FarmOverTcp, RemoteWorkersMatchSingleProcessRender) {
   const TcpCase c = GetParam();
   TempDir dir;
