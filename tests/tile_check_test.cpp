@@ -115,6 +115,15 @@ TEST(TileCheck, RefusesEachKindOfImpossiblePixel) {
   ASSERT_EQ(check_tile(t.job, resolving, g), "");
   g.flags[centre] = kCoarseNodes | kUnresolved | kBounded;
   EXPECT_EQ(check_tile(t.job, resolving, g), "");
+  // Its centre weight is negative, so a value a little below 0 is its own (and not the paper's).
+  g.rgb[3 * centre] = -0.25f;
+  EXPECT_EQ(check_tile(t.job, resolving, g), "");
+  TileBuffer paper = t.render(2);
+  paper.rgb[3 * centre] = -0.25f;
+  EXPECT_NE(check_tile(t.job, adaptive, paper), "");
+  g.rgb[3 * centre] = -9.0f;
+  EXPECT_NE(check_tile(t.job, resolving, g), "");
+  g.rgb[3 * centre] = 0.5f;
   g.evals[centre] = 32;
   EXPECT_NE(check_tile(t.job, resolving, g), "");
   g.evals[centre] = 2001;

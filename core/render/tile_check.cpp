@@ -49,6 +49,18 @@ Allowed allowed(const VariantParams& v) {
   return {};
 }
 
+// The resolving rule's degree-7 Genz-Malik weights are not all positive (its centre weight is
+// -0.556), so its value can leave the range of what it integrates: by at most its weights'
+// absolute sum L = 2.111 times the largest value, either way. The other rules' weights (Gauss-
+// Legendre, Boole's rule that Richardson's correction makes of Simpson's, the supersample's mean)
+// are positive, so their values stay within the integrand's range.
+double negative_weight_factor(const VariantParams& v) {
+  if (v.mode != Mode::adaptive || v.adaptive.rule == AdaptiveRule::paper) return 0.0;
+  double sum = 0.0;
+  for (const double w : detail::genz_malik().seventh) sum += std::abs(w);
+  return sum;
+}
+
 std::string at(const TileBuffer& tile, std::size_t i) {
   const int width = tile.rect.width();
   return "pixel (" + std::to_string(tile.rect.x0 + static_cast<int>(i) % width) + ", " +
@@ -62,14 +74,17 @@ std::string check_tile(const Job& job, const VariantParams& variant, const TileB
   if (tile.rgb.size() != 3 * pixels || tile.evals.size() != pixels || tile.flags.size() != pixels)
     return "its buffers do not match its rectangle";
   const Rgb& b = job.light.background;
-  const double most_value = std::max({kMaxChannelValue, b.r, b.g, b.b});
+  const double brightest = std::max({kMaxChannelValue, b.r, b.g, b.b});
+  const double spread = negative_weight_factor(variant);
+  const double least_value = -spread * brightest;
+  const double most_value = std::max(1.0, spread) * brightest;
   const Allowed a = allowed(variant);
   for (std::size_t i = 0; i < pixels; ++i) {
     for (int c = 0; c < 3; ++c) {
       const float value = tile.rgb[3 * i + static_cast<std::size_t>(c)];
-      if (!std::isfinite(value) || value < 0.0f || value > most_value)
-        return at(tile, i) + " has the channel value " + std::to_string(value) +
-               ", outside [0, " + std::to_string(most_value) + "]";
+      if (!std::isfinite(value) || value < least_value || value > most_value)
+        return at(tile, i) + " has the channel value " + std::to_string(value) + ", outside [" +
+               std::to_string(least_value) + ", " + std::to_string(most_value) + "]";
     }
     const std::uint32_t e = tile.evals[i];
     if (e != 0 && (e < a.fewest || e > a.most))

@@ -16,7 +16,9 @@ namespace solidfarm {
 inline constexpr double kMaxChannelValue = 4.0;
 
 /// Empty if every pixel of `tile` is something the renderer can produce for `variant` of `job`:
-/// finite channels within [0, max(kMaxChannelValue, background)], evaluation counts that the
+/// finite channels within [0, C], C = max(kMaxChannelValue, background) (the resolving adaptive
+/// rule, whose weights are not all positive: [-L C, L C], L = 2.111 its weights' absolute sum),
+/// evaluation counts that the
 /// variant's mode can spend (point and clamp 0 or 1, Gauss 0 or its node count, adaptive 0 or
 /// from its rule's first pass to its budget, supersample at most samples^2), and only the flags
 /// its mode and kernel set (`bounded` with K_surf; `unresolved` and `coarse` in adaptive mode). Otherwise, what the first offending pixel holds.
