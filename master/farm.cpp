@@ -43,6 +43,7 @@ double estimate_seconds_per_pixel(const VariantParams& v) {
     case Mode::clamp:
       break;
     case Mode::gauss:
+    case Mode::octave:
       evaluations = std::pow(v.gauss.order * (v.gauss.split_kink ? 2.0 : 1.0), 3.0);
       break;
     case Mode::adaptive:

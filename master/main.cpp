@@ -198,7 +198,8 @@ int keygen(const std::string& dir, const std::vector<std::string>& names) {
 // The most texture evaluations one pixel of a frame may cost (docs/jobs.md).
 double worst_evaluations_a_pixel(const VariantParams& v) {
   switch (v.mode) {
-    case Mode::gauss: {
+    case Mode::gauss:
+    case Mode::octave: {
       const double points = v.gauss.order * (v.gauss.split_kink ? 2.0 : 1.0);
       return points * points * points;
     }

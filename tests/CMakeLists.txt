@@ -44,3 +44,5 @@ add_dependencies(security_test solidfarm-master solidfarm-worker)
 # issue 12: files, jobs and reports under hostile input (docs/security.md, "Hardening")
 solidfarm_test(hardening_test core nlohmann_json::nlohmann_json fmt::fmt)
 add_dependencies(hardening_test solidfarm-master solidfarm-worker)
+# issue 14 section 2: the octave mode
+solidfarm_test(octave_test core_render)

@@ -172,6 +172,7 @@ TEST(Render, EveryPixelIsFiniteAndEvaluationsMatchTheMode) {
         EXPECT_EQ(max_evals, 1u) << v.name;
         break;
       case Mode::gauss:
+      case Mode::octave:
         EXPECT_EQ(max_evals, 27u) << v.name;
         break;
       case Mode::adaptive:

@@ -49,6 +49,7 @@ long evaluation_bound(const VariantParams& v) {
     case Mode::clamp:
       return 1;
     case Mode::gauss:
+    case Mode::octave:
       return n * n * n;
     case Mode::supersample:
       return long(v.samples) * v.samples;

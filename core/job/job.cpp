@@ -58,11 +58,12 @@ constexpr std::array<Name<Compensation>, 3> kCompensations{
     {{Compensation::none, "none"}, {Compensation::mean, "mean"}, {Compensation::scale, "scale"}}};
 constexpr std::array<Name<Weight>, 3> kWeights{
     {{Weight::box, "box"}, {Weight::bartlett, "bartlett"}, {Weight::gaussian, "gaussian"}}};
-constexpr std::array<Name<Mode>, 5> kModes{{{Mode::point, "point"},
+constexpr std::array<Name<Mode>, 6> kModes{{{Mode::point, "point"},
                                             {Mode::clamp, "clamp"},
                                             {Mode::gauss, "gauss"},
                                             {Mode::adaptive, "adaptive"},
-                                            {Mode::supersample, "supersample"}}};
+                                            {Mode::supersample, "supersample"},
+                                            {Mode::octave, "octave"}}};
 constexpr std::array<Name<AdaptiveRule>, 2> kAdaptiveRules{
     {{AdaptiveRule::genz_malik, "genz-malik"}, {AdaptiveRule::paper, "paper"}}};
 constexpr std::array<Name<KernelKind>, 3> kKernels{

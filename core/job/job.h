@@ -51,7 +51,9 @@ struct NamedTexture {
   TextureParams params;
 };
 
-enum class Mode { point, clamp, gauss, adaptive, supersample };
+/// octave: the constant-cost octave filter (issue 14, docs/octave.md), not in the paper: Gauss of
+/// `order` over the kernel for the octaves longer than the footprint, their statistics for the rest.
+enum class Mode { point, clamp, gauss, adaptive, supersample, octave };
 /// surface: K_surf (paper 2.1); ray: K_ray (2.2); pixel: the pixel filter's own footprint on the
 /// tangent plane (issue 14, docs/kernels.md), not in the paper.
 enum class KernelKind { surface, ray, pixel };

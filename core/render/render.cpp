@@ -91,10 +91,12 @@ struct Renderer::Impl {
     slice_octave_means.resize(bodies.size());
     bool compensated = false;
     for (const VariantParams& v : job.variants)
-      compensated |= v.mode == Mode::clamp && v.clamp.compensation != Compensation::none;
+      compensated |= (v.mode == Mode::clamp && v.clamp.compensation != Compensation::none) ||
+                     v.mode == Mode::octave;
     if (job.reference)
-      compensated |= job.reference->mode == Mode::clamp &&
-                     job.reference->clamp.compensation != Compensation::none;
+      compensated |= (job.reference->mode == Mode::clamp &&
+                      job.reference->clamp.compensation != Compensation::none) ||
+                     job.reference->mode == Mode::octave;
     for (std::size_t i = 0; compensated && i < bodies.size(); ++i) {
       const Body& b = bodies[i];
       if (b.shape == Shape::plane && b.texture >= 0 && !b.soup)
@@ -191,7 +193,22 @@ struct Renderer::Impl {
       texture.eval(c, u, v, w, uvw, out);
     };
     QuadratureResult result;
-    if (variant.mode == Mode::gauss) {
+    if (variant.mode == Mode::octave) {
+      // docs/octave.md: the octaves longer than the footprint by Gauss over the kernel, the rest
+      // by their statistics; one evaluation when nothing is left to integrate.
+      const OctaveFootprint octave{clamp_width(box), slice_octave_means[std::size_t(hit.body)]};
+      if (texture.octave_constant(octave)) {
+        const Vec3 centre[1] = {};
+        Rgb value[1];
+        texture.eval_octave(c, u, v, w, centre, octave, value);
+        return {value[0], 1, bounded};
+      }
+      result = integrate_gauss(
+          [&](std::span<const Vec3> uvw, std::span<Rgb> out) {
+            texture.eval_octave(c, u, v, w, uvw, octave, out);
+          },
+          variant.weight, variant.gauss);
+    } else if (variant.mode == Mode::gauss) {
       result = integrate_gauss(integrand, variant.weight, variant.gauss);
     } else {
       // What the nodes must see: the texture's finest octave that can move the colour by more

@@ -14,6 +14,7 @@ struct Allowed {
   std::uint32_t fewest = 0;  ///< of a textured pixel (a background or flat pixel spends 0)
   std::uint32_t most = 0;
   std::uint8_t flags = 0;  ///< the bits the variant can set
+  bool ends_only = false;  ///< only `fewest` or `most`, never a count between (octave mode)
 };
 
 Allowed allowed(const VariantParams& v) {
@@ -39,6 +40,12 @@ Allowed allowed(const VariantParams& v) {
       return {static_cast<std::uint32_t>(fewest),
               static_cast<std::uint32_t>(std::min<long>(most, UINT32_MAX)),
               static_cast<std::uint8_t>(bounded | kUnresolved | kCoarseNodes)};
+    }
+    case Mode::octave: {
+      // Gauss's node count where some octave is integrated (or a colour map varies), one
+      // evaluation where every octave is replaced by its statistics: nothing in between.
+      const auto points = static_cast<std::uint32_t>(v.gauss.order * (v.gauss.split_kink ? 2 : 1));
+      return {1, points * points * points, bounded, true};
     }
     case Mode::supersample: {
       // Each sample spends 0 (background) or 1.
@@ -72,10 +79,11 @@ std::string check_tile(const Job& job, const VariantParams& variant, const TileB
                ", outside [0, " + std::to_string(most_value) + "]";
     }
     const std::uint32_t e = tile.evals[i];
-    if (e != 0 && (e < a.fewest || e > a.most))
+    if (e != 0 && (e < a.fewest || e > a.most || (a.ends_only && e != a.fewest && e != a.most)))
       return at(tile, i) + " spent " + std::to_string(e) + " evaluations; a '" + variant.name +
              "' pixel spends 0 or " + std::to_string(a.fewest) +
-             (a.most != a.fewest ? " to " + std::to_string(a.most) : std::string());
+             (a.most != a.fewest ? (a.ends_only ? " or " : " to ") + std::to_string(a.most)
+                                 : std::string());
     if (tile.flags[i] & ~a.flags)
       return at(tile, i) + " carries flags " + std::to_string(tile.flags[i]) +
              " that variant '" + variant.name + "' cannot set";

@@ -18,8 +18,9 @@ inline constexpr double kMaxChannelValue = 4.0;
 /// Empty if every pixel of `tile` is something the renderer can produce for `variant` of `job`:
 /// finite channels within [0, max(kMaxChannelValue, background)], evaluation counts that the
 /// variant's mode can spend (point and clamp 0 or 1, Gauss 0 or its node count, adaptive 0 or
-/// from its rule's first pass to its budget, supersample at most samples^2), and only the flags
-/// its mode and kernel set (`bounded` with K_surf; `unresolved` and `coarse` in adaptive mode). Otherwise, what the first offending pixel holds.
+/// from its rule's first pass to its budget, supersample at most samples^2, octave 0, 1 or Gauss's node count), and only the flags
+/// its mode and kernel set (`bounded` with K_surf or the pixel kernel; `unresolved` and `coarse`
+/// in adaptive mode). Otherwise, what the first offending pixel holds.
 std::string check_tile(const Job& job, const VariantParams& variant, const TileBuffer& tile);
 
 }  // namespace solidfarm

@@ -428,6 +428,193 @@ void Texture::eval(const Vec3& origin, const Vec3& a, const Vec3& b, const Vec3&
       out.data());
 }
 
+namespace {
+
+// One octave as the `octave` mode splits it: value amplitude * colour * (|noise| or noise)(f q),
+// whose mean and variance replace it where the footprint covers many of its wavelengths.
+struct OctaveTerm {
+  double frequency = 1.0, amplitude = 1.0;
+  Rgb colour;
+  double mean = 0.0, variance = 0.0;
+  bool is_signed = false;  ///< the noise texture's one octave: noise itself, mean 0
+};
+
+struct OctaveTerms {
+  std::array<OctaveTerm, kMaxOctaves> term;
+  std::size_t count = 0;
+  Rgb base;  ///< what the texture adds to its octaves (the noise texture's grey 0.5)
+};
+
+// A replaced octave's statistics where the pixels are: on a lattice slice its own mean (and the
+// variance of |noise| about it, the 3-d mean square kept: docs/octave.md), else the 3-d ones.
+OctaveTerm abs_octave(double frequency, double amplitude, Rgb colour, std::size_t n,
+                      std::span<const double> means) {
+  const double mean = n < means.size() ? means[n] : kMeanAbsNoise;
+  return {frequency, amplitude, colour, mean, std::max(kMeanSquareNoise - mean * mean, 0.0), false};
+}
+
+OctaveTerms octave_terms(const TextureParams& tp, std::span<const double> means) {
+  OctaveTerms t;
+  switch (tp.kind) {
+    case TextureKind::noise:
+      t.base = grey(0.5);
+      t.term[0] = {1.0, 0.5, kWhite, 0.0, kMeanSquareNoise, true};
+      t.count = 1;
+      break;
+    case TextureKind::turbulence:
+    case TextureKind::marble:
+      for (int n = 0; n < tp.octaves; ++n)
+        t.term[std::size_t(n)] = abs_octave(std::ldexp(1.0, n), std::ldexp(1.0, -n), kWhite,
+                                            std::size_t(n), means);
+      t.count = std::size_t(tp.octaves);
+      break;
+    case TextureKind::bands:
+      t.term[0] = abs_octave(tp.frequency, kBandGain, kBandLowColour, 0, means);
+      t.term[1] = abs_octave(tp.high_frequency, kBandGain, kBandHighColour, 1, means);
+      t.count = 2;
+      break;
+    case TextureKind::shells:
+      break;  // integrated by plain Gauss (Texture::octave_filters)
+  }
+  return t;
+}
+
+// The Fourier series of marble's map g(theta) = marble_spline(sin theta), per channel: c_k for
+// k = 0..kMapHarmonics, from kMapSamples points of one period (the trapezoid rule, exact for the
+// series' own harmonics). Tabulated once, as Heitz et al. (I3D 2013) tabulate a colour map.
+constexpr int kMapHarmonics = 64;
+constexpr int kMapSamples = 8192;
+
+struct MapSeries {
+  std::array<std::array<double, kMapHarmonics + 1>, 3> cosine{}, sine{};  // Re c_k, -Im c_k
+};
+
+const MapSeries& map_series() {
+  static const MapSeries series = [] {
+    MapSeries m;
+    for (int j = 0; j < kMapSamples; ++j) {
+      const double theta = 2.0 * std::numbers::pi * j / kMapSamples;
+      const Rgb g = marble_spline(std::sin(theta));
+      const double channel[3] = {g.r, g.g, g.b};
+      for (int k = 0; k <= kMapHarmonics; ++k) {
+        const double c = std::cos(k * theta) / kMapSamples, s = std::sin(k * theta) / kMapSamples;
+        for (int ch = 0; ch < 3; ++ch) {
+          m.cosine[std::size_t(ch)][std::size_t(k)] += channel[ch] * c;
+          m.sine[std::size_t(ch)][std::size_t(k)] += channel[ch] * s;
+        }
+      }
+    }
+    return m;
+  }();
+  return series;
+}
+
+}  // namespace
+
+double octave_resolved_weight(double wavelength, double width) {
+  if (!(width > 0.0)) return 1.0;
+  const double x = std::clamp(0.5 * (std::log2(wavelength / width) + 1.0), 0.0, 1.0);
+  return x * x * (3.0 - 2.0 * x);
+}
+
+double abs_noise_variance() {
+  return kMeanSquareNoise - kMeanAbsNoise * kMeanAbsNoise;
+}
+
+Rgb marble_map_filtered(double theta, double s) {
+  const Rgb exact = marble_spline(std::sin(theta));
+  if (!(s > 0.0)) return exact;
+  // E g(theta + s Z) = sum_k c_k e^{ik theta} e^{-k^2 s^2 / 2}. Written as g(theta) plus the
+  // series of the difference, it is exact at s = 0 and its truncation past kMapHarmonics errs by
+  // at most sum_{k > K} 2 |c_k| (docs/octave.md). e^{-k^2 s^2/2} by recurrence: the ratio of
+  // consecutive terms is e^{-(2k-1) s^2 / 2}.
+  const MapSeries& m = map_series();
+  const double q = std::exp(-s * s);
+  double ratio = std::exp(-0.5 * s * s), damping = 1.0;
+  const double c1 = std::cos(theta), s1 = std::sin(theta);
+  double ck = 1.0, sk = 0.0;  // cos k theta, sin k theta
+  double sum[3] = {0.0, 0.0, 0.0};
+  for (std::size_t k = 1; k <= kMapHarmonics; ++k) {
+    const double c = ck * c1 - sk * s1, sn = sk * c1 + ck * s1;
+    ck = c;
+    sk = sn;
+    damping *= ratio;
+    ratio *= q;
+    const double factor = 2.0 * (damping - 1.0);
+    for (std::size_t ch = 0; ch < 3; ++ch)
+      sum[ch] += factor * (m.cosine[ch][k] * ck + m.sine[ch][k] * sk);
+  }
+  auto unit = [](double v) { return std::clamp(v, 0.0, 1.0); };
+  return {unit(exact.r + sum[0]), unit(exact.g + sum[1]), unit(exact.b + sum[2])};
+}
+
+bool Texture::octave_constant(const OctaveFootprint& footprint) const {
+  if (!octave_filters() || params_.kind == TextureKind::marble) return false;
+  const OctaveTerms t = octave_terms(params_, footprint.octave_means);
+  const double width = footprint.width * params_.scale;
+  for (std::size_t n = 0; n < t.count; ++n)
+    if (octave_resolved_weight(1.0 / t.term[n].frequency, width) > 0.0) return false;
+  return true;
+}
+
+void Texture::eval_octave(const Vec3& origin, const Vec3& a, const Vec3& b, const Vec3& c,
+                          std::span<const Vec3> uvw, const OctaveFootprint& footprint,
+                          std::span<Rgb> out) const {
+  const TextureParams& tp = params_;
+  if (!octave_filters()) {
+    eval(origin, a, b, c, uvw, out);
+    return;
+  }
+  const OctaveTerms t = octave_terms(tp, footprint.octave_means);
+  const double width = footprint.width * tp.scale;
+  std::array<double, kMaxOctaves> weight{};
+  // The replaced parts: their mean (a colour, and for marble the turbulence's) and variance.
+  Rgb replaced = t.base;
+  double replaced_t = 0.0, variance_t = 0.0;
+  for (std::size_t n = 0; n < t.count; ++n) {
+    const OctaveTerm& o = t.term[n];
+    weight[n] = octave_resolved_weight(1.0 / o.frequency, width);
+    const double share = o.amplitude * (1.0 - weight[n]);
+    replaced += o.colour * (share * o.mean);
+    replaced_t += share * o.mean;
+    variance_t += share * share * o.variance;
+  }
+  const bool marble = tp.kind == TextureKind::marble;
+  const double spread = std::abs(tp.amplitude) * std::sqrt(variance_t);
+  for (std::size_t begin = 0; begin < uvw.size(); begin += kChunk) {
+    Chunk q;
+    q.count = std::min(kChunk, uvw.size() - begin);
+    for (std::size_t i = 0; i < q.count; ++i) {
+      const Vec3& node = uvw[begin + i];
+      const Vec3 p = origin + a * node.x + b * node.y + c * node.z;
+      q.x[i] = (p.x - tp.offset.x) * tp.scale;
+      q.y[i] = (p.y - tp.offset.y) * tp.scale;
+      q.z[i] = (p.z - tp.offset.z) * tp.scale;
+    }
+    std::array<Rgb, kChunk> kept{};
+    std::array<double, kChunk> kept_t{};
+    alignas(32) float v[kChunk];
+    for (std::size_t n = 0; n < t.count; ++n) {
+      if (weight[n] == 0.0) continue;  // replaced whole: no noise to evaluate
+      const OctaveTerm& o = t.term[n];
+      const Chunk scaled = q.scaled(o.frequency);
+      noise(scaled.xs(), scaled.ys(), scaled.zs(), {v, q.count});
+      const double share = o.amplitude * weight[n];
+      for (std::size_t i = 0; i < q.count; ++i) {
+        const double value = o.is_signed ? double(v[i]) : std::abs(double(v[i]));
+        kept_t[i] += share * value;
+        kept[i] += o.colour * (share * value);
+      }
+    }
+    for (std::size_t i = 0; i < q.count; ++i) {
+      out[begin + i] = marble ? marble_map_filtered(tp.frequency * q.x[i] +
+                                                        tp.amplitude * (kept_t[i] + replaced_t),
+                                                    spread)
+                              : replaced + kept[i];
+    }
+  }
+}
+
 Rgb Texture::eval_clamped(const Vec3& p, const ClampParams& clamp,
                           std::span<const double> octave_means) const {
   const TextureParams& tp = params_;

@@ -41,6 +41,13 @@ struct ClampParams {
   Compensation compensation = Compensation::none;
 };
 
+/// The `octave` mode's footprint (docs/octave.md): `width` is the footprint's width in world units
+/// (clamp_width of the pixel's kernel box), `octave_means` as for eval_clamped.
+struct OctaveFootprint {
+  double width = 0.0;
+  std::span<const double> octave_means = {};
+};
+
 /// A mean colour estimated over a surface, with its standard error per channel (zero if exact).
 struct MeanEstimate {
   Rgb mean;
@@ -68,6 +75,23 @@ class Texture {
   /// empty: the 3-d mean kMeanAbsNoise for every octave.
   Rgb eval_clamped(const Vec3& p, const ClampParams& clamp,
                    std::span<const double> octave_means = {}) const;
+
+  /// The `octave` mode's integrand (docs/octave.md) at nodes given in a frame, as the frame eval
+  /// above: each octave of wavelength lambda (texture space) is kept with the weight
+  /// octave_resolved_weight(lambda, width) and replaced by its mean for the rest; a colour map
+  /// (marble's spline of sin(k x + a T)) is convolved with a Gaussian of the replaced part's
+  /// variance. With every weight 1 it is eval (to float rounding); with every weight 0 a linear
+  /// texture gives its mean at every node. Shells have no octave statistics of their own here:
+  /// the renderer runs plain Gauss for them (octave_filters()).
+  void eval_octave(const Vec3& origin, const Vec3& a, const Vec3& b, const Vec3& c,
+                   std::span<const Vec3> uvw, const OctaveFootprint& footprint,
+                   std::span<Rgb> out) const;
+  /// Whether the octave mode splits this texture's octaves: false for shells (steps in radius,
+  /// whose core is ten times finer than its own octave list says), which it integrates by Gauss.
+  bool octave_filters() const { return params_.kind != TextureKind::shells; }
+  /// Whether eval_octave is the same at every node for this footprint (every octave replaced and
+  /// no colour map varying in space): one evaluation then gives the pixel's value exactly.
+  bool octave_constant(const OctaveFootprint& footprint) const;
 
   /// The texture's true spatial mean colour: exact from kMeanAbsNoise for noise, turbulence and
   /// bands; a deterministic Monte Carlo estimate for marble (over the noise's period) and shells
@@ -124,6 +148,21 @@ inline constexpr int kMaxOctaves = 30;
 /// 0 where the wavelength equals the width, 1 from twice the width. A width <= 0 (or NaN) keeps
 /// every octave.
 double clamp_octave_weight(double wavelength, double width, bool fade);
+
+/// How much of an octave of wavelength `wavelength` the `octave` mode integrates by quadrature
+/// under a footprint `width` wide (the rest is replaced by the octave's statistics):
+/// smoothstep((log2(wavelength / width) + 1) / 2) clamped to [0, 1]: 0 up to half the width,
+/// 1 from twice the width, continuous (and at most 0.75 per unit of log2 width) between.
+/// A width <= 0 (or NaN) keeps every octave.
+double octave_resolved_weight(double wavelength, double width);
+
+/// The variance of |noise| (3-d): kMeanSquareNoise - kMeanAbsNoise^2.
+double abs_noise_variance();
+
+/// marble_spline(sin(theta + s Z)) averaged over Z ~ N(0, 1): the colour map convolved with a
+/// Gaussian of standard deviation s in its argument, from the map's Fourier series tabulated once
+/// (docs/octave.md). Exact (marble_spline(sin theta)) at s = 0.
+Rgb marble_map_filtered(double theta, double s);
 
 /// Marble's colour spline: a Catmull-Rom spline through the knots listed in docs/textures.md, at
 /// s in [-1, 1] (the value of sin(k x + a t(p))), clamped to [0, 1] per channel.
