@@ -83,7 +83,7 @@ texture = "stone"
 
 [[variant]]               # one image per variant
 name = "box-spread1-gauss"
-mode = "gauss"            # point | clamp | gauss | adaptive | supersample
+mode = "gauss"            # point | clamp | gauss | adaptive | supersample | octave
 kernel = "surface"        # surface (K_surf) | ray (K_ray)
 weight = "box"            # box | bartlett | gaussian
 depth = 0.01
@@ -380,7 +380,8 @@ TEST(JobNames, RoundTripThroughTheirNames) {
     ASSERT_TRUE(parse_weight(to_string(weight), back));
     EXPECT_EQ(back, weight);
   }
-  for (auto mode : {Mode::point, Mode::clamp, Mode::gauss, Mode::adaptive, Mode::supersample}) {
+  for (auto mode : {Mode::point, Mode::clamp, Mode::gauss, Mode::adaptive, Mode::supersample,
+                    Mode::octave}) {
     Mode back{};
     ASSERT_TRUE(parse_mode(to_string(mode), back));
     EXPECT_EQ(back, mode);

@@ -109,6 +109,20 @@ budget = 2000
 name = "supersample"
 mode = "supersample"
 samples = 3
+[[variant]]
+name = "octave"
+mode = "octave"
+[[variant]]
+name = "octave-volume"
+mode = "octave"
+kernel = "ray"
+depth = 0.1
+[[variant]]
+name = "octave-pixel"
+mode = "octave"
+kernel = "pixel"
+weight = "gaussian"
+order = 4
 )";
 
 void expect_every_mode_stable(const Scene& scene) {
