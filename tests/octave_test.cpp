@@ -11,6 +11,9 @@
 #include <vector>
 
 #include "core/job/job.h"
+#include "core/quadrature/kernel.h"
+#include "core/quadrature/quadrature.h"
+#include "core/render/camera.h"
 #include "core/render/render.h"
 #include "core/render/tile_check.h"
 #include "core/texture/noise.h"
@@ -145,6 +148,88 @@ TEST(Octave, TheBandFadesContinuouslyWithTheFootprint) {
     EXPECT_LE(largest, bound) << int(kind);
     EXPECT_GT(largest, 0.0) << int(kind);
   }
+}
+
+// Along the plane's distance, figure 4's view: pixel to pixel down a column, the real K_surf boxes.
+// The octave value is f = sum_n a_n (w_n G_n + (1 - w_n) mu), G_n octave n's Gauss-3 average over
+// the box; so |f' - f| <= sum_n a_n |G_n' - G_n| (the texture's own change, octave by octave) +
+// sum_n a_n |w_n' - w_n| |G_n - mu| (docs/octave.md; |G_n - mu| <= max(mu, kNoiseBound - mu)),
+// where |w' - w| <= 0.75 |log2(W' / W)| inside the band and 0 outside: no band edge anywhere.
+TEST(Octave, AdjacentPixelsAlongThePlanesDistanceChangeWithinTheBound) {
+  CameraParams view;
+  view.eye = {0.0, 1.0, 0.0};
+  view.look_at = {0.0, 0.75, 4.0};
+  const Camera camera(view, 320, 240);
+  TextureParams params;
+  params.kind = TextureKind::turbulence;
+  params.scale = 4.0;
+  params.offset = {0.0, -0.37, 0.0};
+  const Texture texture(params);
+  std::vector<Texture> octave;  // octave n alone: |noise(2^n q)|, q = (p - offset) 4
+  for (int n = 0; n < 8; ++n) {
+    TextureParams one = params;
+    one.octaves = 1;
+    one.scale = std::ldexp(4.0, n);
+    octave.emplace_back(one);
+  }
+  const GaussParams gauss{3, false};
+  const double reach = kNoiseBound - kMeanAbsNoise;  // >= mu: max(mu, bound - mu)
+  double previous_f = 0.0, previous_width = 0.0;
+  std::array<double, 8> previous_g{};
+  int rows = 0, band_rows = 0;
+  for (int y = 239; y >= 0; --y) {
+    const Ray ray = camera.ray(160.5, y + 0.5);
+    if (!(ray.direction.y < 0.0)) continue;  // the sky
+    const double t = -ray.origin.y / ray.direction.y;
+    Footprint f;
+    f.hit = ray.origin + ray.direction * t;
+    f.normal = {0.0, 1.0, 0.0};
+    f.eye = ray.origin;
+    f.ray_direction = ray.direction;
+    f.camera_right = camera.right();
+    f.camera_up = camera.up();
+    f.distance = t;
+    f.cone = camera.cone();
+    f.entry = t;
+    const Box box = surface_box(f, 0.01, 1.0);
+    const Vec3 u = box.u * box.half_u, v = box.v * box.half_v, w = box.w * box.half_w;
+    const double width = clamp_width(box);
+    const double value =
+        integrate_gauss([&](std::span<const Vec3> uvw, std::span<Rgb> out) {
+          texture.eval_octave(box.center, u, v, w, uvw, {width, {}}, out);
+        }, Weight::box, gauss).value.r;
+    std::array<double, 8> g{};
+    for (std::size_t n = 0; n < 8; ++n)
+      g[n] = integrate_gauss([&](std::span<const Vec3> uvw, std::span<Rgb> out) {
+               octave[n].eval(box.center, u, v, w, uvw, out);
+             }, Weight::box, gauss).value.r;
+    if (rows > 0) {
+      double own = 0.0, band = 0.0;
+      for (std::size_t n = 0; n < 8; ++n) {
+        const double lambda = std::ldexp(1.0, -int(n)) / 4.0;  // object space
+        // The derived bound on the weight's change, not the weight itself: 0.75 per unit of
+        // log2 width where [W, W'] meets the band (lambda/2, 2 lambda), else 0.
+        const double low = std::min(width, previous_width), high = std::max(width, previous_width);
+        const double dw = high > 0.5 * lambda && low < 2.0 * lambda
+                              ? 0.75 * std::abs(std::log2(width / previous_width))
+                              : 0.0;
+        // An octave shorter than half of both widths is replaced whole: its own change is not seen.
+        if (low < 2.0 * lambda) own += std::ldexp(1.0, -int(n)) * std::abs(g[n] - previous_g[n]);
+        const double off = std::max(std::abs(g[n] - kMeanAbsNoise),
+                                    std::abs(previous_g[n] - kMeanAbsNoise));
+        EXPECT_LE(off, reach);
+        band += std::ldexp(1.0, -int(n)) * dw * off;
+      }
+      band_rows += band > 0.0;
+      EXPECT_LE(std::abs(value - previous_f), own + band + 1e-5) << "row " << y;
+    }
+    previous_f = value;
+    previous_g = g;
+    previous_width = width;
+    ++rows;
+  }
+  EXPECT_GT(rows, 100);
+  EXPECT_GT(band_rows, 20);  // octaves do cross the band down this column
 }
 
 // Where the assumptions fail: a marble whose replaced part is one octave of |noise| (far from a
