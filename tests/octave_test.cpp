@@ -352,5 +352,48 @@ TEST(Octave, ShellsAreGaussOverTheKernel) {
   EXPECT_GT(textured, 0);
 }
 
+// Marble through the renderer, near and far to the horizon, K_surf and K_ray (its stripe keeps the
+// nodes): every pixel finite, Gauss's node count, the tile check passes.
+TEST(Octave, MarbleRendersFiniteWithGaussNodesAtEveryDistance) {
+  const Job job = parse_job(R"([job]
+name = "m"
+width = 32
+height = 24
+tile = 8
+[camera]
+eye = [0.0, 1.0, 0.0]
+look_at = [0.0, 0.7, 4.0]
+[texture.stone]
+kind = "marble"
+scale = 2.0
+frequency = 6.0
+amplitude = 2.0
+[[object]]
+shape = "plane"
+normal = [0.0, 1.0, 0.0]
+texture = "stone"
+[[variant]]
+name = "octave"
+mode = "octave"
+[[variant]]
+name = "octave-ray"
+mode = "octave"
+kernel = "ray"
+depth = 0.2
+)", "m.toml");
+  const Renderer renderer(job);
+  for (const VariantParams& v : job.variants) {
+    const TileBuffer f = renderer.render(v, {0, 0, job.width, job.height});
+    EXPECT_EQ(check_tile(job, v, f), "") << v.name;
+    long textured = 0;
+    for (std::uint32_t e : f.evals) {
+      EXPECT_TRUE(e == 0 || e == 27) << e;
+      textured += e == 27;
+    }
+    EXPECT_GT(textured, 0);
+    for (float c : f.rgb) EXPECT_TRUE(std::isfinite(c));
+  }
+}
+
 }  // namespace
 }  // namespace solidfarm
