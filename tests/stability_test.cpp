@@ -49,6 +49,7 @@ long evaluation_bound(const VariantParams& v) {
     case Mode::clamp:
       return 1;
     case Mode::gauss:
+    case Mode::octave:
       return n * n * n;
     case Mode::supersample:
       return long(v.samples) * v.samples;
@@ -108,6 +109,20 @@ budget = 2000
 name = "supersample"
 mode = "supersample"
 samples = 3
+[[variant]]
+name = "octave"
+mode = "octave"
+[[variant]]
+name = "octave-volume"
+mode = "octave"
+kernel = "ray"
+depth = 0.1
+[[variant]]
+name = "octave-pixel"
+mode = "octave"
+kernel = "pixel"
+weight = "gaussian"
+order = 4
 )";
 
 void expect_every_mode_stable(const Scene& scene) {
