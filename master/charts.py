@@ -1,7 +1,8 @@
 #!/usr/bin/python3
 """The report's charts, drawn with matplotlib from report.json and its raw maps (docs/report.md).
 
-    charts.py run DIR        DIR/report.json, DIR/maps/*.f32 -> DIR/chart_*.{png,svg}, maps
+    charts.py run DIR        DIR/report.json, DIR/maps/*.f32 -> DIR/chart_*.{png,svg}, maps,
+                             DIR/<variant>.png -> DIR/contact_sheet_labelled.{png,svg}
     charts.py compare OUT    OUT/comparison.json -> OUT/comparison_*.{png,svg}
 
 Run by /usr/bin/python3, which has Debian's python3-matplotlib and python3-numpy.
@@ -45,8 +46,8 @@ def pages(items, per_page):
     return [("" if k == 0 else f"_{k + 1}", chunk) for k, chunk in enumerate(chunks)]
 
 
-def save(fig, folder, name, svg=True):
-    fig.savefig(os.path.join(folder, name + ".png"), dpi=110)
+def save(fig, folder, name, svg=True, dpi=110):
+    fig.savefig(os.path.join(folder, name + ".png"), dpi=dpi)
     if svg:
         fig.savefig(os.path.join(folder, name + ".svg"))
     plt.close(fig)
@@ -124,7 +125,30 @@ def chart_time_page(report, folder, frames, chart):
     save(fig, folder, chart)
 
 
-MARKERS = "os^DvP*X"
+# A frame's kernel is its marker (filled for the paper's kernels, hollow for the pixel kernel), its
+# mode its colour, its view the front's line style: the trade-off chart tells kernels apart.
+KERNEL_MARKERS = {"surface": "o", "ray": "^", "pixel": "s"}
+VIEW_LINES = ("-", "--", ":", "-.")
+
+
+def kernel_of(v):
+    # Point sampling and supersampling ignore the kernel (point samples its centre, which is P_h
+    # but for the pixel kernel's centroid); they are marked by mode alone, as "none".
+    if v.get("mode") in ("gauss", "adaptive") or (v.get("mode") == "point"
+                                                   and v.get("kernel") == "pixel"):
+        return v.get("kernel", "surface")
+    return "none"
+
+
+def scatter_frame(ax, v, x, e):
+    kernel = kernel_of(v)
+    marker = KERNEL_MARKERS.get(kernel, "D")
+    if kernel == "pixel":
+        ax.scatter(x, e, facecolors="none", edgecolors=colour(v), marker=marker, s=24,
+                   linewidths=1.2, zorder=3)
+    else:
+        ax.scatter(x, e, color=colour(v), marker=marker if kernel != "none" else "D", s=18,
+                   zorder=3)
 
 
 def chart_tradeoff(report, folder):
@@ -142,7 +166,7 @@ def chart_tradeoff(report, folder):
     parts = [("whole", "RMSE, whole frame"), ("far", "RMSE, far half")]
     if all("interior" in v["accuracy"] and rmse(v, "interior") > 0 for v in frames):
         parts.append(("interior", "RMSE, interior pixels"))
-    fig, axes = plt.subplots(len(parts), 2, figsize=(11, 4.0 * len(parts)), squeeze=False)
+    fig, axes = plt.subplots(len(parts), 2, figsize=(12, 4.6 * len(parts)), squeeze=False)
     for row, (part, ylabel) in enumerate(parts):
         for col, (cost, label) in enumerate((
             (cpu_seconds, "CPU seconds summed over workers"),
@@ -152,13 +176,12 @@ def chart_tradeoff(report, folder):
             for k, view in enumerate(views):
                 group = [v for v in frames if v["compared_with"] == view]
                 points = [(cost(v), rmse(v, part)) for v in group]
-                marker = MARKERS[k % len(MARKERS)]
                 for v, (x, e) in zip(group, points):
-                    ax.scatter(x, e, color=colour(v), marker=marker, s=20, zorder=3)
+                    scatter_frame(ax, v, x, e)
                 front = pareto(points)
                 ax.step([points[i][0] for i in front], [points[i][1] for i in front],
                         where="post", color="black", linewidth=1, zorder=2,
-                        linestyle=("-", "--", ":", "-.")[k % 4],
+                        linestyle=VIEW_LINES[k % len(VIEW_LINES)],
                         label=f"Pareto front against {view}")
                 for i in front:
                     ax.annotate(group[i]["name"], points[i], fontsize=6, xytext=(3, 3),
@@ -168,11 +191,24 @@ def chart_tradeoff(report, folder):
             ax.set_xlabel(label)
             ax.set_ylabel(ylabel)
             ax.grid(True, alpha=0.3)
+    legend = axes[0][1]
     for mode, c in MODE_COLOURS.items():
-        axes[0][1].scatter([], [], color=c, label=mode)
-    axes[0][1].legend(loc="best", fontsize=6)
+        legend.scatter([], [], color=c, marker="D", s=18, label=f"mode {mode}")
+    kernels = sorted({kernel_of(v) for v in frames} - {"none"})
+    for kernel in kernels:
+        if kernel == "pixel":
+            legend.scatter([], [], facecolors="none", edgecolors="black", s=24,
+                           marker=KERNEL_MARKERS[kernel], label="kernel pixel (hollow)")
+        else:
+            legend.scatter([], [], color="black", s=18, marker=KERNEL_MARKERS.get(kernel, "D"),
+                           label=f"kernel {kernel}")
+    legend.scatter([], [], color="black", marker="D", s=18, label="no kernel (point, clamp, "
+                   "supersample)")
+    # Below the panels, where it hides no point.
+    handles, labels = legend.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=5, fontsize=7)
     fig.suptitle(f"{job_name(report)}: error against cost, one point a frame")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.05, 1, 0.98))
     save(fig, folder, "chart_tradeoff")
 
 
@@ -307,6 +343,56 @@ def error_maps(report, folder):
              "|frame - reference|, max over RGB")
 
 
+# The labelled contact sheet: the C++ sheet's grid (master/images.cpp: contact_sheet_columns, gaps
+# of 4 pixels, previews at their own size) with a row of SHEET_LABEL pixels above each panel for
+# its variant's name, so that a reader need not count panels. Sizes in pixels, exactly: the figure
+# is SHEET_DPI dots an inch and holds the previews unscaled.
+SHEET_GAP = 4
+SHEET_LABEL = 16
+SHEET_DPI = 100
+
+
+def contact_sheet_columns(count):
+    return 3 if count % 3 == 0 else max(1, math.ceil(math.sqrt(count)))
+
+
+def contact_sheet_size(count, cell_w, cell_h):
+    """(width, height) in pixels of the labelled sheet of `count` panels of cell_w x cell_h."""
+    columns = contact_sheet_columns(count)
+    rows = math.ceil(count / columns)
+    return (columns * cell_w + (columns + 1) * SHEET_GAP,
+            rows * (SHEET_LABEL + cell_h) + (rows + 1) * SHEET_GAP)
+
+
+def contact_sheet_labelled(report, folder):
+    # The variants, as on the C++ sheet: the reference stands beside them as its own image.
+    frames = [v for v in report["variants"] if not v.get("reference")]
+    previews = [(v["name"], plt.imread(os.path.join(folder, v["preview"]))) for v in frames]
+    if not previews:
+        return
+    cell_w = max(p.shape[1] for _, p in previews)
+    cell_h = max(p.shape[0] for _, p in previews)
+    columns = contact_sheet_columns(len(previews))
+    width, height = contact_sheet_size(len(previews), cell_w, cell_h)
+    canvas = np.ones((height, width, 3))  # white gaps and label rows, as the C++ sheet's gaps
+    # A quarter pixel more: the canvas truncates width x dpi, and 18.24 in x 100 is 1823.99...
+    fig = plt.figure(figsize=((width + 0.25) / SHEET_DPI, (height + 0.25) / SHEET_DPI),
+                     dpi=SHEET_DPI)
+    # The longest name fits its panel's width (about 0.6 em a character), at most 8 points.
+    longest = max(len(name) for name, _ in previews)
+    points = min(8.0, 0.95 * cell_w / (0.6 * longest) * 72.0 / SHEET_DPI)
+    for i, (name, preview) in enumerate(previews):
+        x = SHEET_GAP + (i % columns) * (cell_w + SHEET_GAP)
+        y = SHEET_GAP + (i // columns) * (SHEET_LABEL + cell_h + SHEET_GAP)
+        h, w = preview.shape[:2]
+        canvas[y + SHEET_LABEL:y + SHEET_LABEL + h, x:x + w] = preview[:, :, :3]
+        fig.text((x + cell_w / 2) / width, 1.0 - (y + SHEET_LABEL / 2) / height, name,
+                 ha="center", va="center", fontsize=points)
+    fig.figimage(canvas, 0, 0, origin="upper")
+    # No tight bounding box: the file is exactly width x height pixels (tests/report_test.cpp).
+    save(fig, folder, "contact_sheet_labelled", dpi=SHEET_DPI)
+
+
 def draw(charts, *args):
     """Draws each chart on its own: one that fails is a warning naming it, and the rest are still
     drawn. Returns the number that failed."""
@@ -326,7 +412,7 @@ def run(folder):
     with open(os.path.join(folder, "report.json")) as f:
         report = json.load(f)
     return draw((chart_time, chart_tradeoff, chart_tiles, chart_tolerance, evaluation_maps,
-                 error_maps), report, folder)
+                 error_maps, contact_sheet_labelled), report, folder)
 
 
 def compare(folder):

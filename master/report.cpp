@@ -757,13 +757,15 @@ std::string energy_table(const Json& report) {
 std::string files_section(const std::string& dir, bool drawn) {
   std::string out = "## Charts and maps\n\n";
   bool any = false;
-  // Charts come as PNG and SVG; the maps, pictures, as PNG only.
+  // Charts come as PNG and SVG; the maps, pictures, as PNG only; the labelled contact sheet as both
+  // (its SVG keeps the names as text). The C++ sheet, contact_sheet.png, is written with the images.
   for (const auto& [chart, svg] : {std::pair{"chart_time", true},
                                    {"chart_tradeoff", true},
                                    {"chart_tiles", true},
                                    {"chart_tolerance", true},
                                    {"evaluation_maps", false},
-                                   {"error_maps", false}}) {
+                                   {"error_maps", false},
+                                   {"contact_sheet_labelled", true}}) {
     for (int page = 1; drawn; ++page) {
       const std::string name = page == 1 ? chart : fmt::format("{}_{}", chart, page);
       if (!fs::exists(fs::path(dir) / (name + ".png"))) break;

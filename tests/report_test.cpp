@@ -224,6 +224,19 @@ std::string read_text(const fs::path& path) {
   return s.str();
 }
 
+// (width, height) from a PNG's IHDR.
+std::pair<int, int> png_size(const fs::path& path) {
+  const std::string png = read_text(path);
+  if (png.size() < 24 || png.substr(1, 3) != "PNG" || png.substr(12, 4) != "IHDR") return {0, 0};
+  auto be = [&](std::size_t o) {
+    return (int(static_cast<unsigned char>(png[o])) << 24) |
+           (int(static_cast<unsigned char>(png[o + 1])) << 16) |
+           (int(static_cast<unsigned char>(png[o + 2])) << 8) |
+           int(static_cast<unsigned char>(png[o + 3]));
+  };
+  return {be(16), be(20)};
+}
+
 int run_master(const std::string& arguments, const fs::path& log) {
   const std::string command = fmt::format("{} {} > {} 2>&1", kMaster, arguments, log.string());
   const int status = std::system(command.c_str());
@@ -258,6 +271,7 @@ class ReportRun : public ::testing::Test {
   void check_MarkdownShowsThePapersTableAndEveryFrame();
   void check_CsvHasOneRowPerFrameUnderItsHeader();
   void check_ChartsAndMapsAreDrawnAsPngAndSvg();
+  void check_ContactSheetNamesEveryPanel();
   void check_ReportCommandRebuildsTwoRunsAndPutsThemSideBySide();
 
   static fs::path root_;
@@ -361,6 +375,25 @@ void ReportRun::check_ChartsAndMapsAreDrawnAsPngAndSvg() {
             48u * 36u * sizeof(float));
 }
 
+void ReportRun::check_ContactSheetNamesEveryPanel() {
+  const fs::path dir = root_ / "a";
+  // The C++ sheet: the 5 variants' 48 x 36 previews in ceil(sqrt(5)) = 3 columns, 2 rows, 4-pixel
+  // gaps around every cell, no labels.
+  EXPECT_EQ(png_size(dir / "contact_sheet.png"), std::make_pair(3 * 48 + 4 * 4, 2 * 36 + 3 * 4));
+  // charts.py's sheet: the same grid with a 16-pixel label row above every panel.
+  EXPECT_EQ(png_size(dir / "contact_sheet_labelled.png"),
+            std::make_pair(3 * 48 + 4 * 4, 2 * (16 + 36) + 3 * 4));
+  // Its SVG keeps the labels as text: each variant's name once, the reference's not at all (it is
+  // not on the sheet).
+  const std::string svg = read_text(dir / "contact_sheet_labelled.svg");
+  for (const auto& v : report_["variants"]) {
+    const std::string label = fmt::format(">{}</text>", v["name"].get<std::string>());
+    EXPECT_EQ(svg.find(label) != std::string::npos, !v["reference"].get<bool>()) << label;
+  }
+  const std::string md = read_text(dir / "report.md");
+  EXPECT_NE(md.find("![contact_sheet_labelled](contact_sheet_labelled.png)"), std::string::npos);
+}
+
 void ReportRun::check_ReportCommandRebuildsTwoRunsAndPutsThemSideBySide() {
   fs::remove_all(root_ / "b");
   fs::copy(root_ / "a", root_ / "b", fs::copy_options::recursive);
@@ -410,6 +443,10 @@ TEST_F(ReportRun, WritesEveryTableChartAndMapAndRebuildsThemSideBySide) {
     check_ChartsAndMapsAreDrawnAsPngAndSvg();
   }
   {
+    SCOPED_TRACE("the labelled contact sheet names every panel");
+    check_ContactSheetNamesEveryPanel();
+  }
+  {
     SCOPED_TRACE("`report A B` rebuilds both runs and puts them side by side");
     check_ReportCommandRebuildsTwoRunsAndPutsThemSideBySide();
   }
@@ -430,6 +467,9 @@ TEST(ReportCommand, RunWithoutChartsWritesTablesAndMapsOnly) {
   EXPECT_TRUE(fs::exists(root / "out" / "report.csv"));
   EXPECT_TRUE(fs::exists(root / "out" / "maps" / "gauss.error.f32"));
   EXPECT_FALSE(fs::exists(root / "out" / "chart_time.png"));
+  // Without charts the sheet is the C++ one, unlabelled (docs/report.md).
+  EXPECT_TRUE(fs::exists(root / "out" / "contact_sheet.png"));
+  EXPECT_FALSE(fs::exists(root / "out" / "contact_sheet_labelled.png"));
   fs::remove_all(root);
 }
 
