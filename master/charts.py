@@ -132,10 +132,9 @@ VIEW_LINES = ("-", "--", ":", "-.")
 
 
 def kernel_of(v):
-    # Point sampling and supersampling ignore the kernel (point samples its centre, which is P_h
-    # but for the pixel kernel's centroid); they are marked by mode alone, as "none".
-    if v.get("mode") in ("gauss", "adaptive") or (v.get("mode") == "point"
-                                                   and v.get("kernel") == "pixel"):
+    # Point sampling and supersampling sample P_h whatever the kernel (core/render/render.cpp,
+    # `filter`); clamp takes its width from the kernel, Gauss and adaptive integrate over it.
+    if v.get("mode") in ("gauss", "adaptive", "clamp"):
         return v.get("kernel", "surface")
     return "none"
 
@@ -202,8 +201,8 @@ def chart_tradeoff(report, folder):
         else:
             legend.scatter([], [], color="black", s=18, marker=KERNEL_MARKERS.get(kernel, "D"),
                            label=f"kernel {kernel}")
-    legend.scatter([], [], color="black", marker="D", s=18, label="no kernel (point, clamp, "
-                   "supersample)")
+    legend.scatter([], [], color="black", marker="D", s=18,
+                   label="no kernel (point, supersample)")
     # Below the panels, where it hides no point.
     handles, labels = legend.get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=5, fontsize=7)
