@@ -349,6 +349,7 @@ def error_maps(report, folder):
 SHEET_GAP = 4
 SHEET_LABEL = 16
 SHEET_DPI = 100
+SHEETS_A_PAGE = 64
 
 
 def contact_sheet_columns(count):
@@ -366,31 +367,39 @@ def contact_sheet_size(count, cell_w, cell_h):
 def contact_sheet_labelled(report, folder):
     # The variants, as on the C++ sheet: the reference stands beside them as its own image.
     frames = [v for v in report["variants"] if not v.get("reference")]
+    # At most SHEETS_A_PAGE panels a file (pages _2, _3, ... as the charts'): a sheet of every
+    # frame of a large job would be gigabytes in memory and past matplotlib's 2^16 pixels a side.
+    for suffix, page in pages(frames, SHEETS_A_PAGE):
+        if page:
+            contact_sheet_page(folder, page, "contact_sheet_labelled" + suffix)
+
+
+def contact_sheet_page(folder, frames, name):
     previews = [(v["name"], plt.imread(os.path.join(folder, v["preview"]))) for v in frames]
-    if not previews:
-        return
     cell_w = max(p.shape[1] for _, p in previews)
     cell_h = max(p.shape[0] for _, p in previews)
     columns = contact_sheet_columns(len(previews))
     width, height = contact_sheet_size(len(previews), cell_w, cell_h)
-    canvas = np.ones((height, width, 3))  # white gaps and label rows, as the C++ sheet's gaps
+    # White gaps and label rows, as the C++ sheet's gaps; 8 bits a channel, as the previews.
+    canvas = np.full((height, width, 3), 255, dtype=np.uint8)
     # A quarter pixel more: the canvas truncates width x dpi, and 18.24 in x 100 is 1823.99...
     fig = plt.figure(figsize=((width + 0.25) / SHEET_DPI, (height + 0.25) / SHEET_DPI),
                      dpi=SHEET_DPI)
     # The longest name fits its panel's width (about 0.6 em a character), at most 8 points.
-    longest = max(len(name) for name, _ in previews)
+    longest = max(len(n) for n, _ in previews)
     points = min(8.0, 0.95 * cell_w / (0.6 * longest) * 72.0 / SHEET_DPI)
-    for i, (name, preview) in enumerate(previews):
+    for i, (label, preview) in enumerate(previews):
         x = SHEET_GAP + (i % columns) * (cell_w + SHEET_GAP)
         y = SHEET_GAP + (i // columns) * (SHEET_LABEL + cell_h + SHEET_GAP)
         h, w = preview.shape[:2]
-        canvas[y + SHEET_LABEL:y + SHEET_LABEL + h, x:x + w] = preview[:, :, :3]
-        fig.text((x + cell_w / 2) / width, 1.0 - (y + SHEET_LABEL / 2) / height, name,
+        # imread gives an 8-bit PNG as floats k / 255: back to its bytes exactly.
+        canvas[y + SHEET_LABEL:y + SHEET_LABEL + h, x:x + w] = np.rint(
+            preview[:, :, :3] * 255.0).astype(np.uint8)
+        fig.text((x + cell_w / 2) / width, 1.0 - (y + SHEET_LABEL / 2) / height, label,
                  ha="center", va="center", fontsize=points)
     fig.figimage(canvas, 0, 0, origin="upper")
     # No tight bounding box: the file is exactly width x height pixels (tests/report_test.cpp).
-    save(fig, folder, "contact_sheet_labelled", dpi=SHEET_DPI)
-
+    save(fig, folder, name, dpi=SHEET_DPI)
 
 def draw(charts, *args):
     """Draws each chart on its own: one that fails is a warning naming it, and the rest are still
