@@ -406,8 +406,10 @@ Json energy_json(const Job& job) {
   if (job.reference) frames.push_back(&*job.reference);
   Json targets = Json::object();
   for (const VariantParams* v : frames) {
-    const bool filters_a_slab = (v->mode == Mode::gauss || v->mode == Mode::adaptive) &&
-                                v->kernel == KernelKind::surface && v->depth > 0.0;
+    // The octave mode integrates its long octaves over the same boxes Gauss does.
+    const bool filters_a_slab =
+        (v->mode == Mode::gauss || v->mode == Mode::adaptive || v->mode == Mode::octave) &&
+        v->kernel == KernelKind::surface && v->depth > 0.0;
     const MeanEstimate m = filters_a_slab ? slab(v->depth, v->weight) : plane;
     targets[v->name] = {
         {"mean", rgb_json(m.mean * shading)},
