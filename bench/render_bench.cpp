@@ -111,18 +111,8 @@ double ray_seconds(const Job& job, const Scene& scene, const Camera& camera, int
 
 // The supersampler as it was before its rays went to Embree in packets and its evaluations through
 // the batched path (issue 14, section 3): one rtcIntersect1 ray and one scalar evaluation a
-// sample, copied from the old renderer (its jitter, its shading), so one run can time both and
-// count the pixels whose bits the new path changed.
-double old_jitter(std::uint64_t x, std::uint64_t y, std::uint64_t k) {
-  std::uint64_t z = x * 0x9E3779B97F4A7C15ull ^
-                    (y + 0x632BE59BD9B4E019ull) * 0xBF58476D1CE4E5B9ull ^
-                    (k + 1) * 0x94D049BB133111EBull;
-  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-  z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-  z ^= z >> 31;
-  return double(z >> 11) * 0x1.0p-53;
-}
-
+// sample, copied from the old renderer (its shading; the jitter is the renderer's own), so one run
+// can time both and count the pixels whose bits the new path changed.
 TileBuffer old_supersample_frame(const Job& job, const Scene& scene,
                                  const std::vector<Texture>& textures, const VariantParams& v) {
   const Camera camera(v.camera.value_or(job.camera), job.width, job.height);
@@ -138,7 +128,7 @@ TileBuffer old_supersample_frame(const Job& job, const Scene& scene,
         for (int sy = 0; sy < n; ++sy) {
           for (int sx = 0; sx < n; ++sx) {
             const std::uint64_t k = std::uint64_t(sy) * n + sx;
-            const double jx = old_jitter(x, y, 2 * k), jy = old_jitter(x, y, 2 * k + 1);
+            const double jx = supersample_jitter(x, y, 2 * k), jy = supersample_jitter(x, y, 2 * k + 1);
             const Ray ray = camera.ray(x + (sx + jx) / n, y + (sy + jy) / n);
             const Hit hit = scene.intersect(ray);
             if (!hit.valid) {

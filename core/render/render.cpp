@@ -61,17 +61,6 @@ struct Filtered {
   std::uint8_t flags = 0;
 };
 
-/// A stateless generator for the supersample jitter, seeded from the pixel's coordinates so that
-/// the result depends on neither the tile nor the thread (SplitMix64's finaliser).
-double jitter(std::uint64_t x, std::uint64_t y, std::uint64_t k) {
-  std::uint64_t z = x * 0x9E3779B97F4A7C15ull ^
-                    (y + 0x632BE59BD9B4E019ull) * 0xBF58476D1CE4E5B9ull ^
-                    (k + 1) * 0x94D049BB133111EBull;
-  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-  z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-  z ^= z >> 31;
-  return double(z >> 11) * 0x1.0p-53;
-}
 
 }  // namespace
 
@@ -257,7 +246,7 @@ struct Renderer::Impl {
     for (int k = 0; k < count; ++k) {
       const int sx = k % n, sy = k / n;
       const std::uint64_t index = std::uint64_t(k);
-      const double jx = jitter(x, y, 2 * index), jy = jitter(x, y, 2 * index + 1);
+      const double jx = supersample_jitter(x, y, 2 * index), jy = supersample_jitter(x, y, 2 * index + 1);
       s.rays[std::size_t(k)] = camera.ray(x + (sx + jx) / n, y + (sy + jy) / n);
     }
     for (int j = 0; j < packets; ++j) {
@@ -326,6 +315,16 @@ struct Renderer::Impl {
     flags = pixel_flags;
   }
 };
+
+double supersample_jitter(std::uint64_t x, std::uint64_t y, std::uint64_t k) {
+  std::uint64_t z = x * 0x9E3779B97F4A7C15ull ^
+                    (y + 0x632BE59BD9B4E019ull) * 0xBF58476D1CE4E5B9ull ^
+                    (k + 1) * 0x94D049BB133111EBull;
+  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+  z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+  z ^= z >> 31;
+  return double(z >> 11) * 0x1.0p-53;
+}
 
 Renderer::Renderer(const Job& job) : impl_(std::make_unique<Impl>(job)) {}
 Renderer::~Renderer() = default;

@@ -56,6 +56,11 @@ std::vector<Rect> split_into_tiles(int width, int height, int edge);
 /// runs it; a benchmark that times the texture or the rays beside a frame sets it the same way.
 void set_rendering_fp_state();
 
+/// The supersample jitter of sample `k` of pixel (x, y), in [0, 1): a stateless generator seeded
+/// from the pixel's coordinates, so a sample depends on neither the tile nor the thread
+/// (SplitMix64's finaliser).
+double supersample_jitter(std::uint64_t x, std::uint64_t y, std::uint64_t k);
+
 /// A job's scene, built once (Embree), ready to render any variant's pixels on any thread.
 class Renderer {
  public:
