@@ -9,7 +9,6 @@
 #include <csignal>
 #include <cstring>
 #include <filesystem>
-#include <fstream>
 #include <thread>
 
 #include <fmt/core.h>
@@ -18,11 +17,12 @@
 #include <spdlog/spdlog.h>
 #include <CLI/CLI.hpp>
 
-#include "core/keep_memory.h"
-#include "core/job/job.h"
-#include "core/protocol/protocol.h"
-#include "core/stop_signal.h"
 #include "core/curve/curve.h"
+#include "core/job/job.h"
+#include "core/keep_memory.h"
+#include "core/protocol/protocol.h"
+#include "core/render/image.h"
+#include "core/stop_signal.h"
 #include "master/dispatcher.h"
 #include "master/farm.h"
 #include "master/local_workers.h"
@@ -59,8 +59,7 @@ class FolderLock {
   explicit FolderLock(const std::string& dir) {
     const std::string path = dir + "/.lock";
     fd_ = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC | O_NOFOLLOW, 0644);
-    if (fd_ < 0)
-      throw std::runtime_error("cannot open " + path + ": " + std::strerror(errno));
+    if (fd_ < 0) throw std::runtime_error("cannot open " + path + ": " + std::strerror(errno));
     if (::flock(fd_, LOCK_EX | LOCK_NB) != 0) {
       const int error = errno;
       std::string holder(32, '\0');
@@ -111,13 +110,7 @@ std::string connectable(std::string endpoint) {
 
 // Written whole under a temporary name and renamed, so that a reader never sees half of it.
 void write_endpoint(const std::string& path, const std::string& endpoint) {
-  const std::string partial = path + ".partial";
-  {
-    std::ofstream out(partial);
-    out << endpoint << '\n';
-    if (!out.flush()) throw std::runtime_error("cannot write " + partial);
-  }
-  std::filesystem::rename(partial, path);
+  write_file_atomically(path, endpoint + '\n');
 }
 
 int run(const RunOptions& options) {
@@ -225,8 +218,9 @@ void print_estimate(const Job& job) {
   for (const VariantParams* v : frames) evaluations += pixels * worst_evaluations_a_pixel(*v);
   // docs/quadrature.md measures about 107 ns a texture evaluation on one core.
   const double core_hours = evaluations * 107e-9 / 3600.0;
-  fmt::print("estimate: at most {:.3g} texture evaluations, about {:.3g} core-hours at 107 ns each\n",
-             evaluations, core_hours);
+  fmt::print(
+      "estimate: at most {:.3g} texture evaluations, about {:.3g} core-hours at 107 ns each\n",
+      evaluations, core_hours);
   if (core_hours > kWarnCoreHours)
     fmt::print(stderr,
                "{}: warning: the run may take up to {:.3g} core-hours (more than {}): the "

@@ -20,10 +20,10 @@
 #include <fmt/core.h>
 #include <spdlog/spdlog.h>
 
-#include "core/texture/figure1.h"
 #include "core/job/job.h"
 #include "core/render/image.h"
 #include "core/stop_signal.h"
+#include "core/texture/figure1.h"
 #include "core/texture/texture.h"
 #include "master/outputs.h"
 
@@ -397,17 +397,18 @@ bool run_charts(const std::vector<std::string>& arguments) {
       ::kill(pid, SIGTERM);
       while (::waitpid(pid, &status, 0) < 0 && errno == EINTR) {
       }
-      throw std::runtime_error("stopped by a signal while drawing the charts (" + args[1] +
-                               " " + arguments.front() + " " + arguments.back() +
+      throw std::runtime_error("stopped by a signal while drawing the charts (" + args[1] + " " +
+                               arguments.front() + " " + arguments.back() +
                                "): the report's tables are written, the charts are not");
     }
     // Polled rather than blocking, so that a signal just before a blocking wait is not missed.
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
   }
   if (WIFEXITED(status) && WEXITSTATUS(status) == 0) return true;
-  spdlog::warn("the charts: {} {} {} {} failed (status {}); the report's tables are written, and "
-               "the charts it names above are missing",
-               args[0], args[1], arguments.front(), arguments.back(), status);
+  spdlog::warn(
+      "the charts: {} {} {} {} failed (status {}); the report's tables are written, and "
+      "the charts it names above are missing",
+      args[0], args[1], arguments.front(), arguments.back(), status);
   return false;
 }
 
@@ -505,8 +506,7 @@ std::string parameters_text(const Json& v) {
   s += fmt::format(", {} {}, depth {}, spread {}", text(v, "kernel"), text(v, "weight"),
                    general(number(at(v, "depth"))), general(number(at(v, "spread"))));
   if (mode == "gauss")
-    s += fmt::format(", order {}{}", integer(v, "order"),
-                     flag(v, "split_kink") ? " split" : "");
+    s += fmt::format(", order {}{}", integer(v, "order"), flag(v, "split_kink") ? " split" : "");
   if (mode == "adaptive")
     s += fmt::format(", tolerance {}, budget {}", general(number(at(v, "tolerance"))),
                      integer(v, "budget"));
@@ -746,8 +746,8 @@ std::string report_markdown(const ReportJson& report) {
       "it rendering (first tile sent to last result in). Schema: docs/report.md, version {}.\n\n",
       text(job, "name"), text(job, "path"), integer(job, "width"), integer(job, "height"),
       integer(job, "tile"), at(report, "variants").size(), at(farm, "workers").size(),
-      fixed(number(at(farm, "wall_seconds")), 2), fixed(number(at(farm, "dispatch_wall_seconds")), 2),
-      integer(report, "version"));
+      fixed(number(at(farm, "wall_seconds")), 2),
+      fixed(number(at(farm, "dispatch_wall_seconds")), 2), integer(report, "version"));
 
   out += mode_table(report);
 
@@ -803,8 +803,8 @@ std::string report_markdown(const ReportJson& report) {
       "\n## Workers\n\n| worker | host | threads | tiles | render s | Mpixels/s | farewell |\n"
       "|---|---|---|---|---|---|---|\n";
   for (const Json& w : at(farm, "workers")) {
-    out += fmt::format("| {} | {} | {} | {} | {} | {} | {} |\n", text(w, "id"),
-                       text(w, "host"), integer(w, "threads"), integer(w, "tiles"),
+    out += fmt::format("| {} | {} | {} | {} | {} | {} | {} |\n", text(w, "id"), text(w, "host"),
+                       integer(w, "threads"), integer(w, "tiles"),
                        fixed(number(at(w, "render_seconds")), 3),
                        fixed(1e-6 * number(at(w, "pixels_per_second")), 3), text(w, "farewell"));
   }
@@ -815,8 +815,9 @@ std::string report_markdown(const ReportJson& report) {
     if (!has(v, "timing")) continue;
     std::string cells;
     for (const Json& w : at(at(v, "timing"), "workers"))
-      cells += fmt::format("{}{}: {} tiles, {}", cells.empty() ? "" : "; ", text(w, "id"),
-                           integer(w, "tiles"), fixed(1e-6 * number(at(w, "pixels_per_second")), 3));
+      cells +=
+          fmt::format("{}{}: {} tiles, {}", cells.empty() ? "" : "; ", text(w, "id"),
+                      integer(w, "tiles"), fixed(1e-6 * number(at(w, "pixels_per_second")), 3));
     out += fmt::format("| {} | {} |\n", text(v, "name"), cells);
   }
   out += '\n';

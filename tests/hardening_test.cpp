@@ -121,13 +121,12 @@ class ScopedEnv {
 // with 1b11672's parser and renderer: "Assertion `all(valid, ray.valid())' failed"); a plane
 // normal of [1e308, 1e308, 0] and distance = 1e200 rendered all-zero frames.
 
-constexpr double kHostile[] = {1e308, -1e308, 1e200, 1e10,  1e9,    -1e9,  1e-9,
+constexpr double kHostile[] = {1e308, -1e308, 1e200,  1e10,   1e9,     -1e9, 1e-9,
                                1e-10, 1e-200, 1e-320, 5e-324, -5e-324, 0.0,  1.0};
 
 std::string toml_number(double x) {
-  return fmt::format("{:.17g}", x) + (std::isfinite(x) && x == std::floor(x) && std::abs(x) < 1e15
-                                          ? ".0"
-                                          : "");
+  return fmt::format("{:.17g}", x) +
+         (std::isfinite(x) && x == std::floor(x) && std::abs(x) < 1e15 ? ".0" : "");
 }
 
 // The tiny job with one line of its text replaced (KEY = VALUE in TABLE, added if absent).
@@ -142,11 +141,11 @@ std::string hostile_job(const std::string& table, const std::string& line) {
   std::string kernel_view = "width = 4\nheight = 3\nobject = 1\n";
   std::string* target = table == "camera"        ? &camera
                         : table == "kernel_view" ? &kernel_view
-                        : table == "sphere" ? &sphere
-                        : table == "plane"  ? &plane
-                        : table == "box"    ? &box
-                        : table == "light"  ? &light
-                                            : &texture;
+                        : table == "sphere"      ? &sphere
+                        : table == "plane"       ? &plane
+                        : table == "box"         ? &box
+                        : table == "light"       ? &light
+                                                 : &texture;
   const std::string key = line.substr(0, line.find(' '));
   const std::size_t at = target->find(key + " = ");
   if (at == std::string::npos)
@@ -165,20 +164,32 @@ TEST(HardeningGeometry, EveryAcceptedHostileJobRendersFinitePixels) {
     const char* table;
     const char* format;  // {} is the hostile number
   };
-  const Slot slots[] = {
-      {"camera", "eye = [{}, 0.0, 0.0]"},        {"camera", "look_at = [{}, 0.0, 0.0]"},
-      {"camera", "look_at = [0.0, 0.5, {}]"},    {"camera", "up = [{}, 0.0, 0.0]"},
-      {"camera", "up = [{0}, {0}, {0}]"},        {"camera", "view = [{}, 0.6]"},
-      {"camera", "view = [{0}, {0}]"},           {"camera", "distance = {}"},
-      {"sphere", "radius = {}"},                 {"sphere", "center = [0.0, {}, 0.0]"},
-      {"sphere", "rotation = [{}, 0.0, 0.0]"},   {"plane", "normal = [{0}, {0}, 0.0]"},
-      {"plane", "normal = [0.0, {}, 0.0]"},      {"plane", "center = [0.0, {}, 0.0]"},
-      {"box", "size = [{}, 1.0, 1.0]"},          {"box", "center = [{}, 0.0, 0.0]"},
-      {"box", "rotation = [0.0, {}, 0.0]"},      {"light", "direction = [{}, 0.0, 0.0]"},
-      {"light", "direction = [{0}, {0}, {0}]"},  {"texture", "scale = {}"},
-      {"texture", "offset = [{}, 0.0, 0.0]"},    {"texture", "frequency = {}"},
-      {"texture", "amplitude = {}"},             {"kernel_view", "spread = {}"},
-      {"kernel_view", "depth = {}"},             {"kernel_view", "shrink = {}"}};
+  const Slot slots[] = {{"camera", "eye = [{}, 0.0, 0.0]"},
+                        {"camera", "look_at = [{}, 0.0, 0.0]"},
+                        {"camera", "look_at = [0.0, 0.5, {}]"},
+                        {"camera", "up = [{}, 0.0, 0.0]"},
+                        {"camera", "up = [{0}, {0}, {0}]"},
+                        {"camera", "view = [{}, 0.6]"},
+                        {"camera", "view = [{0}, {0}]"},
+                        {"camera", "distance = {}"},
+                        {"sphere", "radius = {}"},
+                        {"sphere", "center = [0.0, {}, 0.0]"},
+                        {"sphere", "rotation = [{}, 0.0, 0.0]"},
+                        {"plane", "normal = [{0}, {0}, 0.0]"},
+                        {"plane", "normal = [0.0, {}, 0.0]"},
+                        {"plane", "center = [0.0, {}, 0.0]"},
+                        {"box", "size = [{}, 1.0, 1.0]"},
+                        {"box", "center = [{}, 0.0, 0.0]"},
+                        {"box", "rotation = [0.0, {}, 0.0]"},
+                        {"light", "direction = [{}, 0.0, 0.0]"},
+                        {"light", "direction = [{0}, {0}, {0}]"},
+                        {"texture", "scale = {}"},
+                        {"texture", "offset = [{}, 0.0, 0.0]"},
+                        {"texture", "frequency = {}"},
+                        {"texture", "amplitude = {}"},
+                        {"kernel_view", "spread = {}"},
+                        {"kernel_view", "depth = {}"},
+                        {"kernel_view", "shrink = {}"}};
   int accepted = 0, refused = 0;
   for (const Slot& slot : slots) {
     for (const double x : kHostile) {
@@ -248,9 +259,7 @@ TEST(HardeningJobFile, ADeviceIsRefusedUnread) {
 TEST(HardeningJobFile, AnOversizedFileIsReadOnlyToTheLimit) {
   TempDir tmp;
   const fs::path job = tmp.path() / "huge.toml";
-  {
-    std::ofstream(job) << "# a comment, then a gigabyte of it\n";
-  }
+  { std::ofstream(job) << "# a comment, then a gigabyte of it\n"; }
   fs::resize_file(job, std::uintmax_t{1} << 30);
   const fs::path log = tmp.path() / "log";
   const pid_t pid = fork();
@@ -274,8 +283,8 @@ TEST(HardeningJobFile, AnOversizedFileIsReadOnlyToTheLimit) {
   EXPECT_LT(usage.ru_maxrss, 128 * 1024);
 }
 
-// Not a regression (toml++ already said so, and this passes on the old code): a job file that is not UTF-8 is an error at its
-// position, exit 2.
+// Not a regression (toml++ already said so, and this passes on the old code): a job file that is
+// not UTF-8 is an error at its position, exit 2.
 TEST(HardeningJobFile, NonUtf8IsAnErrorAtItsPosition) {
   TempDir tmp;
   const fs::path job = tmp.path() / "latin1.toml";
@@ -365,9 +374,9 @@ TEST(HardeningOut, ASecondRunIntoOneFolderIsRefusedNamingTheHolder) {
   while (!fs::exists(out / "tiles") && Clock::now() < until && first.wait(0ms) < 0)
     std::this_thread::sleep_for(10ms);
   ASSERT_TRUE(fs::exists(out / "tiles")) << first.output();
-  const int status =
-      run_master({"run", job.string(), "--out", out.string(), "--local-workers", "1", "--no-charts"},
-                 tmp.path() / "second.log", 30s);
+  const int status = run_master(
+      {"run", job.string(), "--out", out.string(), "--local-workers", "1", "--no-charts"},
+      tmp.path() / "second.log", 30s);
   const std::string log = read_text(tmp.path() / "second.log");
   EXPECT_EQ(status, 1) << log;
   EXPECT_NE(log.find("is in use by another run (pid " + std::to_string(first.pid())),
@@ -499,11 +508,10 @@ TEST(HardeningCharts, AReportOfManyVariantsHasItsTablesAndPagedCharts) {
   TileBuffer frame(Rect{0, 0, 4, 4});
   std::fill(frame.rgb.begin(), frame.rgb.end(), 0.5f);
   std::fill(frame.evals.begin(), frame.evals.end(), 1u);
-  nlohmann::json report = {
-      {"version", 1},
-      {"job", {{"name", "many"}, {"width", 4}, {"height", 4}, {"tile", 4}}},
-      {"farm", {{"wall_seconds", 1.0}, {"workers", nlohmann::json::array()}}},
-      {"variants", nlohmann::json::array()}};
+  nlohmann::json report = {{"version", 1},
+                           {"job", {{"name", "many"}, {"width", 4}, {"height", 4}, {"tile", 4}}},
+                           {"farm", {{"wall_seconds", 1.0}, {"workers", nlohmann::json::array()}}},
+                           {"variants", nlohmann::json::array()}};
   for (int i = 0; i < kFrames; ++i) {
     const std::string name = fmt::format("v{}", i);
     write_exr((dir / (name + ".exr")).string(), frame, {});
@@ -556,9 +564,9 @@ TEST(HardeningSignals, SigtermDuringTheReportStopsTheRun) {
   const ScopedEnv charts("SOLIDFARM_CHARTS", write_sleeping_charts(tmp.path()).string());
   const ScopedEnv where("SLEEPING_CHARTS_PID", pid_file.string());
   const fs::path out = tmp.path() / "out";
-  Process run = start({"run", write_job(tmp.path(), 16).string(), "--out", out.string(),
-                       "--local-workers", "1"},
-                      tmp.path() / "log");
+  Process run = start(
+      {"run", write_job(tmp.path(), 16).string(), "--out", out.string(), "--local-workers", "1"},
+      tmp.path() / "log");
   const pid_t chart = wait_for_pid_file(pid_file, 60s);
   ASSERT_GT(chart, 0) << run.output();
   ::kill(run.pid(), SIGTERM);

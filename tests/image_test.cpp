@@ -11,11 +11,11 @@
 #include <unistd.h>
 
 #include <cmath>
-#include <functional>
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 
 #include "core/render/image.h"
 

@@ -385,15 +385,15 @@ TEST(ReportUntrusted, TablesOfAnyShapeOfReportReadAsNa) {
         "evaluations": "x", "flags": {"unresolved": -1e300}, "far_mean": [1]}],
         "job": [], "farm": {"workers": 7}, "energy": {"true_mean": [null]}})"),
       nlohmann::ordered_json::parse(R"({"variants": 5, "job": {"width": 18446744073709551615}})"),
-      nlohmann::ordered_json::parse(R"([1, 2, 3])"),
-      nlohmann::ordered_json::parse(R"("text")")};
+      nlohmann::ordered_json::parse(R"([1, 2, 3])"), nlohmann::ordered_json::parse(R"("text")")};
   for (const auto& report : shapes) {
     const std::string md = report_markdown(report);
     const std::string csv = report_csv(report);
     EXPECT_NE(md.find("# Report"), std::string::npos) << report.dump();
     EXPECT_NE(csv.find("name,reference"), std::string::npos) << report.dump();
   }
-  EXPECT_NE(report_markdown(shapes[0]).find("| n/a | n/a | 0 | n/a / n/a / n/a |"), std::string::npos)
+  EXPECT_NE(report_markdown(shapes[0]).find("| n/a | n/a | 0 | n/a / n/a / n/a |"),
+            std::string::npos)
       << report_markdown(shapes[0]);
 }
 

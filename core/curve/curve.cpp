@@ -33,7 +33,6 @@ std::string decode_z85(const std::string& text, const fs::path& where) {
   return binary;
 }
 
-
 // The host part of tcp://HOST:PORT (brackets kept off an IPv6 address).
 std::string tcp_host(const std::string& address) {
   std::string host = address.substr(0, address.rfind(':'));
@@ -51,7 +50,8 @@ void write_key_file(const fs::path& path, const std::string& key, mode_t mode) {
   // O_EXCL and O_NOFOLLOW: a file or symlink planted at the temporary name is refused, never
   // written through; the mode is the file's from its first byte (fchmod: whatever the umask).
   const fs::path partial = path.string() + ".partial";
-  const int fd = ::open(partial.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_NOFOLLOW | O_CLOEXEC, mode);
+  const int fd =
+      ::open(partial.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_NOFOLLOW | O_CLOEXEC, mode);
   if (fd < 0) {
     const int error = errno;
     throw std::runtime_error("cannot create " + partial.string() + ": " + std::strerror(error) +

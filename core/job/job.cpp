@@ -366,16 +366,17 @@ enum class Scale {
 
 void check_scale(const Section& section, const toml::node& node, std::string_view label,
                  double value, Scale scale) {
-  const std::string why = ": the renderer holds geometry as floats, and their squares must stay "
-                          "finite (docs/jobs.md)";
+  const std::string why =
+      ": the renderer holds geometry as floats, and their squares must stay "
+      "finite (docs/jobs.md)";
   switch (scale) {
     case Scale::any:
       return;
     case Scale::coordinate:
       if (std::abs(value) > kMaxCoordinate)
-        section.fail(node, label,
-                     "must be at most " + show(kMaxCoordinate) + " in magnitude, got " +
-                         show(value) + why);
+        section.fail(
+            node, label,
+            "must be at most " + show(kMaxCoordinate) + " in magnitude, got " + show(value) + why);
       return;
     case Scale::length:
       if (value < kMinLength)
@@ -610,9 +611,9 @@ CameraParams read_camera(const Section& section, CameraParams camera, int width,
   };
   Vec3 direction = camera.look_at - camera.eye;
   if (direction == Vec3{}) {
-    section.reader().fail(blame({"look_at", "eye"}),
-                          section.name() + " eye and look_at must differ, both are " +
-                              show(camera.eye));
+    section.reader().fail(
+        blame({"look_at", "eye"}),
+        section.name() + " eye and look_at must differ, both are " + show(camera.eye));
   }
   if (!has_direction(direction)) {
     section.reader().fail(blame({"look_at", "eye"}),
@@ -629,9 +630,9 @@ CameraParams read_camera(const Section& section, CameraParams camera, int width,
   // is a direction and not along the view can still give a `right` whose square underflows.
   if (!has_direction(cross(normalize(direction), camera.up))) {
     section.reader().fail(blame({"up", "look_at", "eye"}),
-                          section.name() + " up = " + show(camera.up) + " and look_at - eye = " +
-                              show(direction) + " give no camera frame: their cross product " +
-                              "has no direction");
+                          section.name() + " up = " + show(camera.up) +
+                              " and look_at - eye = " + show(direction) +
+                              " give no camera frame: their cross product " + "has no direction");
   }
   const double theta =
       std::atan(std::max(camera.view_x / width, camera.view_y / height) / camera.distance);
@@ -841,7 +842,8 @@ void require_tiles_for(const Section& section, std::size_t frames, long tiles) {
   const long total = static_cast<long>(frames) * tiles;
   if (total <= kMaxTilesPerRun) return;
   section.fail_table("is frame " + std::to_string(frames) + " of " + std::to_string(tiles) +
-                     " tiles: " + std::to_string(total) + " tiles in all, and a run may have at most " +
+                     " tiles: " + std::to_string(total) +
+                     " tiles in all, and a run may have at most " +
                      std::to_string(kMaxTilesPerRun) +
                      " (the master keeps a record, a result and a checkpoint file for each; "
                      "docs/jobs.md): use a larger [job] tile or fewer variants");

@@ -18,7 +18,8 @@ using ImageAttributes = std::vector<std::pair<std::string, std::string>>;
 /// over `path`: a reader, a crash or a full disk never leaves a truncated file at `path`. Throws
 /// std::runtime_error naming the path and the reason; the temporary file is removed.
 void write_file_atomically(const std::string& path, std::string_view bytes);
-/// Writes a whole frame as an EXR file (atomically, as above); throws std::runtime_error naming the path on failure.
+/// Writes a whole frame as an EXR file (atomically, as above); throws std::runtime_error naming the
+/// path on failure.
 void write_exr(const std::string& path, const TileBuffer& frame, const ImageAttributes& attributes);
 /// Reads back the RGB, evals and flags channels of an EXR file written by write_exr.
 TileBuffer read_exr(const std::string& path);
