@@ -321,6 +321,10 @@ int main(int argc, char** argv) {
     if (*check_command) return check(check_job);
     if (*keygen_command) return keygen(keygen_dir, keygen_names);
     if (*report_command) {
+      // `report` rewrites each folder's report: not while a run writes it.
+      std::vector<std::unique_ptr<FolderLock>> locks;
+      for (const std::string& dir : report_dirs)
+        if (std::filesystem::is_directory(dir)) locks.push_back(std::make_unique<FolderLock>(dir));
       for (const std::string& file : report_runs(report_dirs, report_out))
         fmt::print("report: {}\n", file);
       return 0;

@@ -382,6 +382,12 @@ TEST(HardeningOut, ASecondRunIntoOneFolderIsRefusedNamingTheHolder) {
   EXPECT_NE(log.find("is in use by another run (pid " + std::to_string(first.pid())),
             std::string::npos)
       << log;
+  // `report DIR` rewrites DIR's report: refused too while the run holds it.
+  EXPECT_EQ(run_master({"report", out.string()}, tmp.path() / "report.log", 30s), 1);
+  EXPECT_NE(read_text(tmp.path() / "report.log")
+                .find("is in use by another run (pid " + std::to_string(first.pid())),
+            std::string::npos)
+      << read_text(tmp.path() / "report.log");
   ::kill(first.pid(), SIGTERM);
   EXPECT_GE(first.wait(20s), 0);
 }
