@@ -45,11 +45,26 @@ def pages(items, per_page):
     return [("" if k == 0 else f"_{k + 1}", chunk) for k, chunk in enumerate(chunks)]
 
 
+def save_whole(fig, path, **options):
+    """Written under a temporary name and renamed, as the master writes every file of the report:
+    a full disk or a kill leaves the old chart or none, never a truncated one."""
+    partial = path + ".partial"
+    try:
+        fig.savefig(partial, format=os.path.splitext(path)[1][1:], **options)
+        os.replace(partial, path)
+    except BaseException:
+        if os.path.exists(partial):
+            os.remove(partial)
+        raise
+
+
 def save(fig, folder, name, svg=True):
-    fig.savefig(os.path.join(folder, name + ".png"), dpi=110)
-    if svg:
-        fig.savefig(os.path.join(folder, name + ".svg"))
-    plt.close(fig)
+    try:
+        save_whole(fig, os.path.join(folder, name + ".png"), dpi=110)
+        if svg:
+            save_whole(fig, os.path.join(folder, name + ".svg"))
+    finally:
+        plt.close(fig)
 
 
 def number(x):
