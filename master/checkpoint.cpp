@@ -12,6 +12,7 @@
 #include <sstream>
 #include <stdexcept>
 #include <system_error>
+#include <utility>
 
 #include <spdlog/spdlog.h>
 
@@ -133,6 +134,11 @@ void Checkpoint::flush() {
   if (!error_.empty()) throw std::runtime_error(error_);
 }
 
+std::vector<AttemptId> Checkpoint::take_written() {
+  std::lock_guard lock(mutex_);
+  return std::exchange(written_, {});
+}
+
 std::string Checkpoint::error() const {
   std::lock_guard lock(mutex_);
   return error_;
@@ -157,6 +163,7 @@ void Checkpoint::write_queued() {
     }
     lock.lock();
     writing_ = false;
+    if (failure.empty()) written_.push_back(id);
     if (!failure.empty() && error_.empty()) error_ = "the checkpoint: " + failure;
     changed_.notify_all();
   }

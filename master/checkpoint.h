@@ -47,6 +47,9 @@ class Checkpoint {
   void flush();
   /// Why a queued write failed, or empty: the run must stop, its tiles are no longer kept.
   std::string error() const;
+  /// The tiles whose files the writer thread has put on disk since the last call: the service
+  /// records them as done in its queue (master/service/queue.h) only once they are.
+  std::vector<AttemptId> take_written();
 
   /// The tiles of job `job` an earlier run left, decoded and checked against `frames` frames of
   /// `tiles` (their rectangles) and by `check` (empty, or what is wrong with its pixels); files
@@ -69,6 +72,7 @@ class Checkpoint {
   bool writing_ = false;
   bool stopping_ = false;
   std::string error_;
+  std::vector<AttemptId> written_;
   std::thread writer_;
 };
 

@@ -126,9 +126,10 @@ void Dispatcher::order_by_estimate(std::size_t frame) {
                    [&](std::size_t a, std::size_t b) { return cost(a) > cost(b); });
 }
 
-std::optional<std::size_t> Dispatcher::assign(std::size_t worker, double now) {
+std::optional<std::size_t> Dispatcher::assign(std::size_t worker, double now,
+                                              std::size_t held_elsewhere) {
   WorkerRecord& w = workers_[worker];
-  if (!w.alive || w.held.size() >= w.capacity()) return std::nullopt;
+  if (!w.alive || w.held.size() + held_elsewhere >= w.capacity()) return std::nullopt;
   std::optional<std::size_t> chosen = take(retry_, w);
   for (; !chosen && current_ < pending_.size(); ++current_) {
     if (!opened_[current_]) {
@@ -148,7 +149,7 @@ std::optional<std::size_t> Dispatcher::assign(std::size_t worker, double now) {
   // The worker renders its tiles one after another: this one waits for those it already holds.
   const double expected = expected_seconds_per_pixel(worker, t.variant) *
                           static_cast<double>(t.rect.area()) *
-                          static_cast<double>(w.held.size() + 1);
+                          static_cast<double>(w.held.size() + held_elsewhere + 1);
   const bool measured = w.seconds_per_pixel[t.variant] > 0.0 || slowest_[t.variant] > 0.0;
   double budget = std::max(kMinDeadlineSeconds, kDeadlineSlack * expected);
   if (!measured) budget = std::min(budget, kMaxFirstDeadlineSeconds);

@@ -131,7 +131,8 @@ class Dispatcher {
   std::optional<std::size_t> find(const std::string& identity) const;
 
   /// The next attempt for `worker` if it has credit and a tile waits; the attempt is in flight.
-  std::optional<std::size_t> assign(std::size_t worker, double now);
+  /// `held_elsewhere` is what the worker holds of other jobs on the farm: its credit bounds both.
+  std::optional<std::size_t> assign(std::size_t worker, double now, std::size_t held_elsewhere = 0);
   /// Checks a result against the attempt it names. Returns the attempt, now done, or nothing with
   /// `why` saying why it is dropped (unknown, late, from another worker, wrong rectangle, or the
   /// `problem` the master's checks of its pixels found). A wrong rectangle or a problem rejects

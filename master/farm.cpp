@@ -2,8 +2,8 @@
 
 #include <algorithm>
 #include <cerrno>
-#include <cmath>
 #include <chrono>
+#include <cmath>
 #include <filesystem>
 #include <iterator>
 #include <stdexcept>
@@ -15,7 +15,6 @@
 #include "core/render/tile_check.h"
 #include "master/checkpoint.h"
 #include "master/local_workers.h"
-#include "master/progress.h"
 
 namespace solidfarm {
 namespace {
@@ -25,10 +24,12 @@ using Clock = std::chrono::steady_clock;
 // The guide's Paranoid Pirate figures: a heartbeat a second, a peer dead after three missed.
 constexpr double kHeartbeatSeconds = 1.0;
 constexpr double kSilenceLimitSeconds = 3 * kHeartbeatSeconds;
-constexpr auto kPollSlice = std::chrono::milliseconds(100);
 // Per peer, messages queued on the master before ZeroMQ stops reading that peer's connection: with
 // ZMQ_MAXMSGSIZE, what one peer can make the master hold. A worker's credit bounds what it sends.
 constexpr int kReceiveHighWater = 64;
+// The name prefix the ZAP handler gives the service's client keys (a worker key's name, a file
+// name, cannot hold a '/').
+constexpr std::string_view kClientPrefix = "client/";
 
 // The job's own estimate of a pixel's render time, for deadlines before any tile has come back
 // (docs/farm.md "Deadlines"): the most texture evaluations the variant's mode can spend on a
@@ -36,7 +37,7 @@ constexpr int kReceiveHighWater = 64;
 constexpr double kEstimateSecondsPerEvaluation = 1e-6;
 constexpr double kEstimateSecondsPerRay = 2e-6;
 
-double estimate_seconds_per_pixel(const VariantParams& v) {
+double estimate_one(const VariantParams& v) {
   double evaluations = 1.0, rays = 1.0;
   switch (v.mode) {
     case Mode::point:
@@ -54,12 +55,6 @@ double estimate_seconds_per_pixel(const VariantParams& v) {
       break;
   }
   return evaluations * kEstimateSecondsPerEvaluation + rays * kEstimateSecondsPerRay;
-}
-
-std::vector<double> estimates(const std::vector<const VariantParams*>& variants) {
-  std::vector<double> e;
-  for (const VariantParams* v : variants) e.push_back(estimate_seconds_per_pixel(*v));
-  return e;
 }
 
 // A ZeroMQ message property (ZAP's User-Id, Peer-Address), or empty where the connection has none.
@@ -82,9 +77,13 @@ bool is_endpoint(const std::string& endpoint) {
 
 // What a blocklisted peer is told, at its last result and at every READY after it.
 std::string blocklisted_goodbye() {
-  return encode(Goodbye{"blocklisted for this job: its results failed the master's checks " +
+  return encode(Goodbye{"blocklisted: its results failed the master's checks " +
                             std::to_string(kMaxFailures) + " times",
                         true});
+}
+
+bool is_control(const Message& m) {
+  return std::holds_alternative<Submit>(m) || std::holds_alternative<Request>(m);
 }
 
 }  // namespace
@@ -96,24 +95,55 @@ std::vector<const VariantParams*> variants_to_render(const Job& job) {
   return v;
 }
 
-namespace {
-FarmOptions at(const std::string& endpoint) {
-  FarmOptions options;
-  options.endpoint = endpoint;
-  return options;
+std::vector<double> estimate_seconds_per_pixel(const std::vector<const VariantParams*>& variants) {
+  std::vector<double> e;
+  for (const VariantParams* v : variants) e.push_back(estimate_one(*v));
+  return e;
 }
-}  // namespace
 
-Farm::Farm(const Job& job, const std::string& endpoint) : Farm(job, at(endpoint)) {}
+JobRun::JobRun(std::int64_t id_, Job job_, std::string out_, bool resume)
+    : id(id_),
+      job(std::move(job_)),
+      variants(variants_to_render(job)),
+      hash(job_hash(job.source)),
+      job_frame(encode(JobText{hash, job.source})),
+      dispatcher(hash, estimate_seconds_per_pixel(variants),
+                 split_into_tiles(job.width, job.height, job.tile)),
+      out(std::move(out_)),
+      start(Clock::now()) {
+  run.frames.assign(variants.size(), TileBuffer(Rect{0, 0, job.width, job.height}));
+  run.first_dispatch.assign(variants.size(), -1.0);
+  run.last_receive.assign(variants.size(), 0.0);
+  if (out.empty()) return;
+  checkpoint = std::make_unique<Checkpoint>(out, resume);
+  if (!resume) return;
+  const std::vector<Rect> tiles = split_into_tiles(job.width, job.height, job.tile);
+  std::size_t skipped = 0;
+  const auto check = [&](const TileResult& r) {
+    return check_tile(job, *variants[r.id.variant], r.tile);
+  };
+  for (const TileResult& r : checkpoint->load(hash, variants.size(), tiles, check, skipped)) {
+    run.frames[r.id.variant].blit(r.tile);
+    dispatcher.restore(r.id.variant, r.id.tile);
+  }
+  spdlog::info(
+      "resume: kept {} finished tiles of {} from {} ({} files ignored); rendering the "
+      "other {}",
+      dispatcher.tiles_restored(), dispatcher.tile_count(), checkpoint->folder().string(), skipped,
+      dispatcher.tile_count() - dispatcher.tiles_restored());
+}
 
-Farm::Farm(const Job& job, const FarmOptions& options)
-    : job_(job),
-      variants_(variants_to_render(job)),
-      hash_(job_hash(job.source)),
-      job_frame_(encode(JobText{hash_, job.source})),
-      options_(options),
-      router_(context_, zmq::socket_type::router),
-      dispatcher_(hash_, estimates(variants_), split_into_tiles(job.width, job.height, job.tile)) {
+JobRun::~JobRun() = default;
+
+bool JobRun::has_waiting() const {
+  return std::any_of(dispatcher.tasks().begin(), dispatcher.tasks().end(),
+                     [](const Task& t) { return !t.done && t.fresh == 0; });
+}
+
+double JobRun::now() const { return std::chrono::duration<double>(Clock::now() - start).count(); }
+
+Farm::Farm(const FarmOptions& options)
+    : options_(options), router_(context_, zmq::socket_type::router), start_(Clock::now()) {
   if (!is_endpoint(options.endpoint))
     throw std::runtime_error("'" + options.endpoint +
                              "' is not an endpoint: give tcp://HOST:PORT (tcp://*:5555, "
@@ -122,21 +152,26 @@ Farm::Farm(const Job& job, const FarmOptions& options)
     if (!curve_available())
       throw std::runtime_error("--curve: this libzmq was built without CURVE (zmq_has(\"curve\"))");
     KeyPair own;
+    std::size_t clients = 0;
     if (!options.curve.empty()) {
       const std::filesystem::path keys(options.curve);
       zap_ = std::make_unique<ZapHandler>(context_, keys / "allowed");
+      // Clients' keys are listed apart: a worker's key cannot submit, a client's cannot take
+      // tiles (docs/security.md "The service's clients").
+      clients = zap_->allow_folder(keys / "clients", std::string(kClientPrefix));
       own = read_key_pair(keys, "master");
     } else {
       zap_ = std::make_unique<ZapHandler>(context_);
       own = *options.run_keys;
     }
-    const std::size_t listed = zap_->allowed_keys();
+    const std::size_t listed = zap_->allowed_keys() - clients;
     // The workers this master starts itself hold a key of this run's, made for them alone.
     for (std::size_t i = 0; i < options.local_keys.size(); ++i)
       zap_->allow(options.local_keys[i], local_key_name(i));
     make_curve_server(router_, own);
     server_key_ = own.public_key;
-    spdlog::info("CURVE on {}: {} worker keys allowed{}", options.endpoint, listed,
+    spdlog::info("CURVE on {}: {} worker keys and {} client keys allowed{}", options.endpoint,
+                 listed, clients,
                  options.local_keys.empty() ? "" : ", and this run's own local workers");
   } else if (!is_loopback(options.endpoint)) {
     if (!options.insecure)
@@ -146,14 +181,14 @@ Farm::Farm(const Job& job, const FarmOptions& options)
                                "no keys at all");
     spdlog::warn(
         "--insecure: serving {} with no keys; any peer that reaches it can join, is sent "
-        "the job and can send results",
-        options.endpoint);
+        "the jobs, can send results{}",
+        options.endpoint, options.accept_submits ? " and can submit jobs" : "");
   }
   router_.set(zmq::sockopt::router_mandatory, 1);
   router_.set(zmq::sockopt::linger, 0);
-  const long tile_pixels = static_cast<long>(job.tile) * job.tile;
-  router_.set(zmq::sockopt::maxmsgsize,
-              static_cast<std::int64_t>(max_worker_frame_bytes(tile_pixels)));
+  std::size_t largest = max_worker_frame_bytes(options.max_tile_pixels);
+  if (options.accept_submits) largest = std::max(largest, kMaxJobSourceBytes + 4096);
+  router_.set(zmq::sockopt::maxmsgsize, static_cast<std::int64_t>(largest));
   router_.set(zmq::sockopt::rcvhwm, kReceiveHighWater);
   try {
     router_.bind(options.endpoint);
@@ -165,133 +200,126 @@ Farm::Farm(const Job& job, const FarmOptions& options)
                                : ""));
   }
   endpoint_ = router_.get(zmq::sockopt::last_endpoint);
-  if (!options.out.empty()) checkpoint_ = std::make_unique<Checkpoint>(options.out, options.resume);
 }
 
 Farm::~Farm() = default;
 
-std::size_t Farm::refused_peers() const {
-  return zap_ ? zap_->refused() : 0;
+std::size_t Farm::refused_peers() const { return zap_ ? zap_->refused() : 0; }
+
+double Farm::now() const { return std::chrono::duration<double>(Clock::now() - start_).count(); }
+
+std::size_t Farm::alive() const {
+  return static_cast<std::size_t>(
+      std::count_if(workers_.begin(), workers_.end(), [](const FarmWorker& w) { return w.alive; }));
 }
 
-void Farm::restore(FarmRun& run) {
-  if (!checkpoint_ || !options_.resume) return;
-  const std::vector<Rect> tiles = split_into_tiles(job_.width, job_.height, job_.tile);
-  std::size_t skipped = 0;
-  const auto check = [&](const TileResult& r) {
-    return check_tile(job_, *variants_[r.id.variant], r.tile);
-  };
-  for (const TileResult& r : checkpoint_->load(hash_, variants_.size(), tiles, check, skipped)) {
-    run.frames[r.id.variant].blit(r.tile);
-    dispatcher_.restore(r.id.variant, r.id.tile);
+std::optional<std::size_t> Farm::find(const std::string& identity) const {
+  for (std::size_t i = 0; i < workers_.size(); ++i)
+    if (workers_[i].alive && workers_[i].peer.identity == identity) return i;
+  return std::nullopt;
+}
+
+JobRun* Farm::job_of(std::uint64_t hash) {
+  for (const auto& j : jobs_)
+    if (j->hash == hash) return j.get();
+  return nullptr;
+}
+
+void Farm::join(JobRun& job, const FarmWorker& worker) {
+  const std::size_t k = job.dispatcher.ready(worker.peer, worker.ready, job.now());
+  // The master's trust in the worker's throughput goes with it from job to job.
+  job.dispatcher.workers()[k].credit = worker.credit;
+}
+
+JobRun& Farm::add(std::unique_ptr<JobRun> job) {
+  for (const FarmWorker& w : workers_)
+    if (w.alive) join(*job, w);
+  jobs_.push_back(std::move(job));
+  return *jobs_.back();
+}
+
+std::unique_ptr<JobRun> Farm::remove(std::int64_t id) {
+  const auto it = std::find_if(jobs_.begin(), jobs_.end(), [&](const auto& j) { return j->id == id; });
+  if (it == jobs_.end()) return nullptr;
+  std::unique_ptr<JobRun> job = std::move(*it);
+  jobs_.erase(it);
+  return job;
+}
+
+std::vector<std::unique_ptr<JobRun>> Farm::take_ended() {
+  std::vector<std::unique_ptr<JobRun>> ended;
+  for (auto it = jobs_.begin(); it != jobs_.end();) {
+    JobRun& j = **it;
+    if (j.failure.empty() && !j.dispatcher.failure().empty())
+      j.failure = "the job failed: " + j.dispatcher.failure();
+    if (j.failure.empty() && j.checkpoint && !j.checkpoint->error().empty())
+      j.failure = j.checkpoint->error();
+    if (j.finished() || !j.failure.empty()) {
+      if (j.finished()) j.run.wall_seconds = j.now();
+      ended.push_back(std::move(*it));
+      it = jobs_.erase(it);
+    } else {
+      ++it;
+    }
   }
-  spdlog::info(
-      "resume: kept {} finished tiles of {} from {} ({} files ignored); rendering the "
-      "other {}",
-      dispatcher_.tiles_restored(), dispatcher_.tile_count(), checkpoint_->folder().string(),
-      skipped, dispatcher_.tile_count() - dispatcher_.tiles_restored());
+  return ended;
 }
 
-double Farm::now() const {
-  return std::chrono::duration<double>(Clock::now() - start_).count();
-}
+void Farm::turn(std::chrono::milliseconds slice, bool may_dispatch) {
+  zmq::pollitem_t items[] = {{router_.handle(), 0, ZMQ_POLLIN, 0},
+                             {zap_ ? zap_->socket().handle() : nullptr, 0, ZMQ_POLLIN, 0}};
+  try {
+    zmq::poll(items, zap_ ? 2 : 1, slice);
+  } catch (const zmq::error_t& e) {
+    if (e.num() != EINTR) throw;
+  }
+  if (zap_ && (items[1].revents & ZMQ_POLLIN)) zap_->answer();
+  if (items[0].revents & ZMQ_POLLIN) receive();
 
-FarmRun Farm::run(LocalWorkers* local, const std::atomic<bool>& stop, std::size_t quorum) {
-  start_ = Clock::now();
-  FarmRun run;
-  run.frames.assign(variants_.size(), TileBuffer(Rect{0, 0, job_.width, job_.height}));
-  run.first_dispatch.assign(variants_.size(), -1.0);
-  run.last_receive.assign(variants_.size(), 0.0);
-  restore(run);
-  Progress progress(dispatcher_.tile_count());
-  spdlog::info("job {} ({:016x}): {} tiles in {} frames, waiting for workers on {}", job_.name,
-               hash_, dispatcher_.tile_count(), variants_.size(), endpoint_);
-
-  while (!dispatcher_.finished()) {
-    if (stop) {
-      say_goodbye("the master was stopped");
-      throw std::runtime_error("stopped by a signal before the job was done");
+  const double t = now();
+  for (std::size_t i = 0; i < workers_.size(); ++i) {
+    const FarmWorker& w = workers_[i];
+    if (w.alive && t - w.heard > kSilenceLimitSeconds) {
+      spdlog::warn("worker {} ({}) silent for {:.1f} s: its tiles go to others", w.ready.worker,
+                   w.peer.name, t - w.heard);
+      // Silence is the network's or the worker's going away, not a fault of its tiles.
+      lose(i, "silent");
     }
-    if (checkpoint_ && !checkpoint_->error().empty()) {
-      say_goodbye("the master cannot keep its tiles");
-      throw std::runtime_error(checkpoint_->error());
-    }
-    if (!dispatcher_.failure().empty()) {
-      say_goodbye("the job failed");
-      throw std::runtime_error("the job failed: " + dispatcher_.failure());
-    }
-    zmq::pollitem_t items[] = {{router_.handle(), 0, ZMQ_POLLIN, 0},
-                               {zap_ ? zap_->socket().handle() : nullptr, 0, ZMQ_POLLIN, 0}};
-    try {
-      zmq::poll(items, zap_ ? 2 : 1, kPollSlice);
-    } catch (const zmq::error_t& e) {
-      if (e.num() != EINTR) throw;
-    }
-    if (zap_ && (items[1].revents & ZMQ_POLLIN)) zap_->answer();
-    if (items[0].revents & ZMQ_POLLIN) receive(run);
-
-    const double t = now();
-    for (std::size_t i = 0; i < dispatcher_.workers().size(); ++i) {
-      const WorkerRecord& w = dispatcher_.workers()[i];
-      if (w.alive && t - w.heard > kSilenceLimitSeconds) {
-        spdlog::warn("worker {} ({}) silent for {:.1f} s: its {} tiles go to others", w.label,
-                     w.peer, t - w.heard, w.held.size());
-        // Silence is the network's or the worker's going away, not a fault of its tiles.
-        dispatcher_.lose(i, "silent");
-      }
-    }
-    for (std::size_t a : dispatcher_.expire(t)) {
-      const Attempt& attempt = dispatcher_.attempts()[a];
-      const WorkerRecord& w = dispatcher_.workers()[attempt.worker];
+  }
+  for (const auto& job : jobs_) {
+    for (std::size_t a : job->dispatcher.expire(job->now())) {
+      const Attempt& attempt = job->dispatcher.attempts()[a];
+      const WorkerRecord& w = job->dispatcher.workers()[attempt.worker];
       spdlog::warn(
-          "tile {} of frame {} on {} ({}) passed its deadline of {:.1f} s: dispatched again "
-          "elsewhere, the first result wins",
-          attempt.id.tile, attempt.id.variant, w.label, w.peer, attempt.deadline - attempt.dispatch);
+          "tile {} of frame {} of job {} on {} ({}) passed its deadline of {:.1f} s: dispatched "
+          "again elsewhere, the first result wins",
+          attempt.id.tile, attempt.id.variant, job->job.name, w.label, w.peer,
+          attempt.deadline - attempt.dispatch);
+      if (const auto f = find(w.identity)) workers_[*f].credit = w.credit;
     }
-    if (local && (quorum > 0 || dispatcher_.alive() == 0)) {
-      const std::size_t running = local->running();
-      if (running == 0 && dispatcher_.alive() == 0)
-        throw std::runtime_error("every local worker has ended (the last with " +
-                                 local->last_exit() + ") before the job was done");
-      // A local worker that died before joining lowers the quorum rather than stall it.
-      quorum = std::min(quorum, running);
-    }
-    if (dispatcher_.alive() >= quorum) {
-      quorum = 0;
-      dispatch(run);
-    }
-    keep_alive();
-    progress.update(dispatcher_.tiles_done(), dispatcher_.alive(), now(), endpoint_);
   }
-  run.wall_seconds = now();
-  if (checkpoint_) checkpoint_->flush();
-  // A frame an earlier run finished whole (--resume) was never dispatched in this one.
-  for (std::size_t f = 0; f < variants_.size(); ++f)
-    if (run.first_dispatch[f] < 0.0) run.first_dispatch[f] = run.last_receive[f] = 0.0;
-  progress.finish(dispatcher_.alive(), run.wall_seconds);
-
-  say_goodbye("the job is done");
-  return run;
+  if (may_dispatch) dispatch();
+  keep_alive();
 }
 
 void Farm::say_goodbye(const std::string& reason) {
-  // LINGER is 0 so that nothing stale outlives the run; goodbyes may take a moment to leave.
+  // LINGER is 0 so that nothing stale outlives the farm; goodbyes may take a moment to leave.
   router_.set(zmq::sockopt::linger, 1000);
   const std::string goodbye = encode(Goodbye{reason, false});
-  for (std::size_t i = 0; i < dispatcher_.workers().size(); ++i)
-    if (dispatcher_.workers()[i].alive) send(i, goodbye);
+  for (std::size_t i = 0; i < workers_.size(); ++i)
+    if (workers_[i].alive) send(i, goodbye);
 }
 
-void Farm::receive(FarmRun& run) {
+void Farm::receive() {
   for (;;) {
     std::vector<zmq::message_t> parts;
     if (!zmq::recv_multipart(router_, std::back_inserter(parts), zmq::recv_flags::dontwait)) return;
-    // The identity and one message: a peer that sends more is not a solidfarm worker.
+    // The identity and one message: a peer that sends more is not a solidfarm peer.
     if (parts.size() != 2) {
       spdlog::warn("dropped a message of {} frames, not one", parts.size() - 1);
       continue;
     }
-    handle(peer_of(parts[0].to_string(), parts[1]), parts[1], run);
+    handle(peer_of(parts[0].to_string(), parts[1]), parts[1]);
   }
 }
 
@@ -306,16 +334,15 @@ Peer Farm::peer_of(const std::string& identity, const zmq::message_t& payload) {
   }
   // Without CURVE, the master can check nothing but the connection itself; a connection is
   // named when its READY makes it a worker.
-  for (const WorkerRecord& w : dispatcher_.workers())
-    if (w.identity == identity) {
-      peer.name = w.peer;
-      return peer;
-    }
+  if (const auto w = find(identity)) peer.name = workers_[*w].peer.name;
   return peer;
 }
 
+bool Farm::is_client(const Peer& peer) const {
+  return zap_ && peer.name.starts_with("key " + std::string(kClientPrefix));
+}
 
-void Farm::handle(const Peer& sender, const zmq::message_t& payload, FarmRun& run) {
+void Farm::handle(const Peer& sender, const zmq::message_t& payload) {
   Peer peer = sender;
   const std::string& identity = peer.identity;
   const auto cost_start = Clock::now();
@@ -337,101 +364,178 @@ void Farm::handle(const Peer& sender, const zmq::message_t& payload, FarmRun& ru
     spdlog::warn("dropped a message of {} bytes: {}", payload.size(), error);
     return;
   }
+  if (is_control(*message)) {
+    // A client's question. Under CURVE only a client key may ask; without CURVE the endpoint is
+    // loopback (or --insecure) and anyone who reaches it may.
+    if (zap_ && !is_client(peer)) {
+      spdlog::warn("refused a '{}' from {}: not a client's key", message_name(*message), peer.name);
+      send_to(identity, encode(Reply{false, peer.name.substr(4) +
+                                                " is a worker's key: a worker's key may not "
+                                                "submit or query; use a key from the "
+                                                "master's clients/ folder"}));
+      return;
+    }
+    if (!control_) {
+      send_to(identity, encode(Reply{false, "this master takes no requests"}));
+      return;
+    }
+    control_(peer, *message);
+    return;
+  }
   const double t = now();
   if (const auto* ready = std::get_if<Ready>(&*message)) {
+    if (is_client(peer)) {
+      spdlog::warn("refused a READY from {}: a client's key may not take tiles", peer.name);
+      send_to(identity, encode(Goodbye{"this is a client's key: a client may not take tiles", true}));
+      return;
+    }
     if (peer.name.empty()) peer.name = "connection " + std::to_string(++connections_);
-    if (dispatcher_.blocked(peer.name)) {
-      spdlog::warn("refused worker {} ({}): blocklisted for this job, its results failed {} times",
+    const bool blocked =
+        std::find(refused_.begin(), refused_.end(), peer.name) != refused_.end() ||
+        std::any_of(jobs_.begin(), jobs_.end(),
+                    [&](const auto& j) { return j->dispatcher.blocked(peer.name); });
+    if (blocked) {
+      spdlog::warn("refused worker {} ({}): blocklisted, its results failed {} times",
                    ready->worker, peer.name, kMaxFailures);
       send_to(identity, blocklisted_goodbye());
       return;
     }
-    if (!dispatcher_.find(identity) && dispatcher_.alive() >= kMaxWorkers) {
+    std::optional<std::size_t> known = find(identity);
+    if (!known && alive() >= kMaxWorkers) {
       spdlog::warn("refused worker {} ({}): the farm already has {} workers", ready->worker,
                    peer.name, kMaxWorkers);
       send_to(identity, encode(Goodbye{"the farm is full", true}));
       return;
     }
-    if (!dispatcher_.find(identity))
+    if (!known) {
       spdlog::info("worker {} ({}) joined, saying it is {} on {} with {} threads", peer.name,
                    peer.address.empty() ? "local" : peer.address, ready->worker, ready->host,
                    ready->threads);
-    dispatcher_.ready(peer, *ready, t);
+      FarmWorker w;
+      w.peer = peer;
+      w.ready = *ready;
+      w.heard = w.sent = t;
+      workers_.push_back(w);
+      known = workers_.size() - 1;
+    } else {
+      workers_[*known].ready = *ready;
+      workers_[*known].heard = t;
+    }
+    for (const auto& job : jobs_) join(*job, workers_[*known]);
     return;
   }
-  const std::optional<std::size_t> worker = dispatcher_.find(identity);
+  const std::optional<std::size_t> worker = find(identity);
   if (!worker) {
     // Not counted (never said READY, or declared dead): silence makes it reconnect and say READY.
     spdlog::debug("dropped a '{}' from a worker that is not on the farm", message_name(*message));
     return;
   }
-  WorkerRecord& w = dispatcher_.workers()[*worker];
+  FarmWorker& w = workers_[*worker];
   w.heard = t;
   if (const auto* result = std::get_if<TileResult>(&*message)) {
-    accept(*worker, *result, payload, run, cost_start);
+    w.last_result = t;
+    JobRun* job = job_of(result->id.job);
+    const auto k = job ? job->dispatcher.find(identity) : std::nullopt;
+    if (!job || !k) {
+      // A cancelled or finished job's late result: nothing to assemble it into.
+      spdlog::debug("dropped a result of job {:016x}, which is no longer on the farm",
+                    result->id.job);
+      return;
+    }
+    accept(*job, *k, *result, payload, cost_start);
   } else if (const auto* failed = std::get_if<TileFailed>(&*message)) {
-    std::string why;
-    if (dispatcher_.fail(*worker, *failed, why))
-      spdlog::warn("worker {} ({}) could not render tile {} of frame {}: {}", w.label, w.peer,
-                   failed->id.tile, failed->id.variant, failed->reason);
+    JobRun* job = job_of(failed->id.job);
+    const auto k = job ? job->dispatcher.find(identity) : std::nullopt;
+    std::string why = "its job is no longer on the farm";
+    if (job && k && job->dispatcher.fail(*k, *failed, why))
+      spdlog::warn("worker {} ({}) could not render tile {} of frame {} of job {}: {}",
+                   w.ready.worker, w.peer.name, failed->id.tile, failed->id.variant,
+                   job->job.name, failed->reason);
     else
       spdlog::warn("dropped a failure report for tile {} of frame {} from {}: {}",
-                   failed->id.tile, failed->id.variant, w.label, why);
+                   failed->id.tile, failed->id.variant, w.ready.worker, why);
   } else if (const auto* bye = std::get_if<Goodbye>(&*message)) {
-    spdlog::info("worker {} left ({}): its {} tiles go to others", w.label, bye->reason,
-                 w.held.size());
+    spdlog::info("worker {} left ({}): its tiles go to others", w.ready.worker, bye->reason);
     // Giving tiles back is no failure of the worker's.
-    dispatcher_.lose(*worker, "said goodbye: " + bye->reason);
+    lose(*worker, "said goodbye: " + bye->reason);
   } else if (!std::holds_alternative<Heartbeat>(*message)) {
     spdlog::warn("dropped a '{}' from {}: only a master sends those", message_name(*message),
-                 w.label);
+                 w.ready.worker);
   }
 }
 
-void Farm::accept(std::size_t worker, const TileResult& result, const zmq::message_t& payload,
-                  FarmRun& run, Clock::time_point cost_start) {
+void Farm::accept(JobRun& job, std::size_t worker, const TileResult& result,
+                  const zmq::message_t& payload, Clock::time_point cost_start) {
   // The pixels are checked before anything else believes them; a variant out of range is
   // complete()'s to refuse.
   const std::string problem =
-      result.id.variant < variants_.size() && result.id.job == hash_
-          ? check_tile(job_, *variants_[result.id.variant], result.tile)
+      result.id.variant < job.variants.size()
+          ? check_tile(job.job, *job.variants[result.id.variant], result.tile)
           : std::string();
   std::string why;
-  const double t = now();
-  const std::optional<std::size_t> done = dispatcher_.complete(worker, result, problem, t, why);
+  const double t = job.now();
+  Dispatcher& d = job.dispatcher;
+  const std::optional<std::size_t> done = d.complete(worker, result, problem, t, why);
+  if (const auto f = find(d.workers()[worker].identity)) workers_[*f].credit = d.workers()[worker].credit;
   if (!done) {
-    spdlog::warn("dropped a result for frame {} tile {} attempt {} from {} ({}): {}",
-                 result.id.variant, result.id.tile, result.id.attempt,
-                 dispatcher_.workers()[worker].label, dispatcher_.workers()[worker].peer, why);
-    retire_if_blocked(worker);
+    spdlog::warn("dropped a result for frame {} tile {} attempt {} of job {} from {} ({}): {}",
+                 result.id.variant, result.id.tile, result.id.attempt, job.job.name,
+                 d.workers()[worker].label, d.workers()[worker].peer, why);
+    retire_if_blocked(job, worker);
     return;
   }
-  if (checkpoint_) checkpoint_->write_later(result.id, payload.to_string_view());
-  run.frames[result.id.variant].blit(result.tile);
-  run.last_receive[result.id.variant] = t;
-  Attempt& a = dispatcher_.attempts()[*done];
+  if (job.checkpoint) job.checkpoint->write_later(result.id, payload.to_string_view());
+  job.run.frames[result.id.variant].blit(result.tile);
+  job.run.last_receive[result.id.variant] = t;
+  Attempt& a = d.attempts()[*done];
   a.bytes_received = payload.size();
   a.master_seconds = std::chrono::duration<double>(Clock::now() - cost_start).count();
 }
 
-void Farm::dispatch(FarmRun& run) {
-  for (std::size_t i = 0; i < dispatcher_.workers().size(); ++i) {
-    while (const auto attempt = dispatcher_.assign(i, now())) {
-      std::size_t bytes = 0;
-      if (!dispatcher_.workers()[i].has_job) {
-        if (!send(i, job_frame_)) break;
-        dispatcher_.workers()[i].has_job = true;
-        bytes += job_frame_.size();
+void Farm::dispatch() {
+  for (std::size_t i = 0; i < workers_.size(); ++i) {
+    if (!workers_[i].alive) continue;
+    // What the worker holds of every job counts against its one credit.
+    std::vector<std::optional<std::size_t>> in_job(jobs_.size());
+    std::size_t held = 0;
+    for (std::size_t j = 0; j < jobs_.size(); ++j) {
+      in_job[j] = jobs_[j]->dispatcher.find(workers_[i].peer.identity);
+      if (in_job[j]) held += jobs_[j]->dispatcher.workers()[*in_job[j]].held.size();
+    }
+    for (std::size_t j = 0; j < jobs_.size() && workers_[i].alive; ++j) {
+      if (!in_job[j]) continue;
+      JobRun& job = *jobs_[j];
+      Dispatcher& d = job.dispatcher;
+      const std::size_t k = *in_job[j];
+      const std::size_t mine = d.workers()[k].held.size();
+      while (const auto attempt = d.assign(k, job.now(), held - mine)) {
+        std::size_t bytes = 0;
+        if (!d.workers()[k].has_job) {
+          if (!send(i, job.job_frame)) break;
+          d.workers()[k].has_job = true;
+          bytes += job.job_frame.size();
+        }
+        Attempt& a = d.attempts()[*attempt];
+        if (a.id.attempt > 0)
+          spdlog::info("re-dispatched tile {} of frame {} of job {} (attempt {}) to {}", a.id.tile,
+                       a.id.variant, job.job.name, a.id.attempt, d.workers()[k].label);
+        FarmWorker& w = workers_[i];
+        if (w.last_job != job.id) {
+          // A job boundary on this worker: how long it went without work, if it did.
+          if (w.last_job != 0)
+            boundaries_.push_back(Boundary{w.ready.worker, w.last_job, job.id,
+                                           std::max(0.0, now() - w.last_result) *
+                                               (held == 0 ? 1.0 : 0.0)});
+          w.last_job = job.id;
+          ++w.jobs_served;
+        }
+        const std::string frame = encode(TileRequest{a.id, d.tasks()[a.task].rect});
+        if (!send(i, frame)) break;
+        ++held;
+        a.bytes_sent = bytes + frame.size();
+        double& first = job.run.first_dispatch[a.id.variant];
+        if (first < 0.0) first = a.dispatch;
       }
-      Attempt& a = dispatcher_.attempts()[*attempt];
-      if (a.id.attempt > 0)
-        spdlog::info("re-dispatched tile {} of frame {} (attempt {}) to {}", a.id.tile,
-                     a.id.variant, a.id.attempt, dispatcher_.workers()[i].label);
-      const std::string frame = encode(TileRequest{a.id, dispatcher_.tasks()[a.task].rect});
-      if (!send(i, frame)) break;
-      a.bytes_sent = bytes + frame.size();
-      double& first = run.first_dispatch[a.id.variant];
-      if (first < 0.0) first = a.dispatch;
     }
   }
 }
@@ -439,19 +543,29 @@ void Farm::dispatch(FarmRun& run) {
 void Farm::keep_alive() {
   const std::string heartbeat = encode(Heartbeat{});
   const double t = now();
-  for (std::size_t i = 0; i < dispatcher_.workers().size(); ++i) {
-    const WorkerRecord& w = dispatcher_.workers()[i];
-    if (w.alive && t - w.sent >= kHeartbeatSeconds) send(i, heartbeat);
-  }
+  for (std::size_t i = 0; i < workers_.size(); ++i)
+    if (workers_[i].alive && t - workers_[i].sent >= kHeartbeatSeconds) send(i, heartbeat);
 }
 
-void Farm::retire_if_blocked(std::size_t worker) {
-  WorkerRecord& w = dispatcher_.workers()[worker];
-  if (!w.alive || !dispatcher_.blocked(w.peer)) return;
-  spdlog::warn("worker {} ({}) is blocklisted for this job: its results failed the checks {} times",
-               w.label, w.peer, kMaxFailures);
-  send(worker, blocklisted_goodbye());
-  dispatcher_.lose(worker, "blocklisted");
+void Farm::lose(std::size_t worker, const std::string& farewell) {
+  FarmWorker& w = workers_[worker];
+  if (!w.alive) return;
+  w.alive = false;
+  for (const auto& job : jobs_)
+    if (const auto k = job->dispatcher.find(w.peer.identity)) job->dispatcher.lose(*k, farewell);
+}
+
+void Farm::retire_if_blocked(JobRun& job, std::size_t job_worker) {
+  const WorkerRecord& r = job.dispatcher.workers()[job_worker];
+  if (!r.alive || !job.dispatcher.blocked(r.peer)) return;
+  spdlog::warn("worker {} ({}) is blocklisted: its results failed the checks {} times", r.label,
+               r.peer, kMaxFailures);
+  // A peer whose results fail the checks is refused by the whole farm, not one job.
+  refused_.push_back(r.peer);
+  if (const auto f = find(r.identity)) {
+    send(*f, blocklisted_goodbye());
+    lose(*f, "blocklisted");
+  }
 }
 
 void Farm::send_to(const std::string& identity, const std::string& frame) {
@@ -463,22 +577,33 @@ void Farm::send_to(const std::string& identity, const std::string& frame) {
   }
 }
 
+bool Farm::answer(const std::string& identity, const std::string& frame) {
+  try {
+    return router_.send(zmq::buffer(identity),
+                        zmq::send_flags::sndmore | zmq::send_flags::dontwait) &&
+           router_.send(zmq::buffer(frame), zmq::send_flags::dontwait);
+  } catch (const zmq::error_t&) {
+    return false;  // the client has gone
+  }
+}
+
 bool Farm::send(std::size_t worker, const std::string& frame) {
-  WorkerRecord& w = dispatcher_.workers()[worker];
+  FarmWorker& w = workers_[worker];
   try {
     // Credit keeps every pipe short, so a full one means the worker is not reading.
-    if (router_.send(zmq::buffer(w.identity),
+    if (router_.send(zmq::buffer(w.peer.identity),
                      zmq::send_flags::sndmore | zmq::send_flags::dontwait) &&
         router_.send(zmq::buffer(frame), zmq::send_flags::dontwait)) {
       w.sent = now();
       return true;
     }
-    spdlog::warn("worker {} is not reading: its tiles go to others", w.label);
+    spdlog::warn("worker {} is not reading: its tiles go to others", w.ready.worker);
   } catch (const zmq::error_t& e) {
     // ROUTER_MANDATORY: the connection is gone (EHOSTUNREACH).
-    spdlog::warn("worker {} cannot be reached ({}): its tiles go to others", w.label, e.what());
+    spdlog::warn("worker {} cannot be reached ({}): its tiles go to others", w.ready.worker,
+                 e.what());
   }
-  dispatcher_.lose(worker, "unreachable");
+  lose(worker, "unreachable");
   return false;
 }
 

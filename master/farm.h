@@ -1,10 +1,15 @@
 // The master's side of the farm (docs/farm.md): a ROUTER that takes READY from workers, sends each
-// the job once and then tiles within its credit, assembles results into frames, heartbeats both
-// ways and re-dispatches the tiles of a worker that dies or leaves. One thread, one poll loop.
+// a job's text once and then that job's tiles within its credit, assembles results into frames,
+// heartbeats both ways and re-dispatches the tiles of a worker that dies or leaves. Several jobs
+// may be on the farm at once (the service's queue puts them there, master/service/): a worker's
+// credit counts what it holds of all of them, and the jobs are served in the order they were put
+// on the farm, so a worker takes the next job's tiles as soon as the one before has none left to
+// hand out. One thread, one poll loop; the bookkeeping of each job is its own Dispatcher.
 #pragma once
 
-#include <atomic>
 #include <chrono>
+#include <cstdint>
+#include <functional>
 #include <memory>
 #include <optional>
 #include <string>
@@ -19,15 +24,15 @@
 
 namespace solidfarm {
 
-class LocalWorkers;
 class Checkpoint;
 class ZapHandler;
 
-/// How the master guards its endpoint and keeps its tiles (docs/security.md, docs/farm.md).
+/// How the master guards its endpoint (docs/security.md).
 struct FarmOptions {
   std::string endpoint = "tcp://127.0.0.1:*";
-  /// CURVE keys: DIR/master.{public,secret} and the allow-list DIR/allowed/*.public. Empty: none,
-  /// allowed only on loopback or with `insecure`, or `run_keys`.
+  /// CURVE keys: DIR/master.{public,secret}, the workers' allow-list DIR/allowed/*.public and the
+  /// clients' DIR/clients/*.public. Empty: none, allowed only on loopback or with `insecure`, or
+  /// `run_keys`.
   std::string curve;
   /// Without `curve`: serve CURVE with this per-run key pair (the embedded default).
   std::optional<KeyPair> run_keys;
@@ -36,77 +41,148 @@ struct FarmOptions {
   std::vector<std::string> local_keys;
   /// Serve a non-loopback endpoint without keys (warned about).
   bool insecure = false;
-  /// The output folder: each finished tile goes to DIR/tiles as it arrives. Empty: no checkpoint.
-  std::string out;
-  /// Keep the tiles an earlier run of the same job left in DIR/tiles and render only the rest.
-  bool resume = false;
+  /// The largest tile, in pixels, of any job this farm will serve: it bounds what a worker may
+  /// send (ZMQ_MAXMSGSIZE).
+  long max_tile_pixels = 64 * 64;
+  /// Whether clients may send a job (a Submit is up to kMaxJobSourceBytes): the service's.
+  bool accept_submits = false;
 };
 
 /// The variants a job renders, in the order the protocol numbers them: the reference last.
 std::vector<const VariantParams*> variants_to_render(const Job& job);
 
-/// What a finished run hands to the images and the report.
+/// The job's own estimate of a pixel's render time per variant, for deadlines before any tile of
+/// it has come back (docs/farm.md "Deadlines").
+std::vector<double> estimate_seconds_per_pixel(const std::vector<const VariantParams*>& variants);
+
+/// What a finished job hands to the images and the report.
 struct FarmRun {
   std::vector<TileBuffer> frames;                    ///< one per variants_to_render()
-  std::vector<double> first_dispatch, last_receive;  ///< per frame, seconds since the run began
+  std::vector<double> first_dispatch, last_receive;  ///< per frame, seconds since the job began
   double wall_seconds = 0.0;
+};
+
+/// One job on the farm, from its first tile to its last: its tasks and attempts, its frames, its
+/// checkpoint files. Times in its Dispatcher and FarmRun are seconds since `start`.
+struct JobRun {
+  /// Everything of the job but the farm's own state; `out` is its folder (checkpoints in
+  /// out/tiles), and with `resume` the tiles found there are kept (checked) and not rendered.
+  JobRun(std::int64_t id, Job job, std::string out, bool resume);
+  ~JobRun();
+
+  std::int64_t id = 0;  ///< the queue's id
+  Job job;
+  std::vector<const VariantParams*> variants;
+  std::uint64_t hash = 0;
+  std::string job_frame;  ///< the encoded JobText
+  Dispatcher dispatcher;
+  FarmRun run;
+  std::string out;
+  std::unique_ptr<Checkpoint> checkpoint;
+  std::chrono::steady_clock::time_point start;  ///< when it came on the farm
+  std::string failure;  ///< why it cannot finish; empty while it can
+  std::size_t restored_lost = 0;  ///< tiles the caller said were done but were not on disk
+
+  bool finished() const { return dispatcher.finished(); }
+  /// Whether a tile of it waits for a worker (none in flight that is fresh).
+  bool has_waiting() const;
+  double now() const;
+};
+
+/// What the farm knows of one connected worker, across jobs.
+struct FarmWorker {
+  Peer peer;
+  Ready ready;
+  bool alive = true;
+  double heard = 0.0, sent = 0.0;  ///< the farm's clock
+  std::size_t credit = kInitialCredit;  ///< carried into each job it joins
+  std::int64_t last_job = 0;            ///< the job of its last dispatched tile
+  double last_result = 0.0;             ///< when its last result arrived
+  std::uint64_t jobs_served = 0;        ///< jobs it has been sent tiles of
+};
+
+/// A job's boundary on a worker: from its last result of one job to its first tile of the next
+/// (0 when the next job's tile went out while it was still busy): the "idle gap".
+struct Boundary {
+  std::string worker;
+  std::int64_t from = 0, to = 0;
+  double gap_seconds = 0.0;
 };
 
 class Farm {
  public:
-  /// Binds the ROUTER to `endpoint` (tcp://127.0.0.1:* picks a port; endpoint() says which).
-  Farm(const Job& job, const std::string& endpoint);
-  /// The same, with `options` for security and checkpoints. Throws std::runtime_error for a
-  /// non-loopback endpoint with neither `curve` nor `insecure`.
-  Farm(const Job& job, const FarmOptions& options);
+  /// Binds the ROUTER. Throws std::runtime_error for a non-loopback endpoint with neither
+  /// `curve` nor `insecure`, or an endpoint that cannot be bound.
+  explicit Farm(const FarmOptions& options);
   ~Farm();
 
   /// The endpoint actually bound.
   const std::string& endpoint() const { return endpoint_; }
-
-  /// Renders every tile of every variant, then says goodbye to every worker. `local`, when not
-  /// null, are the embedded default's workers: if all of them end while no worker is alive, the
-  /// run fails (std::runtime_error) rather than wait forever. So does `stop` becoming true.
-  /// No tile goes out before `quorum` workers have joined (then the run goes on with any number).
-  FarmRun run(LocalWorkers* local, const std::atomic<bool>& stop, std::size_t quorum = 0);
-
-  const Dispatcher& dispatcher() const { return dispatcher_; }
   /// The public key the master serves CURVE with (empty without CURVE): local workers need it.
   const std::string& server_key() const { return server_key_; }
   /// Peers the ZAP handler refused (0 without CURVE).
   std::size_t refused_peers() const;
 
- private:
-  void restore(FarmRun& run);
-  void retire_if_blocked(std::size_t worker);
-  double now() const;
-  void receive(FarmRun& run);
-  void handle(const Peer& sender, const zmq::message_t& payload, FarmRun& run);
-  void accept(std::size_t worker, const TileResult& result, const zmq::message_t& payload,
-              FarmRun& run, std::chrono::steady_clock::time_point cost_start);
-  /// What the master can check of the sender of `payload` on connection `identity` (without
-  /// CURVE, a connection that has not said READY has no name yet).
-  Peer peer_of(const std::string& identity, const zmq::message_t& payload);
-  void dispatch(FarmRun& run);
-  void keep_alive();
-  void say_goodbye(const std::string& reason);
-  bool send(std::size_t worker, const std::string& frame);
-  /// To a peer that is not on the farm (a refused READY); failures are ignored.
-  void send_to(const std::string& identity, const std::string& frame);
+  /// Puts a job on the farm, after those already on it; every live worker joins it.
+  JobRun& add(std::unique_ptr<JobRun> job);
+  /// Takes a job off the farm at once (cancelled): no tile of it goes out any more, and its late
+  /// results are dropped. Returns it, or nothing if it is not on the farm.
+  std::unique_ptr<JobRun> remove(std::int64_t id);
+  /// The jobs whose tiles are all assembled, or that failed: taken off the farm.
+  std::vector<std::unique_ptr<JobRun>> take_ended();
+  const std::vector<std::unique_ptr<JobRun>>& jobs() const { return jobs_; }
 
-  const Job& job_;
-  std::vector<const VariantParams*> variants_;
-  std::size_t connections_ = 0;  ///< connections seen, to name peers without CURVE
-  std::uint64_t hash_;
-  std::string job_frame_;
+  /// A client's message (Submit or Request) and who sent it, for the service to answer with
+  /// answer(); without a handler, clients are told this master takes none.
+  using ControlHandler = std::function<void(const Peer&, const Message&)>;
+  void on_control(ControlHandler handler) { control_ = std::move(handler); }
+  /// Sends a frame to a client (the identity of a Peer given to the handler).
+  bool answer(const std::string& identity, const std::string& frame);
+
+  /// One turn of the loop: waits up to `slice` for messages, answers them, finds the silent
+  /// workers and the expired attempts, dispatches within credit, heartbeats. With `dispatch`
+  /// false no tile goes out (a quorum not yet met).
+  void turn(std::chrono::milliseconds slice, bool dispatch = true);
+  /// Goodbye to every live worker (LINGER raised so that it leaves).
+  void say_goodbye(const std::string& reason);
+
+  std::size_t alive() const;
+  const std::vector<FarmWorker>& workers() const { return workers_; }
+  /// The job boundaries seen so far on each worker.
+  const std::vector<Boundary>& boundaries() const { return boundaries_; }
+  /// Seconds since the farm was made.
+  double now() const;
+
+ private:
+  void receive();
+  void handle(const Peer& sender, const zmq::message_t& payload);
+  void accept(JobRun& job, std::size_t worker, const TileResult& result,
+              const zmq::message_t& payload, std::chrono::steady_clock::time_point cost_start);
+  Peer peer_of(const std::string& identity, const zmq::message_t& payload);
+  std::optional<std::size_t> find(const std::string& identity) const;
+  JobRun* job_of(std::uint64_t hash);
+  void join(JobRun& job, const FarmWorker& worker);
+  void dispatch();
+  void keep_alive();
+  /// The worker is gone from every job: its tiles wait again.
+  void lose(std::size_t worker, const std::string& farewell);
+  void retire_if_blocked(JobRun& job, std::size_t job_worker);
+  bool send(std::size_t worker, const std::string& frame);
+  void send_to(const std::string& identity, const std::string& frame);
+  bool is_client(const Peer& peer) const;
+
   FarmOptions options_;
+  std::size_t connections_ = 0;  ///< connections seen, to name peers without CURVE
   zmq::context_t context_{1};
   std::unique_ptr<ZapHandler> zap_;  ///< before the router: it must answer the router's first peer
   zmq::socket_t router_;
-  std::unique_ptr<Checkpoint> checkpoint_;
   std::string endpoint_;
   std::string server_key_;
-  Dispatcher dispatcher_;
+  std::vector<std::unique_ptr<JobRun>> jobs_;
+  std::vector<FarmWorker> workers_;
+  std::vector<std::string> refused_;  ///< peers blocklisted by a job: refused by the farm
+  std::vector<Boundary> boundaries_;
+  ControlHandler control_;
   std::chrono::steady_clock::time_point start_;
 };
 

@@ -9,10 +9,13 @@
 #include <csignal>
 #include <cstring>
 #include <filesystem>
+#include <chrono>
 #include <thread>
 
 #include <fmt/core.h>
 #include <spdlog/cfg/env.h>
+#include <nlohmann/json.hpp>
+#include <spdlog/sinks/basic_file_sink.h>
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 #include <CLI/CLI.hpp>
@@ -27,6 +30,9 @@
 #include "master/farm.h"
 #include "master/local_workers.h"
 #include "master/outputs.h"
+#include "master/progress.h"
+#include "master/service/client.h"
+#include "master/service/service.h"
 
 namespace {
 
@@ -124,12 +130,16 @@ int run(const RunOptions& options) {
   std::filesystem::create_directories(dir);
   const FolderLock lock(dir);
 
-  FarmOptions farm_options;
+  // `run` is the service in one process: an in-memory queue, this one job, its own workers.
+  ServiceOptions service_options;
+  FarmOptions& farm_options = service_options.farm;
   farm_options.endpoint = embedded ? "tcp://127.0.0.1:*" : options.bind;
   farm_options.curve = options.curve;
   farm_options.insecure = options.insecure;
-  farm_options.out = dir;
-  farm_options.resume = options.resume;
+  farm_options.max_tile_pixels = static_cast<long>(job.tile) * job.tile;
+  service_options.run_out = dir;
+  service_options.run_resume = options.resume;
+  service_options.charts = options.charts;
   // The embedded default's port is on loopback, where any local process could reach it: it
   // serves CURVE with keys made for this run, and admits only the workers it starts, which get
   // theirs through their environment (docs/security.md "The embedded default").
@@ -146,41 +156,201 @@ int run(const RunOptions& options) {
     }
     if (embedded) farm_options.run_keys = make_key_pair();
   }
-  Farm farm(job, farm_options);
-  if (!options.endpoint_file.empty()) write_endpoint(options.endpoint_file, farm.endpoint());
-  if (local_keys) local_keys->server_key = farm.server_key();
+  Service service(service_options);
+  const std::int64_t id = service.submit(job.source, job.path, "this run", 0);
+  if (!options.endpoint_file.empty()) write_endpoint(options.endpoint_file, service.endpoint());
+  if (local_keys) local_keys->server_key = service.server_key();
   std::unique_ptr<LocalWorkers> local;
   if (options.local_workers > 0)
     local = std::make_unique<LocalWorkers>(options.local_workers, options.worker_threads,
-                                           connectable(farm.endpoint()), local_keys);
+                                           connectable(service.endpoint()), local_keys);
   // In the embedded default the run depends on the local workers alone; with --bind, remote
   // workers may still come.
   // The embedded default waits for its own workers: they start in milliseconds, and each then
   // gets a share and a goodbye instead of being found idle and ended at the reaping.
   const int quorum = options.quorum > 0 ? options.quorum : (embedded ? options.local_workers : 0);
-  const FarmRun result =
-      farm.run(embedded ? local.get() : nullptr, stop_requested, static_cast<std::size_t>(quorum));
+  std::unique_ptr<JobRun> done = service.run(id, embedded ? local.get() : nullptr, stop_requested,
+                                             static_cast<std::size_t>(quorum));
   if (local) local->reap(2.0);
-  // A SIGTERM from here on stops the images and the report too (images.cpp, report.cpp): the
-  // files written so far are whole, and the run exits 1.
-  const std::vector<std::string> images = write_images(job, result, farm.dispatcher(), dir);
-  const std::string report =
-      write_report(job, result, farm.dispatcher(), farm.endpoint(), dir, options.charts);
-  fmt::print("rendered {} frames of {} in {:.2f} s on {} workers\n", result.frames.size(), job.name,
-             result.wall_seconds, farm.dispatcher().workers().size());
-  fmt::print("images: {}/ ({} files, contact sheet {}/contact_sheet.png)\n", dir, images.size(),
+  const Finished f = finish_job(*done, service.endpoint(), done->dispatcher.workers().size(),
+                                options.charts);
+  fmt::print("rendered {} frames of {} in {:.2f} s on {} workers\n", f.frames, job.name,
+             f.wall_seconds, f.workers);
+  fmt::print("images: {}/ ({} files, contact sheet {}/contact_sheet.png)\n", dir, f.images.size(),
              dir);
   fmt::print("report: {}/report.md (tables), {} (schema: docs/report.md), {}/report.csv{}\n", dir,
-             report, dir, options.charts ? fmt::format(", charts {}/chart_*.png", dir) : "");
+             f.report, dir, options.charts ? fmt::format(", charts {}/chart_*.png", dir) : "");
   return 0;
 }
 
-int keygen(const std::string& dir, const std::vector<std::string>& names) {
+// ---------------------------------------------------------------------------------------------
+// The service: serve, and its clients submit, status, cancel, wait (docs/farm.md "The service").
+
+struct ServeOptions {
+  std::string bind = kDefaultServiceEndpoint;
+  std::string state;
+  std::string curve;
+  bool insecure = false;
+  bool charts = true;
+  long max_tile = 128;
+};
+
+int serve(const ServeOptions& options) {
+  std::filesystem::create_directories(options.state);
+  // One service a folder: its queue and every job's outputs are its own.
+  const FolderLock lock(options.state);
+  // The service's log: what it did, beside what it printed (spdlog, both sinks).
+  auto file = std::make_shared<spdlog::sinks::basic_file_sink_mt>(
+      (std::filesystem::path(options.state) / "service.log").string());
+  spdlog::default_logger()->sinks().push_back(file);
+  ServiceOptions service_options;
+  service_options.state = options.state;
+  service_options.charts = options.charts;
+  service_options.farm.endpoint = options.bind;
+  service_options.farm.curve = options.curve;
+  service_options.farm.insecure = options.insecure;
+  service_options.farm.max_tile_pixels = options.max_tile * options.max_tile;
+  service_options.farm.accept_submits = true;
+  Service service(service_options);
+  fmt::print("serving {} on {}\n", options.state, service.endpoint());
+  std::fflush(stdout);
+  service.serve(stop_requested);
+  spdlog::info("stopped: every finished tile is kept in {}", options.state);
+  return 0;
+}
+
+struct ClientCommand {
+  ClientOptions client;
+  std::uint64_t id = 0;
+  std::string job;
+  int priority = 0;
+  bool json = false;
+  std::string out;
+};
+
+int submit(const ClientCommand& c) {
+  // Checked here first, as `check` does (exit 2 with file:line:col); the service checks again.
+  const Job job = load_farm_job(c.job);
+  Client client(c.client);
+  const Reply reply = client.ask(Submit{c.priority, job.source, c.job});
+  if (!reply.ok) {
+    fmt::print(stderr, "solidfarm-master: the service refused {}: {}\n", c.job, reply.text);
+    return 1;
+  }
+  const auto answer = nlohmann::json::parse(reply.text, nullptr, false);
+  if (!answer.is_object() || !answer.contains("id") || !answer["id"].is_number_integer())
+    throw std::runtime_error("the service's answer has no job id");
+  fmt::print("{}\n", answer["id"].get<long long>());
+  return 0;
+}
+
+// A time as the status table shows it: how long ago.
+std::string ago(double then, double now) {
+  if (then <= 0.0) return "-";
+  const double s = std::max(0.0, now - then);
+  if (s < 120) return fmt::format("{:.0f}s ago", s);
+  if (s < 7200) return fmt::format("{:.0f}m ago", s / 60);
+  return fmt::format("{:.1f}h ago", s / 3600);
+}
+
+nlohmann::json ask_status(Client& client, std::uint64_t id) {
+  const Reply reply = client.ask(Request{"status", id});
+  if (!reply.ok) throw std::runtime_error(reply.text);
+  auto j = nlohmann::json::parse(reply.text, nullptr, false);
+  if (!j.is_object()) throw std::runtime_error("the service's status is not a JSON object");
+  return j;
+}
+
+std::string text_of(const nlohmann::json& j, const char* key) {
+  return j.contains(key) && j[key].is_string() ? j[key].get<std::string>() : std::string("?");
+}
+double number_of(const nlohmann::json& j, const char* key) {
+  return j.contains(key) && j[key].is_number() ? j[key].get<double>() : 0.0;
+}
+
+int status(const ClientCommand& c) {
+  Client client(c.client);
+  const nlohmann::json s = ask_status(client, c.id);
+  if (c.json) {
+    fmt::print("{}\n", s.dump(2));
+    return 0;
+  }
+  const double now = std::chrono::duration<double>(
+                         std::chrono::system_clock::now().time_since_epoch()).count();
+  const auto row = [&](const nlohmann::json& j) {
+    const double eta = number_of(j, "eta_seconds");
+    fmt::print("{:>5}  {:<24.24}  {:<9}  {:>4}  {:>7}/{:<7}  {:>3}  {:>10}  {:>10}  {:>10}  {}\n",
+               static_cast<long long>(number_of(j, "id")), text_of(j, "name"), text_of(j, "state"),
+               static_cast<int>(number_of(j, "priority")),
+               static_cast<long long>(number_of(j, "tiles_done")),
+               static_cast<long long>(number_of(j, "tiles")),
+               static_cast<int>(number_of(j, "workers")), ago(number_of(j, "submitted"), now),
+               ago(number_of(j, "started"), now), ago(number_of(j, "finished"), now),
+               text_of(j, "state") == "running" && eta >= 0 ? fmt::format("ETA {:.0f} s", eta)
+                                                             : text_of(j, "error"));
+  };
+  fmt::print("{:>5}  {:<24}  {:<9}  {:>4}  {:>15}  {:>3}  {:>10}  {:>10}  {:>10}  {}\n", "id",
+             "name", "state", "prio", "tiles", "wkr", "submitted", "started", "finished",
+             "ETA / error");
+  if (c.id != 0) {
+    row(s);
+    fmt::print("folder on the service's host: {}\n", text_of(s, "dir"));
+    return 0;
+  }
+  if (s.contains("jobs") && s["jobs"].is_array())
+    for (const auto& j : s["jobs"]) row(j);
+  const std::size_t workers = s.contains("workers") && s["workers"].is_array() ? s["workers"].size() : 0;
+  fmt::print("{} workers connected to {}\n", workers, text_of(s, "endpoint"));
+  return 0;
+}
+
+int cancel(const ClientCommand& c) {
+  Client client(c.client);
+  const Reply reply = client.ask(Request{"cancel", c.id});
+  fmt::print("{}{}\n", reply.ok ? "" : "solidfarm-master: ", reply.text);
+  return reply.ok ? 0 : 1;
+}
+
+int wait(const ClientCommand& c) {
+  Client client(c.client);
+  nlohmann::json j = ask_status(client, c.id);
+  Progress progress(static_cast<std::size_t>(number_of(j, "tiles")));
+  const auto start = std::chrono::steady_clock::now();
+  for (;;) {
+    const std::string state = text_of(j, "state");
+    const double t = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    if (state == "done" || state == "failed" || state == "cancelled") {
+      progress.finish(static_cast<std::size_t>(number_of(j, "workers")), t);
+      if (state != "done") {
+        fmt::print(stderr, "solidfarm-master: job {} {}: {}\n", c.id, state, text_of(j, "error"));
+        return 1;
+      }
+      break;
+    }
+    if (stop_requested) throw std::runtime_error("stopped by a signal; the job goes on");
+    progress.update(static_cast<std::size_t>(number_of(j, "tiles_done")),
+                    std::max<std::size_t>(1, static_cast<std::size_t>(number_of(j, "workers"))),
+                    t);
+    std::this_thread::sleep_for(std::chrono::milliseconds(250));
+    j = ask_status(client, c.id);
+  }
+  fmt::print("job {} ({}) done\n", c.id, text_of(j, "name"));
+  if (!c.out.empty()) {
+    const Reply files = client.fetch(c.id, c.out);
+    if (!files.ok) throw std::runtime_error(files.text);
+    fmt::print("copied {} into {}/\n", files.text, c.out);
+  }
+  return 0;
+}
+
+int keygen(const std::string& dir, const std::vector<std::string>& names, bool clients) {
+  // A worker's key goes to allowed/, a client's to clients/: the service keeps the two apart.
+  const char* list = clients ? "clients" : "allowed";
   for (const std::string& name : names) {
     const KeyPair pair = write_key_pair(dir, name);
     if (name != "master") {
-      std::filesystem::create_directories(std::filesystem::path(dir) / "allowed");
-      write_key_file(std::filesystem::path(dir) / "allowed" / (name + ".public"), pair.public_key,
+      std::filesystem::create_directories(std::filesystem::path(dir) / list);
+      write_key_file(std::filesystem::path(dir) / list / (name + ".public"), pair.public_key,
                      0644);
     }
     fmt::print("{}/{}.public {}\n", dir, name, pair.public_key);
@@ -314,6 +484,67 @@ int main(int argc, char** argv) {
       "master is also allowed in: its public key is copied to DIR/allowed/");
   keygen_command->add_option("dir", keygen_dir, "the key folder")->required();
   keygen_command->add_option("names", keygen_names, "key pair names")->capture_default_str();
+  bool keygen_clients = false;
+  keygen_command->add_flag("--client", keygen_clients,
+                           "the keys are the service's clients' (submit, status, cancel, wait): "
+                           "their public keys go to DIR/clients/, not DIR/allowed/");
+
+  ServeOptions serve_options;
+  CLI::App* serve_command = app.add_subcommand(
+      "serve",
+      "run the farm as a service until SIGTERM/SIGINT: keep a queue of submitted jobs in "
+      "STATE/state.sqlite, render them on the workers that connect, write each job's images and "
+      "report into STATE/jobs/ID/; started again on the same STATE it resumes every job");
+  serve_command->add_option("--bind", serve_options.bind, "the endpoint workers and clients use")
+      ->capture_default_str();
+  serve_command->add_option("--state", serve_options.state, "the service's folder")->required();
+  serve_command->add_option("--curve", serve_options.curve,
+                            "CURVE keys: DIR/master.{public,secret}, workers' DIR/allowed/*.public "
+                            "and clients' DIR/clients/*.public; needed to bind beyond loopback");
+  serve_command->add_flag("--insecure", serve_options.insecure,
+                          "bind beyond loopback without keys: any peer may work and submit");
+  serve_command->add_flag("!--no-charts", serve_options.charts, "draw no charts in the reports");
+  serve_command->add_option("--max-tile", serve_options.max_tile,
+                            "the largest tile (pixels a side) a submitted job may use")
+      ->check(CLI::Range(1, 1024))
+      ->capture_default_str();
+
+  ClientCommand client;
+  const auto client_options = [&](CLI::App* command) {
+    command->add_option("--to", client.client.endpoint, "the service's endpoint")
+        ->capture_default_str();
+    command->add_option("--curve", client.client.curve,
+                        "CURVE keys: DIR/master.public and DIR/KEY.{public,secret} (keygen --client)");
+    command->add_option("--key", client.client.key, "the client key's name in --curve")
+        ->capture_default_str();
+    command->add_option("--timeout", client.client.timeout_seconds,
+                        "seconds to wait for each answer")
+        ->check(CLI::Range(0.1, 3600.0))
+        ->capture_default_str();
+  };
+  CLI::App* submit_command = app.add_subcommand(
+      "submit", "check JOB as `check` does, queue it on a service and print its id");
+  submit_command->add_option("job", client.job, "the job file (TOML)")->required();
+  submit_command->add_option("--priority", client.priority, "higher goes first")
+      ->check(CLI::Range(-kMaxPriority, kMaxPriority))
+      ->capture_default_str();
+  client_options(submit_command);
+  CLI::App* status_command = app.add_subcommand(
+      "status", "the service's queue (id, name, state, priority, tiles, workers, times, ETA), "
+                "or one job");
+  status_command->add_option("id", client.id, "one job's id (default: the whole queue)");
+  status_command->add_flag("--json", client.json, "print the service's JSON answer");
+  client_options(status_command);
+  CLI::App* cancel_command =
+      app.add_subcommand("cancel", "cancel a queued or running job: no tile of it goes out after");
+  cancel_command->add_option("id", client.id, "the job's id")->required();
+  client_options(cancel_command);
+  CLI::App* wait_command = app.add_subcommand(
+      "wait", "show a job's progress until it ends; exit 0 done, 1 failed or cancelled");
+  wait_command->add_option("id", client.id, "the job's id")->required();
+  wait_command->add_option("--out", client.out,
+                           "copy the job's images and report here from the service");
+  client_options(wait_command);
 
   std::string check_job;
   CLI::App* check_command = app.add_subcommand("check", "validate JOB and exit");
@@ -337,7 +568,12 @@ int main(int argc, char** argv) {
   install_stop_handlers();
   try {
     if (*check_command) return check(check_job);
-    if (*keygen_command) return keygen(keygen_dir, keygen_names);
+    if (*keygen_command) return keygen(keygen_dir, keygen_names, keygen_clients);
+    if (*serve_command) return serve(serve_options);
+    if (*submit_command) return submit(client);
+    if (*status_command) return status(client);
+    if (*cancel_command) return cancel(client);
+    if (*wait_command) return wait(client);
     if (*report_command) {
       // `report` rewrites each folder's report: not while a run writes it.
       std::vector<std::unique_ptr<FolderLock>> locks;

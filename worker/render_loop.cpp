@@ -189,28 +189,55 @@ void RenderLoop::run() {
   }
 }
 
+const RenderLoop::Loaded* RenderLoop::prepared(std::uint64_t hash, std::string& error) {
+  const auto at = std::find_if(loaded_.begin(), loaded_.end(),
+                               [&](const auto& l) { return l->hash == hash; });
+  if (at != loaded_.end()) {
+    std::rotate(loaded_.begin(), at, at + 1);  // most recently used first
+    return loaded_.front().get();
+  }
+  const auto text = std::find_if(texts_.begin(), texts_.end(),
+                                 [&](const JobText& t) { return t.hash == hash; });
+  if (text == texts_.end()) return nullptr;
+  try {
+    auto loaded = std::make_unique<Loaded>();
+    loaded->hash = hash;
+    loaded->job = parse_job(text->source, "job from the master");
+    loaded->renderer = std::make_unique<Renderer>(loaded->job);
+    loaded_.push_front(std::move(loaded));
+    if (loaded_.size() > kMaxPreparedJobs) loaded_.pop_back();
+    return loaded_.front().get();
+  } catch (const std::exception& e) {
+    error = e.what();
+    return nullptr;
+  }
+}
+
 RenderOutcome RenderLoop::process(Item& item) {
   RenderOutcome outcome;
   outcome.session = item.session;
   if (auto* job = std::get_if<JobText>(&item.request)) {
-    if (loaded_ && loaded_->hash == job->hash) return outcome;
-    try {
-      auto loaded = std::make_unique<Loaded>();
-      loaded->hash = job->hash;
-      loaded->job = parse_job(job->source, "job from the master");
-      loaded->renderer = std::make_unique<Renderer>(loaded->job);
-      loaded_ = std::move(loaded);
-    } catch (const std::exception& e) {
-      outcome.error = std::string("cannot use the master's job: ") + e.what();
+    const std::uint64_t hash = job->hash;
+    const auto known = std::find_if(texts_.begin(), texts_.end(),
+                                    [&](const JobText& t) { return t.hash == job->hash; });
+    if (known == texts_.end()) {
+      texts_.push_front(std::move(*job));
+      if (texts_.size() > kMaxKeptJobTexts) texts_.pop_back();
     }
+    // Prepared now, while the first tile is on its way.
+    prepared(hash, outcome.error);
+    if (!outcome.error.empty()) outcome.error = "cannot use the master's job: " + outcome.error;
     return outcome;
   }
   const auto& request = std::get<TileRequest>(item.request);
-  if (!loaded_ || loaded_->hash != request.id.job) {
-    outcome.error = "a tile of a job the master never sent";
+  std::string error;
+  const Loaded* loaded = prepared(request.id.job, error);
+  if (!loaded) {
+    outcome.error = error.empty() ? "a tile of a job the master never sent"
+                                  : "cannot use the master's job: " + error;
     return outcome;
   }
-  const Job& job = loaded_->job;
+  const Job& job = loaded->job;
   const VariantParams* variant = find_variant(job, request.id.variant);
   const Rect& r = request.rect;
   if (!variant || r.x1 > job.width || r.y1 > job.height) {
@@ -222,7 +249,7 @@ RenderOutcome RenderLoop::process(Item& item) {
   TileResult result;
   result.id = request.id;
   try {
-    result.tile = loaded_->renderer->render(*variant, r);
+    result.tile = loaded->renderer->render(*variant, r);
   } catch (const std::exception& e) {
     std::string reason = std::string("the renderer failed: ") + e.what();
     if (reason.size() > kMaxLabelBytes || !is_utf8(reason)) reason = "the renderer failed";

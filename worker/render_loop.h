@@ -26,6 +26,12 @@ struct RenderOutcome {
   std::string error;  ///< the worker cannot go on: a job that does not parse
 };
 
+/// A worker of a service renders job after job, and the tiles of two or three may interleave at a
+/// job boundary: it keeps this many prepared scenes (by job hash) so that they are not rebuilt,
+/// and the texts of kMaxKeptJobTexts jobs (more than the service has on the farm at once).
+inline constexpr std::size_t kMaxPreparedJobs = 4;
+inline constexpr std::size_t kMaxKeptJobTexts = 32;
+
 class RenderLoop {
  public:
   /// Starts the render thread with an arena of `threads` threads.
@@ -61,7 +67,12 @@ class RenderLoop {
   std::deque<Item> queue_;
   std::vector<RenderOutcome> finished_;
   bool stopping_ = false;
-  std::unique_ptr<Loaded> loaded_;  ///< the latest job, touched by the render thread only
+  /// The prepared jobs (parsed, scene built), most recently used first, at most
+  /// kMaxPreparedJobs; and the texts of more, to prepare again after an eviction. Both are
+  /// touched by the render thread only.
+  std::deque<std::unique_ptr<Loaded>> loaded_;
+  std::deque<JobText> texts_;
+  const Loaded* prepared(std::uint64_t hash, std::string& error);
   ThreadClocks* clocks_ = nullptr;  ///< the render arena's threads' CPU clocks (render thread)
   std::thread thread_;
 };

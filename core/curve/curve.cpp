@@ -163,6 +163,17 @@ ZapHandler::ZapHandler(zmq::context_t& context, const fs::path& allowed) : ZapHa
                              " holds no *.public key files");
 }
 
+std::size_t ZapHandler::allow_folder(const fs::path& folder, const std::string& prefix) {
+  std::size_t n = 0;
+  if (fs::is_directory(folder))
+    for (const fs::directory_entry& e : fs::directory_iterator(folder))
+      if (e.path().extension() == ".public") {
+        allow(read_key(e.path()), prefix + e.path().stem().string());
+        ++n;
+      }
+  return n;
+}
+
 void ZapHandler::allow(const std::string& z85, const std::string& name) {
   allowed_.push_back(decode_z85(z85, "an allowed key"));
   names_.push_back(name);

@@ -67,6 +67,9 @@ class ZapHandler {
 
   /// Admits one more key (Z85) under `name`.
   void allow(const std::string& z85, const std::string& name);
+  /// Admits every *.public key in `folder` (if it exists) as `prefix` + its file's name: the
+  /// service's clients are "client/NAME", a name no worker key's file can have. Returns how many.
+  std::size_t allow_folder(const std::filesystem::path& folder, const std::string& prefix);
 
   zmq::socket_t& socket() { return socket_; }
   /// Answers every request waiting on the socket.

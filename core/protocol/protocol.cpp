@@ -22,11 +22,19 @@ enum class Type : std::uint8_t {
   result = 4,
   heartbeat = 5,
   goodbye = 6,
-  failed = 7
+  failed = 7,
+  submit = 8,
+  request = 9,
+  reply = 10,
+  file = 11
 };
-constexpr std::string_view kTypeNames[] = {"ready",     "job",     "tile",  "result",
-                                           "heartbeat", "goodbye", "failed"};
-constexpr std::uint8_t kLastType = 7;
+constexpr std::string_view kTypeNames[] = {"ready",   "job",    "tile",    "result",
+                                           "heartbeat", "goodbye", "failed", "submit",
+                                           "request", "reply",  "file"};
+constexpr std::uint8_t kLastType = 11;
+// The longest verb a Request may carry, and a FilePart's name.
+constexpr std::size_t kMaxVerbBytes = 32;
+constexpr std::size_t kMaxFileNameBytes = 255;
 
 constexpr std::uint32_t kRectFields = 4;
 constexpr std::uint32_t kAttemptFields = 4;
@@ -129,6 +137,29 @@ struct Encoder {
     pack_attempt(pk, m.id);
     pack_string(pk, m.reason);
   }
+  void operator()(const Submit& m) const {
+    pack_header(pk, Type::submit, 3);
+    pk.pack(m.priority);
+    pack_string(pk, m.source);
+    pack_string(pk, m.origin);
+  }
+  void operator()(const Request& m) const {
+    pack_header(pk, Type::request, 2);
+    pack_string(pk, m.verb);
+    pk.pack(m.job);
+  }
+  void operator()(const Reply& m) const {
+    pack_header(pk, Type::reply, 2);
+    pk.pack(m.ok);
+    pack_string(pk, m.text);
+  }
+  void operator()(const FilePart& m) const {
+    pack_header(pk, Type::file, 3);
+    pack_string(pk, m.name);
+    pk.pack_bin(static_cast<std::uint32_t>(m.data.size()));
+    pk.pack_bin_body(m.data.data(), static_cast<std::uint32_t>(m.data.size()));
+    pk.pack(m.last);
+  }
 };
 
 // Thrown inside the decoder only; decode() turns it into its error string.
@@ -201,6 +232,14 @@ class Fields {
     if (!out.empty()) std::memcpy(out.data(), o.via.bin.ptr, o.via.bin.size);
   }
 
+  /// A binary field of at most `max_bytes`, as it is.
+  std::string blob(std::string_view name, std::size_t max_bytes) {
+    const msgpack::object& o = next(name);
+    if (o.type != msgpack::type::BIN) throw Malformed{fmt_field(name, "is not binary")};
+    if (o.via.bin.size > max_bytes) throw Malformed{fmt_field(name, "is too long")};
+    return std::string(o.via.bin.ptr, o.via.bin.size);
+  }
+
   AttemptId attempt() {
     AttemptId id;
     id.job = integer<std::uint64_t>("job", 0, UINT64_MAX);
@@ -254,6 +293,14 @@ constexpr std::uint32_t arity(Type type) {
       return 2;
     case Type::failed:
       return kAttemptFields + 1;
+    case Type::submit:
+      return 3;
+    case Type::request:
+      return 2;
+    case Type::reply:
+      return 2;
+    case Type::file:
+      return 3;
   }
   return 0;
 }
@@ -309,6 +356,32 @@ Message decode_body(Type type, Fields& f) {
       TileFailed m;
       m.id = f.attempt();
       m.reason = f.string("reason", kMaxLabelBytes);
+      return m;
+    }
+    case Type::submit: {
+      Submit m;
+      m.priority = f.integer<std::int32_t>("priority", -kMaxPriority, kMaxPriority);
+      m.source = f.string("source", kMaxJobSourceBytes);
+      m.origin = f.string("origin", kMaxLabelBytes);
+      return m;
+    }
+    case Type::request: {
+      Request m;
+      m.verb = f.string("verb", kMaxVerbBytes);
+      m.job = f.integer<std::uint64_t>("job", 0, UINT64_MAX);
+      return m;
+    }
+    case Type::reply: {
+      Reply m;
+      m.ok = f.boolean("ok");
+      m.text = f.string("text", kMaxReplyBytes);
+      return m;
+    }
+    case Type::file: {
+      FilePart m;
+      m.name = f.string("name", kMaxFileNameBytes);
+      m.data = f.blob("data", kMaxFilePartBytes);
+      m.last = f.boolean("last");
       return m;
     }
   }
@@ -403,7 +476,7 @@ std::optional<Message> decode(std::string_view bytes, std::string& error) {
   }
   try {
     // The limits bound what a hostile frame can make the unpacker allocate.
-    const msgpack::unpack_limit limit(/*array=*/32, /*map=*/0, /*str=*/kMaxJobSourceBytes,
+    const msgpack::unpack_limit limit(/*array=*/32, /*map=*/0, /*str=*/kMaxReplyBytes,
                                       /*bin=*/static_cast<std::size_t>(kMaxTilePixels) * 12,
                                       /*ext=*/0, /*depth=*/2);
     std::size_t offset = 0;

@@ -19,7 +19,9 @@ namespace solidfarm {
 /// Bumped on any change of the schema; a message of another version is dropped.
 /// 2: Goodbye says whether the peer is refused; TileFailed; every string must be UTF-8; a result
 ///    carries the CPU time its render threads spent.
-inline constexpr std::uint32_t kProtocolVersion = 2;
+/// 3: the service's control messages: Submit, Request, Reply, FilePart (docs/farm.md "The
+///    service").
+inline constexpr std::uint32_t kProtocolVersion = 3;
 
 /// ZMQ_MAXMSGSIZE on both ends, and the decoder's own bound: nothing larger is even read.
 inline constexpr std::size_t kMaxMessageBytes = std::size_t{32} << 20;
@@ -99,8 +101,44 @@ struct TileFailed {
   std::string reason;
 };
 
-using Message =
-    std::variant<Ready, JobText, TileRequest, TileResult, Heartbeat, Goodbye, TileFailed>;
+/// A job's priority in the service's queue: higher goes first.
+inline constexpr int kMaxPriority = 1000;
+/// The most bytes of one FilePart's data: a file larger than this travels in several.
+inline constexpr std::size_t kMaxFilePartBytes = std::size_t{4} << 20;
+/// A Reply's text (a status, which lists the queue) is at most this long.
+inline constexpr std::size_t kMaxReplyBytes = std::size_t{8} << 20;
+
+/// client -> master service: queue this job (its TOML text) at this priority.
+struct Submit {
+  std::int32_t priority = 0;  ///< -kMaxPriority..kMaxPriority
+  std::string source;         ///< the job file's text, at most kMaxJobSourceBytes
+  std::string origin;         ///< the file it came from, for messages: shown, never a path
+};
+
+/// client -> master service: a question about the queue or one job.
+struct Request {
+  /// "status" (job 0: the whole queue), "cancel", "files" (a finished job's images and report,
+  /// answered with FileParts and a closing Reply).
+  std::string verb;
+  std::uint64_t job = 0;
+};
+
+/// master service -> client: the answer to a Submit or Request. `text` is JSON for a status and a
+/// submit (docs/farm.md), a sentence otherwise.
+struct Reply {
+  bool ok = false;
+  std::string text;
+};
+
+/// master service -> client: part of one file of a finished job, in order; `last` ends the file.
+struct FilePart {
+  std::string name;  ///< a plain file name, or maps/NAME: the client checks it before writing
+  std::string data;
+  bool last = false;
+};
+
+using Message = std::variant<Ready, JobText, TileRequest, TileResult, Heartbeat, Goodbye,
+                             TileFailed, Submit, Request, Reply, FilePart>;
 
 /// The message's type as logs and docs/farm.md name it ("ready", "job", "tile", ...).
 std::string_view message_name(const Message& message);
