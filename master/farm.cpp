@@ -531,6 +531,8 @@ void Farm::dispatch() {
         }
         const std::string frame = encode(TileRequest{a.id, d.tasks()[a.task].rect});
         if (!send(i, frame)) break;
+        spdlog::debug("dispatched tile {} of frame {} of job {} to {}", a.id.tile, a.id.variant,
+                      job.id, w.ready.worker);
         ++held;
         a.bytes_sent = bytes + frame.size();
         double& first = job.run.first_dispatch[a.id.variant];

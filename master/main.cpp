@@ -279,11 +279,11 @@ int status(const ClientCommand& c) {
                          std::chrono::system_clock::now().time_since_epoch()).count();
   const auto row = [&](const nlohmann::json& j) {
     const double eta = number_of(j, "eta_seconds");
-    fmt::print("{:>5}  {:<24.24}  {:<9}  {:>4}  {:>7}/{:<7}  {:>3}  {:>10}  {:>10}  {:>10}  {}\n",
+    fmt::print("{:>5}  {:<24.24}  {:<9}  {:>4}  {:>15}  {:>3}  {:>10}  {:>10}  {:>10}  {}\n",
                static_cast<long long>(number_of(j, "id")), text_of(j, "name"), text_of(j, "state"),
                static_cast<int>(number_of(j, "priority")),
-               static_cast<long long>(number_of(j, "tiles_done")),
-               static_cast<long long>(number_of(j, "tiles")),
+               fmt::format("{}/{}", static_cast<long long>(number_of(j, "tiles_done")),
+                           static_cast<long long>(number_of(j, "tiles"))),
                static_cast<int>(number_of(j, "workers")), ago(number_of(j, "submitted"), now),
                ago(number_of(j, "started"), now), ago(number_of(j, "finished"), now),
                text_of(j, "state") == "running" && eta >= 0 ? fmt::format("ETA {:.0f} s", eta)
@@ -320,7 +320,9 @@ int wait(const ClientCommand& c) {
     const std::string state = text_of(j, "state");
     const double t = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     if (state == "done" || state == "failed" || state == "cancelled") {
-      progress.finish(static_cast<std::size_t>(number_of(j, "workers")), t);
+      // The rate and time of the job itself, not of this wait.
+      const double took = number_of(j, "finished") - number_of(j, "started");
+      if (state == "done") progress.finish(0, took > 0.0 ? took : t);
       if (state != "done") {
         fmt::print(stderr, "solidfarm-master: job {} {}: {}\n", c.id, state, text_of(j, "error"));
         return 1;

@@ -46,3 +46,6 @@ solidfarm_test(hardening_test core nlohmann_json::nlohmann_json fmt::fmt)
 add_dependencies(hardening_test solidfarm-master solidfarm-worker)
 # issue 14 section 2: the octave mode
 solidfarm_test(octave_test core_render)
+# issue 13: the farm as a service (serve, submit, status, cancel, wait)
+solidfarm_test(service_test core nlohmann_json::nlohmann_json)
+add_dependencies(service_test solidfarm-master solidfarm-worker)

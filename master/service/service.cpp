@@ -116,6 +116,9 @@ void Service::commit_written(JobRun& job) {
 void Service::activate() {
   for (;;) {
     if (farm_.jobs().size() >= kMaxActiveJobs) return;
+    // A job starts when a worker can take its first tile: until then the queue, not the farm,
+    // orders it (and a job submitted to an empty farm does not jump a higher priority's place).
+    if (!single_ && farm_.alive() == 0) return;
     for (const auto& j : farm_.jobs())
       if (j->has_waiting()) return;
     const auto busy = [&](const QueuedJob& q) {

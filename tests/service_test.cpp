@@ -1,0 +1,361 @@
+// The farm as a service (issue 13, docs/farm.md "The service"): a real `serve`, real workers and
+// real clients over real sockets; the manager killed and started again; cancels; concurrent
+// submitters; keys off loopback.
+#include <gtest/gtest.h>
+
+#include <csignal>
+#include <regex>
+#include <set>
+
+#include <zmq.hpp>
+
+#include "farm_harness.h"
+
+namespace solidfarm {
+namespace {
+
+using namespace farm_harness;
+
+// A job of the tiny sphere under its own name (so that each has its own text and hash).
+fs::path named_job(const fs::path& dir, const std::string& name, bool longer = false) {
+  std::string text = read_text(longer ? write_long_job(dir) : write_job(dir, 8));
+  set_key(text, "name", "\"" + name + "\"");
+  const fs::path path = dir / (name + ".toml");
+  std::ofstream(path) << text;
+  return path;
+}
+
+// A `serve` on a loopback port of its own, with its state in dir/state.
+struct Service {
+  const fs::path& dir;
+  std::string endpoint = free_loopback_endpoint();
+  std::unique_ptr<Process> process;
+  int starts = 0;
+
+  explicit Service(const fs::path& d, bool debug = false) : dir(d) { start(debug); }
+  void start(bool debug = false) {
+    ++starts;
+    std::vector<std::string> args = {"env", debug ? "SPDLOG_LEVEL=debug" : "SPDLOG_LEVEL=info",
+                                     kMaster,  "serve", "--no-charts", "--state",
+                                     state().string(), "--bind", endpoint};
+    process = std::make_unique<Process>(
+        args, dir / ("serve-" + std::to_string(starts) + ".log"));
+  }
+  fs::path state() const { return dir / "state"; }
+  fs::path job_dir(long id) const { return state() / "jobs" / std::to_string(id); }
+  std::vector<std::string> client(const std::string& verb) const {
+    return {kMaster, verb, "--to", endpoint};
+  }
+};
+
+// Runs a client command to its end; returns (status, output).
+std::pair<int, std::string> run_client(std::vector<std::string> args, const fs::path& log,
+                                       std::chrono::milliseconds timeout = 60s) {
+  Process p(std::move(args), log);
+  const int status = p.wait(timeout);
+  return {status, p.output()};
+}
+
+long submit(const Service& s, const fs::path& job, int priority, const fs::path& log) {
+  std::vector<std::string> args = s.client("submit");
+  args.insert(args.end(), {job.string(), "--priority", std::to_string(priority)});
+  // The service may still be binding: the client waits for its answer.
+  const auto [status, out] = run_client(args, log);
+  EXPECT_EQ(status, 0) << out;
+  return status == 0 ? std::stol(out) : -1;
+}
+
+nlohmann::json status_of(const Service& s, const fs::path& log) {
+  std::vector<std::string> args = s.client("status");
+  args.push_back("--json");
+  const auto [status, out] = run_client(args, log);
+  EXPECT_EQ(status, 0) << out;
+  return status == 0 ? nlohmann::json::parse(out) : nlohmann::json::object();
+}
+
+const nlohmann::json* job_in(const nlohmann::json& status, long id) {
+  for (const auto& j : status["jobs"])
+    if (j["id"] == id) return &j;
+  return nullptr;
+}
+
+// The worker labels (host:pid) that rendered a job's tiles, from its report.
+std::set<std::string> workers_of(const fs::path& out) {
+  std::set<std::string> labels;
+  const nlohmann::json report = read_report(out);
+  for (const auto& frame : report["variants"])
+    for (const auto& attempt : frame["attempts"])
+      if (attempt["state"] == "done") labels.insert(attempt["worker"].get<std::string>());
+  return labels;
+}
+
+Process start_worker(const Service& s, const fs::path& log) {
+  return Process({kWorker, "--connect", s.endpoint, "--threads", "1"}, log);
+}
+
+TEST(Service, ThreeJobsInPriorityOrderOnTheSameTwoWorkers) {
+  TempDir dir;
+  Service service(dir.path());
+  // Submitted before any worker is there, so that the priorities alone order them.
+  const long low = submit(service, named_job(dir.path(), "low"), 0, dir.path() / "s1.log");
+  const long high = submit(service, named_job(dir.path(), "high"), 5, dir.path() / "s2.log");
+  const long middle = submit(service, named_job(dir.path(), "middle"), 1, dir.path() / "s3.log");
+  ASSERT_EQ(std::set<long>({low, high, middle}).size(), 3u);
+  Process w1 = start_worker(service, dir.path() / "w1.log");
+  Process w2 = start_worker(service, dir.path() / "w2.log");
+  for (long id : {low, high, middle}) {
+    std::vector<std::string> args = service.client("wait");
+    args.push_back(std::to_string(id));
+    const auto [status, out] = run_client(args, dir.path() / "wait.log");
+    ASSERT_EQ(status, 0) << out << service.process->output();
+  }
+  const nlohmann::json s = status_of(service, dir.path() / "status.log");
+  const double t_high = (*job_in(s, high))["started"], t_middle = (*job_in(s, middle))["started"],
+               t_low = (*job_in(s, low))["started"];
+  EXPECT_LT(t_high, t_middle);
+  EXPECT_LT(t_middle, t_low);
+  std::set<std::string> pids = {std::to_string(w1.pid()), std::to_string(w2.pid())};
+  for (const auto& [id, name] : {std::pair{low, "low"}, {high, "high"}, {middle, "middle"}}) {
+    SCOPED_TRACE(name);
+    expect_single_process_pixels(dir.path() / (std::string(name) + ".toml"), service.job_dir(id));
+    // Every tile came from one of the same two worker processes, which stayed up throughout.
+    for (const std::string& label : workers_of(service.job_dir(id))) {
+      const std::string pid = label.substr(label.rfind(':') + 1);
+      EXPECT_TRUE(pids.count(pid)) << label;
+    }
+  }
+  EXPECT_EQ(w1.wait(0ms), -1) << "a worker exited between jobs: " << w1.output();
+  EXPECT_EQ(w2.wait(0ms), -1) << w2.output();
+  // Stopped by a signal, the service says goodbye and the workers end cleanly.
+  kill(service.process->pid(), SIGTERM);
+  EXPECT_EQ(service.process->wait(20s), 0) << service.process->output();
+  EXPECT_EQ(w1.wait(10s), 0) << w1.output();
+  EXPECT_EQ(w2.wait(10s), 0) << w2.output();
+}
+
+TEST(Service, KilledManagerResumesEveryJobAndRendersNoFinishedTileTwice) {
+  TempDir dir;
+  Service service(dir.path());
+  const fs::path a = named_job(dir.path(), "a", /*longer=*/true);
+  const long first = submit(service, a, 0, dir.path() / "s1.log");
+  const long second = submit(service, named_job(dir.path(), "b"), 0, dir.path() / "s2.log");
+  const long third = submit(service, named_job(dir.path(), "c"), 0, dir.path() / "s3.log");
+  Process worker = start_worker(service, dir.path() / "w.log");
+  // Until the first job is partly done.
+  const auto until = Clock::now() + 60s;
+  std::size_t on_disk = 0;
+  while (Clock::now() < until) {
+    on_disk = files_ending(service.job_dir(first) / "tiles", ".result").size();
+    if (on_disk >= 40) break;
+    std::this_thread::sleep_for(5ms);
+  }
+  kill(service.process->pid(), SIGKILL);
+  ASSERT_EQ(service.process->wait(10s), 128 + SIGKILL);
+  const std::vector<std::string> kept = files_ending(service.job_dir(first) / "tiles", ".result");
+  ASSERT_GE(kept.size(), 40u);
+  ASSERT_LT(kept.size(), 768u * 3) << "the job ended before the kill: make it longer";
+
+  service.start();
+  for (long id : {first, second, third}) {
+    std::vector<std::string> args = service.client("wait");
+    args.push_back(std::to_string(id));
+    const auto [status, out] = run_client(args, dir.path() / "wait.log", 120s);
+    ASSERT_EQ(status, 0) << out << service.process->output();
+  }
+  // No tile whose file was on disk at the kill was dispatched by the second manager.
+  const nlohmann::json report = read_report(service.job_dir(first));
+  std::set<std::string> again;
+  for (std::size_t v = 0; v < report["variants"].size(); ++v)
+    for (const auto& attempt : report["variants"][v]["attempts"])
+      // Built up piece by piece: gcc 12 warns falsely (-Wrestrict) about "v" + std::string.
+      again.insert(std::string(1, 'v')
+                       .append(std::to_string(v))
+                       .append("-t")
+                       .append(std::to_string(attempt["tile"].get<int>()))
+                       .append(".result"));
+  std::size_t twice = 0;
+  for (const std::string& name : kept) twice += again.count(name);
+  EXPECT_EQ(twice, 0u) << "of " << kept.size() << " tiles kept";
+  EXPECT_NE(service.process->output().find("resume: kept"), std::string::npos);
+  expect_single_process_pixels(a, service.job_dir(first));
+  expect_single_process_pixels(dir.path() / "b.toml", service.job_dir(second));
+  expect_single_process_pixels(dir.path() / "c.toml", service.job_dir(third));
+}
+
+// A spdlog line's time of day in seconds.
+double log_time(const std::string& line) {
+  static const std::regex stamp(R"(\[\d{4}-\d\d-\d\d (\d\d):(\d\d):(\d\d)\.(\d{3})\])");
+  std::smatch m;
+  if (!std::regex_search(line, m, stamp)) return -1.0;
+  return std::stoi(m[1]) * 3600.0 + std::stoi(m[2]) * 60.0 + std::stoi(m[3]) + std::stoi(m[4]) / 1e3;
+}
+
+TEST(Service, CancelStopsTheJobsTilesAtOnceAndTheNextJobStarts) {
+  TempDir dir;
+  Service service(dir.path(), /*debug=*/true);
+  const long doomed = submit(service, named_job(dir.path(), "doomed", true), 0, dir.path() / "s1.log");
+  const long next = submit(service, named_job(dir.path(), "next", true), 0, dir.path() / "s2.log");
+  Process w1 = start_worker(service, dir.path() / "w1.log");
+  Process w2 = start_worker(service, dir.path() / "w2.log");
+  const auto until = Clock::now() + 60s;
+  while (Clock::now() < until &&
+         files_ending(service.job_dir(doomed) / "tiles", ".result").size() < 20)
+    std::this_thread::sleep_for(5ms);
+  std::vector<std::string> args = service.client("cancel");
+  args.push_back(std::to_string(doomed));
+  const auto [status, out] = run_client(args, dir.path() / "cancel.log");
+  ASSERT_EQ(status, 0) << out;
+  // Cancelling it again, or an unknown job, is a clear refusal that changes nothing.
+  const auto [again, again_out] = run_client(args, dir.path() / "cancel2.log");
+  EXPECT_EQ(again, 1);
+  EXPECT_NE(again_out.find("cancelled: nothing to cancel"), std::string::npos) << again_out;
+  std::vector<std::string> wait = service.client("wait");
+  wait.push_back(std::to_string(doomed));
+  EXPECT_EQ(run_client(wait, dir.path() / "wait1.log").first, 1);
+  wait.back() = std::to_string(next);
+  ASSERT_EQ(run_client(wait, dir.path() / "wait2.log", 120s).first, 0);
+
+  std::istringstream log(service.process->output());
+  double cancelled_at = -1.0, next_first = -1.0;
+  std::size_t after = 0;
+  const std::string doomed_tile = "of job " + std::to_string(doomed) + " to ";
+  const std::string next_tile = "of job " + std::to_string(next) + " to ";
+  for (std::string line; std::getline(log, line);) {
+    if (line.find("job " + std::to_string(doomed) + " (doomed) cancelled") != std::string::npos)
+      cancelled_at = log_time(line);
+    if (cancelled_at < 0.0) continue;
+    if (line.find("dispatched tile") == std::string::npos) continue;
+    if (line.find(doomed_tile) != std::string::npos) ++after;
+    if (line.find(next_tile) != std::string::npos && next_first < 0.0) next_first = log_time(line);
+  }
+  ASSERT_GE(cancelled_at, 0.0) << service.process->output();
+  EXPECT_EQ(after, 0u) << "tiles of the cancelled job went out after the cancel";
+  ASSERT_GE(next_first, 0.0);
+  EXPECT_LT(next_first - cancelled_at, 1.0);
+  const nlohmann::json s = status_of(service, dir.path() / "status.log");
+  EXPECT_EQ((*job_in(s, doomed))["state"], "cancelled");
+  expect_single_process_pixels(dir.path() / "next.toml", service.job_dir(next));
+}
+
+TEST(Service, FourClientsSubmittingAtOnceLoseAndDuplicateNothing) {
+  TempDir dir;
+  Service service(dir.path());
+  const fs::path job = named_job(dir.path(), "many");
+  std::vector<std::unique_ptr<Process>> clients;
+  for (int c = 0; c < 4; ++c) {
+    std::string loop;
+    for (int k = 0; k < 5; ++k)
+      loop += kMaster + " submit " + job.string() + " --to " + service.endpoint + " && ";
+    clients.push_back(std::make_unique<Process>(
+        std::vector<std::string>{"sh", "-c", loop + "true"},
+        dir.path() / ("client" + std::to_string(c) + ".log")));
+  }
+  std::multiset<long> ids;
+  for (auto& c : clients) {
+    ASSERT_EQ(c->wait(60s), 0) << c->output();
+    std::istringstream lines(c->output());
+    for (std::string line; std::getline(lines, line);) ids.insert(std::stol(line));
+  }
+  EXPECT_EQ(ids.size(), 20u);
+  EXPECT_EQ(std::set<long>(ids.begin(), ids.end()).size(), 20u) << "an id was given twice";
+  const nlohmann::json s = status_of(service, dir.path() / "status.log");
+  std::set<long> listed;
+  for (const auto& j : s["jobs"]) listed.insert(j["id"].get<long>());
+  EXPECT_EQ(listed, std::set<long>(ids.begin(), ids.end()));
+}
+
+// What a raw peer gets for one frame it sends the service.
+std::optional<Message> ask_raw(const std::string& endpoint, const std::string& frame) {
+  zmq::context_t context;
+  zmq::socket_t socket(context, zmq::socket_type::dealer);
+  socket.set(zmq::sockopt::linger, 0);
+  socket.set(zmq::sockopt::rcvtimeo, 3000);
+  socket.connect(endpoint);
+  socket.send(zmq::buffer(frame), zmq::send_flags::none);
+  zmq::message_t reply;
+  if (!socket.recv(reply)) return std::nullopt;
+  std::string error;
+  return decode(reply.to_string_view(), error);
+}
+
+TEST(Service, RefusesWhatItCannotRunAndChangesNothing) {
+  TempDir dir;
+  Service service(dir.path());
+  const long kept = submit(service, named_job(dir.path(), "kept"), 0, dir.path() / "s.log");
+  // A variant named to escape the job's folder: refused at parse time, by the client (exit 2,
+  // with the file's line) and by the service (a client that skips its own check).
+  std::string text = read_text(named_job(dir.path(), "escape"));
+  text.replace(text.find("name = \"point\""), 14, "name = \"../../escape\"");
+  std::ofstream(dir.path() / "escape.toml") << text;
+  std::vector<std::string> args = service.client("submit");
+  args.push_back((dir.path() / "escape.toml").string());
+  const auto [status, out] = run_client(args, dir.path() / "escape.log");
+  EXPECT_EQ(status, 2) << out;
+  EXPECT_NE(out.find("escape.toml:"), std::string::npos) << out;
+  const auto refused = ask_raw(service.endpoint, encode(Submit{0, text, "escape.toml"}));
+  ASSERT_TRUE(refused && std::holds_alternative<Reply>(*refused));
+  EXPECT_FALSE(std::get<Reply>(*refused).ok);
+  EXPECT_NE(std::get<Reply>(*refused).text.find("must be"), std::string::npos)
+      << std::get<Reply>(*refused).text;
+  // An unknown id and an unknown verb get a clear answer.
+  const auto unknown = ask_raw(service.endpoint, encode(Request{"status", 999}));
+  ASSERT_TRUE(unknown && std::holds_alternative<Reply>(*unknown));
+  EXPECT_EQ(std::get<Reply>(*unknown).text, "no job 999");
+  const auto verb = ask_raw(service.endpoint, encode(Request{"delete", static_cast<std::uint64_t>(kept)}));
+  ASSERT_TRUE(verb && std::holds_alternative<Reply>(*verb));
+  EXPECT_FALSE(std::get<Reply>(*verb).ok);
+  // A garbled frame is dropped; the service goes on.
+  EXPECT_FALSE(ask_raw(service.endpoint, "\x93garbage"));
+  const nlohmann::json s = status_of(service, dir.path() / "status.log");
+  ASSERT_EQ(s["jobs"].size(), 1u) << s.dump(1);
+  EXPECT_EQ(s["jobs"][0]["id"], kept);
+  EXPECT_FALSE(fs::exists(dir.path() / "escape"));
+  EXPECT_FALSE(fs::exists(service.state() / "escape"));
+}
+
+TEST(Service, OffLoopbackOnlyClientKeysMaySubmit) {
+  Hosts hosts;
+  if (!hosts.refusal().empty())
+    GTEST_SKIP() << "the kernel refuses network namespaces: " << hosts.refusal();
+  ASSERT_TRUE(hosts.failure().empty()) << hosts.failure();
+  TempDir dir;
+  const std::string endpoint = "tcp://" + Hosts::address(0) + ":5555";
+  const fs::path keys = make_keys(dir.path(), {"master", "worker1"});
+  Process clients({kMaster, "keygen", keys.string(), "alice", "--client"}, dir.path() / "kg.log");
+  ASSERT_EQ(clients.wait(20s), 0) << clients.output();
+  Process serve({"ip", "netns", "exec", hosts.ns("master"), kMaster, "serve", "--no-charts",
+                 "--state", (dir.path() / "state").string(), "--bind", endpoint, "--curve",
+                 keys.string()},
+                dir.path() / "serve.log");
+  const fs::path job = named_job(dir.path(), "remote");
+  const auto from_host = [&](const std::vector<std::string>& extra, const std::string& log) {
+    std::vector<std::string> args = {"ip",    "netns", "exec", hosts.ns("worker1"), kMaster,
+                                     "submit", job.string(), "--to", endpoint, "--timeout", "5"};
+    args.insert(args.end(), extra.begin(), extra.end());
+    return run_client(args, dir.path() / log);
+  };
+  // Without a key: the CURVE handshake fails.
+  const auto [none, none_out] = from_host({}, "none.log");
+  EXPECT_EQ(none, 1) << none_out;
+  // With a worker's key: admitted to the socket, refused as a client.
+  const auto [worker, worker_out] =
+      from_host({"--curve", keys.string(), "--key", "worker1"}, "worker.log");
+  EXPECT_EQ(worker, 1) << worker_out;
+  EXPECT_NE(worker_out.find("is a worker's key"), std::string::npos) << worker_out;
+  // With a client's key: queued (the refusals above are the keys', not the network's).
+  const auto [alice, alice_out] =
+      from_host({"--curve", keys.string(), "--key", "alice"}, "alice.log");
+  EXPECT_EQ(alice, 0) << alice_out << serve.output();
+  // And a client's key cannot take tiles.
+  Process thief({"ip", "netns", "exec", hosts.ns("worker2"), kWorker, "--connect", endpoint,
+                 "--threads", "1", "--curve", keys.string(), "--key", "alice"},
+                dir.path() / "thief.log");
+  EXPECT_EQ(thief.wait(20s), 1) << thief.output();
+  EXPECT_NE(thief.output().find("a client may not take tiles"), std::string::npos)
+      << thief.output();
+  kill(serve.pid(), SIGTERM);
+  EXPECT_EQ(serve.wait(20s), 0) << serve.output();
+}
+
+}  // namespace
+}  // namespace solidfarm
