@@ -29,6 +29,7 @@ find_package(msgpack REQUIRED)  # Debian names msgpack-cxx 4 "msgpack", target m
 find_package(PNG REQUIRED)
 find_package(nlohmann_json 3.11 REQUIRED)
 find_package(Threads REQUIRED)
+find_package(SQLite3 REQUIRED)  # the service's queue (master/service/queue.h)
 
 add_subdirectory(core)
 add_subdirectory(master)

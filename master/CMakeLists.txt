@@ -1,6 +1,5 @@
 # The master's parts as a library: the executable and the farm benchmark run the same code. The
 # service's queue is a room of its own (service/), beside the farm's poll loop (farm.*).
-find_package(SQLite3 REQUIRED)
 add_library(solidfarm_master_parts STATIC
   farm.cpp dispatcher.cpp checkpoint.cpp local_workers.cpp progress.cpp images.cpp report.cpp
   service/queue.cpp service/service.cpp service/client.cpp)

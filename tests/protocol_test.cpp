@@ -417,3 +417,51 @@ TEST(Protocol, DurationsTravelAsFloat64) {
 
 }  // namespace
 }  // namespace solidfarm
+
+namespace solidfarm {
+namespace {
+
+// Issue 13: the service's control messages.
+TEST(Protocol, ControlMessagesRoundTrip) {
+  const Submit s = round_trip(Submit{-7, "[job]\nname = \"x\"\n", "jobs/x.toml"});
+  EXPECT_EQ(s.priority, -7);
+  EXPECT_EQ(s.source, "[job]\nname = \"x\"\n");
+  EXPECT_EQ(s.origin, "jobs/x.toml");
+  const Request r = round_trip(Request{"cancel", 42});
+  EXPECT_EQ(r.verb, "cancel");
+  EXPECT_EQ(r.job, 42u);
+  const Reply y = round_trip(Reply{true, "{\"id\":3}"});
+  EXPECT_TRUE(y.ok);
+  EXPECT_EQ(y.text, "{\"id\":3}");
+  std::string bytes(1000, '\0');
+  for (std::size_t i = 0; i < bytes.size(); ++i) bytes[i] = static_cast<char>(i * 7);
+  const FilePart f = round_trip(FilePart{"maps/error.png", bytes, true});
+  EXPECT_EQ(f.name, "maps/error.png");
+  EXPECT_EQ(f.data, bytes);
+  EXPECT_TRUE(f.last);
+  EXPECT_EQ(message_name(Submit{}), "submit");
+  EXPECT_EQ(message_name(Request{}), "request");
+  EXPECT_EQ(message_name(Reply{}), "reply");
+  EXPECT_EQ(message_name(FilePart{}), "file");
+}
+
+TEST(Protocol, DropsControlMessagesOutOfBounds) {
+  EXPECT_TRUE(rejected(encode(Submit{kMaxPriority + 1, "x", "o"})));
+  EXPECT_TRUE(rejected(encode(Submit{-kMaxPriority - 1, "x", "o"})));
+  EXPECT_TRUE(rejected(encode(Submit{0, std::string(kMaxJobSourceBytes + 1, 'a'), "o"})));
+  EXPECT_TRUE(rejected(encode(Request{std::string(33, 'v'), 1})));
+  EXPECT_TRUE(rejected(encode(FilePart{std::string(256, 'n'), "", true})));
+  EXPECT_TRUE(rejected(encode(FilePart{"a", std::string(kMaxFilePartBytes + 1, 'd'), true})));
+  EXPECT_TRUE(rejected(encode(Reply{true, "\xff"})));
+  const std::string whole = encode(Submit{3, "text", "origin"});
+  for (std::size_t n = 0; n < whole.size(); ++n)
+    EXPECT_TRUE(rejected(std::string_view(whole).substr(0, n))) << n << " bytes";
+  EXPECT_TRUE(rejected(packed([](auto& pk) {
+    pk.pack_array(2);
+    pk.pack(kProtocolVersion);
+    pk.pack(std::uint8_t{12});  // past the last type
+  })));
+}
+
+}  // namespace
+}  // namespace solidfarm
