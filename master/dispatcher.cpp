@@ -29,6 +29,7 @@ Dispatcher::Dispatcher(std::uint64_t job, const std::vector<double>& estimate_se
   tasks_.reserve(estimate_.size() * tiles.size());
   pending_.resize(estimate_.size());
   opened_.assign(estimate_.size(), false);
+  ordered_with_.assign(estimate_.size(), 0);
   done_in_frame_.resize(estimate_.size());
   for (std::size_t v = 0; v < estimate_.size(); ++v)
     for (std::size_t t = 0; t < tiles.size(); ++t) {
@@ -78,7 +79,8 @@ double Dispatcher::expected_seconds_per_pixel(std::size_t worker, std::size_t va
 }
 
 std::optional<std::size_t> Dispatcher::take(std::deque<std::size_t>& queue,
-                                            const WorkerRecord& w) {
+                                            const WorkerRecord& w,
+                                            std::optional<std::uint32_t> variant) {
   const auto holds = [&](std::size_t task) {
     return std::any_of(w.held.begin(), w.held.end(),
                        [&](std::size_t a) { return attempts_[a].task == task; });
@@ -89,7 +91,7 @@ std::optional<std::size_t> Dispatcher::take(std::deque<std::size_t>& queue,
       it = queue.erase(it);  // finished meanwhile, or another worker took it meanwhile
       continue;
     }
-    if (holds(*it)) {  // its retry is for another worker
+    if (holds(*it) || (variant && t.variant != *variant)) {  // a retry for another worker
       ++it;
       continue;
     }
@@ -126,30 +128,43 @@ void Dispatcher::order_by_estimate(std::size_t frame) {
                    [&](std::size_t a, std::size_t b) { return cost(a) > cost(b); });
 }
 
-std::optional<std::size_t> Dispatcher::assign(std::size_t worker, double now,
-                                              std::size_t held_elsewhere) {
-  WorkerRecord& w = workers_[worker];
-  if (!w.alive || w.held.size() + held_elsewhere >= w.capacity()) return std::nullopt;
-  std::optional<std::size_t> chosen = take(retry_, w);
+std::optional<std::size_t> Dispatcher::next_task(const WorkerRecord& w,
+                                                std::optional<std::uint32_t> variant) {
+  std::optional<std::size_t> chosen = take(retry_, w, variant);
+  if (variant) {
+    if (!chosen && current_ == *variant && current_ < pending_.size())
+      chosen = take(pending_[current_], w);
+    return chosen;
+  }
   for (; !chosen && current_ < pending_.size(); ++current_) {
-    if (!opened_[current_]) {
+    std::size_t measured = 0;
+    for (std::size_t g = current_ >= 3 ? current_ - 3 : 0; g < current_; ++g)
+      measured += done_in_frame_[g].size();
+    if (!opened_[current_] || measured != ordered_with_[current_]) {
       order_by_estimate(current_);
       opened_[current_] = true;
+      ordered_with_[current_] = measured;
     }
     chosen = take(pending_[current_], w);
     if (chosen) break;  // the frame may have more
   }
-  if (!chosen) return std::nullopt;
-  Task& t = tasks_[*chosen];
+  return chosen;
+}
+
+std::size_t Dispatcher::start(std::size_t worker, std::size_t task, double now,
+                              std::size_t tiles_elsewhere, std::uint64_t lease) {
+  WorkerRecord& w = workers_[worker];
+  Task& t = tasks_[task];
   Attempt a;
   a.id = AttemptId{job_, t.variant, t.tile, t.attempts++};
-  a.task = *chosen;
+  a.task = task;
   a.worker = worker;
+  a.lease = lease;
   a.dispatch = now;
   // The worker renders its tiles one after another: this one waits for those it already holds.
   const double expected = expected_seconds_per_pixel(worker, t.variant) *
                           static_cast<double>(t.rect.area()) *
-                          static_cast<double>(w.held.size() + held_elsewhere + 1);
+                          static_cast<double>(w.held.size() + tiles_elsewhere + 1);
   const bool measured = w.seconds_per_pixel[t.variant] > 0.0 || slowest_[t.variant] > 0.0;
   double budget = std::max(kMinDeadlineSeconds, kDeadlineSlack * expected);
   if (!measured) budget = std::min(budget, kMaxFirstDeadlineSeconds);
@@ -158,6 +173,52 @@ std::optional<std::size_t> Dispatcher::assign(std::size_t worker, double now,
   attempts_.push_back(a);
   w.held.push_back(attempts_.size() - 1);
   return attempts_.size() - 1;
+}
+
+std::size_t Dispatcher::held_units(std::size_t worker) const {
+  const std::vector<std::size_t>& held = workers_[worker].held;
+  std::size_t units = 0;
+  for (std::size_t i = 0; i < held.size(); ++i) {
+    bool seen = false;
+    for (std::size_t j = 0; j < i && !seen; ++j)
+      seen = attempts_[held[j]].lease == attempts_[held[i]].lease;
+    units += !seen;
+  }
+  return units;
+}
+
+std::optional<std::size_t> Dispatcher::assign(std::size_t worker, double now) {
+  const std::vector<std::size_t> lease = assign_lease(worker, now, 0, 0, 1);
+  if (lease.empty()) return std::nullopt;
+  return lease.front();
+}
+
+std::vector<std::size_t> Dispatcher::assign_lease(std::size_t worker, double now,
+                                                  std::size_t units_elsewhere,
+                                                  std::size_t tiles_elsewhere,
+                                                  std::size_t max_tiles) {
+  std::vector<std::size_t> lease;
+  WorkerRecord& w = workers_[worker];
+  if (!w.alive || held_units(worker) + units_elsewhere >= w.capacity()) return lease;
+  const std::optional<std::size_t> first = next_task(w);
+  if (!first) return lease;
+  const std::uint64_t id = ++leases_;
+  lease.push_back(start(worker, *first, now, tiles_elsewhere, id));
+  // As many tiles as the first one's measured cost says make kLeaseSeconds of work; before the
+  // variant has a measured tile, one (an estimate from the job alone can be off by 10x).
+  const Task& t = tasks_[*first];
+  const double measured = w.seconds_per_pixel[t.variant] > 0.0 ? w.seconds_per_pixel[t.variant]
+                                                               : slowest_[t.variant];
+  if (!(measured > 0.0)) return lease;
+  const double tile_seconds = measured * static_cast<double>(t.rect.area());
+  const auto wanted = static_cast<std::size_t>(
+      std::clamp(kLeaseSeconds / std::max(tile_seconds, 1e-9), 1.0, static_cast<double>(max_tiles)));
+  while (lease.size() < wanted) {
+    const std::optional<std::size_t> next = next_task(w, t.variant);
+    if (!next) break;
+    lease.push_back(start(worker, *next, now, tiles_elsewhere, id));
+  }
+  return lease;
 }
 
 void Dispatcher::release(std::size_t attempt) {

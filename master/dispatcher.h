@@ -50,6 +50,7 @@ struct Attempt {
   AttemptId id;
   std::size_t task = 0;
   std::size_t worker = 0;
+  std::uint64_t lease = 0;  ///< the lease it went out in (1, 2, ...): one message, one unit of credit
   AttemptState state = AttemptState::in_flight;
   double dispatch = 0.0;        ///< the request left the master
   double deadline = 0.0;        ///< past it, the tile is dispatched again elsewhere
@@ -107,8 +108,13 @@ inline constexpr int kMaxFailures = 3;
 /// The most workers alive at once: a READY past it is refused, so that a flood of connections
 /// cannot grow the master's records without bound.
 inline constexpr std::size_t kMaxWorkers = 4096;
-/// A worker's credit before it has returned anything: one tile rendering, one waiting.
+/// A worker's credit before it has returned anything: one lease rendering, one waiting.
 inline constexpr std::size_t kInitialCredit = 2;
+/// A lease (issue 15, docs/farm.md "Leases"): the tiles one message hands a worker, as many as
+/// the best estimate says take about this long on it (the variant's own tiles measured in this
+/// job; before any is, one tile), and never more than kMaxLeaseTiles. Credit counts leases.
+inline constexpr double kLeaseSeconds = 0.004;
+inline constexpr std::size_t kMaxLeaseTiles = 16;
 /// An attempt's deadline: kDeadlineSlack times its expected time, and never less than this.
 inline constexpr double kMinDeadlineSeconds = 5.0;
 inline constexpr double kDeadlineSlack = 4.0;
@@ -130,9 +136,19 @@ class Dispatcher {
   /// The live worker on this connection.
   std::optional<std::size_t> find(const std::string& identity) const;
 
-  /// The next attempt for `worker` if it has credit and a tile waits; the attempt is in flight.
-  /// `held_elsewhere` is what the worker holds of other jobs on the farm: its credit bounds both.
-  std::optional<std::size_t> assign(std::size_t worker, double now, std::size_t held_elsewhere = 0);
+  /// The next attempt for `worker` if it has credit and a tile waits; the attempt is in flight
+  /// (a lease of one tile).
+  std::optional<std::size_t> assign(std::size_t worker, double now);
+  /// The next lease for `worker` if it has credit and a tile waits: up to `max_tiles` attempts,
+  /// sized by kLeaseSeconds, all in flight. `units_elsewhere` and `tiles_elsewhere` are the leases
+  /// and tiles the worker holds of other jobs on the farm: its credit bounds its leases of all
+  /// jobs, and its tiles ahead of a new one set that one's deadline.
+  std::vector<std::size_t> assign_lease(std::size_t worker, double now,
+                                        std::size_t units_elsewhere = 0,
+                                        std::size_t tiles_elsewhere = 0,
+                                        std::size_t max_tiles = kMaxLeaseTiles);
+  /// The leases `worker` holds (at least one of whose tiles is unanswered): its used credit.
+  std::size_t held_units(std::size_t worker) const;
   /// Checks a result against the attempt it names. Returns the attempt, now done, or nothing with
   /// `why` saying why it is dropped (unknown, late, from another worker, wrong rectangle, or the
   /// `problem` the master's checks of its pixels found). A wrong rectangle or a problem rejects
@@ -174,6 +190,14 @@ class Dispatcher {
   std::vector<WorkerRecord>& workers() { return workers_; }
 
  private:
+  /// Starts an attempt at `task` on `worker` in lease `lease`, with its deadline.
+  std::size_t start(std::size_t worker, std::size_t task, double now, std::size_t tiles_elsewhere,
+                    std::uint64_t lease);
+  /// The next task `worker` may take (a retry first, then the frames in order), taken off its
+  /// queue; with `variant`, only one of that frame (a lease stays in its frame, so that the next
+  /// frame is ordered by the measured costs of this one, and frames keep their own timings).
+  std::optional<std::size_t> next_task(const WorkerRecord& w,
+                                       std::optional<std::uint32_t> variant = std::nullopt);
   /// Takes the attempt off its worker's list, and off its task's fresh count if it was fresh.
   void release(std::size_t attempt);
   void reject(std::size_t attempt);
@@ -185,7 +209,9 @@ class Dispatcher {
   /// tile order. So no worker idles behind one dear tile at a frame's end.
   void order_by_estimate(std::size_t frame);
   /// The first task in `queue` that `worker` may take (dropping done and taken ones).
-  std::optional<std::size_t> take(std::deque<std::size_t>& queue, const WorkerRecord& worker);
+  /// The first task of `queue` the worker may take (of frame `variant` only, if given).
+  std::optional<std::size_t> take(std::deque<std::size_t>& queue, const WorkerRecord& worker,
+                                  std::optional<std::uint32_t> variant = std::nullopt);
   void count_worker_failure(std::size_t worker);
   void count_tile_failure(std::size_t worker, std::size_t task, const std::string& why);
 
@@ -203,7 +229,12 @@ class Dispatcher {
   /// goes out), then dearest first (order_by_estimate). Done ones (--resume) are skipped.
   std::vector<std::deque<std::size_t>> pending_;
   std::vector<bool> opened_;
+  /// Per frame, how many tiles of the frames before it had been measured when its pending tiles
+  /// were last ordered: a frame opened before its predecessor's tiles came back (a lease can
+  /// empty a frame at once) is ordered again as their costs arrive.
+  std::vector<std::size_t> ordered_with_;
   std::size_t current_ = 0;  ///< the first frame with tiles not yet dispatched
+  std::uint64_t leases_ = 0;  ///< leases handed out so far
   std::vector<std::vector<std::size_t>> done_in_frame_;  ///< accepted attempts, per frame
   std::size_t tiles_per_variant_;
   std::size_t done_ = 0;

@@ -314,12 +314,15 @@ void Farm::receive() {
   for (;;) {
     std::vector<zmq::message_t> parts;
     if (!zmq::recv_multipart(router_, std::back_inserter(parts), zmq::recv_flags::dontwait)) return;
-    // The identity and one message: a peer that sends more is not a solidfarm peer.
-    if (parts.size() != 2) {
-      spdlog::warn("dropped a message of {} frames, not one", parts.size() - 1);
+    // The identity and 1 to kMaxFramesPerMessage frames, each one message of the protocol (a
+    // worker's batch of results): a peer that sends more is not a solidfarm peer.
+    if (parts.size() < 2 || parts.size() > 1 + kMaxFramesPerMessage) {
+      spdlog::warn("dropped a message of {} frames (1 to {} allowed)", parts.size() - 1,
+                   kMaxFramesPerMessage);
       continue;
     }
-    handle(peer_of(parts[0].to_string(), parts[1]), parts[1]);
+    const std::string identity = parts[0].to_string();
+    for (std::size_t i = 1; i < parts.size(); ++i) handle(peer_of(identity, parts[i]), parts[i]);
   }
 }
 
@@ -495,48 +498,62 @@ void Farm::accept(JobRun& job, std::size_t worker, const TileResult& result,
 void Farm::dispatch() {
   for (std::size_t i = 0; i < workers_.size(); ++i) {
     if (!workers_[i].alive) continue;
-    // What the worker holds of every job counts against its one credit.
+    // What the worker holds of every job counts against its one credit (in leases).
     std::vector<std::optional<std::size_t>> in_job(jobs_.size());
-    std::size_t held = 0;
+    std::size_t units = 0, tiles = 0;
     for (std::size_t j = 0; j < jobs_.size(); ++j) {
       in_job[j] = jobs_[j]->dispatcher.find(workers_[i].peer.identity);
-      if (in_job[j]) held += jobs_[j]->dispatcher.workers()[*in_job[j]].held.size();
+      if (!in_job[j]) continue;
+      units += jobs_[j]->dispatcher.held_units(*in_job[j]);
+      tiles += jobs_[j]->dispatcher.workers()[*in_job[j]].held.size();
     }
     for (std::size_t j = 0; j < jobs_.size() && workers_[i].alive; ++j) {
       if (!in_job[j]) continue;
       JobRun& job = *jobs_[j];
       Dispatcher& d = job.dispatcher;
       const std::size_t k = *in_job[j];
-      const std::size_t mine = d.workers()[k].held.size();
-      while (const auto attempt = d.assign(k, job.now(), held - mine)) {
+      for (;;) {
+        const std::size_t mine_units = d.held_units(k), mine_tiles = d.workers()[k].held.size();
+        const std::vector<std::size_t> lease = d.assign_lease(
+            k, job.now(), units - mine_units, tiles - mine_tiles, options_.max_lease_tiles);
+        if (lease.empty()) break;
+        FarmWorker& w = workers_[i];
+        std::vector<std::string> frames;
         std::size_t bytes = 0;
-        if (!d.workers()[k].has_job) {
-          if (!send(i, job.job_frame)) break;
-          d.workers()[k].has_job = true;
+        const bool with_job = !d.workers()[k].has_job;
+        if (with_job) {
+          frames.push_back(job.job_frame);
           bytes += job.job_frame.size();
         }
-        Attempt& a = d.attempts()[*attempt];
-        if (a.id.attempt > 0)
-          spdlog::info("re-dispatched tile {} of frame {} of job {} (attempt {}) to {}", a.id.tile,
-                       a.id.variant, job.job.name, a.id.attempt, d.workers()[k].label);
-        FarmWorker& w = workers_[i];
+        for (std::size_t attempt : lease) {
+          const Attempt& a = d.attempts()[attempt];
+          if (a.id.attempt > 0)
+            spdlog::info("re-dispatched tile {} of frame {} of job {} (attempt {}) to {}",
+                         a.id.tile, a.id.variant, job.job.name, a.id.attempt, d.workers()[k].label);
+          frames.push_back(encode(TileRequest{a.id, d.tasks()[a.task].rect}));
+        }
         if (w.last_job != job.id) {
           // A job boundary on this worker: how long it went without work, if it did.
           if (w.last_job != 0)
             boundaries_.push_back(Boundary{w.ready.worker, w.last_job, job.id,
-                                           std::max(0.0, now() - w.last_result) *
-                                               (held == 0 ? 1.0 : 0.0)});
+                                           tiles == 0 ? std::max(0.0, now() - w.last_result)
+                                                      : 0.0});
           w.last_job = job.id;
           ++w.jobs_served;
         }
-        const std::string frame = encode(TileRequest{a.id, d.tasks()[a.task].rect});
-        if (!send(i, frame)) break;
-        spdlog::debug("dispatched tile {} of frame {} of job {} to {}", a.id.tile, a.id.variant,
-                      job.id, w.ready.worker);
-        ++held;
-        a.bytes_sent = bytes + frame.size();
-        double& first = job.run.first_dispatch[a.id.variant];
-        if (first < 0.0) first = a.dispatch;
+        if (!send(i, frames)) break;
+        if (with_job) d.workers()[k].has_job = true;
+        ++units;
+        tiles += lease.size();
+        for (std::size_t n = 0; n < lease.size(); ++n) {
+          Attempt& a = d.attempts()[lease[n]];
+          // Each tile its request's bytes; the job text, when it went along, on the first.
+          a.bytes_sent = frames[(with_job ? 1 : 0) + n].size() + (n == 0 ? bytes : 0);
+          spdlog::debug("dispatched tile {} of frame {} of job {} to {} (lease {}, {} tiles)",
+                        a.id.tile, a.id.variant, job.id, w.ready.worker, a.lease, lease.size());
+          double& first = job.run.first_dispatch[a.id.variant];
+          if (first < 0.0) first = a.dispatch;
+        }
       }
     }
   }
@@ -590,12 +607,22 @@ bool Farm::answer(const std::string& identity, const std::string& frame) {
 }
 
 bool Farm::send(std::size_t worker, const std::string& frame) {
+  return send(worker, std::vector<std::string>{frame});
+}
+
+bool Farm::send(std::size_t worker, const std::vector<std::string>& frames) {
   FarmWorker& w = workers_[worker];
   try {
     // Credit keeps every pipe short, so a full one means the worker is not reading.
-    if (router_.send(zmq::buffer(w.peer.identity),
-                     zmq::send_flags::sndmore | zmq::send_flags::dontwait) &&
-        router_.send(zmq::buffer(frame), zmq::send_flags::dontwait)) {
+    // A multipart message is queued whole or not at all once its first part is accepted.
+    bool sent = static_cast<bool>(router_.send(
+        zmq::buffer(w.peer.identity), zmq::send_flags::sndmore | zmq::send_flags::dontwait));
+    for (std::size_t n = 0; sent && n < frames.size(); ++n)
+      sent = static_cast<bool>(router_.send(
+          zmq::buffer(frames[n]), n + 1 < frames.size()
+                                      ? zmq::send_flags::sndmore | zmq::send_flags::dontwait
+                                      : zmq::send_flags::dontwait));
+    if (sent) {
       w.sent = now();
       return true;
     }

@@ -46,6 +46,8 @@ struct FarmOptions {
   long max_tile_pixels = 64 * 64;
   /// Whether clients may send a job (a Submit is up to kMaxJobSourceBytes): the service's.
   bool accept_submits = false;
+  /// The most tiles in one lease (1: a message a tile, as before leases).
+  std::size_t max_lease_tiles = kMaxLeaseTiles;
 };
 
 /// The variants a job renders, in the order the protocol numbers them: the reference last.
@@ -168,6 +170,8 @@ class Farm {
   void lose(std::size_t worker, const std::string& farewell);
   void retire_if_blocked(JobRun& job, std::size_t job_worker);
   bool send(std::size_t worker, const std::string& frame);
+  /// Several frames as one ZeroMQ message (a lease): one wake-up and one pipe write for all.
+  bool send(std::size_t worker, const std::vector<std::string>& frames);
   void send_to(const std::string& identity, const std::string& frame);
   bool is_client(const Peer& peer) const;
 

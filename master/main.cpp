@@ -53,6 +53,7 @@ struct RunOptions {
   bool insecure = false;
   bool resume = false;
   bool charts = true;  // draw the report's charts (matplotlib) at the end of the run
+  std::size_t lease_tiles = kMaxLeaseTiles;
 };
 
 static_assert(kMaxJobFileBytes == kMaxJobSourceBytes, "a job file the parser takes fits the wire");
@@ -137,6 +138,7 @@ int run(const RunOptions& options) {
   farm_options.curve = options.curve;
   farm_options.insecure = options.insecure;
   farm_options.max_tile_pixels = static_cast<long>(job.tile) * job.tile;
+  farm_options.max_lease_tiles = options.lease_tiles;
   service_options.run_out = dir;
   service_options.run_resume = options.resume;
   service_options.charts = options.charts;
@@ -193,6 +195,7 @@ struct ServeOptions {
   bool insecure = false;
   bool charts = true;
   long max_tile = 128;
+  std::size_t lease_tiles = kMaxLeaseTiles;
 };
 
 int serve(const ServeOptions& options) {
@@ -211,6 +214,7 @@ int serve(const ServeOptions& options) {
   service_options.farm.insecure = options.insecure;
   service_options.farm.max_tile_pixels = options.max_tile * options.max_tile;
   service_options.farm.accept_submits = true;
+  service_options.farm.max_lease_tiles = options.lease_tiles;
   Service service(service_options);
   fmt::print("serving {} on {}\n", options.state, service.endpoint());
   std::fflush(stdout);
@@ -474,6 +478,12 @@ int main(int argc, char** argv) {
   run_command->add_flag("--resume", options.resume,
                         "keep the finished tiles an earlier run of this job left in DIR/tiles "
                         "and render only the rest");
+  run_command
+      ->add_option("--lease-tiles", options.lease_tiles,
+                   "the most tiles one message hands a worker (a lease, sized to a few ms of "
+                   "work; 1: one tile a message)")
+      ->check(CLI::Range(std::size_t{1}, kMaxLeaseTiles))
+      ->capture_default_str();
   run_command->add_flag("!--no-charts", options.charts,
                         "write the report's tables and maps but draw no charts (seconds of "
                         "matplotlib a run); `report DIR` draws them later");
@@ -506,6 +516,11 @@ int main(int argc, char** argv) {
   serve_command->add_flag("--insecure", serve_options.insecure,
                           "bind beyond loopback without keys: any peer may work and submit");
   serve_command->add_flag("!--no-charts", serve_options.charts, "draw no charts in the reports");
+  serve_command
+      ->add_option("--lease-tiles", serve_options.lease_tiles,
+                   "the most tiles one message hands a worker (1: one tile a message)")
+      ->check(CLI::Range(std::size_t{1}, kMaxLeaseTiles))
+      ->capture_default_str();
   serve_command->add_option("--max-tile", serve_options.max_tile,
                             "the largest tile (pixels a side) a submitted job may use")
       ->check(CLI::Range(1, 1024))

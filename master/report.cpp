@@ -178,7 +178,7 @@ Json parameters(const VariantParams& v) {
           {"compensation", to_string(v.clamp.compensation)}};
 }
 
-Json attempt_json(const Attempt& a, const Dispatcher& dispatcher) {
+Json attempt_json(const Attempt& a, std::size_t sequence, const Dispatcher& dispatcher) {
   const Rect& r = dispatcher.tasks()[a.task].rect;
   const char* state = state_name(a.state);
   Json j = {{"tile", a.id.tile},
@@ -186,6 +186,8 @@ Json attempt_json(const Attempt& a, const Dispatcher& dispatcher) {
             {"rect", {r.x0, r.y0, r.x1, r.y1}},
             {"worker", dispatcher.workers()[a.worker].label},
             {"state", state},
+            {"lease", a.lease},
+            {"sequence", sequence},
             {"dispatch", a.dispatch}};
   if (a.state == AttemptState::done) {
     j["start"] = a.start();
@@ -1078,8 +1080,10 @@ std::string write_report(const Job& job, const FarmRun& run, const Dispatcher& d
     set_pixel_figures(j, run.frames[i], against ? &run.frames[*against] : nullptr, against_full);
     j["timing"] = timing_json(i, run, dispatcher);
     Json attempts = Json::array();
-    for (const Attempt& a : dispatcher.attempts())
-      if (a.id.variant == i) attempts.push_back(attempt_json(a, dispatcher));
+    for (std::size_t n = 0; n < dispatcher.attempts().size(); ++n) {
+      const Attempt& a = dispatcher.attempts()[n];
+      if (a.id.variant == i) attempts.push_back(attempt_json(a, n, dispatcher));
+    }
     j["attempts"] = std::move(attempts);
     frames.push_back(std::move(j));
   }

@@ -6,6 +6,9 @@
 
 #include <gtest/gtest.h>
 
+#include <deque>
+#include <map>
+
 #include <array>
 #include <chrono>
 #include <optional>
@@ -104,27 +107,48 @@ name = "second"
 mode = "gauss"
 order = 8
 )";
-  Process master({kMaster, "run", "--no-charts", job.string(), "--out", (dir.path() / "out").string(),
-                  "--local-workers", "1"},
-                 dir.path() / "master.log");
-  ASSERT_EQ(master.wait(60s), 0) << master.output();
-  const nlohmann::json report = read_report(dir.path() / "out");
-  const auto first_dispatched = [&](std::size_t frame) {
-    int tile = -1;
-    double earliest = 1e300;
-    for (const auto& a : report["variants"][frame]["attempts"])
-      if (a["dispatch"].get<double>() < earliest) {
-        earliest = a["dispatch"].get<double>();
-        tile = a["tile"].get<int>();
-      }
-    return tile;
-  };
-  // The first frame knows nothing yet: tile order. The dear tile is the middle one.
-  EXPECT_EQ(first_dispatched(0), 0);
-  EXPECT_GT(report["variants"][0]["attempts"][4]["evaluations"].get<long>(), 0);
-  EXPECT_EQ(first_dispatched(1), 4);
-  expect_single_process_pixels(job, dir.path() / "out");
+  // With a tile a message (--lease-tiles 1), and with leases: a lease may take the rest of the
+  // first frame at once, and the next frame's first lease may then go out before the dear tile's
+  // cost has come back; from the moment it has, the dear tile goes first.
+  for (const char* lease : {"1", "16"}) {
+    SCOPED_TRACE(std::string("--lease-tiles ") + lease);
+    const fs::path out = dir.path() / (std::string("out-") + lease);
+    Process master({kMaster, "run", "--no-charts", job.string(), "--out", out.string(),
+                    "--local-workers", "1", "--lease-tiles", lease},
+                   dir.path() / "master.log");
+    ASSERT_EQ(master.wait(60s), 0) << master.output();
+    const nlohmann::json report = read_report(out);
+    // The first to go out after `after` (seconds since the run began): a lease's tiles share a
+    // dispatch time, so the master's dispatch order (the attempt's "sequence") tells them apart.
+    const auto first_dispatched = [&](std::size_t frame, double after) {
+      int tile = -1;
+      long earliest = -1;
+      for (const auto& a : report["variants"][frame]["attempts"])
+        if (a["dispatch"].get<double>() >= after &&
+            (earliest < 0 || a["sequence"].get<long>() < earliest)) {
+          earliest = a["sequence"].get<long>();
+          tile = a["tile"].get<int>();
+        }
+      return tile;
+    };
+    // The first frame knows nothing yet: tile order. The dear tile is the middle one.
+    EXPECT_EQ(first_dispatched(0, 0.0), 0);
+    const nlohmann::json& dear = report["variants"][0]["attempts"][4];
+    ASSERT_EQ(dear["tile"], 4);
+    EXPECT_GT(dear["evaluations"].get<long>(), 0);
+    if (std::string(lease) == "1") {
+      EXPECT_EQ(first_dispatched(1, 0.0), 4);
+    }
+    EXPECT_EQ(first_dispatched(1, dear["receive"].get<double>()), 4);
+    // No lease is larger than its bound.
+    std::map<long, int> sizes;
+    for (const auto& frame : report["variants"])
+      for (const auto& a : frame["attempts"]) ++sizes[a["lease"].get<long>()];
+    for (const auto& [id, size] : sizes) EXPECT_LE(size, std::stoi(lease)) << "lease " << id;
+    expect_single_process_pixels(job, out);
+  }
 }
+
 
 TEST_P(FarmOverTcp, RemoteWorkersMatchSingleProcessRender) {
   const TcpCase c = GetParam();
@@ -271,18 +295,29 @@ TEST(Farm, WorkerRendersForAnyMasterAndSaysGoodbyeOnSigterm) {
   Process worker({kWorker, "--connect", router.get(zmq::sockopt::last_endpoint), "--threads", "2"},
                  dir.path() / "worker.log");
 
+  // One ZeroMQ message may carry several protocol messages (a batch of results): each frame
+  // after the identity is one.
+  std::deque<Message> received;
   const auto receive = [&](std::chrono::milliseconds timeout) -> std::optional<Message> {
     zmq::pollitem_t item{router.handle(), 0, ZMQ_POLLIN, 0};
     const auto until = Clock::now() + timeout;
     while (Clock::now() < until) {
+      while (!received.empty()) {
+        Message m = std::move(received.front());
+        received.pop_front();
+        if (!std::holds_alternative<Heartbeat>(m)) return m;
+      }
       zmq::poll(&item, 1, 50ms);
       std::vector<zmq::message_t> parts;
       if (!zmq::recv_multipart(router, std::back_inserter(parts), zmq::recv_flags::dontwait))
         continue;
-      std::string error;
-      std::optional<Message> m = decode(parts.back().to_string_view(), error);
-      EXPECT_TRUE(m.has_value()) << error;
-      if (m && !std::holds_alternative<Heartbeat>(*m)) return m;
+      EXPECT_LE(parts.size(), 1 + kMaxFramesPerMessage);
+      for (std::size_t i = 1; i < parts.size(); ++i) {
+        std::string error;
+        std::optional<Message> m = decode(parts[i].to_string_view(), error);
+        EXPECT_TRUE(m.has_value()) << error;
+        if (m) received.push_back(std::move(*m));
+      }
     }
     return std::nullopt;
   };

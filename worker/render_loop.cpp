@@ -178,12 +178,22 @@ void RenderLoop::run() {
       queue_.pop_front();
     }
     RenderOutcome outcome;
+    const Clock::time_point began = Clock::now();
     arena.execute([&] { outcome = process(item); });
     if (outcome.frame.empty() && outcome.error.empty()) continue;  // a job, loaded quietly
+    bool wake = false;
     {
       std::lock_guard lock(mutex_);
+      const Clock::time_point now = Clock::now();
+      if (finished_.empty()) oldest_ = now;
+      const bool urgent = !outcome.error.empty();
       finished_.push_back(std::move(outcome));
+      // Wake the socket thread when nothing more is queued, or when the oldest result would
+      // wait past kMaxResultHoldSeconds for another tile as long as this one.
+      const double held = seconds_between(oldest_, now) + seconds_between(began, now);
+      wake = urgent || queue_.empty() || held >= kMaxResultHoldSeconds;
     }
+    if (!wake) continue;
     const std::uint64_t one = 1;
     [[maybe_unused]] const ssize_t n = write(wake_fd_, &one, sizeof one);
   }

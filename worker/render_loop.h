@@ -31,6 +31,11 @@ struct RenderOutcome {
 /// and the texts of kMaxKeptJobTexts jobs (more than the service has on the farm at once).
 inline constexpr std::size_t kMaxPreparedJobs = 4;
 inline constexpr std::size_t kMaxKeptJobTexts = 32;
+/// A finished tile waits at most this long for the tiles after it, so that a lease's results go
+/// back in few messages (one wake-up of the socket thread and one send for several): the render
+/// thread wakes the socket thread when nothing more is queued, or when the oldest result waiting
+/// would pass this bound before the next tile could finish (judged by the last tile's time).
+inline constexpr double kMaxResultHoldSeconds = 0.005;
 
 class RenderLoop {
  public:
@@ -66,6 +71,7 @@ class RenderLoop {
   std::condition_variable wanted_;
   std::deque<Item> queue_;
   std::vector<RenderOutcome> finished_;
+  std::chrono::steady_clock::time_point oldest_;  ///< when the oldest of finished_ was put there
   bool stopping_ = false;
   /// The prepared jobs (parsed, scene built), most recently used first, at most
   /// kMaxPreparedJobs; and the texts of more, to prepare again after an eviction. Both are

@@ -11,6 +11,7 @@
 #include <filesystem>
 #include <stdexcept>
 #include <thread>
+#include <utility>
 
 #include <spdlog/spdlog.h>
 #include <zmq.hpp>
@@ -157,6 +158,19 @@ class Connection {
     const std::string frame = encode(message);
     send_frame(frame);
   }
+  /// A batch of results as one ZeroMQ message (at most kMaxFramesPerMessage frames).
+  void send_frames(const std::vector<std::string>& frames) {
+    for (std::size_t n = 0; n < frames.size(); ++n) {
+      const bool more = n + 1 < frames.size();
+      if (!socket_.send(zmq::buffer(frames[n]),
+                        more ? zmq::send_flags::sndmore | zmq::send_flags::dontwait
+                             : zmq::send_flags::dontwait)) {
+        if (handshaken_) spdlog::warn("the master's pipe is full, results were dropped");
+        break;
+      }
+    }
+    sent_ = Clock::now();
+  }
   void send_frame(const std::string& frame) {
     // Before the handshake there is no pipe to the master yet: ZeroMQ has nowhere to queue.
     if (!socket_.send(zmq::buffer(frame), zmq::send_flags::dontwait) && handshaken_)
@@ -267,6 +281,8 @@ int run_worker(const WorkerOptions& options, const std::atomic<bool>& stop) {
     }
 
     if (items[1].revents & ZMQ_POLLIN) {
+      // What finished since the last wake-up goes back as one message (docs/farm.md "Leases").
+      std::vector<std::string> batch;
       for (RenderOutcome& outcome : renderer.take_finished()) {
         if (outcome.session != connection.session()) continue;  // the master has re-dispatched it
         if (!outcome.error.empty()) {
@@ -274,8 +290,10 @@ int run_worker(const WorkerOptions& options, const std::atomic<bool>& stop) {
           connection.say_goodbye(outcome.error);
           return 1;
         }
-        connection.send_frame(outcome.frame);
+        batch.push_back(std::move(outcome.frame));
+        if (batch.size() == kMaxFramesPerMessage) connection.send_frames(std::exchange(batch, {}));
       }
+      if (!batch.empty()) connection.send_frames(batch);
     }
 
     const auto now = Clock::now();

@@ -20,8 +20,13 @@ namespace solidfarm {
 /// 2: Goodbye says whether the peer is refused; TileFailed; every string must be UTF-8; a result
 ///    carries the CPU time its render threads spent.
 /// 3: the service's control messages: Submit, Request, Reply, FilePart (docs/farm.md "The
-///    service").
+///    service"); a ZeroMQ message may hold up to kMaxFramesPerMessage frames, each one message
+///    of this schema (a lease's tile requests, a batch of results: docs/farm.md "Leases").
 inline constexpr std::uint32_t kProtocolVersion = 3;
+
+/// The most frames (each one protocol message) in one ZeroMQ message: a lease's job text and tile
+/// requests, or a worker's batch of results. A message with more is dropped whole.
+inline constexpr std::size_t kMaxFramesPerMessage = 32;
 
 /// ZMQ_MAXMSGSIZE on both ends, and the decoder's own bound: nothing larger is even read.
 inline constexpr std::size_t kMaxMessageBytes = std::size_t{32} << 20;
