@@ -21,6 +21,7 @@
 #include <atomic>
 #include <cstdint>
 #include <thread>
+#include <map>
 #include <vector>
 
 #include <oneapi/tbb/parallel_for.h>
@@ -51,10 +52,11 @@ std::string read_text(const fs::path& path) {
   return s.str();
 }
 
-// jobs/figure8.toml with its Gauss variants only and no reference: the scene tables, then every
-// [[variant]] block whose mode is gauss.
-std::string figure8_gauss_job() {
+// jobs/figure8.toml with the variants of one mode only ("gauss", "point") and no reference; with
+// an empty mode, the whole job (point, Gauss, adaptive and its reference).
+std::string figure8_job(const std::string& mode) {
   const std::string text = read_text(fs::path(SOLIDFARM_SOURCE_DIR) / "jobs" / "figure8.toml");
+  if (mode.empty()) return text;
   const std::string marker = "[[variant]]";
   std::size_t first = text.find(marker);
   std::string preamble = text.substr(0, first);
@@ -67,10 +69,46 @@ std::string figure8_gauss_job() {
   for (std::size_t at = first; at != std::string::npos;) {
     const std::size_t next = text.find(marker, at + marker.size());
     const std::string block = text.substr(at, next == std::string::npos ? next : next - at);
-    if (block.find("mode = \"gauss\"") != std::string::npos) job += block;
+    if (block.find("mode = \"" + mode + "\"") != std::string::npos) job += block;
     at = next;
   }
   return job;
+}
+std::string figure8_gauss_job() { return figure8_job("gauss"); }
+
+// The tail of each frame (issue 15): over the last 5% of the frame's wall time, the share during
+// which both workers were rendering (from report.json's attempts, on the master's clock), averaged
+// over the frames.
+double tail_share(const nlohmann::json& report) {
+  double sum = 0.0;
+  int frames = 0;
+  for (const auto& v : report["variants"]) {
+    std::map<std::string, std::vector<std::pair<double, double>>> busy;
+    double first = 1e300, last = 0.0;
+    for (const auto& a : v["attempts"]) {
+      if (a["state"] != "done") continue;
+      const double s0 = a["start"].get<double>(), s1 = a["end"].get<double>();
+      busy[a["worker"].get<std::string>()].emplace_back(s0, s1);
+      first = std::min(first, a["dispatch"].get<double>());
+      last = std::max(last, s1);
+    }
+    if (busy.size() < 2 || !(last > first)) continue;
+    const double from = last - 0.05 * (last - first);
+    // Sample the window finely: both busy at t when each worker has an interval holding t.
+    constexpr int kSamples = 2000;
+    int both = 0;
+    for (int i = 0; i < kSamples; ++i) {
+      const double t = from + (last - from) * (i + 0.5) / kSamples;
+      int working = 0;
+      for (const auto& [worker, spans] : busy)
+        working += std::any_of(spans.begin(), spans.end(),
+                               [&](const auto& span) { return span.first <= t && t < span.second; });
+      both += working >= 2;
+    }
+    sum += static_cast<double>(both) / kSamples;
+    ++frames;
+  }
+  return frames > 0 ? sum / frames : 0.0;
 }
 
 double seconds_since(Clock::time_point start) {
@@ -83,7 +121,9 @@ void BM_FarmAgainstSingleProcess(benchmark::State& state) {
   fs::create_directories(dir);
   const fs::path job_path = dir / "figure8-gauss.toml";
   // Argument 0 keeps the job's own tile size (32); others show how the round trip's share falls.
-  std::string text = figure8_gauss_job();
+  // Argument 3: 0 figure 8's Gauss variants, 1 its point variants, 2 the whole job.
+  const char* kModes[] = {"gauss", "point", ""};
+  std::string text = figure8_job(kModes[state.range(3)]);
   if (state.range(0) > 0) {
     const std::size_t at = text.find("\ntile = ");
     const std::size_t end = text.find('\n', at + 1);
@@ -95,9 +135,11 @@ void BM_FarmAgainstSingleProcess(benchmark::State& state) {
   const std::string plain = state.range(1) != 0 ? " --bind tcp://127.0.0.1:*" : "";
   const std::string command = std::string(SOLIDFARM_BIN_DIR) + "/solidfarm-master run " +
                               job_path.string() + " --out " + (dir / "out").string() + plain +
-                              " --local-workers 2 --worker-threads 1 --wait-for-workers 2 > " +
+                              " --local-workers 2 --worker-threads 1 --wait-for-workers 2" +
+                              " --no-charts --lease-tiles " + std::to_string(state.range(2)) + " > " +
                               (dir / "master.log").string() + " 2>&1";
   double single = 0.0, farm = 0.0, process = 0.0, bytes = 0.0, master = 0.0, busy = 0.0;
+  double messages = 0.0, tail = 0.0;
   long frames = 0;
   for (auto _ : state) {
     auto start = Clock::now();
@@ -108,8 +150,10 @@ void BM_FarmAgainstSingleProcess(benchmark::State& state) {
       arena.execute([&] {
         for (const VariantParams& v : job.variants)
           benchmark::DoNotOptimize(renderer.render(v, Rect{0, 0, job.width, job.height}));
+        if (job.reference)
+          benchmark::DoNotOptimize(renderer.render(*job.reference, Rect{0, 0, job.width, job.height}));
       });
-      frames = static_cast<long>(job.variants.size());
+      frames = static_cast<long>(job.variants.size() + (job.reference ? 1 : 0));
     }
     single += seconds_since(start);
 
@@ -124,6 +168,8 @@ void BM_FarmAgainstSingleProcess(benchmark::State& state) {
     farm += dispatched;
     bytes += report["farm"]["bytes_per_tile"].get<double>();
     master += report["farm"]["master_seconds_per_tile"].get<double>();
+    messages += report["farm"]["messages_per_tile"].get<double>();
+    tail += tail_share(report);
     // The share of the two workers' dispatch time spent rendering: what the farm's own threads
     // (sockets, ZeroMQ's I/O, the checkpoint) and the waits for a tile leave to the renders.
     double rendered = 0.0;
@@ -142,14 +188,22 @@ void BM_FarmAgainstSingleProcess(benchmark::State& state) {
     state.counters["bytes_per_tile"] = bytes / n;
     state.counters["master_us_per_tile"] = 1e6 * master / n;
     state.counters["render_share"] = busy / n;
+    state.counters["messages_per_tile"] = messages / n;
+    state.counters["tail_both_busy"] = tail / n;
   }
   fs::remove_all(dir);
 }
 BENCHMARK(BM_FarmAgainstSingleProcess)
-    ->Args({0, 0})
-    ->Args({0, 1})
-    ->Args({64, 0})
-    ->Args({64, 1})
+    // {tile (0: the job's 32), 1 = no CURVE, most tiles a lease, 0 Gauss / 1 point / 2 whole job}
+    ->Args({0, 0, 16, 0})
+    ->Args({0, 0, 1, 0})
+    ->Args({0, 1, 16, 0})
+    ->Args({64, 0, 16, 0})
+    ->Args({64, 0, 1, 0})
+    ->Args({0, 0, 16, 1})
+    ->Args({0, 0, 1, 1})
+    ->Args({0, 0, 16, 2})
+    ->Args({0, 0, 1, 2})
     ->UseManualTime()
     ->Unit(benchmark::kMillisecond);
 

@@ -322,6 +322,7 @@ void Farm::receive() {
       continue;
     }
     const std::string identity = parts[0].to_string();
+    ++messages_;
     for (std::size_t i = 1; i < parts.size(); ++i) handle(peer_of(identity, parts[i]), parts[i]);
   }
 }
@@ -488,6 +489,11 @@ void Farm::accept(JobRun& job, std::size_t worker, const TileResult& result,
     return;
   }
   if (job.checkpoint) job.checkpoint->write_later(result.id, payload.to_string_view());
+  ++job.run.results_received;
+  if (job.run.last_message != messages_) {
+    job.run.last_message = messages_;
+    ++job.run.messages_received;
+  }
   job.run.frames[result.id.variant].blit(result.tile);
   job.run.last_receive[result.id.variant] = t;
   Attempt& a = d.attempts()[*done];
@@ -543,6 +549,8 @@ void Farm::dispatch() {
         }
         if (!send(i, frames)) break;
         if (with_job) d.workers()[k].has_job = true;
+        ++job.run.messages_sent;
+        job.run.requests_sent += lease.size();
         ++units;
         tiles += lease.size();
         for (std::size_t n = 0; n < lease.size(); ++n) {

@@ -62,6 +62,11 @@ struct FarmRun {
   std::vector<TileBuffer> frames;                    ///< one per variants_to_render()
   std::vector<double> first_dispatch, last_receive;  ///< per frame, seconds since the job began
   double wall_seconds = 0.0;
+  /// ZeroMQ messages and the protocol messages (frames) in them: leases sent (each with its
+  /// tile requests, and the job text the first time), and messages received holding results.
+  std::size_t messages_sent = 0, requests_sent = 0;
+  std::size_t messages_received = 0, results_received = 0;
+  std::uint64_t last_message = 0;  ///< the farm's serial of the last message a result came in
 };
 
 /// One job on the farm, from its first tile to its last: its tasks and attempts, its frames, its
@@ -177,6 +182,7 @@ class Farm {
 
   FarmOptions options_;
   std::size_t connections_ = 0;  ///< connections seen, to name peers without CURVE
+  std::uint64_t messages_ = 0;   ///< ZeroMQ messages received, a serial for FarmRun's counts
   zmq::context_t context_{1};
   std::unique_ptr<ZapHandler> zap_;  ///< before the router: it must answer the router's first peer
   zmq::socket_t router_;

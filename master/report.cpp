@@ -1106,6 +1106,12 @@ std::string write_report(const Job& job, const FarmRun& run, const Dispatcher& d
                    {"bytes_sent", sent},
                    {"bytes_received", received},
                    {"bytes_per_tile", static_cast<double>(sent + received) / tiles},
+                   // Leases: ZeroMQ messages a tile each way (docs/farm.md "Leases").
+                   {"messages_sent", run.messages_sent},
+                   {"messages_received", run.messages_received},
+                   {"messages_per_tile",
+                    static_cast<double>(run.messages_sent + run.messages_received) /
+                        static_cast<double>(std::max<std::size_t>(1, run.requests_sent))},
                    {"master_seconds_per_tile", master_total / tiles},
                    {"master_seconds_per_tile_max", master_max},
                    {"workers", std::move(workers)}}},

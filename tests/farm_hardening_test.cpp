@@ -6,7 +6,10 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <chrono>
+#include <deque>
+#include <map>
 #include <cmath>
 #include <functional>
 #include <limits>
@@ -471,6 +474,88 @@ TEST(FarmHardening, AMasterWithNoWorkerSaysSo) {
   EXPECT_NE(farm.master->output().find("waiting for workers to connect to " + farm.endpoint),
             std::string::npos)
       << farm.master->output();
+}
+
+}  // namespace
+}  // namespace solidfarm
+
+namespace solidfarm {
+namespace {
+
+using namespace farm_harness;
+
+// Issue 15: a worker that dies in the middle of a lease (some of its tiles answered, the rest
+// not) loses only the rest, which go to another worker; every tile is assembled exactly once.
+TEST(FarmLeases, AWorkerThatDiesMidLeaseLosesOnlyItsUnansweredTiles) {
+  LoopbackFarm farm(1);
+  ASSERT_FALSE(farm.endpoint.empty()) << farm.master->output();
+  const Job job = load_job(farm.job.string());
+  const Renderer renderer(job);
+  const auto answer = [&](FakeWorker& w, const TileRequest& tile) {
+    TileResult r;
+    r.id = tile.id;
+    r.tile = renderer.render(job.variants[tile.id.variant], tile.rect);
+    r.tile.seconds = 1e-5;  // what it says its render took: the master sizes leases by it
+    w.send(r);
+  };
+  std::size_t answered = 0, dropped = 0;
+  {
+    FakeWorker dying(farm.endpoint, Ready{"dying", "fake", 1});
+    // A real worker's loop, by hand: every message's tiles are one lease. The first leases are
+    // answered whole; the first of several tiles is answered in half, and the peer vanishes
+    // (no goodbye: the master finds it silent).
+    const auto until = Clock::now() + 30s;
+    bool died = false;
+    while (!died && Clock::now() < until) {
+      zmq::pollitem_t item{dying.socket.handle(), 0, ZMQ_POLLIN, 0};
+      zmq::poll(&item, 1, 50ms);
+      std::vector<TileRequest> lease;
+      zmq::message_t frame;
+      while (dying.socket.recv(frame, zmq::recv_flags::dontwait)) {
+        std::string error;
+        const std::optional<Message> m = decode(frame.to_string_view(), error);
+        if (m && std::holds_alternative<TileRequest>(*m)) lease.push_back(std::get<TileRequest>(*m));
+        if (!frame.more()) break;  // the end of one ZeroMQ message: one lease
+      }
+      if (lease.size() >= 4) {
+        for (std::size_t i = 0; i < lease.size() / 2; ++i) answer(dying, lease[i]);
+        answered += lease.size() / 2;
+        dropped = lease.size() - lease.size() / 2;
+        died = true;
+      } else {
+        for (const TileRequest& t : lease) answer(dying, t);
+        answered += lease.size();
+      }
+      dying.send(Heartbeat{});
+    }
+    ASSERT_TRUE(died) << "no lease of 4 or more tiles came: " << farm.master->output();
+  }
+  Process& rescuer = farm.add_worker();
+  ASSERT_EQ(farm.master->wait(60s), 0) << farm.master->output();
+  EXPECT_EQ(rescuer.wait(10s), 0) << rescuer.output();
+  expect_single_process_pixels(farm.job, farm.out());
+  const nlohmann::json report = read_report(farm.out());
+  std::vector<std::string> done = done_tiles(report);
+  std::sort(done.begin(), done.end());
+  EXPECT_EQ(std::adjacent_find(done.begin(), done.end()), done.end()) << "a tile assembled twice";
+  EXPECT_EQ(done.size(), report["farm"]["tiles"].get<std::size_t>());
+  // The dying peer's half-answered lease: its answered tiles done, the others lost.
+  std::map<long, std::pair<int, int>> leases;  // lease -> (done, lost) of the dying peer
+  for (const auto& frame : report["variants"])
+    for (const auto& a : frame["attempts"]) {
+      if (a["worker"] != "dying") continue;
+      auto& [d, l] = leases[a["lease"].get<long>()];
+      d += a["state"] == "done";
+      l += a["state"] == "lost";
+    }
+  int partial = 0;
+  for (const auto& [id, counts] : leases)
+    if (counts.first > 0 && counts.second > 0) {
+      ++partial;
+      EXPECT_EQ(static_cast<std::size_t>(counts.second), dropped) << "lease " << id;
+    }
+  EXPECT_EQ(partial, 1) << report["farm"].dump(1);
+  EXPECT_GT(answered, 0u);
 }
 
 }  // namespace
