@@ -77,24 +77,28 @@ std::string figure8_job(const std::string& mode) {
 std::string figure8_gauss_job() { return figure8_job("gauss"); }
 
 // The tail of each frame (issue 15): over the last 5% of the frame's wall time, the share during
-// which both workers were rendering (from report.json's attempts, on the master's clock), averaged
-// over the frames.
+// which both workers were rendering (any frame's tiles; from report.json's attempts, on the
+// master's clock), averaged over the frames. The last frame's tail is the job's.
 double tail_share(const nlohmann::json& report) {
+  // Each worker's renders, of every frame: at a frame's end a worker may be on the next one.
+  std::map<std::string, std::vector<std::pair<double, double>>> busy;
+  for (const auto& v : report["variants"])
+    for (const auto& a : v["attempts"])
+      if (a["state"] == "done")
+        busy[a["worker"].get<std::string>()].emplace_back(a["start"].get<double>(),
+                                                          a["end"].get<double>());
   double sum = 0.0;
   int frames = 0;
   for (const auto& v : report["variants"]) {
-    std::map<std::string, std::vector<std::pair<double, double>>> busy;
     double first = 1e300, last = 0.0;
     for (const auto& a : v["attempts"]) {
       if (a["state"] != "done") continue;
-      const double s0 = a["start"].get<double>(), s1 = a["end"].get<double>();
-      busy[a["worker"].get<std::string>()].emplace_back(s0, s1);
       first = std::min(first, a["dispatch"].get<double>());
-      last = std::max(last, s1);
+      last = std::max(last, a["end"].get<double>());
     }
     if (busy.size() < 2 || !(last > first)) continue;
     const double from = last - 0.05 * (last - first);
-    // Sample the window finely: both busy at t when each worker has an interval holding t.
+    // Sample the window finely: both busy at t when each worker has a render holding t.
     constexpr int kSamples = 2000;
     int both = 0;
     for (int i = 0; i < kSamples; ++i) {

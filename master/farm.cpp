@@ -30,6 +30,8 @@ constexpr int kReceiveHighWater = 64;
 // The name prefix the ZAP handler gives the service's client keys (a worker key's name, a file
 // name, cannot hold a '/').
 constexpr std::string_view kClientPrefix = "client/";
+// The job boundaries the farm remembers (status shows them).
+constexpr std::size_t kMaxBoundaries = 1000;
 
 // The job's own estimate of a pixel's render time, for deadlines before any tile has come back
 // (docs/farm.md "Deadlines"): the most texture evaluations the variant's mode can spend on a
@@ -300,6 +302,12 @@ void Farm::turn(std::chrono::milliseconds slice, bool may_dispatch) {
   }
   if (may_dispatch) dispatch();
   keep_alive();
+  // A service runs for weeks and workers come and go: the records of those gone are dropped (each
+  // job's Dispatcher keeps its own for its report), and the boundaries kept are the latest.
+  std::erase_if(workers_, [](const FarmWorker& w) { return !w.alive; });
+  if (boundaries_.size() > kMaxBoundaries)
+    boundaries_.erase(boundaries_.begin(),
+                      boundaries_.begin() + static_cast<std::ptrdiff_t>(boundaries_.size() - kMaxBoundaries));
 }
 
 void Farm::say_goodbye(const std::string& reason) {

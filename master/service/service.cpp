@@ -98,6 +98,7 @@ std::int64_t Service::submit(const std::string& source, const std::string& origi
                                        split_into_tiles(job.width, job.height, job.tile).size());
   const std::int64_t id =
       queue_.add(job.name, origin, client, source, job_hash(source), priority, tiles, unix_now());
+  maybe_runnable_ = true;
   spdlog::info("job {} ({}, from {}) queued by {} at priority {}: {} tiles", id, job.name, origin,
                client.empty() ? "this process" : client, priority, tiles);
   return id;
@@ -114,6 +115,11 @@ void Service::commit_written(JobRun& job) {
 }
 
 void Service::activate() {
+  if (farm_.alive() != workers_seen_) {
+    workers_seen_ = farm_.alive();
+    maybe_runnable_ = true;
+  }
+  if (!maybe_runnable_) return;
   for (;;) {
     if (farm_.jobs().size() >= kMaxActiveJobs) return;
     // A job starts when a worker can take its first tile: until then the queue, not the farm,
@@ -136,7 +142,10 @@ void Service::activate() {
         next = std::move(q);
         break;
       }
-    if (!next) return;
+    if (!next) {
+      maybe_runnable_ = false;
+      return;
+    }
     // A restarted service resumes what it was running: its tiles on disk are kept.
     const bool resume = next->state == JobState::running || (single_ && options_.run_resume);
     std::unique_ptr<JobRun> run;
@@ -175,6 +184,7 @@ void Service::activate() {
 
 void Service::end(std::unique_ptr<JobRun> job) {
   commit_written(*job);
+  maybe_runnable_ = true;
   if (single_) {
     ended_.push_back(std::move(job));
     return;
@@ -228,6 +238,7 @@ void Service::collect_finished(bool wait) {
       }
     }
     it = finishing_.erase(it);
+    maybe_runnable_ = true;
   }
 }
 
@@ -476,6 +487,7 @@ void Service::control(const Peer& peer, const Message& message) {
     } else {
       // Off the farm at once: no tile of it goes out after this answer, its late results are
       // dropped, and the next job comes on in this same turn of the loop.
+      maybe_runnable_ = true;
       std::unique_ptr<JobRun> removed = farm_.remove(id);
       if (removed) commit_written(*removed);
       queue_.finish(id, JobState::cancelled, "cancelled by " + client, unix_now());

@@ -96,6 +96,11 @@ class Service {
   std::vector<std::unique_ptr<JobRun>> ended_;
   std::vector<std::unique_ptr<Finishing>> finishing_;
   double logged_ = 0.0;
+  /// Whether the queue may hold a job that could come on the farm: set by whatever could make
+  /// one (a submit, a job ending or cancelled, a worker joining, a start), cleared when the queue
+  /// was asked and had none, so that a long queue is not read every turn of the loop.
+  bool maybe_runnable_ = true;
+  std::size_t workers_seen_ = 0;
 };
 
 /// Writes a finished job's images and report into its folder (the same for run and serve).
