@@ -6,6 +6,7 @@
 #include <xmmintrin.h>
 
 #include <algorithm>
+#include <array>
 #include <cassert>
 #include <chrono>
 #include <cmath>
@@ -14,6 +15,7 @@
 
 #include "core/render/camera.h"
 #include "core/quadrature/kernel.h"
+#include "core/quadrature/composite.h"
 #include "core/quadrature/cubature.h"
 #include "core/quadrature/quadrature.h"
 #include "core/render/scene.h"
@@ -153,6 +155,15 @@ struct Renderer::Impl {
     return {};
   }
 
+  // The weight's equivalent box (docs/octave.md), taken once: the Gaussian's needs exp and erf.
+  static double averaging(Weight weight) {
+    static const std::array<double, 3> factor = {
+        equivalent_box_factor(pixel_filter_second_moment(Weight::box)),
+        equivalent_box_factor(pixel_filter_second_moment(Weight::bartlett)),
+        equivalent_box_factor(pixel_filter_second_moment(Weight::gaussian))};
+    return factor[std::size_t(weight)];
+  }
+
   Filtered filter(const VariantParams& variant, const Camera& camera, const Ray& ray,
                   const Hit& hit) const {
     const Body& body = scene->bodies()[hit.body];
@@ -182,21 +193,36 @@ struct Renderer::Impl {
       texture.eval(c, u, v, w, uvw, out);
     };
     QuadratureResult result;
-    if (variant.mode == Mode::octave) {
-      // docs/octave.md: the octaves longer than the footprint by Gauss over the kernel, the rest
-      // by their statistics; one evaluation when nothing is left to integrate.
-      const OctaveFootprint octave{clamp_width(box), slice_octave_means[std::size_t(hit.body)]};
-      if (texture.octave_constant(octave)) {
-        const Vec3 centre[1] = {};
-        Rgb value[1];
-        texture.eval_octave(c, u, v, w, centre, octave, value);
-        return {value[0], 1, bounded};
+    if (variant.mode == Mode::octave && texture.octave_filters()) {
+      // docs/octave.md: each octave kept or replaced by the error its replacement would leave,
+      // the kept ones integrated by composite Gauss panels as fine as the finest of them; one
+      // evaluation when nothing is left to integrate.
+      const std::array<double, 3> extent{2.0 * box.half_u, 2.0 * box.half_v, 2.0 * box.half_w};
+      const OctavePlan plan = texture.octave_plan({extent, averaging(variant.weight),
+                                                   variant.adaptive.tolerance,
+                                                   slice_octave_means[std::size_t(hit.body)]});
+      auto octave_integrand = [&](std::span<const Vec3> uvw, std::span<Rgb> out) {
+        texture.eval_octave(c, u, v, w, uvw, plan, out);
+      };
+      if (plan.constant) {
+        result = integrate_point(octave_integrand, Vec3{});
+      } else {
+        bool capped = false;
+        const Panels3 panels =
+            octave_panels(extent, plan.resolve_frequency, variant.gauss,
+                          std::max(variant.adaptive.budget, 1L), capped);
+        result = integrate_composite(octave_integrand, variant.weight, variant.gauss, panels);
+        result.unresolved = capped;
       }
-      result = integrate_gauss(
-          [&](std::span<const Vec3> uvw, std::span<Rgb> out) {
-            texture.eval_octave(c, u, v, w, uvw, octave, out);
-          },
-          variant.weight, variant.gauss);
+    } else if (variant.mode == Mode::gauss && variant.kernel == KernelKind::pixel &&
+               box.half_w == 0.0) {
+      // A flat pixel kernel: its n nodes along w would be one point, so n x n of them (issue 14).
+      Panels3 flat;
+      flat.flat[2] = true;
+      result = integrate_composite(integrand, variant.weight, variant.gauss, flat);
+    } else if (variant.mode == Mode::octave) {
+      // Shells: no octave list to split (docs/octave.md): plain Gauss over the kernel.
+      result = integrate_gauss(integrand, variant.weight, variant.gauss);
     } else if (variant.mode == Mode::gauss) {
       result = integrate_gauss(integrand, variant.weight, variant.gauss);
     } else {

@@ -14,20 +14,63 @@ struct Allowed {
   std::uint32_t fewest = 0;  ///< of a textured pixel (a background or flat pixel spends 0)
   std::uint32_t most = 0;
   std::uint8_t flags = 0;  ///< the bits the variant can set
-  bool ends_only = false;  ///< only `fewest` or `most`, never a count between (octave mode)
+  /// Gauss: only the node counts of its rule (n^3, or n^2 on a flat pixel kernel); octave: 1, n^3
+  /// (shells) or a count the composite rule makes (composite_count).
+  enum class Counts { range, gauss, octave } counts = Counts::range;
+  std::uint32_t points = 0;  ///< Gauss points per axis (order, x 2 split)
+  bool flat = false;         ///< a pixel may have a flat box (2 axes of nodes)
+  bool solid = false;        ///< a pixel may have a box of 3 axes of nodes
 };
+
+// Whether `count` is one the composite rule can spend (composite.h): per non-flat axis the order
+// times the pieces, an odd number of them (a centre piece and pairs) or, split at the kink, pairs
+// of the doubled rule; `axes` is how many axes are not flat.
+bool composite_count(std::uint64_t count, const GaussParams& gauss, int axes) {
+  std::uint64_t unit = 1;
+  for (int k = 0; k < axes; ++k) unit *= std::uint64_t(gauss.order) * (gauss.split_kink ? 2 : 1);
+  if (count % unit != 0) return false;
+  return gauss.split_kink || (count / unit) % 2 == 1;
+}
+
+bool count_allowed(const Allowed& a, const VariantParams& v, std::uint32_t e) {
+  if (e < a.fewest || e > a.most) return false;
+  const std::uint64_t n = a.points;
+  switch (a.counts) {
+    case Allowed::Counts::range:
+      return true;
+    case Allowed::Counts::gauss:
+      return (a.solid && e == n * n * n) || (a.flat && e == n * n);
+    case Allowed::Counts::octave:
+      return e == 1 || e == n * n * n || (a.flat && composite_count(e, v.gauss, 2)) ||
+             (a.solid && composite_count(e, v.gauss, 3));
+  }
+  return false;
+}
 
 Allowed allowed(const VariantParams& v) {
   // K_surf and the pixel kernel bound their extent near grazing; K_ray never does.
   const std::uint8_t bounded = v.kernel != KernelKind::ray ? kBounded : 0;
+  const auto points = static_cast<std::uint32_t>(v.gauss.order * (v.gauss.split_kink ? 2 : 1));
+  // Which boxes a pixel can have: K_surf's w_o is the depth itself; K_ray's and the pixel kernel's
+  // third axis is min(depth, exit - entry), zero where a ray leaves at once.
+  const bool flat = v.depth == 0.0 || v.kernel != KernelKind::surface;
+  const bool solid = v.depth > 0.0;
   switch (v.mode) {
     case Mode::point:
       return {1, 1, 0};
     case Mode::clamp:
       return {1, 1, bounded};
     case Mode::gauss: {
-      const auto points = static_cast<std::uint32_t>(v.gauss.order * (v.gauss.split_kink ? 2 : 1));
-      return {points * points * points, points * points * points, bounded};
+      // The paper's kernels always spend n^3; a flat pixel kernel n^2 (its w nodes would coincide).
+      const bool pixel = v.kernel == KernelKind::pixel;
+      Allowed a{pixel && flat ? points * points : points * points * points,
+                points * points * points, bounded};
+      a.counts = Allowed::Counts::gauss;
+      a.points = points;
+      a.flat = pixel && flat;
+      a.solid = !pixel || solid;
+      if (!a.solid) a.most = points * points;
+      return a;
     }
     case Mode::adaptive: {
       // The paper's rule starts with 5 x 5 x 3 (75) or 5^3 nodes; the resolving rule with one
@@ -42,10 +85,18 @@ Allowed allowed(const VariantParams& v) {
               static_cast<std::uint8_t>(bounded | kUnresolved | kCoarseNodes)};
     }
     case Mode::octave: {
-      // Gauss's node count where some octave is integrated (or a colour map varies), one
-      // evaluation where every octave is replaced by its statistics: nothing in between.
-      const auto points = static_cast<std::uint32_t>(v.gauss.order * (v.gauss.split_kink ? 2 : 1));
-      return {1, points * points * points, bounded, true};
+      // One evaluation where every octave is replaced by its statistics; the composite rule's
+      // counts up to the budget (or the fewest its rule spends, if more) where some are kept;
+      // shells, Gauss's n^3. `unresolved` where the panels met their cap or the budget.
+      const long cube = long(points) * points * points;
+      const long most = std::max(v.adaptive.budget, cube);
+      Allowed a{1, static_cast<std::uint32_t>(std::min<long>(most, UINT32_MAX)),
+                static_cast<std::uint8_t>(bounded | kUnresolved)};
+      a.counts = Allowed::Counts::octave;
+      a.points = points;
+      a.flat = flat;
+      a.solid = solid;
+      return a;
     }
     case Mode::supersample: {
       // Each sample spends 0 (background) or 1.
@@ -94,11 +145,11 @@ std::string check_tile(const Job& job, const VariantParams& variant, const TileB
                std::to_string(least_value) + ", " + std::to_string(most_value) + "]";
     }
     const std::uint32_t e = tile.evals[i];
-    if (e != 0 && (e < a.fewest || e > a.most || (a.ends_only && e != a.fewest && e != a.most)))
+    if (e != 0 && !count_allowed(a, variant, e))
       return at(tile, i) + " spent " + std::to_string(e) + " evaluations; a '" + variant.name +
              "' pixel spends 0 or " + std::to_string(a.fewest) +
-             (a.most != a.fewest ? (a.ends_only ? " or " : " to ") + std::to_string(a.most)
-                                 : std::string());
+             (a.most != a.fewest ? " to " + std::to_string(a.most) : std::string()) +
+             (a.counts != Allowed::Counts::range ? ", only what its rule spends" : std::string());
     if (tile.flags[i] & ~a.flags)
       return at(tile, i) + " carries flags " + std::to_string(tile.flags[i]) +
              " that variant '" + variant.name + "' cannot set";

@@ -18,11 +18,12 @@ inline constexpr double kMaxChannelValue = 4.0;
 /// Empty if every pixel of `tile` is something the renderer can produce for `variant` of `job`:
 /// finite channels within [0, C], C = max(kMaxChannelValue, background) (the resolving adaptive
 /// rule, whose weights are not all positive: [-L C, L C], L = 2.111 its weights' absolute sum),
-/// evaluation counts that the
-/// variant's mode can spend (point and clamp 0 or 1, Gauss 0 or its node count, adaptive 0 or
-/// from its rule's first pass to its budget, supersample at most samples^2, octave 0, 1 or Gauss's node count), and only the flags
-/// its mode and kernel set (`bounded` with K_surf or the pixel kernel; `unresolved` and `coarse`
-/// in adaptive mode). Otherwise, what the first offending pixel holds.
+/// evaluation counts that the variant's mode can spend (point and clamp 0 or 1; Gauss 0 or its node
+/// count, n^3, or n^2 on a flat pixel kernel; adaptive 0 or from its rule's first pass to its
+/// budget; supersample at most samples^2; octave 0, 1, n^3 or a count its composite rule makes, up
+/// to its budget), and only the flags its mode and kernel set (`bounded` with K_surf or the pixel
+/// kernel; `unresolved` in adaptive and octave mode, `coarse` in adaptive mode). Otherwise, what
+/// the first offending pixel holds.
 std::string check_tile(const Job& job, const VariantParams& variant, const TileBuffer& tile);
 
 }  // namespace solidfarm

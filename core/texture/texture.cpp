@@ -344,6 +344,7 @@ Rgb marble_spline(double s) {
 Texture::Texture(const TextureParams& params)
     : params_(params), mean_(std::make_shared<MeanCache>()) {
   validate(params_);
+  octaves_ = make_octave_table(params_);
 }
 
 Rgb Texture::eval(const Vec3& p) const {
@@ -437,12 +438,14 @@ struct OctaveTerm {
   Rgb colour;
   double mean = 0.0, variance = 0.0;
   bool is_signed = false;  ///< the noise texture's one octave: noise itself, mean 0
+  double channel = 1.0;    ///< the colour's largest channel
 };
 
 struct OctaveTerms {
   std::array<OctaveTerm, kMaxOctaves> term;
   std::size_t count = 0;
   Rgb base;  ///< what the texture adds to its octaves (the noise texture's grey 0.5)
+  bool grey = true;  ///< every octave white and the base grey: one channel carries the sum
 };
 
 // A replaced octave's statistics where the pixels are: on a lattice slice its own mean (and the
@@ -476,8 +479,26 @@ OctaveTerms octave_terms(const TextureParams& tp, std::span<const double> means)
     case TextureKind::shells:
       break;  // integrated by plain Gauss (Texture::octave_filters)
   }
+  for (std::size_t n = 0; n < t.count; ++n) {
+    OctaveTerm& o = t.term[n];
+    o.channel = std::max({o.colour.r, o.colour.g, o.colour.b});
+    t.grey &= o.colour.r == 1.0 && o.colour.g == 1.0 && o.colour.b == 1.0;
+  }
+  t.grey &= t.base.r == t.base.g && t.base.g == t.base.b;
   return t;
 }
+
+}  // namespace
+
+struct Texture::OctaveTable {
+  OctaveTerms terms;  // with the 3-d statistics; a lattice slice's means replace them per pixel
+};
+
+std::shared_ptr<const Texture::OctaveTable> Texture::make_octave_table(const TextureParams& params) {
+  return std::make_shared<const Texture::OctaveTable>(Texture::OctaveTable{octave_terms(params, {})});
+}
+
+namespace {
 
 // The Fourier series of marble's map g(theta) = marble_spline(sin theta), per channel: c_k for
 // k = 0..kMapHarmonics, from kMapSamples points of one period (the trapezoid rule, exact for the
@@ -509,12 +530,63 @@ const MapSeries& map_series() {
   return series;
 }
 
+// Marble's spline with its first two derivatives in s (Catmull-Rom: piecewise cubic, C1), for
+// the small-spread expansion of the filtered map. Unclamped: the knots lie inside [0, 1].
+struct SplineJet {
+  Rgb value, first, second;
+};
+SplineJet marble_spline_jet(double s) {
+  constexpr int segments = static_cast<int>(kMarbleKnots.size()) - 3;
+  const double t = std::clamp(0.5 * (s + 1.0), 0.0, 1.0) * segments;
+  const int i = std::min(static_cast<int>(t), segments - 1);
+  const double f = t - i, dt = 0.5 * segments;  // dt / ds
+  const auto& k = kMarbleKnots;
+  const std::size_t j = static_cast<std::size_t>(i);
+  SplineJet jet;
+  auto channel = [&](double Rgb::*c) {
+    const double p0 = k[j].*c, p1 = k[j + 1].*c, p2 = k[j + 2].*c, p3 = k[j + 3].*c;
+    const double a = -p0 + p2, b = 2.0 * p0 - 5.0 * p1 + 4.0 * p2 - p3,
+                 d = -p0 + 3.0 * p1 - 3.0 * p2 + p3;
+    jet.value.*c = 0.5 * (2.0 * p1 + a * f + b * f * f + d * f * f * f);
+    jet.first.*c = 0.5 * (a + 2.0 * b * f + 3.0 * d * f * f) * dt;
+    jet.second.*c = 0.5 * (2.0 * b + 6.0 * d * f) * dt * dt;
+  };
+  channel(&Rgb::r);
+  channel(&Rgb::g);
+  channel(&Rgb::b);
+  return jet;
+}
+
+// How far theta is from the nearest angle where g = S(sin theta) has a kink in g'': the spline's
+// inner knots s = -1/2, 0, 1/2 (the ends s = +-1 are where sin turns, and g is smooth there).
+double map_kink_distance(double theta) {
+  constexpr double pi = std::numbers::pi;
+  constexpr std::array<double, 7> kinks = {0.0,          pi / 6.0,       5.0 * pi / 6.0, pi,
+                                           7.0 * pi / 6.0, 11.0 * pi / 6.0, 2.0 * pi};
+  double r = std::fmod(theta, 2.0 * pi);
+  if (r < 0.0) r += 2.0 * pi;
+  double nearest = 2.0 * pi;
+  for (const double k : kinks) nearest = std::min(nearest, std::abs(r - k));
+  return nearest;
+}
+
 }  // namespace
 
-double octave_resolved_weight(double wavelength, double width) {
-  if (!(width > 0.0)) return 1.0;
-  const double x = std::clamp(0.5 * (std::log2(wavelength / width) + 1.0), 0.0, 1.0);
+double octave_residual(const std::array<double, 3>& wavelengths) {
+  double cells = 1.0;
+  for (const double x : wavelengths) cells *= 1.0 + std::max(x, 0.0) / kOctaveCorrelation;
+  return 1.0 / std::sqrt(cells);
+}
+
+double octave_kept_weight(double replacement_error, double tolerance) {
+  if (!(tolerance > 0.0)) return 1.0;
+  if (!(replacement_error > 0.0)) return 0.0;
+  const double x = std::clamp(0.5 * (std::log2(replacement_error / tolerance) + 1.0), 0.0, 1.0);
   return x * x * (3.0 - 2.0 * x);
+}
+
+double equivalent_box_factor(double second_moment) {
+  return std::sqrt(3.0 * second_moment);
 }
 
 double abs_noise_variance() {
@@ -522,6 +594,16 @@ double abs_noise_variance() {
 }
 
 Rgb marble_map_filtered(double theta, double s) {
+  if (s > 0.0 && s <= kMapTaylorSpread && map_kink_distance(theta) >= kMapTaylorReach * s) {
+    // A small spread with no kink of g'' within reach: E g(theta + s Z) = g + (s^2 / 2) g'' to
+    // 0.266 max|g'''| s^3 (docs/octave.md), g'' = S''(sin) cos^2 - S'(sin) sin for g = S(sin).
+    const double u = std::sin(theta), c = std::cos(theta);
+    const SplineJet jet = marble_spline_jet(u);
+    const Rgb second = jet.second * (c * c) - jet.first * u;
+    const Rgb v = jet.value + second * (0.5 * s * s);
+    auto unit = [](double x) { return std::clamp(x, 0.0, 1.0); };
+    return {unit(v.r), unit(v.g), unit(v.b)};
+  }
   const Rgb exact = marble_spline(std::sin(theta));
   if (!(s > 0.0)) return exact;
   // E g(theta + s Z) = sum_k c_k e^{ik theta} e^{-k^2 s^2 / 2}. Written as g(theta) plus the
@@ -548,69 +630,133 @@ Rgb marble_map_filtered(double theta, double s) {
   return {unit(exact.r + sum[0]), unit(exact.g + sum[1]), unit(exact.b + sum[2])};
 }
 
-bool Texture::octave_constant(const OctaveFootprint& footprint) const {
-  if (!octave_filters() || params_.kind == TextureKind::marble) return false;
-  const OctaveTerms t = octave_terms(params_, footprint.octave_means);
-  const double width = footprint.width * params_.scale;
-  for (std::size_t n = 0; n < t.count; ++n)
-    if (octave_resolved_weight(1.0 / t.term[n].frequency, width) > 0.0) return false;
-  return true;
+namespace {
+double marble_spline_slope();  // below, beside finest_wavelength
+}  // namespace
+
+OctavePlan Texture::octave_plan(const OctaveFootprint& footprint) const {
+  static_assert(kMaxOctavesInPlan == std::size_t(kMaxOctaves));
+  const TextureParams& tp = params_;
+  const OctaveTerms& t = octaves_->terms;
+  const bool marble = tp.kind == TextureKind::marble;
+  // How far a unit of an octave's value moves a colour channel: its colour's largest channel, and
+  // for marble the turbulence's amplitude in the sine times the spline's steepest slope.
+  const double gain = marble ? std::abs(tp.amplitude) * marble_spline_slope() : 1.0;
+  OctavePlan plan;
+  plan.count = t.count;
+  Rgb replaced = t.base;  // accumulated here, stored once
+  double replaced_sum = 0.0, variance_sum = 0.0, finest = 0.0;
+  // R_n^2 against the band's ends (tolerance / 2 and 2 tolerance) first: the logarithm is taken
+  // only inside the band.
+  const double low = 0.5 * footprint.tolerance, high = 2.0 * footprint.tolerance;
+  // The box's lengths in texture units over kOctaveCorrelation: times f_n, x_k / kOctaveCorrelation.
+  std::array<double, 3> per_wavelength{};
+  for (int k = 0; k < 3; ++k)
+    per_wavelength[std::size_t(k)] =
+        std::max(footprint.extent[std::size_t(k)] * footprint.averaging * tp.scale, 0.0) /
+        kOctaveCorrelation;
+  const bool keep_all = !(footprint.tolerance > 0.0);
+  for (std::size_t n = 0; n < t.count; ++n) {
+    const OctaveTerm& o = t.term[n];
+    // A lattice slice's own mean, the 3-d mean square kept (docs/octave.md).
+    const double mean = !o.is_signed && n < footprint.octave_means.size()
+                            ? footprint.octave_means[n] : o.mean;
+    const double variance =
+        o.is_signed ? o.variance : std::max(kMeanSquareNoise - mean * mean, 0.0);
+    double cells = 1.0;  // prod_k (1 + x_k / kOctaveCorrelation), as octave_residual
+    for (const double e : per_wavelength) cells *= 1.0 + e * o.frequency;
+    const double scale = o.amplitude * o.channel * gain;
+    const double error_squared = scale * scale * variance / cells;  // R_n^2
+    double w = 1.0;
+    if (!keep_all) {
+      if (!(error_squared > low * low))
+        w = 0.0;
+      else if (error_squared < high * high)
+        w = octave_kept_weight(std::sqrt(error_squared), footprint.tolerance);
+    }
+    plan.weight[n] = w;
+    const double share = o.amplitude * (1.0 - w);
+    replaced += o.colour * (share * mean);
+    replaced_sum += share * mean;
+    variance_sum += share * share * variance;
+    finest = std::max(finest, w * o.frequency);
+  }
+  plan.replaced = replaced;
+  plan.replaced_sum = replaced_sum;
+  if (marble) {
+    plan.spread = std::abs(tp.amplitude) * std::sqrt(variance_sum);
+    finest = std::max(finest, std::abs(tp.frequency) / (2.0 * std::numbers::pi));
+  }
+  plan.resolve_frequency = finest * tp.scale;
+  plan.constant = !marble && finest == 0.0;
+  return plan;
 }
 
 void Texture::eval_octave(const Vec3& origin, const Vec3& a, const Vec3& b, const Vec3& c,
-                          std::span<const Vec3> uvw, const OctaveFootprint& footprint,
+                          std::span<const Vec3> uvw, const OctavePlan& plan,
                           std::span<Rgb> out) const {
   const TextureParams& tp = params_;
   if (!octave_filters()) {
     eval(origin, a, b, c, uvw, out);
     return;
   }
-  const OctaveTerms t = octave_terms(tp, footprint.octave_means);
-  const double width = footprint.width * tp.scale;
-  std::array<double, kMaxOctaves> weight{};
-  // The replaced parts: their mean (a colour, and for marble the turbulence's) and variance.
-  Rgb replaced = t.base;
-  double replaced_t = 0.0, variance_t = 0.0;
-  for (std::size_t n = 0; n < t.count; ++n) {
-    const OctaveTerm& o = t.term[n];
-    weight[n] = octave_resolved_weight(1.0 / o.frequency, width);
-    const double share = o.amplitude * (1.0 - weight[n]);
-    replaced += o.colour * (share * o.mean);
-    replaced_t += share * o.mean;
-    variance_t += share * share * o.variance;
-  }
+  const OctaveTerms& t = octaves_->terms;
   const bool marble = tp.kind == TextureKind::marble;
-  const double spread = std::abs(tp.amplitude) * std::sqrt(variance_t);
-  for (std::size_t begin = 0; begin < uvw.size(); begin += kChunk) {
-    Chunk q;
-    q.count = std::min(kChunk, uvw.size() - begin);
-    for (std::size_t i = 0; i < q.count; ++i) {
+  // The kept octaves; a replaced one costs nothing, its noise is not evaluated.
+  std::array<double, kMaxOctaves> kept_frequency, kept_share;  // the first kept_count are set
+  std::array<const OctaveTerm*, kMaxOctaves> kept_term;
+  std::size_t kept_count = 0;
+  for (std::size_t n = 0; n < plan.count; ++n) {
+    if (!(plan.weight[n] > 0.0)) continue;
+    kept_term[kept_count] = &t.term[n];
+    kept_frequency[kept_count] = t.term[n].frequency;
+    kept_share[kept_count] = t.term[n].amplitude * plan.weight[n];
+    ++kept_count;
+  }
+  // Every (node, kept octave) pair of a batch goes to the fast path in one call, so that a few
+  // nodes with several octaves still fill its vectors.
+  constexpr std::size_t kPairs = 4 * kChunk;
+  const std::size_t nodes_per_batch =
+      kept_count > 0 ? std::max<std::size_t>(1, kPairs / kept_count) : kChunk;
+  alignas(32) double x[kPairs], y[kPairs], z[kPairs];
+  alignas(32) float v[kPairs];
+  alignas(32) double qx[kPairs];  // the nodes' x in texture space, for marble's stripe
+  for (std::size_t begin = 0; begin < uvw.size(); begin += nodes_per_batch) {
+    const std::size_t count = std::min(nodes_per_batch, uvw.size() - begin);
+    std::size_t pairs = 0;
+    for (std::size_t i = 0; i < count; ++i) {
       const Vec3& node = uvw[begin + i];
       const Vec3 p = origin + a * node.x + b * node.y + c * node.z;
-      q.x[i] = (p.x - tp.offset.x) * tp.scale;
-      q.y[i] = (p.y - tp.offset.y) * tp.scale;
-      q.z[i] = (p.z - tp.offset.z) * tp.scale;
-    }
-    std::array<Rgb, kChunk> kept{};
-    std::array<double, kChunk> kept_t{};
-    alignas(32) float v[kChunk];
-    for (std::size_t n = 0; n < t.count; ++n) {
-      if (weight[n] == 0.0) continue;  // replaced whole: no noise to evaluate
-      const OctaveTerm& o = t.term[n];
-      const Chunk scaled = q.scaled(o.frequency);
-      noise(scaled.xs(), scaled.ys(), scaled.zs(), {v, q.count});
-      const double share = o.amplitude * weight[n];
-      for (std::size_t i = 0; i < q.count; ++i) {
-        const double value = o.is_signed ? double(v[i]) : std::abs(double(v[i]));
-        kept_t[i] += share * value;
-        kept[i] += o.colour * (share * value);
+      const Vec3 q = (p - tp.offset) * tp.scale;
+      qx[i] = q.x;
+      for (std::size_t k = 0; k < kept_count; ++k) {
+        const double f = kept_frequency[k];
+        x[pairs] = q.x * f;
+        y[pairs] = q.y * f;
+        z[pairs] = q.z * f;
+        ++pairs;
       }
     }
-    for (std::size_t i = 0; i < q.count; ++i) {
-      out[begin + i] = marble ? marble_map_filtered(tp.frequency * q.x[i] +
-                                                        tp.amplitude * (kept_t[i] + replaced_t),
-                                                    spread)
-                              : replaced + kept[i];
+    if (pairs > 0) noise({x, pairs}, {y, pairs}, {z, pairs}, {v, pairs});
+    for (std::size_t i = 0; i < count; ++i) {
+      const float* values = v + i * kept_count;
+      if (t.grey) {
+        // One channel carries it (turbulence, marble's T, noise): no colour sums.
+        double sum = 0.0;
+        for (std::size_t k = 0; k < kept_count; ++k) {
+          const double value = double(values[k]);
+          sum += kept_share[k] * (kept_term[k]->is_signed ? value : std::abs(value));
+        }
+        out[begin + i] = marble ? marble_map_filtered(tp.frequency * qx[i] +
+                                                          tp.amplitude * (plan.replaced_sum + sum),
+                                                      plan.spread)
+                                : grey(plan.replaced.r + sum);
+        continue;
+      }
+      Rgb colour = plan.replaced;
+      for (std::size_t k = 0; k < kept_count; ++k)
+        colour += kept_term[k]->colour * (kept_share[k] * std::abs(double(values[k])));
+      out[begin + i] = colour;
     }
   }
 }

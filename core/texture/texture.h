@@ -5,6 +5,7 @@
 // below are used elsewhere; extend, do not rename. Names as the job file spells them: core/job/job.h.
 #pragma once
 
+#include <array>
 #include <memory>
 #include <span>
 #include <vector>
@@ -41,13 +42,33 @@ struct ClampParams {
   Compensation compensation = Compensation::none;
 };
 
-/// The `octave` mode's footprint (docs/octave.md): `width` is the footprint's width in world units
-/// (clamp_width of the pixel's kernel box), `octave_means` as for eval_clamped.
+/// The most octaves an OctavePlan holds: kMaxOctaves (below).
+inline constexpr std::size_t kMaxOctavesInPlan = 30;
+
+/// The `octave` mode's footprint (docs/octave.md): the kernel box's full lengths along its three
+/// axes in world units (0 for a flat axis), each times `averaging` (the weight's equivalent box:
+/// equivalent_box_factor), the error a replaced octave may leave (`tolerance`, a colour channel),
+/// and `octave_means` as for eval_clamped.
 struct OctaveFootprint {
-  double width = 0.0;
+  std::array<double, 3> extent{};
+  double averaging = 1.0;
+  double tolerance = 1e-3;
   std::span<const double> octave_means = {};
 };
 
+/// What the `octave` mode does with each of a texture's octaves for one footprint: integrated by
+/// the nodes with the weight w_n, replaced by its statistics for the rest (docs/octave.md).
+struct OctavePlan {
+  std::array<double, kMaxOctavesInPlan> weight{};  ///< w_n, in the order the texture sums them
+  std::size_t count = 0;                           ///< the texture's octaves
+  Rgb replaced;               ///< the base plus the replaced shares' means, a colour
+  double replaced_sum = 0.0;  ///< marble: the replaced shares' mean, in turbulence
+  double spread = 0.0;        ///< marble: |a| times the replaced shares' standard deviation
+  /// The finest frequency the nodes must resolve, per world unit: max_n w_n f_n (marble: and its
+  /// stripe's) times the texture's scale. 0 when nothing varies over the kernel.
+  double resolve_frequency = 0.0;
+  bool constant = false;  ///< every octave replaced and no colour map: one evaluation is exact
+};
 /// A mean colour estimated over a surface, with its standard error per channel (zero if exact).
 struct MeanEstimate {
   Rgb mean;
@@ -76,22 +97,21 @@ class Texture {
   Rgb eval_clamped(const Vec3& p, const ClampParams& clamp,
                    std::span<const double> octave_means = {}) const;
 
-  /// The `octave` mode's integrand (docs/octave.md) at nodes given in a frame, as the frame eval
-  /// above: each octave of wavelength lambda (texture space) is kept with the weight
-  /// octave_resolved_weight(lambda, width) and replaced by its mean for the rest; a colour map
-  /// (marble's spline of sin(k x + a T)) is convolved with a Gaussian of the replaced part's
-  /// variance. With every weight 1 it is eval (to float rounding); with every weight 0 a linear
-  /// texture gives its mean at every node. Shells have no octave statistics of their own here:
-  /// the renderer runs plain Gauss for them (octave_filters()).
+  /// The `octave` mode's split of this texture's octaves for one footprint (docs/octave.md): octave
+  /// n of wavelength lambda_n is kept with the weight octave_kept_weight(R_n, tolerance), R_n its
+  /// replacement error (its colour's share times octave_residual of the box in lambda_n).
+  OctavePlan octave_plan(const OctaveFootprint& footprint) const;
+  /// The `octave` mode's integrand at nodes given in a frame, as the frame eval above: each octave
+  /// kept with its plan's weight and replaced by its mean for the rest; a colour map (marble's
+  /// spline of sin(k x + a T)) is convolved with a Gaussian of the replaced part's variance. With
+  /// every weight 1 it is eval (to float rounding); with every weight 0 a linear texture gives its
+  /// mean at every node. Shells have no octave statistics of their own here: the renderer runs
+  /// plain Gauss for them (octave_filters()).
   void eval_octave(const Vec3& origin, const Vec3& a, const Vec3& b, const Vec3& c,
-                   std::span<const Vec3> uvw, const OctaveFootprint& footprint,
-                   std::span<Rgb> out) const;
+                   std::span<const Vec3> uvw, const OctavePlan& plan, std::span<Rgb> out) const;
   /// Whether the octave mode splits this texture's octaves: false for shells (steps in radius,
   /// whose core is ten times finer than its own octave list says), which it integrates by Gauss.
   bool octave_filters() const { return params_.kind != TextureKind::shells; }
-  /// Whether eval_octave is the same at every node for this footprint (every octave replaced and
-  /// no colour map varying in space): one evaluation then gives the pixel's value exactly.
-  bool octave_constant(const OctaveFootprint& footprint) const;
 
   /// The texture's true spatial mean colour: exact from kMeanAbsNoise for noise, turbulence and
   /// bands; a deterministic Monte Carlo estimate for marble (over the noise's period) and shells
@@ -130,8 +150,11 @@ class Texture {
 
  private:
   struct MeanCache;
+  struct OctaveTable;
+  static std::shared_ptr<const OctaveTable> make_octave_table(const TextureParams& params);
   TextureParams params_;
   std::shared_ptr<MeanCache> mean_;  // shared by copies: a texture's parameters never change
+  std::shared_ptr<const OctaveTable> octaves_;  // the octave mode's split of its octaves
 };
 
 /// A bound on |noise(p)|: gradient noise in N dimensions with gradients of length g stays within
@@ -149,20 +172,39 @@ inline constexpr int kMaxOctaves = 30;
 /// every octave.
 double clamp_octave_weight(double wavelength, double width, bool fade);
 
-/// How much of an octave of wavelength `wavelength` the `octave` mode integrates by quadrature
-/// under a footprint `width` wide (the rest is replaced by the octave's statistics):
-/// smoothstep((log2(wavelength / width) + 1) / 2) clamped to [0, 1]: 0 up to half the width,
-/// 1 from twice the width, continuous (and at most 0.75 per unit of log2 width) between.
-/// A width <= 0 (or NaN) keeps every octave.
-double octave_resolved_weight(double wavelength, double width);
+/// The `octave` mode's model of what replacing an octave by its mean leaves (docs/octave.md, "Which
+/// octaves"): the rms over the texture of (the octave's average over a box) - (its mean), per unit
+/// of the octave's standard deviation, prod_k (1 + x_k / kOctaveCorrelation)^(-1/2), x_k the box's
+/// (equivalent) length along axis k in the octave's wavelengths. 1 for a point, falling as the box
+/// covers more of the octave's cells; a box thin along one axis keeps that axis' factor near 1.
+double octave_residual(const std::array<double, 3>& wavelengths);
+/// The lengths, in an octave's wavelengths, over which its values decorrelate: fitted to |noise|
+/// averaged over the pixels of figure 4's plane (docs/octave.md).
+inline constexpr double kOctaveCorrelation = 0.7;
+
+/// How much of an octave the `octave` mode integrates by its nodes, from the error R that replacing
+/// it would leave against the tolerance: smoothstep((log2(R / tolerance) + 1) / 2) clamped to
+/// [0, 1]: 0 (replaced whole, no noise evaluated) up to R = tolerance / 2, 1 from R = 2 tolerance,
+/// and at most 0.75 per unit of log2 R between. A tolerance <= 0 (or NaN) keeps every octave.
+double octave_kept_weight(double replacement_error, double tolerance);
+
+/// The factor that turns a weight's support into the length of the box filter with its variance
+/// (sqrt(3 m2), m2 its second moment over [-1, 1]): 1 for the box, 0.707 for Bartlett, 0.762 for
+/// the truncated Gaussian.
+double equivalent_box_factor(double second_moment);
 
 /// The variance of |noise| (3-d): kMeanSquareNoise - kMeanAbsNoise^2.
 double abs_noise_variance();
 
 /// marble_spline(sin(theta + s Z)) averaged over Z ~ N(0, 1): the colour map convolved with a
 /// Gaussian of standard deviation s in its argument, from the map's Fourier series tabulated once
-/// (docs/octave.md). Exact (marble_spline(sin theta)) at s = 0.
+/// (docs/octave.md); for s up to kMapTaylorSpread, where no kink of the map's second derivative
+/// lies within kMapTaylorReach s of theta, from its expansion g + (s^2 / 2) g''. Exact
+/// (marble_spline(sin theta)) at s = 0.
 Rgb marble_map_filtered(double theta, double s);
+/// The small-spread expansion's range (docs/octave.md: within 2e-5 of the exact integral there).
+inline constexpr double kMapTaylorSpread = 0.01;
+inline constexpr double kMapTaylorReach = 6.0;
 
 /// Marble's colour spline: a Catmull-Rom spline through the knots listed in docs/textures.md, at
 /// s in [-1, 1] (the value of sin(k x + a t(p))), clamped to [0, 1] per channel.

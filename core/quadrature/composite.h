@@ -1,0 +1,122 @@
+// A composite Gauss rule whose panel width varies continuously: the nodes of the octave mode
+// (docs/octave.md, "The nodes") and of Gauss over a flat pixel kernel. Not in the paper.
+//
+// Each axis of [-1, 1]^3 is cut into panels of width h = 2 / panels in box coordinates, tiled from
+// the centre: a centre panel [-h/2, h/2] and pairs of panels beside it, the outermost pair clipped
+// at +-1 (with `split_kink`, panels [0, h], [h, 2h], ... and their mirror images, so no panel
+// straddles Bartlett's kink). Each piece gets the Gauss-`order` rule. When `panels` grows, a new
+// outer pair appears with zero width: the nodes and weights, and so the integral of any bounded
+// integrand, are continuous in `panels`. At panels <= 1 (<= 2 with split_kink) an axis is the
+// variant's Gauss rule over the whole axis, so a box whose every axis has one panel is integrated
+// exactly as integrate_gauss integrates it. An axis of zero extent (a flat box) gets one node at 0:
+// its n nodes would all be the same point.
+//
+// Like quadrature.h, the weight is applied here and the result is sum(F f) / sum(F); every node
+// handed to the integrand is one evaluation, counted.
+#pragma once
+
+#include <array>
+#include <cstddef>
+#include <span>
+#include <vector>
+
+#include "core/color.h"
+#include "core/vec.h"
+#include "core/quadrature/quadrature.h"
+#include "core/quadrature/weight.h"
+
+namespace solidfarm {
+
+/// The most panels an axis gets (the octave mode's cap; beyond it the pixel is `unresolved`).
+inline constexpr double kMaxPanels = 32.0;
+/// The most pieces an axis of kMaxPanels panels is cut into: a centre piece and 16 pairs (33), or
+/// 16 pairs of halves with split_kink (32).
+inline constexpr int kMaxPieces = 33;
+inline constexpr int kMaxCompositeNodes = kMaxPieces * kMaxGaussOrder;
+
+/// One axis of a composite rule with the weight folded in: a[i] = w_i F(t[i]). Only the first
+/// `count` entries are set: the arrays are left uninitialised, built for every pixel.
+struct CompositeAxis {
+  int count = 0;
+  std::array<double, kMaxCompositeNodes> t, a;
+  double sum = 0.0;  ///< sum of a
+};
+
+/// The axis rule for `panels` (>= 1; values below 1 are taken as 1) panels; `flat`: one node at 0.
+/// Throws std::invalid_argument for an order outside 1..8 or panels above kMaxPanels or NaN.
+CompositeAxis composite_axis(Weight weight, const GaussParams& params, double panels, bool flat);
+/// How many pieces an axis of `panels` panels is cut into: 1 + 2 ceil((panels - 1) / 2), or
+/// 2 ceil(panels / 2) with split_kink (panels below 1 taken as 1).
+int composite_pieces(double panels, bool split_kink);
+/// The nodes composite_axis gives an axis: order x pieces (x 2 split), or 1 when flat.
+int composite_axis_nodes(const GaussParams& params, double panels, bool flat);
+
+/// Panels per axis of a box; an axis with flat[k] gets one node whatever its panels.
+struct Panels3 {
+  std::array<double, 3> panels{1.0, 1.0, 1.0};
+  std::array<bool, 3> flat{false, false, false};
+};
+/// The nodes integrate_composite spends on `p`: the product of the axes' nodes.
+long composite_nodes(const GaussParams& params, const Panels3& p);
+
+/// The octave mode's nodes per wavelength of the finest octave it keeps, along each axis.
+inline constexpr double kOctaveNodesPerWavelength = 2.0;
+
+/// The octave mode's panels (docs/octave.md, "The nodes"): on axis k, extent[k] x frequency x
+/// kOctaveNodesPerWavelength / order panels of `order` Gauss points (two nodes per wavelength of
+/// the finest kept octave, whatever the order), at least 1 and at most kMaxPanels; an axis of zero
+/// extent is flat. If their nodes exceed `budget`, every axis' panels shrink by one factor until
+/// they fit or are all 1. `capped` is set when the cap or the budget acted (the pixel is
+/// `unresolved`).
+Panels3 octave_panels(const std::array<double, 3>& extent, double frequency,
+                      const GaussParams& params, long budget, bool& capped);
+
+namespace detail {
+struct CompositeScratch {
+  std::vector<Vec3> nodes;
+  std::vector<Rgb> colours;
+};
+CompositeScratch& composite_scratch();
+}  // namespace detail
+
+/// The normalised weighted integral over [-1, 1]^3 by the product of the three composite axes.
+/// Nodes go to the integrand in batches of whole (u) planes; the sum runs in node order (u, v, w).
+template <class F>
+QuadratureResult integrate_composite(F&& f, Weight weight, const GaussParams& params,
+                                     const Panels3& p) {
+  const CompositeAxis axes[3] = {composite_axis(weight, params, p.panels[0], p.flat[0]),
+                                 composite_axis(weight, params, p.panels[1], p.flat[1]),
+                                 composite_axis(weight, params, p.panels[2], p.flat[2])};
+  const CompositeAxis &au = axes[0], &av = axes[1], &aw = axes[2];
+  detail::CompositeScratch& scratch = detail::composite_scratch();
+  const std::size_t plane = std::size_t(av.count) * std::size_t(aw.count);
+  const int planes_per_call = int(std::max<std::size_t>(1, detail::kGaussBatch / plane));
+  scratch.nodes.resize(plane * std::size_t(std::min(au.count, planes_per_call)));
+  scratch.colours.resize(scratch.nodes.size());
+
+  Rgb sum;
+  long evaluations = 0;
+  for (int i0 = 0; i0 < au.count; i0 += planes_per_call) {
+    const int i1 = std::min(au.count, i0 + planes_per_call);
+    std::size_t count = 0;
+    for (int i = i0; i < i1; ++i)
+      for (int j = 0; j < av.count; ++j)
+        for (int k = 0; k < aw.count; ++k) scratch.nodes[count++] = {au.t[i], av.t[j], aw.t[k]};
+    f(std::span<const Vec3>(scratch.nodes.data(), count),
+      std::span<Rgb>(scratch.colours.data(), count));
+    evaluations += long(count);
+    const Rgb* c = scratch.colours.data();
+    for (int i = i0; i < i1; ++i) {
+      Rgb plane_sum;
+      for (int j = 0; j < av.count; ++j) {
+        Rgb line;
+        for (int k = 0; k < aw.count; ++k) line += *c++ * aw.a[k];
+        plane_sum += line * av.a[j];
+      }
+      sum += plane_sum * au.a[i];
+    }
+  }
+  return {sum * (1.0 / (au.sum * av.sum * aw.sum)), evaluations, false};
+}
+
+}  // namespace solidfarm
