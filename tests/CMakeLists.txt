@@ -16,6 +16,8 @@ solidfarm_test(noise_test core_texture)
 solidfarm_test(texture_test core_texture)
 solidfarm_test(kernel_test core_quadrature)
 solidfarm_test(quadrature_test core_quadrature core_texture)
+# issue 14: the composite rule of the octave mode and the flat pixel kernel
+solidfarm_test(composite_test core_quadrature)
 solidfarm_test(job_test core_job)
 solidfarm_test(scene_test core_render)
 solidfarm_test(render_test core_render)

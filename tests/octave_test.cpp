@@ -4,13 +4,17 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
+#include <cstdio>
+#include <cstring>
 #include <numbers>
 #include <random>
 #include <string>
 #include <vector>
 
 #include "core/job/job.h"
+#include "core/quadrature/composite.h"
 #include "core/quadrature/kernel.h"
 #include "core/quadrature/quadrature.h"
 #include "core/render/camera.h"
@@ -41,10 +45,16 @@ std::vector<Vec3> nodes() {
   return n;
 }
 
-std::vector<Rgb> octave_values(const Texture& t, double width, std::span<const double> means = {}) {
+// The footprint of that box scaled by `scale` (its lengths 0.1, 0.1, 0.002 world units).
+OctaveFootprint footprint(double scale, double tolerance = 1e-3,
+                          std::span<const double> means = {}) {
+  return {{0.1 * scale, 0.1 * scale, 0.002 * scale}, 1.0, tolerance, means};
+}
+
+std::vector<Rgb> octave_values(const Texture& t, const OctavePlan& plan) {
   const std::vector<Vec3> uvw = nodes();
   std::vector<Rgb> out(uvw.size());
-  t.eval_octave(kOrigin, kA, kB, kC, uvw, {width, means}, out);
+  t.eval_octave(kOrigin, kA, kB, kC, uvw, plan, out);
   return out;
 }
 
@@ -65,8 +75,11 @@ Rgb brute_filtered_map(double theta, double s) {
 TEST(Octave, AllOctavesFinerThanTheFootprintGiveExactlyTheMean) {
   for (const TextureKind kind : {TextureKind::noise, TextureKind::turbulence, TextureKind::bands}) {
     const Texture t = make(kind);
-    EXPECT_TRUE(t.octave_constant({1e6, {}}));
-    for (const Rgb& c : octave_values(t, 1e6)) EXPECT_NEAR(max_abs_diff(c, t.mean()), 0.0, 1e-12);
+    const OctavePlan plan = t.octave_plan(footprint(1e7));
+    EXPECT_TRUE(plan.constant);
+    EXPECT_EQ(plan.resolve_frequency, 0.0);
+    for (std::size_t n = 0; n < plan.count; ++n) EXPECT_EQ(plan.weight[n], 0.0);
+    for (const Rgb& c : octave_values(t, plan)) EXPECT_NEAR(max_abs_diff(c, t.mean()), 0.0, 1e-12);
   }
   // On a lattice slice, the slice's own octave means (Texture::slice_octave_means).
   const Texture t = make(TextureKind::turbulence);
@@ -74,16 +87,19 @@ TEST(Octave, AllOctavesFinerThanTheFootprintGiveExactlyTheMean) {
   ASSERT_EQ(means.size(), 8u);
   double expected = 0.0;
   for (int n = 0; n < 8; ++n) expected += std::ldexp(means[std::size_t(n)], -n);
-  for (const Rgb& c : octave_values(t, 1e6, means)) EXPECT_NEAR(c.r, expected, 1e-12);
+  for (const Rgb& c : octave_values(t, t.octave_plan(footprint(1e7, 1e-3, means))))
+    EXPECT_NEAR(c.r, expected, 1e-12);
   EXPECT_GT(std::abs(expected - turbulence_mean(8)), 1e-4);  // the slice is not the 3-d mean
 }
 
 TEST(Octave, MarbleWithEveryOctaveReplacedIsTheGaussianFilteredMap) {
   const Texture t = make(TextureKind::marble);
-  EXPECT_FALSE(t.octave_constant({1e6, {}}));  // its stripe still varies over the kernel
+  const OctavePlan plan = t.octave_plan(footprint(1e7));
+  EXPECT_FALSE(plan.constant);  // its stripe still varies over the kernel
+  EXPECT_DOUBLE_EQ(plan.resolve_frequency, 1.0 / (2.0 * std::numbers::pi));  // the stripe's
   const double sigma = std::sqrt(abs_noise_variance() * (1.0 - std::pow(0.25, 8)) / 0.75);
   const std::vector<Vec3> uvw = nodes();
-  const std::vector<Rgb> got = octave_values(t, 1e6);
+  const std::vector<Rgb> got = octave_values(t, plan);
   for (std::size_t i = 0; i < uvw.size(); ++i) {
     const Vec3 p = kOrigin + kA * uvw[i].x + kB * uvw[i].y + kC * uvw[i].z;
     const Rgb want = brute_filtered_map(p.x + turbulence_mean(8), sigma);
@@ -98,37 +114,116 @@ TEST(Octave, TheFilteredMapIsTheMapAtZeroAndItsPeriodMeanFarOut) {
       EXPECT_LT(max_abs_diff(marble_map_filtered(theta, s), brute_filtered_map(theta, s)), 2e-4)
           << theta << " " << s;
   }
+  // Small spreads, where the expansion g + s^2/2 g'' serves away from the map's kinks (theta =
+  // 0, pi/6, 5 pi/6, ... mod 2 pi, approached here within a hair) and the series near them.
+  double worst = 0.0;
+  for (double s : {0.001, 0.004, 0.0099})
+    for (int i = 0; i < 400; ++i) {
+      const double theta = -7.0 + 14.0 * i / 400 + (i % 3 == 0 ? 1e-3 : 0.0);
+      worst = std::max(worst, max_abs_diff(marble_map_filtered(theta, s), brute_filtered_map(theta, s)));
+    }
+  for (double kink : {0.0, std::numbers::pi / 6.0, 5.0 * std::numbers::pi / 6.0})
+    for (double off : {-0.05, -0.01, 0.0, 0.01, 0.05})
+      worst = std::max(worst, max_abs_diff(marble_map_filtered(kink + off, 0.008),
+                                           brute_filtered_map(kink + off, 0.008)));
+  std::printf("filtered map at spreads up to 0.01: within %.2e of the direct integral\n", worst);
+  EXPECT_LT(worst, 5e-5);
   Rgb period;
   for (int i = 0; i < 100000; ++i)
     period += marble_spline(std::sin(2.0 * std::numbers::pi * i / 100000)) * 1e-5;
   EXPECT_LT(max_abs_diff(marble_map_filtered(0.7, 20.0), period), 1e-5);  // both numerical
 }
 
-TEST(Octave, AllOctavesCoarserThanTheFootprintGiveTheTextureAtEveryNode) {
+// Every octave kept whole: a footprint far smaller than any wavelength, and a tolerance below what
+// replacing even the faintest octave would leave (octave 7's a_n sd is 1.2e-3; with the default
+// 1e-3 it would be half replaced whatever the footprint, docs/octave.md).
+TEST(Octave, AllOctavesCoarserThanTheFootprintGiveGaussOverTheKernel) {
   for (const TextureKind kind :
        {TextureKind::noise, TextureKind::turbulence, TextureKind::marble, TextureKind::bands}) {
     const Texture t = make(kind);
+    const OctavePlan plan = t.octave_plan(footprint(1e-9, 1e-6));
+    for (std::size_t n = 0; n < plan.count; ++n) EXPECT_EQ(plan.weight[n], 1.0);
     const std::vector<Vec3> uvw = nodes();
     std::vector<Rgb> want(uvw.size());
     t.eval(kOrigin, kA, kB, kC, uvw, want);
-    const std::vector<Rgb> got = octave_values(t, 1e-9);
+    const std::vector<Rgb> got = octave_values(t, plan);
     for (std::size_t i = 0; i < uvw.size(); ++i)
       EXPECT_LT(max_abs_diff(got[i], want[i]), 2e-6) << int(kind) << " node " << i;
+    // And the nodes are Gauss's over the kernel: one panel an axis, the rule bit for bit.
+    const GaussParams gauss{3, false};
+    bool capped = true;
+    const OctaveFootprint fp = footprint(1e-9, 1e-6);
+    const Panels3 panels = octave_panels(fp.extent, plan.resolve_frequency, gauss, 20000, capped);
+    EXPECT_FALSE(capped);
+    auto integrand = [&](std::span<const Vec3> x, std::span<Rgb> out) {
+      t.eval_octave(kOrigin, kA, kB, kC, x, plan, out);
+    };
+    const QuadratureResult composite = integrate_composite(integrand, Weight::box, gauss, panels);
+    const QuadratureResult plain = integrate_gauss(integrand, Weight::box, gauss);
+    EXPECT_EQ(std::memcmp(&composite.value, &plain.value, sizeof(Rgb)), 0) << int(kind);
+    EXPECT_EQ(composite.evaluations, 27);
   }
 }
 
+// The model of what replacing an octave leaves, octave_residual, against the measured spread of
+// |noise| averaged over boxes of a x b wavelengths on random planes (32 x 32 points a box): the
+// fit is 0.7 wavelengths of correlation (docs/octave.md), within a factor of 1.6 either way here.
+TEST(Octave, TheReplacementModelFollowsTheMeasuredResidual) {
+  std::mt19937_64 random(1991);
+  std::uniform_real_distribution<double> u(0.0, 256.0), angle(0.0, 2.0 * std::numbers::pi);
+  const double sd = std::sqrt(abs_noise_variance());
+  std::vector<Vec3> points(32 * 32);
+  std::vector<float> values(points.size());
+  for (const auto& [a, b] : std::vector<std::pair<double, double>>{
+           {0.25, 0.25}, {0.25, 4.0}, {0.5, 2.0}, {1.0, 1.0}, {1.0, 8.0}, {3.0, 3.0}, {6.0, 6.0}}) {
+    double squares = 0.0;
+    constexpr int kBoxes = 300;
+    for (int box = 0; box < kBoxes; ++box) {
+      // A random orthonormal frame: two of its axes span the box.
+      const double t = angle(random), p = angle(random) * 0.5, r = angle(random);
+      const Vec3 n{std::sin(p) * std::cos(t), std::sin(p) * std::sin(t), std::cos(p)};
+      const Vec3 e1 = normalize(cross(n, std::abs(n.x) < 0.9 ? Vec3{1, 0, 0} : Vec3{0, 1, 0}));
+      const Vec3 e2 = cross(n, e1);
+      const Vec3 x = e1 * std::cos(r) + e2 * std::sin(r), y = cross(n, x);
+      const Vec3 origin{u(random), u(random), u(random)};
+      for (int i = 0; i < 32; ++i)
+        for (int j = 0; j < 32; ++j)
+          points[std::size_t(32 * i + j)] =
+              origin + x * (a * ((i + 0.5) / 32 - 0.5)) + y * (b * ((j + 0.5) / 32 - 0.5));
+      noise(points, values);
+      double mean = 0.0;
+      for (float v : values) mean += std::abs(double(v)) / double(values.size());
+      squares += (mean - kMeanAbsNoise) * (mean - kMeanAbsNoise) / kBoxes;
+    }
+    const double measured = std::sqrt(squares) / sd, model = octave_residual({a, b, 0.0});
+    std::printf("box %.2f x %.2f wavelengths: residual measured %.3f, model %.3f\n", a, b,
+                measured, model);
+    EXPECT_LT(model / measured, 1.6) << a << " x " << b;
+    EXPECT_GT(model / measured, 1.0 / 1.6) << a << " x " << b;
+  }
+  EXPECT_EQ(octave_residual({0.0, 0.0, 0.0}), 1.0);
+}
+
+// The band: the weight's slope in log2 R is at most 0.75 (smoothstep over two octaves of R), and
+// R falls with the footprint's scale s at most as fast as s^(-d/2) (d axes with extent), so at
+// fixed nodes the colour moves with the footprint only through the weights:
+//   |delta| <= 0.75 (d / 2) |delta log2 s| sum_n a_n c_n max(mu_n, kNoiseBound - mu_n)
+// per channel (docs/octave.md). A hard switch (w = 1 iff R >= tolerance) jumps by a_n |v - mu|.
 TEST(Octave, TheBandFadesContinuouslyWithTheFootprint) {
-  // The weight's slope in log2 width is at most 0.75 (smoothstep over two octaves of width).
   for (double x = -3.0; x < 3.0; x += 1.0 / 64) {
-    const double w0 = octave_resolved_weight(1.0, std::exp2(x));
-    const double w1 = octave_resolved_weight(1.0, std::exp2(x + 1.0 / 64));
+    const double w0 = octave_kept_weight(std::exp2(x), 1.0);
+    const double w1 = octave_kept_weight(std::exp2(x + 1.0 / 64), 1.0);
     EXPECT_LE(std::abs(w1 - w0), 0.75 / 64 + 1e-12) << x;
   }
-  EXPECT_EQ(octave_resolved_weight(1.0, 0.5), 1.0);
-  EXPECT_EQ(octave_resolved_weight(1.0, 2.0), 0.0);
-  // At fixed nodes (the texture's own change is nil) the colour moves with the width only through
-  // the weights: |delta| <= 0.75 |delta log2 W| sum_n a_n max(mu_n, kNoiseBound - mu_n) per
-  // channel (docs/octave.md). A hard switch between the two would jump by a_n |noise - mu_n|.
+  EXPECT_EQ(octave_kept_weight(0.5, 1.0), 0.0);
+  EXPECT_EQ(octave_kept_weight(2.0, 1.0), 1.0);
+  EXPECT_EQ(octave_kept_weight(1e-300, 0.0), 1.0);  // no tolerance: every octave kept
+  for (double x = -12.0; x < 8.0; x += 0.25) {
+    const double r0 = octave_residual({std::exp2(x), std::exp2(x), 0.02 * std::exp2(x)});
+    const double r1 = octave_residual({std::exp2(x + 0.25), std::exp2(x + 0.25), 0.02 * std::exp2(x + 0.25)});
+    EXPECT_LE(std::log2(r0 / r1), 1.5 * 0.25 + 1e-12) << x;
+    EXPECT_GE(std::log2(r0 / r1), 0.0) << x;
+  }
   const double step = 1.0 / 16;
   for (const TextureKind kind : {TextureKind::turbulence, TextureKind::bands, TextureKind::noise}) {
     const Texture t = make(kind);
@@ -136,11 +231,11 @@ TEST(Octave, TheBandFadesContinuouslyWithTheFootprint) {
     if (kind == TextureKind::turbulence) amplitude = 2.0 * (kNoiseBound - kMeanAbsNoise);
     if (kind == TextureKind::bands) amplitude = 2.0 * (kNoiseBound - kMeanAbsNoise);
     if (kind == TextureKind::noise) amplitude = 0.5 * kNoiseBound;
-    const double bound = 0.75 * step * amplitude + 1e-9;
-    std::vector<Rgb> previous = octave_values(t, std::exp2(-12.0));
+    const double bound = 0.75 * 1.5 * step * amplitude + 1e-9;
+    std::vector<Rgb> previous = octave_values(t, t.octave_plan(footprint(std::exp2(-12.0))));
     double largest = 0.0;
-    for (double x = -12.0 + step; x <= 6.0; x += step) {
-      const std::vector<Rgb> current = octave_values(t, std::exp2(x));
+    for (double x = -12.0 + step; x <= 16.0; x += step) {
+      const std::vector<Rgb> current = octave_values(t, t.octave_plan(footprint(std::exp2(x))));
       for (std::size_t i = 0; i < current.size(); ++i)
         largest = std::max(largest, max_abs_diff(current[i], previous[i]));
       previous = current;
@@ -148,13 +243,76 @@ TEST(Octave, TheBandFadesContinuouslyWithTheFootprint) {
     EXPECT_LE(largest, bound) << int(kind);
     EXPECT_GT(largest, 0.0) << int(kind);
   }
+  // Node by node, for turbulence: with v_n the octave's value at the node, the same argument gives
+  //   |delta f| <= sum_n a_n 0.75 |delta log2 R_n| |v_n - mu|  (0 for an octave outside the band)
+  // which a hard switch (w = 1 iff R >= tolerance, jumping by a_n |v_n - mu|) exceeds.
+  const Texture t = make(TextureKind::turbulence);
+  const std::vector<Vec3> uvw = nodes();
+  std::vector<std::vector<Rgb>> octave_at(8, std::vector<Rgb>(uvw.size()));
+  for (int n = 0; n < 8; ++n) {
+    TextureParams one;
+    one.kind = TextureKind::turbulence;
+    one.octaves = 1;
+    one.scale = std::ldexp(1.0, n);
+    Texture(one).eval(kOrigin, kA, kB, kC, uvw, octave_at[std::size_t(n)]);
+  }
+  const double sd = std::sqrt(abs_noise_variance()), tolerance = 1e-3;
+  auto errors = [&](double x) {  // R_n from the model, for footprint(2^x)
+    std::array<double, 8> r{};
+    const OctaveFootprint fp = footprint(std::exp2(x), tolerance);
+    for (std::size_t n = 0; n < 8; ++n) {
+      std::array<double, 3> wavelengths{};
+      for (std::size_t k = 0; k < 3; ++k) wavelengths[k] = fp.extent[k] * std::ldexp(1.0, int(n));
+      r[n] = std::ldexp(sd, -int(n)) * octave_residual(wavelengths);
+    }
+    return r;
+  };
+  auto hard_values = [&](double x) {
+    const std::array<double, 8> r = errors(x);
+    std::vector<double> out(uvw.size(), 0.0);
+    for (std::size_t i = 0; i < uvw.size(); ++i)
+      for (std::size_t n = 0; n < 8; ++n)
+        out[i] += std::ldexp(r[n] >= tolerance ? octave_at[n][i].r : kMeanAbsNoise, -int(n));
+    return out;
+  };
+  std::vector<Rgb> previous = octave_values(t, t.octave_plan(footprint(std::exp2(-12.0), tolerance)));
+  std::vector<double> previous_hard = hard_values(-12.0);
+  std::array<double, 8> previous_r = errors(-12.0);
+  long hard_breaks = 0, band_steps = 0;
+  for (double x = -12.0 + step; x <= 16.0; x += step) {
+    const std::vector<Rgb> current = octave_values(t, t.octave_plan(footprint(std::exp2(x), tolerance)));
+    const std::vector<double> current_hard = hard_values(x);
+    const std::array<double, 8> r = errors(x);
+    for (std::size_t i = 0; i < uvw.size(); ++i) {
+      double node_bound = 0.0;
+      for (std::size_t n = 0; n < 8; ++n) {
+        const double low = std::min(r[n], previous_r[n]), high = std::max(r[n], previous_r[n]);
+        if (high > 0.5 * tolerance && low < 2.0 * tolerance)
+          node_bound += std::ldexp(0.75 * std::abs(std::log2(r[n] / previous_r[n])), -int(n)) *
+                        std::abs(octave_at[n][i].r - kMeanAbsNoise);
+      }
+      band_steps += node_bound > 0.0;
+      EXPECT_LE(std::abs(current[i].r - previous[i].r), node_bound + 1e-6) << x << " node " << i;
+      hard_breaks += std::abs(current_hard[i] - previous_hard[i]) > node_bound + 1e-6;
+    }
+    previous = current;
+    previous_hard = current_hard;
+    previous_r = r;
+  }
+  std::printf("band at fixed nodes: %ld node-steps inside the band; a hard switch breaks the bound "
+              "at %ld of them\n", band_steps, hard_breaks);
+  EXPECT_GT(band_steps, 100);
+  EXPECT_GT(hard_breaks, 20);
 }
 
-// Along the plane's distance, figure 4's view: pixel to pixel down a column, the real K_surf boxes.
-// The octave value is f = sum_n a_n (w_n G_n + (1 - w_n) mu), G_n octave n's Gauss-3 average over
-// the box; so |f' - f| <= sum_n a_n |G_n' - G_n| (the texture's own change, octave by octave) +
-// sum_n a_n |w_n' - w_n| |G_n - mu| (docs/octave.md; |G_n - mu| <= max(mu, kNoiseBound - mu)),
-// where |w' - w| <= 0.75 |log2(W' / W)| inside the band and 0 outside: no band edge anywhere.
+// Along the plane's distance, figure 4's view: pixel to pixel down a column, the real pixel and
+// K_surf boxes, their own panels. The octave value is f = sum_n a_n (w_n Q_n + (1 - w_n) mu), Q_n
+// octave n's composite average over the pixel's box with the pixel's panels; so
+//   |f' - f| <= sum_n a_n w_n' |Q_n' - Q_n| (the texture's own change, as the nodes see it)
+//             + sum_n a_n |w_n' - w_n| |Q_n - mu|,
+// where |w' - w| <= 0.75 |log2(R_n' / R_n)| where [R_n, R_n'] meets the band (tolerance / 2,
+// 2 tolerance) and 0 elsewhere (docs/octave.md): no band edge anywhere. The panels themselves are
+// continuous in the footprint (Composite.TheIntegralIsContinuousInThePanels).
 TEST(Octave, AdjacentPixelsAlongThePlanesDistanceChangeWithinTheBound) {
   CameraParams view;
   view.eye = {0.0, 1.0, 0.0};
@@ -172,64 +330,76 @@ TEST(Octave, AdjacentPixelsAlongThePlanesDistanceChangeWithinTheBound) {
     one.scale = std::ldexp(4.0, n);
     octave.emplace_back(one);
   }
-  const GaussParams gauss{3, false};
-  const double reach = kNoiseBound - kMeanAbsNoise;  // >= mu: max(mu, bound - mu)
-  double previous_f = 0.0, previous_width = 0.0;
-  std::array<double, 8> previous_g{};
-  int rows = 0, band_rows = 0;
-  for (int y = 239; y >= 0; --y) {
-    const Ray ray = camera.ray(160.5, y + 0.5);
-    if (!(ray.direction.y < 0.0)) continue;  // the sky
-    const double t = -ray.origin.y / ray.direction.y;
-    Footprint f;
-    f.hit = ray.origin + ray.direction * t;
-    f.normal = {0.0, 1.0, 0.0};
-    f.eye = ray.origin;
-    f.ray_direction = ray.direction;
-    f.camera_right = camera.right();
-    f.camera_up = camera.up();
-    f.distance = t;
-    f.cone = camera.cone();
-    f.entry = t;
-    const Box box = surface_box(f, 0.01, 1.0);
-    const Vec3 u = box.u * box.half_u, v = box.v * box.half_v, w = box.w * box.half_w;
-    const double width = clamp_width(box);
-    const double value =
-        integrate_gauss([&](std::span<const Vec3> uvw, std::span<Rgb> out) {
-          texture.eval_octave(box.center, u, v, w, uvw, {width, {}}, out);
-        }, Weight::box, gauss).value.r;
-    std::array<double, 8> g{};
-    for (std::size_t n = 0; n < 8; ++n)
-      g[n] = integrate_gauss([&](std::span<const Vec3> uvw, std::span<Rgb> out) {
-               octave[n].eval(box.center, u, v, w, uvw, out);
-             }, Weight::box, gauss).value.r;
-    if (rows > 0) {
-      double own = 0.0, band = 0.0;
+  const double tolerance = 1e-2, sd = std::sqrt(abs_noise_variance());
+  for (const KernelKind kernel : {KernelKind::pixel, KernelKind::surface}) {
+    const GaussParams gauss{2, false};
+    const double reach = kNoiseBound - kMeanAbsNoise;  // >= mu: max(mu, bound - mu)
+    double previous_f = 0.0;
+    std::array<double, 8> previous_q{}, previous_r{};
+    int rows = 0, band_rows = 0;
+    for (int y = 239; y >= 0; --y) {
+      const Ray ray = camera.ray(160.5, y + 0.5);
+      if (!(ray.direction.y < 0.0)) continue;  // the sky
+      const double t = -ray.origin.y / ray.direction.y;
+      Footprint f;
+      f.hit = ray.origin + ray.direction * t;
+      f.normal = {0.0, 1.0, 0.0};
+      f.eye = ray.origin;
+      f.ray_direction = ray.direction;
+      f.camera_right = camera.right();
+      f.camera_up = camera.up();
+      f.distance = t;
+      f.cone = camera.cone();
+      f.entry = t;
+      Vec3 dx, dy;
+      camera.image_derivatives(ray.direction, dx, dy);
+      const Box box = kernel == KernelKind::pixel ? pixel_box(f, dx, dy, Weight::box, 0.0, 1.0)
+                                                  : surface_box(f, 0.01, 1.0);
+      const Vec3 u = box.u * box.half_u, v = box.v * box.half_v, w = box.w * box.half_w;
+      const std::array<double, 3> extent{2.0 * box.half_u, 2.0 * box.half_v, 2.0 * box.half_w};
+      const OctavePlan plan = texture.octave_plan({extent, 1.0, tolerance, {}});
+      bool capped = false;
+      const Panels3 panels = octave_panels(extent, plan.resolve_frequency, gauss, 20000, capped);
+      const double value =
+          plan.constant
+              ? plan.replaced.r
+              : integrate_composite([&](std::span<const Vec3> uvw, std::span<Rgb> out) {
+                  texture.eval_octave(box.center, u, v, w, uvw, plan, out);
+                }, Weight::box, gauss, panels).value.r;
+      std::array<double, 8> q{}, r{};
       for (std::size_t n = 0; n < 8; ++n) {
-        const double lambda = std::ldexp(1.0, -int(n)) / 4.0;  // object space
-        // The derived bound on the weight's change, not the weight itself: 0.75 per unit of
-        // log2 width where [W, W'] meets the band (lambda/2, 2 lambda), else 0.
-        const double low = std::min(width, previous_width), high = std::max(width, previous_width);
-        const double dw = high > 0.5 * lambda && low < 2.0 * lambda
-                              ? 0.75 * std::abs(std::log2(width / previous_width))
-                              : 0.0;
-        // An octave shorter than half of both widths is replaced whole: its own change is not seen.
-        if (low < 2.0 * lambda) own += std::ldexp(1.0, -int(n)) * std::abs(g[n] - previous_g[n]);
-        const double off = std::max(std::abs(g[n] - kMeanAbsNoise),
-                                    std::abs(previous_g[n] - kMeanAbsNoise));
-        EXPECT_LE(off, reach);
-        band += std::ldexp(1.0, -int(n)) * dw * off;
+        q[n] = integrate_composite([&](std::span<const Vec3> uvw, std::span<Rgb> out) {
+                 octave[n].eval(box.center, u, v, w, uvw, out);
+               }, Weight::box, gauss, panels).value.r;
+        // The replacement error, from the model itself (not from the plan).
+        std::array<double, 3> wavelengths{};
+        for (std::size_t k = 0; k < 3; ++k) wavelengths[k] = extent[k] * std::ldexp(4.0, int(n));
+        r[n] = std::ldexp(sd, -int(n)) * octave_residual(wavelengths);
       }
-      band_rows += band > 0.0;
-      EXPECT_LE(std::abs(value - previous_f), own + band + 1e-5) << "row " << y;
+      if (rows > 0) {
+        double own = 0.0, band = 0.0;
+        for (std::size_t n = 0; n < 8; ++n) {
+          const double a = std::ldexp(1.0, -int(n));
+          const double low = std::min(r[n], previous_r[n]), high = std::max(r[n], previous_r[n]);
+          const double dw = high > 0.5 * tolerance && low < 2.0 * tolerance
+                                ? 0.75 * std::abs(std::log2(r[n] / previous_r[n]))
+                                : 0.0;
+          own += a * plan.weight[n] * std::abs(q[n] - previous_q[n]);
+          const double off = std::abs(previous_q[n] - kMeanAbsNoise);
+          EXPECT_LE(off, reach);
+          band += a * dw * off;
+        }
+        band_rows += band > 0.0;
+        EXPECT_LE(std::abs(value - previous_f), own + band + 1e-5) << "row " << y;
+      }
+      previous_f = value;
+      previous_q = q;
+      previous_r = r;
+      ++rows;
     }
-    previous_f = value;
-    previous_g = g;
-    previous_width = width;
-    ++rows;
+    EXPECT_GT(rows, 100);
+    EXPECT_GT(band_rows, 20) << int(kernel);  // octaves do cross the band down this column
   }
-  EXPECT_GT(rows, 100);
-  EXPECT_GT(band_rows, 20);  // octaves do cross the band down this column
 }
 
 // Where the assumptions fail: a marble whose replaced part is one octave of |noise| (far from a
@@ -308,31 +478,101 @@ mode = "octave"
 kernel = "pixel"
 weight = "gaussian"
 order = 2
+[[variant]]
+name = "octave-pixel-flat"
+mode = "octave"
+kernel = "pixel"
+depth = 0.0
+order = 2
+tolerance = 1e-2
+[[variant]]
+name = "gauss-pixel-flat"
+mode = "gauss"
+kernel = "pixel"
+depth = 0.0
+order = 3
 )";
 
-TEST(Octave, EvaluationCountsAreOneOrGaussNodesAndTheCheckIsExact) {
-  const Job job = parse_job(kJob, "octave.toml");
+const std::string kSphere =
+    "[[object]]\nshape = \"sphere\"\ncenter = [0.6, 0.7, 3.0]\nradius = 0.3\ntexture = \"shells\"\n";
+
+// Every pixel spends what its rule says: 1 where every octave is replaced, else the composite
+// rule's nodes for its panels, each found again here from the footprint alone (the pixel box,
+// the plan, the panels); Gauss over a flat pixel kernel n x n. The check accepts exactly these.
+TEST(Octave, EvaluationCountsAreExactAndTheCheckAcceptsOnlyThem) {
+  std::string text = kJob;
+  text.erase(text.find(kSphere), kSphere.size());  // the plane alone: every pixel predictable
+  const Job job = parse_job(text, "octave.toml");
   const Renderer renderer(job);
-  for (const VariantParams* v : {&job.variants[0], &job.variants[2]}) {
+  const Camera camera(job.camera, job.width, job.height);
+  const Texture ground(job.textures[0].params);
+  const std::vector<double> means = ground.slice_octave_means({0.0, 1.0, 0.0});
+  for (const VariantParams* v : {&job.variants[0], &job.variants[2], &job.variants[3]}) {
     const TileBuffer f = renderer.render(*v, {0, 0, job.width, job.height});
     EXPECT_EQ(check_tile(job, *v, f), "") << v->name;
-    const std::uint32_t nodes = std::uint32_t(std::pow(v->gauss.order, 3));
-    long ones = 0, full = 0;
-    for (std::uint32_t e : f.evals) {
-      EXPECT_TRUE(e == 0 || e == 1 || e == nodes) << e;
-      ones += e == 1;
-      full += e == nodes;
-    }
+    long ones = 0, more = 0, predicted = 0;
+    for (int y = 0; y < job.height; ++y)
+      for (int x = 0; x < job.width; ++x) {
+        const std::uint32_t e = f.evals[std::size_t(y * job.width + x)];
+        const Ray ray = camera.ray(x + 0.5, y + 0.5);
+        if (!(ray.direction.y < 0.0)) {
+          EXPECT_EQ(e, 0u);
+          continue;
+        }
+        Footprint fp;
+        fp.hit = ray.origin + ray.direction * (-ray.origin.y / ray.direction.y);
+        fp.normal = {0.0, 1.0, 0.0};
+        fp.eye = ray.origin;
+        fp.ray_direction = ray.direction;
+        fp.camera_right = camera.right();
+        fp.camera_up = camera.up();
+        fp.distance = -ray.origin.y / ray.direction.y;
+        fp.cone = camera.cone();
+        fp.entry = fp.distance;
+        Vec3 dx, dy;
+        camera.image_derivatives(ray.direction, dx, dy);
+        const Box box = v->kernel == KernelKind::pixel
+                            ? pixel_box(fp, dx, dy, v->weight, v->depth, v->spread)
+                            : surface_box(fp, v->depth, v->spread);
+        const std::array<double, 3> extent{2.0 * box.half_u, 2.0 * box.half_v, 2.0 * box.half_w};
+        const OctavePlan plan = ground.octave_plan(
+            {extent, equivalent_box_factor(pixel_filter_second_moment(v->weight)),
+             v->adaptive.tolerance, means});
+        bool capped = false;
+        const long want = plan.constant
+                              ? 1
+                              : composite_nodes(v->gauss, octave_panels(extent, plan.resolve_frequency,
+                                                                        v->gauss, v->adaptive.budget,
+                                                                        capped));
+        EXPECT_EQ(long(e), want) << v->name << " pixel " << x << ", " << y;
+        predicted += long(e) == want;
+        ones += e == 1;
+        more += e > std::uint32_t(std::pow(v->gauss.order, v->depth > 0.0 ? 3 : 2));
+      }
     EXPECT_GT(ones, 0) << v->name;  // the far field: every octave replaced
-    EXPECT_GT(full, 0) << v->name;
+    EXPECT_GT(more, 0) << v->name;  // and panels finer than the kernel where octaves are kept
+    EXPECT_GT(predicted, 500) << v->name;
+    // One more or one fewer node than the rule makes is refused, and so is a flag it cannot set.
     TileBuffer bad = f;
     for (std::uint32_t& e : bad.evals)
-      if (e == nodes) e = nodes - 1;
+      if (e > 1) e += 1;
+    EXPECT_NE(check_tile(job, *v, bad), "") << v->name;
+    bad = f;
+    for (std::uint8_t& flag : bad.flags) flag |= kCoarseNodes;
     EXPECT_NE(check_tile(job, *v, bad), "") << v->name;
     bad = f;
     for (std::uint8_t& flag : bad.flags) flag |= kUnresolved;
-    EXPECT_NE(check_tile(job, *v, bad), "") << v->name;
+    EXPECT_EQ(check_tile(job, *v, bad), "") << v->name;  // the panels' cap may act
   }
+  // Gauss over a flat pixel kernel: n x n nodes, nothing else.
+  const VariantParams& flat = job.variants[4];
+  const TileBuffer g = renderer.render(flat, {0, 0, job.width, job.height});
+  EXPECT_EQ(check_tile(job, flat, g), "");
+  for (std::uint32_t e : g.evals) EXPECT_TRUE(e == 0 || e == 9) << e;
+  TileBuffer bad = g;
+  for (std::uint32_t& e : bad.evals)
+    if (e == 9) e = 27;
+  EXPECT_NE(check_tile(job, flat, bad), "");
 }
 
 TEST(Octave, ShellsAreGaussOverTheKernel) {
@@ -353,7 +593,7 @@ TEST(Octave, ShellsAreGaussOverTheKernel) {
 }
 
 // Marble through the renderer, near and far to the horizon, K_surf and K_ray (its stripe keeps the
-// nodes): every pixel finite, Gauss's node count, the tile check passes.
+// nodes): every pixel finite, at least Gauss's node count, the tile check passes.
 TEST(Octave, MarbleRendersFiniteWithGaussNodesAtEveryDistance) {
   const Job job = parse_job(R"([job]
 name = "m"
@@ -387,8 +627,8 @@ depth = 0.2
     EXPECT_EQ(check_tile(job, v, f), "") << v.name;
     long textured = 0;
     for (std::uint32_t e : f.evals) {
-      EXPECT_TRUE(e == 0 || e == 27) << e;
-      textured += e == 27;
+      EXPECT_TRUE(e == 0 || e >= 27) << e;  // never one evaluation: the stripe varies
+      textured += e >= 27;
     }
     EXPECT_GT(textured, 0);
     for (float c : f.rgb) EXPECT_TRUE(std::isfinite(c));

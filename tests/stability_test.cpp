@@ -49,8 +49,10 @@ long evaluation_bound(const VariantParams& v) {
     case Mode::clamp:
       return 1;
     case Mode::gauss:
-    case Mode::octave:
       return n * n * n;
+    case Mode::octave:
+      // Its composite panels stop at the budget, unless its one-panel rule is already larger.
+      return std::max<long>(v.adaptive.budget, n * n * n);
     case Mode::supersample:
       return long(v.samples) * v.samples;
     case Mode::adaptive:
@@ -65,7 +67,8 @@ void expect_stable(const VariantParams& v, const TileBuffer& frame) {
   for (float c : frame.rgb) non_finite += !std::isfinite(c);
   for (std::size_t p = 0; p < frame.evals.size(); ++p) {
     over += long(frame.evals[p]) > evaluation_bound(v);
-    if (v.mode != Mode::adaptive) stray_flags += (frame.flags[p] & kUnresolved) != 0;
+    if (v.mode != Mode::adaptive && v.mode != Mode::octave)
+      stray_flags += (frame.flags[p] & kUnresolved) != 0;
     if (v.mode == Mode::point || v.mode == Mode::supersample) stray_flags += frame.flags[p] != 0;
   }
   EXPECT_EQ(non_finite, 0) << v.name;
@@ -123,6 +126,35 @@ mode = "octave"
 kernel = "pixel"
 weight = "gaussian"
 order = 4
+[[variant]]
+name = "gauss-pixel-flat"
+mode = "gauss"
+kernel = "pixel"
+depth = 0.0
+order = 3
+[[variant]]
+name = "octave-pixel-flat"
+mode = "octave"
+kernel = "pixel"
+depth = 0.0
+order = 2
+tolerance = 1e-2
+[[variant]]
+name = "octave-pixel-fine"
+mode = "octave"
+kernel = "pixel"
+depth = 0.0
+order = 1
+tolerance = 1e-5
+budget = 500
+[[variant]]
+name = "octave-split"
+mode = "octave"
+weight = "bartlett"
+split_kink = true
+order = 2
+tolerance = 1e-3
+budget = 2000
 )";
 
 void expect_every_mode_stable(const Scene& scene) {
@@ -194,7 +226,7 @@ TEST(Stability, SpreadEightWithManyOctavesStaysWithinBudget) {
   Scene scene;
   scene.texture = "kind = \"turbulence\"\nscale = 4.0\noctaves = 20";
   std::string variants;
-  for (const char* mode : {"clamp", "gauss", "adaptive"})
+  for (const char* mode : {"clamp", "gauss", "adaptive", "octave"})
     variants += fmt::format(
         "[[variant]]\nname = \"{0}\"\nmode = \"{0}\"\nspread = 8.0\ntolerance = 1e-4\n"
         "budget = 1000\n",
@@ -204,10 +236,11 @@ TEST(Stability, SpreadEightWithManyOctavesStaysWithinBudget) {
   for (const VariantParams& v : job.variants) {
     const TileBuffer frame = render(renderer, v);
     expect_stable(v, frame);
-    if (v.mode != Mode::adaptive) continue;
+    if (v.mode != Mode::adaptive && v.mode != Mode::octave) continue;
     long unresolved = 0;
     for (std::uint8_t f : frame.flags) unresolved += (f & kUnresolved) != 0;
-    EXPECT_GT(unresolved, 0) << "20 octaves in boxes 8 pixels wide cannot meet 1e-4 in 1000";
+    EXPECT_GT(unresolved, 0) << v.name
+                             << ": 20 octaves in boxes 8 pixels wide cannot meet 1e-4 in 1000";
   }
 }
 
