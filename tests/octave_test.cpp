@@ -134,14 +134,14 @@ TEST(Octave, TheFilteredMapIsTheMapAtZeroAndItsPeriodMeanFarOut) {
   EXPECT_LT(max_abs_diff(marble_map_filtered(0.7, 20.0), period), 1e-5);  // both numerical
 }
 
-// Every octave kept whole: a footprint far smaller than any wavelength, and a tolerance below what
-// replacing even the faintest octave would leave (octave 7's a_n sd is 1.2e-3; with the default
-// 1e-3 it would be half replaced whatever the footprint, docs/octave.md).
+// Every octave kept whole: a footprint far smaller than any wavelength. The faintest octaves
+// would leave less than the tolerance if replaced (octave 7's a_n sd is 1.2e-3 against 1e-3), but
+// one panel resolves them, so they are kept (octave_resolved_weight).
 TEST(Octave, AllOctavesCoarserThanTheFootprintGiveGaussOverTheKernel) {
   for (const TextureKind kind :
        {TextureKind::noise, TextureKind::turbulence, TextureKind::marble, TextureKind::bands}) {
     const Texture t = make(kind);
-    const OctavePlan plan = t.octave_plan(footprint(1e-9, 1e-6));
+    const OctavePlan plan = t.octave_plan(footprint(1e-9));
     for (std::size_t n = 0; n < plan.count; ++n) EXPECT_EQ(plan.weight[n], 1.0);
     const std::vector<Vec3> uvw = nodes();
     std::vector<Rgb> want(uvw.size());
@@ -152,7 +152,7 @@ TEST(Octave, AllOctavesCoarserThanTheFootprintGiveGaussOverTheKernel) {
     // And the nodes are Gauss's over the kernel: one panel an axis, the rule bit for bit.
     const GaussParams gauss{3, false};
     bool capped = true;
-    const OctaveFootprint fp = footprint(1e-9, 1e-6);
+    const OctaveFootprint fp = footprint(1e-9);
     const Panels3 panels = octave_panels(fp.extent, plan.resolve_frequency, gauss, 20000, capped);
     EXPECT_FALSE(capped);
     auto integrand = [&](std::span<const Vec3> x, std::span<Rgb> out) {
@@ -204,10 +204,11 @@ TEST(Octave, TheReplacementModelFollowsTheMeasuredResidual) {
   EXPECT_EQ(octave_residual({0.0, 0.0, 0.0}), 1.0);
 }
 
-// The band: the weight's slope in log2 R is at most 0.75 (smoothstep over two octaves of R), and
-// R falls with the footprint's scale s at most as fast as s^(-d/2) (d axes with extent), so at
-// fixed nodes the colour moves with the footprint only through the weights:
-//   |delta| <= 0.75 (d / 2) |delta log2 s| sum_n a_n c_n max(mu_n, kNoiseBound - mu_n)
+// The band: the weight is the larger of two smoothsteps over two octaves, of R (slope 0.75 in
+// log2 R; R falls with the footprint's scale s at most as fast as s^(-d/2), d axes with extent) and
+// of the wavelengths the box spans (slope 0.75 in log2 s), so at fixed nodes the colour moves with
+// the footprint only through the weights:
+//   |delta| <= 0.75 max(d / 2, 1) |delta log2 s| sum_n a_n c_n max(mu_n, kNoiseBound - mu_n)
 // per channel (docs/octave.md). A hard switch (w = 1 iff R >= tolerance) jumps by a_n |v - mu|.
 TEST(Octave, TheBandFadesContinuouslyWithTheFootprint) {
   for (double x = -3.0; x < 3.0; x += 1.0 / 64) {
@@ -218,6 +219,13 @@ TEST(Octave, TheBandFadesContinuouslyWithTheFootprint) {
   EXPECT_EQ(octave_kept_weight(0.5, 1.0), 0.0);
   EXPECT_EQ(octave_kept_weight(2.0, 1.0), 1.0);
   EXPECT_EQ(octave_kept_weight(1e-300, 0.0), 1.0);  // no tolerance: every octave kept
+  for (double x = -3.0; x < 3.0; x += 1.0 / 64) {
+    const double w0 = octave_resolved_weight(std::exp2(x), 2.0);
+    const double w1 = octave_resolved_weight(std::exp2(x + 1.0 / 64), 2.0);
+    EXPECT_LE(std::abs(w1 - w0), 0.75 / 64 + 1e-12) << x;
+  }
+  EXPECT_EQ(octave_resolved_weight(1.0, 2.0), 1.0);  // one panel of Gauss-2: 2 nodes a wavelength
+  EXPECT_EQ(octave_resolved_weight(4.0, 2.0), 0.0);
   for (double x = -12.0; x < 8.0; x += 0.25) {
     const double r0 = octave_residual({std::exp2(x), std::exp2(x), 0.02 * std::exp2(x)});
     const double r1 = octave_residual({std::exp2(x + 0.25), std::exp2(x + 0.25), 0.02 * std::exp2(x + 0.25)});
@@ -267,29 +275,41 @@ TEST(Octave, TheBandFadesContinuouslyWithTheFootprint) {
     }
     return r;
   };
+  // The box's longest axis in octave n's wavelengths (the default order 3's one-panel band).
+  auto spans = [&](double x) {
+    std::array<double, 8> l{};
+    for (std::size_t n = 0; n < 8; ++n) l[n] = 0.1 * std::exp2(x) * std::ldexp(1.0, int(n));
+    return l;
+  };
   auto hard_values = [&](double x) {
-    const std::array<double, 8> r = errors(x);
+    const std::array<double, 8> r = errors(x), l = spans(x);
     std::vector<double> out(uvw.size(), 0.0);
     for (std::size_t i = 0; i < uvw.size(); ++i)
       for (std::size_t n = 0; n < 8; ++n)
-        out[i] += std::ldexp(r[n] >= tolerance ? octave_at[n][i].r : kMeanAbsNoise, -int(n));
+        out[i] += std::ldexp(r[n] >= tolerance || l[n] <= 3.0 ? octave_at[n][i].r : kMeanAbsNoise,
+                             -int(n));
     return out;
   };
   std::vector<Rgb> previous = octave_values(t, t.octave_plan(footprint(std::exp2(-12.0), tolerance)));
   std::vector<double> previous_hard = hard_values(-12.0);
-  std::array<double, 8> previous_r = errors(-12.0);
+  std::array<double, 8> previous_r = errors(-12.0), previous_l = spans(-12.0);
   long hard_breaks = 0, band_steps = 0;
   for (double x = -12.0 + step; x <= 16.0; x += step) {
     const std::vector<Rgb> current = octave_values(t, t.octave_plan(footprint(std::exp2(x), tolerance)));
     const std::vector<double> current_hard = hard_values(x);
-    const std::array<double, 8> r = errors(x);
+    const std::array<double, 8> r = errors(x), l = spans(x);
     for (std::size_t i = 0; i < uvw.size(); ++i) {
       double node_bound = 0.0;
       for (std::size_t n = 0; n < 8; ++n) {
+        // |delta max(a, b)| <= max(|delta a|, |delta b|), each 0 outside its band.
+        double dw = 0.0;
         const double low = std::min(r[n], previous_r[n]), high = std::max(r[n], previous_r[n]);
         if (high > 0.5 * tolerance && low < 2.0 * tolerance)
-          node_bound += std::ldexp(0.75 * std::abs(std::log2(r[n] / previous_r[n])), -int(n)) *
-                        std::abs(octave_at[n][i].r - kMeanAbsNoise);
+          dw = 0.75 * std::abs(std::log2(r[n] / previous_r[n]));
+        const double shortest = std::min(l[n], previous_l[n]), longest = std::max(l[n], previous_l[n]);
+        if (longest > 1.5 && shortest < 6.0)
+          dw = std::max(dw, 0.75 * std::abs(std::log2(l[n] / previous_l[n])));
+        node_bound += std::ldexp(dw, -int(n)) * std::abs(octave_at[n][i].r - kMeanAbsNoise);
       }
       band_steps += node_bound > 0.0;
       EXPECT_LE(std::abs(current[i].r - previous[i].r), node_bound + 1e-6) << x << " node " << i;
@@ -298,6 +318,7 @@ TEST(Octave, TheBandFadesContinuouslyWithTheFootprint) {
     previous = current;
     previous_hard = current_hard;
     previous_r = r;
+    previous_l = l;
   }
   std::printf("band at fixed nodes: %ld node-steps inside the band; a hard switch breaks the bound "
               "at %ld of them\n", band_steps, hard_breaks);
@@ -335,7 +356,7 @@ TEST(Octave, AdjacentPixelsAlongThePlanesDistanceChangeWithinTheBound) {
     const GaussParams gauss{2, false};
     const double reach = kNoiseBound - kMeanAbsNoise;  // >= mu: max(mu, bound - mu)
     double previous_f = 0.0;
-    std::array<double, 8> previous_q{}, previous_r{};
+    std::array<double, 8> previous_q{}, previous_r{}, previous_l{};
     int rows = 0, band_rows = 0;
     for (int y = 239; y >= 0; --y) {
       const Ray ray = camera.ray(160.5, y + 0.5);
@@ -357,7 +378,7 @@ TEST(Octave, AdjacentPixelsAlongThePlanesDistanceChangeWithinTheBound) {
                                                   : surface_box(f, 0.01, 1.0);
       const Vec3 u = box.u * box.half_u, v = box.v * box.half_v, w = box.w * box.half_w;
       const std::array<double, 3> extent{2.0 * box.half_u, 2.0 * box.half_v, 2.0 * box.half_w};
-      const OctavePlan plan = texture.octave_plan({extent, 1.0, tolerance, {}});
+      const OctavePlan plan = texture.octave_plan({extent, 1.0, tolerance, {}, gauss.order});
       bool capped = false;
       const Panels3 panels = octave_panels(extent, plan.resolve_frequency, gauss, 20000, capped);
       const double value =
@@ -366,8 +387,10 @@ TEST(Octave, AdjacentPixelsAlongThePlanesDistanceChangeWithinTheBound) {
               : integrate_composite([&](std::span<const Vec3> uvw, std::span<Rgb> out) {
                   texture.eval_octave(box.center, u, v, w, uvw, plan, out);
                 }, Weight::box, gauss, panels).value.r;
-      std::array<double, 8> q{}, r{};
+      std::array<double, 8> q{}, r{}, l{};
+      const double longest = std::max({extent[0], extent[1], extent[2]}) * 4.0;
       for (std::size_t n = 0; n < 8; ++n) {
+        l[n] = longest * std::ldexp(1.0, int(n));  // the box's longest axis in wavelengths
         q[n] = integrate_composite([&](std::span<const Vec3> uvw, std::span<Rgb> out) {
                  octave[n].eval(box.center, u, v, w, uvw, out);
                }, Weight::box, gauss, panels).value.r;
@@ -381,9 +404,13 @@ TEST(Octave, AdjacentPixelsAlongThePlanesDistanceChangeWithinTheBound) {
         for (std::size_t n = 0; n < 8; ++n) {
           const double a = std::ldexp(1.0, -int(n));
           const double low = std::min(r[n], previous_r[n]), high = std::max(r[n], previous_r[n]);
-          const double dw = high > 0.5 * tolerance && low < 2.0 * tolerance
-                                ? 0.75 * std::abs(std::log2(r[n] / previous_r[n]))
-                                : 0.0;
+          double dw = high > 0.5 * tolerance && low < 2.0 * tolerance
+                          ? 0.75 * std::abs(std::log2(r[n] / previous_r[n]))
+                          : 0.0;
+          // and the one-panel band of order 2: longest axis between 1 and 4 wavelengths
+          const double shortest = std::min(l[n], previous_l[n]), spanned = std::max(l[n], previous_l[n]);
+          if (spanned > 1.0 && shortest < 4.0)
+            dw = std::max(dw, 0.75 * std::abs(std::log2(l[n] / previous_l[n])));
           own += a * plan.weight[n] * std::abs(q[n] - previous_q[n]);
           const double off = std::abs(previous_q[n] - kMeanAbsNoise);
           EXPECT_LE(off, reach);
@@ -395,6 +422,7 @@ TEST(Octave, AdjacentPixelsAlongThePlanesDistanceChangeWithinTheBound) {
       previous_f = value;
       previous_q = q;
       previous_r = r;
+      previous_l = l;
       ++rows;
     }
     EXPECT_GT(rows, 100);
@@ -537,7 +565,7 @@ TEST(Octave, EvaluationCountsAreExactAndTheCheckAcceptsOnlyThem) {
         const std::array<double, 3> extent{2.0 * box.half_u, 2.0 * box.half_v, 2.0 * box.half_w};
         const OctavePlan plan = ground.octave_plan(
             {extent, equivalent_box_factor(pixel_filter_second_moment(v->weight)),
-             v->adaptive.tolerance, means});
+             v->adaptive.tolerance, means, v->gauss.order});
         bool capped = false;
         const long want = plan.constant
                               ? 1

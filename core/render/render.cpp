@@ -198,9 +198,9 @@ struct Renderer::Impl {
       // the kept ones integrated by composite Gauss panels as fine as the finest of them; one
       // evaluation when nothing is left to integrate.
       const std::array<double, 3> extent{2.0 * box.half_u, 2.0 * box.half_v, 2.0 * box.half_w};
-      const OctavePlan plan = texture.octave_plan({extent, averaging(variant.weight),
-                                                   variant.adaptive.tolerance,
-                                                   slice_octave_means[std::size_t(hit.body)]});
+      const OctavePlan plan = texture.octave_plan(
+          {extent, averaging(variant.weight), variant.adaptive.tolerance,
+           slice_octave_means[std::size_t(hit.body)], variant.gauss.order});
       auto octave_integrand = [&](std::span<const Vec3> uvw, std::span<Rgb> out) {
         texture.eval_octave(c, u, v, w, uvw, plan, out);
       };

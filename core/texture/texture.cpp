@@ -585,6 +585,12 @@ double octave_kept_weight(double replacement_error, double tolerance) {
   return x * x * (3.0 - 2.0 * x);
 }
 
+double octave_resolved_weight(double wavelengths, double order) {
+  if (!(wavelengths > 0.0)) return 1.0;
+  const double x = std::clamp(0.5 * (1.0 - std::log2(wavelengths / order)), 0.0, 1.0);
+  return x * x * (3.0 - 2.0 * x);
+}
+
 double equivalent_box_factor(double second_moment) {
   return std::sqrt(3.0 * second_moment);
 }
@@ -656,6 +662,9 @@ OctavePlan Texture::octave_plan(const OctaveFootprint& footprint) const {
         std::max(footprint.extent[std::size_t(k)] * footprint.averaging * tp.scale, 0.0) /
         kOctaveCorrelation;
   const bool keep_all = !(footprint.tolerance > 0.0);
+  // The box's longest axis in texture units (the nodes cover the box itself, not its equivalent).
+  const double longest =
+      std::max({footprint.extent[0], footprint.extent[1], footprint.extent[2], 0.0}) * tp.scale;
   for (std::size_t n = 0; n < t.count; ++n) {
     const OctaveTerm& o = t.term[n];
     // A lattice slice's own mean, the 3-d mean square kept (docs/octave.md).
@@ -674,12 +683,16 @@ OctavePlan Texture::octave_plan(const OctaveFootprint& footprint) const {
       else if (error_squared < high * high)
         w = octave_kept_weight(std::sqrt(error_squared), footprint.tolerance);
     }
+    // The panels resolve the octaves kept for their error; an octave that one panel resolves anyway
+    // is kept too, at a noise a node and without finer panels (docs/octave.md, "Which octaves").
+    finest = std::max(finest, w * o.frequency);
+    if (!keep_all && w < 1.0)
+      w = std::max(w, octave_resolved_weight(longest * o.frequency, footprint.order));
     plan.weight[n] = w;
     const double share = o.amplitude * (1.0 - w);
     replaced += o.colour * (share * mean);
     replaced_sum += share * mean;
     variance_sum += share * share * variance;
-    finest = std::max(finest, w * o.frequency);
   }
   plan.replaced = replaced;
   plan.replaced_sum = replaced_sum;
@@ -688,7 +701,8 @@ OctavePlan Texture::octave_plan(const OctaveFootprint& footprint) const {
     finest = std::max(finest, std::abs(tp.frequency) / (2.0 * std::numbers::pi));
   }
   plan.resolve_frequency = finest * tp.scale;
-  plan.constant = !marble && finest == 0.0;
+  plan.constant = !marble;
+  for (std::size_t n = 0; n < t.count; ++n) plan.constant &= plan.weight[n] == 0.0;
   return plan;
 }
 

@@ -54,6 +54,7 @@ struct OctaveFootprint {
   double averaging = 1.0;
   double tolerance = 1e-3;
   std::span<const double> octave_means = {};
+  int order = 3;  ///< the Gauss points of a panel: an octave one panel resolves is kept
 };
 
 /// What the `octave` mode does with each of a texture's octaves for one footprint: integrated by
@@ -64,8 +65,9 @@ struct OctavePlan {
   Rgb replaced;               ///< the base plus the replaced shares' means, a colour
   double replaced_sum = 0.0;  ///< marble: the replaced shares' mean, in turbulence
   double spread = 0.0;        ///< marble: |a| times the replaced shares' standard deviation
-  /// The finest frequency the nodes must resolve, per world unit: max_n w_n f_n (marble: and its
-  /// stripe's) times the texture's scale. 0 when nothing varies over the kernel.
+  /// The finest frequency the nodes must resolve, per world unit: max_n w_n f_n over the weights
+  /// kept for their error (marble: and its stripe's) times the texture's scale; 0 when one panel
+  /// will do (octave_resolved_weight's octaves need no more).
   double resolve_frequency = 0.0;
   bool constant = false;  ///< every octave replaced and no colour map: one evaluation is exact
 };
@@ -98,8 +100,9 @@ class Texture {
                    std::span<const double> octave_means = {}) const;
 
   /// The `octave` mode's split of this texture's octaves for one footprint (docs/octave.md): octave
-  /// n of wavelength lambda_n is kept with the weight octave_kept_weight(R_n, tolerance), R_n its
-  /// replacement error (its colour's share times octave_residual of the box in lambda_n).
+  /// n of wavelength lambda_n is kept with the larger of octave_kept_weight(R_n, tolerance), R_n
+  /// its replacement error (its colour's share times octave_residual of the box in lambda_n), and
+  /// octave_resolved_weight(the box's longest axis in lambda_n, order).
   OctavePlan octave_plan(const OctaveFootprint& footprint) const;
   /// The `octave` mode's integrand at nodes given in a frame, as the frame eval above: each octave
   /// kept with its plan's weight and replaced by its mean for the rest; a colour map (marble's
@@ -187,6 +190,13 @@ inline constexpr double kOctaveCorrelation = 0.7;
 /// [0, 1]: 0 (replaced whole, no noise evaluated) up to R = tolerance / 2, 1 from R = 2 tolerance,
 /// and at most 0.75 per unit of log2 R between. A tolerance <= 0 (or NaN) keeps every octave.
 double octave_kept_weight(double replacement_error, double tolerance);
+
+/// How much of an octave the `octave` mode keeps because its nodes resolve it anyway, from the box's
+/// longest axis in the octave's wavelengths against the Gauss points of a panel: 1 while one panel
+/// holds two nodes a wavelength (wavelengths <= order / 2), 0 from four times that, smoothstep in
+/// log2 between (at most 0.75 per unit of log2 wavelengths). The kept weight is the larger of this
+/// and octave_kept_weight: such an octave costs a noise a node, and no panel.
+double octave_resolved_weight(double wavelengths, double order);
 
 /// The factor that turns a weight's support into the length of the box filter with its variance
 /// (sqrt(3 m2), m2 its second moment over [-1, 1]): 1 for the box, 0.707 for Bartlett, 0.762 for
