@@ -59,13 +59,12 @@ std::vector<Rgb> octave_values(const Texture& t, const OctavePlan& plan) {
 }
 
 // marble_spline(sin(theta + s z)) against the normal density, by the trapezoid rule on [-10, 10].
-Rgb brute_filtered_map(double theta, double s) {
-  constexpr int kSteps = 200000;
+Rgb brute_filtered_map(double theta, double s, int steps = 200000) {
   Rgb sum;
   double total = 0.0;
-  for (int i = 0; i <= kSteps; ++i) {
-    const double z = -10.0 + 20.0 * i / kSteps;
-    const double w = std::exp(-0.5 * z * z) * (i == 0 || i == kSteps ? 0.5 : 1.0);
+  for (int i = 0; i <= steps; ++i) {
+    const double z = -10.0 + 20.0 * i / steps;
+    const double w = std::exp(-0.5 * z * z) * (i == 0 || i == steps ? 0.5 : 1.0);
     sum += marble_spline(std::sin(theta + s * z)) * w;
     total += w;
   }
@@ -119,13 +118,15 @@ TEST(Octave, TheFilteredMapIsTheMapAtZeroAndItsPeriodMeanFarOut) {
   double worst = 0.0;
   for (double s : {0.001, 0.004, 0.0099})
     for (int i = 0; i < 400; ++i) {
+      // 20000 steps of z: 1e-3 apart, 1e-5 of theta at these spreads, far finer than the map.
       const double theta = -7.0 + 14.0 * i / 400 + (i % 3 == 0 ? 1e-3 : 0.0);
-      worst = std::max(worst, max_abs_diff(marble_map_filtered(theta, s), brute_filtered_map(theta, s)));
+      worst = std::max(worst, max_abs_diff(marble_map_filtered(theta, s),
+                                           brute_filtered_map(theta, s, 20000)));
     }
   for (double kink : {0.0, std::numbers::pi / 6.0, 5.0 * std::numbers::pi / 6.0})
     for (double off : {-0.05, -0.01, 0.0, 0.01, 0.05})
       worst = std::max(worst, max_abs_diff(marble_map_filtered(kink + off, 0.008),
-                                           brute_filtered_map(kink + off, 0.008)));
+                                           brute_filtered_map(kink + off, 0.008, 20000)));
   std::printf("filtered map at spreads up to 0.01: within %.2e of the direct integral\n", worst);
   EXPECT_LT(worst, 5e-5);
   Rgb period;
