@@ -25,6 +25,7 @@ MODE_COLOURS = {
     "gauss": "#1f77b4",
     "adaptive": "#2ca02c",
     "supersample": "#9467bd",
+    "octave": "#8c564b",
 }
 # SVG keeps text as text, so a reader can search a chart and it scales for print.
 plt.rcParams["svg.fonttype"] = "none"
@@ -148,8 +149,9 @@ VIEW_LINES = ("-", "--", ":", "-.")
 
 def kernel_of(v):
     # Point sampling and supersampling sample P_h whatever the kernel (core/render/render.cpp,
-    # `filter`); clamp takes its width from the kernel, Gauss and adaptive integrate over it.
-    if v.get("mode") in ("gauss", "adaptive", "clamp"):
+    # `filter`); clamp takes its width from the kernel, Gauss, adaptive and octave integrate over
+    # it.
+    if v.get("mode") in ("gauss", "adaptive", "clamp", "octave"):
         return v.get("kernel", "surface")
     return "none"
 

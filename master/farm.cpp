@@ -46,8 +46,12 @@ double estimate_one(const VariantParams& v) {
     case Mode::clamp:
       break;
     case Mode::gauss:
-    case Mode::octave:
       evaluations = std::pow(v.gauss.order * (v.gauss.split_kink ? 2.0 : 1.0), 3.0);
+      break;
+    case Mode::octave:
+      // Its composite panels spend up to the budget where octaves are kept (docs/octave.md).
+      evaluations = std::max(static_cast<double>(v.adaptive.budget),
+                             std::pow(v.gauss.order * (v.gauss.split_kink ? 2.0 : 1.0), 3.0));
       break;
     case Mode::adaptive:
       evaluations = static_cast<double>(v.adaptive.budget);

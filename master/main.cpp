@@ -367,10 +367,14 @@ int keygen(const std::string& dir, const std::vector<std::string>& names, bool c
 // The most texture evaluations one pixel of a frame may cost (docs/jobs.md).
 double worst_evaluations_a_pixel(const VariantParams& v) {
   switch (v.mode) {
-    case Mode::gauss:
-    case Mode::octave: {
+    case Mode::gauss: {
       const double points = v.gauss.order * (v.gauss.split_kink ? 2.0 : 1.0);
       return points * points * points;
+    }
+    case Mode::octave: {
+      // Its composite panels spend up to the budget where octaves are kept (docs/octave.md).
+      const double points = v.gauss.order * (v.gauss.split_kink ? 2.0 : 1.0);
+      return std::max(static_cast<double>(v.adaptive.budget), points * points * points);
     }
     case Mode::adaptive:
       return static_cast<double>(v.adaptive.budget);
