@@ -5,6 +5,7 @@
 // The machine is shared: compare medians of --benchmark_repetitions=5.
 #include <benchmark/benchmark.h>
 
+#include <cstdint>
 #include <random>
 #include <vector>
 
@@ -46,6 +47,42 @@ void BM_NoiseOnePoint(benchmark::State& state) {
   state.SetItemsProcessed(state.iterations());
 }
 BENCHMARK(BM_NoiseOnePoint);
+
+// Fresh points: every call a point never seen before, from a counter through SplitMix64's
+// finaliser, uniform in [-100, 100)^3 (negative coordinates included). A repeated pool lets the
+// branch predictor learn each point's outcomes; a renderer's hit points never repeat. The
+// generator's own cost is BM_FreshPointGenerator, and is included in BM_NoiseOnePointFresh.
+class FreshPoints {
+ public:
+  Vec3 next() { return {coordinate(), coordinate(), coordinate()}; }
+
+ private:
+  double coordinate() {
+    std::uint64_t z = (counter_ += 0x9E3779B97F4A7C15ull);
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+    z ^= z >> 31;
+    return double(z >> 11) * 0x1.0p-53 * 200.0 - 100.0;
+  }
+  std::uint64_t counter_ = 1991;
+};
+
+void BM_FreshPointGenerator(benchmark::State& state) {
+  FreshPoints fresh;
+  for (auto _ : state) {
+    const Vec3 p = fresh.next();
+    benchmark::DoNotOptimize(p);
+  }
+  state.SetItemsProcessed(state.iterations());
+}
+BENCHMARK(BM_FreshPointGenerator);
+
+void BM_NoiseOnePointFresh(benchmark::State& state) {
+  FreshPoints fresh;
+  for (auto _ : state) benchmark::DoNotOptimize(noise(fresh.next()));
+  state.SetItemsProcessed(state.iterations());
+}
+BENCHMARK(BM_NoiseOnePointFresh);
 
 void BM_NoiseBatch(benchmark::State& state) {
   const std::size_t batch = static_cast<std::size_t>(state.range(0));

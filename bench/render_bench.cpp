@@ -5,7 +5,12 @@
 // frame: the job's own texture through its batched path on random points in the block (batches
 // of 27, Gauss-3's call; 75, the adaptive rule's smallest; 1 for point sampling), as many
 // evaluations as the frame spent, on the same threads. `vs_floor` is frame time over floor time.
+// The rays' floor is raw Embree: the frame's pixel-centre rays, already in float, as rtcIntersect8
+// packets on a bare Embree scene of the same triangles, with nothing before or after
+// (`vs_floor_and_raw_rays`); `ray_path_one_thread` sets the project's ray path (camera ray in
+// double, Scene::intersect8 and its refine) beside those raw packets on one thread.
 #include <benchmark/benchmark.h>
+#include <embree3/rtcore.h>
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 #include <tbb/task_arena.h>
@@ -14,7 +19,9 @@
 #include <chrono>
 #include <cmath>
 #include <cstring>
+#include <limits>
 #include <random>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -108,6 +115,163 @@ double ray_seconds(const Job& job, const Scene& scene, const Camera& camera, int
   });
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
 }
+
+// The job's triangles (figure 8: one box) in a bare Embree scene, and the frame's pixel-centre
+// rays as ready float packets: what Embree alone costs for the frame's rays, the floor of any ray
+// path. The scene is built as Scene builds its own (default flags and quality).
+class RawEmbreeRays {
+ public:
+  RawEmbreeRays(const Job& job, const Camera& camera) {
+    device_ = rtcNewDevice(nullptr);
+    if (!device_) throw std::runtime_error("cannot create an Embree device");
+    rtcSetDeviceErrorFunction(device_, record_error, &error_);
+    scene_ = rtcNewScene(device_);
+    unsigned id = 0;
+    for (const Body& body : bodies_of(job)) {
+      if (body.shape != Shape::box) throw std::runtime_error("raw rays: boxes only");
+      const auto triangles =
+          box_triangles(body.center, body.half_size, body.rotation.apply({1, 0, 0}),
+                        body.rotation.apply({0, 1, 0}), body.rotation.apply({0, 0, 1}));
+      RTCGeometry geometry = rtcNewGeometry(device_, RTC_GEOMETRY_TYPE_TRIANGLE);
+      auto* vertices = static_cast<float*>(
+          rtcSetNewGeometryBuffer(geometry, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3,
+                                  3 * sizeof(float), 3 * triangles.size()));
+      auto* indices = static_cast<unsigned*>(
+          rtcSetNewGeometryBuffer(geometry, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3,
+                                  3 * sizeof(unsigned), triangles.size()));
+      for (std::size_t i = 0; vertices && indices && i < triangles.size(); ++i) {
+        for (std::size_t k = 0; k < 3; ++k) {
+          vertices[9 * i + 3 * k + 0] = float(triangles[i][k].x);
+          vertices[9 * i + 3 * k + 1] = float(triangles[i][k].y);
+          vertices[9 * i + 3 * k + 2] = float(triangles[i][k].z);
+          indices[3 * i + k] = unsigned(3 * i + k);
+        }
+      }
+      rtcCommitGeometry(geometry);
+      rtcAttachGeometryByID(scene_, geometry, id++);
+      rtcReleaseGeometry(geometry);
+    }
+    rtcCommitScene(scene_);
+    if (!error_.empty()) throw std::runtime_error(error_);
+
+    // Packets of eight columns, as the renderer forms them; lanes past the width are invalid.
+    width_ = job.width;
+    for (int y = 0; y < job.height; ++y) {
+      for (int base = 0; base < job.width; base += 8) {
+        Packet p{};
+        for (int k = 0; k < 8; ++k) {
+          p.valid[k] = base + k < job.width ? -1 : 0;
+          const Ray ray = camera.ray(base + k + 0.5, y + 0.5);
+          p.rays.ray.org_x[k] = float(ray.origin.x);
+          p.rays.ray.org_y[k] = float(ray.origin.y);
+          p.rays.ray.org_z[k] = float(ray.origin.z);
+          p.rays.ray.dir_x[k] = float(ray.direction.x);
+          p.rays.ray.dir_y[k] = float(ray.direction.y);
+          p.rays.ray.dir_z[k] = float(ray.direction.z);
+          p.rays.ray.tnear[k] = 0.0f;
+          p.rays.ray.tfar[k] = std::numeric_limits<float>::infinity();
+          p.rays.ray.mask[k] = ~0u;
+          p.rays.hit.geomID[k] = RTC_INVALID_GEOMETRY_ID;
+          p.rays.hit.instID[0][k] = RTC_INVALID_GEOMETRY_ID;
+        }
+        packets_.push_back(p);
+      }
+    }
+  }
+  ~RawEmbreeRays() {
+    rtcReleaseScene(scene_);
+    rtcReleaseDevice(device_);
+  }
+  RawEmbreeRays(const RawEmbreeRays&) = delete;
+  RawEmbreeRays& operator=(const RawEmbreeRays&) = delete;
+
+  /// Casts rows [y0, y1)'s packets (each from a fresh copy, so every cast starts unhit).
+  void cast_rows(int y0, int y1) const {
+    const std::size_t per_row = std::size_t(width_ + 7) / 8;
+    RTCIntersectContext context;
+    rtcInitIntersectContext(&context);
+    context.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
+    for (std::size_t i = std::size_t(y0) * per_row; i < std::size_t(y1) * per_row; ++i) {
+      Packet p = packets_[i];
+      rtcIntersect8(p.valid, scene_, &context, &p.rays);
+      benchmark::DoNotOptimize(p.rays.hit.geomID);
+    }
+  }
+
+ private:
+  struct Packet {
+    alignas(32) int valid[8];
+    RTCRayHit8 rays;
+  };
+  static void record_error(void* user, RTCError code, const char* message) {
+    auto& error = *static_cast<std::string*>(user);
+    if (error.empty()) error = "Embree error " + std::to_string(int(code)) + ": " + message;
+  }
+  RTCDevice device_ = nullptr;
+  RTCScene scene_ = nullptr;
+  std::string error_;
+  int width_ = 0;
+  std::vector<Packet> packets_;
+};
+
+// The frame's rays through raw Embree over the same TBB threads as the frame. Seconds.
+double raw_ray_seconds(const Job& job, const RawEmbreeRays& raw) {
+  const auto start = std::chrono::steady_clock::now();
+  tbb::parallel_for(tbb::blocked_range<int>(0, job.height), [&](const tbb::blocked_range<int>& r) {
+    set_rendering_fp_state();
+    raw.cast_rows(r.begin(), r.end());
+  });
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+}
+
+// The project's ray path against raw Embree on one thread (this one), interleaved in every
+// iteration so both meet the same load: each iteration casts the whole frame's pixel centres
+// raw, then generates them (Camera::centre_packet, double) alone, then generates and casts them
+// through Scene::intersect8 (with its refine in double). ns a ray; `vs_raw` is project over raw.
+void ray_path_one_thread(benchmark::State& state) {
+  const Job& job = figure8();
+  const Scene scene(bodies_of(job));
+  const Camera camera(job.camera, job.width, job.height);
+  const RawEmbreeRays raw(job, camera);
+  set_rendering_fp_state();
+  using Clock = std::chrono::steady_clock;
+  double raw_s = 0.0, camera_s = 0.0, project_s = 0.0;
+  for (auto _ : state) {
+    const auto t0 = Clock::now();
+    raw.cast_rows(0, job.height);
+    const auto t1 = Clock::now();
+    for (int y = 0; y < job.height; ++y) {
+      for (int base = 0; base < job.width; base += 8) {
+        Ray rays[8];
+        bool active[8];
+        camera.centre_packet(base, y, rays, active);
+        benchmark::DoNotOptimize(rays);
+      }
+    }
+    const auto t2 = Clock::now();
+    for (int y = 0; y < job.height; ++y) {
+      for (int base = 0; base < job.width; base += 8) {
+        Ray rays[8];
+        bool active[8];
+        Hit hits[8];
+        camera.centre_packet(base, y, rays, active);
+        scene.intersect8(rays, active, hits);
+        benchmark::DoNotOptimize(hits);
+      }
+    }
+    const auto t3 = Clock::now();
+    raw_s += std::chrono::duration<double>(t1 - t0).count();
+    camera_s += std::chrono::duration<double>(t2 - t1).count();
+    project_s += std::chrono::duration<double>(t3 - t2).count();
+    state.SetIterationTime(std::chrono::duration<double>(t3 - t2).count());
+  }
+  const double rays = double(state.iterations()) * job.width * job.height;
+  state.counters["raw_ns"] = raw_s / rays * 1e9;
+  state.counters["camera_ns"] = camera_s / rays * 1e9;
+  state.counters["project_ns"] = project_s / rays * 1e9;
+  state.counters["vs_raw"] = project_s / raw_s;
+}
+BENCHMARK(ray_path_one_thread)->Unit(benchmark::kMillisecond)->UseManualTime();
 
 // The supersampler as it was before its rays went to Embree in packets and its evaluations through
 // the batched path (issue 14, section 3): one rtcIntersect1 ray and one scalar evaluation a
@@ -226,6 +390,8 @@ void supersample(benchmark::State& state, int samples, bool old_path) {
 // meet the same load on this shared machine; vs_floor is the ratio of their sums.
 // vs_floor_and_rays adds the frame's ray casts to the floor: the whole of point sampling's work
 // is one evaluation and one ray a pixel, so its evaluations alone are no floor for it.
+// vs_floor_and_raw_rays takes raw Embree's packets for the rays instead (issue 15's floor for
+// point frames): the project's own ray path is part of what is measured, not of the floor.
 void frame(benchmark::State& state, const std::string& variant_name, std::size_t batch) {
   const Job& job = figure8();
   const VariantParams* variant = nullptr;
@@ -240,9 +406,10 @@ void frame(benchmark::State& state, const std::string& variant_name, std::size_t
 
   const Scene scene(bodies_of(job));
   const Camera camera(job.camera, job.width, job.height);
+  const RawEmbreeRays raw(job, camera);
 
   long evaluations = 0;
-  double frame_s = 0.0, floor_s = 0.0, rays_s = 0.0;
+  double frame_s = 0.0, floor_s = 0.0, rays_s = 0.0, raw_rays_s = 0.0;
   for (auto _ : state) {
     const auto start = std::chrono::steady_clock::now();
     const TileBuffer f = renderer().render(*variant, Rect{0, 0, job.width, job.height});
@@ -255,6 +422,7 @@ void frame(benchmark::State& state, const std::string& variant_name, std::size_t
     for (auto e : f.evals) evaluations += long(e);
     floor_s += floor_seconds(texture, pool, evaluations, batch);
     rays_s += ray_seconds(job, scene, camera);
+    raw_rays_s += raw_ray_seconds(job, raw);
   }
   const double cores = tbb::this_task_arena::max_concurrency();
   const double n = double(state.iterations());
@@ -264,6 +432,8 @@ void frame(benchmark::State& state, const std::string& variant_name, std::size_t
   state.counters["vs_floor"] = frame_s / floor_s;
   state.counters["rays_ms"] = rays_s / n * 1e3;
   state.counters["vs_floor_and_rays"] = frame_s / (floor_s + rays_s);
+  state.counters["raw_rays_ms"] = raw_rays_s / n * 1e3;
+  state.counters["vs_floor_and_raw_rays"] = frame_s / (floor_s + raw_rays_s);
 }
 
 // One evaluation on one thread with the other core idle, as the texture benchmarks measure it: the
