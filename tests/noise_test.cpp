@@ -2,8 +2,10 @@
 // algorithm, the fast path against the reference, and the statistics the clamping compensation
 // relies on.
 #include <gtest/gtest.h>
+#include <xmmintrin.h>
 
 #include <algorithm>
+#include <climits>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
@@ -163,6 +165,129 @@ TEST(Noise, FastPathIsBitIdenticalWhateverTheBatch) {
   }
   for (std::size_t i = 0; i < points.size(); ++i)
     ASSERT_TRUE(same_bits(noise(points[i]), whole[i]));
+}
+
+// The single-point noise as it was before it was made branch-free (commit 139668d's
+// noise_of_one), kept here as the formulation the new one must match bit for bit: each coordinate
+// split on its own, with a jump for a non-finite cell; each corner's gradient a scalar dot product
+// negated by a jump on the code's sign bit. The gradient codes come straight from Perlin's hash
+// chain instead of the fast path's tables, which only memoise it.
+namespace branching {
+
+constexpr int kHalfGradients[6][3] = {{1, 1, 0},  {1, -1, 0}, {1, 0, 1},
+                                      {1, 0, -1}, {0, 1, 1},  {0, 1, -1}};
+
+int perm(int i) {
+  return kPerlinPermutation[static_cast<std::size_t>(i & 255)];
+}
+
+// Perlin's code, as the index of its gradient among kHalfGradients (bits 0-2) and a sign (bit 3).
+int gradient_code(int hash) {
+  const int h = hash & 15;
+  int g[3] = {0, 0, 0};
+  g[h < 8 ? 0 : 1] += (h & 1) ? -1 : 1;
+  g[h < 4 ? 1 : (h == 12 || h == 14 ? 0 : 2)] += (h & 2) ? -1 : 1;
+  for (int i = 0; i < 6; ++i) {
+    const int* e = kHalfGradients[i];
+    if (g[0] == e[0] && g[1] == e[1] && g[2] == e[2]) return i;
+    if (g[0] == -e[0] && g[1] == -e[1] && g[2] == -e[2]) return i | 8;
+  }
+  return -1;
+}
+
+struct Axis {
+  int cell;
+  float fraction;
+};
+
+Axis split(double v) {
+  const double floor_v = std::floor(v);
+  const double cell = std::fma(-std::floor(floor_v * (1.0 / 256.0)), 256.0, floor_v);
+  const int truncated = std::isfinite(cell) ? static_cast<int>(cell) : INT_MIN;
+  return {truncated & 255, static_cast<float>(v - floor_v)};
+}
+
+float gradient(int code, float x, float y, float z) {
+  const int* g = kHalfGradients[code & 7];
+  const float gx = float(g[0]), gy = float(g[1]), gz = float(g[2]);
+  const float dot = std::fma(gz, z, std::fma(gy, y, gx * x));
+  return (code & 8) != 0 ? -dot : dot;
+}
+
+float fade(float t) {
+  return t * t * t * std::fma(t, std::fma(t, 6.0f, -15.0f), 10.0f);
+}
+
+float lerp(float t, float a, float b) {
+  return std::fma(t, b - a, a);
+}
+
+float noise_of_one(const Vec3& p) {
+  const Axis ax = split(p.x), ay = split(p.y), az = split(p.z);
+  const int A = perm(ax.cell) + ay.cell, B = perm(ax.cell + 1) + ay.cell;
+  const int AA = perm(A) + az.cell, AB = perm(A + 1) + az.cell;
+  const int BA = perm(B) + az.cell, BB = perm(B + 1) + az.cell;
+  const auto code = [](int hash) { return gradient_code(perm(hash)); };
+  const float x = ax.fraction, y = ay.fraction, z = az.fraction;
+  const float x1 = x - 1.0f, y1 = y - 1.0f, z1 = z - 1.0f;
+  const float u = fade(x), v = fade(y), w = fade(z);
+  const float near_z =
+      lerp(v, lerp(u, gradient(code(AA), x, y, z), gradient(code(BA), x1, y, z)),
+           lerp(u, gradient(code(AB), x, y1, z), gradient(code(BB), x1, y1, z)));
+  const float far_z =
+      lerp(v, lerp(u, gradient(code(AA + 1), x, y, z1), gradient(code(BA + 1), x1, y, z1)),
+           lerp(u, gradient(code(AB + 1), x, y1, z1), gradient(code(BB + 1), x1, y1, z1)));
+  return lerp(w, near_z, far_z);
+}
+
+}  // namespace branching
+
+// A million points, each coordinate drawn from one of: uniform in [-300, 300] (negative cells and
+// the 256 period), a lattice point (an integer, +-0 among them), a lattice point's neighbours one
+// ulp away, a half-integer, a magnitude from 1 to 1e300 (past 2^31, 2^53 and 2^63, where the cell
+// arithmetic changes), a tiny one down to subnormals, or now and then NaN or an infinity; under
+// the default floating-point state and under the renderer's (flush-to-zero, denormals-are-zero).
+TEST(Noise, OnePointMatchesTheBranchingFormulationOnAMillionPoints) {
+  std::mt19937_64 rng(2002);
+  std::uniform_real_distribution<double> uniform(-300.0, 300.0), unit(0.0, 1.0);
+  std::uniform_int_distribution<int> kind(0, 99), lattice(-1000, 1000);
+  const double inf = std::numeric_limits<double>::infinity();
+  const auto coordinate = [&]() -> double {
+    const int k = kind(rng);
+    const double sign = unit(rng) < 0.5 ? -1.0 : 1.0;
+    if (k < 40) return uniform(rng);
+    if (k < 60) return double(lattice(rng));
+    if (k < 62) return k == 60 ? 0.0 : -0.0;
+    if (k < 72) return std::nextafter(double(lattice(rng)), k < 67 ? -inf : inf);
+    if (k < 78) return double(lattice(rng)) + 0.5;
+    if (k < 92) return sign * std::pow(10.0, 300.0 * unit(rng));
+    if (k < 96) return sign * std::ldexp(1.0 + unit(rng), 28 + lattice(rng) % 40);
+    if (k < 99) return sign * std::pow(10.0, -320.0 * unit(rng));
+    const int special = lattice(rng) & 3;
+    return special == 0 ? std::numeric_limits<double>::quiet_NaN() : special == 1 ? inf : -inf;
+  };
+  const unsigned int default_state = _mm_getcsr();
+  for (const bool flush : {false, true}) {
+    _mm_setcsr(flush ? default_state | _MM_FLUSH_ZERO_ON | _MM_DENORMALS_ZERO_ON : default_state);
+    long mismatches = 0, lattice_points = 0, negative = 0, not_finite = 0;
+    for (int i = 0; i < 500000; ++i) {
+      const Vec3 p{coordinate(), coordinate(), coordinate()};
+      const float now = noise(p), before = branching::noise_of_one(p);
+      lattice_points += p.x == std::floor(p.x) && p.y == std::floor(p.y) && p.z == std::floor(p.z);
+      negative += p.x < 0.0 || p.y < 0.0 || p.z < 0.0;
+      not_finite += !is_finite(p);
+      if (!same_bits(now, before) && mismatches++ < 5) {
+        ADD_FAILURE() << std::hexfloat << "at (" << p.x << ", " << p.y << ", " << p.z
+                      << ") flush " << flush << ": " << now << " against " << before;
+      }
+    }
+    EXPECT_EQ(mismatches, 0) << "flush " << flush;
+    // The draws did reach the cases they are for.
+    EXPECT_GT(lattice_points, 5000);
+    EXPECT_GT(negative, 250000);
+    EXPECT_GT(not_finite, 5000);
+  }
+  _mm_setcsr(default_state);
 }
 
 TEST(Noise, NonFiniteInputGivesNaN) {

@@ -58,6 +58,9 @@ constexpr int gradient_code(int hash) {
 struct FastTables {
   alignas(64) std::uint32_t rows[256 * 256];
   alignas(64) std::uint16_t codes[256 * 512];
+  // pairs[X] packs p[X] and p[X + 1]: rows[256 X + Y] is pairs[X] + Y in each half, from a table
+  // small enough to stay in L1 (the single point's path reads it; hash8 reads rows).
+  alignas(64) std::uint32_t pairs[256];
   // kHalfGradients' components as floats, for the permutes (entries 6 and 7 are never read).
   alignas(32) float gx[8], gy[8], gz[8];
 };
@@ -78,6 +81,8 @@ constexpr FastTables make_fast_tables() {
       t.codes[Z * 512 + A] = static_cast<std::uint16_t>(packed);
     }
   }
+  for (int X = 0; X < 256; ++X)
+    t.pairs[X] = static_cast<std::uint32_t>(perm(X) | perm(X + 1) << 16);
   for (int i = 0; i < 6; ++i) {
     t.gx[i] = static_cast<float>(kHalfGradients[i][0]);
     t.gy[i] = static_cast<float>(kHalfGradients[i][1]);
@@ -264,9 +269,10 @@ void turbulence_points(const double* x, const double* y, const double* z, std::s
   }
 }
 
-// One point alone is bound by the latency of its chain, not by throughput, so it runs in scalar
-// registers: the lane operations of split_axis(), hash8() and blend8() one by one (std::fma where
-// they fuse, the same tables, the same order), which round exactly as the vector lanes do.
+// A point with a non-finite coordinate (never a renderer's: jobs are validated) has a NaN result
+// whose sign and payload follow the order of each operation's operands. They are kept as the
+// scalar formulation had them before the vector one below: the same chain one lane at a time,
+// with jumps where it is cheaper to jump (it runs only off the renderer's path).
 struct Axis1 {
   int cell;
   float fraction;
@@ -295,7 +301,7 @@ inline float lerp_one(float t, float a, float b) {
   return std::fma(t, b - a, a);
 }
 
-float noise_of_one(const Vec3& p) {
+[[gnu::noinline]] float noise_of_one_not_finite(const Vec3& p) {
   const Axis1 ax = split_one(p.x), ay = split_one(p.y), az = split_one(p.z);
   const std::uint32_t ab = kFast.rows[(ax.cell << 8) + ay.cell];
   const std::uint16_t* row = kFast.codes + (az.cell << 9);
@@ -310,6 +316,82 @@ float noise_of_one(const Vec3& p) {
       lerp_one(v, lerp_one(u, gradient_one(word, 1, x, y, z1), gradient_one(word, 5, x1, y, z1)),
                lerp_one(u, gradient_one(word, 3, x, y1, z1), gradient_one(word, 7, x1, y1, z1)));
   return lerp_one(w, near_z, far_z);
+}
+
+// One point alone: no lanes of other points to share a vector with, so the vectors hold the
+// point's own parts, and nothing the point decides is a jump (a renderer's points are fresh, so a
+// predictor cannot learn them: with eight jumps on the gradients' signs, the scalar form was four
+// times slower on fresh points than on a repeated pool). The
+// fractions are x, y and z as lanes of one vector, the gradients the eight corners as lanes of
+// one (lane k the corner of nibble k), and the lerps fold the corner lanes pairwise in blend8's
+// order. Every value is the one split_axis(), hash8() and blend8() compute for the point's lane,
+// rounded the same way, so the result has the batched path's bits.
+float noise_of_one(const Vec3& p) {
+  // The cells: floor(v) mod 256 is the low byte of floor(v) as a 64-bit integer, which holds it
+  // exactly below 2^63; from there on floor(v) = v is a multiple of 2^11, and cvttsd2si's answer
+  // out of range, INT64_MIN, has a zero low byte too. Fewer steps than split_axis()'s reduction
+  // in double, which a vector needs (AVX2 has no 64-bit conversion), for the same cell.
+  const auto cell_of = [](const double& c) {
+    return static_cast<int>(_mm_cvttsd_si64(_mm_floor_pd(_mm_load_sd(&c))) & 255);
+  };
+  const int X = cell_of(p.x), Y = cell_of(p.y), Z = cell_of(p.z);
+  const __m256d v = _mm256_set_pd(p.z, p.z, p.y, p.x);  // the last lane unused
+  const __m128 fraction = _mm256_cvtpd_ps(_mm256_sub_pd(v, _mm256_floor_pd(v)));
+
+  // The hash: A and B, then the two 16-bit words of the corners' codes, each broadcast to its
+  // four lanes (A's corners in lanes 0-3, B's in 4-7).
+  const std::uint32_t ab = kFast.pairs[X] + static_cast<std::uint32_t>(Y) * 0x10001u;
+  const std::uint16_t* row = kFast.codes + (Z << 9);
+  const __m256i words =
+      _mm256_blend_epi32(_mm256_set1_epi16(static_cast<short>(row[ab & 0xffff])),
+                         _mm256_set1_epi16(static_cast<short>(row[ab >> 16])), 0xf0);
+
+  // The offsets from the eight corners: nibbles 0-3 are the corners from A (x), 4-7 from B
+  // (x - 1); within each four AA, AA + 1, AB, AB + 1, so bit 1 of the lane picks y - 1 and bit 0
+  // z - 1. `both` holds x, y, z, -, x - 1, y - 1, z - 1, -.
+  const __m256 both = _mm256_set_m128(_mm_sub_ps(fraction, _mm_set1_ps(1.0f)), fraction);
+  const __m256 x = _mm256_permutevar8x32_ps(both, _mm256_setr_epi32(0, 0, 0, 0, 4, 4, 4, 4));
+  const __m256 y = _mm256_permutevar8x32_ps(both, _mm256_setr_epi32(1, 1, 5, 5, 1, 1, 5, 5));
+  const __m256 z = _mm256_permutevar8x32_ps(both, _mm256_setr_epi32(2, 6, 2, 6, 2, 6, 2, 6));
+
+  // The gradient of lane k's code dotted with its offsets. Each of the six half gradients has two
+  // nonzero components, the first +1 and the second +-1, so the dot is first + (+-second)
+  // rounded once: what gradient8's FMAs give, whose third product is a zero added to a sum that
+  // is never -0 (the first is x, y, or an offset below -0). Bit 2 of the code picks y over x as
+  // the first, bit 1 or 2 z over y as the second, bit 0 negates the second and bit 3 the dot.
+  const auto bit = [&](int b) {  // bit b of each lane's nibble, moved to the lane's sign bit
+    return _mm256_castsi256_ps(_mm256_sllv_epi32(
+        words, _mm256_setr_epi32(31 - b, 27 - b, 23 - b, 19 - b, 31 - b, 27 - b, 23 - b, 19 - b)));
+  };
+  const __m256 sign_mask = _mm256_set1_ps(-0.0f);
+  const __m256 bit1 = bit(1), bit2 = bit(2);
+  const __m256 first = _mm256_blendv_ps(x, y, bit2);
+  const __m256 second = _mm256_blendv_ps(_mm256_blendv_ps(y, z, bit1), z, bit2);
+  const __m256 g = _mm256_xor_ps(
+      _mm256_add_ps(first, _mm256_xor_ps(second, _mm256_and_ps(bit(0), sign_mask))),
+      _mm256_and_ps(bit(3), sign_mask));
+
+  // fade8's lane operations on x, y, z.
+  const __m128 inner = _mm_fmadd_ps(
+      fraction, _mm_fmsub_ps(fraction, _mm_set1_ps(6.0f), _mm_set1_ps(15.0f)), _mm_set1_ps(10.0f));
+  const __m128 fade =
+      _mm_mul_ps(_mm_mul_ps(_mm_mul_ps(fraction, fraction), fraction), inner);
+
+  // lerp8's lane operation, fma(t, b - a, a), folding blend8's tree: along x lanes k and k + 4,
+  // along y the results of corners (AA, AB) and (AA + 1, AB + 1), along z near and far.
+  const auto lerp4 = [](__m128 t, __m128 a, __m128 b) { return _mm_fmadd_ps(t, _mm_sub_ps(b, a), a); };
+  const __m128 along_x = lerp4(_mm_shuffle_ps(fade, fade, 0x00), _mm256_castps256_ps128(g),
+                               _mm256_extractf128_ps(g, 1));
+  const __m128 along_y =
+      lerp4(_mm_shuffle_ps(fade, fade, 0x55), along_x, _mm_movehl_ps(along_x, along_x));
+  const __m128 along_z = lerp4(_mm_shuffle_ps(fade, fade, 0xaa), along_y,
+                               _mm_movehdup_ps(along_y));
+  const float value = _mm_cvtss_f32(along_z);
+  // NaN exactly when a coordinate is not finite: every finite point has finite fractions, and a
+  // NaN fraction reaches the result through every lerp. Never taken on a renderer's points.
+  if (std::isnan(value)) [[unlikely]]
+    return noise_of_one_not_finite(p);
+  return value;
 }
 
 }  // namespace
