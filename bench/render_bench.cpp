@@ -19,6 +19,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstring>
+#include <ctime>
 #include <limits>
 #include <random>
 #include <stdexcept>
@@ -82,15 +83,14 @@ double ray_seconds(const Job& job, const Scene& scene, const Camera& camera, int
   const auto start = std::chrono::steady_clock::now();
   tbb::parallel_for(tbb::blocked_range<int>(0, job.height), [&](const tbb::blocked_range<int>& r) {
     set_rendering_fp_state();
+    RayPacket centres;
+    Hit centre_hits[8];
     for (int y = r.begin(); y < r.end(); ++y) {
       if (samples == 1) {
         for (int base = 0; base < job.width; base += 8) {
-          Ray rays[8];
-          bool active[8];
-          Hit hits[8];
-          camera.centre_packet(base, y, rays, active);
-          scene.intersect8(rays, active, hits);
-          benchmark::DoNotOptimize(hits);
+          camera.centre_packet(base, y, centres);
+          scene.intersect8(centres, centre_hits);
+          benchmark::DoNotOptimize(centre_hits);
         }
         continue;
       }
@@ -224,46 +224,52 @@ double raw_ray_seconds(const Job& job, const RawEmbreeRays& raw) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
 }
 
+// This thread's CPU time, seconds: on a shared machine a one-thread figure is not its wall time,
+// which counts the moments the thread waited for a core.
+double thread_seconds() {
+  timespec t;
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
+  return double(t.tv_sec) + 1e-9 * double(t.tv_nsec);
+}
+
 // The project's ray path against raw Embree on one thread (this one), interleaved in every
 // iteration so both meet the same load: each iteration casts the whole frame's pixel centres
 // raw, then generates them (Camera::centre_packet, double) alone, then generates and casts them
-// through Scene::intersect8 (with its refine in double). ns a ray; `vs_raw` is project over raw.
+// through Scene::intersect8 (with its refine in double), each timed by the thread's CPU clock.
+// ns a ray; `vs_raw` is project over raw.
 void ray_path_one_thread(benchmark::State& state) {
   const Job& job = figure8();
   const Scene scene(bodies_of(job));
   const Camera camera(job.camera, job.width, job.height);
   const RawEmbreeRays raw(job, camera);
   set_rendering_fp_state();
-  using Clock = std::chrono::steady_clock;
   double raw_s = 0.0, camera_s = 0.0, project_s = 0.0;
   for (auto _ : state) {
-    const auto t0 = Clock::now();
+    const double t0 = thread_seconds();
     raw.cast_rows(0, job.height);
-    const auto t1 = Clock::now();
+    const double t1 = thread_seconds();
+    RayPacket camera_rays;
     for (int y = 0; y < job.height; ++y) {
       for (int base = 0; base < job.width; base += 8) {
-        Ray rays[8];
-        bool active[8];
-        camera.centre_packet(base, y, rays, active);
-        benchmark::DoNotOptimize(rays);
+        camera.centre_packet(base, y, camera_rays);
+        benchmark::DoNotOptimize(camera_rays);
       }
     }
-    const auto t2 = Clock::now();
+    const double t2 = thread_seconds();
+    RayPacket rays;
+    Hit hits[8];
     for (int y = 0; y < job.height; ++y) {
       for (int base = 0; base < job.width; base += 8) {
-        Ray rays[8];
-        bool active[8];
-        Hit hits[8];
-        camera.centre_packet(base, y, rays, active);
-        scene.intersect8(rays, active, hits);
+        camera.centre_packet(base, y, rays);
+        scene.intersect8(rays, hits);
         benchmark::DoNotOptimize(hits);
       }
     }
-    const auto t3 = Clock::now();
-    raw_s += std::chrono::duration<double>(t1 - t0).count();
-    camera_s += std::chrono::duration<double>(t2 - t1).count();
-    project_s += std::chrono::duration<double>(t3 - t2).count();
-    state.SetIterationTime(std::chrono::duration<double>(t3 - t2).count());
+    const double t3 = thread_seconds();
+    raw_s += t1 - t0;
+    camera_s += t2 - t1;
+    project_s += t3 - t2;
+    state.SetIterationTime(t3 - t2);
   }
   const double rays = double(state.iterations()) * job.width * job.height;
   state.counters["raw_ns"] = raw_s / rays * 1e9;

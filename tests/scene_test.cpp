@@ -8,6 +8,7 @@
 #include <cmath>
 #include <cstring>
 #include <numbers>
+#include <random>
 #include <vector>
 
 #include "core/render/camera.h"
@@ -197,6 +198,85 @@ TEST(Scene, PacketsOfEightAreRepeatableAndHitWhatSingleRaysHit) {
   EXPECT_GT(hits, lanes / 2);           // the bodies and the plane...
   EXPECT_LT(hits, lanes * 15 / 16);     // ...and the sky above the horizon
   EXPECT_LE(unlike_single, 4) << "lanes whose hit is not the single ray's";
+}
+
+// The packet path refines a box's hits four lanes at a time; the single ray's refine is the
+// definition. Rays aimed well inside a face (or started inside the box) meet the box in Embree's
+// packet and single-ray traversal alike and take the closed form, so every bit must agree.
+TEST(Scene, ABoxsPacketHitIsTheSingleRaysAwayFromItsEdges) {
+  std::mt19937_64 rng(15);
+  std::uniform_real_distribution<double> unit(-1.0, 1.0), angle(-180.0, 180.0), half(0.2, 1.0);
+  int compared = 0, inside = 0;
+  for (int trial = 0; trial < 40; ++trial) {
+    const Vec3 centre{unit(rng), unit(rng), unit(rng)};
+    const Vec3 half_size{half(rng), half(rng), half(rng)};
+    const Vec3 degrees = trial % 8 == 0 ? Vec3{} : Vec3{angle(rng), angle(rng), angle(rng)};
+    Body body = box(centre, half_size, degrees);
+    const Rotation rotation = body.rotation;
+    const Scene scene({body});
+    // An eye outside, or (every fourth trial) inside near the centre.
+    const bool from_inside = trial % 4 == 3;
+    const Vec3 eye = from_inside ? centre + rotation.apply(half_size * 0.3)
+                                 : centre + Vec3{unit(rng), unit(rng), unit(rng)} * 0.5 +
+                                       normalize(Vec3{unit(rng), unit(rng), unit(rng)}) * 6.0;
+    for (int packet_index = 0; packet_index < 200; ++packet_index) {
+      Ray rays[8];
+      bool active[8];
+      for (int k = 0; k < 8; ++k) {
+        // A point on a random face, within 80 % of its extent from the face's centre.
+        const int axis = int(rng() % 3);
+        Vec3 local{unit(rng) * 0.8, unit(rng) * 0.8, unit(rng) * 0.8};
+        (axis == 0 ? local.x : axis == 1 ? local.y : local.z) = rng() % 2 ? 1.0 : -1.0;
+        const Vec3 target = centre + rotation.apply(Vec3{local.x * half_size.x,
+                                                         local.y * half_size.y,
+                                                         local.z * half_size.z});
+        rays[k] = {eye, normalize(target - eye)};
+        active[k] = k != packet_index % 9;  // now and then a lane left out
+      }
+      Hit hits[8];
+      scene.intersect8(rays, active, hits);
+      for (int k = 0; k < 8; ++k) {
+        if (!active[k]) continue;
+        const Hit single = scene.intersect(rays[k]);
+        if (!single.valid) continue;  // the far face seen past the near one's edge: not aimed
+        ASSERT_TRUE(same_hit(hits[k], single))
+            << "trial " << trial << " packet " << packet_index << " lane " << k;
+        ASSERT_EQ(hits[k].bounded_eye_inside, single.bounded_eye_inside);
+        ++compared;
+        inside += single.bounded_eye_inside;
+      }
+    }
+  }
+  EXPECT_GT(compared, 40 * 200 * 6);
+  EXPECT_GT(inside, 10 * 200 * 6);
+}
+
+TEST(Camera, CentrePacketIsEachPixelCentresRayBitForBit) {
+  std::mt19937_64 rng(8);
+  std::uniform_real_distribution<double> unit(-1.0, 1.0), size(0.3, 2.0);
+  for (int trial = 0; trial < 20; ++trial) {
+    CameraParams params;
+    params.eye = Vec3{unit(rng), unit(rng), unit(rng)} * 10.0;
+    params.look_at = {unit(rng), unit(rng), unit(rng)};
+    params.view_x = size(rng);
+    params.view_y = size(rng);
+    params.distance = size(rng);
+    const int width = 37 + trial * 13, height = 11 + trial;
+    const Camera camera(params, width, height);
+    for (int y = 0; y < height; ++y) {
+      for (int base = 0; base < width; base += 8) {
+        RayPacket packet;
+        camera.centre_packet(base, y, packet);
+        for (int k = 0; k < 8; ++k) {
+          ASSERT_EQ(packet.active[k], base + k < width);
+          if (!packet.active[k]) continue;
+          const Ray ray = camera.ray(base + k + 0.5, y + 0.5), lane = packet.ray(k);
+          ASSERT_EQ(std::memcmp(&ray, &lane, sizeof ray), 0)
+              << "trial " << trial << " row " << y << " column " << base + k;
+        }
+      }
+    }
+  }
 }
 
 TEST(Camera, ThetaFollowsThePaper) {

@@ -1,5 +1,7 @@
 #include "core/render/camera.h"
 
+#include <immintrin.h>
+
 #include <algorithm>
 #include <cmath>
 
@@ -13,11 +15,20 @@ Camera::Camera(const CameraParams& params, int width, int height)
   cone_ = pixel_cone(std::atan(std::max(delta_x(), delta_y()) / params_.distance));
 }
 
+// The point on the image plane, D = d forward + sx right + sy up, and its length are written out
+// with the fused multiply-adds the compiler formed from `forward * d + right * sx + up * sy` and
+// `unit(D)` before the packets were written (so the frames kept their bits): D = sy up + (sx right
+// + d forward) and |D|^2 = z z + (x x + y y). The packet computes the same four lanes at a time.
 Ray Camera::ray(double x, double y) const {
   const double sx = (x / width_ - 0.5) * params_.view_x;
   const double sy = (0.5 - y / height_) * params_.view_y;
-  const Vec3 on_plane = forward_ * params_.distance + right_ * sx + up_ * sy;
-  return {params_.eye, unit(on_plane)};
+  const auto on_plane = [&](double forward, double right, double up) {
+    return std::fma(sy, up, std::fma(sx, right, params_.distance * forward));
+  };
+  const Vec3 a{on_plane(forward_.x, right_.x, up_.x), on_plane(forward_.y, right_.y, up_.y),
+               on_plane(forward_.z, right_.z, up_.z)};
+  const double inverse_length = 1.0 / std::sqrt(std::fma(a.z, a.z, std::fma(a.x, a.x, a.y * a.y)));
+  return {params_.eye, a * inverse_length};
 }
 
 void Camera::image_derivatives(const Vec3& direction, Vec3& dx, Vec3& dy) const {
@@ -26,10 +37,46 @@ void Camera::image_derivatives(const Vec3& direction, Vec3& dx, Vec3& dy) const 
   dy = up_ * (-params_.view_y / height_ * inverse_length);
 }
 
-void Camera::centre_packet(int base, int y, Ray (&rays)[8], bool (&active)[8]) const {
+void Camera::centre_packet(int base, int y, RayPacket& packet) const {
+  const double sy = (0.5 - (y + 0.5) / height_) * params_.view_y;
+  const __m256d sy4 = _mm256_set1_pd(sy), half = _mm256_set1_pd(0.5);
+  const __m256d width = _mm256_set1_pd(width_), view_x = _mm256_set1_pd(params_.view_x);
+  const double forward[3] = {forward_.x, forward_.y, forward_.z};
+  const double right[3] = {right_.x, right_.y, right_.z}, up[3] = {up_.x, up_.y, up_.z};
+  const double eye[3] = {params_.eye.x, params_.eye.y, params_.eye.z};
+  for (int lane = 0; lane < 8; lane += 4) {
+    const __m128i column =
+        _mm_add_epi32(_mm_set1_epi32(base + lane), _mm_setr_epi32(0, 1, 2, 3));
+    const __m256d x = _mm256_add_pd(_mm256_cvtepi32_pd(column), half);
+    const __m256d sx = _mm256_mul_pd(_mm256_sub_pd(_mm256_div_pd(x, width), half), view_x);
+    __m256d a[3];
+    for (int c = 0; c < 3; ++c) {
+      a[c] = _mm256_fmadd_pd(
+          sy4, _mm256_set1_pd(up[c]),
+          _mm256_fmadd_pd(sx, _mm256_set1_pd(right[c]),
+                          _mm256_set1_pd(params_.distance * forward[c])));
+    }
+    const __m256d length = _mm256_sqrt_pd(
+        _mm256_fmadd_pd(a[2], a[2], _mm256_fmadd_pd(a[0], a[0], _mm256_mul_pd(a[1], a[1]))));
+    const __m256d inverse_length = _mm256_div_pd(_mm256_set1_pd(1.0), length);
+    for (int c = 0; c < 3; ++c) {
+      _mm256_store_pd(&packet.origin[c][lane], _mm256_set1_pd(eye[c]));
+      _mm256_store_pd(&packet.direction[c][lane], _mm256_mul_pd(a[c], inverse_length));
+    }
+  }
+  // A lane past the width is the zero ray the renderer's packets have always held there.
   for (int k = 0; k < 8; ++k) {
-    active[k] = base + k < width_;
-    if (active[k]) rays[k] = ray(base + k + 0.5, y + 0.5);
+    packet.active[k] = base + k < width_;
+    if (!packet.active[k]) packet.set(k, Ray{});
+  }
+}
+
+void Camera::centre_packet(int base, int y, Ray (&rays)[8], bool (&active)[8]) const {
+  RayPacket packet;
+  centre_packet(base, y, packet);
+  for (int k = 0; k < 8; ++k) {
+    active[k] = packet.active[k];
+    if (active[k]) rays[k] = packet.ray(k);
   }
 }
 

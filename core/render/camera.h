@@ -14,6 +14,25 @@ struct Ray {
   Vec3 direction;  ///< unit
 };
 
+/// Eight rays side by side, one array a coordinate (x, y, z), as a vector register holds them:
+/// what the renderer casts as one Embree packet (Scene::intersect8). Lanes not `active` are left
+/// out of the cast.
+struct RayPacket {
+  alignas(32) double origin[3][8];
+  alignas(32) double direction[3][8];
+  bool active[8] = {};
+
+  Ray ray(int k) const {
+    return {{origin[0][k], origin[1][k], origin[2][k]},
+            {direction[0][k], direction[1][k], direction[2][k]}};
+  }
+  void set(int k, const Ray& ray) {
+    origin[0][k] = ray.origin.x, origin[1][k] = ray.origin.y, origin[2][k] = ray.origin.z;
+    direction[0][k] = ray.direction.x, direction[1][k] = ray.direction.y;
+    direction[2][k] = ray.direction.z;
+  }
+};
+
 class Camera {
  public:
   Camera(const CameraParams& params, int width, int height);
@@ -22,8 +41,10 @@ class Camera {
   /// of the image, (width, height) the bottom-right; a pixel's centre is (i + 0.5, j + 0.5).
   Ray ray(double x, double y) const;
   /// The rays through the centres of pixels base..base+7 of row y, as the renderer hands them to
-  /// Embree (Scene::intersect8): active[k] is false, and rays[k] left as it was, for a column
-  /// past the frame's width.
+  /// Embree (Scene::intersect8): lane k is ray(base + k + 0.5, y + 0.5), bit for bit, computed
+  /// four lanes at a time; active[k] is false for a column past the frame's width.
+  void centre_packet(int base, int y, RayPacket& packet) const;
+  /// The same as arrays of rays: rays[k] is left as it was for a column past the width.
   void centre_packet(int base, int y, Ray (&rays)[8], bool (&active)[8]) const;
 
   /// The derivatives per pixel of the ray direction D(x, y) (the point on the image plane, before

@@ -352,6 +352,9 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect) cons
       [&](const tbb::blocked_range2d<int>& r) {
         set_rendering_fp_state();
         Impl::SampleScratch scratch;
+        // One packet's rays and hits, reused: intersect8 writes every active lane's hit.
+        RayPacket rays;
+        Hit hits[8];
         for (int y = r.rows().begin(); y < r.rows().end(); ++y) {
           for (int packet = r.cols().begin(); packet < r.cols().end(); ++packet) {
             const int base = 8 * packet;
@@ -364,15 +367,12 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect) cons
               }
               continue;
             }
-            Ray rays[8];
-            bool active[8];
-            Hit hits[8];
-            camera.centre_packet(base, y, rays, active);
-            impl_->scene->intersect8(rays, active, hits);
+            camera.centre_packet(base, y, rays);
+            impl_->scene->intersect8(rays, hits);
             for (int x = x0; x < x1; ++x) {
               const std::size_t i = index(x, y);
-              impl_->pixel_at(variant, camera, rays[x - base], hits[x - base], &tile.rgb[3 * i],
-                              tile.evals[i], tile.flags[i]);
+              impl_->pixel_at(variant, camera, rays.ray(x - base), hits[x - base],
+                              &tile.rgb[3 * i], tile.evals[i], tile.flags[i]);
             }
           }
         }

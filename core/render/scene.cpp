@@ -1,17 +1,24 @@
 #include "core/render/scene.h"
 
 #include <embree3/rtcore.h>
+#include <immintrin.h>
 
+#include <bit>
 #include <cmath>
+#include <cstddef>
 #include <limits>
 #include <numbers>
 #include <stdexcept>
 #include <string>
+#include <type_traits>
 
 namespace solidfarm {
 namespace {
 
 constexpr double kInfinity = std::numeric_limits<double>::infinity();
+// What refine() returns for a ray that met nothing, copied from memory (a Hit{} built on the
+// stack and copied out in overlapping pieces stalls on store forwarding, eight times a packet).
+constexpr Hit kMiss{};
 // Embree 3.13.5 silently misses every ray on user geometry whose bounds pass about 1.8e18; 1e18
 // works, and reaches past any horizon a 32-bit float direction can resolve.
 constexpr float kPlaneReach = 1e18f;
@@ -300,30 +307,239 @@ Hit Scene::intersect(const Ray& ray) const {
 }
 
 void Scene::intersect8(const Ray (&rays)[8], const bool (&active)[8], Hit (&hits)[8]) const {
+  RayPacket packet;
+  for (int k = 0; k < 8; ++k) {
+    packet.active[k] = active[k];
+    packet.set(k, rays[k]);
+  }
+  intersect8(packet, hits);
+}
+
+void Scene::intersect8(const RayPacket& rays, Hit (&hits)[8]) const {
   alignas(32) int valid[8];
-  RTCRayHit8 packet{};
+  RTCRayHit8 packet;
+  const auto to_float = [](const double* v) {
+    return _mm256_set_m128(_mm256_cvtpd_ps(_mm256_load_pd(v + 4)), _mm256_cvtpd_ps(_mm256_load_pd(v)));
+  };
+  const auto fill = [](float* lanes, float value) { _mm256_store_ps(lanes, _mm256_set1_ps(value)); };
+  const auto fill_int = [](unsigned* lanes, unsigned value) {
+    _mm256_store_si256(reinterpret_cast<__m256i*>(lanes), _mm256_set1_epi32(int(value)));
+  };
+  _mm256_store_ps(packet.ray.org_x, to_float(rays.origin[0]));
+  _mm256_store_ps(packet.ray.org_y, to_float(rays.origin[1]));
+  _mm256_store_ps(packet.ray.org_z, to_float(rays.origin[2]));
+  _mm256_store_ps(packet.ray.dir_x, to_float(rays.direction[0]));
+  _mm256_store_ps(packet.ray.dir_y, to_float(rays.direction[1]));
+  _mm256_store_ps(packet.ray.dir_z, to_float(rays.direction[2]));
+  fill(packet.ray.tnear, 0.0f);
+  fill(packet.ray.time, 0.0f);
+  fill(packet.ray.tfar, std::numeric_limits<float>::infinity());
+  fill_int(packet.ray.mask, ~0u);
+  fill_int(packet.ray.id, 0);
+  fill_int(packet.ray.flags, 0);
+  fill(packet.hit.Ng_x, 0.0f);
+  fill(packet.hit.Ng_y, 0.0f);
+  fill(packet.hit.Ng_z, 0.0f);
+  fill(packet.hit.u, 0.0f);
+  fill(packet.hit.v, 0.0f);
+  fill_int(packet.hit.primID, 0);
+  fill_int(packet.hit.geomID, RTC_INVALID_GEOMETRY_ID);
+  fill_int(packet.hit.instID[0], RTC_INVALID_GEOMETRY_ID);
+  unsigned active = 0;
   for (int i = 0; i < 8; ++i) {
-    valid[i] = active[i] ? -1 : 0;
-    packet.ray.org_x[i] = float(rays[i].origin.x);
-    packet.ray.org_y[i] = float(rays[i].origin.y);
-    packet.ray.org_z[i] = float(rays[i].origin.z);
-    packet.ray.dir_x[i] = float(rays[i].direction.x);
-    packet.ray.dir_y[i] = float(rays[i].direction.y);
-    packet.ray.dir_z[i] = float(rays[i].direction.z);
-    packet.ray.tnear[i] = 0.0f;
-    packet.ray.tfar[i] = std::numeric_limits<float>::infinity();
-    packet.ray.mask[i] = ~0u;
-    packet.hit.geomID[i] = RTC_INVALID_GEOMETRY_ID;
-    packet.hit.instID[0][i] = RTC_INVALID_GEOMETRY_ID;
+    valid[i] = rays.active[i] ? -1 : 0;
+    active |= rays.active[i] ? 1u << i : 0u;
   }
   RTCIntersectContext context;
   rtcInitIntersectContext(&context);
   context.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
   rtcIntersect8(valid, embree_->scene, &context, &packet);
-  for (int i = 0; i < 8; ++i) {
-    if (!active[i]) continue;
-    const RTCRayHit one = rtcGetRayHitFromRayHitN(reinterpret_cast<RTCRayHitN*>(&packet), 8, i);
-    hits[i] = refine(rays[i], one);
+
+  // The hits, a body at a time: a box's lanes together, any other body's one by one.
+  const __m256i geometry = _mm256_load_si256(reinterpret_cast<const __m256i*>(packet.hit.geomID));
+  const auto lanes_of = [&](unsigned id) {
+    return unsigned(_mm256_movemask_ps(
+        _mm256_castsi256_ps(_mm256_cmpeq_epi32(geometry, _mm256_set1_epi32(int(id))))));
+  };
+  const unsigned missed = active & lanes_of(RTC_INVALID_GEOMETRY_ID);
+  for (unsigned m = missed; m != 0; m &= m - 1) hits[std::countr_zero(m)] = kMiss;
+  unsigned todo = active & ~missed;
+  while (todo != 0) {
+    const unsigned body = packet.hit.geomID[std::countr_zero(todo)];
+    const unsigned same = todo & lanes_of(body);
+    todo &= ~same;
+    if (bodies_[body].shape == Shape::box && !bodies_[body].soup) {
+      refine_box_lanes(int(body), rays, packet, same, hits);
+      continue;
+    }
+    for (int i = 0; i < 8; ++i) {
+      if ((same >> i & 1) == 0) continue;
+      const RTCRayHit one = rtcGetRayHitFromRayHitN(reinterpret_cast<RTCRayHitN*>(&packet), 8, i);
+      hits[i] = refine(rays.ray(i), one);
+    }
+  }
+}
+
+namespace {
+
+// A box's closed-form hits of lanes `lane`..`lane + 3` into hits[], for the lanes in `mask`: t and
+// the exit side by side, then the point and the normal, six doubles in a row (a 4 x 4 and a 4 x 2
+// transpose instead of 32 scalar copies when all four are written).
+static_assert(std::is_standard_layout_v<Hit>);
+static_assert(offsetof(Hit, exit) == offsetof(Hit, t) + sizeof(double));
+static_assert(offsetof(Hit, normal) == offsetof(Hit, point) + sizeof(Vec3));
+
+double* field(Hit& hit, std::size_t offset) {
+  return reinterpret_cast<double*>(reinterpret_cast<unsigned char*>(&hit) + offset);
+}
+
+void write_box_hits(int body, int lane, unsigned mask, unsigned inside, __m256d t, __m256d exit,
+                    const __m256d (&point)[3], const __m256d (&normal)[3], Hit (&hits)[8]) {
+  for (int k = 0; k < 4; ++k) {
+    if ((mask >> k & 1) == 0) continue;
+    Hit& hit = hits[lane + k];
+    hit.valid = true;
+    hit.body = body;
+    hit.bounded_eye_inside = (inside >> k & 1) != 0;
+  }
+  if (mask == 15) {
+    const __m256d te_even = _mm256_unpacklo_pd(t, exit), te_odd = _mm256_unpackhi_pd(t, exit);
+    const __m256d xy_even = _mm256_unpacklo_pd(point[0], point[1]);
+    const __m256d xy_odd = _mm256_unpackhi_pd(point[0], point[1]);
+    const __m256d zn_even = _mm256_unpacklo_pd(point[2], normal[0]);
+    const __m256d zn_odd = _mm256_unpackhi_pd(point[2], normal[0]);
+    const __m256d yz_even = _mm256_unpacklo_pd(normal[1], normal[2]);
+    const __m256d yz_odd = _mm256_unpackhi_pd(normal[1], normal[2]);
+    const __m256d te[2] = {te_even, te_odd}, xy[2] = {xy_even, xy_odd}, zn[2] = {zn_even, zn_odd},
+                  yz[2] = {yz_even, yz_odd};
+    for (int k = 0; k < 4; ++k) {
+      Hit& hit = hits[lane + k];
+      const int parity = k & 1;
+      const bool high = k >= 2;
+      _mm_storeu_pd(field(hit, offsetof(Hit, t)),
+                    high ? _mm256_extractf128_pd(te[parity], 1) : _mm256_castpd256_pd128(te[parity]));
+      _mm256_storeu_pd(field(hit, offsetof(Hit, point)),
+                       _mm256_permute2f128_pd(xy[parity], zn[parity], high ? 0x31 : 0x20));
+      _mm_storeu_pd(field(hit, offsetof(Hit, normal) + sizeof(double)),
+                    high ? _mm256_extractf128_pd(yz[parity], 1) : _mm256_castpd256_pd128(yz[parity]));
+    }
+    return;
+  }
+  alignas(32) double lanes[8][4];
+  _mm256_store_pd(lanes[0], t);
+  _mm256_store_pd(lanes[1], exit);
+  for (int c = 0; c < 3; ++c) {
+    _mm256_store_pd(lanes[2 + c], point[c]);
+    _mm256_store_pd(lanes[5 + c], normal[c]);
+  }
+  for (int k = 0; k < 4; ++k) {
+    if ((mask >> k & 1) == 0) continue;
+    Hit& hit = hits[lane + k];
+    hit.t = lanes[0][k];
+    hit.exit = lanes[1][k];
+    hit.point = {lanes[2][k], lanes[3][k], lanes[4][k]};
+    hit.normal = {lanes[5][k], lanes[6][k], lanes[7][k]};
+  }
+}
+
+}  // namespace
+
+// refine() of a box's hits, four lanes a vector: box_interval() and the rest of refine(), each
+// lane's operations the single ray's, with its multiply-adds fused as the compiler fuses them
+// there (the rotations R^T p = fma(p_z, R_2, fma(p_y, R_1, p_x R_0)), the normal's rotation
+// fma(R_z, n_z, fma(R_x, n_x, R_y n_y)), the hit point fma(t, D, O), the facing test
+// fma(n_z, D_z, fma(n_x, D_x, n_y D_y))), so a lane's bits are the single ray's. Which slab a
+// lane enters and leaves by is kept as one number, (axis + 1) times the normal's sign (0 for
+// none, the single ray's zero normal). A lane where Embree and the closed form disagree (its
+// silhouette) goes to refine() itself.
+void Scene::refine_box_lanes(int index, const RayPacket& rays, const RTCRayHit8& packet,
+                             unsigned lanes, Hit (&hits)[8]) const {
+  const Body& body = bodies_[std::size_t(index)];
+  const auto& rows = body.rotation.rows;
+  const auto broadcast = [](double v) { return _mm256_set1_pd(v); };
+  const auto rotate_inverse = [&](const __m256d (&p)[3], int c) {
+    return _mm256_fmadd_pd(p[2], broadcast(rows[2][c]),
+                           _mm256_fmadd_pd(p[1], broadcast(rows[1][c]),
+                                           _mm256_mul_pd(p[0], broadcast(rows[0][c]))));
+  };
+  const auto rotate = [&](const __m256d (&n)[3], int i) {
+    return _mm256_fmadd_pd(broadcast(rows[i].z), n[2],
+                           _mm256_fmadd_pd(broadcast(rows[i].x), n[0],
+                                           _mm256_mul_pd(broadcast(rows[i].y), n[1])));
+  };
+  const __m256d zero = _mm256_setzero_pd(), one = broadcast(1.0), sign_bit = broadcast(-0.0);
+  const __m256d infinity = broadcast(kInfinity), minus_infinity = broadcast(-kInfinity);
+  for (int lane = 0; lane < 8; lane += 4) {
+    const unsigned quad = lanes >> lane & 15;
+    if (quad == 0) continue;
+    __m256d origin[3], direction[3], p[3];
+    for (int c = 0; c < 3; ++c) {
+      origin[c] = _mm256_load_pd(&rays.origin[c][lane]);
+      direction[c] = _mm256_load_pd(&rays.direction[c][lane]);
+      p[c] = _mm256_sub_pd(origin[c], broadcast(body.center[c]));
+    }
+    const __m256d o[3] = {rotate_inverse(p, 0), rotate_inverse(p, 1), rotate_inverse(p, 2)};
+    const __m256d d[3] = {rotate_inverse(direction, 0), rotate_inverse(direction, 1),
+                          rotate_inverse(direction, 2)};
+
+    // The slabs, as box_interval(): a lane parallel to a slab and outside it has no interval.
+    __m256d entry = minus_infinity, exit = infinity, entry_code = zero, exit_code = zero;
+    __m256d outside = zero;
+    for (int axis = 0; axis < 3; ++axis) {
+      const __m256d h = broadcast(body.half_size[axis]), code = broadcast(axis + 1.0);
+      const __m256d flat = _mm256_cmp_pd(d[axis], zero, _CMP_EQ_OQ);
+      outside = _mm256_or_pd(
+          outside, _mm256_and_pd(flat, _mm256_cmp_pd(_mm256_andnot_pd(sign_bit, o[axis]), h,
+                                                     _CMP_GT_OQ)));
+      const __m256d near0 =
+          _mm256_div_pd(_mm256_sub_pd(_mm256_xor_pd(h, sign_bit), o[axis]), d[axis]);
+      const __m256d far0 = _mm256_div_pd(_mm256_sub_pd(h, o[axis]), d[axis]);
+      const __m256d swap = _mm256_cmp_pd(near0, far0, _CMP_GT_OQ);
+      const __m256d near = _mm256_blendv_pd(near0, far0, swap);
+      const __m256d far = _mm256_blendv_pd(far0, near0, swap);
+      // The entry's normal is -axis, or +axis where the slab is crossed backwards; the exit's
+      // the opposite.
+      const __m256d near_code = _mm256_xor_pd(code, _mm256_andnot_pd(swap, sign_bit));
+      const __m256d take_entry = _mm256_andnot_pd(flat, _mm256_cmp_pd(near, entry, _CMP_GT_OQ));
+      entry = _mm256_blendv_pd(entry, near, take_entry);
+      entry_code = _mm256_blendv_pd(entry_code, near_code, take_entry);
+      const __m256d take_exit = _mm256_andnot_pd(flat, _mm256_cmp_pd(far, exit, _CMP_LT_OQ));
+      exit = _mm256_blendv_pd(exit, far, take_exit);
+      exit_code = _mm256_blendv_pd(exit_code, _mm256_xor_pd(near_code, sign_bit), take_exit);
+    }
+    entry = _mm256_blendv_pd(entry, infinity, outside);
+    exit = _mm256_blendv_pd(exit, minus_infinity, outside);
+
+    // refine(): the closed form where it agrees with Embree; from inside the body, its way out.
+    const __m256d closed = _mm256_and_pd(_mm256_cmp_pd(exit, entry, _CMP_GE_OQ),
+                                         _mm256_cmp_pd(exit, zero, _CMP_GT_OQ));
+    const __m256d inside = _mm256_cmp_pd(entry, zero, _CMP_LE_OQ);
+    const __m256d t = _mm256_blendv_pd(entry, exit, inside);
+    const __m256d surface = _mm256_blendv_pd(entry_code, exit_code, inside);
+    const __m256d sign = _mm256_or_pd(_mm256_and_pd(surface, sign_bit), one);
+    const __m256d axis_plus_one = _mm256_andnot_pd(sign_bit, surface);
+    __m256d n[3];
+    for (int c = 0; c < 3; ++c)
+      n[c] = _mm256_and_pd(_mm256_cmp_pd(axis_plus_one, broadcast(c + 1.0), _CMP_EQ_OQ), sign);
+    __m256d normal[3] = {rotate(n, 0), rotate(n, 1), rotate(n, 2)};
+    const __m256d facing = _mm256_fmadd_pd(
+        normal[2], direction[2],
+        _mm256_fmadd_pd(normal[0], direction[0], _mm256_mul_pd(normal[1], direction[1])));
+    const __m256d flip = _mm256_and_pd(_mm256_cmp_pd(facing, zero, _CMP_GT_OQ), sign_bit);
+    __m256d point[3];
+    for (int c = 0; c < 3; ++c) {
+      point[c] = _mm256_fmadd_pd(t, direction[c], origin[c]);
+      normal[c] = _mm256_xor_pd(normal[c], flip);
+    }
+    const int closed_lanes = _mm256_movemask_pd(closed), inside_lanes = _mm256_movemask_pd(inside);
+    write_box_hits(index, lane, quad & unsigned(closed_lanes), unsigned(inside_lanes), t, exit,
+                   point, normal, hits);
+    for (int k = 0; k < 4; ++k) {
+      if ((quad >> k & 1) == 0 || (closed_lanes >> k & 1) != 0) continue;
+      const RTCRayHit embree = rtcGetRayHitFromRayHitN(
+          reinterpret_cast<RTCRayHitN*>(const_cast<RTCRayHit8*>(&packet)), 8, unsigned(lane + k));
+      hits[lane + k] = refine(rays.ray(lane + k), embree);
+    }
   }
 }
 

@@ -13,7 +13,8 @@
 #include "core/job/job.h"
 #include "core/vec.h"
 
-struct RTCRayHit;  // Embree's ray and hit, for Scene::refine
+struct RTCRayHit;   // Embree's ray and hit, for Scene::refine
+struct RTCRayHit8;  // and its packet of eight
 
 namespace solidfarm {
 
@@ -70,6 +71,10 @@ class Scene {
   /// caller that needs the same bits every time must form each packet the same way every time:
   /// the renderer's are the pixel centres at absolute columns 8k..8k+7 of a row.
   void intersect8(const Ray (&rays)[8], const bool (&active)[8], Hit (&hits)[8]) const;
+  /// The same for a packet already side by side (the renderer's): the hits of boxes are refined
+  /// four lanes at a time, with the single ray's arithmetic, so each lane's bits are the same as
+  /// the single-ray refine of Embree's answer for it.
+  void intersect8(const RayPacket& rays, Hit (&hits)[8]) const;
   /// The ray's exit from a closed body as Embree reports it for a ray started just inside: the
   /// cross-check of the closed form in Hit::exit (tests).
   double exit_by_embree(const Ray& ray, const Hit& hit) const;
@@ -79,6 +84,10 @@ class Scene {
  private:
   struct Embree;
   Hit refine(const Ray& ray, const ::RTCRayHit& rh) const;
+  /// refine() for the lanes in `lanes` (a bit each) of `packet`, all of them hits on the box
+  /// `body`; ::RTCRayHit8 is Embree's packet after the cast.
+  void refine_box_lanes(int body, const RayPacket& rays, const ::RTCRayHit8& packet,
+                        unsigned lanes, Hit (&hits)[8]) const;
   std::vector<Body> bodies_;
   std::unique_ptr<Embree> embree_;
 };
