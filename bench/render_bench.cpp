@@ -11,6 +11,7 @@
 // double, Scene::intersect8 and its refine) beside those raw packets on one thread.
 #include <benchmark/benchmark.h>
 #include <embree3/rtcore.h>
+#include <immintrin.h>
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 #include <tbb/task_arena.h>
@@ -84,7 +85,7 @@ double ray_seconds(const Job& job, const Scene& scene, const Camera& camera, int
   tbb::parallel_for(tbb::blocked_range<int>(0, job.height), [&](const tbb::blocked_range<int>& r) {
     set_rendering_fp_state();
     RayPacket centres;
-    Hit centre_hits[8];
+    HitPacket centre_hits;
     for (int y = r.begin(); y < r.end(); ++y) {
       if (samples == 1) {
         for (int base = 0; base < job.width; base += 8) {
@@ -185,14 +186,21 @@ class RawEmbreeRays {
   RawEmbreeRays(const RawEmbreeRays&) = delete;
   RawEmbreeRays& operator=(const RawEmbreeRays&) = delete;
 
-  /// Casts rows [y0, y1)'s packets (each from a fresh copy, so every cast starts unhit).
+  /// Casts rows [y0, y1)'s packets. Each cast first resets what the last one wrote into its
+  /// packet (tfar and the hit's IDs; Embree writes the rest of a hit only with them), three
+  /// vector stores, so that every cast starts unhit at the least cost.
   void cast_rows(int y0, int y1) const {
     const std::size_t per_row = std::size_t(width_ + 7) / 8;
     RTCIntersectContext context;
     rtcInitIntersectContext(&context);
     context.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
+    const __m256 far = _mm256_set1_ps(std::numeric_limits<float>::infinity());
+    const __m256i invalid = _mm256_set1_epi32(int(RTC_INVALID_GEOMETRY_ID));
     for (std::size_t i = std::size_t(y0) * per_row; i < std::size_t(y1) * per_row; ++i) {
-      Packet p = packets_[i];
+      Packet& p = packets_[i];
+      _mm256_store_ps(p.rays.ray.tfar, far);
+      _mm256_store_si256(reinterpret_cast<__m256i*>(p.rays.hit.geomID), invalid);
+      _mm256_store_si256(reinterpret_cast<__m256i*>(p.rays.hit.instID[0]), invalid);
       rtcIntersect8(p.valid, scene_, &context, &p.rays);
       benchmark::DoNotOptimize(p.rays.hit.geomID);
     }
@@ -211,7 +219,7 @@ class RawEmbreeRays {
   RTCScene scene_ = nullptr;
   std::string error_;
   int width_ = 0;
-  std::vector<Packet> packets_;
+  mutable std::vector<Packet> packets_;  // reset and cast in place; rows apart on each thread
 };
 
 // The frame's rays through raw Embree over the same TBB threads as the frame. Seconds.
@@ -257,7 +265,7 @@ void ray_path_one_thread(benchmark::State& state) {
     }
     const double t2 = thread_seconds();
     RayPacket rays;
-    Hit hits[8];
+    HitPacket hits;
     for (int y = 0; y < job.height; ++y) {
       for (int base = 0; base < job.width; base += 8) {
         camera.centre_packet(base, y, rays);

@@ -250,16 +250,15 @@ struct Renderer::Impl {
       s.rays[std::size_t(k)] = camera.ray(x + (sx + jx) / n, y + (sy + jy) / n);
     }
     for (int j = 0; j < packets; ++j) {
-      Ray rays[8];
-      bool active[8];
-      Hit hits[8];
+      RayPacket rays;
+      HitPacket hits;
       for (int lane = 0; lane < 8; ++lane) {
-        active[lane] = 8 * j + lane < count;
-        rays[lane] = s.rays[std::size_t(8 * j + lane)];
+        rays.active[lane] = 8 * j + lane < count;
+        rays.set(lane, s.rays[std::size_t(8 * j + lane)]);
       }
-      scene->intersect8(rays, active, hits);
-      for (int lane = 0; lane < 8 && active[lane]; ++lane)
-        s.hits[std::size_t(8 * j + lane)] = hits[lane];
+      scene->intersect8(rays, hits);
+      for (int lane = 0; lane < 8 && rays.active[lane]; ++lane)
+        s.hits[std::size_t(8 * j + lane)] = hits.hit(lane);
     }
 
     // The texture colours, one batched call per textured body the samples hit.
@@ -354,7 +353,7 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect) cons
         Impl::SampleScratch scratch;
         // One packet's rays and hits, reused: intersect8 writes every active lane's hit.
         RayPacket rays;
-        Hit hits[8];
+        HitPacket hits;
         for (int y = r.rows().begin(); y < r.rows().end(); ++y) {
           for (int packet = r.cols().begin(); packet < r.cols().end(); ++packet) {
             const int base = 8 * packet;
@@ -371,7 +370,7 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect) cons
             impl_->scene->intersect8(rays, hits);
             for (int x = x0; x < x1; ++x) {
               const std::size_t i = index(x, y);
-              impl_->pixel_at(variant, camera, rays.ray(x - base), hits[x - base],
+              impl_->pixel_at(variant, camera, rays.ray(x - base), hits.hit(x - base),
                               &tile.rgb[3 * i], tile.evals[i], tile.flags[i]);
             }
           }

@@ -5,20 +5,17 @@
 
 #include <bit>
 #include <cmath>
-#include <cstddef>
+#include <cstdint>
+#include <cstring>
 #include <limits>
 #include <numbers>
 #include <stdexcept>
 #include <string>
-#include <type_traits>
 
 namespace solidfarm {
 namespace {
 
 constexpr double kInfinity = std::numeric_limits<double>::infinity();
-// What refine() returns for a ray that met nothing, copied from memory (a Hit{} built on the
-// stack and copied out in overlapping pieces stalls on store forwarding, eight times a packet).
-constexpr Hit kMiss{};
 // Embree 3.13.5 silently misses every ray on user geometry whose bounds pass about 1.8e18; 1e18
 // works, and reaches past any horizon a 32-bit float direction can resolve.
 constexpr float kPlaneReach = 1e18f;
@@ -312,10 +309,13 @@ void Scene::intersect8(const Ray (&rays)[8], const bool (&active)[8], Hit (&hits
     packet.active[k] = active[k];
     packet.set(k, rays[k]);
   }
-  intersect8(packet, hits);
+  HitPacket answer;
+  intersect8(packet, answer);
+  for (int k = 0; k < 8; ++k)
+    if (active[k]) hits[k] = answer.hit(k);
 }
 
-void Scene::intersect8(const RayPacket& rays, Hit (&hits)[8]) const {
+void Scene::intersect8(const RayPacket& rays, HitPacket& hits) const {
   alignas(32) int valid[8];
   RTCRayHit8 packet;
   const auto to_float = [](const double* v) {
@@ -345,11 +345,14 @@ void Scene::intersect8(const RayPacket& rays, Hit (&hits)[8]) const {
   fill_int(packet.hit.primID, 0);
   fill_int(packet.hit.geomID, RTC_INVALID_GEOMETRY_ID);
   fill_int(packet.hit.instID[0], RTC_INVALID_GEOMETRY_ID);
-  unsigned active = 0;
-  for (int i = 0; i < 8; ++i) {
-    valid[i] = rays.active[i] ? -1 : 0;
-    active |= rays.active[i] ? 1u << i : 0u;
-  }
+  // The lanes' activity as one vector store: Embree reads valid[] as one vector, which eight
+  // narrow stores just before would stall (store forwarding).
+  std::uint64_t active_bytes;
+  std::memcpy(&active_bytes, rays.active, sizeof active_bytes);
+  const __m256i lane_active = _mm256_cmpgt_epi32(
+      _mm256_cvtepu8_epi32(_mm_cvtsi64_si128(std::int64_t(active_bytes))), _mm256_setzero_si256());
+  _mm256_store_si256(reinterpret_cast<__m256i*>(valid), lane_active);
+  const unsigned active = unsigned(_mm256_movemask_ps(_mm256_castsi256_ps(lane_active)));
   RTCIntersectContext context;
   rtcInitIntersectContext(&context);
   context.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
@@ -362,7 +365,7 @@ void Scene::intersect8(const RayPacket& rays, Hit (&hits)[8]) const {
         _mm256_castsi256_ps(_mm256_cmpeq_epi32(geometry, _mm256_set1_epi32(int(id))))));
   };
   const unsigned missed = active & lanes_of(RTC_INVALID_GEOMETRY_ID);
-  for (unsigned m = missed; m != 0; m &= m - 1) hits[std::countr_zero(m)] = kMiss;
+  for (unsigned m = missed; m != 0; m &= m - 1) hits.valid[std::countr_zero(m)] = false;
   unsigned todo = active & ~missed;
   while (todo != 0) {
     const unsigned body = packet.hit.geomID[std::countr_zero(todo)];
@@ -375,70 +378,35 @@ void Scene::intersect8(const RayPacket& rays, Hit (&hits)[8]) const {
     for (int i = 0; i < 8; ++i) {
       if ((same >> i & 1) == 0) continue;
       const RTCRayHit one = rtcGetRayHitFromRayHitN(reinterpret_cast<RTCRayHitN*>(&packet), 8, i);
-      hits[i] = refine(rays.ray(i), one);
+      hits.set(i, refine(rays.ray(i), one));
     }
   }
 }
 
 namespace {
 
-// A box's closed-form hits of lanes `lane`..`lane + 3` into hits[], for the lanes in `mask`: t and
-// the exit side by side, then the point and the normal, six doubles in a row (a 4 x 4 and a 4 x 2
-// transpose instead of 32 scalar copies when all four are written).
-static_assert(std::is_standard_layout_v<Hit>);
-static_assert(offsetof(Hit, exit) == offsetof(Hit, t) + sizeof(double));
-static_assert(offsetof(Hit, normal) == offsetof(Hit, point) + sizeof(Vec3));
-
-double* field(Hit& hit, std::size_t offset) {
-  return reinterpret_cast<double*>(reinterpret_cast<unsigned char*>(&hit) + offset);
-}
-
+// A box's closed-form hits of lanes `lane`..`lane + 3`, for the lanes in `mask`: whole vectors
+// when all four are written, the lanes outside `mask` kept otherwise.
 void write_box_hits(int body, int lane, unsigned mask, unsigned inside, __m256d t, __m256d exit,
-                    const __m256d (&point)[3], const __m256d (&normal)[3], Hit (&hits)[8]) {
-  for (int k = 0; k < 4; ++k) {
-    if ((mask >> k & 1) == 0) continue;
-    Hit& hit = hits[lane + k];
-    hit.valid = true;
-    hit.body = body;
-    hit.bounded_eye_inside = (inside >> k & 1) != 0;
-  }
-  if (mask == 15) {
-    const __m256d te_even = _mm256_unpacklo_pd(t, exit), te_odd = _mm256_unpackhi_pd(t, exit);
-    const __m256d xy_even = _mm256_unpacklo_pd(point[0], point[1]);
-    const __m256d xy_odd = _mm256_unpackhi_pd(point[0], point[1]);
-    const __m256d zn_even = _mm256_unpacklo_pd(point[2], normal[0]);
-    const __m256d zn_odd = _mm256_unpackhi_pd(point[2], normal[0]);
-    const __m256d yz_even = _mm256_unpacklo_pd(normal[1], normal[2]);
-    const __m256d yz_odd = _mm256_unpackhi_pd(normal[1], normal[2]);
-    const __m256d te[2] = {te_even, te_odd}, xy[2] = {xy_even, xy_odd}, zn[2] = {zn_even, zn_odd},
-                  yz[2] = {yz_even, yz_odd};
-    for (int k = 0; k < 4; ++k) {
-      Hit& hit = hits[lane + k];
-      const int parity = k & 1;
-      const bool high = k >= 2;
-      _mm_storeu_pd(field(hit, offsetof(Hit, t)),
-                    high ? _mm256_extractf128_pd(te[parity], 1) : _mm256_castpd256_pd128(te[parity]));
-      _mm256_storeu_pd(field(hit, offsetof(Hit, point)),
-                       _mm256_permute2f128_pd(xy[parity], zn[parity], high ? 0x31 : 0x20));
-      _mm_storeu_pd(field(hit, offsetof(Hit, normal) + sizeof(double)),
-                    high ? _mm256_extractf128_pd(yz[parity], 1) : _mm256_castpd256_pd128(yz[parity]));
-    }
-    return;
-  }
-  alignas(32) double lanes[8][4];
-  _mm256_store_pd(lanes[0], t);
-  _mm256_store_pd(lanes[1], exit);
+                    const __m256d (&point)[3], const __m256d (&normal)[3], HitPacket& hits) {
+  const __m256d keep = _mm256_castsi256_pd(_mm256_cmpeq_epi64(
+      _mm256_and_si256(_mm256_set1_epi64x(mask), _mm256_setr_epi64x(1, 2, 4, 8)),
+      _mm256_setzero_si256()));
+  const auto store = [&](double* lanes, __m256d v) {
+    if (mask != 15) v = _mm256_blendv_pd(v, _mm256_load_pd(lanes), keep);
+    _mm256_store_pd(lanes, v);
+  };
+  store(&hits.t[lane], t);
+  store(&hits.exit[lane], exit);
   for (int c = 0; c < 3; ++c) {
-    _mm256_store_pd(lanes[2 + c], point[c]);
-    _mm256_store_pd(lanes[5 + c], normal[c]);
+    store(&hits.point[c][lane], point[c]);
+    store(&hits.normal[c][lane], normal[c]);
   }
   for (int k = 0; k < 4; ++k) {
     if ((mask >> k & 1) == 0) continue;
-    Hit& hit = hits[lane + k];
-    hit.t = lanes[0][k];
-    hit.exit = lanes[1][k];
-    hit.point = {lanes[2][k], lanes[3][k], lanes[4][k]};
-    hit.normal = {lanes[5][k], lanes[6][k], lanes[7][k]};
+    hits.valid[lane + k] = true;
+    hits.body[lane + k] = body;
+    hits.bounded_eye_inside[lane + k] = (inside >> k & 1) != 0;
   }
 }
 
@@ -453,7 +421,7 @@ void write_box_hits(int body, int lane, unsigned mask, unsigned inside, __m256d 
 // none, the single ray's zero normal). A lane where Embree and the closed form disagree (its
 // silhouette) goes to refine() itself.
 void Scene::refine_box_lanes(int index, const RayPacket& rays, const RTCRayHit8& packet,
-                             unsigned lanes, Hit (&hits)[8]) const {
+                             unsigned lanes, HitPacket& hits) const {
   const Body& body = bodies_[std::size_t(index)];
   const auto& rows = body.rotation.rows;
   const auto broadcast = [](double v) { return _mm256_set1_pd(v); };
@@ -469,6 +437,32 @@ void Scene::refine_box_lanes(int index, const RayPacket& rays, const RTCRayHit8&
   };
   const __m256d zero = _mm256_setzero_pd(), one = broadcast(1.0), sign_bit = broadcast(-0.0);
   const __m256d infinity = broadcast(kInfinity), minus_infinity = broadcast(-kInfinity);
+
+  // The origin in the box's frame, o = R^T (origin - centre), and the slabs' numerators -h - o
+  // and h - o: once for the packet when its lanes start at one point (the renderer's start at
+  // the eye), the same operations on one lane's values.
+  const int first = std::countr_zero(lanes);
+  unsigned shared = lanes;
+  for (int c = 0; c < 3; ++c) {
+    const __m256i at = _mm256_set1_epi64x(std::bit_cast<long long>(rays.origin[c][first]));
+    for (int lane = 0; lane < 8; lane += 4) {
+      const __m256i lanes_at = _mm256_castpd_si256(_mm256_load_pd(&rays.origin[c][lane]));
+      const int equal = _mm256_movemask_pd(_mm256_castsi256_pd(_mm256_cmpeq_epi64(lanes_at, at)));
+      shared &= ~((~unsigned(equal) & 15u) << lane);
+    }
+  }
+  double shared_o[3], shared_near[3], shared_far[3];
+  if (shared == lanes) {
+    const double q[3] = {rays.origin[0][first] - body.center.x,
+                         rays.origin[1][first] - body.center.y,
+                         rays.origin[2][first] - body.center.z};
+    for (int c = 0; c < 3; ++c) {
+      shared_o[c] = std::fma(q[2], rows[2][c], std::fma(q[1], rows[1][c], q[0] * rows[0][c]));
+      shared_near[c] = -body.half_size[c] - shared_o[c];
+      shared_far[c] = body.half_size[c] - shared_o[c];
+    }
+  }
+
   for (int lane = 0; lane < 8; lane += 4) {
     const unsigned quad = lanes >> lane & 15;
     if (quad == 0) continue;
@@ -478,35 +472,68 @@ void Scene::refine_box_lanes(int index, const RayPacket& rays, const RTCRayHit8&
       direction[c] = _mm256_load_pd(&rays.direction[c][lane]);
       p[c] = _mm256_sub_pd(origin[c], broadcast(body.center[c]));
     }
-    const __m256d o[3] = {rotate_inverse(p, 0), rotate_inverse(p, 1), rotate_inverse(p, 2)};
+    __m256d o[3], near_numerator[3], far_numerator[3];
+    for (int c = 0; c < 3; ++c) {
+      if (shared == lanes) {
+        o[c] = broadcast(shared_o[c]);
+        near_numerator[c] = broadcast(shared_near[c]);
+        far_numerator[c] = broadcast(shared_far[c]);
+      } else {
+        const __m256d h = broadcast(body.half_size[c]);
+        o[c] = rotate_inverse(p, c);
+        near_numerator[c] = _mm256_sub_pd(_mm256_xor_pd(h, sign_bit), o[c]);
+        far_numerator[c] = _mm256_sub_pd(h, o[c]);
+      }
+    }
     const __m256d d[3] = {rotate_inverse(direction, 0), rotate_inverse(direction, 1),
                           rotate_inverse(direction, 2)};
 
-    // The slabs, as box_interval(): a lane parallel to a slab and outside it has no interval.
-    __m256d entry = minus_infinity, exit = infinity, entry_code = zero, exit_code = zero;
-    __m256d outside = zero;
+    // The slabs, as box_interval(): a lane parallel to a slab and outside it has no interval, one
+    // parallel and inside it takes nothing from it (rare: only then are the lanes masked).
+    const __m256d flat[3] = {_mm256_cmp_pd(d[0], zero, _CMP_EQ_OQ),
+                             _mm256_cmp_pd(d[1], zero, _CMP_EQ_OQ),
+                             _mm256_cmp_pd(d[2], zero, _CMP_EQ_OQ)};
+    const bool any_flat =
+        _mm256_movemask_pd(_mm256_or_pd(_mm256_or_pd(flat[0], flat[1]), flat[2])) != 0;
+    __m256d near[3], far[3], swap[3], outside = zero;
     for (int axis = 0; axis < 3; ++axis) {
-      const __m256d h = broadcast(body.half_size[axis]), code = broadcast(axis + 1.0);
-      const __m256d flat = _mm256_cmp_pd(d[axis], zero, _CMP_EQ_OQ);
-      outside = _mm256_or_pd(
-          outside, _mm256_and_pd(flat, _mm256_cmp_pd(_mm256_andnot_pd(sign_bit, o[axis]), h,
-                                                     _CMP_GT_OQ)));
-      const __m256d near0 =
-          _mm256_div_pd(_mm256_sub_pd(_mm256_xor_pd(h, sign_bit), o[axis]), d[axis]);
-      const __m256d far0 = _mm256_div_pd(_mm256_sub_pd(h, o[axis]), d[axis]);
-      const __m256d swap = _mm256_cmp_pd(near0, far0, _CMP_GT_OQ);
-      const __m256d near = _mm256_blendv_pd(near0, far0, swap);
-      const __m256d far = _mm256_blendv_pd(far0, near0, swap);
-      // The entry's normal is -axis, or +axis where the slab is crossed backwards; the exit's
-      // the opposite.
-      const __m256d near_code = _mm256_xor_pd(code, _mm256_andnot_pd(swap, sign_bit));
-      const __m256d take_entry = _mm256_andnot_pd(flat, _mm256_cmp_pd(near, entry, _CMP_GT_OQ));
-      entry = _mm256_blendv_pd(entry, near, take_entry);
-      entry_code = _mm256_blendv_pd(entry_code, near_code, take_entry);
-      const __m256d take_exit = _mm256_andnot_pd(flat, _mm256_cmp_pd(far, exit, _CMP_LT_OQ));
-      exit = _mm256_blendv_pd(exit, far, take_exit);
-      exit_code = _mm256_blendv_pd(exit_code, _mm256_xor_pd(near_code, sign_bit), take_exit);
+      const __m256d near0 = _mm256_div_pd(near_numerator[axis], d[axis]);
+      const __m256d far0 = _mm256_div_pd(far_numerator[axis], d[axis]);
+      swap[axis] = _mm256_cmp_pd(near0, far0, _CMP_GT_OQ);
+      near[axis] = _mm256_blendv_pd(near0, far0, swap[axis]);
+      far[axis] = _mm256_blendv_pd(far0, near0, swap[axis]);
+      if (any_flat) {
+        const __m256d beyond = _mm256_cmp_pd(_mm256_andnot_pd(sign_bit, o[axis]),
+                                             broadcast(body.half_size[axis]), _CMP_GT_OQ);
+        outside = _mm256_or_pd(outside, _mm256_and_pd(flat[axis], beyond));
+        near[axis] = _mm256_blendv_pd(near[axis], minus_infinity, flat[axis]);
+        far[axis] = _mm256_blendv_pd(far[axis], infinity, flat[axis]);
+      }
     }
+    // The entry's normal is -axis, or +axis where the slab is crossed backwards; the exit's the
+    // opposite. Stored as (axis + 1) times the sign.
+    const auto near_code = [&](int axis) {
+      return _mm256_xor_pd(broadcast(axis + 1.0), _mm256_andnot_pd(swap[axis], sign_bit));
+    };
+    const auto far_code = [&](int axis) {
+      return _mm256_xor_pd(broadcast(axis + 1.0), _mm256_and_pd(swap[axis], sign_bit));
+    };
+    // box_interval() takes a slab's near when it is strictly past the entry so far (its far when
+    // strictly short of the exit), so the entry is the largest near and its slab the first to
+    // reach it: max(later, earlier) keeps the earlier on a tie, as the loop does.
+    const __m256d entry01 = _mm256_max_pd(near[1], near[0]);
+    __m256d entry = _mm256_max_pd(near[2], entry01);
+    const __m256d entry_code = _mm256_blendv_pd(
+        _mm256_blendv_pd(
+            _mm256_and_pd(_mm256_cmp_pd(near[0], minus_infinity, _CMP_GT_OQ), near_code(0)),
+            near_code(1), _mm256_cmp_pd(near[1], near[0], _CMP_GT_OQ)),
+        near_code(2), _mm256_cmp_pd(near[2], entry01, _CMP_GT_OQ));
+    const __m256d exit01 = _mm256_min_pd(far[1], far[0]);
+    __m256d exit = _mm256_min_pd(far[2], exit01);
+    const __m256d exit_code = _mm256_blendv_pd(
+        _mm256_blendv_pd(_mm256_and_pd(_mm256_cmp_pd(far[0], infinity, _CMP_LT_OQ), far_code(0)),
+                         far_code(1), _mm256_cmp_pd(far[1], far[0], _CMP_LT_OQ)),
+        far_code(2), _mm256_cmp_pd(far[2], exit01, _CMP_LT_OQ));
     entry = _mm256_blendv_pd(entry, infinity, outside);
     exit = _mm256_blendv_pd(exit, minus_infinity, outside);
 
@@ -538,7 +565,7 @@ void Scene::refine_box_lanes(int index, const RayPacket& rays, const RTCRayHit8&
       if ((quad >> k & 1) == 0 || (closed_lanes >> k & 1) != 0) continue;
       const RTCRayHit embree = rtcGetRayHitFromRayHitN(
           reinterpret_cast<RTCRayHitN*>(const_cast<RTCRayHit8*>(&packet)), 8, unsigned(lane + k));
-      hits[lane + k] = refine(rays.ray(lane + k), embree);
+      hits.set(lane + k, refine(rays.ray(lane + k), embree));
     }
   }
 }

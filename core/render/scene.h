@@ -56,6 +56,40 @@ struct Hit {
   bool bounded_eye_inside = false;  ///< the ray started inside the body
 };
 
+/// Eight hits side by side: Scene::intersect8's answer for a RayPacket. A lane that is not
+/// `valid` (a miss) holds nothing else; hit(k) gives lane k as a Hit, a miss as Hit{}.
+struct HitPacket {
+  alignas(32) double t[8];
+  alignas(32) double exit[8];
+  alignas(32) double point[3][8];
+  alignas(32) double normal[3][8];
+  int body[8];
+  bool valid[8];
+  bool bounded_eye_inside[8];
+
+  Hit hit(int k) const {
+    Hit h;
+    if (!valid[k]) return h;
+    h.valid = true;
+    h.body = body[k];
+    h.t = t[k];
+    h.exit = exit[k];
+    h.point = {point[0][k], point[1][k], point[2][k]};
+    h.normal = {normal[0][k], normal[1][k], normal[2][k]};
+    h.bounded_eye_inside = bounded_eye_inside[k];
+    return h;
+  }
+  void set(int k, const Hit& h) {
+    valid[k] = h.valid;
+    body[k] = h.body;
+    t[k] = h.t;
+    exit[k] = h.exit;
+    point[0][k] = h.point.x, point[1][k] = h.point.y, point[2][k] = h.point.z;
+    normal[0][k] = h.normal.x, normal[1][k] = h.normal.y, normal[2][k] = h.normal.z;
+    bounded_eye_inside[k] = h.bounded_eye_inside;
+  }
+};
+
 class Scene {
  public:
   explicit Scene(std::vector<Body> bodies);
@@ -71,10 +105,10 @@ class Scene {
   /// caller that needs the same bits every time must form each packet the same way every time:
   /// the renderer's are the pixel centres at absolute columns 8k..8k+7 of a row.
   void intersect8(const Ray (&rays)[8], const bool (&active)[8], Hit (&hits)[8]) const;
-  /// The same for a packet already side by side (the renderer's): the hits of boxes are refined
-  /// four lanes at a time, with the single ray's arithmetic, so each lane's bits are the same as
-  /// the single-ray refine of Embree's answer for it.
-  void intersect8(const RayPacket& rays, Hit (&hits)[8]) const;
+  /// The same side by side (the renderer's packets): the hits of boxes are refined four lanes at
+  /// a time, with the single ray's arithmetic, so each lane's bits are the same as the single-ray
+  /// refine of Embree's answer for it. Lanes not active are left as they were.
+  void intersect8(const RayPacket& rays, HitPacket& hits) const;
   /// The ray's exit from a closed body as Embree reports it for a ray started just inside: the
   /// cross-check of the closed form in Hit::exit (tests).
   double exit_by_embree(const Ray& ray, const Hit& hit) const;
@@ -87,7 +121,7 @@ class Scene {
   /// refine() for the lanes in `lanes` (a bit each) of `packet`, all of them hits on the box
   /// `body`; ::RTCRayHit8 is Embree's packet after the cast.
   void refine_box_lanes(int body, const RayPacket& rays, const ::RTCRayHit8& packet,
-                        unsigned lanes, Hit (&hits)[8]) const;
+                        unsigned lanes, HitPacket& hits) const;
   std::vector<Body> bodies_;
   std::unique_ptr<Embree> embree_;
 };
