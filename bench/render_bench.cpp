@@ -46,6 +46,19 @@ const Renderer& renderer() {
   return r;
 }
 
+// This thread's CPU time, and the whole process's, seconds: on a shared machine a figure's wall
+// time also counts the moments its threads waited for a core.
+double thread_seconds() {
+  timespec t;
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
+  return double(t.tv_sec) + 1e-9 * double(t.tv_nsec);
+}
+double process_seconds() {
+  timespec t;
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &t);
+  return double(t.tv_sec) + 1e-9 * double(t.tv_nsec);
+}
+
 // Points uniform in the block the frame shows (figure 8's one object), where its nodes lie.
 std::vector<Vec3> block_points(const Job& job) {
   const ObjectParams& block = job.objects.at(0);
@@ -232,13 +245,6 @@ double raw_ray_seconds(const Job& job, const RawEmbreeRays& raw) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
 }
 
-// This thread's CPU time, seconds: on a shared machine a one-thread figure is not its wall time,
-// which counts the moments the thread waited for a core.
-double thread_seconds() {
-  timespec t;
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
-  return double(t.tv_sec) + 1e-9 * double(t.tv_nsec);
-}
 
 // The project's ray path against raw Embree on one thread (this one), interleaved in every
 // iteration so both meet the same load: each iteration casts the whole frame's pixel centres
@@ -424,19 +430,26 @@ void frame(benchmark::State& state, const std::string& variant_name, std::size_t
 
   long evaluations = 0;
   double frame_s = 0.0, floor_s = 0.0, rays_s = 0.0, raw_rays_s = 0.0;
+  double frame_cpu = 0.0, floor_cpu = 0.0, raw_rays_cpu = 0.0;
   for (auto _ : state) {
+    double cpu = process_seconds();
     const auto start = std::chrono::steady_clock::now();
     const TileBuffer f = renderer().render(*variant, Rect{0, 0, job.width, job.height});
     const double seconds =
         std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    frame_cpu += process_seconds() - cpu;
     benchmark::DoNotOptimize(f.rgb.data());
     state.SetIterationTime(seconds);
     frame_s += seconds;
     evaluations = 0;
     for (auto e : f.evals) evaluations += long(e);
+    cpu = process_seconds();
     floor_s += floor_seconds(texture, pool, evaluations, batch);
+    floor_cpu += process_seconds() - cpu;
     rays_s += ray_seconds(job, scene, camera);
+    cpu = process_seconds();
     raw_rays_s += raw_ray_seconds(job, raw);
+    raw_rays_cpu += process_seconds() - cpu;
   }
   const double cores = tbb::this_task_arena::max_concurrency();
   const double n = double(state.iterations());
@@ -448,6 +461,9 @@ void frame(benchmark::State& state, const std::string& variant_name, std::size_t
   state.counters["vs_floor_and_rays"] = frame_s / (floor_s + rays_s);
   state.counters["raw_rays_ms"] = raw_rays_s / n * 1e3;
   state.counters["vs_floor_and_raw_rays"] = frame_s / (floor_s + raw_rays_s);
+  // The same ratio in CPU time (all the process's threads): on a shared machine the wall time of
+  // two threads also counts the moments they waited for a core.
+  state.counters["cpu_vs_floor_and_raw_rays"] = frame_cpu / (floor_cpu + raw_rays_cpu);
 }
 
 // One evaluation on one thread with the other core idle, as the texture benchmarks measure it: the
