@@ -245,7 +245,6 @@ double raw_ray_seconds(const Job& job, const RawEmbreeRays& raw) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
 }
 
-
 // The project's ray path against raw Embree on one thread (this one), interleaved in every
 // iteration so both meet the same load: each iteration casts the whole frame's pixel centres
 // raw, then generates them (Camera::centre_packet, double) alone, then generates and casts them

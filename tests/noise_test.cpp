@@ -231,9 +231,8 @@ float noise_of_one(const Vec3& p) {
   const float x = ax.fraction, y = ay.fraction, z = az.fraction;
   const float x1 = x - 1.0f, y1 = y - 1.0f, z1 = z - 1.0f;
   const float u = fade(x), v = fade(y), w = fade(z);
-  const float near_z =
-      lerp(v, lerp(u, gradient(code(AA), x, y, z), gradient(code(BA), x1, y, z)),
-           lerp(u, gradient(code(AB), x, y1, z), gradient(code(BB), x1, y1, z)));
+  const float near_z = lerp(v, lerp(u, gradient(code(AA), x, y, z), gradient(code(BA), x1, y, z)),
+                            lerp(u, gradient(code(AB), x, y1, z), gradient(code(BB), x1, y1, z)));
   const float far_z =
       lerp(v, lerp(u, gradient(code(AA + 1), x, y, z1), gradient(code(BA + 1), x1, y, z1)),
            lerp(u, gradient(code(AB + 1), x, y1, z1), gradient(code(BB + 1), x1, y1, z1)));
@@ -277,8 +276,8 @@ TEST(Noise, OnePointMatchesTheBranchingFormulationOnAMillionPoints) {
       negative += p.x < 0.0 || p.y < 0.0 || p.z < 0.0;
       not_finite += !is_finite(p);
       if (!same_bits(now, before) && mismatches++ < 5) {
-        ADD_FAILURE() << std::hexfloat << "at (" << p.x << ", " << p.y << ", " << p.z
-                      << ") flush " << flush << ": " << now << " against " << before;
+        ADD_FAILURE() << std::hexfloat << "at (" << p.x << ", " << p.y << ", " << p.z << ") flush "
+                      << flush << ": " << now << " against " << before;
       }
     }
     EXPECT_EQ(mismatches, 0) << "flush " << flush;

@@ -227,9 +227,9 @@ TEST(Scene, ABoxsPacketHitIsTheSingleRaysAwayFromItsEdges) {
         const int axis = int(rng() % 3);
         Vec3 local{unit(rng) * 0.8, unit(rng) * 0.8, unit(rng) * 0.8};
         (axis == 0 ? local.x : axis == 1 ? local.y : local.z) = rng() % 2 ? 1.0 : -1.0;
-        const Vec3 target = centre + rotation.apply(Vec3{local.x * half_size.x,
-                                                         local.y * half_size.y,
-                                                         local.z * half_size.z});
+        const Vec3 target =
+            centre + rotation.apply(
+                         Vec3{local.x * half_size.x, local.y * half_size.y, local.z * half_size.z});
         rays[k] = {eye, normalize(target - eye)};
         active[k] = k != packet_index % 9;  // now and then a lane left out
       }

@@ -34,14 +34,28 @@ template <class Op>
 Lanes apply(Lanes a, Lanes b, Op op) {
   return {op(a.half[0], b.half[0]), op(a.half[1], b.half[1])};
 }
-Lanes operator-(Lanes a, Lanes b) { return apply(a, b, _mm256_sub_pd); }
-Lanes operator*(Lanes a, Lanes b) { return apply(a, b, _mm256_mul_pd); }
-Lanes operator/(Lanes a, Lanes b) { return apply(a, b, _mm256_div_pd); }
-Lanes operator&(Lanes a, Lanes b) { return apply(a, b, _mm256_and_pd); }
-Lanes operator|(Lanes a, Lanes b) { return apply(a, b, _mm256_or_pd); }
-Lanes operator^(Lanes a, Lanes b) { return apply(a, b, _mm256_xor_pd); }
+Lanes operator-(Lanes a, Lanes b) {
+  return apply(a, b, _mm256_sub_pd);
+}
+Lanes operator*(Lanes a, Lanes b) {
+  return apply(a, b, _mm256_mul_pd);
+}
+Lanes operator/(Lanes a, Lanes b) {
+  return apply(a, b, _mm256_div_pd);
+}
+Lanes operator&(Lanes a, Lanes b) {
+  return apply(a, b, _mm256_and_pd);
+}
+Lanes operator|(Lanes a, Lanes b) {
+  return apply(a, b, _mm256_or_pd);
+}
+Lanes operator^(Lanes a, Lanes b) {
+  return apply(a, b, _mm256_xor_pd);
+}
 /// ~a & b
-Lanes and_not(Lanes a, Lanes b) { return apply(a, b, _mm256_andnot_pd); }
+Lanes and_not(Lanes a, Lanes b) {
+  return apply(a, b, _mm256_andnot_pd);
+}
 /// a * b + c, rounded once
 Lanes fma(Lanes a, Lanes b, Lanes c) {
   return {_mm256_fmadd_pd(a.half[0], b.half[0], c.half[0]),
@@ -53,8 +67,12 @@ Lanes select(Lanes a, Lanes b, Lanes mask) {
           _mm256_blendv_pd(a.half[1], b.half[1], mask.half[1])};
 }
 /// a > b ? a : b and a < b ? a : b, lane by lane (b on a tie)
-Lanes larger(Lanes a, Lanes b) { return apply(a, b, _mm256_max_pd); }
-Lanes smaller(Lanes a, Lanes b) { return apply(a, b, _mm256_min_pd); }
+Lanes larger(Lanes a, Lanes b) {
+  return apply(a, b, _mm256_max_pd);
+}
+Lanes smaller(Lanes a, Lanes b) {
+  return apply(a, b, _mm256_min_pd);
+}
 template <int kPredicate>
 Lanes compare(Lanes a, Lanes b) {
   return {_mm256_cmp_pd(a.half[0], b.half[0], kPredicate),
@@ -108,11 +126,13 @@ void Scene::refine_box_lanes(int index, const RayPacket& rays, const RTCRayHit8&
                              unsigned lanes, HitPacket& hits) const {
   const Body& body = bodies_[std::size_t(index)];
   const auto& rows = body.rotation.rows;
-  const auto rotate_inverse = [&](const Lanes (&p)[3], int c) {
-    return fma(p[2], lanes_of(rows[2][c]), fma(p[1], lanes_of(rows[1][c]), p[0] * lanes_of(rows[0][c])));
+  const auto rotate_inverse = [&](const Lanes(&p)[3], int c) {
+    return fma(p[2], lanes_of(rows[2][c]),
+               fma(p[1], lanes_of(rows[1][c]), p[0] * lanes_of(rows[0][c])));
   };
-  const auto rotate = [&](const Lanes (&n)[3], int i) {
-    return fma(lanes_of(rows[i].z), n[2], fma(lanes_of(rows[i].x), n[0], lanes_of(rows[i].y) * n[1]));
+  const auto rotate = [&](const Lanes(&n)[3], int i) {
+    return fma(lanes_of(rows[i].z), n[2],
+               fma(lanes_of(rows[i].x), n[0], lanes_of(rows[i].y) * n[1]));
   };
   const Lanes zero = lanes_of(0.0), one = lanes_of(1.0), sign_bit = lanes_of(-0.0);
   const Lanes infinity = lanes_of(kInfinity), minus_infinity = lanes_of(-kInfinity);
@@ -130,8 +150,8 @@ void Scene::refine_box_lanes(int index, const RayPacket& rays, const RTCRayHit8&
   for (int c = 0; c < 3; ++c) {
     const __m256i at = _mm256_set1_epi64x(std::bit_cast<long long>(rays.origin[c][first]));
     for (int h = 0; h < 2; ++h) {
-      const int equal = _mm256_movemask_pd(_mm256_castsi256_pd(
-          _mm256_cmpeq_epi64(_mm256_castpd_si256(origin[c].half[h]), at)));
+      const int equal = _mm256_movemask_pd(
+          _mm256_castsi256_pd(_mm256_cmpeq_epi64(_mm256_castpd_si256(origin[c].half[h]), at)));
       shared &= ~((~unsigned(equal) & 15u) << (4 * h));
     }
   }
@@ -180,7 +200,9 @@ void Scene::refine_box_lanes(int index, const RayPacket& rays, const RTCRayHit8&
   }
   // The entry's normal is -axis, or +axis where the slab is crossed backwards; the exit's the
   // opposite. Stored as (axis + 1) times the sign.
-  const auto near_code = [&](int axis) { return lanes_of(axis + 1.0) ^ and_not(swap[axis], sign_bit); };
+  const auto near_code = [&](int axis) {
+    return lanes_of(axis + 1.0) ^ and_not(swap[axis], sign_bit);
+  };
   const auto far_code = [&](int axis) { return lanes_of(axis + 1.0) ^ (swap[axis] & sign_bit); };
   // box_interval() takes a slab's near when it is strictly past the entry so far (its far when
   // strictly short of the exit), so the entry is the largest near and its slab the first to
@@ -193,10 +215,9 @@ void Scene::refine_box_lanes(int index, const RayPacket& rays, const RTCRayHit8&
              near_code(2), compare<_CMP_GT_OQ>(near[2], entry01));
   const Lanes exit01 = smaller(far[1], far[0]);
   Lanes exit = smaller(far[2], exit01);
-  const Lanes exit_code =
-      select(select(compare<_CMP_LT_OQ>(far[0], infinity) & far_code(0), far_code(1),
-                    compare<_CMP_LT_OQ>(far[1], far[0])),
-             far_code(2), compare<_CMP_LT_OQ>(far[2], exit01));
+  const Lanes exit_code = select(select(compare<_CMP_LT_OQ>(far[0], infinity) & far_code(0),
+                                        far_code(1), compare<_CMP_LT_OQ>(far[1], far[0])),
+                                 far_code(2), compare<_CMP_LT_OQ>(far[2], exit01));
   entry = select(entry, infinity, outside);
   exit = select(exit, minus_infinity, outside);
 
@@ -210,7 +231,8 @@ void Scene::refine_box_lanes(int index, const RayPacket& rays, const RTCRayHit8&
   Lanes n[3];
   for (int c = 0; c < 3; ++c) n[c] = compare<_CMP_EQ_OQ>(axis_plus_one, lanes_of(c + 1.0)) & sign;
   Lanes normal[3] = {rotate(n, 0), rotate(n, 1), rotate(n, 2)};
-  const Lanes facing = fma(normal[2], direction[2], fma(normal[0], direction[0], normal[1] * direction[1]));
+  const Lanes facing =
+      fma(normal[2], direction[2], fma(normal[0], direction[0], normal[1] * direction[1]));
   const Lanes flip = compare<_CMP_GT_OQ>(facing, zero) & sign_bit;
   Lanes point[3];
   for (int c = 0; c < 3; ++c) {

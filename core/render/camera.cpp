@@ -45,16 +45,14 @@ void Camera::centre_packet(int base, int y, RayPacket& packet) const {
   const double right[3] = {right_.x, right_.y, right_.z}, up[3] = {up_.x, up_.y, up_.z};
   const double eye[3] = {params_.eye.x, params_.eye.y, params_.eye.z};
   for (int lane = 0; lane < 8; lane += 4) {
-    const __m128i column =
-        _mm_add_epi32(_mm_set1_epi32(base + lane), _mm_setr_epi32(0, 1, 2, 3));
+    const __m128i column = _mm_add_epi32(_mm_set1_epi32(base + lane), _mm_setr_epi32(0, 1, 2, 3));
     const __m256d x = _mm256_add_pd(_mm256_cvtepi32_pd(column), half);
     const __m256d sx = _mm256_mul_pd(_mm256_sub_pd(_mm256_div_pd(x, width), half), view_x);
     __m256d a[3];
     for (int c = 0; c < 3; ++c) {
-      a[c] = _mm256_fmadd_pd(
-          sy4, _mm256_set1_pd(up[c]),
-          _mm256_fmadd_pd(sx, _mm256_set1_pd(right[c]),
-                          _mm256_set1_pd(params_.distance * forward[c])));
+      a[c] = _mm256_fmadd_pd(sy4, _mm256_set1_pd(up[c]),
+                             _mm256_fmadd_pd(sx, _mm256_set1_pd(right[c]),
+                                             _mm256_set1_pd(params_.distance * forward[c])));
     }
     const __m256d length = _mm256_sqrt_pd(
         _mm256_fmadd_pd(a[2], a[2], _mm256_fmadd_pd(a[0], a[0], _mm256_mul_pd(a[1], a[1]))));

@@ -319,9 +319,12 @@ void Scene::intersect8(const RayPacket& rays, HitPacket& hits) const {
   alignas(32) int valid[8];
   RTCRayHit8 packet;
   const auto to_float = [](const double* v) {
-    return _mm256_set_m128(_mm256_cvtpd_ps(_mm256_load_pd(v + 4)), _mm256_cvtpd_ps(_mm256_load_pd(v)));
+    return _mm256_set_m128(_mm256_cvtpd_ps(_mm256_load_pd(v + 4)),
+                           _mm256_cvtpd_ps(_mm256_load_pd(v)));
   };
-  const auto fill = [](float* lanes, float value) { _mm256_store_ps(lanes, _mm256_set1_ps(value)); };
+  const auto fill = [](float* lanes, float value) {
+    _mm256_store_ps(lanes, _mm256_set1_ps(value));
+  };
   const auto fill_int = [](unsigned* lanes, unsigned value) {
     _mm256_store_si256(reinterpret_cast<__m256i*>(lanes), _mm256_set1_epi32(int(value)));
   };

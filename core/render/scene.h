@@ -120,8 +120,8 @@ class Scene {
   Hit refine(const Ray& ray, const ::RTCRayHit& rh) const;
   /// refine() for the lanes in `lanes` (a bit each) of `packet`, all of them hits on the box
   /// `body`; ::RTCRayHit8 is Embree's packet after the cast.
-  void refine_box_lanes(int body, const RayPacket& rays, const ::RTCRayHit8& packet,
-                        unsigned lanes, HitPacket& hits) const;
+  void refine_box_lanes(int body, const RayPacket& rays, const ::RTCRayHit8& packet, unsigned lanes,
+                        HitPacket& hits) const;
   std::vector<Body> bodies_;
   std::unique_ptr<Embree> embree_;
 };

@@ -367,25 +367,25 @@ float noise_of_one(const Vec3& p) {
   const __m256 bit1 = bit(1), bit2 = bit(2);
   const __m256 first = _mm256_blendv_ps(x, y, bit2);
   const __m256 second = _mm256_blendv_ps(_mm256_blendv_ps(y, z, bit1), z, bit2);
-  const __m256 g = _mm256_xor_ps(
-      _mm256_add_ps(first, _mm256_xor_ps(second, _mm256_and_ps(bit(0), sign_mask))),
-      _mm256_and_ps(bit(3), sign_mask));
+  const __m256 g =
+      _mm256_xor_ps(_mm256_add_ps(first, _mm256_xor_ps(second, _mm256_and_ps(bit(0), sign_mask))),
+                    _mm256_and_ps(bit(3), sign_mask));
 
   // fade8's lane operations on x, y, z.
   const __m128 inner = _mm_fmadd_ps(
       fraction, _mm_fmsub_ps(fraction, _mm_set1_ps(6.0f), _mm_set1_ps(15.0f)), _mm_set1_ps(10.0f));
-  const __m128 fade =
-      _mm_mul_ps(_mm_mul_ps(_mm_mul_ps(fraction, fraction), fraction), inner);
+  const __m128 fade = _mm_mul_ps(_mm_mul_ps(_mm_mul_ps(fraction, fraction), fraction), inner);
 
   // lerp8's lane operation, fma(t, b - a, a), folding blend8's tree: along x lanes k and k + 4,
   // along y the results of corners (AA, AB) and (AA + 1, AB + 1), along z near and far.
-  const auto lerp4 = [](__m128 t, __m128 a, __m128 b) { return _mm_fmadd_ps(t, _mm_sub_ps(b, a), a); };
+  const auto lerp4 = [](__m128 t, __m128 a, __m128 b) {
+    return _mm_fmadd_ps(t, _mm_sub_ps(b, a), a);
+  };
   const __m128 along_x = lerp4(_mm_shuffle_ps(fade, fade, 0x00), _mm256_castps256_ps128(g),
                                _mm256_extractf128_ps(g, 1));
   const __m128 along_y =
       lerp4(_mm_shuffle_ps(fade, fade, 0x55), along_x, _mm_movehl_ps(along_x, along_x));
-  const __m128 along_z = lerp4(_mm_shuffle_ps(fade, fade, 0xaa), along_y,
-                               _mm_movehdup_ps(along_y));
+  const __m128 along_z = lerp4(_mm_shuffle_ps(fade, fade, 0xaa), along_y, _mm_movehdup_ps(along_y));
   const float value = _mm_cvtss_f32(along_z);
   // NaN exactly when a coordinate is not finite: every finite point has finite fractions, and a
   // NaN fraction reaches the result through every lerp. Never taken on a renderer's points.
