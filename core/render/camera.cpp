@@ -3,6 +3,7 @@
 #include <immintrin.h>
 
 #include <algorithm>
+#include <cassert>
 #include <cmath>
 
 namespace solidfarm {
@@ -13,6 +14,9 @@ Camera::Camera(const CameraParams& params, int width, int height)
   right_ = normalize(cross(forward_, params.up));
   up_ = cross(right_, forward_);
   cone_ = pixel_cone(std::atan(std::max(delta_x(), delta_y()) / params_.distance));
+  centre_s_x_.resize(std::size_t(std::max(width, 0) + 7) / 8 * 8 + 8);
+  for (std::size_t i = 0; i < centre_s_x_.size(); ++i)
+    centre_s_x_[i] = ((double(i) + 0.5) / width_ - 0.5) * params_.view_x;
 }
 
 // The point on the image plane, D = d forward + sx right + sy up, and its length are written out
@@ -38,16 +42,14 @@ void Camera::image_derivatives(const Vec3& direction, Vec3& dx, Vec3& dy) const 
 }
 
 void Camera::centre_packet(int base, int y, RayPacket& packet) const {
+  assert(base >= 0 && base < width_);
   const double sy = (0.5 - (y + 0.5) / height_) * params_.view_y;
-  const __m256d sy4 = _mm256_set1_pd(sy), half = _mm256_set1_pd(0.5);
-  const __m256d width = _mm256_set1_pd(width_), view_x = _mm256_set1_pd(params_.view_x);
+  const __m256d sy4 = _mm256_set1_pd(sy);
   const double forward[3] = {forward_.x, forward_.y, forward_.z};
   const double right[3] = {right_.x, right_.y, right_.z}, up[3] = {up_.x, up_.y, up_.z};
   const double eye[3] = {params_.eye.x, params_.eye.y, params_.eye.z};
   for (int lane = 0; lane < 8; lane += 4) {
-    const __m128i column = _mm_add_epi32(_mm_set1_epi32(base + lane), _mm_setr_epi32(0, 1, 2, 3));
-    const __m256d x = _mm256_add_pd(_mm256_cvtepi32_pd(column), half);
-    const __m256d sx = _mm256_mul_pd(_mm256_sub_pd(_mm256_div_pd(x, width), half), view_x);
+    const __m256d sx = _mm256_loadu_pd(&centre_s_x_[std::size_t(base + lane)]);
     __m256d a[3];
     for (int c = 0; c < 3; ++c) {
       a[c] = _mm256_fmadd_pd(sy4, _mm256_set1_pd(up[c]),

@@ -3,6 +3,8 @@
 // of the circular cone that each pixel's footprint is built from.
 #pragma once
 
+#include <vector>
+
 #include "core/footprint.h"
 #include "core/job/job.h"
 #include "core/vec.h"
@@ -40,9 +42,9 @@ class Camera {
   /// The ray from the eye through image point (x, y) in pixel units: (0, 0) is the top-left corner
   /// of the image, (width, height) the bottom-right; a pixel's centre is (i + 0.5, j + 0.5).
   Ray ray(double x, double y) const;
-  /// The rays through the centres of pixels base..base+7 of row y, as the renderer hands them to
-  /// Embree (Scene::intersect8): lane k is ray(base + k + 0.5, y + 0.5), bit for bit, computed
-  /// four lanes at a time; active[k] is false for a column past the frame's width.
+  /// The rays through the centres of pixels base..base+7 of row y (0 <= base < width), as the
+  /// renderer hands them to Embree (Scene::intersect8): lane k is ray(base + k + 0.5, y + 0.5),
+  /// bit for bit, computed four lanes at a time; active[k] is false for a column past the width.
   void centre_packet(int base, int y, RayPacket& packet) const;
   /// The same as arrays of rays: rays[k] is left as it was for a column past the width.
   void centre_packet(int base, int y, Ray (&rays)[8], bool (&active)[8]) const;
@@ -74,6 +76,9 @@ class Camera {
   int width_, height_;
   Vec3 forward_, right_, up_;
   PixelCone cone_;  // one number for the whole frame, as in the paper
+  /// s_x of each column's centre, (x / width - 0.5) view_x with x = i + 0.5, for whole packets
+  /// (the columns past the width too): the packets' one division a lane, taken once a camera.
+  std::vector<double> centre_s_x_;
 };
 
 }  // namespace solidfarm
