@@ -83,18 +83,20 @@ unsigned bits(Lanes mask) {
 }
 
 // A box's closed-form hits into `hits`, for the lanes in `mask`: whole vectors where a half is
-// all written, the other lanes kept otherwise.
+// all written, masked stores (the other lanes untouched) otherwise.
 void write_box_hits(int body, unsigned mask, unsigned inside, const Lanes& t, const Lanes& exit,
                     const Lanes (&point)[3], const Lanes (&normal)[3], HitPacket& hits) {
   for (int h = 0; h < 2; ++h) {
     const unsigned quad = mask >> (4 * h) & 15;
     if (quad == 0) continue;
-    const __m256d keep = _mm256_castsi256_pd(_mm256_cmpeq_epi64(
+    const __m256i write = _mm256_cmpeq_epi64(
         _mm256_and_si256(_mm256_set1_epi64x(quad), _mm256_setr_epi64x(1, 2, 4, 8)),
-        _mm256_setzero_si256()));
+        _mm256_setr_epi64x(1, 2, 4, 8));
     const auto store = [&](double* lanes, __m256d v) {
-      if (quad != 15) v = _mm256_blendv_pd(v, _mm256_load_pd(lanes), keep);
-      _mm256_store_pd(lanes, v);
+      if (quad == 15)
+        _mm256_store_pd(lanes, v);
+      else
+        _mm256_maskstore_pd(lanes, write, v);
     };
     const int at = 4 * h;
     store(&hits.t[at], t.half[h]);
