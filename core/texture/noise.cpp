@@ -321,11 +321,11 @@ inline float lerp_one(float t, float a, float b) {
 // One point alone: no lanes of other points to share a vector with, so the vectors hold the
 // point's own parts, and nothing the point decides is a jump (a renderer's points are fresh, so a
 // predictor cannot learn them: with eight jumps on the gradients' signs, the scalar form was four
-// times slower on fresh points than on a repeated pool). The
-// fractions are x, y and z as lanes of one vector, the gradients the eight corners as lanes of
-// one (lane k the corner of nibble k), and the lerps fold the corner lanes pairwise in blend8's
-// order. Every value is the one split_axis(), hash8() and blend8() compute for the point's lane,
-// rounded the same way, so the result has the batched path's bits.
+// times slower on fresh points than on a repeated pool). The fractions are x, y and z as lanes
+// of one vector, the gradients the eight corners as lanes of one (lane k the corner of nibble k),
+// and the lerps fold the corner lanes pairwise in blend8's order. Every value is the one
+// split_axis(), hash8() and blend8() compute for the point's lane, rounded the same way, so the
+// result has the batched path's bits (docs/textures.md, "Speed").
 float noise_of_one(const Vec3& p) {
   // The cells: floor(v) mod 256 is the low byte of floor(v) as a 64-bit integer, which holds it
   // exactly below 2^63; from there on floor(v) = v is a multiple of 2^11, and cvttsd2si's answer
