@@ -1,7 +1,8 @@
 // Speed of the textures' building blocks, single-threaded, in ns per evaluated point
 // (items_per_second inverted). Batches of 27 and 75 are the quadrature's sizes (Gauss 3x3x3 and
 // the adaptive rule's minimum 5x5x3); one point is what point sampling and clamping ask for.
-// Issue 3's targets on this machine: batched noise <= 4 ns, 8-octave turbulence <= 35 ns a point.
+// Issue 3's targets on this machine: batched noise <= 4 ns, 8-octave turbulence <= 35 ns a point;
+// issue 15's: one point on fresh points (BM_NoiseOnePointFresh) <= 15 ns.
 // The machine is shared: compare medians of --benchmark_repetitions=5.
 #include <benchmark/benchmark.h>
 
