@@ -1,10 +1,12 @@
 // Speed of the textures' building blocks, single-threaded, in ns per evaluated point
 // (items_per_second inverted). Batches of 27 and 75 are the quadrature's sizes (Gauss 3x3x3 and
 // the adaptive rule's minimum 5x5x3); one point is what point sampling and clamping ask for.
-// Issue 3's targets on this machine: batched noise <= 4 ns, 8-octave turbulence <= 35 ns a point.
+// Issue 3's targets on this machine: batched noise <= 4 ns, 8-octave turbulence <= 35 ns a point;
+// issue 15's: one point on fresh points (BM_NoiseOnePointFresh) <= 15 ns.
 // The machine is shared: compare medians of --benchmark_repetitions=5.
 #include <benchmark/benchmark.h>
 
+#include <cstdint>
 #include <random>
 #include <vector>
 
@@ -46,6 +48,42 @@ void BM_NoiseOnePoint(benchmark::State& state) {
   state.SetItemsProcessed(state.iterations());
 }
 BENCHMARK(BM_NoiseOnePoint);
+
+// Fresh points: every call a point never seen before, from a counter through SplitMix64's
+// finaliser, uniform in [-100, 100)^3 (negative coordinates included). A repeated pool lets the
+// branch predictor learn each point's outcomes; a renderer's hit points never repeat. The
+// generator's own cost is BM_FreshPointGenerator, and is included in BM_NoiseOnePointFresh.
+class FreshPoints {
+ public:
+  Vec3 next() { return {coordinate(), coordinate(), coordinate()}; }
+
+ private:
+  double coordinate() {
+    std::uint64_t z = (counter_ += 0x9E3779B97F4A7C15ull);
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+    z ^= z >> 31;
+    return double(z >> 11) * 0x1.0p-53 * 200.0 - 100.0;
+  }
+  std::uint64_t counter_ = 1991;
+};
+
+void BM_FreshPointGenerator(benchmark::State& state) {
+  FreshPoints fresh;
+  for (auto _ : state) {
+    const Vec3 p = fresh.next();
+    benchmark::DoNotOptimize(p);
+  }
+  state.SetItemsProcessed(state.iterations());
+}
+BENCHMARK(BM_FreshPointGenerator);
+
+void BM_NoiseOnePointFresh(benchmark::State& state) {
+  FreshPoints fresh;
+  for (auto _ : state) benchmark::DoNotOptimize(noise(fresh.next()));
+  state.SetItemsProcessed(state.iterations());
+}
+BENCHMARK(BM_NoiseOnePointFresh);
 
 void BM_NoiseBatch(benchmark::State& state) {
   const std::size_t batch = static_cast<std::size_t>(state.range(0));

@@ -1,8 +1,12 @@
 #include "core/render/scene.h"
 
 #include <embree3/rtcore.h>
+#include <immintrin.h>
 
+#include <bit>
 #include <cmath>
+#include <cstdint>
+#include <cstring>
 #include <limits>
 #include <numbers>
 #include <stdexcept>
@@ -300,30 +304,85 @@ Hit Scene::intersect(const Ray& ray) const {
 }
 
 void Scene::intersect8(const Ray (&rays)[8], const bool (&active)[8], Hit (&hits)[8]) const {
-  alignas(32) int valid[8];
-  RTCRayHit8 packet{};
-  for (int i = 0; i < 8; ++i) {
-    valid[i] = active[i] ? -1 : 0;
-    packet.ray.org_x[i] = float(rays[i].origin.x);
-    packet.ray.org_y[i] = float(rays[i].origin.y);
-    packet.ray.org_z[i] = float(rays[i].origin.z);
-    packet.ray.dir_x[i] = float(rays[i].direction.x);
-    packet.ray.dir_y[i] = float(rays[i].direction.y);
-    packet.ray.dir_z[i] = float(rays[i].direction.z);
-    packet.ray.tnear[i] = 0.0f;
-    packet.ray.tfar[i] = std::numeric_limits<float>::infinity();
-    packet.ray.mask[i] = ~0u;
-    packet.hit.geomID[i] = RTC_INVALID_GEOMETRY_ID;
-    packet.hit.instID[0][i] = RTC_INVALID_GEOMETRY_ID;
+  RayPacket packet;
+  for (int k = 0; k < 8; ++k) {
+    packet.active[k] = active[k];
+    packet.set(k, rays[k]);
   }
+  HitPacket answer;
+  intersect8(packet, answer);
+  for (int k = 0; k < 8; ++k)
+    if (active[k]) hits[k] = answer.hit(k);
+}
+
+void Scene::intersect8(const RayPacket& rays, HitPacket& hits) const {
+  alignas(32) int valid[8];
+  RTCRayHit8 packet;
+  const auto to_float = [](const double* v) {
+    return _mm256_set_m128(_mm256_cvtpd_ps(_mm256_load_pd(v + 4)),
+                           _mm256_cvtpd_ps(_mm256_load_pd(v)));
+  };
+  const auto fill = [](float* lanes, float value) {
+    _mm256_store_ps(lanes, _mm256_set1_ps(value));
+  };
+  const auto fill_int = [](unsigned* lanes, unsigned value) {
+    _mm256_store_si256(reinterpret_cast<__m256i*>(lanes), _mm256_set1_epi32(int(value)));
+  };
+  _mm256_store_ps(packet.ray.org_x, to_float(rays.origin[0]));
+  _mm256_store_ps(packet.ray.org_y, to_float(rays.origin[1]));
+  _mm256_store_ps(packet.ray.org_z, to_float(rays.origin[2]));
+  _mm256_store_ps(packet.ray.dir_x, to_float(rays.direction[0]));
+  _mm256_store_ps(packet.ray.dir_y, to_float(rays.direction[1]));
+  _mm256_store_ps(packet.ray.dir_z, to_float(rays.direction[2]));
+  fill(packet.ray.tnear, 0.0f);
+  fill(packet.ray.time, 0.0f);
+  fill(packet.ray.tfar, std::numeric_limits<float>::infinity());
+  fill_int(packet.ray.mask, ~0u);
+  fill_int(packet.ray.id, 0);
+  fill_int(packet.ray.flags, 0);
+  fill(packet.hit.Ng_x, 0.0f);
+  fill(packet.hit.Ng_y, 0.0f);
+  fill(packet.hit.Ng_z, 0.0f);
+  fill(packet.hit.u, 0.0f);
+  fill(packet.hit.v, 0.0f);
+  fill_int(packet.hit.primID, 0);
+  fill_int(packet.hit.geomID, RTC_INVALID_GEOMETRY_ID);
+  fill_int(packet.hit.instID[0], RTC_INVALID_GEOMETRY_ID);
+  // The lanes' activity as one vector store: Embree reads valid[] as one vector, which eight
+  // narrow stores just before would stall (store forwarding).
+  std::uint64_t active_bytes;
+  std::memcpy(&active_bytes, rays.active, sizeof active_bytes);
+  const __m256i lane_active = _mm256_cmpgt_epi32(
+      _mm256_cvtepu8_epi32(_mm_cvtsi64_si128(std::int64_t(active_bytes))), _mm256_setzero_si256());
+  _mm256_store_si256(reinterpret_cast<__m256i*>(valid), lane_active);
+  const unsigned active = unsigned(_mm256_movemask_ps(_mm256_castsi256_ps(lane_active)));
   RTCIntersectContext context;
   rtcInitIntersectContext(&context);
   context.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
   rtcIntersect8(valid, embree_->scene, &context, &packet);
-  for (int i = 0; i < 8; ++i) {
-    if (!active[i]) continue;
-    const RTCRayHit one = rtcGetRayHitFromRayHitN(reinterpret_cast<RTCRayHitN*>(&packet), 8, i);
-    hits[i] = refine(rays[i], one);
+
+  // The hits, a body at a time: a box's lanes together, any other body's one by one.
+  const __m256i geometry = _mm256_load_si256(reinterpret_cast<const __m256i*>(packet.hit.geomID));
+  const auto lanes_of = [&](unsigned id) {
+    return unsigned(_mm256_movemask_ps(
+        _mm256_castsi256_ps(_mm256_cmpeq_epi32(geometry, _mm256_set1_epi32(int(id))))));
+  };
+  const unsigned missed = active & lanes_of(RTC_INVALID_GEOMETRY_ID);
+  for (unsigned m = missed; m != 0; m &= m - 1) hits.valid[std::countr_zero(m)] = false;
+  unsigned todo = active & ~missed;
+  while (todo != 0) {
+    const unsigned body = packet.hit.geomID[std::countr_zero(todo)];
+    const unsigned same = todo & lanes_of(body);
+    todo &= ~same;
+    if (bodies_[body].shape == Shape::box && !bodies_[body].soup) {
+      refine_box_lanes(int(body), rays, packet, same, hits);
+      continue;
+    }
+    for (int i = 0; i < 8; ++i) {
+      if ((same >> i & 1) == 0) continue;
+      const RTCRayHit one = rtcGetRayHitFromRayHitN(reinterpret_cast<RTCRayHitN*>(&packet), 8, i);
+      hits.set(i, refine(rays.ray(i), one));
+    }
   }
 }
 
