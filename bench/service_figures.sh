@@ -19,22 +19,25 @@ master="$bin/solidfarm-master"
 worker="$bin/solidfarm-worker"
 json() { python3 -c "import json,sys; d=json.load(open('$1')); print($2)"; }
 stamp() { python3 -c "import sys,datetime; print(datetime.datetime.strptime(sys.argv[1], '%Y-%m-%d %H:%M:%S.%f').timestamp())" "$1"; }
-first_dispatch() {  # the log's first "dispatched tile ... of job $2" line's time, Unix seconds
-  local line; line=$(grep -m1 "dispatched tile .* of job $2 to" "$1" | sed -E 's/^\[([^]]*)\].*/\1/')
-  stamp "$line"
+# When job $2's first tile went out, Unix seconds: the log's "job $2 (...) on the farm" line (its
+# last, after a restart) plus the earliest dispatch in the job's report.json (seconds since then).
+# The service logs at info level: a debug line a tile would tax the service against `run`.
+first_dispatch() {
+  local line; line=$(grep "job $2 (.*) on the farm" "$1" | tail -1 | sed -E 's/^\[([^]]*)\].*/\1/')
+  python3 -c "import json,sys; r=json.load(open(sys.argv[2])); print(float(sys.argv[1]) + min(a['dispatch'] for v in r['variants'] for a in v['attempts']))" "$(stamp "$line")" "$3"
 }
 
 median() { python3 -c "import statistics,sys; print(f'{statistics.median(map(float, sys.argv[1:])):.4f}')" "$@"; }
-SPDLOG_LEVEL=debug "$master" serve --state "$work/state" --bind "$to" --no-charts \
+SPDLOG_LEVEL=info "$master" serve --state "$work/state" --bind "$to" --no-charts \
   >/dev/null 2>"$work/serve.log" &
 serve=$!
 "$worker" --connect "$to" --threads 1 2>"$work/w1.log" &
 "$worker" --connect "$to" --threads 1 2>"$work/w2.log" &
 sleep 1.5  # the workers connect and sit idle
 # Figure 8 through `run` (embedded, 2 local workers x 1 thread) and through the service (2
-# workers x 1 thread), alternately, 3 times each: the machine is noisy, the ratio is of medians.
+# workers x 1 thread), alternately, 5 times each: the machine is noisy, the ratio is of medians.
 runs=() serves=() ratios=() firsts=()
-for rep in 1 2 3; do
+for rep in 1 2 3 4 5; do
   "$master" run "$root/jobs/figure8.toml" --out "$work/run$rep" --local-workers 2 \
     --worker-threads 1 --no-charts >/dev/null 2>"$work/run$rep.log"
   r=$(json "$work/run$rep/report.json" "d['farm']['wall_seconds']")
@@ -43,13 +46,13 @@ for rep in 1 2 3; do
   "$master" wait "$id" --to "$to" 2>/dev/null >/dev/null
   t1=$(date +%s.%N)
   s=$(json "$work/state/jobs/$id/report.json" "d['farm']['wall_seconds']")
-  fd=$(first_dispatch "$work/serve.log" "$id")
+  fd=$(first_dispatch "$work/serve.log" "$id" "$work/state/jobs/$id/report.json")
   echo "rep $rep: run farm wall $r s; serve farm wall $s s, submit to done $(python3 -c "print(f'{$t1-$t0:.3f}')") s, submit (client started) to first tile $(python3 -c "print(f'{($fd-$t0)*1e3:.1f}')") ms"
   runs+=("$r"); serves+=("$s"); ratios+=("$(python3 -c "print($s/$r)")")
   firsts+=("$(python3 -c "print(($fd-$t0)*1e3)")")
 done
-echo "figure 8 farm wall, medians of 3: run $(median "${runs[@]}") s, serve $(median "${serves[@]}") s; serve/run $(median "${ratios[@]}") (median of the 3 ratios)"
-echo "submit to first tile, median of 3: $(median "${firsts[@]}") ms"
+echo "figure 8 farm wall, medians of 5: run $(median "${runs[@]}") s, serve $(median "${serves[@]}") s; serve/run $(median "${ratios[@]}") (median of the 5 ratios)"
+echo "submit to first tile, median of 5: $(median "${firsts[@]}") ms"
 
 echo "# a job boundary: two different jobs queued back to back"
 a=$("$master" submit "$root/jobs/figure7.toml" --to "$to")
@@ -71,12 +74,12 @@ while [ "$(ls "$work/state/jobs/$c/tiles" 2>/dev/null | wc -l)" -lt 40 ]; do sle
 kill -9 $serve; wait $serve 2>/dev/null || true
 kept=$(ls "$work/state/jobs/$c/tiles" | grep -c '\.result$')
 t0=$(date +%s.%N)
-SPDLOG_LEVEL=debug "$master" serve --state "$work/state" --bind "$to" --no-charts \
+SPDLOG_LEVEL=info "$master" serve --state "$work/state" --bind "$to" --no-charts \
   >/dev/null 2>"$work/serve2.log" &
 serve=$!
 "$master" wait "$c" --to "$to" 2>/dev/null >/dev/null
 t1=$(date +%s.%N)
-fd=$(first_dispatch "$work/serve2.log" "$c")
+fd=$(first_dispatch "$work/serve2.log" "$c" "$work/state/jobs/$c/report.json")
 echo "killed with $kept tiles on disk; restart to first tile $(python3 -c "print(f'{$fd-$t0:.2f}')") s (the workers notice the silence: 3 s, then reconnect); restart to done $(python3 -c "print(f'{$t1-$t0:.2f}')") s"
 grep -m1 "resume: kept" "$work/serve2.log" | sed -E 's/^.*\] //'
 kill -TERM $serve; wait $serve 2>/dev/null || true

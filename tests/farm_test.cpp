@@ -401,6 +401,14 @@ TEST(Farm, WorkerReconnectsToARestartedMaster) {
     ASSERT_FALSE(identity.empty()) << worker.output();
     label = ready.worker;
     send(first, identity, Heartbeat{});  // the worker has now heard a master
+    // A master that stays connected but falls silent: past the silence limit the worker closes
+    // the connection and opens a new one (after its back-off), saying READY on it.
+    const auto [again, ready_again] = wait_for_ready(first);
+    ASSERT_FALSE(again.empty()) << worker.output();
+    EXPECT_NE(again, identity);
+    EXPECT_EQ(ready_again.worker, label);
+    EXPECT_NE(worker.output().find("reconnecting"), std::string::npos) << worker.output();
+    send(first, again, Heartbeat{});
   }
   // The first master is gone; a second one takes its endpoint.
   zmq::socket_t second(context, zmq::socket_type::router);
@@ -415,10 +423,15 @@ TEST(Farm, WorkerReconnectsToARestartedMaster) {
       std::this_thread::sleep_for(10ms);
     }
   }
+  // A master that went away (its connection dropped) and a new one on the same endpoint: the
+  // worker says READY as soon as the new connection's handshake is done, well inside the
+  // silence limit (a restarted service resumes in a fraction of a second).
+  const auto bound = Clock::now();
   const auto [identity, ready] = wait_for_ready(second);
   ASSERT_FALSE(identity.empty()) << worker.output();
   EXPECT_EQ(ready.worker, label);
-  EXPECT_NE(worker.output().find("reconnecting"), std::string::npos) << worker.output();
+  EXPECT_LT(Clock::now() - bound, 2s);
+  EXPECT_NE(worker.output().find("said READY again"), std::string::npos) << worker.output();
   send(second, identity, Goodbye{"test done"});
   EXPECT_EQ(worker.wait(5s), 0) << worker.output();
 }

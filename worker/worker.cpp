@@ -92,6 +92,7 @@ class Connection {
     socket_.connect(options_.connect);
     answered_ = false;
     handshaken_ = false;
+    dropped_ = false;
     warned_handshake_ = false;
     say_ready();
     spdlog::info("connecting to {} as {} with {} threads (session {})", options_.connect, label_,
@@ -118,6 +119,13 @@ class Connection {
       std::memcpy(&value, static_cast<const char*>(event[0].data()) + 2, 4);
       if (type == ZMQ_EVENT_HANDSHAKE_SUCCEEDED) {
         handshaken_ = true;
+        // A handshake after the connection dropped is a master that may not know this worker
+        // (a restarted service): say READY at once instead of waiting out the silence limit.
+        if (dropped_) {
+          dropped_ = false;
+          say_ready();
+          spdlog::info("reconnected to {}: said READY again", options_.connect);
+        }
       } else if (type == ZMQ_EVENT_HANDSHAKE_FAILED_AUTH) {
         return "the master at " + options_.connect + " refused this worker's key (" +
                own_key_file_ + ", status " + std::to_string(value) +
@@ -136,7 +144,10 @@ class Connection {
                                       "other keys cannot read this worker's hello");
       }
       // ZeroMQ reconnects by itself; until the next handshake there is no pipe to the master.
-      if (type == ZMQ_EVENT_DISCONNECTED) handshaken_ = false;
+      if (type == ZMQ_EVENT_DISCONNECTED) {
+        dropped_ = handshaken_ || dropped_;
+        handshaken_ = false;
+      }
     }
   }
   zmq::socket_t& monitor() { return monitor_; }
@@ -199,6 +210,7 @@ class Connection {
   zmq::socket_t socket_;
   zmq::socket_t monitor_;
   bool handshaken_ = false;
+  bool dropped_ = false;  ///< the connection dropped after a handshake; the next one says READY
   bool warned_handshake_ = false;
   std::uint64_t session_ = 0;
   Clock::time_point heard_, sent_;
