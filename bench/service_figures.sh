@@ -80,6 +80,6 @@ serve=$!
 "$master" wait "$c" --to "$to" 2>/dev/null >/dev/null
 t1=$(date +%s.%N)
 fd=$(first_dispatch "$work/serve2.log" "$c" "$work/state/jobs/$c/report.json")
-echo "killed with $kept tiles on disk; restart to first tile $(python3 -c "print(f'{$fd-$t0:.2f}')") s (the workers notice the silence: 3 s, then reconnect); restart to done $(python3 -c "print(f'{$t1-$t0:.2f}')") s"
+echo "killed with $kept tiles on disk; restart to first tile $(python3 -c "print(f'{$fd-$t0:.2f}')") s (the workers say READY again once the new connection's handshake is done); restart to done $(python3 -c "print(f'{$t1-$t0:.2f}')") s"
 grep -m1 "resume: kept" "$work/serve2.log" | sed -E 's/^.*\] //'
 kill -TERM $serve; wait $serve 2>/dev/null || true
