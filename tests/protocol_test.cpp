@@ -3,6 +3,10 @@
 #include <gtest/gtest.h>
 
 #include <bit>
+#include <filesystem>
+#include <fstream>
+#include <iterator>
+#include <set>
 #include <cstring>
 #include <functional>
 #include <limits>
@@ -461,6 +465,33 @@ TEST(Protocol, DropsControlMessagesOutOfBounds) {
     pk.pack(kProtocolVersion);
     pk.pack(std::uint8_t{12});  // past the last type
   })));
+}
+
+}  // namespace
+}  // namespace solidfarm
+
+namespace solidfarm {
+namespace {
+
+// The fuzzer's seeds (tests/fuzz/corpus/protocol) are messages of this version, one of each type,
+// so that a version bump that leaves them behind is caught here and not by a fuzzer that starts
+// from bytes the decoder drops at the header.
+TEST(Protocol, TheFuzzSeedsAreMessagesOfThisVersion) {
+  namespace fs = std::filesystem;
+  std::size_t seeds = 0;
+  std::set<std::string> types;
+  for (const fs::directory_entry& e :
+       fs::directory_iterator(fs::path(SOLIDFARM_SOURCE_DIR) / "tests/fuzz/corpus/protocol")) {
+    if (e.path().filename().string().starts_with("regression")) continue;
+    std::ifstream in(e.path(), std::ios::binary);
+    const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    std::string error;
+    const std::optional<Message> m = decode(bytes, error);
+    ASSERT_TRUE(m.has_value()) << e.path() << ": " << error;
+    types.insert(std::string(message_name(*m)));
+    ++seeds;
+  }
+  EXPECT_EQ(types.size(), std::variant_size_v<Message>) << seeds << " seeds";
 }
 
 }  // namespace
