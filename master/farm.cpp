@@ -262,6 +262,9 @@ std::vector<std::unique_ptr<JobRun>> Farm::take_ended() {
       j.failure = j.checkpoint->error();
     if (j.finished() || !j.failure.empty()) {
       if (j.finished()) j.run.wall_seconds = j.now();
+      // A frame an earlier run finished whole (a resume) was never dispatched in this one.
+      for (std::size_t f = 0; f < j.variants.size(); ++f)
+        if (j.run.first_dispatch[f] < 0.0) j.run.first_dispatch[f] = j.run.last_receive[f] = 0.0;
       ended.push_back(std::move(*it));
       it = jobs_.erase(it);
     } else {

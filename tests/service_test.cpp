@@ -304,6 +304,12 @@ TEST(Service, RefusesWhatItCannotRunAndChangesNothing) {
   const auto verb = ask_raw(service.endpoint, encode(Request{"delete", static_cast<std::uint64_t>(kept)}));
   ASSERT_TRUE(verb && std::holds_alternative<Reply>(*verb));
   EXPECT_FALSE(std::get<Reply>(*verb).ok);
+  // A client given something that is not an endpoint says so.
+  const auto [nowhere, nowhere_out] = run_client(
+      {kMaster, "submit", (dir.path() / "kept.toml").string(), "--to", "nowhere"},
+      dir.path() / "nowhere.log");
+  EXPECT_EQ(nowhere, 1);
+  EXPECT_NE(nowhere_out.find("cannot connect to 'nowhere'"), std::string::npos) << nowhere_out;
   // A garbled frame is dropped; the service goes on.
   EXPECT_FALSE(ask_raw(service.endpoint, "\x93garbage"));
   const nlohmann::json s = status_of(service, dir.path() / "status.log");

@@ -45,7 +45,12 @@ Client::Client(const ClientOptions& options)
     throw zmq::error_t();
   connection_->monitor.set(zmq::sockopt::linger, 0);
   connection_->monitor.connect("inproc://client-monitor");
-  s.connect(options.endpoint);
+  try {
+    s.connect(options.endpoint);
+  } catch (const zmq::error_t& e) {
+    throw std::runtime_error("cannot connect to '" + options.endpoint + "': " + e.what() +
+                             " (give --to tcp://HOST:PORT, as the service's --bind)");
+  }
 }
 
 Client::~Client() {

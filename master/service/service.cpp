@@ -316,9 +316,6 @@ std::unique_ptr<JobRun> Service::run(std::int64_t id, LocalWorkers* local,
     throw std::runtime_error(ended->failure);
   }
   if (ended->checkpoint) ended->checkpoint->flush();
-  // A frame an earlier run finished whole (--resume) was never dispatched in this one.
-  for (std::size_t f = 0; f < ended->variants.size(); ++f)
-    if (ended->run.first_dispatch[f] < 0.0) ended->run.first_dispatch[f] = ended->run.last_receive[f] = 0.0;
   progress.finish(farm_.alive(), ended->run.wall_seconds);
   farm_.say_goodbye("the job is done");
   queue_.finish(id, JobState::done, "", unix_now());
