@@ -113,13 +113,4 @@ Panels3 octave_panels(const std::array<double, 3>& extent, double frequency,
   return p;
 }
 
-namespace detail {
-
-CompositeScratch& composite_scratch() {
-  thread_local CompositeScratch scratch;
-  return scratch;
-}
-
-}  // namespace detail
-
 }  // namespace solidfarm

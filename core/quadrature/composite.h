@@ -71,52 +71,18 @@ inline constexpr double kOctaveNodesPerWavelength = 2.0;
 Panels3 octave_panels(const std::array<double, 3>& extent, double frequency,
                       const GaussParams& params, long budget, bool& capped);
 
-namespace detail {
-struct CompositeScratch {
-  std::vector<Vec3> nodes;
-  std::vector<Rgb> colours;
-};
-CompositeScratch& composite_scratch();
-}  // namespace detail
-
-/// The normalised weighted integral over [-1, 1]^3 by the product of the three composite axes.
-/// Nodes go to the integrand in batches of whole (u) planes; the sum runs in node order (u, v, w).
+/// The normalised weighted integral over [-1, 1]^3 by the product of the three composite axes
+/// (quadrature.h's product loop, which Gauss uses too).
 template <class F>
 QuadratureResult integrate_composite(F&& f, Weight weight, const GaussParams& params,
                                      const Panels3& p) {
   const CompositeAxis axes[3] = {composite_axis(weight, params, p.panels[0], p.flat[0]),
                                  composite_axis(weight, params, p.panels[1], p.flat[1]),
                                  composite_axis(weight, params, p.panels[2], p.flat[2])};
-  const CompositeAxis &au = axes[0], &av = axes[1], &aw = axes[2];
-  detail::CompositeScratch& scratch = detail::composite_scratch();
-  const std::size_t plane = std::size_t(av.count) * std::size_t(aw.count);
-  const int planes_per_call = int(std::max<std::size_t>(1, detail::kGaussBatch / plane));
-  scratch.nodes.resize(plane * std::size_t(std::min(au.count, planes_per_call)));
-  scratch.colours.resize(scratch.nodes.size());
-
-  Rgb sum;
-  long evaluations = 0;
-  for (int i0 = 0; i0 < au.count; i0 += planes_per_call) {
-    const int i1 = std::min(au.count, i0 + planes_per_call);
-    std::size_t count = 0;
-    for (int i = i0; i < i1; ++i)
-      for (int j = 0; j < av.count; ++j)
-        for (int k = 0; k < aw.count; ++k) scratch.nodes[count++] = {au.t[i], av.t[j], aw.t[k]};
-    f(std::span<const Vec3>(scratch.nodes.data(), count),
-      std::span<Rgb>(scratch.colours.data(), count));
-    evaluations += long(count);
-    const Rgb* c = scratch.colours.data();
-    for (int i = i0; i < i1; ++i) {
-      Rgb plane_sum;
-      for (int j = 0; j < av.count; ++j) {
-        Rgb line;
-        for (int k = 0; k < aw.count; ++k) line += *c++ * aw.a[k];
-        plane_sum += line * av.a[j];
-      }
-      sum += plane_sum * au.a[i];
-    }
-  }
-  return {sum * (1.0 / (au.sum * av.sum * aw.sum)), evaluations, false};
+  const auto view = [](const CompositeAxis& a) {
+    return detail::AxisView{a.t.data(), a.a.data(), a.count, a.sum};
+  };
+  return detail::integrate_product(f, view(axes[0]), view(axes[1]), view(axes[2]));
 }
 
 }  // namespace solidfarm

@@ -259,39 +259,62 @@ QuadratureResult integrate_point(F&& f, const Vec3& uvw) {
   return {colour[0], 1, false};
 }
 
+namespace detail {
+
+/// One axis of a tensor-product rule as the product loop reads it: nodes, weights, their count
+/// and the weights' sum (an AxisRule's, or a composite axis's).
+struct AxisView {
+  const double* t;
+  const double* a;
+  int count;
+  double sum;
+};
+
+/// The normalised weighted integral over [-1, 1]^3 by the product of three axis rules. Nodes go
+/// to the integrand in batches of whole (u) planes; the sum runs in node order (u, v, w). Gauss
+/// (three equal axes) and the composite rule (core/quadrature/composite.h) share it, so one
+/// panel of the composite rule is Gauss bit for bit.
 template <class F>
-QuadratureResult integrate_gauss(F&& f, Weight weight, const GaussParams& params) {
-  const detail::AxisRule& axis = detail::gauss_axis(weight, params);
-  detail::GaussScratch& scratch = detail::gauss_scratch();
-  const int n = axis.count;
-  const std::size_t plane = std::size_t(n) * n;
-  const int planes_per_call = int(std::max<std::size_t>(1, detail::kGaussBatch / plane));
-  scratch.nodes.resize(plane * std::min(n, planes_per_call));
+QuadratureResult integrate_product(F&& f, const AxisView& au, const AxisView& av,
+                                   const AxisView& aw) {
+  GaussScratch& scratch = gauss_scratch();
+  const std::size_t plane = std::size_t(av.count) * std::size_t(aw.count);
+  const int planes_per_call = int(std::max<std::size_t>(1, kGaussBatch / plane));
+  scratch.nodes.resize(plane * std::size_t(std::min(au.count, planes_per_call)));
   scratch.colours.resize(scratch.nodes.size());
 
   Rgb sum;
   long evaluations = 0;
-  for (int i0 = 0; i0 < n; i0 += planes_per_call) {
-    const int i1 = std::min(n, i0 + planes_per_call);
+  for (int i0 = 0; i0 < au.count; i0 += planes_per_call) {
+    const int i1 = std::min(au.count, i0 + planes_per_call);
     std::size_t count = 0;
     for (int i = i0; i < i1; ++i)
-      for (int j = 0; j < n; ++j)
-        for (int k = 0; k < n; ++k) scratch.nodes[count++] = {axis.t[i], axis.t[j], axis.t[k]};
+      for (int j = 0; j < av.count; ++j)
+        for (int k = 0; k < aw.count; ++k) scratch.nodes[count++] = {au.t[i], av.t[j], aw.t[k]};
     f(std::span<const Vec3>(scratch.nodes.data(), count),
       std::span<Rgb>(scratch.colours.data(), count));
     evaluations += long(count);
     const Rgb* c = scratch.colours.data();
     for (int i = i0; i < i1; ++i) {
       Rgb plane_sum;
-      for (int j = 0; j < n; ++j) {
+      for (int j = 0; j < av.count; ++j) {
         Rgb line;
-        for (int k = 0; k < n; ++k) line += *c++ * axis.a[k];
-        plane_sum += line * axis.a[j];
+        for (int k = 0; k < aw.count; ++k) line += *c++ * aw.a[k];
+        plane_sum += line * av.a[j];
       }
-      sum += plane_sum * axis.a[i];
+      sum += plane_sum * au.a[i];
     }
   }
-  return {sum * (1.0 / (axis.sum * axis.sum * axis.sum)), evaluations, false};
+  return {sum * (1.0 / (au.sum * av.sum * aw.sum)), evaluations, false};
+}
+
+}  // namespace detail
+
+template <class F>
+QuadratureResult integrate_gauss(F&& f, Weight weight, const GaussParams& params) {
+  const detail::AxisRule& axis = detail::gauss_axis(weight, params);
+  const detail::AxisView view{axis.t.data(), axis.a.data(), axis.count, axis.sum};
+  return detail::integrate_product(f, view, view, view);
 }
 
 template <class F>
