@@ -40,27 +40,9 @@ constexpr double kEstimateSecondsPerEvaluation = 1e-6;
 constexpr double kEstimateSecondsPerRay = 2e-6;
 
 double estimate_one(const VariantParams& v) {
-  double evaluations = 1.0, rays = 1.0;
-  switch (v.mode) {
-    case Mode::point:
-    case Mode::clamp:
-      break;
-    case Mode::gauss:
-      evaluations = std::pow(v.gauss.order * (v.gauss.split_kink ? 2.0 : 1.0), 3.0);
-      break;
-    case Mode::octave:
-      // Its composite panels spend up to the budget where octaves are kept (docs/octave.md).
-      evaluations = std::max(static_cast<double>(v.adaptive.budget),
-                             std::pow(v.gauss.order * (v.gauss.split_kink ? 2.0 : 1.0), 3.0));
-      break;
-    case Mode::adaptive:
-      evaluations = static_cast<double>(v.adaptive.budget);
-      break;
-    case Mode::supersample:
-      evaluations = rays = static_cast<double>(v.samples) * v.samples;
-      break;
-  }
-  return evaluations * kEstimateSecondsPerEvaluation + rays * kEstimateSecondsPerRay;
+  const double rays = v.mode == Mode::supersample ? static_cast<double>(v.samples) * v.samples : 1.0;
+  return worst_evaluations_a_pixel(v) * kEstimateSecondsPerEvaluation +
+         rays * kEstimateSecondsPerRay;
 }
 
 // A ZeroMQ message property (ZAP's User-Id, Peer-Address), or empty where the connection has none.
@@ -88,6 +70,21 @@ std::string blocklisted_goodbye() {
                         true});
 }
 
+// The identity, then `frames` as one ZeroMQ message, none of it waiting: false if the peer's pipe
+// is full. A multipart message is queued whole once its first part is accepted. Throws
+// zmq::error_t where ROUTER_MANDATORY finds the peer gone (EHOSTUNREACH).
+bool send_message(zmq::socket_t& router, const std::string& identity,
+                  const std::vector<std::string>& frames) {
+  if (!router.send(zmq::buffer(identity), zmq::send_flags::sndmore | zmq::send_flags::dontwait))
+    return false;
+  for (std::size_t n = 0; n < frames.size(); ++n)
+    if (!router.send(zmq::buffer(frames[n]),
+                     n + 1 < frames.size() ? zmq::send_flags::sndmore | zmq::send_flags::dontwait
+                                           : zmq::send_flags::dontwait))
+      return false;
+  return true;
+}
+
 bool is_control(const Message& m) {
   return std::holds_alternative<Submit>(m) || std::holds_alternative<Request>(m);
 }
@@ -99,6 +96,28 @@ std::vector<const VariantParams*> variants_to_render(const Job& job) {
   for (const VariantParams& variant : job.variants) v.push_back(&variant);
   if (job.reference) v.push_back(&*job.reference);
   return v;
+}
+
+double worst_evaluations_a_pixel(const VariantParams& v) {
+  switch (v.mode) {
+    case Mode::gauss: {
+      const double points = v.gauss.order * (v.gauss.split_kink ? 2.0 : 1.0);
+      return points * points * points;
+    }
+    case Mode::octave: {
+      // Its composite panels spend up to the budget where octaves are kept (docs/octave.md).
+      const double points = v.gauss.order * (v.gauss.split_kink ? 2.0 : 1.0);
+      return std::max(static_cast<double>(v.adaptive.budget), points * points * points);
+    }
+    case Mode::adaptive:
+      return static_cast<double>(v.adaptive.budget);
+    case Mode::supersample:
+      return static_cast<double>(v.samples) * v.samples;
+    case Mode::point:
+    case Mode::clamp:
+      break;
+  }
+  return 1.0;
 }
 
 std::vector<double> estimate_seconds_per_pixel(const std::vector<const VariantParams*>& variants) {
@@ -611,19 +630,13 @@ void Farm::retire_if_blocked(JobRun& job, std::size_t job_worker) {
 }
 
 void Farm::send_to(const std::string& identity, const std::string& frame) {
-  try {
-    if (router_.send(zmq::buffer(identity), zmq::send_flags::sndmore | zmq::send_flags::dontwait))
-      router_.send(zmq::buffer(frame), zmq::send_flags::dontwait);
-  } catch (const zmq::error_t&) {
-    // A peer that is not on the farm and already gone: nothing to tell it.
-  }
+  // A peer that is not on the farm and may be gone already: nothing to do if it cannot be told.
+  answer(identity, frame);
 }
 
 bool Farm::answer(const std::string& identity, const std::string& frame) {
   try {
-    return router_.send(zmq::buffer(identity),
-                        zmq::send_flags::sndmore | zmq::send_flags::dontwait) &&
-           router_.send(zmq::buffer(frame), zmq::send_flags::dontwait);
+    return send_message(router_, identity, {frame});
   } catch (const zmq::error_t&) {
     return false;  // the client has gone
   }
@@ -637,15 +650,7 @@ bool Farm::send(std::size_t worker, const std::vector<std::string>& frames) {
   FarmWorker& w = workers_[worker];
   try {
     // Credit keeps every pipe short, so a full one means the worker is not reading.
-    // A multipart message is queued whole or not at all once its first part is accepted.
-    bool sent = static_cast<bool>(router_.send(
-        zmq::buffer(w.peer.identity), zmq::send_flags::sndmore | zmq::send_flags::dontwait));
-    for (std::size_t n = 0; sent && n < frames.size(); ++n)
-      sent = static_cast<bool>(router_.send(
-          zmq::buffer(frames[n]), n + 1 < frames.size()
-                                      ? zmq::send_flags::sndmore | zmq::send_flags::dontwait
-                                      : zmq::send_flags::dontwait));
-    if (sent) {
+    if (send_message(router_, w.peer.identity, frames)) {
       w.sent = now();
       return true;
     }

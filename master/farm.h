@@ -53,6 +53,10 @@ struct FarmOptions {
 /// The variants a job renders, in the order the protocol numbers them: the reference last.
 std::vector<const VariantParams*> variants_to_render(const Job& job);
 
+/// The most texture evaluations one pixel of the variant may cost (docs/jobs.md): `check`'s
+/// estimate and the first deadlines both start from it.
+double worst_evaluations_a_pixel(const VariantParams& v);
+
 /// The job's own estimate of a pixel's render time per variant, for deadlines before any tile of
 /// it has come back (docs/farm.md "Deadlines").
 std::vector<double> estimate_seconds_per_pixel(const std::vector<const VariantParams*>& variants);
@@ -88,7 +92,6 @@ struct JobRun {
   std::unique_ptr<Checkpoint> checkpoint;
   std::chrono::steady_clock::time_point start;  ///< when it came on the farm
   std::string failure;  ///< why it cannot finish; empty while it can
-  std::size_t restored_lost = 0;  ///< tiles the caller said were done but were not on disk
 
   bool finished() const { return dispatcher.finished(); }
   /// Whether a tile of it waits for a worker (none in flight that is fresh).

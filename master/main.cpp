@@ -364,29 +364,6 @@ int keygen(const std::string& dir, const std::vector<std::string>& names, bool c
   return 0;
 }
 
-// The most texture evaluations one pixel of a frame may cost (docs/jobs.md).
-double worst_evaluations_a_pixel(const VariantParams& v) {
-  switch (v.mode) {
-    case Mode::gauss: {
-      const double points = v.gauss.order * (v.gauss.split_kink ? 2.0 : 1.0);
-      return points * points * points;
-    }
-    case Mode::octave: {
-      // Its composite panels spend up to the budget where octaves are kept (docs/octave.md).
-      const double points = v.gauss.order * (v.gauss.split_kink ? 2.0 : 1.0);
-      return std::max(static_cast<double>(v.adaptive.budget), points * points * points);
-    }
-    case Mode::adaptive:
-      return static_cast<double>(v.adaptive.budget);
-    case Mode::supersample:
-      return static_cast<double>(v.samples) * v.samples;
-    case Mode::point:
-    case Mode::clamp:
-      break;
-  }
-  return 1.0;
-}
-
 // What a run of the job will cost the master and the disk, from the job alone.
 void print_estimate(const Job& job) {
   const std::vector<const VariantParams*> frames = variants_to_render(job);

@@ -169,25 +169,21 @@ class Connection {
     const std::string frame = encode(message);
     send_frame(frame);
   }
-  /// A batch of results as one ZeroMQ message (at most kMaxFramesPerMessage frames).
+  /// Frames as one ZeroMQ message: one, or a batch of results (at most kMaxFramesPerMessage).
   void send_frames(const std::vector<std::string>& frames) {
     for (std::size_t n = 0; n < frames.size(); ++n) {
       const bool more = n + 1 < frames.size();
       if (!socket_.send(zmq::buffer(frames[n]),
                         more ? zmq::send_flags::sndmore | zmq::send_flags::dontwait
                              : zmq::send_flags::dontwait)) {
-        if (handshaken_) spdlog::warn("the master's pipe is full, results were dropped");
+        // Before the handshake there is no pipe to the master yet: ZeroMQ has nowhere to queue.
+        if (handshaken_) spdlog::warn("the master's pipe is full, a message was dropped");
         break;
       }
     }
     sent_ = Clock::now();
   }
-  void send_frame(const std::string& frame) {
-    // Before the handshake there is no pipe to the master yet: ZeroMQ has nowhere to queue.
-    if (!socket_.send(zmq::buffer(frame), zmq::send_flags::dontwait) && handshaken_)
-      spdlog::warn("the master's pipe is full, a message was dropped");
-    sent_ = Clock::now();
-  }
+  void send_frame(const std::string& frame) { send_frames({frame}); }
 
   zmq::socket_t& socket() { return socket_; }
   std::uint64_t session() const { return session_; }

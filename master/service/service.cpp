@@ -33,9 +33,6 @@ double unix_now() {
   return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
 }
 
-// A short, readable reason from a JobError or any exception.
-std::string reason(const std::exception& e) { return e.what(); }
-
 }  // namespace
 
 struct Service::Finishing {
@@ -155,20 +152,19 @@ void Service::activate() {
     } catch (const std::exception& e) {
       spdlog::error("job {} ({}) cannot start: {}", next->id, next->name, e.what());
       if (single_) throw;
-      queue_.finish(next->id, JobState::failed, reason(e), unix_now());
+      queue_.finish(next->id, JobState::failed, e.what(), unix_now());
       continue;
     }
     if (resume) {
       // Tiles the queue says were done whose files are not whole on disk are rendered again.
       std::size_t lost = 0;
+      const std::size_t tiles_a_frame = run->dispatcher.tile_count() / run->variants.size();
       for (const auto& [variant, tile] : queue_.done_tiles(next->id)) {
-        const std::size_t task = static_cast<std::size_t>(variant) *
-                                     split_into_tiles(run->job.width, run->job.height,
-                                                      run->job.tile).size() + tile;
-        if (task >= run->dispatcher.tasks().size() || !run->dispatcher.tasks()[task].restored)
+        const std::size_t task = static_cast<std::size_t>(variant) * tiles_a_frame + tile;
+        if (tile >= tiles_a_frame || task >= run->dispatcher.tasks().size() ||
+            !run->dispatcher.tasks()[task].restored)
           ++lost;
       }
-      run->restored_lost = lost;
       if (lost > 0)
         spdlog::warn("job {}: {} tiles the queue records as done are not whole on disk: "
                      "rendering them again", next->id, lost);
@@ -327,7 +323,7 @@ std::unique_ptr<JobRun> Service::run(std::int64_t id, LocalWorkers* local,
 
 namespace {
 
-Json job_json(const QueuedJob& q, const JobRun* live, const Farm& farm) {
+Json job_json(const QueuedJob& q, const JobRun* live) {
   Json j;
   j["id"] = q.id;
   j["name"] = q.name;
@@ -356,7 +352,6 @@ Json job_json(const QueuedJob& q, const JobRun* live, const Farm& farm) {
   j["finished"] = q.finished;
   j["eta_seconds"] = eta;
   j["error"] = q.error;
-  (void)farm;
   return j;
 }
 
@@ -371,7 +366,7 @@ std::string Service::status_json(std::int64_t id) const {
   if (id != 0) {
     const std::optional<QueuedJob> q = queue_.get(id);
     if (!q) return {};
-    Json j = job_json(*q, live(id), farm_);
+    Json j = job_json(*q, live(id));
     j["dir"] = job_dir(id);
     return j.dump();
   }
@@ -393,7 +388,7 @@ std::string Service::status_json(std::int64_t id) const {
   for (auto it = all.rbegin(); it != all.rend(); ++it)
     if (is_final(it->state) && ++finished > kStatusFinished) it->id = 0;  // too old to list
   for (const QueuedJob& q : all)
-    if (q.id != 0) jobs.push_back(job_json(q, live(q.id), farm_));
+    if (q.id != 0) jobs.push_back(job_json(q, live(q.id)));
   s["jobs"] = jobs;
   Json gaps = Json::array();
   for (const Boundary& b : farm_.boundaries())
