@@ -431,7 +431,7 @@ TEST(Farm, WorkerReconnectsToARestartedMaster) {
   ASSERT_FALSE(identity.empty()) << worker.output();
   EXPECT_EQ(ready.worker, label);
   EXPECT_LT(Clock::now() - bound, 2s);
-  EXPECT_NE(worker.output().find("said READY again"), std::string::npos) << worker.output();
+  EXPECT_NE(worker.output().find("saying READY again"), std::string::npos) << worker.output();
   send(second, identity, Goodbye{"test done"});
   EXPECT_EQ(worker.wait(5s), 0) << worker.output();
 }

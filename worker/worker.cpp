@@ -123,8 +123,9 @@ class Connection {
         // (a restarted service): say READY at once instead of waiting out the silence limit.
         if (dropped_) {
           dropped_ = false;
+          // Logged before the send, so that whoever reads READY can also read this line.
+          spdlog::info("reconnected to {}: saying READY again", options_.connect);
           say_ready();
-          spdlog::info("reconnected to {}: said READY again", options_.connect);
         }
       } else if (type == ZMQ_EVENT_HANDSHAKE_FAILED_AUTH) {
         return "the master at " + options_.connect + " refused this worker's key (" +
