@@ -30,6 +30,10 @@ find_package(PNG REQUIRED)
 find_package(nlohmann_json 3.11 REQUIRED)
 find_package(Threads REQUIRED)
 find_package(SQLite3 REQUIRED)  # the service's queue (master/service/queue.h)
+find_package(PkgConfig REQUIRED)
+# xxHash's XXH3: the tile files' checksum (master/checkpoint.h), a 16 KB tile in about a
+# microsecond where FNV-1a took 30.
+pkg_check_modules(xxhash REQUIRED IMPORTED_TARGET libxxhash)
 
 add_subdirectory(core)
 add_subdirectory(master)

@@ -4,7 +4,7 @@ add_library(solidfarm_master_parts STATIC
   farm.cpp dispatcher.cpp checkpoint.cpp local_workers.cpp progress.cpp images.cpp report.cpp
   service/queue.cpp service/service.cpp service/client.cpp)
 target_link_libraries(solidfarm_master_parts
-  PUBLIC core core_curve PRIVATE nlohmann_json::nlohmann_json SQLite::SQLite3)
+  PUBLIC core core_curve PRIVATE nlohmann_json::nlohmann_json SQLite::SQLite3 PkgConfig::xxhash)
 target_compile_definitions(solidfarm_master_parts
   PRIVATE SOLIDFARM_CHARTS_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/charts.py")
 

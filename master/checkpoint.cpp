@@ -15,6 +15,7 @@
 #include <utility>
 
 #include <spdlog/spdlog.h>
+#include <xxhash.h>
 
 namespace solidfarm {
 namespace {
@@ -60,13 +61,6 @@ std::string quote(const std::string& name) {
 
 constexpr std::size_t kHeaderBytes = kTileFileMagic.size() + 8;
 
-// The header before a frame: the magic and the frame's checksum (FNV-1a 64, as job_hash).
-std::string header_of(std::string_view frame) {
-  std::string header(kTileFileMagic);
-  const std::uint64_t sum = job_hash(frame);
-  for (int byte = 0; byte < 8; ++byte) header.push_back(static_cast<char>((sum >> (8 * byte)) & 0xff));
-  return header;
-}
 
 // The frame inside a tile file's bytes, or nothing with `error` saying why not.
 std::optional<std::string_view> frame_of(std::string_view bytes, std::string& error) {
@@ -75,7 +69,7 @@ std::optional<std::string_view> frame_of(std::string_view bytes, std::string& er
     return std::nullopt;
   }
   const std::string_view frame = bytes.substr(kHeaderBytes);
-  if (bytes.substr(0, kHeaderBytes) != header_of(frame)) {
+  if (bytes.substr(0, kHeaderBytes) != tile_file_header(frame)) {
     error = "its checksum does not match its content";
     return std::nullopt;
   }
@@ -83,6 +77,13 @@ std::optional<std::string_view> frame_of(std::string_view bytes, std::string& er
 }
 
 }  // namespace
+
+std::string tile_file_header(std::string_view frame) {
+  std::string header(kTileFileMagic);
+  const std::uint64_t sum = XXH3_64bits(frame.data(), frame.size());
+  for (int byte = 0; byte < 8; ++byte) header.push_back(static_cast<char>((sum >> (8 * byte)) & 0xff));
+  return header;
+}
 
 Checkpoint::Checkpoint(const fs::path& dir, bool resume) : folder_(dir / "tiles") {
   // DIR/tiles holds this program's checkpoints and nothing else: a run removes only files it
@@ -176,7 +177,7 @@ void Checkpoint::write(const AttemptId& id, std::string_view frame) const {
   const std::string partial = path.string() + std::string(kPartial);
   const int fd = ::open(partial.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
   if (fd < 0) fail("cannot write " + partial);
-  std::string bytes = header_of(frame);
+  std::string bytes = tile_file_header(frame);
   bytes.append(frame);
   for (std::size_t written = 0; written < bytes.size();) {
     const ssize_t n = ::write(fd, bytes.data() + written, bytes.size() - written);

@@ -1,6 +1,6 @@
 // Each finished tile as its own file in DIR/tiles, written as it arrives, so that a master killed
 // mid-job and started again with --resume keeps every finished tile and renders only the rest. A
-// tile file is a header (kTileFileMagic, then the FNV-1a 64 of the frame, little-endian) and the
+// tile file is a header (kTileFileMagic, then the XXH3 64 of the frame, little-endian) and the
 // result frame exactly as the worker sent it (protocol.h's schema), written under a temporary name
 // and renamed: a crash leaves either the whole tile or none of it. A resume reads it back through
 // the checksum, the same checking decoder as the wire, and the same check of its pixels as a
@@ -25,7 +25,12 @@
 namespace solidfarm {
 
 /// The first bytes of a tile file: its format and version.
-inline constexpr std::string_view kTileFileMagic = "SFTILE2\n";
+/// SFTILE3: the checksum is XXH3 64 (SFTILE2's FNV-1a 64 cost 30 us of a tile file's 100; a
+/// file of the older format fails the magic and its tile is rendered again).
+inline constexpr std::string_view kTileFileMagic = "SFTILE3\n";
+
+/// The header a tile file puts before `frame`: kTileFileMagic and the frame's checksum.
+std::string tile_file_header(std::string_view frame);
 
 class Checkpoint {
  public:

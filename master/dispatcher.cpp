@@ -25,6 +25,8 @@ Dispatcher::Dispatcher(std::uint64_t job, const std::vector<double>& estimate_se
     : job_(job),
       estimate_(estimate_seconds_per_pixel),
       slowest_(estimate_seconds_per_pixel.size(), 0.0),
+      rendered_seconds_(estimate_seconds_per_pixel.size(), 0.0),
+      rendered_pixels_(estimate_seconds_per_pixel.size(), 0.0),
       tiles_per_variant_(tiles.size()) {
   tasks_.reserve(estimate_.size() * tiles.size());
   pending_.resize(estimate_.size());
@@ -61,6 +63,8 @@ std::size_t Dispatcher::ready(const Peer& peer, const Ready& ready, double now) 
   w.heard = now;
   w.sent = now;
   w.seconds_per_pixel.assign(estimate_.size(), 0.0);
+  w.rendered_seconds.assign(estimate_.size(), 0.0);
+  w.rendered_pixels.assign(estimate_.size(), 0.0);
   workers_.push_back(std::move(w));
   return workers_.size() - 1;
 }
@@ -76,6 +80,15 @@ double Dispatcher::expected_seconds_per_pixel(std::size_t worker, std::size_t va
   if (own > 0.0) return own;
   if (slowest_[variant] > 0.0) return slowest_[variant];
   return estimate_[variant];
+}
+
+double Dispatcher::mean_seconds_per_pixel(std::size_t worker, std::size_t variant) const {
+  const WorkerRecord& w = workers_[worker];
+  if (w.rendered_pixels[variant] > 0.0 && w.rendered_seconds[variant] > 0.0)
+    return w.rendered_seconds[variant] / w.rendered_pixels[variant];
+  if (rendered_pixels_[variant] > 0.0 && rendered_seconds_[variant] > 0.0)
+    return rendered_seconds_[variant] / rendered_pixels_[variant];
+  return 0.0;
 }
 
 std::optional<std::size_t> Dispatcher::take(std::deque<std::size_t>& queue,
@@ -124,6 +137,10 @@ void Dispatcher::order_by_estimate(std::size_t frame) {
     const double r = measured[t.tile] > 0.0 ? relative[t.tile] / measured[t.tile] : 1.0;
     return r * static_cast<double>(t.rect.area());
   };
+  for (std::size_t task : pending_[frame]) {
+    const Task& t = tasks_[task];
+    tasks_[task].relative_cost = measured[t.tile] > 0.0 ? relative[t.tile] / measured[t.tile] : 1.0;
+  }
   std::stable_sort(pending_[frame].begin(), pending_[frame].end(),
                    [&](std::size_t a, std::size_t b) { return cost(a) > cost(b); });
 }
@@ -204,18 +221,23 @@ std::vector<std::size_t> Dispatcher::assign_lease(std::size_t worker, double now
   if (!first) return lease;
   const std::uint64_t id = ++leases_;
   lease.push_back(start(worker, *first, now, tiles_elsewhere, id));
-  // As many tiles as the first one's measured cost says make kLeaseSeconds of work; before the
-  // variant has a measured tile, one (an estimate from the job alone can be off by 10x).
-  const Task& t = tasks_[*first];
-  const double measured = w.seconds_per_pixel[t.variant] > 0.0 ? w.seconds_per_pixel[t.variant]
-                                                               : slowest_[t.variant];
-  if (!(measured > 0.0)) return lease;
-  const double tile_seconds = measured * static_cast<double>(t.rect.area());
-  const auto wanted = static_cast<std::size_t>(
-      std::clamp(kLeaseSeconds / std::max(tile_seconds, 1e-9), 1.0, static_cast<double>(max_tiles)));
-  while (lease.size() < wanted) {
-    const std::optional<std::size_t> next = next_task(w, t.variant);
+  // Tiles until their estimated cost makes kLeaseSeconds of work: each tile's pixels times the
+  // variant's mean seconds a pixel and the tile's cost relative to its frame. The mean, not the
+  // slowest tile: by the slowest, a frame of cheap tiles and one dear one goes out in leases of
+  // a millisecond and the worker runs dry between them. Before the variant has a measured tile,
+  // one (an estimate from the job alone can be off by 10x).
+  const std::uint32_t variant = tasks_[*first].variant;
+  const double mean = mean_seconds_per_pixel(worker, variant);
+  if (!(mean > 0.0)) return lease;
+  const auto seconds = [&](std::size_t task) {
+    const Task& t = tasks_[task];
+    return mean * t.relative_cost * static_cast<double>(t.rect.area());
+  };
+  double planned = seconds(*first);
+  while (lease.size() < max_tiles && planned < kLeaseSeconds) {
+    const std::optional<std::size_t> next = next_task(w, variant);
     if (!next) break;
+    planned += seconds(*next);
     lease.push_back(start(worker, *next, now, tiles_elsewhere, id));
   }
   return lease;
@@ -286,6 +308,10 @@ std::optional<std::size_t> Dispatcher::complete(std::size_t worker, const TileRe
   // Credit grows with what the worker has shown it returns, up to what it says it can hold.
   w.credit = std::min<std::size_t>(w.credit + 1, static_cast<std::size_t>(w.threads) + 1);
   const double per_pixel = a.render_seconds / static_cast<double>(tasks_[task].rect.area());
+  w.rendered_seconds[id.variant] += a.render_seconds;
+  w.rendered_pixels[id.variant] += static_cast<double>(tasks_[task].rect.area());
+  rendered_seconds_[id.variant] += a.render_seconds;
+  rendered_pixels_[id.variant] += static_cast<double>(tasks_[task].rect.area());
   double& own = w.seconds_per_pixel[id.variant];
   own = std::max(own, per_pixel);
   slowest_[id.variant] = std::max(slowest_[id.variant], per_pixel);

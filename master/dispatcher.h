@@ -30,6 +30,9 @@ struct Task {
   std::uint32_t fresh = 0;
   bool done = false;
   bool restored = false;               ///< done by an earlier run (--resume): never dispatched
+  /// Its seconds a pixel relative to its frame's mean, by the frames before it (1 unmeasured):
+  /// set when its frame is ordered (order_by_estimate), used to size leases.
+  double relative_cost = 1.0;
   std::vector<std::string> failed_on;  ///< peers that said they could not render it
 };
 
@@ -96,6 +99,9 @@ struct WorkerRecord {
   std::vector<std::size_t> held;  ///< attempts dispatched to it and not yet answered
   long tiles_done = 0;
   std::vector<double> seconds_per_pixel;  ///< per variant, the slowest of its accepted tiles
+  /// Per variant, the render seconds and pixels of its accepted tiles: their ratio is its mean
+  /// seconds a pixel, which sizes its leases (the slowest sets deadlines).
+  std::vector<double> rendered_seconds, rendered_pixels;
   std::string farewell;                   ///< why it is no longer alive
 
   /// Credit-based flow control: the most attempts it may hold.
@@ -111,8 +117,10 @@ inline constexpr std::size_t kMaxWorkers = 4096;
 /// A worker's credit before it has returned anything: one lease rendering, one waiting.
 inline constexpr std::size_t kInitialCredit = 2;
 /// A lease (issue 15, docs/farm.md "Leases"): the tiles one message hands a worker, as many as
-/// the best estimate says take about this long on it (the variant's own tiles measured in this
-/// job; before any is, one tile), and never more than kMaxLeaseTiles. Credit counts leases.
+/// the best estimate says take about this long on it (each tile's cost: the variant's mean
+/// seconds a pixel measured in this job, times the tile's pixels and its cost relative to its
+/// frame in the frames before; before the variant has a measured tile, one tile), and never more
+/// than kMaxLeaseTiles. Credit counts leases.
 inline constexpr double kLeaseSeconds = 0.004;
 inline constexpr std::size_t kMaxLeaseTiles = 16;
 /// An attempt's deadline: kDeadlineSlack times its expected time, and never less than this.
@@ -182,6 +190,9 @@ class Dispatcher {
   /// The seconds a pixel of `variant` is expected to take on `worker`: its own slowest tile of
   /// the variant, else the slowest any worker returned, else the job's estimate.
   double expected_seconds_per_pixel(std::size_t worker, std::size_t variant) const;
+  /// The mean seconds a pixel of `variant`'s accepted tiles on `worker`, else on every worker;
+  /// 0 while none is measured.
+  double mean_seconds_per_pixel(std::size_t worker, std::size_t variant) const;
 
   const std::vector<Task>& tasks() const { return tasks_; }
   const std::vector<Attempt>& attempts() const { return attempts_; }
@@ -218,6 +229,8 @@ class Dispatcher {
   std::uint64_t job_;
   std::vector<double> estimate_;  ///< per variant, the job's estimate of a pixel's seconds
   std::vector<double> slowest_;   ///< per variant, the slowest pixel any worker returned
+  /// Per variant, the render seconds and pixels of every accepted tile (the farm's mean).
+  std::vector<double> rendered_seconds_, rendered_pixels_;
   std::vector<Task> tasks_;
   std::vector<Attempt> attempts_;
   std::vector<WorkerRecord> workers_;

@@ -18,7 +18,7 @@
 #include <zmq.hpp>
 #include <zmq_addon.hpp>
 
-#include "master/checkpoint.h"  // kTileFileMagic: the test plants tile files
+#include "master/checkpoint.h"  // kTileFileMagic, tile_file_header: the test plants tile files
 #include "master/dispatcher.h"  // kInitialCredit, kMaxFailures
 #include "tests/farm_harness.h"
 
@@ -309,10 +309,7 @@ TEST(FarmHardening, ResumeChecksEveryTileFileAndRendersAgainWhatFails) {
     TileResult r = std::get<TileResult>(*m);
     for (float& value : r.tile.rgb) value = std::numeric_limits<float>::quiet_NaN();
     const std::string frame = encode(r);
-    std::string planted(kTileFileMagic);
-    const std::uint64_t sum = job_hash(frame);
-    for (int byte = 0; byte < 8; ++byte) planted.push_back(static_cast<char>((sum >> (8 * byte)) & 0xff));
-    planted += frame;
+    const std::string planted = tile_file_header(frame) + frame;
     std::ofstream(tiles / "v1-t1.result", std::ios::binary) << planted;
   }
   std::vector<std::string> resume = run;

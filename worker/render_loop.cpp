@@ -28,6 +28,7 @@ struct RenderLoop::Item {
   std::uint64_t session = 0;
   std::variant<JobText, TileRequest> request;
   Clock::time_point arrived;
+  bool ends_lease = true;  ///< the last tile of its message: its lease's results go back with it
 };
 
 struct RenderLoop::Loaded {
@@ -134,10 +135,10 @@ void RenderLoop::submit(std::uint64_t session, JobText job) {
 }
 
 void RenderLoop::submit(std::uint64_t session, const TileRequest& request,
-                        Clock::time_point arrived) {
+                        Clock::time_point arrived, bool ends_lease) {
   {
     std::lock_guard lock(mutex_);
-    queue_.push_back(Item{session, request, arrived});
+    queue_.push_back(Item{session, request, arrived, ends_lease});
   }
   wanted_.notify_one();
 }
@@ -188,10 +189,10 @@ void RenderLoop::run() {
       if (finished_.empty()) oldest_ = now;
       const bool urgent = !outcome.error.empty();
       finished_.push_back(std::move(outcome));
-      // Wake the socket thread when nothing more is queued, or when the oldest result would
-      // wait past kMaxResultHoldSeconds for another tile as long as this one.
+      // Wake the socket thread when a lease is done or nothing more is queued, or when the
+      // oldest result would wait past kMaxResultHoldSeconds for another tile as long as this one.
       const double held = seconds_between(oldest_, now) + seconds_between(began, now);
-      wake = urgent || queue_.empty() || held >= kMaxResultHoldSeconds;
+      wake = urgent || item.ends_lease || queue_.empty() || held >= kMaxResultHoldSeconds;
     }
     if (!wake) continue;
     const std::uint64_t one = 1;

@@ -33,8 +33,10 @@ inline constexpr std::size_t kMaxPreparedJobs = 4;
 inline constexpr std::size_t kMaxKeptJobTexts = 32;
 /// A finished tile waits at most this long for the tiles after it, so that a lease's results go
 /// back in few messages (one wake-up of the socket thread and one send for several): the render
-/// thread wakes the socket thread when nothing more is queued, or when the oldest result waiting
-/// would pass this bound before the next tile could finish (judged by the last tile's time).
+/// thread wakes the socket thread when a lease's last tile is done (the master then has the
+/// lease's credit back while the next lease renders), when nothing more is queued, or when the
+/// oldest result waiting would pass this bound before the next tile could finish (judged by the
+/// last tile's time).
 inline constexpr double kMaxResultHoldSeconds = 0.005;
 
 class RenderLoop {
@@ -48,9 +50,10 @@ class RenderLoop {
 
   /// Queues a job; the tiles after it are rendered with its Renderer (one per job hash).
   void submit(std::uint64_t session, JobText job);
-  /// Queues a tile request that arrived at `arrived`.
+  /// Queues a tile request that arrived at `arrived`; `ends_lease` when it was the last frame of
+  /// its message (a lease's last tile): its result goes back at once with the lease's others.
   void submit(std::uint64_t session, const TileRequest& request,
-              std::chrono::steady_clock::time_point arrived);
+              std::chrono::steady_clock::time_point arrived, bool ends_lease = true);
   /// Drops every queued request of sessions before `session` (the connection was replaced).
   void forget_before(std::uint64_t session);
   /// The outcomes finished since the last call, oldest first; clears the wake-up.

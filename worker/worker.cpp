@@ -274,7 +274,8 @@ int run_worker(const WorkerOptions& options, const std::atomic<bool>& stop) {
           spdlog::debug("job {:016x}, {} bytes", job->hash, job->source.size());
           renderer.submit(connection.session(), std::move(*job));
         } else if (auto* tile = std::get_if<TileRequest>(&*message)) {
-          renderer.submit(connection.session(), *tile, Clock::now());
+          // A lease is one message: its last frame is its last tile.
+          renderer.submit(connection.session(), *tile, Clock::now(), !frame.more());
         } else if (auto* bye = std::get_if<Goodbye>(&*message)) {
           if (bye->refused) {
             spdlog::error("the master refused this worker: {}", bye->reason);

@@ -66,6 +66,8 @@ find_package(spdlog REQUIRED)
 find_package(OpenEXR REQUIRED)
 find_package(PNG REQUIRED)
 find_package(cppzmq REQUIRED)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(xxhash REQUIRED IMPORTED_TARGET libxxhash)  # the checkpoints' checksum
 add_executable(report_fuzz report_fuzz.cpp ${SOLIDFARM_ROOT}/master/report.cpp)
 target_compile_definitions(report_fuzz PRIVATE MSGPACK_NO_BOOST
   SOLIDFARM_CHARTS_SCRIPT="${SOLIDFARM_ROOT}/master/charts.py")
@@ -76,4 +78,5 @@ target_link_libraries(report_fuzz PRIVATE
   fuzz_job "${SOLIDFARM_MAIN_BUILD}/master/libsolidfarm_master_parts.a"
   "${SOLIDFARM_MAIN_BUILD}/core/protocol/libcore_protocol.a"
   "${SOLIDFARM_MAIN_BUILD}/core/curve/libcore_curve.a" fuzz_renderer
-  nlohmann_json::nlohmann_json fmt::fmt spdlog::spdlog OpenEXR::OpenEXR PNG::PNG cppzmq msgpackc-cxx)
+  nlohmann_json::nlohmann_json fmt::fmt spdlog::spdlog OpenEXR::OpenEXR PNG::PNG cppzmq msgpackc-cxx
+  PkgConfig::xxhash)
