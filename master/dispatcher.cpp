@@ -88,12 +88,6 @@ double Dispatcher::mean_seconds_per_pixel(std::size_t worker, std::size_t varian
     return w.rendered_seconds[variant] / w.rendered_pixels[variant];
   if (rendered_pixels_[variant] > 0.0 && rendered_seconds_[variant] > 0.0)
     return rendered_seconds_[variant] / rendered_pixels_[variant];
-  // A frame no tile of which is back yet: the job's own estimate (the kernel's most evaluations
-  // and rays a pixel, at fixed costs), scaled by how it compared with the renders measured so
-  // far. So the first leases of each frame after the first are not single tiles with a round
-  // trip between them; a worst case, it errs toward smaller leases.
-  if (all_estimated_ > 0.0 && all_seconds_ > 0.0)
-    return estimate_[variant] * all_seconds_ / all_estimated_;
   return 0.0;
 }
 
@@ -318,8 +312,6 @@ std::optional<std::size_t> Dispatcher::complete(std::size_t worker, const TileRe
   w.rendered_pixels[id.variant] += static_cast<double>(tasks_[task].rect.area());
   rendered_seconds_[id.variant] += a.render_seconds;
   rendered_pixels_[id.variant] += static_cast<double>(tasks_[task].rect.area());
-  all_seconds_ += a.render_seconds;
-  all_estimated_ += estimate_[id.variant] * static_cast<double>(tasks_[task].rect.area());
   double& own = w.seconds_per_pixel[id.variant];
   own = std::max(own, per_pixel);
   slowest_[id.variant] = std::max(slowest_[id.variant], per_pixel);

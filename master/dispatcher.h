@@ -118,11 +118,9 @@ inline constexpr std::size_t kMaxWorkers = 4096;
 inline constexpr std::size_t kInitialCredit = 2;
 /// A lease (issue 15, docs/farm.md "Leases"): the tiles one message hands a worker, as many as
 /// the best estimate says take about this long on it (each tile's cost: the variant's mean
-/// seconds a pixel measured in this job, else the job's own estimate for it (its kernel's
-/// evaluations and rays a pixel) scaled by how the estimates of the tiles measured so far compare
-/// with their render times, times the tile's pixels and its cost relative to its frame
-/// in the frames before; before any tile of the job is measured, one tile), and never more than
-/// kMaxLeaseTiles. Credit counts leases.
+/// seconds a pixel measured in this job, times the tile's pixels and its cost relative to its
+/// frame in the frames before; before the variant has a measured tile, one tile), and never more
+/// than kMaxLeaseTiles. Credit counts leases.
 inline constexpr double kLeaseSeconds = 0.004;
 inline constexpr std::size_t kMaxLeaseTiles = 16;
 /// An attempt's deadline: kDeadlineSlack times its expected time, and never less than this.
@@ -192,9 +190,8 @@ class Dispatcher {
   /// The seconds a pixel of `variant` is expected to take on `worker`: its own slowest tile of
   /// the variant, else the slowest any worker returned, else the job's estimate.
   double expected_seconds_per_pixel(std::size_t worker, std::size_t variant) const;
-  /// The mean seconds a pixel of `variant`'s accepted tiles on `worker`, else on every worker,
-  /// else the job's estimate for the variant scaled by measured / estimated seconds over every
-  /// accepted tile of the job; 0 while no tile is measured.
+  /// The mean seconds a pixel of `variant`'s accepted tiles on `worker`, else on every worker;
+  /// 0 while none is measured.
   double mean_seconds_per_pixel(std::size_t worker, std::size_t variant) const;
 
   const std::vector<Task>& tasks() const { return tasks_; }
@@ -234,8 +231,6 @@ class Dispatcher {
   std::vector<double> slowest_;   ///< per variant, the slowest pixel any worker returned
   /// Per variant, the render seconds and pixels of every accepted tile (the farm's mean).
   std::vector<double> rendered_seconds_, rendered_pixels_;
-  /// Of every accepted tile of every variant: its render seconds, and the job's estimate of them.
-  double all_seconds_ = 0.0, all_estimated_ = 0.0;
   std::vector<Task> tasks_;
   std::vector<Attempt> attempts_;
   std::vector<WorkerRecord> workers_;
