@@ -428,26 +428,41 @@ BENCHMARK(BM_RedispatchAfterWorkerKill)
     ->UseManualTime()
     ->Unit(benchmark::kMillisecond);
 
-// The checkpoint's share of the master's cost per tile: one accepted result written to
-// DIR/tiles under a temporary name and renamed.
+// The checkpoint's share of the master's cost per tile: accepted results appended to
+// DIR/tiles/tiles.log by its writer thread, `state.range(1)` at a time (a lease's results arrive
+// together); the CPU time is the process's, the writer thread's included.
 void BM_CheckpointWrite(benchmark::State& state) {
   const int edge = static_cast<int>(state.range(0));
+  const auto batch = static_cast<std::uint32_t>(state.range(1));
   const fs::path dir =
       fs::temp_directory_path() / ("solidfarm-checkpoint-bench-" + std::to_string(getpid()));
-  const Checkpoint checkpoint(dir, /*resume=*/false);
-  TileResult r;
-  r.id = {1, 0, 0, 0};
-  r.tile = TileBuffer(Rect{0, 0, edge, edge});
-  const std::string frame = encode(r);
-  std::uint32_t tile = 0;
-  for (auto _ : state) {
-    r.id.tile = tile++ % 720;
-    checkpoint.write(r.id, frame);
+  {
+    Checkpoint checkpoint(dir, /*resume=*/false);
+    TileResult r;
+    r.id = {1, 0, 0, 0};
+    r.tile = TileBuffer(Rect{0, 0, edge, edge});
+    const std::string frame = encode(r);
+    std::uint32_t tile = 0;
+    for (auto _ : state) {
+      for (std::uint32_t n = 0; n < batch; ++n) {
+        r.id.tile = tile++ % 720;
+        checkpoint.write_later(r.id, frame);
+      }
+      checkpoint.flush();
+    }
+    state.SetItemsProcessed(static_cast<std::int64_t>(state.iterations()) * batch);
+    state.counters["bytes"] = static_cast<double>(frame.size());
   }
-  state.counters["bytes"] = static_cast<double>(frame.size());
   fs::remove_all(dir);
 }
-BENCHMARK(BM_CheckpointWrite)->Arg(16)->Arg(32)->Arg(64)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_CheckpointWrite)
+    ->Args({16, 1})
+    ->Args({32, 1})
+    ->Args({64, 1})
+    ->Args({32, 4})
+    ->Args({32, 16})
+    ->MeasureProcessCPUTime()
+    ->Unit(benchmark::kMicrosecond);
 
 // What the machine charges for the two things every message is made of, whatever the transport:
 // a system call (getpid, which does nothing in the kernel) and a thread's wake-up (two threads

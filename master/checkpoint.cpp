@@ -2,14 +2,14 @@
 
 #include <fcntl.h>
 #include <pthread.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
-#include <cstdio>
 #include <cstring>
 #include <exception>
-#include <fstream>
-#include <sstream>
+#include <set>
 #include <stdexcept>
 #include <system_error>
 #include <utility>
@@ -17,20 +17,17 @@
 #include <spdlog/spdlog.h>
 #include <xxhash.h>
 
+#include "core/thread_slice.h"
+
 namespace solidfarm {
 namespace {
 
 namespace fs = std::filesystem;
 
-constexpr std::string_view kSuffix = ".result";
-constexpr std::string_view kPartial = ".partial";
-
-std::string tile_name(const AttemptId& id) {
-  return "v" + std::to_string(id.variant) + "-t" + std::to_string(id.tile) + std::string(kSuffix);
-}
-
-// A name tile_name() gives, with or without kPartial: v<digits>-t<digits>.result[.partial].
-bool is_tile_file_name(std::string_view name) {
+// The per-tile files of builds before the log (v<digits>-t<digits>.result, and .partial for one
+// a crash interrupted): this program's own, in a format it no longer reads.
+bool is_old_tile_file_name(std::string_view name) {
+  constexpr std::string_view kSuffix = ".result", kPartial = ".partial";
   if (name.ends_with(kPartial)) name.remove_suffix(kPartial.size());
   if (!name.ends_with(kSuffix)) return false;
   name.remove_suffix(kSuffix.size());
@@ -59,36 +56,87 @@ std::string quote(const std::string& name) {
   throw std::system_error(errno, std::generic_category(), what);
 }
 
-constexpr std::size_t kHeaderBytes = kTileFileMagic.size() + 8;
+void put_le(std::string& out, std::uint64_t value, int bytes) {
+  for (int byte = 0; byte < bytes; ++byte) out.push_back(static_cast<char>((value >> (8 * byte)) & 0xff));
+}
 
+std::uint64_t get_le(std::string_view in, int bytes) {
+  std::uint64_t value = 0;
+  for (int byte = 0; byte < bytes; ++byte)
+    value |= static_cast<std::uint64_t>(static_cast<unsigned char>(in[byte])) << (8 * byte);
+  return value;
+}
 
-// The frame inside a tile file's bytes, or nothing with `error` saying why not.
-std::optional<std::string_view> frame_of(std::string_view bytes, std::string& error) {
-  if (bytes.size() < kHeaderBytes || !bytes.starts_with(kTileFileMagic)) {
-    error = "not a solidfarm tile file";
-    return std::nullopt;
+// The whole of a file, or nothing with `error` saying why.
+bool read_file(const fs::path& path, std::string& bytes, std::string& error) {
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC | O_NOFOLLOW);
+  if (fd < 0) {
+    error = std::strerror(errno);
+    return false;
   }
-  const std::string_view frame = bytes.substr(kHeaderBytes);
-  if (bytes.substr(0, kHeaderBytes) != tile_file_header(frame)) {
-    error = "its checksum does not match its content";
-    return std::nullopt;
+  struct stat st {};
+  if (::fstat(fd, &st) != 0 || !S_ISREG(st.st_mode)) {
+    error = "not a regular file";
+    ::close(fd);
+    return false;
   }
-  return frame;
+  bytes.resize(static_cast<std::size_t>(st.st_size));
+  std::size_t got = 0;
+  while (got < bytes.size()) {
+    const ssize_t n = ::read(fd, bytes.data() + got, bytes.size() - got);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) break;  // shorter than it was: read what there is
+    got += static_cast<std::size_t>(n);
+  }
+  bytes.resize(got);
+  ::close(fd);
+  return true;
 }
 
 }  // namespace
 
-std::string tile_file_header(std::string_view frame) {
-  std::string header(kTileFileMagic);
-  const std::uint64_t sum = XXH3_64bits(frame.data(), frame.size());
-  for (int byte = 0; byte < 8; ++byte) header.push_back(static_cast<char>((sum >> (8 * byte)) & 0xff));
-  return header;
+std::string tile_log_record(std::string_view frame) {
+  std::string record;
+  record.reserve(kTileRecordHeaderBytes + frame.size());
+  put_le(record, frame.size(), 4);
+  put_le(record, XXH3_64bits(frame.data(), frame.size()), 8);
+  record.append(frame);
+  return record;
+}
+
+std::vector<TileLogEntry> parse_tile_log(std::string_view bytes, std::size_t max_frame,
+                                         std::size_t& end, std::string& error) {
+  std::vector<TileLogEntry> entries;
+  end = 0;
+  if (!bytes.starts_with(kTileLogMagic)) {
+    error = bytes.size() < kTileLogMagic.size() && kTileLogMagic.starts_with(bytes)
+                ? "torn before its first record"
+                : "not a solidfarm tile log";
+    return entries;
+  }
+  std::size_t at = kTileLogMagic.size();
+  end = at;
+  while (bytes.size() - at >= kTileRecordHeaderBytes) {
+    const std::uint64_t length = get_le(bytes.substr(at, 4), 4);
+    const std::uint64_t sum = get_le(bytes.substr(at + 4, 8), 8);
+    // A length no tile can have, or past the end: the record was being appended at a crash.
+    if (length > max_frame || length > bytes.size() - at - kTileRecordHeaderBytes) break;
+    TileLogEntry entry;
+    entry.offset = at;
+    entry.frame = bytes.substr(at + kTileRecordHeaderBytes, length);
+    if (XXH3_64bits(entry.frame.data(), entry.frame.size()) != sum)
+      entry.error = "its checksum does not match its content";
+    entries.push_back(entry);
+    at += kTileRecordHeaderBytes + length;
+    end = at;
+  }
+  return entries;
 }
 
 Checkpoint::Checkpoint(const fs::path& dir, bool resume) : folder_(dir / "tiles") {
   // DIR/tiles holds this program's checkpoints and nothing else: a run removes only files it
-  // recognises by name as its own (a fresh run every tile, any run a .partial, which a crash
-  // interrupted), and refuses a folder that holds anything else before it removes anything.
+  // recognises by name as its own (a fresh run its log, any run the tile files of older builds),
+  // and refuses a folder that holds anything else before it removes anything.
   std::error_code error;
   const fs::file_status status = fs::symlink_status(folder_, error);
   if (fs::exists(status) && !fs::is_directory(status))
@@ -97,18 +145,32 @@ Checkpoint::Checkpoint(const fs::path& dir, bool resume) : folder_(dir / "tiles"
                              "away or choose another --out");
   fs::create_directories(folder_);
   std::vector<fs::path> remove;
+  std::size_t older = 0;
   for (const fs::directory_entry& e : fs::directory_iterator(folder_)) {
     const std::string name = e.path().filename().string();
-    const bool tile = e.is_regular_file() && !e.is_symlink() && is_tile_file_name(name);
-    if (!tile)
+    const bool regular = e.is_regular_file() && !e.is_symlink();
+    const bool log = regular && name == kTileLogName;
+    const bool old = regular && is_old_tile_file_name(name);
+    if (!log && !old)
       throw std::runtime_error(
-          folder_.string() + " holds " + quote(name) +
-          ", which is not a checkpoint of this program (vN-tM.result or vN-tM.result.partial): "
-          "a run removes its own checkpoints there, so it keeps nothing else; move it away or "
-          "choose another --out");
-    if (!resume || name.ends_with(kPartial)) remove.push_back(e.path());
+          folder_.string() + " holds " + quote(name) + ", which is not a checkpoint of this " +
+          "program (" + std::string(kTileLogName) + ", or an older build's vN-tM.result): a run " +
+          "removes its own checkpoints there, so it keeps nothing else; move it away or choose " +
+          "another --out");
+    if (old || !resume) remove.push_back(e.path());
+    older += old;
   }
+  if (older > 0 && resume)
+    spdlog::warn("resume: {} holds {} tile files of an older build, which this one does not "
+                 "read: their tiles are rendered again",
+                 folder_.string(), older);
   for (const fs::path& path : remove) fs::remove(path);
+  const fs::path path = log();
+  fd_ = ::open(path.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC | O_NOFOLLOW, 0644);
+  if (fd_ < 0) fail("cannot write " + path.string());
+  struct stat st {};
+  if (::fstat(fd_, &st) != 0) fail("cannot read " + path.string());
+  if (st.st_size == 0) append(kTileLogMagic);
   writer_ = std::thread([this] { write_queued(); });
 }
 
@@ -119,6 +181,7 @@ Checkpoint::~Checkpoint() {
   }
   changed_.notify_all();
   writer_.join();
+  ::close(fd_);
 }
 
 void Checkpoint::write_later(const AttemptId& id, std::string_view frame) {
@@ -148,87 +211,94 @@ std::string Checkpoint::error() const {
 void Checkpoint::write_queued() {
   // Named so that top and perf tell the disk's cost from the poll loop's.
   pthread_setname_np(pthread_self(), "checkpoint");
+  set_thread_slice(std::chrono::nanoseconds{0});  // it writes for long: the default slice
   std::unique_lock lock(mutex_);
   for (;;) {
     changed_.wait(lock, [&] { return stopping_ || !queue_.empty(); });
     if (queue_.empty()) return;  // stopping, and everything is written
-    auto [id, frame] = std::move(queue_.front());
-    queue_.pop_front();
+    // Whatever queued while the last write went on, as one append.
+    std::deque<std::pair<AttemptId, std::string>> batch = std::exchange(queue_, {});
     writing_ = true;
     lock.unlock();
-    std::string failure;
+    std::string bytes, failure;
+    for (const auto& [id, frame] : batch) bytes += tile_log_record(frame);
     try {
-      write(id, frame);
+      append(bytes);
     } catch (const std::exception& e) {
       failure = e.what();
     }
     lock.lock();
     writing_ = false;
-    if (failure.empty()) written_.push_back(id);
+    if (failure.empty())
+      for (const auto& [id, frame] : batch) written_.push_back(id);
     if (!failure.empty() && error_.empty()) error_ = "the checkpoint: " + failure;
     changed_.notify_all();
   }
 }
 
-void Checkpoint::write(const AttemptId& id, std::string_view frame) const {
-  // No fsync: the rename is atomic against a crash of the master, which is what --resume is for;
-  // after a power loss a torn file fails the decoder on resume and its tile is rendered again.
-  const fs::path path = folder_ / tile_name(id);
-  const std::string partial = path.string() + std::string(kPartial);
-  const int fd = ::open(partial.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-  if (fd < 0) fail("cannot write " + partial);
-  std::string bytes = tile_file_header(frame);
-  bytes.append(frame);
+void Checkpoint::append(std::string_view bytes) const {
+  // No fsync: a record is whole once write() returns, against a crash of the master, which is
+  // what --resume is for; after a power loss a torn record fails its checksum or ends the log on
+  // resume, and its tile is rendered again.
   for (std::size_t written = 0; written < bytes.size();) {
-    const ssize_t n = ::write(fd, bytes.data() + written, bytes.size() - written);
+    const ssize_t n = ::write(fd_, bytes.data() + written, bytes.size() - written);
     if (n < 0 && errno == EINTR) continue;
-    if (n < 0) {
-      const int error = errno;
-      ::close(fd);
-      errno = error;
-      fail("cannot write " + partial);
-    }
+    if (n < 0) fail("cannot write " + log().string());
     written += static_cast<std::size_t>(n);
   }
-  if (::close(fd) != 0) fail("cannot write " + partial);
-  if (std::rename(partial.c_str(), path.c_str()) != 0) fail("cannot rename " + partial);
 }
 
 std::vector<TileResult> Checkpoint::load(
     std::uint64_t job, std::size_t frames, const std::vector<Rect>& tiles,
-    const std::function<std::string(const TileResult&)>& check, std::size_t& skipped) const {
+    const std::function<std::string(const TileResult&)>& check, std::size_t& skipped) {
   std::vector<TileResult> found;
   skipped = 0;
   std::size_t largest = 0;
-  for (const Rect& r : tiles)
-    largest = std::max(largest, kHeaderBytes + max_worker_frame_bytes(r.area()));
-  for (const fs::directory_entry& e : fs::directory_iterator(folder_)) {
-    if (e.path().extension() != kSuffix) continue;
-    std::error_code size_error;
-    const auto size = fs::file_size(e.path(), size_error);
-    std::string error;
+  for (const Rect& r : tiles) largest = std::max(largest, max_worker_frame_bytes(r.area()));
+  std::string bytes, error;
+  const fs::path path = log();
+  if (!read_file(path, bytes, error)) {
+    spdlog::warn("resume: cannot read {}: {}; every tile is rendered again", path.string(), error);
+    return found;
+  }
+  std::size_t end = 0;
+  const std::vector<TileLogEntry> entries = parse_tile_log(bytes, largest, end, error);
+  if (!error.empty()) {
+    spdlog::warn("resume: ignored {}: {}; every tile is rendered again", path.string(), error);
+    end = 0;
+  }
+  if (end < bytes.size()) {
+    // A torn tail (or no log at all): cut it off, so that what is appended next stays readable.
+    if (end > 0)
+      spdlog::warn("resume: {} ends in {} bytes of a record a crash interrupted; its tile is "
+                   "rendered again",
+                   path.string(), bytes.size() - end);
+    if (::ftruncate(fd_, static_cast<off_t>(end)) != 0) fail("cannot cut " + path.string());
+    if (end == 0) append(kTileLogMagic);
+  }
+  std::set<std::pair<std::uint32_t, std::uint32_t>> seen;
+  for (std::size_t n = 0; n < entries.size(); ++n) {
+    const TileLogEntry& entry = entries[n];
+    std::string why = entry.error;
     std::optional<Message> message;
-    if (size_error)
-      error = size_error.message();
-    else if (size > largest)
-      error = "larger than any tile of the job";
-    else {
-      std::ifstream in(e.path(), std::ios::binary);
-      std::stringstream bytes;
-      bytes << in.rdbuf();
-      if (const std::optional<std::string_view> frame = frame_of(bytes.view(), error))
-        message = decode(*frame, error);
-    }
+    if (why.empty()) message = decode(entry.frame, why);
     const TileResult* result = message ? std::get_if<TileResult>(&*message) : nullptr;
-    if (message && !result) error = "not a tile result";
-    if (result && result->id.job != job) error = "a tile of another job";
-    if (result && error.empty() &&
+    if (message && !result) why = "not a tile result";
+    if (result && result->id.job != job) why = "a tile of another job";
+    if (result && why.empty() &&
         (result->id.variant >= frames || result->id.tile >= tiles.size() ||
          result->tile.rect != tiles[result->id.tile]))
-      error = "not a tile of this job's frames";
-    if (result && error.empty()) error = check(*result);
-    if (!error.empty()) {
-      spdlog::warn("resume: ignored {}: {}", e.path().string(), error);
+      why = "not a tile of this job's frames";
+    if (result && why.empty() && !seen.emplace(result->id.variant, result->id.tile).second)
+      why = "a tile the log already holds";
+    if (result && why.empty()) why = check(*result);
+    if (!why.empty()) {
+      // Name the tile where the record says which it is (its bytes may be what is wrong).
+      const std::string tile = result ? " (v" + std::to_string(result->id.variant) + "-t" +
+                                            std::to_string(result->id.tile) + ")"
+                                      : "";
+      spdlog::warn("resume: ignored record {} at byte {} of {}{}: {}", n, entry.offset,
+                   path.string(), tile, why);
       ++skipped;
       continue;
     }

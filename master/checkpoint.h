@@ -1,10 +1,13 @@
-// Each finished tile as its own file in DIR/tiles, written as it arrives, so that a master killed
-// mid-job and started again with --resume keeps every finished tile and renders only the rest. A
-// tile file is a header (kTileFileMagic, then the XXH3 64 of the frame, little-endian) and the
-// result frame exactly as the worker sent it (protocol.h's schema), written under a temporary name
-// and renamed: a crash leaves either the whole tile or none of it. A resume reads it back through
-// the checksum, the same checking decoder as the wire, and the same check of its pixels as a
-// worker's result: a file from disk is no more trusted than a peer.
+// Every finished tile goes to one append-only log, DIR/tiles/tiles.log, as it arrives, so that a
+// master killed mid-job and started again with --resume keeps every finished tile and renders
+// only the rest. The log is kTileLogMagic, then one record a tile: the frame's length (uint32)
+// and its XXH3 64 (uint64), both little-endian, then the result frame exactly as the worker sent
+// it (protocol.h's schema). The writer thread appends whatever has queued meanwhile in one
+// write: a file a tile cost 70-100 us of CPU (open, write, close, rename), a record a few.
+// A crash can leave only the last record torn; a resume drops a torn tail (and cuts it off, so
+// the records after it stay readable) and reads every whole record through its checksum, the same
+// checking decoder as the wire, and the same check of its pixels as a worker's result: a file
+// from disk is no more trusted than a peer (docs/farm.md "Checkpoints").
 #pragma once
 
 #include <condition_variable>
@@ -24,53 +27,71 @@
 
 namespace solidfarm {
 
-/// The first bytes of a tile file: its format and version.
-/// SFTILE3: the checksum is XXH3 64 (SFTILE2's FNV-1a 64 cost 30 us of a tile file's 100; a
-/// file of the older format fails the magic and its tile is rendered again).
-inline constexpr std::string_view kTileFileMagic = "SFTILE3\n";
+/// The first bytes of a tile log: its format and version.
+inline constexpr std::string_view kTileLogMagic = "SFTLOG1\n";
+/// The log's name in DIR/tiles.
+inline constexpr std::string_view kTileLogName = "tiles.log";
+/// A record's header: the frame's length (4 bytes) and checksum (8).
+inline constexpr std::size_t kTileRecordHeaderBytes = 12;
 
-/// The header a tile file puts before `frame`: kTileFileMagic and the frame's checksum.
-std::string tile_file_header(std::string_view frame);
+/// One record of a tile log, as appended: its header and `frame`.
+std::string tile_log_record(std::string_view frame);
+
+/// A record read back from a log's bytes.
+struct TileLogEntry {
+  std::size_t offset = 0;  ///< where the record starts in the log
+  std::string_view frame;  ///< its frame (a view into the bytes read)
+  std::string error;       ///< empty, or why the frame cannot be trusted (its checksum)
+};
+
+/// The records of a tile log's `bytes`, in order. A record longer than `max_frame` or than what
+/// is left of the bytes ends the log there (a torn tail: a crash mid-append); `end` is where the
+/// last whole record ends, and `error` says why the bytes are no log at all (then no entries).
+std::vector<TileLogEntry> parse_tile_log(std::string_view bytes, std::size_t max_frame,
+                                         std::size_t& end, std::string& error);
 
 class Checkpoint {
  public:
-  /// Keeps the tiles of DIR/tiles when `resume`, else empties it for a fresh run. Starts the
-  /// writer thread.
+  /// Keeps DIR/tiles/tiles.log when `resume` (load() reads it), else starts it empty for a fresh
+  /// run. Starts the writer thread.
   Checkpoint(const std::filesystem::path& dir, bool resume);
   /// Writes what is queued, then stops the writer.
   ~Checkpoint();
   Checkpoint(const Checkpoint&) = delete;
   Checkpoint& operator=(const Checkpoint&) = delete;
 
-  /// Writes one accepted result (its encoded frame) atomically, now, on the calling thread.
-  void write(const AttemptId& id, std::string_view frame) const;
-  /// Queues it for the writer thread instead: a file costs 0.1-0.3 ms, 100 times the master's
-  /// own cost for a tile, and the poll loop must not wait for the disk. A tile still queued
-  /// when the master dies is not on disk, so a resume renders it (once: it was never kept).
+  /// Queues one accepted result (its encoded frame) for the writer thread: the poll loop must not
+  /// wait for the disk. A tile still queued when the master dies is not on disk, so a resume
+  /// renders it (once: it was never kept).
   void write_later(const AttemptId& id, std::string_view frame);
   /// Waits until every queued tile is on disk; throws what a write failed with.
   void flush();
   /// Why a queued write failed, or empty: the run must stop, its tiles are no longer kept.
   std::string error() const;
-  /// The tiles whose files the writer thread has put on disk since the last call: the service
-  /// records them as done in its queue (master/service/queue.h) only once they are.
+  /// The tiles the writer thread has put on disk since the last call: the service records them
+  /// as done in its queue (master/service/queue.h) only once they are.
   std::vector<AttemptId> take_written();
 
   /// The tiles of job `job` an earlier run left, decoded and checked against `frames` frames of
-  /// `tiles` (their rectangles) and by `check` (empty, or what is wrong with its pixels); files
-  /// whose checksum fails, that do not decode, name another job or another rectangle, or fail
-  /// `check` are skipped (rendered again) and counted in `skipped`.
+  /// `tiles` (their rectangles) and by `check` (empty, or what is wrong with its pixels); records
+  /// whose checksum fails, that do not decode, name another job or another rectangle, repeat a
+  /// tile, or fail `check` are skipped (rendered again) and counted in `skipped`. A torn tail is
+  /// cut off the log before anything is appended. Call it once, before the first write_later.
   std::vector<TileResult> load(std::uint64_t job, std::size_t frames,
                                const std::vector<Rect>& tiles,
                                const std::function<std::string(const TileResult&)>& check,
-                               std::size_t& skipped) const;
+                               std::size_t& skipped);
 
   const std::filesystem::path& folder() const { return folder_; }
+  std::filesystem::path log() const { return folder_ / kTileLogName; }
 
  private:
   void write_queued();
+  /// Appends `bytes` to the log; throws on failure.
+  void append(std::string_view bytes) const;
 
   std::filesystem::path folder_;
+  int fd_ = -1;  ///< the log, opened for appending
   mutable std::mutex mutex_;
   std::condition_variable changed_;
   std::deque<std::pair<AttemptId, std::string>> queue_;

@@ -152,7 +152,7 @@ JobRun::JobRun(std::int64_t id_, Job job_, std::string out_, bool resume)
     dispatcher.restore(r.id.variant, r.id.tile);
   }
   spdlog::info(
-      "resume: kept {} finished tiles of {} from {} ({} files ignored); rendering the "
+      "resume: kept {} finished tiles of {} from {} ({} records ignored); rendering the "
       "other {}",
       dispatcher.tiles_restored(), dispatcher.tile_count(), checkpoint->folder().string(), skipped,
       dispatcher.tile_count() - dispatcher.tiles_restored());

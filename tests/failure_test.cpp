@@ -20,6 +20,7 @@
 #include <zmq_addon.hpp>
 
 #include "tests/farm_harness.h"
+#include "tests/tile_log.h"
 
 namespace solidfarm {
 namespace {
@@ -47,7 +48,7 @@ TEST(Failure, WorkerKilledMidFrameLosesNoTile) {
   farm.add_worker();
   // Mid-frame: once the master has accepted a few tiles.
   ASSERT_TRUE(wait_for_log(*farm.master, "joined", 2, 10s)) << farm.master->output();
-  while (files_ending(farm.out() / "tiles", ".result").size() < 20 && farm.master->wait(0ms) < 0)
+  while (tiles_in_log(farm.out() / "tiles").size() < 20 && farm.master->wait(0ms) < 0)
     std::this_thread::sleep_for(1ms);
   kill(victim.pid(), SIGKILL);
   const auto killed = Clock::now();
@@ -69,7 +70,7 @@ TEST(Failure, StoppedWorkerContinuedAfterItsTilesWereGivenAway) {
   Process& stopped = farm.add_worker();
   farm.add_worker();
   ASSERT_TRUE(wait_for_log(*farm.master, "joined", 2, 10s)) << farm.master->output();
-  while (files_ending(farm.out() / "tiles", ".result").size() < 20 && farm.master->wait(0ms) < 0)
+  while (tiles_in_log(farm.out() / "tiles").size() < 20 && farm.master->wait(0ms) < 0)
     std::this_thread::sleep_for(1ms);
   kill(stopped.pid(), SIGSTOP);
   ASSERT_TRUE(wait_for_log(*farm.master, "silent for", 1, 10s)) << farm.master->output();
@@ -190,17 +191,13 @@ TEST(Failure, RoguePeerOnTheMastersPortChangesNothing) {
   EXPECT_EQ(report["farm"]["workers"].size(), 1u) << report["farm"].dump(1);
 }
 
-// Kills the master once `fraction` of the tiles are on disk; returns the tile files it left.
+// Kills the master once `at` tiles are in its log; returns the tiles the log kept.
 std::set<std::string> kill_master_midway(Process& master, const fs::path& tiles, std::size_t at) {
-  while (files_ending(tiles, ".result").size() < at && master.wait(0ms) < 0)
+  while (tiles_in_log(tiles).size() < at && master.wait(0ms) < 0)
     std::this_thread::sleep_for(1ms);
   kill(master.pid(), SIGKILL);
   master.wait(10s);
-  const std::vector<std::string> left = files_ending(tiles, ".result");
-  std::set<std::string> names;
-  for (const std::string& f : left)
-    names.insert(f.substr(0, f.size() - std::string(".result").size()));
-  return names;
+  return tiles_in_log(tiles);
 }
 
 TEST(Failure, MasterKilledMidJobResumesWithoutRenderingAFinishedTileAgain) {
@@ -214,12 +211,22 @@ TEST(Failure, MasterKilledMidJobResumesWithoutRenderingAFinishedTileAgain) {
   std::set<std::string> kept = kill_master_midway(first, out / "tiles", tiles / 4);
   ASSERT_GE(kept.size(), tiles / 4) << first.output();
   ASSERT_LT(kept.size(), tiles) << "the job finished before the kill";
-  // What a crash can leave besides whole tiles: an interrupted write, and a torn tile (a crash
-  // cannot make one, a failing disk can); both are rendered again.
-  std::ofstream(out / "tiles" / "v0-t0.result.partial") << "half a tile";
+  // What a crash can leave besides whole tiles: a record it interrupted, at the log's end; and a
+  // torn record inside (a crash cannot make one, a failing disk can). Both are rendered again,
+  // and the records after the torn one are kept.
   const std::string torn = *kept.begin();
-  fs::resize_file(out / "tiles" / (torn + ".result"), 100);
+  edit_tile_log(out / "tiles", [&](const std::string& tile, const std::string& record) {
+    if (tile != torn) return record;
+    std::string damaged = record;
+    damaged[damaged.size() - 1] = static_cast<char>(damaged[damaged.size() - 1] ^ 0x01);
+    return damaged;
+  });
   kept.erase(torn);
+  const std::uintmax_t whole = fs::file_size(out / "tiles" / "tiles.log");
+  {
+    std::ofstream tail(out / "tiles" / "tiles.log", std::ios::binary | std::ios::app);
+    tail << std::string(1, '\x40') << std::string(5, '\0') << "half a tile";
+  }
 
   std::vector<std::string> resume = run;
   resume.push_back("--resume");
@@ -234,7 +241,10 @@ TEST(Failure, MasterKilledMidJobResumesWithoutRenderingAFinishedTileAgain) {
   EXPECT_EQ(twice, 0u) << "tiles rendered twice after the resume";
   RecordProperty("tiles_rendered_twice", std::to_string(twice));
   EXPECT_EQ(kept.size() + rendered.size(), tiles);
-  EXPECT_FALSE(fs::exists(out / "tiles" / "v0-t0.result.partial"));
+  // The torn tail was cut off before the second run appended: the whole log reads back.
+  EXPECT_GE(fs::file_size(out / "tiles" / "tiles.log"), whole);
+  EXPECT_EQ(tiles_in_log(out / "tiles").size(), tiles);
+  EXPECT_NE(second.output().find("a crash interrupted"), std::string::npos) << second.output();
 }
 
 // The same failures across hosts: a worker host's worker killed, the master killed and resumed
@@ -281,7 +291,7 @@ TEST(Failure, AcrossHostsKilledWorkerKilledMasterAndStoppedWorker) {
   Process first(run, dir.path() / "first.log");
   ASSERT_TRUE(wait_for_log(first, "joined", 4, 15s)) << first.output();
   EXPECT_NE(first.output().find("--insecure"), std::string::npos) << first.output();
-  while (files_ending(out / "tiles", ".result").size() < tiles / 8 && first.wait(0ms) < 0)
+  while (tiles_in_log(out / "tiles").size() < tiles / 8 && first.wait(0ms) < 0)
     std::this_thread::sleep_for(1ms);
   // The tiles the victim held die with it and with the master: the resumed run renders them.
   kill(victim->pid(), SIGKILL);
@@ -294,7 +304,7 @@ TEST(Failure, AcrossHostsKilledWorkerKilledMasterAndStoppedWorker) {
   Process second(resume, dir.path() / "second.log");
   // The workers hear nothing for 3 s, reconnect and say READY to the new master.
   ASSERT_TRUE(wait_for_log(second, "joined", 3, 20s)) << second.output();
-  while (files_ending(out / "tiles", ".result").size() < kept.size() + 10 && second.wait(0ms) < 0)
+  while (tiles_in_log(out / "tiles").size() < kept.size() + 10 && second.wait(0ms) < 0)
     std::this_thread::sleep_for(1ms);
   // Both hold tiles the job cannot finish without, so both failures must be noticed.
   kill(victim2->pid(), SIGKILL);

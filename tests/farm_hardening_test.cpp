@@ -18,9 +18,9 @@
 #include <zmq.hpp>
 #include <zmq_addon.hpp>
 
-#include "master/checkpoint.h"  // kTileFileMagic, tile_file_header: the test plants tile files
 #include "master/dispatcher.h"  // kInitialCredit, kMaxFailures
 #include "tests/farm_harness.h"
+#include "tests/tile_log.h"  // the test plants damaged records
 
 namespace solidfarm {
 namespace {
@@ -283,7 +283,7 @@ TEST(FarmHardening, ARefusedWorkerExitsNonZeroAndSaysWhy) {
 }
 
 // Before: --resume kept whatever decoded, 384 planted NaN pixels too (exit 0).
-TEST(FarmHardening, ResumeChecksEveryTileFileAndRendersAgainWhatFails) {
+TEST(FarmHardening, ResumeChecksEveryTileRecordAndRendersAgainWhatFails) {
   TempDir dir;
   const fs::path job = write_job(dir.path(), 16);
   const fs::path out = dir.path() / "out";
@@ -294,31 +294,34 @@ TEST(FarmHardening, ResumeChecksEveryTileFileAndRendersAgainWhatFails) {
     ASSERT_EQ(first.wait(60s), 0) << first.output();
   }
   const fs::path tiles = out / "tiles";
-  // One file torn by a flipped byte; one whose pixels are NaN under a checksum made to match.
-  {
-    std::string bytes = read_text(tiles / "v0-t0.result");
-    bytes[bytes.size() / 2] = static_cast<char>(bytes[bytes.size() / 2] ^ 0x5a);
-    std::ofstream(tiles / "v0-t0.result", std::ios::binary) << bytes;
-  }
-  {
-    const std::string bytes = read_text(tiles / "v1-t1.result");
-    ASSERT_TRUE(bytes.starts_with(kTileFileMagic));
+  // One record torn by a flipped byte; one whose pixels are NaN under a checksum made to match.
+  bool flipped = false, planted = false;
+  edit_tile_log(tiles, [&](const std::string& tile, const std::string& record) {
+    if (tile == "v0-t0") {
+      std::string torn = record;
+      torn[torn.size() / 2] = static_cast<char>(torn[torn.size() / 2] ^ 0x5a);
+      flipped = true;
+      return torn;
+    }
+    if (tile != "v1-t1") return record;
     std::string error;
-    std::optional<Message> m = decode(std::string_view(bytes).substr(kTileFileMagic.size() + 8), error);
-    ASSERT_TRUE(m) << error;
+    std::optional<Message> m =
+        decode(std::string_view(record).substr(kTileRecordHeaderBytes), error);
+    EXPECT_TRUE(m) << error;
     TileResult r = std::get<TileResult>(*m);
     for (float& value : r.tile.rgb) value = std::numeric_limits<float>::quiet_NaN();
-    const std::string frame = encode(r);
-    const std::string planted = tile_file_header(frame) + frame;
-    std::ofstream(tiles / "v1-t1.result", std::ios::binary) << planted;
-  }
+    planted = true;
+    return tile_log_record(encode(r));
+  });
+  ASSERT_TRUE(flipped && planted);
   std::vector<std::string> resume = run;
   resume.push_back("--resume");
   Process second(resume, dir.path() / "second.log");
   ASSERT_EQ(second.wait(60s), 0) << second.output();
   const std::string log = second.output();
-  EXPECT_NE(log.find("v0-t0.result: its checksum does not match"), std::string::npos) << log;
-  EXPECT_NE(log.find("v1-t1.result: pixel"), std::string::npos) << log;
+  EXPECT_NE(log.find("tiles.log: its checksum does not match"), std::string::npos) << log;
+  EXPECT_NE(log.find("tiles.log (v1-t1): pixel"), std::string::npos) << log;
+  EXPECT_NE(log.find("(2 records ignored)"), std::string::npos) << log;
   EXPECT_EQ(done_tiles(read_report(out)).size(), 2u);
   expect_single_process_pixels(job, out);
 }

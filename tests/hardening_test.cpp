@@ -342,14 +342,16 @@ TEST(HardeningOut, ATilesFolderHoldingOtherFilesIsRefusedAndKept) {
   EXPECT_EQ(read_text(out / "tiles" / "notes.txt"), "mine\n");
 }
 
-// A checkpoint-named leftover is the run's own: a fresh run replaces it and succeeds. (Kept
-// behaviour, not a regression: the old code removed everything, these files with the rest.)
+// A checkpoint-named leftover is the run's own: a fresh run replaces it and succeeds (the log, and
+// the tile files of builds before it). (Kept behaviour, not a regression: the old code removed
+// everything, these files with the rest.)
 TEST(HardeningOut, ItsOwnCheckpointsAreRemovedByAFreshRun) {
   TempDir tmp;
   const fs::path out = tmp.path() / "out";
   fs::create_directories(out / "tiles");
   std::ofstream(out / "tiles" / "v0-t999.result") << "stale";
   std::ofstream(out / "tiles" / "v1-t0.result.partial") << "torn";
+  std::ofstream(out / "tiles" / "tiles.log") << "a stale log of another run";
   ASSERT_EQ(run_master({"run", write_job(tmp.path(), 16).string(), "--out", out.string(),
                         "--local-workers", "1", "--no-charts"},
                        tmp.path() / "log"),
@@ -357,6 +359,8 @@ TEST(HardeningOut, ItsOwnCheckpointsAreRemovedByAFreshRun) {
       << read_text(tmp.path() / "log");
   EXPECT_FALSE(fs::exists(out / "tiles" / "v0-t999.result"));
   EXPECT_FALSE(fs::exists(out / "tiles" / "v1-t0.result.partial"));
+  // The log was started afresh: its format's magic, then this run's records.
+  EXPECT_TRUE(read_text(out / "tiles" / "tiles.log").starts_with("SFTLOG1\n"));
 }
 
 // The first master waits for remote workers that never come, holding DIR; a second run into the

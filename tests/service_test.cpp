@@ -10,6 +10,7 @@
 #include <zmq.hpp>
 
 #include "farm_harness.h"
+#include "tile_log.h"
 
 namespace solidfarm {
 namespace {
@@ -145,13 +146,13 @@ TEST(Service, KilledManagerResumesEveryJobAndRendersNoFinishedTileTwice) {
   const auto until = Clock::now() + 60s;
   std::size_t on_disk = 0;
   while (Clock::now() < until) {
-    on_disk = files_ending(service.job_dir(first) / "tiles", ".result").size();
+    on_disk = tiles_in_log(service.job_dir(first) / "tiles").size();
     if (on_disk >= 40) break;
     std::this_thread::sleep_for(5ms);
   }
   kill(service.process->pid(), SIGKILL);
   ASSERT_EQ(service.process->wait(10s), 128 + SIGKILL);
-  const std::vector<std::string> kept = files_ending(service.job_dir(first) / "tiles", ".result");
+  const std::set<std::string> kept = tiles_in_log(service.job_dir(first) / "tiles");
   ASSERT_GE(kept.size(), 40u);
   ASSERT_LT(kept.size(), 768u * 3) << "the job ended before the kill: make it longer";
 
@@ -171,8 +172,7 @@ TEST(Service, KilledManagerResumesEveryJobAndRendersNoFinishedTileTwice) {
       again.insert(std::string(1, 'v')
                        .append(std::to_string(v))
                        .append("-t")
-                       .append(std::to_string(attempt["tile"].get<int>()))
-                       .append(".result"));
+                       .append(std::to_string(attempt["tile"].get<int>())));
   std::size_t twice = 0;
   for (const std::string& name : kept) twice += again.count(name);
   EXPECT_EQ(twice, 0u) << "of " << kept.size() << " tiles kept";
@@ -199,7 +199,7 @@ TEST(Service, CancelStopsTheJobsTilesAtOnceAndTheNextJobStarts) {
   Process w2 = start_worker(service, dir.path() / "w2.log");
   const auto until = Clock::now() + 60s;
   while (Clock::now() < until &&
-         files_ending(service.job_dir(doomed) / "tiles", ".result").size() < 20)
+         tiles_in_log(service.job_dir(doomed) / "tiles").size() < 20)
     std::this_thread::sleep_for(5ms);
   std::vector<std::string> args = service.client("cancel");
   args.push_back(std::to_string(doomed));
