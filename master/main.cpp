@@ -384,7 +384,7 @@ void print_estimate(const Job& job) {
   constexpr double kReportBytesPerAttempt = 480.0;
   const double tile_count = static_cast<double>(all_tiles);
   fmt::print(
-      "estimate: {} frames x {} tiles = {} tiles; DIR/tiles: {} checkpoint files, at most {:.1f} "
+      "estimate: {} frames x {} tiles = {} tiles; DIR/tiles/tiles.log: {} records, at most {:.1f} "
       "MiB; master memory: {:.1f} MiB of frames and {:.1f} MiB of tile records; report.json: "
       "about {:.1f} MiB\n",
       frames.size(), tiles.size(), all_tiles, all_tiles,

@@ -305,7 +305,7 @@ TEST(HardeningCheck, PrintsTheRunsTilesCheckpointsAndMemory) {
   const std::string out = read_text(tmp.path() / "log");
   // 48 x 32 in tiles of 16: 3 x 2 = 6 tiles, and three frames (two variants and the reference).
   EXPECT_NE(out.find("3 frames x 6 tiles = 18 tiles"), std::string::npos) << out;
-  EXPECT_NE(out.find("18 checkpoint files"), std::string::npos) << out;
+  EXPECT_NE(out.find("tiles.log: 18 records"), std::string::npos) << out;
   EXPECT_NE(out.find("master memory"), std::string::npos) << out;
 }
 
