@@ -17,8 +17,6 @@
 #include <spdlog/spdlog.h>
 #include <xxhash.h>
 
-#include "core/thread_slice.h"
-
 namespace solidfarm {
 namespace {
 
@@ -211,7 +209,6 @@ std::string Checkpoint::error() const {
 void Checkpoint::write_queued() {
   // Named so that top and perf tell the disk's cost from the poll loop's.
   pthread_setname_np(pthread_self(), "checkpoint");
-  set_thread_slice(std::chrono::nanoseconds{0});  // it writes for long: the default slice
   std::unique_lock lock(mutex_);
   for (;;) {
     changed_.wait(lock, [&] { return stopping_ || !queue_.empty(); });

@@ -17,8 +17,6 @@
 #include <nlohmann/json.hpp>
 #include <spdlog/sinks/basic_file_sink.h>
 #include <spdlog/sinks/stdout_color_sinks.h>
-
-#include "core/thread_slice.h"
 #include <spdlog/spdlog.h>
 #include <CLI/CLI.hpp>
 
@@ -566,10 +564,6 @@ int main(int argc, char** argv) {
   spdlog::set_default_logger(logger);
   spdlog::cfg::load_env_levels();
   install_stop_handlers();
-  // The poll loop and ZeroMQ's I/O threads (made after this, they inherit it) only pass messages
-  // on: a short slice lets them run as soon as a message wakes them (core/thread_slice.h). The
-  // threads that work for long (the checkpoint writer, the report's) set the default again.
-  set_thread_slice(kMessageThreadSlice);
   try {
     if (*check_command) return check(check_job);
     if (*keygen_command) return keygen(keygen_dir, keygen_names, keygen_clients);

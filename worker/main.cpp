@@ -6,8 +6,6 @@
 
 #include <spdlog/cfg/env.h>
 #include <spdlog/sinks/stdout_color_sinks.h>
-
-#include "core/thread_slice.h"
 #include <spdlog/spdlog.h>
 #include <CLI/CLI.hpp>
 
@@ -43,9 +41,6 @@ int main(int argc, char** argv) {
   spdlog::set_default_logger(logger);
   spdlog::cfg::load_env_levels();
   solidfarm::install_stop_handlers();
-  // The socket thread and ZeroMQ's I/O thread pass messages on: a short slice lets them run as
-  // soon as one arrives (core/thread_slice.h); the render thread sets the default again.
-  solidfarm::set_thread_slice(solidfarm::kMessageThreadSlice);
   try {
     return solidfarm::run_worker(options, solidfarm::stop_requested);
   } catch (const std::exception& e) {

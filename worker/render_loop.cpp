@@ -19,7 +19,6 @@
 #include <oneapi/tbb/task_scheduler_observer.h>
 
 #include "core/job/job.h"
-#include "core/thread_slice.h"
 
 namespace solidfarm {
 
@@ -164,9 +163,6 @@ std::vector<RenderOutcome> RenderLoop::take_finished() {
 void RenderLoop::run() {
   // Named so that top and perf tell the renders from the socket thread and ZeroMQ's.
   pthread_setname_np(pthread_self(), "render");
-  // Renders run for milliseconds: the default slice, not the socket thread's short one (and the
-  // arena's threads, made after this, inherit the default).
-  set_thread_slice(std::chrono::nanoseconds{0});
   // TBB's default pool is sized to the host; --threads may ask for more (or fewer) than that.
   tbb::global_control parallelism(tbb::global_control::max_allowed_parallelism,
                                   static_cast<std::size_t>(threads_));

@@ -1,7 +1,5 @@
 #include "master/service/service.h"
 
-#include "core/thread_slice.h"
-
 #include <algorithm>
 #include <chrono>
 #include <filesystem>
@@ -203,7 +201,6 @@ void Service::end(std::unique_ptr<JobRun> job) {
   // Off the poll loop's thread: a report's charts take seconds, and the workers' heartbeats
   // must be answered meanwhile.
   f->result = std::async(std::launch::async, [run, endpoint, workers, charts] {
-    set_thread_slice(std::chrono::nanoseconds{0});  // images and charts: the default slice
     return finish_job(*run, endpoint, workers, charts);
   });
   finishing_.push_back(std::move(f));
