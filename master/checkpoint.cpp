@@ -65,32 +65,6 @@ std::uint64_t get_le(std::string_view in, int bytes) {
   return value;
 }
 
-// The whole of a file, or nothing with `error` saying why.
-bool read_file(const fs::path& path, std::string& bytes, std::string& error) {
-  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC | O_NOFOLLOW);
-  if (fd < 0) {
-    error = std::strerror(errno);
-    return false;
-  }
-  struct stat st {};
-  if (::fstat(fd, &st) != 0 || !S_ISREG(st.st_mode)) {
-    error = "not a regular file";
-    ::close(fd);
-    return false;
-  }
-  bytes.resize(static_cast<std::size_t>(st.st_size));
-  std::size_t got = 0;
-  while (got < bytes.size()) {
-    const ssize_t n = ::read(fd, bytes.data() + got, bytes.size() - got);
-    if (n < 0 && errno == EINTR) continue;
-    if (n <= 0) break;  // shorter than it was: read what there is
-    got += static_cast<std::size_t>(n);
-  }
-  bytes.resize(got);
-  ::close(fd);
-  return true;
-}
-
 }  // namespace
 
 std::string tile_log_record(std::string_view frame) {
@@ -102,32 +76,42 @@ std::string tile_log_record(std::string_view frame) {
   return record;
 }
 
+std::size_t read_tile_log(const TileLogFetch& fetch, std::size_t max_frame,
+                          const std::function<void(const TileLogEntry&)>& visit,
+                          std::string& error) {
+  const std::string_view magic = fetch(0, kTileLogMagic.size());
+  if (magic != kTileLogMagic) {
+    error = magic.size() < kTileLogMagic.size() && kTileLogMagic.starts_with(magic)
+                ? "torn before its first record"
+                : "not a solidfarm tile log";
+    return 0;
+  }
+  std::size_t at = kTileLogMagic.size();
+  for (;;) {
+    const std::string_view header = fetch(at, kTileRecordHeaderBytes);
+    if (header.size() < kTileRecordHeaderBytes) return at;
+    const std::uint64_t length = get_le(header.substr(0, 4), 4);
+    const std::uint64_t sum = get_le(header.substr(4, 8), 8);
+    // A length no tile can have: the record was being appended at a crash (or is no record).
+    if (length > max_frame) return at;
+    TileLogEntry entry;
+    entry.offset = at;
+    entry.frame = fetch(at + kTileRecordHeaderBytes, length);
+    if (entry.frame.size() < length) return at;  // past the end: torn
+    if (XXH3_64bits(entry.frame.data(), entry.frame.size()) != sum)
+      entry.error = "its checksum does not match its content";
+    visit(entry);
+    at += kTileRecordHeaderBytes + length;
+  }
+}
+
 std::vector<TileLogEntry> parse_tile_log(std::string_view bytes, std::size_t max_frame,
                                          std::size_t& end, std::string& error) {
   std::vector<TileLogEntry> entries;
-  end = 0;
-  if (!bytes.starts_with(kTileLogMagic)) {
-    error = bytes.size() < kTileLogMagic.size() && kTileLogMagic.starts_with(bytes)
-                ? "torn before its first record"
-                : "not a solidfarm tile log";
-    return entries;
-  }
-  std::size_t at = kTileLogMagic.size();
-  end = at;
-  while (bytes.size() - at >= kTileRecordHeaderBytes) {
-    const std::uint64_t length = get_le(bytes.substr(at, 4), 4);
-    const std::uint64_t sum = get_le(bytes.substr(at + 4, 8), 8);
-    // A length no tile can have, or past the end: the record was being appended at a crash.
-    if (length > max_frame || length > bytes.size() - at - kTileRecordHeaderBytes) break;
-    TileLogEntry entry;
-    entry.offset = at;
-    entry.frame = bytes.substr(at + kTileRecordHeaderBytes, length);
-    if (XXH3_64bits(entry.frame.data(), entry.frame.size()) != sum)
-      entry.error = "its checksum does not match its content";
-    entries.push_back(entry);
-    at += kTileRecordHeaderBytes + length;
-    end = at;
-  }
+  const auto fetch = [&](std::size_t offset, std::size_t n) {
+    return offset >= bytes.size() ? std::string_view() : bytes.substr(offset, n);
+  };
+  end = read_tile_log(fetch, max_frame, [&](const TileLogEntry& e) { entries.push_back(e); }, error);
   return entries;
 }
 
@@ -252,41 +236,47 @@ std::vector<TileResult> Checkpoint::load(
   skipped = 0;
   std::size_t largest = 0;
   for (const Rect& r : tiles) largest = std::max(largest, max_worker_frame_bytes(r.area()));
-  std::string bytes, error;
   const fs::path path = log();
-  if (!read_file(path, bytes, error)) {
-    spdlog::warn("resume: cannot read {}: {}; every tile is rendered again", path.string(), error);
-    return found;
+  // Read through its own descriptor, a record at a time: the log may be larger than memory
+  // would like, and nothing in it is trusted before its checksum and checks.
+  const int in = ::open(path.c_str(), O_RDONLY | O_CLOEXEC | O_NOFOLLOW);
+  if (in < 0) fail("cannot read " + path.string());
+  struct stat st {};
+  if (::fstat(in, &st) != 0 || !S_ISREG(st.st_mode)) {
+    ::close(in);
+    throw std::runtime_error(path.string() + " is not a regular file");
   }
-  std::size_t end = 0;
-  const std::vector<TileLogEntry> entries = parse_tile_log(bytes, largest, end, error);
-  if (!error.empty()) {
-    spdlog::warn("resume: ignored {}: {}; every tile is rendered again", path.string(), error);
-    end = 0;
-  }
-  if (end < bytes.size()) {
-    // A torn tail (or no log at all): cut it off, so that what is appended next stays readable.
-    if (end > 0)
-      spdlog::warn("resume: {} ends in {} bytes of a record a crash interrupted; its tile is "
-                   "rendered again",
-                   path.string(), bytes.size() - end);
-    if (::ftruncate(fd_, static_cast<off_t>(end)) != 0) fail("cannot cut " + path.string());
-    if (end == 0) append(kTileLogMagic);
-  }
+  const auto size = static_cast<std::size_t>(st.st_size);
+  std::string buffer;
+  const TileLogFetch fetch = [&](std::size_t offset, std::size_t n) -> std::string_view {
+    if (offset >= size) return {};
+    buffer.resize(std::min(n, size - offset));
+    std::size_t got = 0;
+    while (got < buffer.size()) {
+      const ssize_t r = ::pread(in, buffer.data() + got, buffer.size() - got,
+                                static_cast<off_t>(offset + got));
+      if (r < 0 && errno == EINTR) continue;
+      if (r <= 0) break;  // shorter than it was: what there is
+      got += static_cast<std::size_t>(r);
+    }
+    buffer.resize(got);
+    return buffer;
+  };
   std::set<std::pair<std::uint32_t, std::uint32_t>> seen;
-  for (std::size_t n = 0; n < entries.size(); ++n) {
-    const TileLogEntry& entry = entries[n];
+  std::size_t n = 0;
+  const auto visit = [&](const TileLogEntry& entry) {
+    const std::size_t record = n++;
     std::string why = entry.error;
     std::optional<Message> message;
     if (why.empty()) message = decode(entry.frame, why);
-    const TileResult* result = message ? std::get_if<TileResult>(&*message) : nullptr;
+    TileResult* result = message ? std::get_if<TileResult>(&*message) : nullptr;
     if (message && !result) why = "not a tile result";
     if (result && result->id.job != job) why = "a tile of another job";
     if (result && why.empty() &&
         (result->id.variant >= frames || result->id.tile >= tiles.size() ||
          result->tile.rect != tiles[result->id.tile]))
       why = "not a tile of this job's frames";
-    if (result && why.empty() && !seen.emplace(result->id.variant, result->id.tile).second)
+    if (result && why.empty() && seen.count({result->id.variant, result->id.tile}) > 0)
       why = "a tile the log already holds";
     if (result && why.empty()) why = check(*result);
     if (!why.empty()) {
@@ -294,12 +284,27 @@ std::vector<TileResult> Checkpoint::load(
       const std::string tile = result ? " (v" + std::to_string(result->id.variant) + "-t" +
                                             std::to_string(result->id.tile) + ")"
                                       : "";
-      spdlog::warn("resume: ignored record {} at byte {} of {}{}: {}", n, entry.offset,
+      spdlog::warn("resume: ignored record {} at byte {} of {}{}: {}", record, entry.offset,
                    path.string(), tile, why);
       ++skipped;
-      continue;
+      return;
     }
-    found.push_back(std::move(*std::get_if<TileResult>(&*message)));
+    seen.emplace(result->id.variant, result->id.tile);
+    found.push_back(std::move(*result));
+  };
+  std::string error;
+  std::size_t end = read_tile_log(fetch, largest, visit, error);
+  ::close(in);
+  if (!error.empty())
+    spdlog::warn("resume: ignored {}: {}; every tile is rendered again", path.string(), error);
+  if (end < size) {
+    // A torn tail (or no log at all): cut it off, so that what is appended next stays readable.
+    if (end > 0)
+      spdlog::warn("resume: {} ends in {} bytes of a record a crash interrupted; its tile is "
+                   "rendered again",
+                   path.string(), size - end);
+    if (::ftruncate(fd_, static_cast<off_t>(end)) != 0) fail("cannot cut " + path.string());
+    if (end == 0) append(kTileLogMagic);
   }
   return found;
 }

@@ -44,9 +44,20 @@ struct TileLogEntry {
   std::string error;       ///< empty, or why the frame cannot be trusted (its checksum)
 };
 
-/// The records of a tile log's `bytes`, in order. A record longer than `max_frame` or than what
-/// is left of the bytes ends the log there (a torn tail: a crash mid-append); `end` is where the
-/// last whole record ends, and `error` says why the bytes are no log at all (then no entries).
+/// Up to `n` bytes of a log at `offset` (fewer at its end); the view stays valid until the next
+/// call.
+using TileLogFetch = std::function<std::string_view(std::size_t offset, std::size_t n)>;
+
+/// Reads a tile log record by record through `fetch`, and gives each whole record to `visit`, in
+/// order. A record longer than `max_frame` or than what is left ends the log there (a torn tail:
+/// a crash mid-append). Returns where the last whole record ends; `error` says why the bytes are
+/// no log at all (then nothing is visited and 0 is returned). Memory: one record at a time.
+std::size_t read_tile_log(const TileLogFetch& fetch, std::size_t max_frame,
+                          const std::function<void(const TileLogEntry&)>& visit,
+                          std::string& error);
+
+/// The records of a tile log's `bytes` (read_tile_log over them): their frames are views into
+/// `bytes`; `end` is where the last whole record ends.
 std::vector<TileLogEntry> parse_tile_log(std::string_view bytes, std::size_t max_frame,
                                          std::size_t& end, std::string& error);
 

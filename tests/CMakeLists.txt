@@ -41,6 +41,8 @@ solidfarm_test(failure_test solidfarm_master_parts nlohmann_json::nlohmann_json)
 add_dependencies(failure_test solidfarm-master solidfarm-worker)
 solidfarm_test(security_test core core_curve nlohmann_json::nlohmann_json)
 solidfarm_test(farm_hardening_test solidfarm_master_parts nlohmann_json::nlohmann_json)
+# issue 15: the tile log a record a tile, taken apart byte by byte
+solidfarm_test(checkpoint_test solidfarm_master_parts nlohmann_json::nlohmann_json)
 add_dependencies(farm_hardening_test solidfarm-master solidfarm-worker)
 add_dependencies(security_test solidfarm-master solidfarm-worker)
 # issue 12: files, jobs and reports under hostile input (docs/security.md, "Hardening")

@@ -1,0 +1,163 @@
+// The tile log (master/checkpoint.h) on its own: what a crash, a failing disk or a planted file
+// can leave in it, and what a resume keeps of each. The farm's tests kill real masters; these
+// take the log apart byte by byte.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <string>
+#include <vector>
+
+#include "core/protocol/protocol.h"
+#include "master/checkpoint.h"
+#include "tests/farm_harness.h"
+#include "tests/tile_log.h"
+
+namespace solidfarm {
+namespace {
+
+using namespace farm_harness;
+
+constexpr std::uint64_t kJob = 0x5eed;
+
+// Four 8 x 8 tiles of a 16 x 16 frame, and a result for tile `t` of frame `v`.
+const std::vector<Rect> kTiles = {{0, 0, 8, 8}, {8, 0, 16, 8}, {0, 8, 8, 16}, {8, 8, 16, 16}};
+
+std::string result_frame(std::uint32_t v, std::uint32_t t, float value = 0.25f) {
+  TileResult r;
+  r.id = {kJob, v, t, 0};
+  r.tile = TileBuffer(kTiles[t]);
+  for (float& c : r.tile.rgb) c = value;
+  for (std::uint32_t& e : r.tile.evals) e = 1;
+  return encode(r);
+}
+
+std::vector<TileResult> resume(const fs::path& dir, std::size_t& skipped) {
+  Checkpoint checkpoint(dir, /*resume=*/true);
+  return checkpoint.load(kJob, 2, kTiles, [](const TileResult&) { return std::string(); }, skipped);
+}
+
+void write_tiles(const fs::path& dir, bool resume_it, std::vector<std::pair<int, int>> tiles) {
+  Checkpoint checkpoint(dir, resume_it);
+  if (resume_it) {
+    std::size_t skipped = 0;
+    checkpoint.load(kJob, 2, kTiles, [](const TileResult&) { return std::string(); }, skipped);
+  }
+  for (const auto& [v, t] : tiles)
+    checkpoint.write_later(AttemptId{kJob, static_cast<std::uint32_t>(v), static_cast<std::uint32_t>(t), 0},
+                           result_frame(v, t));
+  checkpoint.flush();
+}
+
+TEST(TileLog, RecordsReadBackInOrderAndTheWrittenAreReported) {
+  TempDir dir;
+  {
+    Checkpoint checkpoint(dir.path(), false);
+    checkpoint.write_later({kJob, 0, 1, 0}, result_frame(0, 1));
+    checkpoint.write_later({kJob, 1, 3, 0}, result_frame(1, 3));
+    checkpoint.flush();
+    const std::vector<AttemptId> written = checkpoint.take_written();
+    ASSERT_EQ(written.size(), 2u);
+    EXPECT_EQ(written[0].tile, 1u);
+    EXPECT_EQ(written[1].tile, 3u);
+    EXPECT_TRUE(checkpoint.take_written().empty());
+  }
+  EXPECT_EQ(tiles_in_log(dir.path() / "tiles"), (std::set<std::string>{"v0-t1", "v1-t3"}));
+  std::size_t skipped = 9;
+  const std::vector<TileResult> kept = resume(dir.path(), skipped);
+  EXPECT_EQ(kept.size(), 2u);
+  EXPECT_EQ(skipped, 0u);
+}
+
+TEST(TileLog, ATornTailIsCutOffAndWhatFollowsStaysReadable) {
+  TempDir dir;
+  write_tiles(dir.path(), false, {{0, 0}, {0, 1}});
+  const fs::path log = dir.path() / "tiles" / "tiles.log";
+  const auto whole = fs::file_size(log);
+  // Half of a third record, as a SIGKILL mid-append leaves it.
+  const std::string third = tile_log_record(result_frame(0, 2));
+  {
+    std::ofstream out(log, std::ios::binary | std::ios::app);
+    out << third.substr(0, third.size() / 2);
+  }
+  // The resume cuts the tail and appends after the last whole record.
+  write_tiles(dir.path(), true, {{0, 2}, {1, 0}});
+  EXPECT_EQ(fs::file_size(log), whole + third.size() + tile_log_record(result_frame(1, 0)).size());
+  std::size_t skipped = 0;
+  EXPECT_EQ(resume(dir.path(), skipped).size(), 4u);
+  EXPECT_EQ(skipped, 0u);
+}
+
+TEST(TileLog, ADamagedRecordIsSkippedAndTheRecordsAfterItAreKept) {
+  TempDir dir;
+  write_tiles(dir.path(), false, {{0, 0}, {0, 1}, {0, 2}});
+  edit_tile_log(dir.path() / "tiles", [](const std::string& tile, const std::string& record) {
+    if (tile != "v0-t1") return record;
+    std::string damaged = record;
+    damaged[kTileRecordHeaderBytes + 5] = static_cast<char>(damaged[kTileRecordHeaderBytes + 5] ^ 0x10);
+    return damaged;
+  });
+  std::size_t skipped = 0;
+  const std::vector<TileResult> kept = resume(dir.path(), skipped);
+  ASSERT_EQ(kept.size(), 2u);
+  EXPECT_EQ(kept[0].id.tile, 0u);
+  EXPECT_EQ(kept[1].id.tile, 2u);
+  EXPECT_EQ(skipped, 1u);
+}
+
+TEST(TileLog, ARepeatedTileAnotherJobsTileAndAWrongRectangleAreNotKept) {
+  TempDir dir;
+  write_tiles(dir.path(), false, {{0, 0}});
+  {
+    std::ofstream out(dir.path() / "tiles" / "tiles.log", std::ios::binary | std::ios::app);
+    out << tile_log_record(result_frame(0, 0, 0.75f));  // the same tile again: the first wins
+    TileResult other;
+    other.id = {kJob + 1, 0, 1, 0};
+    other.tile = TileBuffer(kTiles[1]);
+    out << tile_log_record(encode(other));
+    TileResult moved;
+    moved.id = {kJob, 0, 2, 0};
+    moved.tile = TileBuffer(kTiles[3]);  // tile 2's id, tile 3's rectangle
+    out << tile_log_record(encode(moved));
+  }
+  std::size_t skipped = 0;
+  const std::vector<TileResult> kept = resume(dir.path(), skipped);
+  ASSERT_EQ(kept.size(), 1u);
+  EXPECT_EQ(kept[0].tile.rgb[0], 0.25f);
+  EXPECT_EQ(skipped, 3u);
+}
+
+TEST(TileLog, ALengthNoTileCanHaveEndsTheLogThere) {
+  // A header announcing 1 GiB: not read, not allocated; the log ends before it.
+  std::string bytes(kTileLogMagic);
+  bytes += tile_log_record(result_frame(0, 0));
+  const std::size_t good = bytes.size();
+  bytes += std::string("\x00\x00\x00\x40", 4) + std::string(8, '\0') + "tiny";
+  std::size_t end = 0;
+  std::string error;
+  const std::vector<TileLogEntry> entries =
+      parse_tile_log(bytes, max_worker_frame_bytes(64), end, error);
+  EXPECT_TRUE(error.empty()) << error;
+  EXPECT_EQ(entries.size(), 1u);
+  EXPECT_EQ(end, good);
+}
+
+TEST(TileLog, AFileThatIsNoLogIsStartedAfresh) {
+  TempDir dir;
+  fs::create_directories(dir.path() / "tiles");
+  std::ofstream(dir.path() / "tiles" / "tiles.log") << "SFTILE2\nsomething else";
+  std::size_t skipped = 0;
+  EXPECT_TRUE(resume(dir.path(), skipped).empty());
+  EXPECT_EQ(tile_log_bytes(dir.path() / "tiles"), std::string(kTileLogMagic));
+  std::string error;
+  std::size_t end = 0;
+  parse_tile_log("SFTL", 100, end, error);
+  EXPECT_EQ(error, "torn before its first record");
+  parse_tile_log("", 100, end, error);
+  EXPECT_EQ(error, "torn before its first record");
+  parse_tile_log("<html>", 100, end, error);
+  EXPECT_EQ(error, "not a solidfarm tile log");
+}
+
+}  // namespace
+}  // namespace solidfarm
