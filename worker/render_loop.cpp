@@ -7,6 +7,7 @@
 #include <cerrno>
 #include <cstring>
 #include <stdexcept>
+#include <optional>
 #include <system_error>
 #include <variant>
 
@@ -29,6 +30,12 @@ struct RenderLoop::Item {
   std::variant<JobText, TileRequest> request;
   Clock::time_point arrived;
   bool ends_lease = true;  ///< the last tile of its message: its lease's results go back with it
+};
+
+struct RenderLoop::Held {
+  RenderOutcome outcome;            ///< its frame empty while `result` waits to be encoded
+  std::optional<TileResult> result;  ///< a rendered tile, encoded when it is handed over
+  Clock::time_point arrived;        ///< when its request arrived
 };
 
 struct RenderLoop::Loaded {
@@ -173,31 +180,56 @@ void RenderLoop::run() {
     Item item;
     {
       std::unique_lock lock(mutex_);
+      if (queue_.empty() && !held_.empty()) {
+        // Nothing left to wait for (a reconnect dropped the queue): what is held goes now.
+        lock.unlock();
+        release_held();
+        lock.lock();
+      }
       wanted_.wait(lock, [&] { return stopping_ || !queue_.empty(); });
       if (stopping_) return;
       item = std::move(queue_.front());
       queue_.pop_front();
     }
-    RenderOutcome outcome;
+    Held done;
     const Clock::time_point began = Clock::now();
-    arena.execute([&] { outcome = process(item); });
-    if (outcome.frame.empty() && outcome.error.empty()) continue;  // a job, loaded quietly
-    bool wake = false;
+    arena.execute([&] { done = process(item); });
+    if (!done.result && done.outcome.frame.empty() && done.outcome.error.empty())
+      continue;  // a job, loaded quietly
+    const Clock::time_point now = Clock::now();
+    if (held_.empty()) oldest_ = now;
+    const bool urgent = !done.outcome.error.empty();
+    held_.push_back(std::move(done));
+    // Hand over when a lease is done or nothing more is queued, or when the oldest result would
+    // wait past kMaxResultHoldSeconds for another tile as long as this one.
+    const double held = seconds_between(oldest_, now) + seconds_between(began, now);
+    bool idle = false;
     {
       std::lock_guard lock(mutex_);
-      const Clock::time_point now = Clock::now();
-      if (finished_.empty()) oldest_ = now;
-      const bool urgent = !outcome.error.empty();
-      finished_.push_back(std::move(outcome));
-      // Wake the socket thread when a lease is done or nothing more is queued, or when the
-      // oldest result would wait past kMaxResultHoldSeconds for another tile as long as this one.
-      const double held = seconds_between(oldest_, now) + seconds_between(began, now);
-      wake = urgent || item.ends_lease || queue_.empty() || held >= kMaxResultHoldSeconds;
+      idle = queue_.empty();
     }
-    if (!wake) continue;
-    const std::uint64_t one = 1;
-    [[maybe_unused]] const ssize_t n = write(wake_fd_, &one, sizeof one);
+    if (urgent || item.ends_lease || idle || held >= kMaxResultHoldSeconds) release_held();
   }
+}
+
+void RenderLoop::release_held() {
+  const Clock::time_point now = Clock::now();
+  std::vector<RenderOutcome> outcomes;
+  outcomes.reserve(held_.size());
+  for (Held& h : held_) {
+    if (h.result) {
+      h.result->hold_seconds = seconds_between(h.arrived, now);
+      h.outcome.frame = encode(*h.result);
+    }
+    outcomes.push_back(std::move(h.outcome));
+  }
+  held_.clear();
+  {
+    std::lock_guard lock(mutex_);
+    for (RenderOutcome& o : outcomes) finished_.push_back(std::move(o));
+  }
+  const std::uint64_t one = 1;
+  [[maybe_unused]] const ssize_t n = write(wake_fd_, &one, sizeof one);
 }
 
 const RenderLoop::Loaded* RenderLoop::prepared(std::uint64_t hash, std::string& error) {
@@ -224,8 +256,10 @@ const RenderLoop::Loaded* RenderLoop::prepared(std::uint64_t hash, std::string& 
   }
 }
 
-RenderOutcome RenderLoop::process(Item& item) {
-  RenderOutcome outcome;
+RenderLoop::Held RenderLoop::process(Item& item) {
+  Held held;
+  held.arrived = item.arrived;
+  RenderOutcome& outcome = held.outcome;
   outcome.session = item.session;
   if (auto* job = std::get_if<JobText>(&item.request)) {
     const std::uint64_t hash = job->hash;
@@ -238,7 +272,7 @@ RenderOutcome RenderLoop::process(Item& item) {
     // Prepared now, while the first tile is on its way.
     prepared(hash, outcome.error);
     if (!outcome.error.empty()) outcome.error = "cannot use the master's job: " + outcome.error;
-    return outcome;
+    return held;
   }
   const auto& request = std::get<TileRequest>(item.request);
   std::string error;
@@ -246,14 +280,14 @@ RenderOutcome RenderLoop::process(Item& item) {
   if (!loaded) {
     outcome.error = error.empty() ? "a tile of a job the master never sent"
                                   : "cannot use the master's job: " + error;
-    return outcome;
+    return held;
   }
   const Job& job = loaded->job;
   const VariantParams* variant = find_variant(job, request.id.variant);
   const Rect& r = request.rect;
   if (!variant || r.x1 > job.width || r.y1 > job.height) {
     outcome.error = "a tile outside the job's variants or frame";
-    return outcome;
+    return held;
   }
   clocks_->spent();  // what came before the tile is not its cost
   const Clock::time_point start = Clock::now();
@@ -265,15 +299,14 @@ RenderOutcome RenderLoop::process(Item& item) {
     std::string reason = std::string("the renderer failed: ") + e.what();
     if (reason.size() > kMaxLabelBytes || !is_utf8(reason)) reason = "the renderer failed";
     outcome.frame = encode(TileFailed{request.id, reason});
-    return outcome;
+    return held;
   }
   const Clock::time_point end = Clock::now();
   result.tile.seconds = seconds_between(start, end);
   result.tile.cpu_seconds = clocks_->spent();
   result.wait_seconds = seconds_between(item.arrived, start);
-  result.hold_seconds = seconds_between(item.arrived, Clock::now());
-  outcome.frame = encode(result);
-  return outcome;
+  held.result = std::move(result);  // encoded, with its hold, when it is handed over
+  return held;
 }
 
 }  // namespace solidfarm

@@ -64,18 +64,26 @@ class RenderLoop {
  private:
   struct Item;
   struct Loaded;
+  struct Held;
   class ThreadClocks;
   void run();
-  RenderOutcome process(Item& item);
+  Held process(Item& item);
+  /// Encodes the held results, each with its hold until now, hands them to the socket thread
+  /// and wakes it (render thread).
+  void release_held();
 
   int threads_;
   int wake_fd_ = -1;
   mutable std::mutex mutex_;
   std::condition_variable wanted_;
   std::deque<Item> queue_;
-  std::vector<RenderOutcome> finished_;
-  std::chrono::steady_clock::time_point oldest_;  ///< when the oldest of finished_ was put there
+  std::vector<RenderOutcome> finished_;  ///< encoded, for the socket thread to send
   bool stopping_ = false;
+  /// Finished tiles the render thread holds back for the tiles after them (kMaxResultHoldSeconds),
+  /// not yet encoded: a result's hold_seconds is its wait up to the hand-over, which is when it
+  /// leaves (render thread only).
+  std::vector<Held> held_;
+  std::chrono::steady_clock::time_point oldest_;  ///< when the oldest of held_ finished
   /// The prepared jobs (parsed, scene built), most recently used first, at most
   /// kMaxPreparedJobs; and the texts of more, to prepare again after an eviction. Both are
   /// touched by the render thread only.
