@@ -308,10 +308,12 @@ std::optional<std::size_t> Dispatcher::complete(std::size_t worker, const TileRe
   // Credit grows with what the worker has shown it returns, up to what it says it can hold.
   w.credit = std::min<std::size_t>(w.credit + 1, static_cast<std::size_t>(w.threads) + 1);
   const double per_pixel = a.render_seconds / static_cast<double>(tasks_[task].rect.area());
+  const double weighted =
+      static_cast<double>(tasks_[task].rect.area()) * std::max(tasks_[task].relative_cost, 1e-3);
   w.rendered_seconds[id.variant] += a.render_seconds;
-  w.rendered_pixels[id.variant] += static_cast<double>(tasks_[task].rect.area());
+  w.rendered_pixels[id.variant] += weighted;
   rendered_seconds_[id.variant] += a.render_seconds;
-  rendered_pixels_[id.variant] += static_cast<double>(tasks_[task].rect.area());
+  rendered_pixels_[id.variant] += weighted;
   double& own = w.seconds_per_pixel[id.variant];
   own = std::max(own, per_pixel);
   slowest_[id.variant] = std::max(slowest_[id.variant], per_pixel);

@@ -99,8 +99,9 @@ struct WorkerRecord {
   std::vector<std::size_t> held;  ///< attempts dispatched to it and not yet answered
   long tiles_done = 0;
   std::vector<double> seconds_per_pixel;  ///< per variant, the slowest of its accepted tiles
-  /// Per variant, the render seconds and pixels of its accepted tiles: their ratio is its mean
-  /// seconds a pixel, which sizes its leases (the slowest sets deadlines).
+  /// Per variant, the render seconds of its accepted tiles and their pixels weighted by each
+  /// tile's relative cost (Task::relative_cost): their ratio is the variant's seconds a pixel of
+  /// relative cost 1, which sizes its leases (the slowest tile sets deadlines).
   std::vector<double> rendered_seconds, rendered_pixels;
   std::string farewell;                   ///< why it is no longer alive
 
@@ -190,8 +191,10 @@ class Dispatcher {
   /// The seconds a pixel of `variant` is expected to take on `worker`: its own slowest tile of
   /// the variant, else the slowest any worker returned, else the job's estimate.
   double expected_seconds_per_pixel(std::size_t worker, std::size_t variant) const;
-  /// The mean seconds a pixel of `variant`'s accepted tiles on `worker`, else on every worker;
-  /// 0 while none is measured.
+  /// The seconds a pixel of relative cost 1 of `variant`, by its accepted tiles on `worker`
+  /// (their render seconds over their pixels weighted by their relative costs), else by every
+  /// worker's; 0 while none is measured. So a frame whose first tile back is its dearest does not
+  /// take every other tile for as dear.
   double mean_seconds_per_pixel(std::size_t worker, std::size_t variant) const;
 
   const std::vector<Task>& tasks() const { return tasks_; }
