@@ -9,6 +9,7 @@
 #include <cerrno>
 #include <cstring>
 #include <exception>
+#include <optional>
 #include <set>
 #include <stdexcept>
 #include <system_error>
@@ -71,14 +72,47 @@ std::string tile_log_record(std::string_view frame) {
   std::string record;
   record.reserve(kTileRecordHeaderBytes + frame.size());
   put_le(record, frame.size(), 4);
+  put_le(record, XXH32(record.data(), 4, 0), 4);
   put_le(record, XXH3_64bits(frame.data(), frame.size()), 8);
   record.append(frame);
   return record;
 }
 
-std::size_t read_tile_log(const TileLogFetch& fetch, std::size_t max_frame,
+namespace {
+
+// A record's header, read: its frame's length and checksum, if the length's own checksum holds
+// and no tile's frame is that long.
+std::optional<std::pair<std::size_t, std::uint64_t>> header_of(std::string_view header) {
+  if (header.size() < kTileRecordHeaderBytes) return std::nullopt;
+  const std::uint64_t length = get_le(header.substr(0, 4), 4);
+  if (get_le(header.substr(4, 4), 4) != XXH32(header.data(), 4, 0)) return std::nullopt;
+  if (length > kMaxTileRecordFrame) return std::nullopt;
+  return std::pair{static_cast<std::size_t>(length), get_le(header.substr(8, 8), 8)};
+}
+
+// The next whole record at or after `from`: a header that holds, and a frame that is all there
+// and matches its checksum. Scans a window of 1 MiB at a time.
+std::optional<std::size_t> next_whole_record(const TileLogFetch& fetch, std::size_t from) {
+  constexpr std::size_t kWindow = std::size_t{1} << 20;
+  for (std::size_t base = from;; base += kWindow) {
+    const std::string window(fetch(base, kWindow + kTileRecordHeaderBytes - 1));
+    for (std::size_t i = 0; i < kWindow && i + kTileRecordHeaderBytes <= window.size(); ++i) {
+      const auto header = header_of(std::string_view(window).substr(i, kTileRecordHeaderBytes));
+      if (!header) continue;
+      const std::string_view frame = fetch(base + i + kTileRecordHeaderBytes, header->first);
+      if (frame.size() == header->first && XXH3_64bits(frame.data(), frame.size()) == header->second)
+        return base + i;
+    }
+    if (window.size() < kWindow + kTileRecordHeaderBytes - 1) return std::nullopt;  // the end
+  }
+}
+
+}  // namespace
+
+std::size_t read_tile_log(const TileLogFetch& fetch,
                           const std::function<void(const TileLogEntry&)>& visit,
                           std::string& error) {
+  error.clear();
   const std::string_view magic = fetch(0, kTileLogMagic.size());
   if (magic != kTileLogMagic) {
     error = magic.size() < kTileLogMagic.size() && kTileLogMagic.starts_with(magic)
@@ -88,30 +122,40 @@ std::size_t read_tile_log(const TileLogFetch& fetch, std::size_t max_frame,
   }
   std::size_t at = kTileLogMagic.size();
   for (;;) {
-    const std::string_view header = fetch(at, kTileRecordHeaderBytes);
-    if (header.size() < kTileRecordHeaderBytes) return at;
-    const std::uint64_t length = get_le(header.substr(0, 4), 4);
-    const std::uint64_t sum = get_le(header.substr(4, 8), 8);
-    // A length no tile can have: the record was being appended at a crash (or is no record).
-    if (length > max_frame) return at;
+    const std::string_view bytes = fetch(at, kTileRecordHeaderBytes);
+    if (bytes.empty()) return at;
+    const auto header = header_of(bytes);
+    if (!header) {
+      // Less than a header at the end is a torn tail; a header that does not hold is damage,
+      // unless nothing whole follows it (then it is a torn tail too).
+      const std::optional<std::size_t> next =
+          bytes.size() < kTileRecordHeaderBytes ? std::nullopt : next_whole_record(fetch, at + 1);
+      if (!next) return at;
+      TileLogEntry damaged;
+      damaged.offset = at;
+      damaged.error = std::to_string(*next - at) + " damaged bytes (a record's header does not hold)";
+      visit(damaged);
+      at = *next;
+      continue;
+    }
     TileLogEntry entry;
     entry.offset = at;
-    entry.frame = fetch(at + kTileRecordHeaderBytes, length);
-    if (entry.frame.size() < length) return at;  // past the end: torn
-    if (XXH3_64bits(entry.frame.data(), entry.frame.size()) != sum)
+    entry.frame = fetch(at + kTileRecordHeaderBytes, header->first);
+    if (entry.frame.size() < header->first) return at;  // past the end: torn
+    if (XXH3_64bits(entry.frame.data(), entry.frame.size()) != header->second)
       entry.error = "its checksum does not match its content";
     visit(entry);
-    at += kTileRecordHeaderBytes + length;
+    at += kTileRecordHeaderBytes + header->first;
   }
 }
 
-std::vector<TileLogEntry> parse_tile_log(std::string_view bytes, std::size_t max_frame,
-                                         std::size_t& end, std::string& error) {
+std::vector<TileLogEntry> parse_tile_log(std::string_view bytes, std::size_t& end,
+                                         std::string& error) {
   std::vector<TileLogEntry> entries;
   const auto fetch = [&](std::size_t offset, std::size_t n) {
     return offset >= bytes.size() ? std::string_view() : bytes.substr(offset, n);
   };
-  end = read_tile_log(fetch, max_frame, [&](const TileLogEntry& e) { entries.push_back(e); }, error);
+  end = read_tile_log(fetch, [&](const TileLogEntry& e) { entries.push_back(e); }, error);
   return entries;
 }
 
@@ -148,11 +192,24 @@ Checkpoint::Checkpoint(const fs::path& dir, bool resume) : folder_(dir / "tiles"
                  folder_.string(), older);
   for (const fs::path& path : remove) fs::remove(path);
   const fs::path path = log();
-  fd_ = ::open(path.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC | O_NOFOLLOW, 0644);
+  // O_NONBLOCK: a FIFO planted after the scan above must not block the open; the checks below
+  // refuse it, and a hard link to someone else's file.
+  fd_ = ::open(path.c_str(), O_RDWR | O_CREAT | O_APPEND | O_CLOEXEC | O_NOFOLLOW | O_NONBLOCK,
+               0644);
   if (fd_ < 0) fail("cannot write " + path.string());
   struct stat st {};
-  if (::fstat(fd_, &st) != 0) fail("cannot read " + path.string());
-  if (st.st_size == 0) append(kTileLogMagic);
+  try {
+    if (::fstat(fd_, &st) != 0) fail("cannot read " + path.string());
+    if (!S_ISREG(st.st_mode) || st.st_nlink != 1)
+      throw std::runtime_error(path.string() + " is not a file of this program's (" +
+                               (S_ISREG(st.st_mode) ? "it has other names" : "not a regular file") +
+                               "): move it away or choose another --out");
+    size_ = static_cast<std::size_t>(st.st_size);
+    if (size_ == 0) append(kTileLogMagic);
+  } catch (...) {
+    ::close(fd_);
+    throw;
+  }
   writer_ = std::thread([this] { write_queued(); });
 }
 
@@ -199,12 +256,15 @@ void Checkpoint::write_queued() {
     if (queue_.empty()) return;  // stopping, and everything is written
     // Whatever queued while the last write went on, as one append.
     std::deque<std::pair<AttemptId, std::string>> batch = std::exchange(queue_, {});
+    // After a failed write nothing more is appended: the run stops, and a tile reported written
+    // must be readable by a resume.
+    const bool failed_before = !error_.empty();
     writing_ = true;
     lock.unlock();
-    std::string bytes, failure;
+    std::string bytes, failure = failed_before ? "an earlier write failed" : "";
     for (const auto& [id, frame] : batch) bytes += tile_log_record(frame);
     try {
-      append(bytes);
+      if (!failed_before) append(bytes);
     } catch (const std::exception& e) {
       failure = e.what();
     }
@@ -217,16 +277,23 @@ void Checkpoint::write_queued() {
   }
 }
 
-void Checkpoint::append(std::string_view bytes) const {
+void Checkpoint::append(std::string_view bytes) {
   // No fsync: a record is whole once write() returns, against a crash of the master, which is
-  // what --resume is for; after a power loss a torn record fails its checksum or ends the log on
+  // what --resume is for; after a power loss a torn record fails its checksums or ends the log on
   // resume, and its tile is rendered again.
   for (std::size_t written = 0; written < bytes.size();) {
     const ssize_t n = ::write(fd_, bytes.data() + written, bytes.size() - written);
     if (n < 0 && errno == EINTR) continue;
-    if (n < 0) fail("cannot write " + log().string());
+    if (n < 0) {
+      const int error = errno;
+      // What a part of this append left is cut off (best effort), so that the log ends whole.
+      [[maybe_unused]] const int cut = ::ftruncate(fd_, static_cast<off_t>(size_));
+      errno = error;
+      fail("cannot write " + log().string());
+    }
     written += static_cast<std::size_t>(n);
   }
+  size_ += bytes.size();
 }
 
 std::vector<TileResult> Checkpoint::load(
@@ -234,26 +301,18 @@ std::vector<TileResult> Checkpoint::load(
     const std::function<std::string(const TileResult&)>& check, std::size_t& skipped) {
   std::vector<TileResult> found;
   skipped = 0;
-  std::size_t largest = 0;
-  for (const Rect& r : tiles) largest = std::max(largest, max_worker_frame_bytes(r.area()));
   const fs::path path = log();
-  // Read through its own descriptor, a record at a time: the log may be larger than memory
-  // would like, and nothing in it is trusted before its checksum and checks.
-  const int in = ::open(path.c_str(), O_RDONLY | O_CLOEXEC | O_NOFOLLOW);
-  if (in < 0) fail("cannot read " + path.string());
-  struct stat st {};
-  if (::fstat(in, &st) != 0 || !S_ISREG(st.st_mode)) {
-    ::close(in);
-    throw std::runtime_error(path.string() + " is not a regular file");
-  }
-  const auto size = static_cast<std::size_t>(st.st_size);
+  // Read through the descriptor it appends to (the same file, whatever happens to the name), a
+  // record at a time: the log may be larger than memory would like, and nothing in it is
+  // trusted before its checksums and checks.
+  const std::size_t size = size_;
   std::string buffer;
   const TileLogFetch fetch = [&](std::size_t offset, std::size_t n) -> std::string_view {
     if (offset >= size) return {};
     buffer.resize(std::min(n, size - offset));
     std::size_t got = 0;
     while (got < buffer.size()) {
-      const ssize_t r = ::pread(in, buffer.data() + got, buffer.size() - got,
+      const ssize_t r = ::pread(fd_, buffer.data() + got, buffer.size() - got,
                                 static_cast<off_t>(offset + got));
       if (r < 0 && errno == EINTR) continue;
       if (r <= 0) break;  // shorter than it was: what there is
@@ -293,17 +352,21 @@ std::vector<TileResult> Checkpoint::load(
     found.push_back(std::move(*result));
   };
   std::string error;
-  std::size_t end = read_tile_log(fetch, largest, visit, error);
-  ::close(in);
+  const std::size_t end = read_tile_log(fetch, visit, error);
+  if (error == "not a solidfarm tile log")
+    throw std::runtime_error(path.string() + " is not a tile log of this program (" +
+                             "another format, or not ours): move it away or choose another --out");
   if (!error.empty())
-    spdlog::warn("resume: ignored {}: {}; every tile is rendered again", path.string(), error);
+    spdlog::warn("resume: {} is {}; every tile is rendered again", path.string(), error);
   if (end < size) {
-    // A torn tail (or no log at all): cut it off, so that what is appended next stays readable.
+    // A torn tail (or a log torn before its first record): cut it off, so that what is appended
+    // next stays readable.
     if (end > 0)
       spdlog::warn("resume: {} ends in {} bytes of a record a crash interrupted; its tile is "
                    "rendered again",
                    path.string(), size - end);
     if (::ftruncate(fd_, static_cast<off_t>(end)) != 0) fail("cannot cut " + path.string());
+    size_ = end;
     if (end == 0) append(kTileLogMagic);
   }
   return found;

@@ -1,13 +1,15 @@
 // Every finished tile goes to one append-only log, DIR/tiles/tiles.log, as it arrives, so that a
 // master killed mid-job and started again with --resume keeps every finished tile and renders
-// only the rest. The log is kTileLogMagic, then one record a tile: the frame's length (uint32)
-// and its XXH3 64 (uint64), both little-endian, then the result frame exactly as the worker sent
-// it (protocol.h's schema). The writer thread appends whatever has queued meanwhile in one
-// write: a file a tile cost 70-100 us of CPU (open, write, close, rename), a record a few.
-// A crash can leave only the last record torn; a resume drops a torn tail (and cuts it off, so
-// the records after it stay readable) and reads every whole record through its checksum, the same
-// checking decoder as the wire, and the same check of its pixels as a worker's result: a file
-// from disk is no more trusted than a peer (docs/farm.md "Checkpoints").
+// only the rest. The log is kTileLogMagic, then one record a tile: the frame's length (uint32),
+// the XXH32 of those four bytes (so a damaged length is told from a torn tail), the frame's XXH3
+// 64 (uint64), all little-endian, then the result frame exactly as the worker sent it
+// (protocol.h's schema). The writer thread appends whatever has queued meanwhile in one write: a
+// file a tile cost 70-100 us of CPU (open, write, close, rename), a record a few. A crash can
+// leave only the last record torn; a resume cuts a torn tail off (so that what is appended next
+// stays readable), steps over damaged bytes to the next whole record, and reads every whole
+// record through its checksum, the same checking decoder as the wire, and the same check of its
+// pixels as a worker's result: a file from disk is no more trusted than a peer (docs/farm.md
+// "Checkpoints").
 #pragma once
 
 #include <condition_variable>
@@ -31,8 +33,10 @@ namespace solidfarm {
 inline constexpr std::string_view kTileLogMagic = "SFTLOG1\n";
 /// The log's name in DIR/tiles.
 inline constexpr std::string_view kTileLogName = "tiles.log";
-/// A record's header: the frame's length (4 bytes) and checksum (8).
-inline constexpr std::size_t kTileRecordHeaderBytes = 12;
+/// A record's header: the frame's length (4 bytes), the length's checksum (4) and the frame's (8).
+inline constexpr std::size_t kTileRecordHeaderBytes = 16;
+/// The longest frame a record may hold: a result of the largest tile the protocol allows.
+inline constexpr std::size_t kMaxTileRecordFrame = max_worker_frame_bytes(kMaxTilePixels);
 
 /// One record of a tile log, as appended: its header and `frame`.
 std::string tile_log_record(std::string_view frame);
@@ -41,7 +45,8 @@ std::string tile_log_record(std::string_view frame);
 struct TileLogEntry {
   std::size_t offset = 0;  ///< where the record starts in the log
   std::string_view frame;  ///< its frame (a view into the bytes read)
-  std::string error;       ///< empty, or why the frame cannot be trusted (its checksum)
+  std::string error;       ///< empty, or why the frame cannot be trusted (its checksum; or
+                           ///< damaged bytes stepped over, then `frame` is empty)
 };
 
 /// Up to `n` bytes of a log at `offset` (fewer at its end); the view stays valid until the next
@@ -49,17 +54,20 @@ struct TileLogEntry {
 using TileLogFetch = std::function<std::string_view(std::size_t offset, std::size_t n)>;
 
 /// Reads a tile log record by record through `fetch`, and gives each whole record to `visit`, in
-/// order. A record longer than `max_frame` or than what is left ends the log there (a torn tail:
-/// a crash mid-append). Returns where the last whole record ends; `error` says why the bytes are
-/// no log at all (then nothing is visited and 0 is returned). Memory: one record at a time.
-std::size_t read_tile_log(const TileLogFetch& fetch, std::size_t max_frame,
+/// order. A header whose length fails its checksum or exceeds kMaxTileRecordFrame is damage:
+/// the reader steps to the next whole record (a valid header whose frame's checksum matches)
+/// and visits the damaged span as an entry with an error; a record that runs past the end, or
+/// damage with no whole record after it, is a torn tail and ends the log. Returns where the last
+/// whole record ends; `error` says why the bytes are no log at all (then nothing is visited and 0
+/// is returned). Memory: a record, or a window of 1 MiB while stepping over damage.
+std::size_t read_tile_log(const TileLogFetch& fetch,
                           const std::function<void(const TileLogEntry&)>& visit,
                           std::string& error);
 
 /// The records of a tile log's `bytes` (read_tile_log over them): their frames are views into
 /// `bytes`; `end` is where the last whole record ends.
-std::vector<TileLogEntry> parse_tile_log(std::string_view bytes, std::size_t max_frame,
-                                         std::size_t& end, std::string& error);
+std::vector<TileLogEntry> parse_tile_log(std::string_view bytes, std::size_t& end,
+                                         std::string& error);
 
 class Checkpoint {
  public:
@@ -87,7 +95,9 @@ class Checkpoint {
   /// `tiles` (their rectangles) and by `check` (empty, or what is wrong with its pixels); records
   /// whose checksum fails, that do not decode, name another job or another rectangle, repeat a
   /// tile, or fail `check` are skipped (rendered again) and counted in `skipped`. A torn tail is
-  /// cut off the log before anything is appended. Call it once, before the first write_later.
+  /// cut off the log before anything is appended. A file that is no tile log (another magic) is
+  /// refused (throws), like any foreign file in DIR/tiles. Call it once, before the first
+  /// write_later.
   std::vector<TileResult> load(std::uint64_t job, std::size_t frames,
                                const std::vector<Rect>& tiles,
                                const std::function<std::string(const TileResult&)>& check,
@@ -98,11 +108,12 @@ class Checkpoint {
 
  private:
   void write_queued();
-  /// Appends `bytes` to the log; throws on failure.
-  void append(std::string_view bytes) const;
+  /// Appends `bytes` to the log; throws on failure, having cut the log back to its size before.
+  void append(std::string_view bytes);
 
   std::filesystem::path folder_;
-  int fd_ = -1;  ///< the log, opened for appending
+  int fd_ = -1;           ///< the log, opened for reading and appending
+  std::size_t size_ = 0;  ///< the log's size after the last whole append
   mutable std::mutex mutex_;
   std::condition_variable changed_;
   std::deque<std::pair<AttemptId, std::string>> queue_;

@@ -82,6 +82,12 @@ double Dispatcher::expected_seconds_per_pixel(std::size_t worker, std::size_t va
   return estimate_[variant];
 }
 
+double Dispatcher::relative_weight(const Task& t) {
+  // A tile measured at no cost (the sky) still weighs something: its lease stays bounded by
+  // kLeaseSeconds, and its pixels count in its variant's cost a pixel.
+  return std::max(t.relative_cost, 1e-3);
+}
+
 double Dispatcher::mean_seconds_per_pixel(std::size_t worker, std::size_t variant) const {
   const WorkerRecord& w = workers_[worker];
   if (w.rendered_pixels[variant] > 0.0 && w.rendered_seconds[variant] > 0.0)
@@ -137,10 +143,10 @@ void Dispatcher::order_by_estimate(std::size_t frame) {
     const double r = measured[t.tile] > 0.0 ? relative[t.tile] / measured[t.tile] : 1.0;
     return r * static_cast<double>(t.rect.area());
   };
-  for (std::size_t task : pending_[frame]) {
-    const Task& t = tasks_[task];
-    tasks_[task].relative_cost = measured[t.tile] > 0.0 ? relative[t.tile] / measured[t.tile] : 1.0;
-  }
+  // Every tile of the frame, pending or not: one in flight is weighted by it when it comes back.
+  for (std::size_t t = 0; t < tiles_per_variant_; ++t)
+    tasks_[frame * tiles_per_variant_ + t].relative_cost =
+        measured[t] > 0.0 ? relative[t] / measured[t] : 1.0;
   std::stable_sort(pending_[frame].begin(), pending_[frame].end(),
                    [&](std::size_t a, std::size_t b) { return cost(a) > cost(b); });
 }
@@ -231,7 +237,7 @@ std::vector<std::size_t> Dispatcher::assign_lease(std::size_t worker, double now
   if (!(mean > 0.0)) return lease;
   const auto seconds = [&](std::size_t task) {
     const Task& t = tasks_[task];
-    return mean * t.relative_cost * static_cast<double>(t.rect.area());
+    return mean * relative_weight(t) * static_cast<double>(t.rect.area());
   };
   double planned = seconds(*first);
   while (lease.size() < max_tiles && planned < kLeaseSeconds) {
@@ -309,7 +315,7 @@ std::optional<std::size_t> Dispatcher::complete(std::size_t worker, const TileRe
   w.credit = std::min<std::size_t>(w.credit + 1, static_cast<std::size_t>(w.threads) + 1);
   const double per_pixel = a.render_seconds / static_cast<double>(tasks_[task].rect.area());
   const double weighted =
-      static_cast<double>(tasks_[task].rect.area()) * std::max(tasks_[task].relative_cost, 1e-3);
+      static_cast<double>(tasks_[task].rect.area()) * relative_weight(tasks_[task]);
   w.rendered_seconds[id.variant] += a.render_seconds;
   w.rendered_pixels[id.variant] += weighted;
   rendered_seconds_[id.variant] += a.render_seconds;

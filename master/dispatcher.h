@@ -196,6 +196,8 @@ class Dispatcher {
   /// worker's; 0 while none is measured. So a frame whose first tile back is its dearest does not
   /// take every other tile for as dear.
   double mean_seconds_per_pixel(std::size_t worker, std::size_t variant) const;
+  /// A tile's relative cost as leases weigh it (never below 1e-3).
+  static double relative_weight(const Task& t);
 
   const std::vector<Task>& tasks() const { return tasks_; }
   const std::vector<Attempt>& attempts() const { return attempts_; }

@@ -2,6 +2,7 @@
 // can leave in it, and what a resume keeps of each. The farm's tests kill real masters; these
 // take the log apart byte by byte.
 #include <gtest/gtest.h>
+#include <sys/stat.h>
 
 #include <filesystem>
 #include <fstream>
@@ -127,36 +128,66 @@ TEST(TileLog, ARepeatedTileAnotherJobsTileAndAWrongRectangleAreNotKept) {
   EXPECT_EQ(skipped, 3u);
 }
 
-TEST(TileLog, ALengthNoTileCanHaveEndsTheLogThere) {
-  // A header announcing 1 GiB: not read, not allocated; the log ends before it.
-  std::string bytes(kTileLogMagic);
-  bytes += tile_log_record(result_frame(0, 0));
-  const std::size_t good = bytes.size();
-  bytes += std::string("\x00\x00\x00\x40", 4) + std::string(8, '\0') + "tiny";
+TEST(TileLog, ADamagedLengthIsSteppedOverToTheNextWholeRecord) {
+  TempDir dir;
+  write_tiles(dir.path(), false, {{0, 0}, {0, 1}, {0, 2}});
+  // The first record's length with a bit flipped (its own checksum no longer holds), and a header
+  // announcing 1 GiB between the second and third: both damage, not a torn tail; the records
+  // after each are kept.
+  edit_tile_log(dir.path() / "tiles", [](const std::string& tile, const std::string& record) {
+    if (tile == "v0-t0") {
+      std::string damaged = record;
+      damaged[1] = static_cast<char>(damaged[1] ^ 0x04);
+      return damaged;
+    }
+    if (tile == "v0-t1") return record + std::string("\x00\x00\x00\x40", 4) + std::string(12, '\x11');
+    return record;
+  });
+  std::size_t skipped = 0;
+  const std::vector<TileResult> kept = resume(dir.path(), skipped);
+  ASSERT_EQ(kept.size(), 2u);
+  EXPECT_EQ(kept[0].id.tile, 1u);
+  EXPECT_EQ(kept[1].id.tile, 2u);
+  EXPECT_EQ(skipped, 2u);  // the two damaged spans
+  // Nothing was cut: the log still ends with the third record.
   std::size_t end = 0;
   std::string error;
-  const std::vector<TileLogEntry> entries =
-      parse_tile_log(bytes, max_worker_frame_bytes(64), end, error);
-  EXPECT_TRUE(error.empty()) << error;
-  EXPECT_EQ(entries.size(), 1u);
-  EXPECT_EQ(end, good);
+  const std::string bytes = tile_log_bytes(dir.path() / "tiles");
+  parse_tile_log(bytes, end, error);
+  EXPECT_EQ(end, bytes.size());
 }
 
-TEST(TileLog, AFileThatIsNoLogIsStartedAfresh) {
+TEST(TileLog, AFileThatIsNoLogIsRefusedAndKept) {
   TempDir dir;
   fs::create_directories(dir.path() / "tiles");
-  std::ofstream(dir.path() / "tiles" / "tiles.log") << "SFTILE2\nsomething else";
+  const std::string theirs = "SFTILE2\nsomething else";
+  std::ofstream(dir.path() / "tiles" / "tiles.log") << theirs;
   std::size_t skipped = 0;
+  EXPECT_THROW(resume(dir.path(), skipped), std::runtime_error);
+  EXPECT_EQ(tile_log_bytes(dir.path() / "tiles"), theirs);
+  // A log torn before its first record is this program's, from a crash at its start: begun again.
+  std::ofstream(dir.path() / "tiles" / "tiles.log", std::ios::trunc) << "SFTL";
   EXPECT_TRUE(resume(dir.path(), skipped).empty());
   EXPECT_EQ(tile_log_bytes(dir.path() / "tiles"), std::string(kTileLogMagic));
   std::string error;
   std::size_t end = 0;
-  parse_tile_log("SFTL", 100, end, error);
+  parse_tile_log("", end, error);
   EXPECT_EQ(error, "torn before its first record");
-  parse_tile_log("", 100, end, error);
-  EXPECT_EQ(error, "torn before its first record");
-  parse_tile_log("<html>", 100, end, error);
+  parse_tile_log("<html>", end, error);
   EXPECT_EQ(error, "not a solidfarm tile log");
+}
+
+TEST(TileLog, AHardLinkOrAFifoIsRefused) {
+  TempDir dir;
+  fs::create_directories(dir.path() / "tiles");
+  std::ofstream(dir.path() / "mine.txt") << "mine\n";
+  fs::create_hard_link(dir.path() / "mine.txt", dir.path() / "tiles" / "tiles.log");
+  EXPECT_THROW(Checkpoint(dir.path(), true), std::runtime_error);
+  EXPECT_EQ(read_text(dir.path() / "mine.txt"), "mine\n");
+  // A FIFO in its place would block an open for writing until someone reads it: refused first.
+  fs::remove(dir.path() / "tiles" / "tiles.log");
+  ASSERT_EQ(mkfifo((dir.path() / "tiles" / "tiles.log").c_str(), 0644), 0);
+  EXPECT_THROW(Checkpoint(dir.path(), true), std::runtime_error);
 }
 
 }  // namespace

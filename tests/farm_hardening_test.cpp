@@ -307,7 +307,7 @@ TEST(FarmHardening, ResumeChecksEveryTileRecordAndRendersAgainWhatFails) {
     std::string error;
     std::optional<Message> m =
         decode(std::string_view(record).substr(kTileRecordHeaderBytes), error);
-    EXPECT_TRUE(m) << error;
+    if (!m) return record;  // then `planted` stays false and the test fails below
     TileResult r = std::get<TileResult>(*m);
     for (float& value : r.tile.rgb) value = std::numeric_limits<float>::quiet_NaN();
     planted = true;

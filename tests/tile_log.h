@@ -40,7 +40,7 @@ inline std::set<std::string> tiles_in_log(const std::filesystem::path& tiles_fol
   std::size_t end = 0;
   std::string error;
   std::set<std::string> names;
-  for (const TileLogEntry& e : parse_tile_log(bytes, kMaxMessageBytes, end, error)) {
+  for (const TileLogEntry& e : parse_tile_log(bytes, end, error)) {
     if (!e.error.empty()) continue;
     const std::optional<Message> m = decode(e.frame, error);
     if (!m || !std::holds_alternative<TileResult>(*m)) continue;
@@ -58,7 +58,7 @@ inline void edit_tile_log(
   std::size_t end = 0;
   std::string error;
   std::string out(kTileLogMagic);
-  for (const TileLogEntry& e : parse_tile_log(bytes, kMaxMessageBytes, end, error)) {
+  for (const TileLogEntry& e : parse_tile_log(bytes, end, error)) {
     const std::string record =
         bytes.substr(e.offset, kTileRecordHeaderBytes + e.frame.size());
     std::string tile;
