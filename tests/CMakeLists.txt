@@ -43,6 +43,8 @@ solidfarm_test(security_test core core_curve nlohmann_json::nlohmann_json)
 solidfarm_test(farm_hardening_test solidfarm_master_parts nlohmann_json::nlohmann_json)
 # issue 15: leases sized tile by tile (the dispatcher alone, no sockets)
 solidfarm_test(dispatcher_test solidfarm_master_parts)
+# issue 15: the worker's render thread hands a lease's results over at its end
+solidfarm_test(render_loop_test solidfarm_worker_parts)
 # issue 15: the tile log a record a tile, taken apart byte by byte
 solidfarm_test(checkpoint_test solidfarm_master_parts nlohmann_json::nlohmann_json)
 add_dependencies(farm_hardening_test solidfarm-master solidfarm-worker)
