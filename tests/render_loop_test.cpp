@@ -51,13 +51,14 @@ TEST(RenderLoop, ALeasesResultsAreHandedOverAtItsLastTileNotHeldForTheNext) {
   const std::uint64_t hash = job_hash(kJob);
   loop.submit(1, JobText{hash, kJob});
   const auto now = std::chrono::steady_clock::now();
-  // Lease A: three cheap 8 x 8 tiles; lease B: three dear 32 x 32 ones (tens of ms each), queued
-  // behind it. A's results must go when A is done, not wait out the hold bound behind B.
+  // Lease A: three cheap 8 x 8 tiles; lease B: three dear 48 x 48 ones (tens of ms each), queued
+  // behind it. A's results must go when A is done, not wait out the hold bound behind B. (B's
+  // first tile is the test's margin: this thread must take A's results before it is done.)
   for (std::uint32_t t = 0; t < 3; ++t)
     loop.submit(1, TileRequest{{hash, 0, t, 0}, Rect{8 * static_cast<int>(t), 24, 8 * static_cast<int>(t) + 8, 32}},
                 now, /*ends_lease=*/t == 2);
   for (std::uint32_t t = 0; t < 3; ++t)
-    loop.submit(1, TileRequest{{hash, 1, t, 0}, Rect{16, 16, 48, 48}}, now, /*ends_lease=*/t == 2);
+    loop.submit(1, TileRequest{{hash, 1, t, 0}, Rect{8, 8, 56, 56}}, now, /*ends_lease=*/t == 2);
   const std::vector<RenderOutcome> first = next_hand_over(loop);
   ASSERT_EQ(first.size(), 3u) << "lease A's results, alone";
   for (const RenderOutcome& o : first) {
