@@ -241,8 +241,21 @@ TEST(Failure, MasterKilledMidJobResumesWithoutRenderingAFinishedTileAgain) {
   EXPECT_EQ(twice, 0u) << "tiles rendered twice after the resume";
   RecordProperty("tiles_rendered_twice", std::to_string(twice));
   EXPECT_EQ(kept.size() + rendered.size(), tiles);
-  // The torn tail was cut off before the second run appended: the whole log reads back.
-  EXPECT_GE(fs::file_size(out / "tiles" / "tiles.log"), whole);
+  // The torn tail was cut off before the second run appended: the log reads back with no damage
+  // to step over (an uncut tail would sit between the two runs' records), the one planted
+  // record aside, and ends whole.
+  const std::string bytes = tile_log_bytes(out / "tiles");
+  std::size_t end = 0, damaged = 0, bad_checksums = 0;
+  std::string error;
+  for (const TileLogEntry& e : parse_tile_log(bytes, end, error)) {
+    damaged += e.error.find("damaged bytes") != std::string::npos;
+    bad_checksums += e.error.find("checksum") != std::string::npos;
+  }
+  EXPECT_TRUE(error.empty()) << error;
+  EXPECT_EQ(damaged, 0u);
+  EXPECT_EQ(bad_checksums, 1u);  // the torn record planted inside, kept in place
+  EXPECT_EQ(end, bytes.size());
+  EXPECT_GT(bytes.size(), whole);
   EXPECT_EQ(tiles_in_log(out / "tiles").size(), tiles);
   EXPECT_NE(second.output().find("a crash interrupted"), std::string::npos) << second.output();
 }
