@@ -227,9 +227,9 @@ std::vector<std::size_t> Dispatcher::assign_lease(std::size_t worker, double now
   if (!first) return lease;
   const std::uint64_t id = ++leases_;
   lease.push_back(start(worker, *first, now, tiles_elsewhere, id));
-  // Tiles until their estimated cost makes kLeaseSeconds of work: each tile's pixels times the
-  // variant's mean seconds a pixel and the tile's cost relative to its frame. The mean, not the
-  // slowest tile: by the slowest, a frame of cheap tiles and one dear one goes out in leases of
+  // Tiles until their estimated cost makes kLeaseSeconds of work: each tile's pixels times its
+  // cost relative to its frame times the variant's seconds a pixel of relative cost 1
+  // (mean_seconds_per_pixel). A mean, not the slowest tile: by the slowest, a frame of cheap tiles and one dear one goes out in leases of
   // a millisecond and the worker runs dry between them. Before the variant has a measured tile,
   // one (an estimate from the job alone can be off by 10x).
   const std::uint32_t variant = tasks_[*first].variant;
