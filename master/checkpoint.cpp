@@ -149,16 +149,6 @@ std::size_t read_tile_log(const TileLogFetch& fetch,
   }
 }
 
-std::vector<TileLogEntry> parse_tile_log(std::string_view bytes, std::size_t& end,
-                                         std::string& error) {
-  std::vector<TileLogEntry> entries;
-  const auto fetch = [&](std::size_t offset, std::size_t n) {
-    return offset >= bytes.size() ? std::string_view() : bytes.substr(offset, n);
-  };
-  end = read_tile_log(fetch, [&](const TileLogEntry& e) { entries.push_back(e); }, error);
-  return entries;
-}
-
 Checkpoint::Checkpoint(const fs::path& dir, bool resume) : folder_(dir / "tiles") {
   // DIR/tiles holds this program's checkpoints and nothing else: a run removes only files it
   // recognises by name as its own (a fresh run its log, any run the tile files of older builds),

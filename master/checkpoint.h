@@ -64,10 +64,6 @@ std::size_t read_tile_log(const TileLogFetch& fetch,
                           const std::function<void(const TileLogEntry&)>& visit,
                           std::string& error);
 
-/// The records of a tile log's `bytes` (read_tile_log over them): their frames are views into
-/// `bytes`; `end` is where the last whole record ends.
-std::vector<TileLogEntry> parse_tile_log(std::string_view bytes, std::size_t& end,
-                                         std::string& error);
 
 class Checkpoint {
  public:

@@ -410,18 +410,19 @@ inline std::vector<std::string> files_ending(const fs::path& dir, const std::str
   return names;
 }
 
+/// A tile's name in the tests, "v<variant>-t<tile>", built piece by piece: gcc 12 warns falsely
+/// (-Wrestrict) about "v" + std::string.
+inline std::string tile_name(std::size_t variant, std::size_t tile) {
+  return std::string(1, 'v').append(std::to_string(variant)).append("-t").append(std::to_string(tile));
+}
+
 /// Every tile of every frame in the report is done exactly once; returns the done attempts'
 /// "v<variant>-t<tile>" names.
 inline std::vector<std::string> done_tiles(const nlohmann::json& report) {
   std::vector<std::string> names;
   for (std::size_t v = 0; v < report["variants"].size(); ++v)
     for (const auto& attempt : report["variants"][v]["attempts"])
-      if (attempt["state"] == "done")
-        // Built up piece by piece: gcc 12 warns falsely (-Wrestrict) about "v" + std::string.
-        names.push_back(std::string(1, 'v')
-                            .append(std::to_string(v))
-                            .append("-t")
-                            .append(std::to_string(attempt["tile"].get<int>())));
+      if (attempt["state"] == "done") names.push_back(tile_name(v, attempt["tile"].get<std::size_t>()));
   return names;
 }
 

@@ -168,11 +168,7 @@ TEST(Service, KilledManagerResumesEveryJobAndRendersNoFinishedTileTwice) {
   std::set<std::string> again;
   for (std::size_t v = 0; v < report["variants"].size(); ++v)
     for (const auto& attempt : report["variants"][v]["attempts"])
-      // Built up piece by piece: gcc 12 warns falsely (-Wrestrict) about "v" + std::string.
-      again.insert(std::string(1, 'v')
-                       .append(std::to_string(v))
-                       .append("-t")
-                       .append(std::to_string(attempt["tile"].get<int>())));
+      again.insert(tile_name(v, attempt["tile"].get<std::size_t>()));
   std::size_t twice = 0;
   for (const std::string& name : kept) twice += again.count(name);
   EXPECT_EQ(twice, 0u) << "of " << kept.size() << " tiles kept";
