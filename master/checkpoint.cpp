@@ -214,14 +214,20 @@ Checkpoint::~Checkpoint() {
 }
 
 void Checkpoint::write_later(const AttemptId& id, std::string_view frame) {
+  std::lock_guard lock(mutex_);
+  queue_.emplace_back(id, std::string(frame));
+}
+
+void Checkpoint::wake_writer() {
   {
     std::lock_guard lock(mutex_);
-    queue_.emplace_back(id, std::string(frame));
+    if (queue_.empty()) return;
   }
   changed_.notify_all();
 }
 
 void Checkpoint::flush() {
+  changed_.notify_all();  // what is queued goes now
   std::unique_lock lock(mutex_);
   changed_.wait(lock, [&] { return (queue_.empty() && !writing_) || !error_.empty(); });
   if (!error_.empty()) throw std::runtime_error(error_);

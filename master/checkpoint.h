@@ -77,8 +77,11 @@ class Checkpoint {
 
   /// Queues one accepted result (its encoded frame) for the writer thread: the poll loop must not
   /// wait for the disk. A tile still queued when the master dies is not on disk, so a resume
-  /// renders it (once: it was never kept).
+  /// renders it (once: it was never kept). The writer starts on what is queued at the next
+  /// wake_writer() (or flush()), so that a message's several results go in one append.
   void write_later(const AttemptId& id, std::string_view frame);
+  /// Wakes the writer for what write_later queued: the poll loop calls it once a turn.
+  void wake_writer();
   /// Waits until every queued tile is on disk; throws what a write failed with.
   void flush();
   /// Why a queued write failed, or empty: the run must stop, its tiles are no longer kept.

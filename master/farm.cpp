@@ -303,6 +303,9 @@ void Farm::turn(std::chrono::milliseconds slice, bool may_dispatch) {
   }
   if (zap_ && (items[1].revents & ZMQ_POLLIN)) zap_->answer();
   if (items[0].revents & ZMQ_POLLIN) receive();
+  // What this turn accepted goes to disk as one append a job, not a wake-up of the writer a tile.
+  for (const auto& job : jobs_)
+    if (job->checkpoint) job->checkpoint->wake_writer();
 
   const double t = now();
   for (std::size_t i = 0; i < workers_.size(); ++i) {
