@@ -181,11 +181,13 @@ TEST(FarmHardening, TheEmbeddedDefaultAdmitsOnlyTheWorkersItStarted) {
   expect_single_process_pixels(job, dir.path() / "out");
 }
 
-// A job of a few seconds on one thread: the long job's sphere at 576 x 384.
+// A job that outlasts the test's three stops: the long job's sphere at 768 x 512 (4608 tiles of
+// 16 x 16), about 1 s of rendering on one thread since leases (0.55 s at 576 x 384 was over
+// before a third stop 200 ms after a join, and CI failed).
 fs::path write_longer_job(const fs::path& dir) {
   std::string text = read_text(write_long_job(dir));
-  set_key(text, "width", "576");
-  set_key(text, "height", "384");
+  set_key(text, "width", "768");
+  set_key(text, "height", "512");
   set_key(text, "tile", "16");
   const fs::path path = dir / "longer.toml";
   std::ofstream(path) << text;
@@ -201,7 +203,9 @@ TEST(FarmHardening, SilenceIsNotAFailure) {
   for (int drop = 0; drop < 3; ++drop) {
     ASSERT_TRUE(wait_for_log(*farm.master, "joined", static_cast<std::size_t>(drop + 1), 20s))
         << farm.master->output();
-    std::this_thread::sleep_for(200ms);
+    // The master leases tiles in the turn it logs the join: 20 ms has them in the worker's
+    // hands, and spends little of the job.
+    std::this_thread::sleep_for(20ms);
     kill(worker.pid(), SIGSTOP);
     ASSERT_TRUE(wait_for_log(*farm.master, "silent for", static_cast<std::size_t>(drop + 1), 10s))
         << farm.master->output();
