@@ -21,6 +21,7 @@ ImageAttributes attributes(const Job& job, const VariantParams& v, double second
           {"order", fmt::format("{}", v.gauss.order)},
           {"tolerance", fmt::format("{}", v.adaptive.tolerance)},
           {"samples", fmt::format("{}", v.samples)},
+          {"edges", fmt::format("{}", v.edges)},
           {"budget", fmt::format("{}", v.adaptive.budget)},
           {"compensation", std::string(to_string(v.clamp.compensation))},
           {"fade", v.clamp.fade ? "true" : "false"},

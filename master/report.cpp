@@ -132,7 +132,11 @@ Json counts_json(const FrameCounts& c) {
             {"mean_textured", c.textured > 0 ? static_cast<double>(c.textured_total) /
                                                    static_cast<double>(c.textured)
                                              : 0.0}}},
-          {"flags", {{"unresolved", c.unresolved}, {"bounded", c.bounded}, {"coarse", c.coarse}}},
+          {"flags",
+           {{"unresolved", c.unresolved},
+            {"bounded", c.bounded},
+            {"coarse", c.coarse},
+            {"edges", c.edges}}},
           {"mean", rgb_json(c.mean)},
           {"far_mean", rgb_json(c.far_mean)},
           {"far_textured_pixels", c.far_textured}};
@@ -147,7 +151,8 @@ long full_evals(const Json& entry) {
 
 void set_pixel_figures(Json& entry, const TileBuffer& frame, const TileBuffer* compared,
                        long compared_full) {
-  const Json counts = counts_json(frame_counts(frame, full_evals(entry)));
+  const long edges = std::clamp(integer(entry, "edges"), 0L, 1L << 16);  // a report read back may lie
+  const Json counts = counts_json(frame_counts(frame, full_evals(entry), edges * edges));
   for (auto it = counts.begin(); it != counts.end(); ++it) entry[it.key()] = it.value();
   if (compared) {
     const FrameAccuracy a = frame_accuracy(frame, *compared, compared_full);
@@ -174,6 +179,7 @@ Json parameters(const VariantParams& v) {
           {"max_depth", v.adaptive.max_depth},
           {"budget", v.adaptive.budget},
           {"samples", v.samples},
+          {"edges", v.edges},
           {"fade", v.clamp.fade},
           {"compensation", to_string(v.clamp.compensation)}};
 }
@@ -538,7 +544,7 @@ struct Row {
   double tile_min = NAN, tile_median = NAN, tile_max = NAN;
   long tiles = 0, attempts = 0, lost = 0;
   double evals_mean = NAN, evals_textured = NAN, evals_max = NAN;
-  long unresolved = 0, bounded = 0, coarse = 0;
+  long unresolved = 0, bounded = 0, coarse = 0, edges = 0;
   double rmse = NAN, max_abs = NAN, psnr = NAN, far_rmse = NAN, far_max_abs = NAN, far_psnr = NAN;
   double interior_rmse = NAN;
   double far_mean = NAN;
@@ -570,6 +576,7 @@ Row row_of(const Json& v) {
   r.unresolved = integer(at(v, "flags"), "unresolved");
   r.bounded = integer(at(v, "flags"), "bounded");
   r.coarse = integer(at(v, "flags"), "coarse");
+  r.edges = integer(at(v, "flags"), "edges");
   if (has(v, "accuracy")) {
     const Json& a = at(v, "accuracy");
     r.rmse = number(at(at(a, "whole"), "rmse"));
@@ -597,7 +604,9 @@ std::string parameters_text(const Json& v) {
   const std::string mode = text(v, "mode");
   std::string s = mode;
   if (mode == "supersample") return fmt::format("supersample {0}x{0}", integer(v, "samples"));
-  if (mode == "point") return s;
+  const long edges = integer(v, "edges");
+  const std::string edge_text = edges > 0 ? fmt::format(", edges {0}x{0}", edges) : std::string();
+  if (mode == "point") return s + edge_text;
   if (mode == "clamp")
     return fmt::format("clamp, compensation {}{}", text(v, "compensation", "none"),
                        flag(v, "fade") ? ", fade" : "");
@@ -816,7 +825,7 @@ FrameAccuracy frame_accuracy(const TileBuffer& frame, const TileBuffer& referenc
   return {whole.accuracy(), far.accuracy(), interior.accuracy()};
 }
 
-FrameCounts frame_counts(const TileBuffer& frame, long full_evals) {
+FrameCounts frame_counts(const TileBuffer& frame, long full_evals, long edge_evals) {
   FrameCounts c;
   c.pixels = static_cast<long>(frame.evals.size());
   Rgb sum, far_sum;
@@ -826,7 +835,9 @@ FrameCounts frame_counts(const TileBuffer& frame, long full_evals) {
     c.unresolved += (frame.flags[p] & kUnresolved) != 0;
     c.bounded += (frame.flags[p] & kBounded) != 0;
     c.coarse += (frame.flags[p] & kCoarseNodes) != 0;
-    if (frame.evals[p] == 0 || (full_evals > 0 && frame.evals[p] < full_evals)) continue;
+    c.edges += (frame.flags[p] & kEdgeSampled) != 0;
+    const long full = (frame.flags[p] & kEdgeSampled) ? edge_evals : full_evals;
+    if (frame.evals[p] == 0 || (full > 0 && frame.evals[p] < full)) continue;
     const Rgb colour{frame.rgb[3 * p], frame.rgb[3 * p + 1], frame.rgb[3 * p + 2]};
     ++c.textured;
     c.textured_total += frame.evals[p];
@@ -892,17 +903,19 @@ std::string report_markdown(const ReportJson& report) {
       "a textured pixel (mean) and the most in one pixel; unresolved: pixels whose quadrature "
       "stopped on its depth limit or budget before its tolerance; bounded: K_surf boxes bounded "
       "at grazing incidence; coarse: adaptive pixels whose nodes could not see the texture's "
-      "finest detail (docs/quadrature.md).\n\n"
+      "finest detail (docs/quadrature.md); edges: pixels whose square left the surface their "
+      "centre hit, supersampled by the variant's `edges` (docs/kernels.md).\n\n"
       "| frame | parameters | wall s | CPU s | tiles | tile min / median / max ms | evaluations "
-      "mean | max | unresolved | bounded | coarse |\n|---|---|---|---|---|---|---|---|---|---|---|\n";
+      "mean | max | unresolved | bounded | coarse | edges |\n"
+      "|---|---|---|---|---|---|---|---|---|---|---|---|\n";
   for (const Json& v : at(report, "variants")) {
     const Row r = row_of(v);
-    out += fmt::format("| {}{} | {} | {} | {} | {} | {} / {} / {} | {} | {} | {} | {} | {} |\n",
+    out += fmt::format("| {}{} | {} | {} | {} | {} | {} / {} / {} | {} | {} | {} | {} | {} | {} |\n",
                        r.name, r.reference ? " (reference)" : "", parameters_text(v),
                        fixed(r.wall, 3), fixed(r.cpu, 3), r.tiles, fixed(1e3 * r.tile_min, 2),
                        fixed(1e3 * r.tile_median, 2), fixed(1e3 * r.tile_max, 2),
                        fixed(r.evals_textured, 1), fixed(r.evals_max, 0), r.unresolved, r.bounded,
-                       r.coarse);
+                       r.coarse, r.edges);
   }
 
   out +=
@@ -967,13 +980,13 @@ std::string report_csv(const ReportJson& report) {
       "attempts,lost_attempts,tile_min_seconds,tile_median_seconds,tile_max_seconds,"
       "evaluations_total,evaluations_mean,evaluations_mean_textured,evaluations_max,unresolved,"
       "bounded,coarse,compared_with,rmse,max_abs,psnr,far_rmse,far_max_abs,far_psnr,interior_rmse,"
-      "far_mean\n";
+      "far_mean,edges,edge_pixels\n";
   auto g = [](double x) { return std::isfinite(x) ? fmt::format("{:.9g}", x) : std::string(); };
   for (const Json& v : at(report, "variants")) {
     const Row r = row_of(v);
     out += fmt::format(
         "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},"
-        "{},{},{},{},{},{},{},{},{},{}\n",
+        "{},{},{},{},{},{},{},{},{},{},{},{}\n",
         r.name, r.reference ? 1 : 0, r.mode, text(v, "kernel"), text(v, "weight"),
         g(number(at(v, "depth"))), g(number(at(v, "spread"))), integer(v, "order"),
         flag(v, "split_kink") ? 1 : 0, g(number(at(v, "tolerance"))), integer(v, "budget"),
@@ -982,7 +995,8 @@ std::string report_csv(const ReportJson& report) {
         g(r.tile_max), integer(at(v, "evaluations"), "total"), g(r.evals_mean), g(r.evals_textured),
         g(r.evals_max), r.unresolved, r.bounded, r.coarse, r.compared_with, g(r.rmse), g(r.max_abs),
         std::isinf(r.psnr) ? "inf" : g(r.psnr), g(r.far_rmse), g(r.far_max_abs),
-        std::isinf(r.far_psnr) ? "inf" : g(r.far_psnr), g(r.interior_rmse), g(r.far_mean));
+        std::isinf(r.far_psnr) ? "inf" : g(r.far_psnr), g(r.interior_rmse), g(r.far_mean),
+        integer(v, "edges"), r.edges);
   }
   return out;
 }

@@ -47,14 +47,16 @@ struct FrameCounts {
   long total = 0, max = 0;
   long textured_total = 0;  ///< evaluations of the textured pixels
   long unresolved = 0, bounded = 0, coarse = 0;
+  long edges = 0;  ///< pixels supersampled for an edge (kEdgeSampled)
   Rgb mean;      ///< over the textured pixels
   Rgb far_mean;  ///< over the textured pixels of the far half
   long far_textured = 0;
 };
 /// `full_evals` > 0 (a supersampled frame: samples^2) counts as textured only the pixels every
 /// sample of which hit a textured body, so that edge pixels blended with the background do not
-/// pull its means down.
-FrameCounts frame_counts(const TileBuffer& frame, long full_evals = 0);
+/// pull its means down; `edge_evals` (edges^2 of a one-ray variant with `edges`) does the same
+/// for its pixels supersampled at an edge.
+FrameCounts frame_counts(const TileBuffer& frame, long full_evals = 0, long edge_evals = 0);
 
 /// report.json's "energy": the far field's target for each frame, the mean of what its pixels see
 /// (a plane's own mean, or the slab a K_surf frame's boxes cover), with its standard error; the

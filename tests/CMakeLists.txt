@@ -22,6 +22,7 @@ solidfarm_test(job_test core_job)
 solidfarm_test(scene_test core_render)
 solidfarm_test(render_test core_render)
 solidfarm_test(tile_check_test core_render)
+solidfarm_test(edges_test core_render)
 # issue 16: the resolving adaptive rule against a converged reference
 solidfarm_test(resolution_test core_render)
 # issue 16: the paper's v_o against the footprint ellipse's semi-minor axis

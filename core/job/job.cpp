@@ -813,6 +813,15 @@ VariantParams read_variant(const Section& section, const CameraParams& job_camer
   }
   read(section, "rule", variant.adaptive.rule, kAdaptiveRules);
   read(section, "samples", variant.samples, 1, kMaxSamples);
+  if (read(section, "edges", variant.edges, 0, kMaxSamples)) {
+    if (variant.mode == Mode::supersample && variant.edges > 0)
+      section.fail(*section.find("edges"), "edges",
+                   "applies to the one-ray modes: a supersample already samples every pixel " +
+                       std::to_string(variant.samples) + " x " + std::to_string(variant.samples));
+    if (variant.edges == 1)
+      section.fail(*section.find("edges"), "edges",
+                   "must be 0 (off) or at least 2: one sample is the centre ray the pixel has");
+  }
   read(section, "fade", variant.clamp.fade);
   read(section, "compensation", variant.clamp.compensation, kCompensations);
   if (const toml::table* camera = sub_table(section, "camera")) {
@@ -824,7 +833,8 @@ VariantParams read_variant(const Section& section, const CameraParams& job_camer
 
 const std::initializer_list<std::string_view> kVariantKeys = {
     "name",      "mode",      "kernel", "weight",  "depth", "spread",       "order", "split_kink",
-    "tolerance", "max_depth", "budget", "rule",    "samples", "fade", "compensation", "camera"};
+    "tolerance", "max_depth", "budget", "rule",    "samples", "edges", "fade", "compensation",
+    "camera"};
 
 KernelView read_kernel_view(const Reader& reader, const toml::table* table, std::size_t objects) {
   KernelView view;

@@ -68,6 +68,10 @@ struct VariantParams {
   GaussParams gauss;        ///< order (key `order`), split_kink (key `split_kink`)
   AdaptiveParams adaptive;  ///< tolerance, max_depth, budget, rule (`genz-malik` or `paper`)
   int samples = 4;          ///< supersample: samples x samples a pixel
+  /// The one-ray modes: a pixel whose square leaves the surface its centre hit (a face edge, an
+  /// outline, the horizon) is supersampled edges x edges instead (0: never; docs/kernels.md,
+  /// "Edges"). Not in the paper.
+  int edges = 0;
   ClampParams
       clamp;  ///< fade (key `fade`), compensation (key `compensation`); width from the pixel
   std::optional<CameraParams> camera;  ///< `[variant.camera]`: this variant's own view (figure 6)

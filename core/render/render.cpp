@@ -260,10 +260,11 @@ struct Renderer::Impl {
   // index choose it, never the tile: a lane's hit may depend on its packet, Scene::intersect8).
   // Their texture evaluations go through the batched path, one call per body the pixel sees; each
   // sample is shaded with its own hit's normal, and the sum runs in sample order.
-  void supersample(const VariantParams& variant, const Camera& camera, int x, int y,
-                   SampleScratch& s, float* rgb, std::uint32_t& evals,
-                   std::uint8_t& flags) const {
-    const int n = variant.samples;
+  // `stream` picks the jitter's sequence: 0 for mode supersample (the reference's), another for
+  // the edge samples of the one-ray modes, so that those never reuse a reference's own samples.
+  void supersample(int n, std::uint64_t stream, const Camera& camera, int x, int y,
+                   SampleScratch& s, float* rgb, std::uint32_t& evals, std::uint8_t& flags,
+                   std::uint8_t pixel_flags = 0) const {
     const int count = n * n;
     const int packets = (count + 7) / 8;
     s.rays.resize(std::size_t(packets) * 8);
@@ -271,7 +272,7 @@ struct Renderer::Impl {
     s.colours.resize(std::size_t(count));
     for (int k = 0; k < count; ++k) {
       const int sx = k % n, sy = k / n;
-      const std::uint64_t index = std::uint64_t(k);
+      const std::uint64_t index = stream + std::uint64_t(k);
       const double jx = supersample_jitter(x, y, 2 * index), jy = supersample_jitter(x, y, 2 * index + 1);
       s.rays[std::size_t(k)] = camera.ray(x + (sx + jx) / n, y + (sy + jy) / n);
     }
@@ -317,15 +318,29 @@ struct Renderer::Impl {
       colour += hit.valid ? shade(hit, s.colours[std::size_t(k)]) : job.light.background;
     }
     colour *= 1.0 / (double(n) * n);
-    store(colour, evaluations, 0, rgb, evals, flags);
+    store(colour, evaluations, pixel_flags, rgb, evals, flags);
   }
 
-  // One ray a pixel, through its centre, already cast.
-  void pixel_at(const VariantParams& variant, const Camera& camera, const Ray& ray, const Hit& hit,
-                float* rgb, std::uint32_t& evals, std::uint8_t& flags) const {
+  /// The jitter sequence of the edge samples: far past any supersample's (at most 64 x 64).
+  static constexpr std::uint64_t kEdgeStream = std::uint64_t{1} << 40;
+
+  // One ray a pixel, through its centre (x, y), already cast; with `edges`, a pixel whose square
+  // leaves the surface the centre hit is supersampled instead (docs/kernels.md, "Edges").
+  void pixel_at(const VariantParams& variant, const Camera& camera, int x, int y, const Ray& ray,
+                const Hit& hit, SampleScratch& scratch, float* rgb, std::uint32_t& evals,
+                std::uint8_t& flags) const {
     if (!hit.valid) {
       store(job.light.background, 0, 0, rgb, evals, flags);
       return;
+    }
+    if (variant.edges > 0) {
+      Vec3 dx, dy;
+      camera.image_derivatives(ray.direction, dx, dy);
+      if (pixel_leaves_surface(scene->bodies()[std::size_t(hit.body)], hit, ray, dx, dy)) {
+        supersample(variant.edges, kEdgeStream, camera, x, y, scratch, rgb, evals, flags,
+                    kEdgeSampled);
+        return;
+      }
     }
     const Filtered f = filter(variant, camera, ray, hit);
     store(shade(hit, f.colour), f.evaluations, f.flags, rgb, evals, flags);
@@ -387,7 +402,7 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect) cons
             if (variant.mode == Mode::supersample) {
               for (int x = x0; x < x1; ++x) {
                 const std::size_t i = index(x, y);
-                impl_->supersample(variant, camera, x, y, scratch, &tile.rgb[3 * i],
+                impl_->supersample(variant.samples, 0, camera, x, y, scratch, &tile.rgb[3 * i],
                                    tile.evals[i], tile.flags[i]);
               }
               continue;
@@ -396,8 +411,8 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect) cons
             impl_->scene->intersect8(rays, hits);
             for (int x = x0; x < x1; ++x) {
               const std::size_t i = index(x, y);
-              impl_->pixel_at(variant, camera, rays.ray(x - base), hits.hit(x - base),
-                              &tile.rgb[3 * i], tile.evals[i], tile.flags[i]);
+              impl_->pixel_at(variant, camera, x, y, rays.ray(x - base), hits.hit(x - base),
+                              scratch, &tile.rgb[3 * i], tile.evals[i], tile.flags[i]);
             }
           }
         }

@@ -30,9 +30,12 @@ enum PixelFlag : std::uint8_t {
   /// the tolerance): the paper's 5-point start was coarser than it, or the resolving rule's budget
   /// could not afford its a-priori panels (it then carries kUnresolved too). docs/quadrature.md.
   kCoarseNodes = 4,
+  /// The pixel's square left the surface its centre hit, and the variant's `edges` supersampled
+  /// it (edges x edges rays, point sampled, shaded each) instead of filtering one ray's texture.
+  kEdgeSampled = 8,
 };
 /// Every bit a pixel's flags may carry: a reader of tiles can reject any other.
-inline constexpr std::uint8_t kAllPixelFlags = kUnresolved | kBounded | kCoarseNodes;
+inline constexpr std::uint8_t kAllPixelFlags = kUnresolved | kBounded | kCoarseNodes | kEdgeSampled;
 
 /// One rendered rectangle: RGB (float, row-major, 3 per pixel), texture evaluations and flags.
 struct TileBuffer {

@@ -434,6 +434,58 @@ double Scene::exit_by_embree(const Ray& ray, const Hit& hit) const {
   return rh.ray.tfar;
 }
 
+bool pixel_leaves_surface(const Body& body, const Hit& hit, const Ray& ray, const Vec3& ray_dx,
+                          const Vec3& ray_dy) {
+  if (!hit.valid || hit.bounded_eye_inside || body.soup) return false;
+  // The corners' directions, unnormalised: the camera's ray direction is linear in the image
+  // point before it is normalised, and ray_dx, ray_dy are its derivatives over that same length.
+  const double corners[4][2] = {{-0.5, -0.5}, {0.5, -0.5}, {-0.5, 0.5}, {0.5, 0.5}};
+  switch (body.shape) {
+    case Shape::plane:
+      // hit.normal faces the eye: a corner ray meets the plane in front iff it heads against it.
+      for (const auto& c : corners)
+        if (!(dot(ray.direction + ray_dx * c[0] + ray_dy * c[1], hit.normal) < 0.0)) return true;
+      return false;
+    case Shape::sphere: {
+      const Vec3 to_centre = body.center - ray.origin;
+      const double r2 = body.radius * body.radius;
+      for (const auto& c : corners) {
+        const Vec3 d = ray.direction + ray_dx * c[0] + ray_dy * c[1];
+        const double along = dot(to_centre, d), dd = dot(d, d);
+        // The line misses the ball, or meets it behind the eye (the eye is outside).
+        if (!(along > 0.0) || !(dot(to_centre, to_centre) * dd - along * along <= r2 * dd))
+          return true;
+      }
+      return false;
+    }
+    case Shape::box: {
+      // Object space: the face is x_k = s h_k, k the axis of the hit's normal, whose sign s puts it
+      // on the eye's side. A corner ray in direction D meets that plane in front iff s D_k < 0, at
+      // tau = (s h_k - e_k) / D_k, and inside the face iff |e_i + tau D_i| <= h_i for the other
+      // two axes: multiplied through by |D_k|, no division.
+      const Vec3 e = body.to_object(ray.origin);
+      const Vec3 n = body.rotation.apply_inverse(hit.normal);
+      int k = 0;
+      for (int i = 1; i < 3; ++i)
+        if (std::abs(n[i]) > std::abs(n[k])) k = i;
+      const double s = n[k] > 0.0 ? 1.0 : -1.0;
+      const double h[3] = {body.half_size.x, body.half_size.y, body.half_size.z};
+      const double across = s * h[k] - e[k];
+      for (const auto& c : corners) {
+        const Vec3 d = body.rotation.apply_inverse(ray.direction + ray_dx * c[0] + ray_dy * c[1]);
+        if (!(s * d[k] < 0.0)) return true;
+        const double dk = std::abs(d[k]);
+        for (int i = 0; i < 3; ++i) {
+          if (i == k) continue;
+          if (!(std::abs(e[i] * d[k] + across * d[i]) <= h[i] * dk)) return true;
+        }
+      }
+      return false;
+    }
+  }
+  return false;
+}
+
 std::vector<Body> bodies_of(const Job& job) {
   std::vector<Body> bodies;
   for (const ObjectParams& object : job.objects) {

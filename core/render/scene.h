@@ -126,6 +126,17 @@ class Scene {
   std::unique_ptr<Embree> embree_;
 };
 
+/// Whether the pixel whose centre ray `ray` met `hit` covers more than the surface its centre
+/// sees: whether a ray through a corner of the pixel's square (the centre's direction plus or
+/// minus half of `ray_dx` and of `ray_dy`, Camera::image_derivatives) misses the hit's face of a
+/// box, its sphere, or its plane (beyond the horizon). In closed form, without a ray cast, so the
+/// answer is the pixel's alone whatever the tile or packet. Exact for one convex body: the pixel's
+/// preimage is convex, so it lies on the face (or the body) when its corners do. It sees the hit
+/// body's own edges and outline, not another body passing in front (docs/kernels.md, "Edges");
+/// an eye inside the body, or a soup of boxes (figure 6), has no edge to find (false).
+bool pixel_leaves_surface(const Body& body, const Hit& hit, const Ray& ray, const Vec3& ray_dx,
+                          const Vec3& ray_dy);
+
 /// The bodies of a job's objects (the job's [[object]] tables, in order).
 std::vector<Body> bodies_of(const Job& job);
 /// The 12 triangles of a box, world space.

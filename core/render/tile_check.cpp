@@ -145,6 +145,19 @@ std::string check_tile(const Job& job, const VariantParams& variant, const TileB
                std::to_string(least_value) + ", " + std::to_string(most_value) + "]";
     }
     const std::uint32_t e = tile.evals[i];
+    if (tile.flags[i] & kEdgeSampled) {
+      // Supersampled for its edge (the variant's `edges`): up to edges^2 samples, 0 or 1 each,
+      // and no flag of the filter it replaced.
+      const auto most = static_cast<std::uint32_t>(variant.edges) * static_cast<std::uint32_t>(variant.edges);
+      if (variant.edges == 0 || tile.flags[i] != kEdgeSampled)
+        return at(tile, i) + " carries flags " + std::to_string(tile.flags[i]) +
+               " that variant '" + variant.name + "' cannot set" +
+               (variant.edges == 0 ? " (it has no edges)" : " (an edge pixel carries only its own)");
+      if (e > most)
+        return at(tile, i) + " spent " + std::to_string(e) + " evaluations; an edge pixel of '" +
+               variant.name + "' spends 0 to " + std::to_string(most);
+      continue;
+    }
     if (e != 0 && !count_allowed(a, variant, e))
       return at(tile, i) + " spent " + std::to_string(e) + " evaluations; a '" + variant.name +
              "' pixel spends 0 or " + std::to_string(a.fewest) +
