@@ -178,6 +178,7 @@ Json parameters(const VariantParams& v) {
           {"tolerance", v.adaptive.tolerance},
           {"max_depth", v.adaptive.max_depth},
           {"budget", v.adaptive.budget},
+          {"rule", to_string(v.adaptive.rule)},
           {"samples", v.samples},
           {"edges", v.edges},
           {"fade", v.clamp.fade},
