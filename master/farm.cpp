@@ -40,7 +40,9 @@ constexpr double kEstimateSecondsPerEvaluation = 1e-6;
 constexpr double kEstimateSecondsPerRay = 2e-6;
 
 double estimate_one(const VariantParams& v) {
-  const double rays = v.mode == Mode::supersample ? static_cast<double>(v.samples) * v.samples : 1.0;
+  const double rays = v.mode == Mode::supersample
+                          ? static_cast<double>(v.samples) * v.samples
+                          : std::max(1.0, static_cast<double>(v.edges) * v.edges);
   return worst_evaluations_a_pixel(v) * kEstimateSecondsPerEvaluation +
          rays * kEstimateSecondsPerRay;
 }
@@ -99,6 +101,12 @@ std::vector<const VariantParams*> variants_to_render(const Job& job) {
 }
 
 double worst_evaluations_a_pixel(const VariantParams& v) {
+  // An edge pixel (docs/kernels.md "Edges") is supersampled instead of filtered: edges^2.
+  const double edge = static_cast<double>(v.edges) * v.edges;
+  return std::max(edge, worst_filter_evaluations(v));
+}
+
+double worst_filter_evaluations(const VariantParams& v) {
   switch (v.mode) {
     case Mode::gauss: {
       const double points = v.gauss.order * (v.gauss.split_kink ? 2.0 : 1.0);

@@ -54,8 +54,11 @@ struct FarmOptions {
 std::vector<const VariantParams*> variants_to_render(const Job& job);
 
 /// The most texture evaluations one pixel of the variant may cost (docs/jobs.md): `check`'s
-/// estimate and the first deadlines both start from it.
+/// estimate and the first deadlines both start from it. With `edges`, the larger of the filter's
+/// and an edge pixel's edges^2.
 double worst_evaluations_a_pixel(const VariantParams& v);
+/// The same for the variant's filter alone, its edge pixels left out.
+double worst_filter_evaluations(const VariantParams& v);
 
 /// The job's own estimate of a pixel's render time per variant, for deadlines before any tile of
 /// it has come back (docs/farm.md "Deadlines").

@@ -7,7 +7,9 @@
 #include <vector>
 
 #include "core/render/render.h"
+#include "core/job/job.h"
 #include "master/dispatcher.h"
+#include "master/farm.h"
 
 namespace solidfarm {
 namespace {
@@ -82,6 +84,46 @@ TEST(Leases, ATilesCostRelativeToItsFrameSizesTheNextFramesLeases) {
   // the cheap tiles cost 0.1 ms each, so the next lease takes the other fifteen (1.5 ms). By the
   // plain mean (3 ms a tile, times their relative cost 0.36: 1.07 ms each) it would take four.
   EXPECT_EQ(f.d.assign_lease(f.w, 0.0).size(), 15u);
+}
+
+}  // namespace
+}  // namespace solidfarm
+
+namespace solidfarm {
+namespace {
+
+// `check`'s estimate and the first deadlines start from a pixel's worst case: with `edges`, an
+// edge pixel's edges^2 samples when they are more than the filter's own.
+TEST(Estimate, EdgesRaiseAPixelsWorstCaseToEdgesSquared) {
+  const Job job = parse_job(R"(
+[texture.stone]
+kind = "marble"
+[[object]]
+shape = "box"
+texture = "stone"
+[[variant]]
+name = "point"
+mode = "point"
+[[variant]]
+name = "point-edges"
+mode = "point"
+edges = 8
+[[variant]]
+name = "gauss"
+mode = "gauss"
+order = 3
+[[variant]]
+name = "gauss-edges"
+mode = "gauss"
+order = 3
+edges = 4
+)",
+                            "estimate.toml");
+  EXPECT_EQ(worst_evaluations_a_pixel(job.variants[0]), 1.0);
+  EXPECT_EQ(worst_evaluations_a_pixel(job.variants[1]), 64.0);
+  EXPECT_EQ(worst_evaluations_a_pixel(job.variants[2]), 27.0);
+  EXPECT_EQ(worst_evaluations_a_pixel(job.variants[3]), 27.0);  // 16 samples < 27 nodes
+  EXPECT_EQ(worst_filter_evaluations(job.variants[1]), 1.0);
 }
 
 }  // namespace
