@@ -42,6 +42,43 @@ TEST(Farm, EmbeddedDefaultMatchesSingleProcessRender) {
   EXPECT_EQ(report["farm"]["workers"].size(), 2u);
 }
 
+// A variant with `edges` over the farm: its edge pixels' flag and counts pass the master's check
+// (a tile the check refused would be re-dispatched and then fail the job), the images are one
+// process's bit for bit, and the report counts the edge pixels.
+TEST(Farm, EdgesVariantMatchesSingleProcessRenderAndIsCounted) {
+  TempDir dir;
+  const fs::path job = write_job(dir.path(), 16);
+  {
+    std::string text = read_text(job);
+    text += R"(
+[[variant]]
+name = "pixel-gauss-edges"
+mode = "gauss"
+kernel = "pixel"
+depth = 0.0
+order = 2
+edges = 5
+)";
+    std::ofstream(job) << text;
+  }
+  Process master({kMaster, "run", "--no-charts", job.string(), "--out",
+                  (dir.path() / "out").string(), "--local-workers", "2"},
+                 dir.path() / "master.log");
+  ASSERT_EQ(master.wait(60s), 0) << master.output();
+  expect_single_process_pixels(job, dir.path() / "out");
+  const nlohmann::json report = read_report(dir.path() / "out");
+  EXPECT_EQ(master.output().find("dropped a result"), std::string::npos) << master.output();
+  for (const auto& v : report["variants"]) {
+    if (v["name"] == "pixel-gauss-edges") {
+      EXPECT_EQ(v["edges"], 5);
+      // The sphere's outline, one pixel wide, all round: dozens of pixels at 48 x 32.
+      EXPECT_GT(v["flags"]["edges"].get<int>(), 20) << v["flags"].dump();
+    } else {
+      EXPECT_EQ(v["flags"]["edges"], 0) << v["name"];
+    }
+  }
+}
+
 struct TcpCase {
   int workers;
   bool workers_first;  ///< started before the master, on a port chosen in advance
