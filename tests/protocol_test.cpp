@@ -226,36 +226,76 @@ TEST(Protocol, DropsUnknownTypeAndWrongArity) {
   })));
 }
 
-TEST(Protocol, DropsPixelsThatDisagreeWithTheRectangle) {
+// A result of sample_result's rectangle whose three planes have the given lengths in bytes, with
+// the schema's arity, so that only the lengths can be wrong.
+std::string result_with_planes(std::size_t rgb, std::size_t evals, std::size_t flags) {
   const TileResult good = sample_result();
-  for (int which = 0; which < 3; ++which) {
-    const std::string bytes = packed([&](auto& pk) {
-      pk.pack_array(16);
-      pk.pack(kProtocolVersion);
-      pk.pack(std::uint8_t{4});
-      pk.pack(good.id.job);
-      pk.pack(good.id.variant);
-      pk.pack(good.id.tile);
-      pk.pack(good.id.attempt);
-      pk.pack(good.tile.rect.x0);
-      pk.pack(good.tile.rect.y0);
-      pk.pack(good.tile.rect.x1);
-      pk.pack(good.tile.rect.y1);
-      const std::size_t sizes[] = {good.tile.rgb.size() * 4, good.tile.evals.size() * 4,
-                                   good.tile.flags.size()};
-      for (int k = 0; k < 3; ++k) {
-        // One of the three planes is one byte short.
-        const std::size_t n = sizes[k] - (k == which ? 1 : 0);
-        const std::string zeros(n, '\0');
-        pk.pack_bin(static_cast<std::uint32_t>(n));
-        pk.pack_bin_body(zeros.data(), static_cast<std::uint32_t>(n));
-      }
-      pk.pack(0.0);
-      pk.pack(0.0);
-      pk.pack(0.0);
-    });
-    EXPECT_TRUE(rejected(bytes)) << "plane " << which;
+  return packed([&](auto& pk) {
+    pk.pack_array(2 + 4 + 4 + 7);
+    pk.pack(kProtocolVersion);
+    pk.pack(std::uint8_t{4});
+    pk.pack(good.id.job);
+    pk.pack(good.id.variant);
+    pk.pack(good.id.tile);
+    pk.pack(good.id.attempt);
+    pk.pack(good.tile.rect.x0);
+    pk.pack(good.tile.rect.y0);
+    pk.pack(good.tile.rect.x1);
+    pk.pack(good.tile.rect.y1);
+    for (const std::size_t n : {rgb, evals, flags}) {
+      const std::string zeros(n, '\0');
+      pk.pack_bin(static_cast<std::uint32_t>(n));
+      pk.pack_bin_body(zeros.data(), static_cast<std::uint32_t>(n));
+    }
+    for (int k = 0; k < 4; ++k) pk.pack(0.5);
+  });
+}
+
+TEST(Protocol, DropsPixelsThatDisagreeWithTheRectangle) {
+  const std::size_t pixels = static_cast<std::size_t>(sample_result().tile.rect.area());
+  const std::size_t rgb = 12 * pixels;
+  // The lengths a result may have: counts in 1, 2 or 4 bytes a pixel, flags empty or a byte each.
+  for (const std::size_t evals : {pixels, 2 * pixels, 4 * pixels})
+    for (const std::size_t flags : {std::size_t{0}, pixels}) {
+      std::string error;
+      EXPECT_TRUE(decode(result_with_planes(rgb, evals, flags), error).has_value())
+          << evals << " " << flags << ": " << error;
+    }
+  // And what it may not: each plane a byte short or long, counts of 3 bytes, no counts at all.
+  const std::size_t bad[][3] = {{rgb - 1, pixels, 0},     {rgb + 1, pixels, 0},
+                                {rgb, pixels - 1, 0},     {rgb, 4 * pixels + 1, 0},
+                                {rgb, 3 * pixels, 0},     {rgb, 0, 0},
+                                {rgb, pixels, pixels - 1}, {rgb, pixels, 1}};
+  for (const auto& b : bad) {
+    std::string error;
+    EXPECT_FALSE(decode(result_with_planes(b[0], b[1], b[2]), error).has_value())
+        << b[0] << " " << b[1] << " " << b[2];
+    EXPECT_NE(error.find("wrong length"), std::string::npos) << error;
   }
+}
+
+// Version 4: a result's counts travel in the narrowest width that holds the tile's largest, and its
+// flags not at all when they are all 0; every value comes back as it was sent.
+TEST(Protocol, ResultCountsTravelInTheNarrowestWidth) {
+  TileResult sent = sample_result();
+  const std::size_t pixels = sent.tile.evals.size();
+  const std::size_t full = encode(sent).size();  // counts up to 453: 2 bytes; flags present
+  for (const auto& [most, width] : {std::pair<std::uint32_t, std::size_t>{1, 1}, {255, 1}, {256, 2},
+                                    {65535, 2}, {65536, 4}, {UINT32_MAX, 4}}) {
+    TileResult m = sent;
+    for (std::size_t i = 0; i < pixels; ++i) m.tile.evals[i] = static_cast<std::uint32_t>(i % 2);
+    m.tile.evals[pixels / 2] = most;
+    EXPECT_EQ(encode(m).size(), full + (width - 2) * pixels) << most;
+    EXPECT_EQ(round_trip(m).tile.evals, m.tile.evals) << most;
+  }
+  TileResult unflagged = sent;
+  std::fill(unflagged.tile.flags.begin(), unflagged.tile.flags.end(), std::uint8_t{0});
+  EXPECT_EQ(encode(unflagged).size(), full - pixels);
+  EXPECT_EQ(round_trip(unflagged).tile.flags, unflagged.tile.flags);
+  // One flagged pixel sends them all.
+  unflagged.tile.flags[3] = kBounded;
+  EXPECT_EQ(encode(unflagged).size(), full);
+  EXPECT_EQ(round_trip(unflagged).tile.flags, unflagged.tile.flags);
 }
 
 TEST(Protocol, DropsOutOfRangeFields) {

@@ -1,7 +1,9 @@
 #include "core/protocol/protocol.h"
 
+#include <algorithm>
 #include <bit>
 #include <cmath>
+#include <cstdint>
 #include <cstring>
 #include <exception>
 #include <type_traits>
@@ -63,6 +65,34 @@ void pack_bytes(Packer& pk, const std::vector<T>& v) {
   pk.pack_bin_body(reinterpret_cast<const char*>(v.data()), size);
 }
 
+// A result's evaluation counts in the narrowest of 1, 2 or 4 bytes that holds the tile's largest
+// (little-endian, as the pixels: the build pins x86-64); the decoder tells the width from the
+// length, pixels x 1, 2 or 4.
+void pack_counts(Packer& pk, const std::vector<std::uint32_t>& evals) {
+  const std::uint32_t most = evals.empty() ? 0 : *std::max_element(evals.begin(), evals.end());
+  const auto narrow = [&](auto type) {
+    using T = decltype(type);
+    std::vector<T> packed(evals.size());
+    std::transform(evals.begin(), evals.end(), packed.begin(),
+                   [](std::uint32_t e) { return static_cast<T>(e); });
+    pack_bytes(pk, packed);
+  };
+  if (most <= UINT8_MAX)
+    narrow(std::uint8_t{});
+  else if (most <= UINT16_MAX)
+    narrow(std::uint16_t{});
+  else
+    pack_bytes(pk, evals);
+}
+
+// A result's flags, or an empty field when every pixel's are 0 (most tiles).
+void pack_flags(Packer& pk, const std::vector<std::uint8_t>& flags) {
+  if (std::all_of(flags.begin(), flags.end(), [](std::uint8_t f) { return f == 0; }))
+    pk.pack_bin(0);
+  else
+    pack_bytes(pk, flags);
+}
+
 // Always as float64, appended to the frame past the packer (which writes through at once):
 // msgpack-cxx's pack(double) writes an integral value as an integer, and for 2^64 (what a uint64
 // near its top becomes as a double) it converts out of range, undefined behaviour that
@@ -119,8 +149,8 @@ struct Encoder {
     pack_attempt(pk, m.id);
     pack_rect(pk, m.tile.rect);
     pack_bytes(pk, m.tile.rgb);
-    pack_bytes(pk, m.tile.evals);
-    pack_bytes(pk, m.tile.flags);
+    pack_counts(pk, m.tile.evals);
+    pack_flags(pk, m.tile.flags);
     pack_seconds(out, m.tile.seconds);
     pack_seconds(out, m.wait_seconds);
     pack_seconds(out, m.hold_seconds);
@@ -232,6 +262,41 @@ class Fields {
     if (!out.empty()) std::memcpy(out.data(), o.via.bin.ptr, o.via.bin.size);
   }
 
+  /// Evaluation counts (`out` already sized from the rectangle) from 1, 2 or 4 bytes each, the
+  /// width told by the field's length.
+  void counts(std::string_view name, std::vector<std::uint32_t>& out) {
+    const msgpack::object& o = next(name);
+    if (o.type != msgpack::type::BIN) throw Malformed{fmt_field(name, "is not binary")};
+    const std::size_t n = out.size(), size = o.via.bin.size;
+    const auto widen = [&](auto type) {
+      using T = decltype(type);
+      for (std::size_t i = 0; i < n; ++i) {
+        T value;
+        std::memcpy(&value, o.via.bin.ptr + i * sizeof(T), sizeof(T));
+        out[i] = value;
+      }
+    };
+    if (n == 0 && size == 0) return;
+    if (size == n)
+      widen(std::uint8_t{});
+    else if (size == 2 * n)
+      widen(std::uint16_t{});
+    else if (size == 4 * n)
+      std::memcpy(out.data(), o.via.bin.ptr, size);
+    else
+      throw Malformed{fmt_field(name, "has the wrong length for the rectangle (1, 2 or 4 bytes a pixel)")};
+  }
+
+  /// Flags (`out` already sized and zero): empty when every pixel's are 0, else a byte a pixel.
+  void flags(std::string_view name, std::vector<std::uint8_t>& out) {
+    const msgpack::object& o = next(name);
+    if (o.type != msgpack::type::BIN) throw Malformed{fmt_field(name, "is not binary")};
+    if (o.via.bin.size == 0) return;
+    if (o.via.bin.size != out.size())
+      throw Malformed{fmt_field(name, "has the wrong length for the rectangle (0 or 1 byte a pixel)")};
+    std::memcpy(out.data(), o.via.bin.ptr, o.via.bin.size);
+  }
+
   /// A binary field of at most `max_bytes`, as it is.
   std::string blob(std::string_view name, std::size_t max_bytes) {
     const msgpack::object& o = next(name);
@@ -334,10 +399,10 @@ Message decode_body(Type type, Fields& f) {
       const auto pixels = static_cast<std::size_t>(m.tile.rect.area());
       m.tile.rgb.resize(3 * pixels);
       m.tile.evals.resize(pixels);
-      m.tile.flags.resize(pixels);
+      m.tile.flags.assign(pixels, 0);
       f.bytes("rgb", m.tile.rgb);
-      f.bytes("evals", m.tile.evals);
-      f.bytes("flags", m.tile.flags);
+      f.counts("evals", m.tile.evals);
+      f.flags("flags", m.tile.flags);
       m.tile.seconds = f.seconds("render_seconds");
       m.wait_seconds = f.seconds("wait_seconds");
       m.hold_seconds = f.seconds("hold_seconds");

@@ -22,7 +22,10 @@ namespace solidfarm {
 /// 3: the service's control messages: Submit, Request, Reply, FilePart (docs/farm.md "The
 ///    service"); a ZeroMQ message may hold up to kMaxFramesPerMessage frames, each one message
 ///    of this schema (a lease's tile requests, a batch of results: docs/farm.md "Leases").
-inline constexpr std::uint32_t kProtocolVersion = 3;
+/// 4: a result's evaluation counts in the narrowest of 1, 2 or 4 bytes a pixel that holds the
+///    tile's largest (the width told by the field's length), and its flags as an empty field when
+///    every pixel's are 0: 13 bytes a pixel for point and Gauss tiles instead of 17.
+inline constexpr std::uint32_t kProtocolVersion = 4;
 
 /// The most frames (each one protocol message) in one ZeroMQ message: a lease's job text and tile
 /// requests, or a worker's batch of results. A message with more is dropped whole.
