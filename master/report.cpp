@@ -145,7 +145,8 @@ Json counts_json(const FrameCounts& c) {
 // Fills the members of a frame's entry that come from its pixels and its comparison frame.
 // What a frame's entry says of its own full coverage: samples^2 for a supersampled frame.
 long full_evals(const Json& entry) {
-  const long samples = integer(entry, "samples");
+  // A report read back may lie: a count past any job's (64) is not squared into an overflow.
+  const long samples = std::clamp(integer(entry, "samples"), 0L, 1L << 16);
   return text(entry, "mode") == "supersample" ? samples * samples : 0;
 }
 
@@ -601,16 +602,13 @@ std::string psnr_text(double psnr) {
   return fixed(psnr, 2);
 }
 
-std::string parameters_text(const Json& v) {
-  const std::string mode = text(v, "mode");
-  std::string s = mode;
-  if (mode == "supersample") return fmt::format("supersample {0}x{0}", integer(v, "samples"));
-  const long edges = integer(v, "edges");
-  const std::string edge_text = edges > 0 ? fmt::format(", edges {0}x{0}", edges) : std::string();
-  if (mode == "point") return s + edge_text;
+// A filtered mode's parameters (parameters_text without its edges).
+std::string parameters_of_filter(const Json& v, const std::string& mode) {
+  if (mode == "point") return mode;
   if (mode == "clamp")
     return fmt::format("clamp, compensation {}{}", text(v, "compensation", "none"),
                        flag(v, "fade") ? ", fade" : "");
+  std::string s = mode;
   s += fmt::format(", {} {}, depth {}, spread {}", text(v, "kernel"), text(v, "weight"),
                    general(number(at(v, "depth"))), general(number(at(v, "spread"))));
   if (mode == "gauss")
@@ -619,6 +617,14 @@ std::string parameters_text(const Json& v) {
     s += fmt::format(", tolerance {}, budget {}", general(number(at(v, "tolerance"))),
                      integer(v, "budget"));
   return s;
+}
+
+std::string parameters_text(const Json& v) {
+  const std::string mode = text(v, "mode");
+  if (mode == "supersample") return fmt::format("supersample {0}x{0}", integer(v, "samples"));
+  const long edges = integer(v, "edges");
+  return parameters_of_filter(v, mode) +
+         (edges > 0 ? fmt::format(", edges {0}x{0}", edges) : std::string());
 }
 
 // The paper's section 4: figure 8 at 320 x 240 on 17 workstations.

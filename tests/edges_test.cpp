@@ -73,6 +73,14 @@ depth = 0.0
 order = 2
 
 [[variant]]
+name = "gm-edges"
+mode = "adaptive"
+kernel = "pixel"
+depth = 0.0
+tolerance = 1e-1
+edges = 4
+
+[[variant]]
 name = "supersample-32"
 mode = "supersample"
 samples = 32
@@ -97,6 +105,14 @@ const char* kPlane = R"([[object]]
 shape = "plane"
 center = [0.0, -0.8, 0.0]
 normal = [0.05, 1.0, 0.02]
+texture = "flat")";
+
+// The camera inside a box: its inner faces meet at edges too.
+const char* kRoom = R"([[object]]
+shape = "box"
+center = [0.5, 0.8, 0.4]
+size = [9.0, 6.0, 10.0]
+rotation = [5.0, 20.0, 0.0]
 texture = "flat")";
 
 const VariantParams& variant(const Job& job, const std::string& name) {
@@ -201,12 +217,40 @@ TEST_P(EdgesOn, EdgePixelsComeCloseToTheSupersampleAndTheRestAreUntouched) {
     EXPECT_EQ(check_tile(job, variant(job, name), render_frame(renderer, name)), "") << name;
 }
 
-INSTANTIATE_TEST_SUITE_P(Bodies, EdgesOn, testing::Values(kBox, kSphere, kPlane),
+const char* const kBodyNames[] = {"Box", "Sphere", "Plane", "InsideABox"};
+
+INSTANTIATE_TEST_SUITE_P(Bodies, EdgesOn, testing::Values(kBox, kSphere, kPlane, kRoom),
                          [](const auto& param_info) {
-                           return std::string(param_info.index == 0   ? "Box"
-                                              : param_info.index == 1 ? "Sphere"
-                                                                : "Plane");
+                           return std::string(kBodyNames[param_info.index]);
                          });
+
+// Figure 4's camera puts the horizon exactly on the top edge of row 95 (of 240): the top corners
+// of that row's pixels are a tie, a ray parallel to the plane to within rounding (1e-17), and the
+// pixels' squares do not leave the plane. None may be sent to supersampling for it.
+TEST(Edges, AHorizonAlongAPixelBoundaryIsNoEdge) {
+  std::string text = one_body_job(R"([[object]]
+shape = "plane"
+center = [0.0, 0.0, 0.0]
+normal = [0.0, 1.0, 0.0]
+texture = "flat")");
+  text.replace(text.find("width = 61"), 10, "width = 320");
+  text.replace(text.find("height = 45"), 11, "height = 240");
+  text.replace(text.find("eye = [2.6, 1.9, 3.4]"), 21, "eye = [0.0, 1.0, 0.0]");
+  text.replace(text.find("look_at = [0.0, 0.0, 0.0]"), 25, "look_at = [0.0, 0.75, 4.0]");
+  text.replace(text.find("view = [1.6, 1.2]"), 17, "view = [0.8, 0.6]");
+  const Job job = parse_job(text, "horizon.toml");
+  const Renderer renderer(job);
+  const TileBuffer f = render_frame(renderer, "point-edges");
+  int flagged = 0, first_row = job.height;
+  for (int y = 0; y < job.height; ++y)
+    for (int x = 0; x < job.width; ++x) {
+      const std::size_t i = std::size_t(y) * std::size_t(job.width) + std::size_t(x);
+      flagged += (f.flags[i] & kEdgeSampled) != 0;
+      if (f.evals[i] > 0) first_row = std::min(first_row, y);
+    }
+  EXPECT_EQ(first_row, 95);  // the tie is where the test says it is
+  EXPECT_EQ(flagged, 0);
+}
 
 bool same_bits(const TileBuffer& a, const TileBuffer& b) {
   return a.rect == b.rect && a.rgb.size() == b.rgb.size() &&
@@ -258,6 +302,20 @@ TEST(Edges, ACheckedTileMayNotClaimWhatItsVariantCannotDo) {
   mixed.flags[edge] |= kBounded;
   EXPECT_NE(check_tile(job, variant(job, "point-edges"), mixed).find("only its own"),
             std::string::npos);
+  // The resolving rule's weights are not all positive, so its pixels may leave [0, brightest];
+  // an edge pixel is a mean of shaded samples and may not.
+  TileBuffer one(Rect{0, 0, 1, 1});
+  one.rgb = {-0.05f, 0.2f, 0.2f};
+  one.evals = {16};
+  one.flags = {kEdgeSampled};
+  EXPECT_NE(check_tile(job, variant(job, "gm-edges"), one).find("is an edge pixel with the"),
+            std::string::npos);
+  one.rgb[0] = 0.05f;
+  EXPECT_EQ(check_tile(job, variant(job, "gm-edges"), one), "");
+  one.flags = {0};  // the same value as the rule's own pixel: its range is wider
+  one.rgb[0] = -0.05f;
+  one.evals = {33};
+  EXPECT_EQ(check_tile(job, variant(job, "gm-edges"), one), "");
 }
 
 }  // namespace

@@ -68,6 +68,8 @@ edges = 5
   expect_single_process_pixels(job, dir.path() / "out");
   const nlohmann::json report = read_report(dir.path() / "out");
   EXPECT_EQ(master.output().find("dropped a result"), std::string::npos) << master.output();
+  EXPECT_NE(read_text(dir.path() / "out" / "report.md").find("order 2, edges 5x5"),
+            std::string::npos);
   for (const auto& v : report["variants"]) {
     if (v["name"] == "pixel-gauss-edges") {
       EXPECT_EQ(v["edges"], 5);

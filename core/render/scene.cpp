@@ -436,48 +436,61 @@ double Scene::exit_by_embree(const Ray& ray, const Hit& hit) const {
 
 bool pixel_leaves_surface(const Body& body, const Hit& hit, const Ray& ray, const Vec3& ray_dx,
                           const Vec3& ray_dy) {
-  if (!hit.valid || hit.bounded_eye_inside || body.soup) return false;
+  if (!hit.valid || body.soup) return false;
   // The corners' directions, unnormalised: the camera's ray direction is linear in the image
   // point before it is normalised, and ray_dx, ray_dy are its derivatives over that same length.
   const double corners[4][2] = {{-0.5, -0.5}, {0.5, -0.5}, {-0.5, 0.5}, {0.5, 0.5}};
+  // A corner on the boundary to within rounding counts as on the surface: the square's samples
+  // never fall on its closed edge, and a horizon or face edge that runs exactly along a pixel
+  // boundary (figure 4's horizon is the top of row 95) must not send a whole row of pixels that
+  // do not cross it to supersampling.
+  constexpr double kSlack = 1e-12;
   switch (body.shape) {
     case Shape::plane:
       // hit.normal faces the eye: a corner ray meets the plane in front iff it heads against it.
-      for (const auto& c : corners)
-        if (!(dot(ray.direction + ray_dx * c[0] + ray_dy * c[1], hit.normal) < 0.0)) return true;
+      for (const auto& c : corners) {
+        const Vec3 d = ray.direction + ray_dx * c[0] + ray_dy * c[1];
+        if (!(dot(d, hit.normal) < kSlack * length(d))) return true;
+      }
       return false;
     case Shape::sphere: {
+      // Seen from inside, a sphere is all there is: no edge.
+      if (hit.bounded_eye_inside) return false;
       const Vec3 to_centre = body.center - ray.origin;
       const double r2 = body.radius * body.radius;
       for (const auto& c : corners) {
         const Vec3 d = ray.direction + ray_dx * c[0] + ray_dy * c[1];
         const double along = dot(to_centre, d), dd = dot(d, d);
         // The line misses the ball, or meets it behind the eye (the eye is outside).
-        if (!(along > 0.0) || !(dot(to_centre, to_centre) * dd - along * along <= r2 * dd))
+        if (!(along > 0.0) ||
+            !(dot(to_centre, to_centre) * dd - along * along <= r2 * dd * (1.0 + kSlack)))
           return true;
       }
       return false;
     }
     case Shape::box: {
-      // Object space: the face is x_k = s h_k, k the axis of the hit's normal, whose sign s puts it
-      // on the eye's side. A corner ray in direction D meets that plane in front iff s D_k < 0, at
-      // tau = (s h_k - e_k) / D_k, and inside the face iff |e_i + tau D_i| <= h_i for the other
-      // two axes: multiplied through by |D_k|, no division.
+      // Object space: the face is x_k = f h_k, k the axis of the hit's normal n. n faces the eye,
+      // so the face is on n's side seen from outside (f = sign n_k) and on the other seen from
+      // inside (f = -sign n_k); either way a corner ray in direction D meets the face's plane
+      // ahead iff it heads against n, sign(n_k) D_k < 0, at tau = (f h_k - e_k) / D_k, and inside
+      // the face iff |e_i + tau D_i| <= h_i for the other two axes: multiplied through by |D_k|,
+      // no division.
       const Vec3 e = body.to_object(ray.origin);
       const Vec3 n = body.rotation.apply_inverse(hit.normal);
       int k = 0;
       for (int i = 1; i < 3; ++i)
         if (std::abs(n[i]) > std::abs(n[k])) k = i;
       const double s = n[k] > 0.0 ? 1.0 : -1.0;
+      const double f = hit.bounded_eye_inside ? -s : s;
       const double h[3] = {body.half_size.x, body.half_size.y, body.half_size.z};
-      const double across = s * h[k] - e[k];
+      const double across = f * h[k] - e[k];
       for (const auto& c : corners) {
         const Vec3 d = body.rotation.apply_inverse(ray.direction + ray_dx * c[0] + ray_dy * c[1]);
         if (!(s * d[k] < 0.0)) return true;
         const double dk = std::abs(d[k]);
         for (int i = 0; i < 3; ++i) {
           if (i == k) continue;
-          if (!(std::abs(e[i] * d[k] + across * d[i]) <= h[i] * dk)) return true;
+          if (!(std::abs(e[i] * d[k] + across * d[i]) <= h[i] * dk * (1.0 + kSlack))) return true;
         }
       }
       return false;

@@ -132,8 +132,10 @@ class Scene {
 /// box, its sphere, or its plane (beyond the horizon). In closed form, without a ray cast, so the
 /// answer is the pixel's alone whatever the tile or packet. Exact for one convex body: the pixel's
 /// preimage is convex, so it lies on the face (or the body) when its corners do. It sees the hit
-/// body's own edges and outline, not another body passing in front (docs/kernels.md, "Edges");
-/// an eye inside the body, or a soup of boxes (figure 6), has no edge to find (false).
+/// body's own edges and outline, not another body passing in front (docs/kernels.md, "Edges").
+/// Seen from inside, a box's inner faces meet at edges too; a sphere has none, and neither has a
+/// soup of boxes (figure 6), which is not tested (false). A corner on the boundary to within
+/// rounding counts as on the surface.
 bool pixel_leaves_surface(const Body& body, const Hit& hit, const Ray& ray, const Vec3& ray_dx,
                           const Vec3& ray_dy);
 

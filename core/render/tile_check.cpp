@@ -156,6 +156,13 @@ std::string check_tile(const Job& job, const VariantParams& variant, const TileB
       if (e > most)
         return at(tile, i) + " spent " + std::to_string(e) + " evaluations; an edge pixel of '" +
                variant.name + "' spends 0 to " + std::to_string(most);
+      // A mean of shaded samples, whatever the variant's rule: within [0, the brightest].
+      for (int c = 0; c < 3; ++c) {
+        const float value = tile.rgb[3 * i + static_cast<std::size_t>(c)];
+        if (value < 0.0f || value > brightest)
+          return at(tile, i) + " is an edge pixel with the channel value " +
+                 std::to_string(value) + ", outside [0, " + std::to_string(brightest) + "]";
+      }
       continue;
     }
     if (e != 0 && !count_allowed(a, variant, e))
