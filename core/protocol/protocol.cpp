@@ -276,7 +276,6 @@ class Fields {
         out[i] = value;
       }
     };
-    if (n == 0 && size == 0) return;
     if (size == n)
       widen(std::uint8_t{});
     else if (size == 2 * n)
@@ -284,7 +283,8 @@ class Fields {
     else if (size == 4 * n)
       std::memcpy(out.data(), o.via.bin.ptr, size);
     else
-      throw Malformed{fmt_field(name, "has the wrong length for the rectangle (1, 2 or 4 bytes a pixel)")};
+      throw Malformed{
+          fmt_field(name, "has the wrong length for the rectangle (1, 2 or 4 bytes a pixel)")};
   }
 
   /// Flags (`out` already sized and zero): empty when every pixel's are 0, else a byte a pixel.
@@ -293,7 +293,8 @@ class Fields {
     if (o.type != msgpack::type::BIN) throw Malformed{fmt_field(name, "is not binary")};
     if (o.via.bin.size == 0) return;
     if (o.via.bin.size != out.size())
-      throw Malformed{fmt_field(name, "has the wrong length for the rectangle (0 or 1 byte a pixel)")};
+      throw Malformed{
+          fmt_field(name, "has the wrong length for the rectangle (0 or 1 byte a pixel)")};
     std::memcpy(out.data(), o.via.bin.ptr, o.via.bin.size);
   }
 

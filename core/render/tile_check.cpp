@@ -148,11 +148,12 @@ std::string check_tile(const Job& job, const VariantParams& variant, const TileB
     if (tile.flags[i] & kEdgeSampled) {
       // Supersampled for its edge (the variant's `edges`): up to edges^2 samples, 0 or 1 each,
       // and no flag of the filter it replaced.
-      const auto most = static_cast<std::uint32_t>(variant.edges) * static_cast<std::uint32_t>(variant.edges);
-      if (variant.edges == 0 || tile.flags[i] != kEdgeSampled)
+      const auto edges = static_cast<std::uint32_t>(variant.edges);
+      const std::uint32_t most = edges * edges;
+      if (edges == 0 || tile.flags[i] != kEdgeSampled)
         return at(tile, i) + " carries flags " + std::to_string(tile.flags[i]) +
                " that variant '" + variant.name + "' cannot set" +
-               (variant.edges == 0 ? " (it has no edges)" : " (an edge pixel carries only its own)");
+               (edges == 0 ? " (it has no edges)" : " (an edge pixel carries only its own)");
       if (e > most)
         return at(tile, i) + " spent " + std::to_string(e) + " evaluations; an edge pixel of '" +
                variant.name + "' spends 0 to " + std::to_string(most);
