@@ -59,6 +59,27 @@ TEST(Composite, OnePanelIsTheGaussRuleBitForBit) {
       }
 }
 
+// The renderer's flat pixel kernel goes through integrate_gauss_flat, which skips building the
+// axes: it must be the composite rule with w flat, bit for bit, nodes handed over included.
+TEST(Composite, GaussOverAFlatBoxIsTheCompositeRuleBitForBit) {
+  for (const Weight weight : kWeights)
+    for (const bool split : {false, true})
+      for (int order = 1; order <= kMaxGaussOrder; ++order) {
+        const GaussParams params{order, split};
+        std::vector<Vec3> seen_a, seen_b;
+        Integrand a{[&](const Vec3& p) { seen_a.push_back(p); return wavy(p); }};
+        Integrand b{[&](const Vec3& p) { seen_b.push_back(p); return wavy(p); }};
+        Panels3 flat;
+        flat.flat[2] = true;
+        const QuadratureResult composite = integrate_composite(a, weight, params, flat);
+        const QuadratureResult direct = integrate_gauss_flat(b, weight, params);
+        EXPECT_TRUE(same_bits(composite.value, direct.value)) << order << " " << split;
+        EXPECT_EQ(composite.evaluations, direct.evaluations);
+        ASSERT_EQ(seen_a.size(), seen_b.size());
+        EXPECT_EQ(std::memcmp(seen_a.data(), seen_b.data(), seen_a.size() * sizeof(Vec3)), 0);
+      }
+}
+
 // A flat axis gets one node: for a box of zero depth, whose w nodes would all be one point, the
 // n x n rule gives what the n x n x n rule gives, to rounding, with n times fewer nodes.
 TEST(Composite, AFlatAxisIsOneNodeAndChangesNothingButTheCount) {

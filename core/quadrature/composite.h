@@ -85,4 +85,16 @@ QuadratureResult integrate_composite(F&& f, Weight weight, const GaussParams& pa
   return detail::integrate_product(f, view(axes[0]), view(axes[1]), view(axes[2]));
 }
 
+/// Gauss over a flat box (the pixel kernel at depth 0, issue 14): the variant's own Gauss axis on
+/// u and v and one node on w. The same numbers as integrate_composite over one panel with w flat,
+/// so the same bits, without building three axes a pixel.
+template <class F>
+QuadratureResult integrate_gauss_flat(F&& f, Weight weight, const GaussParams& params) {
+  const detail::AxisRule& g = detail::gauss_axis(weight, params);
+  static constexpr double kCentre = 0.0, kWhole = 1.0;
+  const detail::AxisView uv{g.t.data(), g.a.data(), g.count, g.sum};
+  const detail::AxisView flat{&kCentre, &kWhole, 1, 1.0};
+  return detail::integrate_product(f, uv, uv, flat);
+}
+
 }  // namespace solidfarm

@@ -217,9 +217,7 @@ struct Renderer::Impl {
     } else if (variant.mode == Mode::gauss && variant.kernel == KernelKind::pixel &&
                box.half_w == 0.0) {
       // A flat pixel kernel: its n nodes along w would be one point, so n x n of them (issue 14).
-      Panels3 flat;
-      flat.flat[2] = true;
-      result = integrate_composite(integrand, variant.weight, variant.gauss, flat);
+      result = integrate_gauss_flat(integrand, variant.weight, variant.gauss);
     } else if (variant.mode == Mode::octave) {
       // Shells: no octave list to split (docs/octave.md): plain Gauss over the kernel.
       result = integrate_gauss(integrand, variant.weight, variant.gauss);
