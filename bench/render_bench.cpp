@@ -405,6 +405,52 @@ void supersample(benchmark::State& state, int samples, bool old_path) {
   }
 }
 
+// Issue 14's pixel kernel on figure 8's frame, Gauss of `order` (n x n nodes: depth 0) with
+// `edges` (0: none) or, with order 0, supersampling `edges` x `edges`: what a frame costs in
+// CPU (the process's, both render threads) beside the others in one run, and how many pixels the
+// edge test sends to supersampling. docs/tradeoff.md's study measures the same frames on the farm.
+void pixel_filter(benchmark::State& state) {
+  const int order = int(state.range(0)), edges = int(state.range(1));
+  VariantParams v;
+  if (order == 0) {
+    v = supersample_variant(edges);
+  } else {
+    v.name = "pixel-gauss-" + std::to_string(order) + "-edges-" + std::to_string(edges);
+    v.mode = Mode::gauss;
+    v.kernel = KernelKind::pixel;
+    v.depth = 0.0;
+    v.gauss.order = order;
+    v.edges = edges;
+  }
+  const Job& job = figure8();
+  double cpu_s = 0.0;
+  long edge_pixels = 0;
+  for (auto _ : state) {
+    const double cpu = process_seconds();
+    const auto start = std::chrono::steady_clock::now();
+    const TileBuffer f = renderer().render(v, Rect{0, 0, job.width, job.height});
+    state.SetIterationTime(
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
+    cpu_s += process_seconds() - cpu;
+    benchmark::DoNotOptimize(f.rgb.data());
+    edge_pixels = 0;
+    for (const std::uint8_t flag : f.flags) edge_pixels += (flag & kEdgeSampled) != 0;
+  }
+  state.counters["cpu_ms"] = cpu_s / double(state.iterations()) * 1e3;
+  state.counters["edge_pixels"] = double(edge_pixels);
+}
+BENCHMARK(pixel_filter)
+    ->Args({2, 0})
+    ->Args({2, 4})
+    ->Args({2, 5})
+    ->Args({2, 8})
+    ->Args({3, 0})
+    ->Args({4, 16})
+    ->Args({0, 4})
+    ->Args({0, 8})
+    ->Unit(benchmark::kMillisecond)
+    ->UseManualTime();
+
 // Each iteration renders the frame, then spends its evaluations again as the floor, so the two
 // meet the same load on this shared machine; vs_floor is the ratio of their sums.
 // vs_floor_and_rays adds the frame's ray casts to the floor: the whole of point sampling's work
