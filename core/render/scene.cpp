@@ -439,7 +439,10 @@ bool pixel_leaves_surface(const Body& body, const Hit& hit, const Ray& ray, cons
   if (!hit.valid || body.soup) return false;
   // The corners' directions, unnormalised: the camera's ray direction is linear in the image
   // point before it is normalised, and ray_dx, ray_dy are its derivatives over that same length.
-  const double corners[4][2] = {{-0.5, -0.5}, {0.5, -0.5}, {-0.5, 0.5}, {0.5, 0.5}};
+  const double offsets[4][2] = {{-0.5, -0.5}, {0.5, -0.5}, {-0.5, 0.5}, {0.5, 0.5}};
+  Vec3 corners[4];
+  for (int c = 0; c < 4; ++c)
+    corners[c] = ray.direction + ray_dx * offsets[c][0] + ray_dy * offsets[c][1];
   // A corner on the boundary to within rounding counts as on the surface: the square's samples
   // never fall on its closed edge, and a horizon or face edge that runs exactly along a pixel
   // boundary (figure 4's horizon is the top of row 95) must not send a whole row of pixels that
@@ -448,18 +451,15 @@ bool pixel_leaves_surface(const Body& body, const Hit& hit, const Ray& ray, cons
   switch (body.shape) {
     case Shape::plane:
       // hit.normal faces the eye: a corner ray meets the plane in front iff it heads against it.
-      for (const auto& c : corners) {
-        const Vec3 d = ray.direction + ray_dx * c[0] + ray_dy * c[1];
+      for (const Vec3& d : corners)
         if (!(dot(d, hit.normal) < kSlack * length(d))) return true;
-      }
       return false;
     case Shape::sphere: {
       // Seen from inside, a sphere is all there is: no edge.
       if (hit.bounded_eye_inside) return false;
       const Vec3 to_centre = body.center - ray.origin;
       const double r2 = body.radius * body.radius;
-      for (const auto& c : corners) {
-        const Vec3 d = ray.direction + ray_dx * c[0] + ray_dy * c[1];
+      for (const Vec3& d : corners) {
         const double along = dot(to_centre, d), dd = dot(d, d);
         // The line misses the ball, or meets it behind the eye (the eye is outside).
         if (!(along > 0.0) ||
@@ -484,8 +484,8 @@ bool pixel_leaves_surface(const Body& body, const Hit& hit, const Ray& ray, cons
       const double f = hit.bounded_eye_inside ? -s : s;
       const double h[3] = {body.half_size.x, body.half_size.y, body.half_size.z};
       const double across = f * h[k] - e[k];
-      for (const auto& c : corners) {
-        const Vec3 d = body.rotation.apply_inverse(ray.direction + ray_dx * c[0] + ray_dy * c[1]);
+      for (const Vec3& corner : corners) {
+        const Vec3 d = body.rotation.apply_inverse(corner);
         if (!(s * d[k] < 0.0)) return true;
         const double dk = std::abs(d[k]);
         for (int i = 0; i < 3; ++i) {
