@@ -140,17 +140,17 @@ struct Renderer::Impl {
     return colour * (job.light.ambient + (1.0 - job.light.ambient) * diffuse);
   }
 
-  Box kernel_box(const VariantParams& variant, const Camera& camera, const Footprint& f) const {
+  // `dx`, `dy`: the centre ray's image derivatives (Camera::image_derivatives), which only the
+  // pixel kernel reads.
+  Box kernel_box(const VariantParams& variant, const Footprint& f, const Vec3& dx,
+                 const Vec3& dy) const {
     switch (variant.kernel) {
       case KernelKind::surface:
         return surface_box(f, variant.depth, variant.spread);
       case KernelKind::ray:
         return ray_box(f, variant.depth, variant.spread);
-      case KernelKind::pixel: {
-        Vec3 dx, dy;
-        camera.image_derivatives(f.ray_direction, dx, dy);
+      case KernelKind::pixel:
         return pixel_box(f, dx, dy, variant.weight, variant.depth, variant.spread);
-      }
     }
     return {};
   }
@@ -165,7 +165,7 @@ struct Renderer::Impl {
   }
 
   Filtered filter(const VariantParams& variant, const Camera& camera, const Ray& ray,
-                  const Hit& hit) const {
+                  const Hit& hit, const Vec3& dx, const Vec3& dy) const {
     const Body& body = scene->bodies()[hit.body];
     if (body.texture < 0) return {body.colour, 0, 0};
     const Texture& texture = textures[body.texture];
@@ -174,7 +174,7 @@ struct Renderer::Impl {
       return {texture.eval(p_object), 1, 0};
 
     const Footprint f = footprint(camera, ray, hit);
-    const Box box = kernel_box(variant, camera, f);
+    const Box box = kernel_box(variant, f, dx, dy);
     const std::uint8_t bounded = box.bounded ? kBounded : 0;
     if (variant.mode == Mode::clamp) {
       // The footprint's width on the surface, from the same pixel cone (docs/kernels.md).
@@ -331,16 +331,18 @@ struct Renderer::Impl {
       store(job.light.background, 0, 0, rgb, evals, flags);
       return;
     }
-    if (variant.edges > 0) {
-      Vec3 dx, dy;
+    // The image derivatives, taken once for the two that read them: the edge test and the pixel
+    // kernel (which point sampling never builds).
+    Vec3 dx, dy;
+    if (variant.edges > 0 || (variant.kernel == KernelKind::pixel && variant.mode != Mode::point))
       camera.image_derivatives(ray.direction, dx, dy);
-      if (pixel_leaves_surface(scene->bodies()[std::size_t(hit.body)], hit, ray, dx, dy)) {
-        supersample(variant.edges, kEdgeStream, camera, x, y, scratch, rgb, evals, flags,
-                    kEdgeSampled);
-        return;
-      }
+    if (variant.edges > 0 &&
+        pixel_leaves_surface(scene->bodies()[std::size_t(hit.body)], hit, ray, dx, dy)) {
+      supersample(variant.edges, kEdgeStream, camera, x, y, scratch, rgb, evals, flags,
+                  kEdgeSampled);
+      return;
     }
-    const Filtered f = filter(variant, camera, ray, hit);
+    const Filtered f = filter(variant, camera, ray, hit, dx, dy);
     store(shade(hit, f.colour), f.evaluations, f.flags, rgb, evals, flags);
   }
 
