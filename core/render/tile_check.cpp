@@ -138,14 +138,19 @@ std::string check_tile(const Job& job, const VariantParams& variant, const TileB
   const double most_value = std::max(1.0, spread) * brightest;
   const Allowed a = allowed(variant);
   for (std::size_t i = 0; i < pixels; ++i) {
+    // An edge pixel is a mean of shaded samples, whatever the variant's rule: within [0, the
+    // brightest].
+    const bool edge = (tile.flags[i] & kEdgeSampled) != 0;
+    const double low = edge ? 0.0 : least_value, high = edge ? brightest : most_value;
     for (int c = 0; c < 3; ++c) {
       const float value = tile.rgb[3 * i + static_cast<std::size_t>(c)];
-      if (!std::isfinite(value) || value < least_value || value > most_value)
-        return at(tile, i) + " has the channel value " + std::to_string(value) + ", outside [" +
-               std::to_string(least_value) + ", " + std::to_string(most_value) + "]";
+      if (!std::isfinite(value) || value < low || value > high)
+        return at(tile, i) + (edge ? " is an edge pixel with" : " has") + " the channel value " +
+               std::to_string(value) + ", outside [" + std::to_string(low) + ", " +
+               std::to_string(high) + "]";
     }
     const std::uint32_t e = tile.evals[i];
-    if (tile.flags[i] & kEdgeSampled) {
+    if (edge) {
       // Supersampled for its edge (the variant's `edges`): up to edges^2 samples, 0 or 1 each,
       // and no flag of the filter it replaced.
       const auto edges = static_cast<std::uint32_t>(variant.edges);
@@ -157,13 +162,6 @@ std::string check_tile(const Job& job, const VariantParams& variant, const TileB
       if (e > most)
         return at(tile, i) + " spent " + std::to_string(e) + " evaluations; an edge pixel of '" +
                variant.name + "' spends 0 to " + std::to_string(most);
-      // A mean of shaded samples, whatever the variant's rule: within [0, the brightest].
-      for (int c = 0; c < 3; ++c) {
-        const float value = tile.rgb[3 * i + static_cast<std::size_t>(c)];
-        if (value < 0.0f || value > brightest)
-          return at(tile, i) + " is an edge pixel with the channel value " +
-                 std::to_string(value) + ", outside [0, " + std::to_string(brightest) + "]";
-      }
       continue;
     }
     if (e != 0 && !count_allowed(a, variant, e))
