@@ -142,18 +142,23 @@ Json counts_json(const FrameCounts& c) {
           {"far_textured_pixels", c.far_textured}};
 }
 
+// A sample count of a frame's entry (`samples`, `edges`), squared: a report read back may lie, so a
+// count past any job's (64) is cut before it can overflow.
+long squared_count(const Json& entry, const char* key) {
+  const long n = std::clamp(integer(entry, key), 0L, 1L << 16);
+  return n * n;
+}
+
 // Fills the members of a frame's entry that come from its pixels and its comparison frame.
 // What a frame's entry says of its own full coverage: samples^2 for a supersampled frame.
 long full_evals(const Json& entry) {
-  // A report read back may lie: a count past any job's (64) is not squared into an overflow.
-  const long samples = std::clamp(integer(entry, "samples"), 0L, 1L << 16);
-  return text(entry, "mode") == "supersample" ? samples * samples : 0;
+  return text(entry, "mode") == "supersample" ? squared_count(entry, "samples") : 0;
 }
 
 void set_pixel_figures(Json& entry, const TileBuffer& frame, const TileBuffer* compared,
                        long compared_full) {
-  const long edges = std::clamp(integer(entry, "edges"), 0L, 1L << 16);  // a report read back may lie
-  const Json counts = counts_json(frame_counts(frame, full_evals(entry), edges * edges));
+  const Json counts =
+      counts_json(frame_counts(frame, full_evals(entry), squared_count(entry, "edges")));
   for (auto it = counts.begin(); it != counts.end(); ++it) entry[it.key()] = it.value();
   if (compared) {
     const FrameAccuracy a = frame_accuracy(frame, *compared, compared_full);
