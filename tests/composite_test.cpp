@@ -15,6 +15,7 @@
 #include "core/quadrature/quadrature.h"
 #include "core/quadrature/weight.h"
 #include "core/vec.h"
+#include "tests/test_points.h"
 
 namespace solidfarm {
 namespace {
@@ -37,10 +38,6 @@ struct Integrand {
 
 double wavy(const Vec3& p) {
   return std::abs(std::sin(7.0 * p.x + 1.0)) + std::cos(3.0 * p.y - 0.4) * (1.0 + 0.3 * p.z);
-}
-
-bool same_bits(const Rgb& a, const Rgb& b) {
-  return std::memcmp(&a, &b, sizeof(Rgb)) == 0;
 }
 
 // One panel on every axis (two with split_kink) is the variant's Gauss rule itself: the octave

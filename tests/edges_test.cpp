@@ -15,6 +15,7 @@
 #include "core/render/render.h"
 #include "core/render/scene.h"
 #include "core/render/tile_check.h"
+#include "tests/tile_bits.h"
 
 namespace solidfarm {
 namespace {
@@ -250,12 +251,6 @@ texture = "flat")");
     }
   EXPECT_EQ(first_row, 95);  // the tie is where the test says it is
   EXPECT_EQ(flagged, 0);
-}
-
-bool same_bits(const TileBuffer& a, const TileBuffer& b) {
-  return a.rect == b.rect && a.rgb.size() == b.rgb.size() &&
-         std::memcmp(a.rgb.data(), b.rgb.data(), a.rgb.size() * sizeof(float)) == 0 &&
-         a.evals == b.evals && a.flags == b.flags;
 }
 
 TEST(Edges, TilesAreBitIdenticalHoweverSplitOrThreaded) {

@@ -13,6 +13,7 @@
 #include "core/job/job.h"
 #include "core/render/render.h"
 #include "core/texture/texture.h"
+#include "tests/tile_bits.h"
 
 namespace solidfarm {
 namespace {
@@ -124,12 +125,6 @@ name = "supersample-5"
 mode = "supersample"
 samples = 5
 )";
-
-bool same_bits(const TileBuffer& a, const TileBuffer& b) {
-  return a.rect == b.rect && a.rgb.size() == b.rgb.size() &&
-         std::memcmp(a.rgb.data(), b.rgb.data(), a.rgb.size() * sizeof(float)) == 0 &&
-         a.evals == b.evals && a.flags == b.flags;
-}
 
 TileBuffer render_in_tiles(const Renderer& renderer, const VariantParams& v, int columns,
                            int rows) {
