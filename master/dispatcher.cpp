@@ -4,6 +4,17 @@
 
 namespace solidfarm {
 
+namespace {
+
+// The frames whose measured tiles order a frame's pending ones and let it borrow a cost: the
+// (at most) kFramesBefore frames before it, from this one on.
+constexpr std::size_t kFramesBefore = 3;
+std::size_t first_frame_before(std::size_t frame) {
+  return frame >= kFramesBefore ? frame - kFramesBefore : 0;
+}
+
+}  // namespace
+
 const char* state_name(AttemptState state) {
   switch (state) {
     case AttemptState::in_flight:
@@ -21,18 +32,24 @@ const char* state_name(AttemptState state) {
 }
 
 Dispatcher::Dispatcher(std::uint64_t job, const std::vector<double>& estimate_seconds_per_pixel,
-                       const std::vector<Rect>& tiles)
+                       const std::vector<Rect>& tiles, std::vector<std::uint32_t> families)
     : job_(job),
       estimate_(estimate_seconds_per_pixel),
       slowest_(estimate_seconds_per_pixel.size(), 0.0),
+      family_(std::move(families)),
       rendered_seconds_(estimate_seconds_per_pixel.size(), 0.0),
       rendered_pixels_(estimate_seconds_per_pixel.size(), 0.0),
       tiles_per_variant_(tiles.size()) {
+  if (family_.size() != estimate_.size()) {  // no families given: every variant its own
+    family_.resize(estimate_.size());
+    for (std::size_t v = 0; v < family_.size(); ++v) family_[v] = static_cast<std::uint32_t>(v);
+  }
   tasks_.reserve(estimate_.size() * tiles.size());
   pending_.resize(estimate_.size());
   opened_.assign(estimate_.size(), false);
   ordered_with_.assign(estimate_.size(), 0);
   done_in_frame_.resize(estimate_.size());
+  finished_in_frame_.assign(estimate_.size(), 0);
   for (std::size_t v = 0; v < estimate_.size(); ++v)
     for (std::size_t t = 0; t < tiles.size(); ++t) {
       pending_[v].push_back(tasks_.size());
@@ -97,6 +114,23 @@ double Dispatcher::mean_seconds_per_pixel(std::size_t worker, std::size_t varian
   return 0.0;
 }
 
+bool Dispatcher::informed(std::size_t frame) const {
+  for (std::size_t g = first_frame_before(frame); g < frame; ++g)
+    if (finished_in_frame_[g] == tiles_per_variant_) return true;
+  return false;
+}
+
+double Dispatcher::borrowed_seconds_per_pixel(std::size_t worker, std::size_t variant) const {
+  const std::size_t n = estimate_.size();
+  for (std::size_t step = 1; step < n; ++step)
+    for (const std::size_t u : {variant - step, variant + step}) {  // earlier first; wraps past n
+      if (u >= n || family_[u] != family_[variant] || !(estimate_[u] > 0.0)) continue;
+      const double mean = mean_seconds_per_pixel(worker, u);
+      if (mean > 0.0) return mean * estimate_[variant] / estimate_[u];
+    }
+  return 0.0;
+}
+
 std::optional<std::size_t> Dispatcher::take(std::deque<std::size_t>& queue,
                                             const WorkerRecord& w,
                                             std::optional<std::uint32_t> variant) {
@@ -126,7 +160,7 @@ void Dispatcher::order_by_estimate(std::size_t frame) {
   const auto per_pixel = [&](std::size_t a) {
     return attempts_[a].render_seconds / static_cast<double>(tasks_[attempts_[a].task].rect.area());
   };
-  for (std::size_t g = frame >= 3 ? frame - 3 : 0; g < frame; ++g) {
+  for (std::size_t g = first_frame_before(frame); g < frame; ++g) {
     const std::vector<std::size_t>& done = done_in_frame_[g];
     if (done.empty()) continue;
     double mean = 0.0;
@@ -161,7 +195,7 @@ std::optional<std::size_t> Dispatcher::next_task(const WorkerRecord& w,
   }
   for (; !chosen && current_ < pending_.size(); ++current_) {
     std::size_t measured = 0;
-    for (std::size_t g = current_ >= 3 ? current_ - 3 : 0; g < current_; ++g)
+    for (std::size_t g = first_frame_before(current_); g < current_; ++g)
       measured += done_in_frame_[g].size();
     if (!opened_[current_] || measured != ordered_with_[current_]) {
       order_by_estimate(current_);
@@ -184,6 +218,7 @@ std::size_t Dispatcher::start(std::size_t worker, std::size_t task, double now,
   a.worker = worker;
   a.lease = lease;
   a.dispatch = now;
+  if (a.id.attempt == 0) ++first_dispatches_;
   // The worker renders its tiles one after another: this one waits for those it already holds.
   const double expected = expected_seconds_per_pixel(worker, t.variant) *
                           static_cast<double>(t.rect.area()) *
@@ -193,20 +228,21 @@ std::size_t Dispatcher::start(std::size_t worker, std::size_t task, double now,
   if (!measured) budget = std::min(budget, kMaxFirstDeadlineSeconds);
   a.deadline = now + budget;
   ++t.fresh;
+  t.tries.push_back(attempts_.size());
   attempts_.push_back(a);
   w.held.push_back(attempts_.size() - 1);
   return attempts_.size() - 1;
 }
 
-std::size_t Dispatcher::held_units(std::size_t worker) const {
+double Dispatcher::held_units(std::size_t worker) const {
+  // A lease's attempts sit side by side in `held` (assign_lease starts them one after another, and
+  // answered ones are erased in place), so a lease begins wherever the lease id changes: one pass,
+  // not a search of the earlier ones for each (a peer claiming 4096 threads may hold thousands).
   const std::vector<std::size_t>& held = workers_[worker].held;
-  std::size_t units = 0;
-  for (std::size_t i = 0; i < held.size(); ++i) {
-    bool seen = false;
-    for (std::size_t j = 0; j < i && !seen; ++j)
-      seen = attempts_[held[j]].lease == attempts_[held[i]].lease;
-    units += !seen;
-  }
+  double units = 0.0;
+  for (std::size_t i = 0; i < held.size(); ++i)
+    if (i == 0 || attempts_[held[i]].lease != attempts_[held[i - 1]].lease)
+      units += lease_units(attempts_[held[i]].lease);
   return units;
 }
 
@@ -217,35 +253,56 @@ std::optional<std::size_t> Dispatcher::assign(std::size_t worker, double now) {
 }
 
 std::vector<std::size_t> Dispatcher::assign_lease(std::size_t worker, double now,
-                                                  std::size_t units_elsewhere,
+                                                  double units_elsewhere,
                                                   std::size_t tiles_elsewhere,
                                                   std::size_t max_tiles) {
   std::vector<std::size_t> lease;
   WorkerRecord& w = workers_[worker];
-  if (!w.alive || held_units(worker) + units_elsewhere >= w.capacity()) return lease;
+  if (!w.alive || held_units(worker) + units_elsewhere >= static_cast<double>(w.capacity()))
+    return lease;
   const std::optional<std::size_t> first = next_task(w);
   if (!first) return lease;
   const std::uint64_t id = ++leases_;
+  lease_units_.push_back(1.0);  // a whole unit, unless it is planned short below
   lease.push_back(start(worker, *first, now, tiles_elsewhere, id));
   // Tiles until their estimated cost makes kLeaseSeconds of work: each tile's pixels times its
   // cost relative to its frame times the variant's seconds a pixel of relative cost 1
   // (mean_seconds_per_pixel). A mean, not the slowest tile: by the slowest, a frame of cheap tiles and one dear one goes out in leases of
   // a millisecond and the worker runs dry between them. Before the variant has a measured tile,
-  // one (an estimate from the job alone can be off by 10x).
+  // what a measured variant of its family costs, scaled by their estimates; before any of its
+  // family has one, one tile (an estimate from the job alone can be off by 10x).
   const std::uint32_t variant = tasks_[*first].variant;
-  const double mean = mean_seconds_per_pixel(worker, variant);
+  double mean = mean_seconds_per_pixel(worker, variant);
+  if (!(mean > 0.0) && informed(variant)) mean = borrowed_seconds_per_pixel(worker, variant);
   if (!(mean > 0.0)) return lease;
   const auto seconds = [&](std::size_t task) {
     const Task& t = tasks_[task];
     return mean * relative_weight(t) * static_cast<double>(t.rect.area());
   };
+  // Near the job's end, leases shrink with what is left (guided self-scheduling): at most the
+  // undispatched tiles over the credit of every live worker, so that the last tiles spread over
+  // the workers instead of one worker's lease holding the job's tail.
+  std::size_t credit = 0;
+  for (const WorkerRecord& r : workers_)
+    if (r.alive) credit += r.capacity();
+  const std::size_t left = undispatched() + lease.size();
+  max_tiles = std::min(max_tiles, std::max<std::size_t>(1, (left + credit - 1) / credit));
   double planned = seconds(*first);
+  bool frame_ran_out = false;
   while (lease.size() < max_tiles && planned < kLeaseSeconds) {
     const std::optional<std::size_t> next = next_task(w, variant);
-    if (!next) break;
+    if (!next) {
+      frame_ran_out = true;
+      break;
+    }
     planned += seconds(*next);
     lease.push_back(start(worker, *next, now, tiles_elsewhere, id));
   }
+  // A frame's last lease, planned short because the frame ran out, counts its share of a unit,
+  // for a worker that has shown it returns results; every other lease a whole unit (a peer that
+  // takes and never answers holds kInitialCredit leases, however they are sized).
+  if (frame_ran_out && w.tiles_done > 0)
+    lease_units_.back() = std::clamp(planned / kLeaseSeconds, kMinLeaseUnits, 1.0);
   return lease;
 }
 
@@ -309,6 +366,7 @@ std::optional<std::size_t> Dispatcher::complete(std::size_t worker, const TileRe
   a.evaluations = evaluations;
   tasks_[task].done = true;
   done_in_frame_[id.variant].push_back(index);
+  ++finished_in_frame_[id.variant];
   ++w.tiles_done;
   ++done_;
   // Credit grows with what the worker has shown it returns, up to what it says it can hold.
@@ -324,9 +382,8 @@ std::optional<std::size_t> Dispatcher::complete(std::size_t worker, const TileRe
   own = std::max(own, per_pixel);
   slowest_[id.variant] = std::max(slowest_[id.variant], per_pixel);
   // Any other attempt at the tile still out there is now only late.
-  for (std::size_t other = 0; other < attempts_.size(); ++other)
-    if (attempts_[other].task == task && attempts_[other].state == AttemptState::in_flight &&
-        other != index)
+  for (std::size_t other : tasks_[task].tries)
+    if (attempts_[other].state == AttemptState::in_flight && other != index)
       attempts_[other].state = AttemptState::superseded;
   return index;
 }
@@ -399,6 +456,7 @@ void Dispatcher::restore(std::size_t variant, std::size_t tile) {
   Task& t = tasks_.at(task);
   if (t.done) return;
   t.done = t.restored = true;  // assign() drops it from its frame's pending tiles
+  ++finished_in_frame_[variant];
   ++done_;
   ++restored_;
 }

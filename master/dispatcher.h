@@ -34,6 +34,7 @@ struct Task {
   /// set when its frame is ordered (order_by_estimate), used to size leases.
   double relative_cost = 1.0;
   std::vector<std::string> failed_on;  ///< peers that said they could not render it
+  std::vector<std::size_t> tries;      ///< its attempts (indices into the dispatcher's), in order
 };
 
 enum class AttemptState {
@@ -124,6 +125,9 @@ inline constexpr std::size_t kInitialCredit = 2;
 /// than kMaxLeaseTiles. Credit counts leases.
 inline constexpr double kLeaseSeconds = 0.004;
 inline constexpr std::size_t kMaxLeaseTiles = 16;
+/// The least a lease counts against credit (held_units): a worker of t threads holds at most
+/// (t + 1) / kMinLeaseUnits leases.
+inline constexpr double kMinLeaseUnits = 0.25;
 /// An attempt's deadline: kDeadlineSlack times its expected time, and never less than this.
 inline constexpr double kMinDeadlineSeconds = 5.0;
 inline constexpr double kDeadlineSlack = 4.0;
@@ -136,8 +140,11 @@ class Dispatcher {
   /// The tasks of every variant (variants.size() of them, the reference last when present),
   /// `tiles` each, in dispatch order: variant by variant, row by row. `estimate_seconds_per_pixel`
   /// holds, per variant, the job's own estimate of a pixel's render time (before any is measured).
+  /// `families` (empty, or one per variant) says which variants are alike enough (the same mode)
+  /// that one's measured cost, scaled by the ratio of their estimates, sizes the other's first
+  /// leases (borrowed_seconds_per_pixel).
   Dispatcher(std::uint64_t job, const std::vector<double>& estimate_seconds_per_pixel,
-             const std::vector<Rect>& tiles);
+             const std::vector<Rect>& tiles, std::vector<std::uint32_t> families = {});
 
   /// A READY on a connection: a new worker, or the same connection again (its record is
   /// refreshed). Nothing the READY says identifies it: `peer` is what the master checked.
@@ -149,15 +156,22 @@ class Dispatcher {
   /// (a lease of one tile).
   std::optional<std::size_t> assign(std::size_t worker, double now);
   /// The next lease for `worker` if it has credit and a tile waits: up to `max_tiles` attempts,
-  /// sized by kLeaseSeconds, all in flight. `units_elsewhere` and `tiles_elsewhere` are the leases
-  /// and tiles the worker holds of other jobs on the farm: its credit bounds its leases of all
-  /// jobs, and its tiles ahead of a new one set that one's deadline.
+  /// sized by kLeaseSeconds, all in flight. `units_elsewhere` and `tiles_elsewhere` are the units
+  /// (held_units) and tiles the worker holds of other jobs on the farm: its credit bounds its
+  /// leases of all jobs, and its tiles ahead of a new one set that one's deadline.
   std::vector<std::size_t> assign_lease(std::size_t worker, double now,
-                                        std::size_t units_elsewhere = 0,
+                                        double units_elsewhere = 0.0,
                                         std::size_t tiles_elsewhere = 0,
                                         std::size_t max_tiles = kMaxLeaseTiles);
-  /// The leases `worker` holds (at least one of whose tiles is unanswered): its used credit.
-  std::size_t held_units(std::size_t worker) const;
+  /// The credit `worker` uses: the leases it holds (at least one of whose tiles is unanswered),
+  /// each one unit, except a frame's last lease planned short of kLeaseSeconds because the frame
+  /// ran out of tiles, by a worker that has returned results, which counts its planned seconds
+  /// over kLeaseSeconds, at least kMinLeaseUnits. So a frame's small last lease does not stand
+  /// for a whole unit of work, and the worker's next lease (of the next frame) goes out before it
+  /// runs dry.
+  double held_units(std::size_t worker) const;
+  /// The units lease `lease` counts (held_units).
+  double lease_units(std::uint64_t lease) const { return lease_units_.at(lease - 1); }
   /// Checks a result against the attempt it names. Returns the attempt, now done, or nothing with
   /// `why` saying why it is dropped (unknown, late, from another worker, wrong rectangle, or the
   /// `problem` the master's checks of its pixels found). A wrong rectangle or a problem rejects
@@ -183,6 +197,10 @@ class Dispatcher {
   std::size_t tiles_restored() const { return restored_; }
 
   bool finished() const { return done_ == tasks_.size(); }
+  /// Tiles that wait for a first dispatch, and those waiting to go out again.
+  std::size_t undispatched() const {
+    return tasks_.size() - restored_ - first_dispatches_ + retry_.size();
+  }
   std::size_t tiles_done() const { return done_; }
   std::size_t tile_count() const { return tasks_.size(); }
   std::size_t alive() const;
@@ -196,6 +214,17 @@ class Dispatcher {
   /// worker's; 0 while none is measured. So a frame whose first tile back is its dearest does not
   /// take every other tile for as dear.
   double mean_seconds_per_pixel(std::size_t worker, std::size_t variant) const;
+  /// For a variant with no measured tile: the nearest earlier variant of its family with one (else
+  /// the nearest later), its mean_seconds_per_pixel scaled by the ratio of the two variants' job
+  /// estimates; 0 when no variant of the family is measured. Figure 8's nine point frames are one
+  /// family: without it, each frame's first leases were one tile each, and a worker went dry
+  /// waiting for their round trips (docs/farm.md "Leases").
+  double borrowed_seconds_per_pixel(std::size_t worker, std::size_t variant) const;
+  /// Whether one of the (at most 3) frames before `frame` is finished, so that the order of its
+  /// pending tiles (order_by_estimate) stands on a whole frame's costs. Only then may its first
+  /// leases borrow a cost: a lease sized before that could take the frame's dear tiles in tile
+  /// order (Farm.TilesGoOutDearestFirst).
+  bool informed(std::size_t frame) const;
   /// A tile's relative cost as leases weigh it (never below 1e-3).
   static double relative_weight(const Task& t);
 
@@ -234,6 +263,7 @@ class Dispatcher {
   std::uint64_t job_;
   std::vector<double> estimate_;  ///< per variant, the job's estimate of a pixel's seconds
   std::vector<double> slowest_;   ///< per variant, the slowest pixel any worker returned
+  std::vector<std::uint32_t> family_;  ///< per variant, its family (borrowed_seconds_per_pixel)
   /// Per variant, the render seconds and pixels of every accepted tile (the farm's mean).
   std::vector<double> rendered_seconds_, rendered_pixels_;
   std::vector<Task> tasks_;
@@ -253,7 +283,10 @@ class Dispatcher {
   std::vector<std::size_t> ordered_with_;
   std::size_t current_ = 0;  ///< the first frame with tiles not yet dispatched
   std::uint64_t leases_ = 0;  ///< leases handed out so far
+  std::size_t first_dispatches_ = 0;  ///< tasks dispatched at least once
+  std::vector<double> lease_units_;  ///< per lease (id - 1), the units it counts (held_units)
   std::vector<std::vector<std::size_t>> done_in_frame_;  ///< accepted attempts, per frame
+  std::vector<std::size_t> finished_in_frame_;  ///< per frame, its tiles done (restored ones too)
   std::size_t tiles_per_variant_;
   std::size_t done_ = 0;
   std::size_t restored_ = 0;

@@ -109,6 +109,7 @@ double worst_evaluations_a_pixel(const VariantParams& v) {
 double worst_filter_evaluations(const VariantParams& v) {
   switch (v.mode) {
     case Mode::gauss: {
+      if (v.gauss.cubature == GaussCubature::radon) return kRadonPoints;
       const double points = v.gauss.order * (v.gauss.split_kink ? 2.0 : 1.0);
       return points * points * points;
     }
@@ -134,6 +135,12 @@ std::vector<double> estimate_seconds_per_pixel(const std::vector<const VariantPa
   return e;
 }
 
+std::vector<std::uint32_t> lease_families(const std::vector<const VariantParams*>& variants) {
+  std::vector<std::uint32_t> f;
+  for (const VariantParams* v : variants) f.push_back(static_cast<std::uint32_t>(v->mode));
+  return f;
+}
+
 JobRun::JobRun(std::int64_t id_, Job job_, std::string out_, bool resume)
     : id(id_),
       job(std::move(job_)),
@@ -141,7 +148,7 @@ JobRun::JobRun(std::int64_t id_, Job job_, std::string out_, bool resume)
       hash(job_hash(job.source)),
       job_frame(encode(JobText{hash, job.source})),
       dispatcher(hash, estimate_seconds_per_pixel(variants),
-                 split_into_tiles(job.width, job.height, job.tile)),
+                 split_into_tiles(job.width, job.height, job.tile), lease_families(variants)),
       out(std::move(out_)),
       start(Clock::now()) {
   run.frames.assign(variants.size(), TileBuffer(Rect{0, 0, job.width, job.height}));
@@ -551,7 +558,8 @@ void Farm::dispatch() {
     if (!workers_[i].alive) continue;
     // What the worker holds of every job counts against its one credit (in leases).
     std::vector<std::optional<std::size_t>> in_job(jobs_.size());
-    std::size_t units = 0, tiles = 0;
+    double units = 0.0;
+    std::size_t tiles = 0;
     for (std::size_t j = 0; j < jobs_.size(); ++j) {
       in_job[j] = jobs_[j]->dispatcher.find(workers_[i].peer.identity);
       if (!in_job[j]) continue;
@@ -564,7 +572,8 @@ void Farm::dispatch() {
       Dispatcher& d = job.dispatcher;
       const std::size_t k = *in_job[j];
       for (;;) {
-        const std::size_t mine_units = d.held_units(k), mine_tiles = d.workers()[k].held.size();
+        const double mine_units = d.held_units(k);
+        const std::size_t mine_tiles = d.workers()[k].held.size();
         const std::vector<std::size_t> lease = d.assign_lease(
             k, job.now(), units - mine_units, tiles - mine_tiles, options_.max_lease_tiles);
         if (lease.empty()) break;
@@ -596,7 +605,7 @@ void Farm::dispatch() {
         if (with_job) d.workers()[k].has_job = true;
         ++job.run.messages_sent;
         job.run.requests_sent += lease.size();
-        ++units;
+        units += d.lease_units(d.attempts()[lease.front()].lease);
         tiles += lease.size();
         for (std::size_t n = 0; n < lease.size(); ++n) {
           Attempt& a = d.attempts()[lease[n]];

@@ -63,6 +63,9 @@ double worst_filter_evaluations(const VariantParams& v);
 /// The job's own estimate of a pixel's render time per variant, for deadlines before any tile of
 /// it has come back (docs/farm.md "Deadlines").
 std::vector<double> estimate_seconds_per_pixel(const std::vector<const VariantParams*>& variants);
+/// Per variant, its family for the first leases' sizes (Dispatcher::borrowed_seconds_per_pixel):
+/// its mode, so that a frame's first leases borrow the cost of a measured frame of the same mode.
+std::vector<std::uint32_t> lease_families(const std::vector<const VariantParams*>& variants);
 
 /// What a finished job hands to the images and the report.
 struct FarmRun {

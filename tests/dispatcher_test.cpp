@@ -16,10 +16,11 @@ namespace {
 
 constexpr std::uint64_t kJob = 7;
 
-// Two frames of 16 tiles of 10 x 10 pixels, and one worker of one thread (credit 2).
+// Three frames of 16 tiles of 10 x 10 pixels, and one worker of one thread (credit 2). (Three, so
+// that the first two end well before the job: near its end, leases shrink with what is left.)
 struct OneWorker {
   std::vector<Rect> tiles = split_into_tiles(40, 40, 10);
-  Dispatcher d{kJob, {1e-6, 1e-6}, tiles};
+  Dispatcher d{kJob, {1e-6, 1e-6, 1e-6}, tiles};
   std::size_t w = d.ready(Peer{"id", "worker", ""}, Ready{"host:1", "host", 1}, 0.0);
 
   // Completes `attempt` as a render of `seconds`.
@@ -84,6 +85,109 @@ TEST(Leases, ATilesCostRelativeToItsFrameSizesTheNextFramesLeases) {
   // the cheap tiles cost 0.1 ms each, so the next lease takes the other fifteen (1.5 ms). By the
   // plain mean (3 ms a tile, times their relative cost 0.36: 1.07 ms each) it would take four.
   EXPECT_EQ(f.d.assign_lease(f.w, 0.0).size(), 15u);
+}
+
+// Frames of one family (the same mode): a frame with nothing measured yet borrows a finished
+// frame's cost for its first leases, scaled by their estimates; without a family, or before a
+// frame before it is finished, its first lease is one tile.
+TEST(Leases, AFrameBorrowsTheCostOfAFinishedFrameOfItsFamily) {
+  const std::vector<Rect> tiles = split_into_tiles(40, 40, 10);
+  for (const bool family : {true, false}) {
+    SCOPED_TRACE(family ? "one family" : "no families");
+    // Frame 1's estimate is twice frame 0's: it borrows 0.25 ms x 2 a tile, 8 tiles to 4 ms.
+    Dispatcher d{kJob, {1e-6, 2e-6}, tiles,
+                 family ? std::vector<std::uint32_t>{0, 0} : std::vector<std::uint32_t>{}};
+    const std::size_t w = d.ready(Peer{"id", "worker", ""}, Ready{"host:1", "host", 1}, 0.0);
+    const auto finish = [&](std::size_t attempt) {
+      const Attempt& a = d.attempts()[attempt];
+      TileResult r;
+      r.id = a.id;
+      r.tile = TileBuffer(tiles[a.id.tile]);
+      r.tile.seconds = 2.5e-4;
+      std::string why;
+      ASSERT_TRUE(d.complete(w, r, "", 1.0, why)) << why;
+    };
+    // All of frame 0 but its last tile, lease by lease.
+    std::vector<std::size_t> frame0;
+    while (frame0.size() < tiles.size() - 1) {
+      const std::vector<std::size_t> lease = d.assign_lease(w, 0.0, 0.0, 0, 1);
+      ASSERT_EQ(lease.size(), 1u);
+      finish(lease.front());
+      frame0.push_back(lease.front());
+    }
+    const std::vector<std::size_t> last = d.assign_lease(w, 0.0, 0.0, 0, 1);
+    ASSERT_EQ(d.attempts()[last.front()].id.variant, 0u);
+    // Frame 0 is not finished: frame 1's first lease is one tile whatever the family.
+    const std::vector<std::size_t> early = d.assign_lease(w, 0.0);
+    ASSERT_EQ(early.size(), 1u);
+    EXPECT_EQ(d.attempts()[early.front()].id.variant, 1u);
+    finish(last.front());
+    EXPECT_DOUBLE_EQ(d.borrowed_seconds_per_pixel(w, 1), family ? 2.5e-4 / 100 * 2 : 0.0);
+    EXPECT_EQ(d.assign_lease(w, 0.0).size(), family ? 8u : 1u);
+  }
+}
+
+// Near the job's end a lease takes at most the tiles left over the live workers' credit, so that
+// the last tiles spread over the workers (guided self-scheduling).
+TEST(Leases, NearTheJobsEndLeasesShrinkWithWhatIsLeft) {
+  const std::vector<Rect> tiles = split_into_tiles(40, 40, 10);
+  Dispatcher d{kJob, {1e-6}, tiles};  // one frame of 16 tiles
+  const std::size_t a = d.ready(Peer{"a", "a", ""}, Ready{"a:1", "a", 1}, 0.0);
+  const std::size_t b = d.ready(Peer{"b", "b", ""}, Ready{"b:1", "b", 1}, 0.0);
+  const auto finish = [&](std::size_t worker, const std::vector<std::size_t>& lease) {
+    for (std::size_t attempt : lease) {
+      const Attempt& at = d.attempts()[attempt];
+      TileResult r;
+      r.id = at.id;
+      r.tile = TileBuffer(tiles[at.id.tile]);
+      r.tile.seconds = 1e-6;  // nearly free: by cost alone a lease would take every tile left
+      std::string why;
+      ASSERT_TRUE(d.complete(worker, r, "", 1.0, why)) << why;
+    }
+  };
+  finish(a, d.assign_lease(a, 0.0));  // one tile: nothing measured yet
+  // From here every lease is sized by the measured (tiny) cost, so the rule alone bounds it, with
+  // the credit of both workers 2 + 2: 15 left, ceil(15 / 4) = 4; then 11: 3; 8: 2; 6: 2; 4: 1.
+  const std::vector<std::size_t> b0 = d.assign_lease(b, 0.0);
+  EXPECT_EQ(b0.size(), 4u);
+  finish(b, b0);
+  const std::vector<std::size_t> a1 = d.assign_lease(a, 0.0), b1 = d.assign_lease(b, 0.0);
+  const std::vector<std::size_t> a2 = d.assign_lease(a, 0.0), b2 = d.assign_lease(b, 0.0);
+  EXPECT_EQ(a1.size(), 3u);
+  EXPECT_EQ(b1.size(), 2u);
+  EXPECT_EQ(a2.size(), 2u);
+  EXPECT_EQ(b2.size(), 1u);
+  EXPECT_EQ(d.undispatched(), 3u);
+  finish(a, a1);
+  EXPECT_EQ(d.assign_lease(a, 0.0).size(), 1u);  // 3 left: one tile a lease
+  EXPECT_EQ(d.undispatched(), 2u);
+}
+
+// A frame's last lease, cut short because the frame ran out of tiles, counts its planned share of
+// a unit of credit, so that the next frame's first lease goes out beside it.
+TEST(Leases, AFramesShortLastLeaseCountsItsShareOfCredit) {
+  OneWorker f;
+  f.finish(f.d.assign_lease(f.w, 0.0).front(), 1e-3);  // 1 ms a tile: leases of 4 tiles
+  std::vector<std::vector<std::size_t>> leases;
+  leases.push_back(f.d.assign_lease(f.w, 0.0));
+  leases.push_back(f.d.assign_lease(f.w, 0.0));
+  ASSERT_EQ(leases[0].size(), 4u);
+  ASSERT_EQ(leases[1].size(), 4u);
+  EXPECT_TRUE(f.d.assign_lease(f.w, 0.0).empty()) << "two whole units held";
+  for (std::size_t a : leases[0]) f.finish(a, 1e-3);
+  leases.push_back(f.d.assign_lease(f.w, 0.0));  // tiles 9-12
+  ASSERT_EQ(leases[2].size(), 4u);
+  for (std::size_t a : leases[1]) f.finish(a, 1e-3);
+  const std::vector<std::size_t> short_last = f.d.assign_lease(f.w, 0.0);  // tiles 13-15
+  ASSERT_EQ(short_last.size(), 3u);
+  EXPECT_DOUBLE_EQ(f.d.lease_units(f.d.attempts()[short_last.front()].lease), 0.75);
+  EXPECT_DOUBLE_EQ(f.d.held_units(f.w), 1.75);
+  // Room for one more: the next frame's first tile (nothing of frame 1 measured: one tile).
+  const std::vector<std::size_t> next = f.d.assign_lease(f.w, 0.0);
+  ASSERT_EQ(next.size(), 1u);
+  EXPECT_EQ(f.d.attempts()[next.front()].id.variant, 1u);
+  EXPECT_DOUBLE_EQ(f.d.lease_units(f.d.attempts()[next.front()].lease), 1.0);
+  EXPECT_TRUE(f.d.assign_lease(f.w, 0.0).empty()) << "2.75 units held";
 }
 
 }  // namespace
