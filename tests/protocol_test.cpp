@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <array>
 #include <bit>
 #include <filesystem>
 #include <fstream>
@@ -13,6 +14,8 @@
 #include <random>
 
 #include <msgpack.hpp>
+
+#include "tests/tile_bits.h"
 
 namespace solidfarm {
 namespace {
@@ -226,12 +229,12 @@ TEST(Protocol, DropsUnknownTypeAndWrongArity) {
   })));
 }
 
-// A result of sample_result's rectangle whose three planes have the given lengths in bytes, with
-// the schema's arity, so that only the lengths can be wrong.
-std::string result_with_planes(std::size_t rgb, std::size_t evals, std::size_t flags) {
+// A result of sample_result's attempt and rectangle with the given binary fields (repeats, rgb,
+// evals, flags) as they are, with the schema's arity, so that only the fields can be wrong.
+std::string result_with_fields(const std::array<std::string, 4>& fields) {
   const TileResult good = sample_result();
   return packed([&](auto& pk) {
-    pk.pack_array(2 + 4 + 4 + 7);
+    pk.pack_array(2 + 4 + 4 + 8);
     pk.pack(kProtocolVersion);
     pk.pack(std::uint8_t{4});
     pk.pack(good.id.job);
@@ -242,13 +245,18 @@ std::string result_with_planes(std::size_t rgb, std::size_t evals, std::size_t f
     pk.pack(good.tile.rect.y0);
     pk.pack(good.tile.rect.x1);
     pk.pack(good.tile.rect.y1);
-    for (const std::size_t n : {rgb, evals, flags}) {
-      const std::string zeros(n, '\0');
-      pk.pack_bin(static_cast<std::uint32_t>(n));
-      pk.pack_bin_body(zeros.data(), static_cast<std::uint32_t>(n));
+    for (const std::string& field : fields) {
+      pk.pack_bin(static_cast<std::uint32_t>(field.size()));
+      pk.pack_bin_body(field.data(), static_cast<std::uint32_t>(field.size()));
     }
     for (int k = 0; k < 4; ++k) pk.pack(0.5);
   });
+}
+
+// The same with no repeats (every pixel's colour) and planes of the given lengths in bytes.
+std::string result_with_planes(std::size_t rgb, std::size_t evals, std::size_t flags) {
+  return result_with_fields(
+      {std::string(), std::string(rgb, '\0'), std::string(evals, '\0'), std::string(flags, '\0')});
 }
 
 TEST(Protocol, DropsPixelsThatDisagreeWithTheRectangle) {
@@ -271,6 +279,55 @@ TEST(Protocol, DropsPixelsThatDisagreeWithTheRectangle) {
     EXPECT_FALSE(decode(result_with_planes(b[0], b[1], b[2]), error).has_value())
         << b[0] << " " << b[1] << " " << b[2];
     EXPECT_NE(error.find("wrong length"), std::string::npos) << error;
+  }
+}
+
+// Version 5: a pixel whose colour has the bits of the one before it travels as a bit. A background
+// tile is a bit a pixel and one colour; a tile of distinct colours is sent whole; -0 and +0, or
+// two NaNs of different bits, are not repeats of each other; and a malformed mask is dropped.
+TEST(Protocol, RepeatedColoursTravelAsABitAPixel) {
+  TileResult m = sample_result();  // 5 x 3 pixels, all colours distinct
+  const std::size_t pixels = m.tile.evals.size();
+  const std::size_t whole = encode(m).size();
+  EXPECT_EQ(round_trip(m).tile.rgb, m.tile.rgb);
+  // Every pixel the colour of the first: one colour and 2 bytes of bits instead of 15 colours.
+  TileResult flat = m;
+  for (std::size_t i = 3; i < flat.tile.rgb.size(); ++i) flat.tile.rgb[i] = flat.tile.rgb[i % 3];
+  EXPECT_EQ(encode(flat).size(), whole - 12 * (pixels - 1) + 2);
+  EXPECT_TRUE(same_floats(round_trip(flat).tile.rgb, flat.tile.rgb));
+  // Runs broken by one pixel of another colour, and -0 beside +0 (equal, but other bits).
+  TileResult runs = flat;
+  runs.tile.rgb[3 * 7] = 0.25f;
+  runs.tile.rgb[3 * 11 + 1] = -0.0f;
+  runs.tile.rgb[3 * 12 + 1] = 0.0f;
+  const TileResult back = round_trip(runs);
+  EXPECT_TRUE(same_floats(back.tile.rgb, runs.tile.rgb));
+  EXPECT_TRUE(std::signbit(back.tile.rgb[3 * 11 + 1]));
+  EXPECT_FALSE(std::signbit(back.tile.rgb[3 * 12 + 1]));
+  // One repeat saves 12 bytes and costs 2: sent; none: the field stays empty.
+  TileResult one = m;
+  std::copy_n(&one.tile.rgb[0], 3, &one.tile.rgb[3]);
+  EXPECT_EQ(encode(one).size(), whole - 12 + 2);
+  EXPECT_TRUE(same_floats(round_trip(one).tile.rgb, one.tile.rgb));
+
+  // Malformed masks, each with an rgb field of the length its bits ask for.
+  const auto with_mask = [&](const std::string& mask, std::size_t colours) {
+    return result_with_fields(
+        {mask, std::string(12 * colours, '\0'), std::string(pixels, '\1'), std::string()});
+  };
+  std::string error;
+  ASSERT_TRUE(decode(with_mask(std::string("\x02\x00", 2), pixels - 1), error)) << error;
+  const std::pair<std::string, std::size_t> bad[] = {
+      {std::string("\x01\x00", 2), pixels - 1},  // the first pixel has none before it
+      {std::string("\x00\x80", 2), pixels - 1},  // bit 15: past the 15th pixel
+      {std::string("\x02", 1), pixels - 1},       // a byte short
+      {std::string("\x02\x00\x00", 3), pixels - 1},
+      {std::string("\x02\x00", 2), pixels},      // colours for a pixel its bit says repeats
+      {std::string("\x06\x00", 2), pixels - 1}};
+  for (const auto& [mask, colours] : bad) {
+    EXPECT_FALSE(decode(with_mask(mask, colours), error).has_value())
+        << int(static_cast<unsigned char>(mask[0])) << " " << mask.size() << " " << colours;
+    EXPECT_NE(error.find("repeats"), std::string::npos) << error;
   }
 }
 

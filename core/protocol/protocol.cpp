@@ -85,6 +85,40 @@ void pack_counts(Packer& pk, const std::vector<std::uint32_t>& evals) {
     pack_bytes(pk, evals);
 }
 
+// A result's colours: `repeats`, a bit a pixel set where the pixel's three floats have the bits of
+// the pixel before it (raster order in the tile; bit i of byte i / 8), then the colours of the
+// pixels whose bit is clear. When the bits would save nothing, `repeats` is empty and every
+// colour goes. Exact: a repeated pixel is a copy of the bits.
+void pack_colours(Packer& pk, const std::vector<float>& rgb) {
+  const std::size_t n = rgb.size() / 3;
+  std::vector<std::uint8_t> repeats((n + 7) / 8, 0);
+  std::size_t repeated = 0;
+  for (std::size_t i = 1; i < n; ++i)
+    if (std::memcmp(&rgb[3 * i], &rgb[3 * (i - 1)], 3 * sizeof(float)) == 0) {
+      repeats[i / 8] |= static_cast<std::uint8_t>(1u << (i % 8));
+      ++repeated;
+    }
+  if (repeated * 3 * sizeof(float) <= repeats.size()) {
+    pk.pack_bin(0);
+    pack_bytes(pk, rgb);
+    return;
+  }
+  pack_bytes(pk, repeats);
+  const auto size = static_cast<std::uint32_t>((n - repeated) * 3 * sizeof(float));
+  pk.pack_bin(size);
+  for (std::size_t i = 0; i < n;) {  // runs of pixels that are not repeats, one write each
+    if (repeats[i / 8] >> (i % 8) & 1u) {
+      ++i;
+      continue;
+    }
+    std::size_t end = i + 1;
+    while (end < n && !(repeats[end / 8] >> (end % 8) & 1u)) ++end;
+    pk.pack_bin_body(reinterpret_cast<const char*>(&rgb[3 * i]),
+                     static_cast<std::uint32_t>((end - i) * 3 * sizeof(float)));
+    i = end;
+  }
+}
+
 // A result's flags, or an empty field when every pixel's are 0 (most tiles).
 void pack_flags(Packer& pk, const std::vector<std::uint8_t>& flags) {
   if (std::all_of(flags.begin(), flags.end(), [](std::uint8_t f) { return f == 0; }))
@@ -145,10 +179,10 @@ struct Encoder {
     pack_rect(pk, m.rect);
   }
   void operator()(const TileResult& m) const {
-    pack_header(pk, Type::result, kAttemptFields + kRectFields + 7);
+    pack_header(pk, Type::result, kAttemptFields + kRectFields + 8);
     pack_attempt(pk, m.id);
     pack_rect(pk, m.tile.rect);
-    pack_bytes(pk, m.tile.rgb);
+    pack_colours(pk, m.tile.rgb);
     pack_counts(pk, m.tile.evals);
     pack_flags(pk, m.tile.flags);
     pack_seconds(out, m.tile.seconds);
@@ -287,6 +321,41 @@ class Fields {
           fmt_field(name, "has the wrong length for the rectangle (1, 2 or 4 bytes a pixel)")};
   }
 
+  /// Colours (`out` already sized from the rectangle) from `repeats` and `rgb` (pack_colours):
+  /// with no repeats, every pixel's; else a bit a pixel, the first pixel's clear and no bit past
+  /// the last set, and the colours of the pixels whose bit is clear.
+  void colours(std::vector<float>& out) {
+    const msgpack::object& r = next("repeats");
+    if (r.type != msgpack::type::BIN) throw Malformed{fmt_field("repeats", "is not binary")};
+    if (r.via.bin.size == 0) {
+      bytes("rgb", out);
+      return;
+    }
+    const std::size_t n = out.size() / 3;
+    const auto* bits = reinterpret_cast<const std::uint8_t*>(r.via.bin.ptr);
+    if (r.via.bin.size != (n + 7) / 8)
+      throw Malformed{
+          fmt_field("repeats", "has the wrong length for the rectangle (0 or a bit a pixel)")};
+    if ((bits[0] & 1u) || (n % 8 && bits[n / 8] >> (n % 8)))
+      throw Malformed{
+          fmt_field("repeats", "marks a pixel that has none before it, or none at all")};
+    std::size_t repeated = 0;
+    for (std::size_t b = 0; b < r.via.bin.size; ++b) repeated += std::popcount(bits[b]);
+    const msgpack::object& o = next("rgb");
+    if (o.type != msgpack::type::BIN) throw Malformed{fmt_field("rgb", "is not binary")};
+    if (o.via.bin.size != (n - repeated) * 3 * sizeof(float))
+      throw Malformed{fmt_field("rgb", "has the wrong length for the pixels its repeats leave")};
+    const char* next_colour = o.via.bin.ptr;
+    for (std::size_t i = 0; i < n; ++i) {
+      if (bits[i / 8] >> (i % 8) & 1u) {
+        std::memcpy(&out[3 * i], &out[3 * (i - 1)], 3 * sizeof(float));
+      } else {
+        std::memcpy(&out[3 * i], next_colour, 3 * sizeof(float));
+        next_colour += 3 * sizeof(float);
+      }
+    }
+  }
+
   /// Flags (`out` already sized and zero): empty when every pixel's are 0, else a byte a pixel.
   void flags(std::string_view name, std::vector<std::uint8_t>& out) {
     const msgpack::object& o = next(name);
@@ -352,7 +421,7 @@ constexpr std::uint32_t arity(Type type) {
     case Type::tile:
       return kAttemptFields + kRectFields;
     case Type::result:
-      return kAttemptFields + kRectFields + 7;
+      return kAttemptFields + kRectFields + 8;
     case Type::heartbeat:
       return 0;
     case Type::goodbye:
@@ -401,7 +470,7 @@ Message decode_body(Type type, Fields& f) {
       m.tile.rgb.resize(3 * pixels);
       m.tile.evals.resize(pixels);
       m.tile.flags.assign(pixels, 0);
-      f.bytes("rgb", m.tile.rgb);
+      f.colours(m.tile.rgb);
       f.counts("evals", m.tile.evals);
       f.flags("flags", m.tile.flags);
       m.tile.seconds = f.seconds("render_seconds");

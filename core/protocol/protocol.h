@@ -25,7 +25,11 @@ namespace solidfarm {
 /// 4: a result's evaluation counts in the narrowest of 1, 2 or 4 bytes a pixel that holds the
 ///    tile's largest (the width told by the field's length), and its flags as an empty field when
 ///    every pixel's are 0: 13 bytes a pixel for point and Gauss tiles instead of 17.
-inline constexpr std::uint32_t kProtocolVersion = 4;
+/// 5: a result's `repeats`, a bit a pixel (the tile's raster order, least significant bit first)
+///    set where the pixel's colour has the bits of the pixel before it, whose colour `rgb` then
+///    leaves out; empty when that would save nothing. A background tile is 1/8 byte a pixel of
+///    colour instead of 12 (docs/farm.md "Leases").
+inline constexpr std::uint32_t kProtocolVersion = 5;
 
 /// The most frames (each one protocol message) in one ZeroMQ message: a lease's job text and tile
 /// requests, or a worker's batch of results. A message with more is dropped whole.
