@@ -5,6 +5,8 @@
 
 #include <gtest/gtest.h>
 
+#include <functional>
+
 #include <cmath>
 #include <limits>
 #include <string>
@@ -128,6 +130,46 @@ TEST(TileCheck, RefusesEachKindOfImpossiblePixel) {
   EXPECT_NE(check_tile(t.job, resolving, g), "");
   g.evals[centre] = 2001;
   EXPECT_NE(check_tile(t.job, resolving, g), "");
+}
+
+// The check takes a whole tile at once where it can (a pass without a branch a pixel) and goes
+// pixel by pixel only to name what it refuses: spoiling any one pixel of any variant's tile, in
+// any of these ways, is refused, and the message names that pixel.
+TEST(TileCheck, EveryPixelOfATileIsChecked) {
+  const Tiny t;
+  for (std::size_t v = 0; v < t.job.variants.size(); ++v) {
+    const VariantParams& variant = t.job.variants[v];
+    SCOPED_TRACE(variant.name);
+    const TileBuffer good = t.render(v);
+    ASSERT_EQ(check_tile(t.job, variant, good), "");
+    constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
+    constexpr float kInfinity = std::numeric_limits<float>::infinity();
+    const std::vector<std::function<void(TileBuffer&, std::size_t)>> spoils = {
+        [](TileBuffer& b, std::size_t i) { b.rgb[3 * i + 1] = kNaN; },
+        [](TileBuffer& b, std::size_t i) { b.rgb[3 * i + 2] = kInfinity; },
+        [](TileBuffer& b, std::size_t i) { b.rgb[3 * i] = -kInfinity; },
+        [](TileBuffer& b, std::size_t i) { b.rgb[3 * i] = 1e6f; },
+        [](TileBuffer& b, std::size_t i) { b.evals[i] = UINT32_MAX; },
+        [](TileBuffer& b, std::size_t i) { b.flags[i] = 0x80; },
+    };
+    for (std::size_t i = 0; i < good.evals.size(); ++i) {
+      const std::string pixel =
+          "pixel (" + std::to_string(i % 8) + ", " + std::to_string(i / 8) + ")";
+      for (std::size_t k = 0; k < spoils.size(); ++k) {
+        TileBuffer bad = good;
+        spoils[k](bad, i);
+        const std::string why = check_tile(t.job, variant, bad);
+        EXPECT_EQ(why.rfind(pixel, 0), 0u) << "spoil " << k << " at " << pixel << ": " << why;
+      }
+      // A textured pixel's count one more than it spent is not one its rule spends (Gauss: no
+      // other node count; the others: past their bound for point, within it for the rest).
+      if (good.evals[i] > 0 && (variant.mode == Mode::gauss || variant.mode == Mode::point)) {
+        TileBuffer bad = good;
+        ++bad.evals[i];
+        EXPECT_EQ(check_tile(t.job, variant, bad).rfind(pixel, 0), 0u) << pixel;
+      }
+    }
+  }
 }
 
 }  // namespace

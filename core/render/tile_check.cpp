@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <limits>
 
 #include "core/quadrature/cubature.h"
 #include "core/quadrature/quadrature.h"
@@ -61,6 +62,7 @@ Allowed allowed(const VariantParams& v) {
     case Mode::clamp:
       return {1, 1, bounded};
     case Mode::gauss: {
+      if (v.gauss.cubature == GaussCubature::radon) return {kRadonPoints, kRadonPoints, bounded};
       // The paper's kernels always spend n^3; a flat pixel kernel n^2 (its w nodes would coincide).
       const bool pixel = v.kernel == KernelKind::pixel;
       Allowed a{pixel && flat ? points * points : points * points * points,
@@ -127,6 +129,37 @@ std::string at(const TileBuffer& tile, std::size_t i) {
 
 }  // namespace
 
+// The whole tile at once, without a branch a pixel: true only if check_tile's loop below would
+// accept every pixel, for a tile without edge pixels and with counts that a range or Gauss's node
+// counts bound (the octave mode's composite counts go to the loop). Comparisons that a NaN fails
+// reject it, as do infinities, since the bounds are finite floats. False says nothing: the loop
+// decides and names the pixel. `TileCheck.EveryPixelOfATileIsChecked` holds it to that.
+bool tile_plainly_fine(const TileBuffer& tile, const Allowed& a, double low, double high) {
+  if (a.counts == Allowed::Counts::octave) return false;
+  std::uint8_t flags = 0;
+  for (const std::uint8_t f : tile.flags) flags |= f;
+  if (flags & (kEdgeSampled | ~a.flags)) return false;
+  // A float is at least `low` exactly when it is at least the least float not below it (and at
+  // most `high` when at most the greatest float not above it): the same test, in float lanes.
+  constexpr float kInfinity = std::numeric_limits<float>::infinity();
+  float lowf = static_cast<float>(low), highf = static_cast<float>(high);
+  if (static_cast<double>(lowf) < low) lowf = std::nextafter(lowf, kInfinity);
+  if (static_cast<double>(highf) > high) highf = std::nextafter(highf, -kInfinity);
+  if (!std::isfinite(lowf) || !std::isfinite(highf)) return false;  // a background past float
+  unsigned outside = 0;
+  for (const float value : tile.rgb) outside |= !((value >= lowf) & (value <= highf));
+  if (outside) return false;
+  const std::uint32_t n = a.points;
+  const std::uint32_t square = a.flat ? n * n : 0, cube = a.solid ? n * n * n : 0;
+  unsigned wrong = 0;
+  if (a.counts == Allowed::Counts::range)
+    for (const std::uint32_t e : tile.evals) wrong |= (e != 0) & ((e < a.fewest) | (e > a.most));
+  else
+    for (const std::uint32_t e : tile.evals)
+      wrong |= (e != 0) & (((e != cube) & (e != square)) | (e < a.fewest) | (e > a.most));
+  return wrong == 0;
+}
+
 std::string check_tile(const Job& job, const VariantParams& variant, const TileBuffer& tile) {
   const std::size_t pixels = static_cast<std::size_t>(std::max(0L, tile.rect.area()));
   if (tile.rgb.size() != 3 * pixels || tile.evals.size() != pixels || tile.flags.size() != pixels)
@@ -137,6 +170,7 @@ std::string check_tile(const Job& job, const VariantParams& variant, const TileB
   const double least_value = -spread * brightest;
   const double most_value = std::max(1.0, spread) * brightest;
   const Allowed a = allowed(variant);
+  if (tile_plainly_fine(tile, a, least_value, most_value)) return {};
   for (std::size_t i = 0; i < pixels; ++i) {
     // An edge pixel is a mean of shaded samples, whatever the variant's rule: within [0, the
     // brightest].
