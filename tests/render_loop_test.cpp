@@ -5,6 +5,7 @@
 #include <poll.h>
 
 #include <string>
+#include <thread>
 #include <variant>
 #include <vector>
 
@@ -78,6 +79,27 @@ TEST(RenderLoop, ALeasesResultsAreHandedOverAtItsLastTileNotHeldForTheNext) {
     rest += more.size();
   }
   EXPECT_EQ(rest, 3u);
+}
+
+// The socket thread queues a lease frame by frame; a tile that renders before the next frame is
+// queued must not send the lease in pieces: the render thread waits for the rest of the lease
+// (within kMaxResultHoldSeconds, 5 ms) before it hands over. Here the lease's first tile is queued
+// 0.2 ms before the other two, time enough to render it (an 8 x 8 point tile); the render loop
+// before this rule handed it over alone every time (50 of 50 runs with a 1 ms gap).
+TEST(RenderLoop, ALeaseQueuedSlowerThanItRendersStillGoesBackWhole) {
+  RenderLoop loop(1);
+  const std::uint64_t hash = job_hash(kJob);
+  loop.submit(1, JobText{hash, kJob});
+  loop.submit(1, TileRequest{{hash, 0, 9, 0}, Rect{0, 0, 8, 8}}, std::chrono::steady_clock::now(),
+              /*ends_lease=*/true);
+  ASSERT_EQ(next_hand_over(loop).size(), 1u) << "the job is loaded, its first lease back";
+  for (std::uint32_t t = 0; t < 3; ++t) {
+    const int x = 8 * static_cast<int>(t);
+    loop.submit(1, TileRequest{{hash, 0, t, 0}, Rect{x, 24, x + 8, 32}},
+                std::chrono::steady_clock::now(), /*ends_lease=*/t == 2);
+    if (t == 0) std::this_thread::sleep_for(std::chrono::microseconds(200));
+  }
+  EXPECT_EQ(next_hand_over(loop).size(), 3u) << "the lease's three results, in one hand-over";
 }
 
 }  // namespace

@@ -176,12 +176,23 @@ void RenderLoop::run() {
   tbb::task_arena arena(threads_);
   ThreadClocks clocks(arena);
   clocks_ = &clocks;
+  // Whether the last tile rendered was not its lease's last: the socket thread is still queueing
+  // the rest of its message, frame by frame.
+  bool mid_lease = false;
   for (;;) {
     Item item;
     {
       std::unique_lock lock(mutex_);
+      if (queue_.empty() && !held_.empty() && mid_lease) {
+        // The lease's other tiles are on their way: wait for them up to the hold bound, so that a
+        // render faster than the socket thread's queueing does not send the lease in pieces.
+        const auto bound = oldest_ + std::chrono::duration_cast<Clock::duration>(
+                                         std::chrono::duration<double>(kMaxResultHoldSeconds));
+        wanted_.wait_until(lock, bound, [&] { return stopping_ || !queue_.empty(); });
+      }
       if (queue_.empty() && !held_.empty()) {
-        // Nothing left to wait for (a reconnect dropped the queue): what is held goes now.
+        // Nothing left to wait for (the lease ended, or a reconnect dropped the queue): what is
+        // held goes now.
         lock.unlock();
         release_held();
         lock.lock();
@@ -200,15 +211,12 @@ void RenderLoop::run() {
     if (held_.empty()) oldest_ = now;
     const bool urgent = !done.outcome.error.empty();
     held_.push_back(std::move(done));
-    // Hand over when a lease is done or nothing more is queued, or when the oldest result would
-    // wait past kMaxResultHoldSeconds for another tile as long as this one.
+    // Hand over when a lease is done, or when the oldest result would wait past
+    // kMaxResultHoldSeconds for another tile as long as this one; with nothing queued mid-lease,
+    // the top of the loop waits for the rest of the lease within the same bound.
     const double held = seconds_between(oldest_, now) + seconds_between(began, now);
-    bool idle = false;
-    {
-      std::lock_guard lock(mutex_);
-      idle = queue_.empty();
-    }
-    if (urgent || item.ends_lease || idle || held >= kMaxResultHoldSeconds) release_held();
+    mid_lease = std::holds_alternative<TileRequest>(item.request) && !item.ends_lease;
+    if (urgent || !mid_lease || held >= kMaxResultHoldSeconds) release_held();
   }
 }
 

@@ -34,9 +34,11 @@ inline constexpr std::size_t kMaxKeptJobTexts = 32;
 /// A finished tile waits at most this long for the tiles after it, so that a lease's results go
 /// back in few messages (one wake-up of the socket thread and one send for several): the render
 /// thread wakes the socket thread when a lease's last tile is done (the master then has the
-/// lease's credit back while the next lease renders), when nothing more is queued, or when the
-/// oldest result waiting would pass this bound before the next tile could finish (judged by the
-/// last tile's time).
+/// lease's credit back while the next lease renders), or when the oldest result waiting would pass
+/// this bound before the next tile could finish (judged by the last tile's time). With nothing
+/// queued in the middle of a lease (the socket thread still queueing its frames) it waits for the
+/// rest up to this bound; with nothing queued otherwise (a reconnect dropped the queue) it hands
+/// over at once.
 inline constexpr double kMaxResultHoldSeconds = 0.005;
 
 class RenderLoop {
