@@ -77,6 +77,35 @@ TEST(Composite, GaussOverAFlatBoxIsTheCompositeRuleBitForBit) {
       }
 }
 
+// The octave mode takes integrate_gauss_flat where is_flat_gauss says the composite rule is it:
+// for every panel count that composite_axis turns into the tabulated axis, the same bits and
+// nodes; and the predicate says no for more panels, or a w that is not flat.
+TEST(Composite, IsFlatGaussExactlyWhereTheCompositeRuleIsGaussFlat) {
+  for (const Weight weight : kWeights)
+    for (const bool split : {false, true})
+      for (int order = 1; order <= kMaxGaussOrder; ++order) {
+        const GaussParams params{order, split};
+        for (const double panels : {0.25, 1.0, 1.5, 2.0, 2.5}) {
+          Panels3 p;
+          p.panels = {panels, split ? 2.0 : 1.0, 1.0};
+          p.flat[2] = true;
+          const bool one = panels <= (split ? 2.0 : 1.0);
+          ASSERT_EQ(is_flat_gauss(params, p), one) << panels << " " << split;
+          if (!one) continue;
+          std::vector<Vec3> seen_a, seen_b;
+          Integrand a{[&](const Vec3& q) { seen_a.push_back(q); return wavy(q); }};
+          Integrand b{[&](const Vec3& q) { seen_b.push_back(q); return wavy(q); }};
+          const QuadratureResult composite = integrate_composite(a, weight, params, p);
+          const QuadratureResult direct = integrate_gauss_flat(b, weight, params);
+          EXPECT_TRUE(same_bits(composite.value, direct.value)) << order << " " << panels;
+          ASSERT_EQ(seen_a.size(), seen_b.size());
+          EXPECT_EQ(std::memcmp(seen_a.data(), seen_b.data(), seen_a.size() * sizeof(Vec3)), 0);
+        }
+        Panels3 solid;  // w not flat: never
+        EXPECT_FALSE(is_flat_gauss(params, solid));
+      }
+}
+
 // A flat axis gets one node: for a box of zero depth, whose w nodes would all be one point, the
 // n x n rule gives what the n x n x n rule gives, to rounding, with n times fewer nodes.
 TEST(Composite, AFlatAxisIsOneNodeAndChangesNothingButTheCount) {

@@ -29,6 +29,12 @@ int composite_axis_nodes(const GaussParams& params, double panels, bool flat) {
   return params.order * composite_pieces(panels, params.split_kink);
 }
 
+bool is_flat_gauss(const GaussParams& params, const Panels3& p) {
+  const double one = params.split_kink ? 2.0 : 1.0;  // composite_axis's tabulated case
+  return !p.flat[0] && !p.flat[1] && p.flat[2] && checked_panels(p.panels[0]) <= one &&
+         checked_panels(p.panels[1]) <= one;
+}
+
 long composite_nodes(const GaussParams& params, const Panels3& p) {
   long n = 1;
   for (int k = 0; k < 3; ++k) n *= composite_axis_nodes(params, p.panels[k], p.flat[k]);

@@ -587,7 +587,12 @@ double octave_kept_weight(double replacement_error, double tolerance) {
 
 double octave_resolved_weight(double wavelengths, double order) {
   if (!(wavelengths > 0.0)) return 1.0;
-  const double x = std::clamp(0.5 * (1.0 - std::log2(wavelengths / order)), 0.0, 1.0);
+  // Outside the band the smoothstep is flat: the logarithm only inside it (log2 is exact at the
+  // band's ends, 1/2 and 2, so the values are the same).
+  const double ratio = wavelengths / order;
+  if (ratio >= 2.0) return 0.0;
+  if (ratio <= 0.5) return 1.0;
+  const double x = std::clamp(0.5 * (1.0 - std::log2(ratio)), 0.0, 1.0);
   return x * x * (3.0 - 2.0 * x);
 }
 
