@@ -4,6 +4,11 @@
     /usr/bin/python3 bench/tradeoff_measures.py DIR            # fronts, and the block's edge mask
     /usr/bin/python3 bench/tradeoff_measures.py DIR --rows VIEW [FRAME...]   # RMSE by rows
     /usr/bin/python3 bench/tradeoff_measures.py DIR --tables   # docs/tradeoff.md's frame tables
+    /usr/bin/python3 bench/tradeoff_measures.py --targets DIR [DIR...]   # issue 14's targets
+
+`--targets` judges issue 14's targets from one run or several of the same job: each frame's CPU is
+the median over the runs (the CPU column's noise decides ties in one run), its errors the first
+run's, and every other run must give the same errors to 1e-12, or the script says which differ.
 
 From DIR/report.json and DIR/maps (each frame's largest channel error a pixel, and its
 evaluations). The block's interior without its face edges leaves out the pixels where the grey
@@ -71,6 +76,8 @@ def kernel_text(v):
         text = f"{kernel} x {short(v['spread'])} (every octave replaced)"
     elif mode == "octave":
         text = f"{kernel}, order {v['order']}, tolerance {short(v['tolerance'])}"
+    elif mode == "gauss" and v.get("rule") == "radon":
+        text = f"{kernel}, Radon's 7 points"
     else:
         text = kernel
     if v.get("edges", 0) > 0:
@@ -132,7 +139,97 @@ def tables(report, grid):
     return 0
 
 
+def edge_free_rmse(grid, name, whole, edges):
+    """A block frame's RMSE over its interior without the face-edge pixels (largest channel)."""
+    error = grid(name, "error")
+    kept = error[whole & (grid(name, "evaluations") > 0) & ~edges]
+    return math.sqrt(float(np.mean(kept ** 2)))
+
+
+def targets(folders):
+    """Issue 14's targets, on per-frame median CPU over the runs in `folders`."""
+    runs = [load(f) for f in folders]
+    report, grid = runs[0]
+    frames = {v["name"]: v for v in report["variants"]}
+    whole, edges = edge_mask(grid)
+    errors = {}
+    for name, v in frames.items():
+        acc = v.get("accuracy")
+        if not acc:
+            continue
+        e = {part: acc[part]["rmse"] for part in ("whole", "far", "interior")}
+        if v.get("compared_with") == "block-supersample-32" or name == "block-supersample-32":
+            e["edge-free"] = edge_free_rmse(grid, name, whole, edges)
+        errors[name] = e
+    cpu = {name: [] for name in frames}
+    for folder, (other, other_grid) in zip(folders, runs):
+        for v in other["variants"]:
+            if v["name"] not in frames:
+                continue
+            cpu[v["name"]].append(v["timing"]["cpu_seconds"])
+            acc = v.get("accuracy")
+            if acc and any(abs(acc[p]["rmse"] - errors[v["name"]][p]) > 1e-12
+                           for p in ("whole", "far", "interior")):
+                print(f"warning: {folder}: {v['name']} has other errors than {folders[0]}")
+    median = {name: float(np.median(c)) for name, c in cpu.items() if c}
+    print(f"{len(folders)} run(s): {', '.join(folders)}; CPU is each frame's median over them")
+
+    def verdict(ok):
+        return "met" if ok else "missed"
+
+    print("\ntarget 1: a filtered frame at the supersample's error for at most 1/4 of its CPU")
+    for scene, part, label in (("plane", "whole", "plane, whole"),
+                               ("block", "interior", "block, report interior"),
+                               ("block", "edge-free", "block, interior without face edges")):
+        for samples in (4, 8):
+            ref = f"{scene}-supersample-{samples}"
+            if ref not in errors or part not in errors[ref]:
+                continue
+            bound = errors[ref][part]
+            filtered = sorted((median[n], n) for n, e in errors.items()
+                              if n.startswith(scene + "-") and "supersample" not in n
+                              and part in e and e[part] <= bound)
+            if not filtered:
+                print(f"  {label}, {samples} x {samples}: no filtered frame reaches {bound:.4g}")
+                continue
+            c, n = filtered[0]
+            share = c / median[ref]
+            print(f"  {label}, {samples} x {samples}: {verdict(share <= 0.25)}: {n} "
+                  f"{errors[n][part]:.4g} against {bound:.4g}, {c:.4f} s = {share:.3f} of "
+                  f"{median[ref]:.4f} s")
+    print("\ntarget 2: the interior fronts (no supersampled frame on them)")
+    for view, part in (("plane-supersample-32", "interior"), ("block-supersample-32", "interior"),
+                       ("block-supersample-32", "edge-free")):
+        points = [(n, median[n], e[part]) for n, e in errors.items()
+                  if frames[n].get("compared_with") == view and part in e]
+        on = front(points)
+        sampled = [p[0] for p in on if "supersample" in p[0]]
+        print(f"  {view} {part}: {verdict(not sampled)}" +
+              (f" ({', '.join(sampled)} on it)" if sampled else "") + f": {show(on)}")
+    if "plane-gauss-3" in errors and "plane-point" in median:
+        print("\nthe octave mode")
+        octave = [n for n in errors if n.startswith("plane-") and frames[n]["mode"] == "octave"]
+        true_mean = report["energy"]["plane"]["mean"] if "plane" in report.get("energy", {}) \
+            else None
+        far = [frames[n]["far_mean"][0] for n in octave if frames[n].get("far_mean")]
+        print(f"  far means of {len(far)} octave frames: {min(far):.4f} to {max(far):.4f}" +
+              (f" against {true_mean:.4f}" if isinstance(true_mean, float) else ""))
+        points = [median[n] for n in ("plane-point", "plane-pixel-point") if n in median]
+        point = float(np.mean(points))
+        gauss = errors["plane-gauss-3"]["whole"]
+        useful = sorted((median[n], n) for n in octave if errors[n]["whole"] <= gauss
+                        and frames[n]["spread"] < 1e5)
+        c, n = useful[0]
+        print(f"  the cheapest octave frame within Gauss-3's error ({gauss:.4g}): {n}, {c:.4f} s, "
+              f"{c / point:.2f} x point ({point:.4f} s, the mean of {len(points)} point frames: "
+              f"{verdict(c <= 2 * point)}), {c / median['plane-gauss-3']:.2f} of Gauss-3 "
+              f"({median['plane-gauss-3']:.4f} s: {verdict(c <= median['plane-gauss-3'] / 5)})")
+    return 0
+
+
 def main(argv):
+    if len(argv) > 2 and argv[1] == "--targets":
+        return targets(argv[2:])
     folder = argv[1]
     report, grid = load(folder)
     if len(argv) > 2 and argv[2] == "--tables":

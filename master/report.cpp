@@ -184,7 +184,8 @@ Json parameters(const VariantParams& v) {
           {"tolerance", v.adaptive.tolerance},
           {"max_depth", v.adaptive.max_depth},
           {"budget", v.adaptive.budget},
-          {"rule", to_string(v.adaptive.rule)},
+          {"rule",
+           v.mode == Mode::gauss ? to_string(v.gauss.cubature) : to_string(v.adaptive.rule)},
           {"samples", v.samples},
           {"edges", v.edges},
           {"fade", v.clamp.fade},
@@ -616,7 +617,9 @@ std::string parameters_of_filter(const Json& v, const std::string& mode) {
   std::string s = mode;
   s += fmt::format(", {} {}, depth {}, spread {}", text(v, "kernel"), text(v, "weight"),
                    general(number(at(v, "depth"))), general(number(at(v, "spread"))));
-  if (mode == "gauss")
+  if (mode == "gauss" && text(v, "rule", "product") == "radon")
+    s += ", Radon's 7 points";
+  else if (mode == "gauss")
     s += fmt::format(", order {}{}", integer(v, "order"), flag(v, "split_kink") ? " split" : "");
   if (mode == "adaptive")
     s += fmt::format(", tolerance {}, budget {}", general(number(at(v, "tolerance"))),

@@ -189,6 +189,30 @@ TEST(Gauss, NotExactForDegreeTwoN) {
   }
 }
 
+// Radon's 7 points: the mean over the square of every monomial u^i v^j of degree i + j <= 5 (0
+// for an odd power, 1 / ((i + 1)(j + 1)) otherwise), with 7 evaluations at w = 0; and not of
+// degree 6: u^6's mean is 1/7, the rule gives 4 (5/36) (3/5)^3 = 0.12; v^6 0.1496; u^2 v^4 1/27
+// against 1/15.
+TEST(Radon, ExactForEveryMonomialOfDegreeFiveOrLessInSevenNodes) {
+  const auto mean = [](int i, int j) {
+    return (i % 2 || j % 2) ? 0.0 : 1.0 / ((i + 1.0) * (j + 1.0));
+  };
+  for (int i = 0; i <= 5; ++i)
+    for (int j = 0; i + j <= 5; ++j) {
+      Integrand f = grey([i, j](const Vec3& p) { return std::pow(p.x, i) * std::pow(p.y, j); });
+      const QuadratureResult r = integrate_radon(f);
+      EXPECT_NEAR(r.value.r, mean(i, j), 1e-15) << "u^" << i << " v^" << j;
+      EXPECT_EQ(r.evaluations, kRadonPoints);
+      EXPECT_EQ(f.evaluations, kRadonPoints);
+    }
+  Integrand w = grey([](const Vec3& p) { return p.z == 0.0 ? 1.0 : 0.0; });
+  EXPECT_NEAR(integrate_radon(w).value.r, 1.0, 1e-15) << "every node at w = 0";
+  for (const auto& [i, j] : {std::pair{6, 0}, std::pair{0, 6}, std::pair{2, 4}}) {
+    Integrand f = grey([i = i, j = j](const Vec3& p) { return std::pow(p.x, i) * std::pow(p.y, j); });
+    EXPECT_GT(std::abs(integrate_radon(f).value.r - mean(i, j)), 1e-3) << "u^" << i << " v^" << j;
+  }
+}
+
 TEST(Gauss, SplitRuleIsExactForBartlettTimesDegreeTwoNMinusTwo) {
   for (int n = 2; n <= kMaxGaussOrder; ++n) {
     const int degree = 2 * n - 2;

@@ -66,6 +66,8 @@ constexpr std::array<Name<Mode>, 6> kModes{{{Mode::point, "point"},
                                             {Mode::octave, "octave"}}};
 constexpr std::array<Name<AdaptiveRule>, 2> kAdaptiveRules{
     {{AdaptiveRule::genz_malik, "genz-malik"}, {AdaptiveRule::paper, "paper"}}};
+constexpr std::array<Name<GaussCubature>, 2> kGaussRules{
+    {{GaussCubature::product, "product"}, {GaussCubature::radon, "radon"}}};
 constexpr std::array<Name<KernelKind>, 3> kKernels{
     {{KernelKind::surface, "surface"}, {KernelKind::ray, "ray"}, {KernelKind::pixel, "pixel"}}};
 constexpr std::array<Name<Shape>, 3> kShapes{
@@ -138,6 +140,9 @@ std::string_view to_string(Mode mode) {
 }
 std::string_view to_string(AdaptiveRule rule) {
   return name_of(kAdaptiveRules, rule);
+}
+std::string_view to_string(GaussCubature rule) {
+  return name_of(kGaussRules, rule);
 }
 std::string_view to_string(KernelKind kernel) {
   return name_of(kKernels, kernel);
@@ -811,7 +816,21 @@ VariantParams read_variant(const Section& section, const CameraParams& job_camer
                      " evaluations a pixel (docs/jobs.md), got " +
                      std::to_string(variant.adaptive.budget));
   }
-  read(section, "rule", variant.adaptive.rule, kAdaptiveRules);
+  // `rule` is Gauss's (product or radon) in Gauss mode, the adaptive rule's elsewhere.
+  if (variant.mode == Mode::gauss) {
+    if (read(section, "rule", variant.gauss.cubature, kGaussRules) &&
+        variant.gauss.cubature == GaussCubature::radon &&
+        (variant.kernel != KernelKind::pixel || variant.depth != 0.0 ||
+         variant.weight != Weight::box || variant.gauss.split_kink))
+      section.fail(*section.find("rule"), "rule",
+                   "\"radon\" is a rule for the square: it needs kernel = \"pixel\", depth = 0 and "
+                   "weight = \"box\" (and no split_kink), got kernel " +
+                       quoted(std::string(to_string(variant.kernel))) + ", depth " +
+                       show(variant.depth) + ", weight " +
+                       quoted(std::string(to_string(variant.weight))));
+  } else {
+    read(section, "rule", variant.adaptive.rule, kAdaptiveRules);
+  }
   read(section, "samples", variant.samples, 1, kMaxSamples);
   if (read(section, "edges", variant.edges, 0, kMaxSamples)) {
     if (variant.mode == Mode::supersample && variant.edges > 0)

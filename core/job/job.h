@@ -160,6 +160,7 @@ std::string_view to_string(Compensation compensation);
 std::string_view to_string(Weight weight);
 std::string_view to_string(Mode mode);
 std::string_view to_string(AdaptiveRule rule);
+std::string_view to_string(GaussCubature rule);
 std::string_view to_string(KernelKind kernel);
 std::string_view to_string(Shape shape);
 

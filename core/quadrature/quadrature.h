@@ -36,10 +36,22 @@ struct QuadratureResult {
   bool coarse = false;  ///< the rule's nodes could not see the texture's detail (cubature.h)
 };
 
+/// Which rule `mode = "gauss"` integrates with (job key `rule`).
+enum class GaussCubature {
+  product,  ///< Gauss-Legendre on each axis: order^3 nodes (order^2 on a flat pixel kernel)
+  /// Radon's 7 points of degree 5 on the square (integrate_radon): between Gauss-2 (4 nodes,
+  /// degree 3) and Gauss-3 (9 nodes, degree 5); for the flat pixel kernel with the box weight only.
+  radon,
+};
+
 struct GaussParams {
   int order = 3;            ///< points per axis, 1..8
   bool split_kink = false;  ///< split each axis at 0 (Bartlett's kink): 2 x order points per axis
+  GaussCubature cubature = GaussCubature::product;
 };
+
+/// The nodes of Radon's rule (integrate_radon).
+inline constexpr int kRadonPoints = 7;
 
 /// Which adaptive rule `mode = "adaptive"` runs (job key `rule`).
 enum class AdaptiveRule {
@@ -250,6 +262,25 @@ AdaptiveScratch& adaptive_scratch();
 inline constexpr std::size_t kGaussBatch = 512;
 
 }  // namespace detail
+
+/// Radon's 7-point rule (Radon 1948; Stroud's C2 5-1) for the mean over the square [-1, 1]^2 at
+/// w = 0 with a constant weight: the centre (weight 2/7), (0, +-sqrt(14/15)) (5/63 each) and
+/// (+-sqrt(3/5), +-sqrt(1/3)) (5/36 each). Exact for every polynomial of degree 5 or less, as the
+/// 3 x 3 Gauss product is, with 7 nodes instead of 9 (tests/quadrature_test.cpp).
+template <class F>
+QuadratureResult integrate_radon(F&& f) {
+  static const double a = std::sqrt(14.0 / 15.0), b = std::sqrt(3.0 / 5.0),
+                      c = std::sqrt(1.0 / 3.0);
+  const Vec3 node[kRadonPoints] = {{0.0, 0.0, 0.0}, {0.0, -a, 0.0}, {0.0, a, 0.0}, {-b, -c, 0.0},
+                                   {b, -c, 0.0},    {-b, c, 0.0},   {b, c, 0.0}};
+  static constexpr double kWeight[kRadonPoints] = {2.0 / 7.0,  5.0 / 63.0, 5.0 / 63.0, 5.0 / 36.0,
+                                                   5.0 / 36.0, 5.0 / 36.0, 5.0 / 36.0};
+  Rgb colour[kRadonPoints];
+  f(std::span<const Vec3>(node, kRadonPoints), std::span<Rgb>(colour, kRadonPoints));
+  Rgb sum;
+  for (int i = 0; i < kRadonPoints; ++i) sum += colour[i] * kWeight[i];
+  return {sum, kRadonPoints, false};
+}
 
 template <class F>
 QuadratureResult integrate_point(F&& f, const Vec3& uvw) {

@@ -211,9 +211,14 @@ struct Renderer::Impl {
         const Panels3 panels =
             octave_panels(extent, plan.resolve_frequency, variant.gauss,
                           std::max(variant.adaptive.budget, 1L), capped);
-        result = integrate_composite(octave_integrand, variant.weight, variant.gauss, panels);
+        result = is_flat_gauss(variant.gauss, panels)
+                     ? integrate_gauss_flat(octave_integrand, variant.weight, variant.gauss)
+                     : integrate_composite(octave_integrand, variant.weight, variant.gauss, panels);
         result.unresolved = capped;
       }
+    } else if (variant.mode == Mode::gauss && variant.gauss.cubature == GaussCubature::radon) {
+      // Radon's 7 points over the flat pixel kernel (the job admits it there only).
+      result = integrate_radon(integrand);
     } else if (variant.mode == Mode::gauss && variant.kernel == KernelKind::pixel &&
                box.half_w == 0.0) {
       // A flat pixel kernel: its n nodes along w would be one point, so n x n of them (issue 14).
