@@ -534,6 +534,54 @@ void evaluation_one_thread(benchmark::State& state) {
 }
 BENCHMARK(evaluation_one_thread)->Arg(1)->Arg(27)->Arg(75);
 
+// Issue 14's octave target on the trade-off job's plane: the cheapest octave frame within
+// Gauss-3-with-K_surf's error against Gauss-3 (at most 1/5 of its CPU), beside point sampling and
+// the floor (every octave replaced). Each frame on one thread (an arena of one: the calling thread
+// renders it, so its CPU clock is the frame's CPU), the four frames in turn every iteration, so
+// that the ratios come from one run on the same machine state.
+void octave_cost(benchmark::State& state) {
+  static const Job job = load_job(std::string(SOLIDFARM_SOURCE_DIR) + "/jobs/tradeoff.toml");
+  static const Renderer r(job);
+  const std::vector<std::string> names = {"plane-gauss-3", "plane-point", "plane-octave-floor",
+                                          "plane-pixel-octave-1-1e-1"};
+  std::vector<const VariantParams*> variants;
+  for (const std::string& name : names) {
+    const VariantParams* found = nullptr;
+    for (const VariantParams& v : job.variants)
+      if (v.name == name) found = &v;
+    if (!found) {
+      state.SkipWithError(("no variant " + name).c_str());
+      return;
+    }
+    variants.push_back(found);
+  }
+  tbb::task_arena one(1);
+  std::vector<double> cpu(variants.size(), 0.0);
+  for (auto _ : state) {
+    double total = 0.0;
+    for (std::size_t i = 0; i < variants.size(); ++i) {
+      one.execute([&] {
+        const double t0 = thread_seconds();
+        const TileBuffer f = r.render(*variants[i], Rect{0, 0, job.width, job.height});
+        benchmark::DoNotOptimize(f.rgb.data());
+        const double t = thread_seconds() - t0;
+        cpu[i] += t;
+        total += t;
+      });
+    }
+    state.SetIterationTime(total);
+  }
+  const double n = double(state.iterations());
+  state.counters["gauss3_ms"] = cpu[0] / n * 1e3;
+  state.counters["point_ms"] = cpu[1] / n * 1e3;
+  state.counters["floor_ms"] = cpu[2] / n * 1e3;
+  state.counters["octave_ms"] = cpu[3] / n * 1e3;
+  state.counters["octave_vs_gauss3"] = cpu[3] / cpu[0];
+  state.counters["octave_vs_point"] = cpu[3] / cpu[1];
+  state.counters["floor_vs_gauss3"] = cpu[2] / cpu[0];
+}
+BENCHMARK(octave_cost)->Unit(benchmark::kMillisecond)->UseManualTime()->MinTime(3.0);
+
 BENCHMARK_CAPTURE(supersample, new_4x4, 4, false)->Unit(benchmark::kMillisecond)->UseManualTime();
 BENCHMARK_CAPTURE(supersample, old_4x4, 4, true)->Unit(benchmark::kMillisecond)->UseManualTime();
 BENCHMARK_CAPTURE(supersample, new_8x8, 8, false)->Unit(benchmark::kMillisecond)->UseManualTime();
