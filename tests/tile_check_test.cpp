@@ -12,6 +12,7 @@
 #include <string>
 
 #include "core/job/job.h"
+#include "core/quadrature/cubature.h"
 #include "core/render/render.h"
 
 namespace solidfarm {
@@ -64,6 +65,24 @@ rule = "paper"
 name = "resolving"
 mode = "adaptive"
 budget = 2000
+[[variant]]
+name = "pixel-gauss"   # a flat pixel kernel: n^2 nodes
+mode = "gauss"
+kernel = "pixel"
+depth = 0.0
+order = 2
+[[variant]]
+name = "pixel-gauss-solid"   # the pixel kernel with a slab: n^3
+mode = "gauss"
+kernel = "pixel"
+depth = 0.05
+order = 2
+[[variant]]
+name = "radon"
+mode = "gauss"
+kernel = "pixel"
+depth = 0.0
+rule = "radon"
 )",
                       "tiny");
   Renderer renderer{job};
@@ -167,6 +186,39 @@ TEST(TileCheck, EveryPixelOfATileIsChecked) {
         TileBuffer bad = good;
         ++bad.evals[i];
         EXPECT_EQ(check_tile(t.job, variant, bad).rfind(pixel, 0), 0u) << pixel;
+      }
+    }
+  }
+}
+
+// The whole-tile pass rounds the channel bounds to floats; a value one float past a bound is
+// refused and one at it accepted, as the pixel loop (which compares in double) decides. The
+// bounds recomputed here: [0, C] with C = kMaxChannelValue (the background is darker), and for
+// the resolving rule C times its Genz-Malik weights' absolute sum either way, not a float.
+TEST(TileCheck, AChannelBoundIsHeldToTheLastFloat) {
+  const Tiny t;
+  double spread = 0.0;
+  for (const double w : detail::genz_malik().seventh) spread += std::abs(w);
+  ASSERT_GT(spread, 1.0);
+  struct Case {
+    std::size_t variant;
+    double low, high;
+  };
+  for (const Case& c : {Case{0, 0.0, kMaxChannelValue}, Case{3, -spread * kMaxChannelValue,
+                                                               spread * kMaxChannelValue}}) {
+    const VariantParams& variant = t.job.variants[c.variant];
+    SCOPED_TRACE(variant.name);
+    const TileBuffer good = t.render(c.variant);
+    ASSERT_EQ(check_tile(t.job, variant, good), "");
+    for (const double bound : {c.low, c.high}) {
+      float f = static_cast<float>(bound);
+      for (int k = 0; k < 2; ++k) f = std::nextafter(f, -std::numeric_limits<float>::infinity());
+      for (int k = 0; k < 5; ++k, f = std::nextafter(f, std::numeric_limits<float>::infinity())) {
+        TileBuffer b = good;
+        b.rgb[3 * 9 + 1] = f;  // pixel (1, 1)
+        const bool inside = double(f) >= c.low && double(f) <= c.high;
+        EXPECT_EQ(check_tile(t.job, variant, b).empty(), inside)
+            << "value " << double(f) << " against [" << c.low << ", " << c.high << "]";
       }
     }
   }

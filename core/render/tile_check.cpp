@@ -142,10 +142,14 @@ bool tile_plainly_fine(const TileBuffer& tile, const Allowed& a, double low, dou
   // A float is at least `low` exactly when it is at least the least float not below it (and at
   // most `high` when at most the greatest float not above it): the same test, in float lanes.
   constexpr float kInfinity = std::numeric_limits<float>::infinity();
+  // A bound past the float range (a job's background may be any non-negative number) goes to the
+  // loop: converting it to float would be undefined, not infinity.
+  constexpr double kFloatMax = std::numeric_limits<float>::max();
+  if (!(low >= -kFloatMax && low <= kFloatMax && high >= -kFloatMax && high <= kFloatMax))
+    return false;
   float lowf = static_cast<float>(low), highf = static_cast<float>(high);
   if (static_cast<double>(lowf) < low) lowf = std::nextafter(lowf, kInfinity);
   if (static_cast<double>(highf) > high) highf = std::nextafter(highf, -kInfinity);
-  if (!std::isfinite(lowf) || !std::isfinite(highf)) return false;  // a background past float
   unsigned outside = 0;
   for (const float value : tile.rgb) outside |= !((value >= lowf) & (value <= highf));
   if (outside) return false;
