@@ -1,6 +1,7 @@
 #include "master/dispatcher.h"
 
 #include <algorithm>
+#include <cmath>
 
 namespace solidfarm {
 
@@ -49,7 +50,6 @@ Dispatcher::Dispatcher(std::uint64_t job, const std::vector<double>& estimate_se
   opened_.assign(estimate_.size(), false);
   ordered_with_.assign(estimate_.size(), 0);
   done_in_frame_.resize(estimate_.size());
-  finished_in_frame_.assign(estimate_.size(), 0);
   for (std::size_t v = 0; v < estimate_.size(); ++v)
     for (std::size_t t = 0; t < tiles.size(); ++t) {
       pending_[v].push_back(tasks_.size());
@@ -115,8 +115,10 @@ double Dispatcher::mean_seconds_per_pixel(std::size_t worker, std::size_t varian
 }
 
 bool Dispatcher::informed(std::size_t frame) const {
+  // Measured in this run, every tile: a frame restored from a checkpoint, wholly or in part, has
+  // no costs to order by (order_by_estimate reads done_in_frame_ only).
   for (std::size_t g = first_frame_before(frame); g < frame; ++g)
-    if (finished_in_frame_[g] == tiles_per_variant_) return true;
+    if (done_in_frame_[g].size() == tiles_per_variant_) return true;
   return false;
 }
 
@@ -292,7 +294,9 @@ std::vector<std::size_t> Dispatcher::assign_lease(std::size_t worker, double now
   while (lease.size() < max_tiles && planned < kLeaseSeconds) {
     const std::optional<std::size_t> next = next_task(w, variant);
     if (!next) {
-      frame_ran_out = true;
+      // The frame being dispatched has no tile left; a lease of an earlier frame's retries is
+      // short for another reason, and counts whole.
+      frame_ran_out = variant == current_;
       break;
     }
     planned += seconds(*next);
@@ -301,8 +305,12 @@ std::vector<std::size_t> Dispatcher::assign_lease(std::size_t worker, double now
   // A frame's last lease, planned short because the frame ran out, counts its share of a unit,
   // for a worker that has shown it returns results; every other lease a whole unit (a peer that
   // takes and never answers holds kInitialCredit leases, however they are sized).
+  // In 64ths of a unit, rounded up: sums of such are exact in double, so held_units compares with
+  // the capacity without rounding error whatever the order it adds them in.
   if (frame_ran_out && w.tiles_done > 0)
-    lease_units_.back() = std::clamp(planned / kLeaseSeconds, kMinLeaseUnits, 1.0);
+    lease_units_.back() =
+        std::clamp(std::ceil(planned / kLeaseSeconds * kLeaseUnitSteps) / kLeaseUnitSteps,
+                   kMinLeaseUnits, 1.0);
   return lease;
 }
 
@@ -365,8 +373,8 @@ std::optional<std::size_t> Dispatcher::complete(std::size_t worker, const TileRe
   for (std::uint32_t e : result.tile.evals) evaluations += e;
   a.evaluations = evaluations;
   tasks_[task].done = true;
+  std::erase(retry_, task);  // a late result for a tile waiting to go out again: it waits no more
   done_in_frame_[id.variant].push_back(index);
-  ++finished_in_frame_[id.variant];
   ++w.tiles_done;
   ++done_;
   // Credit grows with what the worker has shown it returns, up to what it says it can hold.
@@ -456,7 +464,6 @@ void Dispatcher::restore(std::size_t variant, std::size_t tile) {
   Task& t = tasks_.at(task);
   if (t.done) return;
   t.done = t.restored = true;  // assign() drops it from its frame's pending tiles
-  ++finished_in_frame_[variant];
   ++done_;
   ++restored_;
 }

@@ -128,6 +128,8 @@ inline constexpr std::size_t kMaxLeaseTiles = 16;
 /// The least a lease counts against credit (held_units): a worker of t threads holds at most
 /// (t + 1) / kMinLeaseUnits leases.
 inline constexpr double kMinLeaseUnits = 0.25;
+/// A short lease's units are whole 64ths (held_units sums them exactly).
+inline constexpr double kLeaseUnitSteps = 64.0;
 /// An attempt's deadline: kDeadlineSlack times its expected time, and never less than this.
 inline constexpr double kMinDeadlineSeconds = 5.0;
 inline constexpr double kDeadlineSlack = 4.0;
@@ -220,7 +222,8 @@ class Dispatcher {
   /// family: without it, each frame's first leases were one tile each, and a worker went dry
   /// waiting for their round trips (docs/farm.md "Leases").
   double borrowed_seconds_per_pixel(std::size_t worker, std::size_t variant) const;
-  /// Whether one of the (at most 3) frames before `frame` is finished, so that the order of its
+  /// Whether one of the (at most 3) frames before `frame` has every tile measured in this run (a
+  /// restored tile has no cost), so that the order of its
   /// pending tiles (order_by_estimate) stands on a whole frame's costs. Only then may its first
   /// leases borrow a cost: a lease sized before that could take the frame's dear tiles in tile
   /// order (Farm.TilesGoOutDearestFirst).
@@ -286,7 +289,6 @@ class Dispatcher {
   std::size_t first_dispatches_ = 0;  ///< tasks dispatched at least once
   std::vector<double> lease_units_;  ///< per lease (id - 1), the units it counts (held_units)
   std::vector<std::vector<std::size_t>> done_in_frame_;  ///< accepted attempts, per frame
-  std::vector<std::size_t> finished_in_frame_;  ///< per frame, its tiles done (restored ones too)
   std::size_t tiles_per_variant_;
   std::size_t done_ = 0;
   std::size_t restored_ = 0;

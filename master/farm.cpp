@@ -111,6 +111,8 @@ double worst_filter_evaluations(const VariantParams& v) {
     case Mode::gauss: {
       if (v.gauss.cubature == GaussCubature::radon) return kRadonPoints;
       const double points = v.gauss.order * (v.gauss.split_kink ? 2.0 : 1.0);
+      // A flat pixel kernel spends n^2 (its w nodes would coincide); the check allows no more.
+      if (v.kernel == KernelKind::pixel && v.depth == 0.0) return points * points;
       return points * points * points;
     }
     case Mode::octave: {
@@ -136,8 +138,12 @@ std::vector<double> estimate_seconds_per_pixel(const std::vector<const VariantPa
 }
 
 std::vector<std::uint32_t> lease_families(const std::vector<const VariantParams*>& variants) {
+  // The mode, and for adaptive its rule: the paper's nested Simpson and the resolving rule spend
+  // their budgets so differently that one's cost says nothing of the other's.
   std::vector<std::uint32_t> f;
-  for (const VariantParams* v : variants) f.push_back(static_cast<std::uint32_t>(v->mode));
+  for (const VariantParams* v : variants)
+    f.push_back(static_cast<std::uint32_t>(v->mode) * 4 +
+                (v->mode == Mode::adaptive ? static_cast<std::uint32_t>(v->adaptive.rule) : 0));
   return f;
 }
 

@@ -64,7 +64,12 @@ double worst_filter_evaluations(const VariantParams& v);
 /// it has come back (docs/farm.md "Deadlines").
 std::vector<double> estimate_seconds_per_pixel(const std::vector<const VariantParams*>& variants);
 /// Per variant, its family for the first leases' sizes (Dispatcher::borrowed_seconds_per_pixel):
-/// its mode, so that a frame's first leases borrow the cost of a measured frame of the same mode.
+/// its mode (and an adaptive variant's rule), so that a frame's first leases borrow the cost of a
+/// measured frame of the same mode, scaled by the ratio of their estimates. The estimates are
+/// evaluation counts for point, Gauss (n^3, n^2 on a flat pixel kernel, 7 for Radon) and
+/// supersampling, so the ratio holds there; for adaptive and octave they are budgets, an upper
+/// bound, so a borrowed cost may be off by their frames' true ratio until the frame's own first
+/// tile returns (docs/farm.md "Leases").
 std::vector<std::uint32_t> lease_families(const std::vector<const VariantParams*>& variants);
 
 /// What a finished job hands to the images and the report.

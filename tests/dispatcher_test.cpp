@@ -18,21 +18,24 @@ constexpr std::uint64_t kJob = 7;
 
 // Three frames of 16 tiles of 10 x 10 pixels, and one worker of one thread (credit 2). (Three, so
 // that the first two end well before the job: near its end, leases shrink with what is left.)
+// Completes `attempt` of `worker` as a render of `seconds` (an empty tile of its rectangle).
+void finish_attempt(Dispatcher& d, std::size_t worker, const std::vector<Rect>& tiles,
+                    std::size_t attempt, double seconds) {
+  const Attempt& a = d.attempts()[attempt];
+  TileResult r;
+  r.id = a.id;
+  r.tile = TileBuffer(tiles[a.id.tile]);
+  r.tile.seconds = seconds;
+  std::string why;
+  ASSERT_TRUE(d.complete(worker, r, "", 1.0, why)) << why;
+}
+
 struct OneWorker {
   std::vector<Rect> tiles = split_into_tiles(40, 40, 10);
   Dispatcher d{kJob, {1e-6, 1e-6, 1e-6}, tiles};
   std::size_t w = d.ready(Peer{"id", "worker", ""}, Ready{"host:1", "host", 1}, 0.0);
 
-  // Completes `attempt` as a render of `seconds`.
-  void finish(std::size_t attempt, double seconds) {
-    const Attempt& a = d.attempts()[attempt];
-    TileResult r;
-    r.id = a.id;
-    r.tile = TileBuffer(tiles[a.id.tile]);
-    r.tile.seconds = seconds;
-    std::string why;
-    ASSERT_TRUE(d.complete(w, r, "", 1.0, why)) << why;
-  }
+  void finish(std::size_t attempt, double seconds) { finish_attempt(d, w, tiles, attempt, seconds); }
 };
 
 TEST(Leases, BeforeAnyTileIsMeasuredALeaseIsOneTile) {
@@ -91,22 +94,17 @@ TEST(Leases, ATilesCostRelativeToItsFrameSizesTheNextFramesLeases) {
 // frame's cost for its first leases, scaled by their estimates; without a family, or before a
 // frame before it is finished, its first lease is one tile.
 TEST(Leases, AFrameBorrowsTheCostOfAFinishedFrameOfItsFamily) {
-  const std::vector<Rect> tiles = split_into_tiles(40, 40, 10);
+  // 64 tiles a frame, so that neither the lease bound (16) nor the job's end (ceil(64 / 2) = 32)
+  // sets the size below: the borrowed cost does.
+  const std::vector<Rect> tiles = split_into_tiles(40, 40, 5);
   for (const bool family : {true, false}) {
     SCOPED_TRACE(family ? "one family" : "no families");
-    // Frame 1's estimate is twice frame 0's: it borrows 0.25 ms x 2 a tile, 8 tiles to 4 ms.
-    Dispatcher d{kJob, {1e-6, 2e-6}, tiles,
+    // Frame 1's estimate is three times frame 0's: it borrows 0.3 ms x 3 a tile, so 5 tiles make
+    // 4 ms (without the estimates' ratio it would be 14).
+    Dispatcher d{kJob, {1e-6, 3e-6}, tiles,
                  family ? std::vector<std::uint32_t>{0, 0} : std::vector<std::uint32_t>{}};
     const std::size_t w = d.ready(Peer{"id", "worker", ""}, Ready{"host:1", "host", 1}, 0.0);
-    const auto finish = [&](std::size_t attempt) {
-      const Attempt& a = d.attempts()[attempt];
-      TileResult r;
-      r.id = a.id;
-      r.tile = TileBuffer(tiles[a.id.tile]);
-      r.tile.seconds = 2.5e-4;
-      std::string why;
-      ASSERT_TRUE(d.complete(w, r, "", 1.0, why)) << why;
-    };
+    const auto finish = [&](std::size_t attempt) { finish_attempt(d, w, tiles, attempt, 3e-4); };
     // All of frame 0 but its last tile, lease by lease.
     std::vector<std::size_t> frame0;
     while (frame0.size() < tiles.size() - 1) {
@@ -122,8 +120,8 @@ TEST(Leases, AFrameBorrowsTheCostOfAFinishedFrameOfItsFamily) {
     ASSERT_EQ(early.size(), 1u);
     EXPECT_EQ(d.attempts()[early.front()].id.variant, 1u);
     finish(last.front());
-    EXPECT_DOUBLE_EQ(d.borrowed_seconds_per_pixel(w, 1), family ? 2.5e-4 / 100 * 2 : 0.0);
-    EXPECT_EQ(d.assign_lease(w, 0.0).size(), family ? 8u : 1u);
+    EXPECT_NEAR(d.borrowed_seconds_per_pixel(w, 1), family ? 3e-4 / 25 * 3 : 0.0, 1e-15);
+    EXPECT_EQ(d.assign_lease(w, 0.0).size(), family ? 5u : 1u);
   }
 }
 
@@ -135,15 +133,8 @@ TEST(Leases, NearTheJobsEndLeasesShrinkWithWhatIsLeft) {
   const std::size_t a = d.ready(Peer{"a", "a", ""}, Ready{"a:1", "a", 1}, 0.0);
   const std::size_t b = d.ready(Peer{"b", "b", ""}, Ready{"b:1", "b", 1}, 0.0);
   const auto finish = [&](std::size_t worker, const std::vector<std::size_t>& lease) {
-    for (std::size_t attempt : lease) {
-      const Attempt& at = d.attempts()[attempt];
-      TileResult r;
-      r.id = at.id;
-      r.tile = TileBuffer(tiles[at.id.tile]);
-      r.tile.seconds = 1e-6;  // nearly free: by cost alone a lease would take every tile left
-      std::string why;
-      ASSERT_TRUE(d.complete(worker, r, "", 1.0, why)) << why;
-    }
+    // Nearly free: by cost alone a lease would take every tile left.
+    for (std::size_t attempt : lease) finish_attempt(d, worker, tiles, attempt, 1e-6);
   };
   finish(a, d.assign_lease(a, 0.0));  // one tile: nothing measured yet
   // From here every lease is sized by the measured (tiny) cost, so the rule alone bounds it, with
@@ -190,6 +181,45 @@ TEST(Leases, AFramesShortLastLeaseCountsItsShareOfCredit) {
   EXPECT_TRUE(f.d.assign_lease(f.w, 0.0).empty()) << "2.75 units held";
 }
 
+// A lease short because its first tile is an earlier frame's retry (nothing else of that frame is
+// left to add) is not a frame's last lease: it counts a whole unit.
+TEST(Leases, ALeaseOfAnEarlierFramesRetryCountsWhole) {
+  OneWorker f;
+  const std::size_t other = f.d.ready(Peer{"b", "b", ""}, Ready{"b:1", "b", 1}, 0.0);
+  const std::vector<std::size_t> lost = f.d.assign_lease(other, 0.0);  // frame 0's first tile
+  ASSERT_EQ(lost.size(), 1u);
+  f.finish(f.d.assign_lease(f.w, 0.0).front(), 1e-3);  // 1 ms a tile: leases of 4 tiles
+  // The rest of frame 0, then frame 1's first lease, all returned.
+  for (;;) {
+    const std::vector<std::size_t> lease = f.d.assign_lease(f.w, 0.0);
+    ASSERT_FALSE(lease.empty());
+    for (std::size_t a : lease) f.finish(a, 1e-3);
+    if (f.d.attempts()[lease.front()].id.variant == 1) break;
+  }
+  // The other worker's tile of frame 0 passes its deadline and waits to go out again.
+  ASSERT_EQ(f.d.expire(1e6).size(), 1u);
+  const std::vector<std::size_t> retry = f.d.assign_lease(f.w, 1e6);
+  ASSERT_EQ(retry.size(), 1u);
+  EXPECT_EQ(f.d.attempts()[retry.front()].id.variant, 0u);
+  EXPECT_DOUBLE_EQ(f.d.lease_units(f.d.attempts()[retry.front()].lease), 1.0);
+}
+
+// A frame restored from a checkpoint has no measured costs to order the next frame by, so the
+// next frame may not borrow on its account; a frame measured in this run informs the one after.
+TEST(Leases, ARestoredFrameInformsNoBorrowing) {
+  OneWorker f;
+  for (std::size_t t = 0; t < f.tiles.size(); ++t) f.d.restore(0, t);
+  EXPECT_FALSE(f.d.informed(1));
+  // Frame 1 rendered and returned whole.
+  while (!f.d.informed(2)) {
+    const std::vector<std::size_t> lease = f.d.assign_lease(f.w, 0.0);
+    ASSERT_FALSE(lease.empty());
+    ASSERT_EQ(f.d.attempts()[lease.front()].id.variant, 1u);
+    for (std::size_t a : lease) f.finish(a, 1e-3);
+  }
+  EXPECT_EQ(f.d.tiles_done(), 2 * f.tiles.size());
+}
+
 }  // namespace
 }  // namespace solidfarm
 
@@ -228,6 +258,44 @@ edges = 4
   EXPECT_EQ(worst_evaluations_a_pixel(job.variants[2]), 27.0);
   EXPECT_EQ(worst_evaluations_a_pixel(job.variants[3]), 27.0);  // 16 samples < 27 nodes
   EXPECT_EQ(worst_filter_evaluations(job.variants[1]), 1.0);
+}
+
+// A flat pixel kernel's Gauss spends n^2, a pixel kernel with a slab n^3, Radon 7: the estimate
+// counts what the tile check allows, so that a frame borrowing another's cost scales it by the
+// true ratio of their nodes.
+TEST(Estimate, APixelKernelsGaussCountsItsOwnNodes) {
+  const Job job = parse_job(R"(
+[texture.stone]
+kind = "marble"
+[[object]]
+shape = "box"
+texture = "stone"
+[[variant]]
+name = "flat"
+mode = "gauss"
+kernel = "pixel"
+depth = 0.0
+order = 3
+[[variant]]
+name = "slab"
+mode = "gauss"
+kernel = "pixel"
+depth = 0.1
+order = 3
+[[variant]]
+name = "radon"
+mode = "gauss"
+kernel = "pixel"
+depth = 0.0
+rule = "radon"
+)",
+                            "estimate.toml");
+  EXPECT_EQ(worst_filter_evaluations(job.variants[0]), 9.0);
+  EXPECT_EQ(worst_filter_evaluations(job.variants[1]), 27.0);
+  EXPECT_EQ(worst_filter_evaluations(job.variants[2]), 7.0);
+  const std::vector<double> e = estimate_seconds_per_pixel(variants_to_render(job));
+  EXPECT_LT(e[2], e[0]);
+  EXPECT_LT(e[0], e[1]);
 }
 
 }  // namespace
