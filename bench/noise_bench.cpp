@@ -99,6 +99,27 @@ void BM_NoiseBatch(benchmark::State& state) {
 }
 BENCHMARK(BM_NoiseBatch)->Arg(27)->Arg(75)->Arg(256);
 
+// A few fresh points in one call, as the octave mode's one node hands over its kept octaves (a
+// pixel's 1 to 8 (node, octave) pairs): the cost of a small batch, a point.
+void BM_NoiseSmallBatchFresh(benchmark::State& state) {
+  const std::size_t batch = static_cast<std::size_t>(state.range(0));
+  FreshPoints fresh;
+  std::vector<double> x(batch), y(batch), z(batch);
+  std::vector<float> out(batch);
+  for (auto _ : state) {
+    for (std::size_t i = 0; i < batch; ++i) {
+      const Vec3 p = fresh.next();
+      x[i] = p.x;
+      y[i] = p.y;
+      z[i] = p.z;
+    }
+    noise(x, y, z, out);
+    benchmark::DoNotOptimize(out.data());
+  }
+  state.SetItemsProcessed(state.iterations() * state.range(0));
+}
+BENCHMARK(BM_NoiseSmallBatchFresh)->DenseRange(1, 8)->Arg(12)->Arg(16)->Arg(32);
+
 void BM_TurbulenceReference8(benchmark::State& state) {
   const auto points = random_points(kPool);
   std::size_t i = 0;

@@ -46,6 +46,14 @@ const Renderer& renderer() {
   return r;
 }
 
+// The job's variant of that name; nothing, with the benchmark skipped, if it has none.
+const VariantParams* find_variant(benchmark::State& state, const Job& job, const std::string& name) {
+  for (const VariantParams& v : job.variants)
+    if (v.name == name) return &v;
+  state.SkipWithError(("no variant " + name).c_str());
+  return nullptr;
+}
+
 // This thread's CPU time, and the whole process's, seconds: on a shared machine a figure's wall
 // time also counts the moments its threads waited for a core.
 double thread_seconds() {
@@ -459,13 +467,8 @@ BENCHMARK(pixel_filter)
 // point frames): the project's own ray path is part of what is measured, not of the floor.
 void frame(benchmark::State& state, const std::string& variant_name, std::size_t batch) {
   const Job& job = figure8();
-  const VariantParams* variant = nullptr;
-  for (const VariantParams& v : job.variants)
-    if (v.name == variant_name) variant = &v;
-  if (!variant) {
-    state.SkipWithError(("no variant " + variant_name).c_str());
-    return;
-  }
+  const VariantParams* variant = find_variant(state, job, variant_name);
+  if (!variant) return;
   const Texture texture(job.textures.at(0).params);
   const std::vector<Vec3> pool = block_points(job);
 
@@ -546,14 +549,8 @@ void octave_cost(benchmark::State& state) {
                                           "plane-pixel-octave-1-1e-1"};
   std::vector<const VariantParams*> variants;
   for (const std::string& name : names) {
-    const VariantParams* found = nullptr;
-    for (const VariantParams& v : job.variants)
-      if (v.name == name) found = &v;
-    if (!found) {
-      state.SkipWithError(("no variant " + name).c_str());
-      return;
-    }
-    variants.push_back(found);
+    variants.push_back(find_variant(state, job, name));
+    if (!variants.back()) return;
   }
   tbb::task_arena one(1);
   std::vector<double> cpu(variants.size(), 0.0);

@@ -124,9 +124,7 @@ def tables(report, grid):
                 if reference:
                     cells += ["", "", ""]
                 else:
-                    error = grid(v["name"], "error")
-                    inside = whole & (grid(v["name"], "evaluations") > 0)
-                    kept = error[inside & ~edges]
+                    kept = edge_free_errors(grid, v["name"], whole, edges)
                     cells += [f"{math.sqrt(float(np.mean(kept ** 2))):.3g}",
                               f"{np.median(kept):.3g}", f"{np.percentile(kept, 90):.3g}"]
                 cells += [str(flags["unresolved"]), str(flags.get("edges", 0))]
@@ -139,11 +137,14 @@ def tables(report, grid):
     return 0
 
 
+def edge_free_errors(grid, name, whole, edges):
+    """A block frame's errors (largest channel) over its interior without the face-edge pixels."""
+    return grid(name, "error")[whole & (grid(name, "evaluations") > 0) & ~edges]
+
+
 def edge_free_rmse(grid, name, whole, edges):
     """A block frame's RMSE over its interior without the face-edge pixels (largest channel)."""
-    error = grid(name, "error")
-    kept = error[whole & (grid(name, "evaluations") > 0) & ~edges]
-    return math.sqrt(float(np.mean(kept ** 2)))
+    return math.sqrt(float(np.mean(edge_free_errors(grid, name, whole, edges) ** 2)))
 
 
 def targets(folders):
@@ -212,13 +213,19 @@ def targets(folders):
         true_mean = report["energy"]["plane"]["mean"] if "plane" in report.get("energy", {}) \
             else None
         far = [frames[n]["far_mean"][0] for n in octave if frames[n].get("far_mean")]
-        print(f"  far means of {len(far)} octave frames: {min(far):.4f} to {max(far):.4f}" +
-              (f" against {true_mean:.4f}" if isinstance(true_mean, float) else ""))
+        if far:
+            print(f"  far means of {len(far)} octave frames: {min(far):.4f} to {max(far):.4f}" +
+                  (f" against {true_mean:.4f}" if isinstance(true_mean, float) else ""))
+        else:
+            print("  no octave frame with a far mean")
         points = [median[n] for n in ("plane-point", "plane-pixel-point") if n in median]
         point = float(np.mean(points))
         gauss = errors["plane-gauss-3"]["whole"]
         useful = sorted((median[n], n) for n in octave if errors[n]["whole"] <= gauss
                         and frames[n]["spread"] < 1e5)
+        if not useful:
+            print(f"  no octave frame within Gauss-3's error ({gauss:.4g})")
+            return 0
         c, n = useful[0]
         print(f"  the cheapest octave frame within Gauss-3's error ({gauss:.4g}): {n}, {c:.4f} s, "
               f"{c / point:.2f} x point ({point:.4f} s, the mean of {len(points)} point frames: "
@@ -270,8 +277,8 @@ def main(argv):
             continue
         error = grid(v["name"], "error")
         inside = whole & (grid(v["name"], "evaluations") > 0)
-        kept = error[inside & ~edges]
-        rmse = math.sqrt(float(np.mean(kept ** 2)))
+        kept = edge_free_errors(grid, v["name"], whole, edges)
+        rmse = edge_free_rmse(grid, v["name"], whole, edges)
         points.append((v["name"], cpu[v["name"]], rmse))
         print(f"{v['name']:38s} interior {math.sqrt(float(np.mean(error[inside] ** 2))):.3e}  "
               f"without edges {rmse:.3e}  median {np.median(kept):.2e}  "

@@ -17,6 +17,12 @@ double checked_panels(double panels) {
   return std::max(panels, 1.0);
 }
 
+// Whether `panels` (checked) are the variant's own tabulated Gauss axis: one panel, two with
+// split_kink (composite_axis; is_flat_gauss asks the same).
+bool is_tabulated_axis(const GaussParams& params, double panels) {
+  return panels <= (params.split_kink ? 2.0 : 1.0);
+}
+
 }  // namespace
 
 int composite_pieces(double panels, bool split_kink) {
@@ -30,9 +36,9 @@ int composite_axis_nodes(const GaussParams& params, double panels, bool flat) {
 }
 
 bool is_flat_gauss(const GaussParams& params, const Panels3& p) {
-  const double one = params.split_kink ? 2.0 : 1.0;  // composite_axis's tabulated case
-  return !p.flat[0] && !p.flat[1] && p.flat[2] && checked_panels(p.panels[0]) <= one &&
-         checked_panels(p.panels[1]) <= one;
+  return !p.flat[0] && !p.flat[1] && p.flat[2] &&
+         is_tabulated_axis(params, checked_panels(p.panels[0])) &&
+         is_tabulated_axis(params, checked_panels(p.panels[1]));
 }
 
 long composite_nodes(const GaussParams& params, const Panels3& p) {
@@ -52,7 +58,7 @@ CompositeAxis composite_axis(Weight weight, const GaussParams& params, double pa
     return axis;
   }
   // One panel (two with split_kink): the variant's own Gauss axis, tabulated (quadrature.h).
-  if (p <= (params.split_kink ? 2.0 : 1.0)) {
+  if (is_tabulated_axis(params, p)) {
     const detail::AxisRule& gauss = detail::gauss_axis(weight, params);
     axis.count = gauss.count;
     std::copy_n(gauss.t.begin(), gauss.count, axis.t.begin());
