@@ -317,17 +317,23 @@ TEST(Protocol, RepeatedColoursTravelAsABitAPixel) {
   };
   std::string error;
   ASSERT_TRUE(decode(with_mask(std::string("\x02\x00", 2), pixels - 1), error)) << error;
-  const std::pair<std::string, std::size_t> bad[] = {
-      {std::string("\x01\x00", 2), pixels - 1},  // the first pixel has none before it
-      {std::string("\x00\x80", 2), pixels - 1},  // bit 15: past the 15th pixel
-      {std::string("\x02", 1), pixels - 1},       // a byte short
-      {std::string("\x02\x00\x00", 3), pixels - 1},
-      {std::string("\x02\x00", 2), pixels},      // colours for a pixel its bit says repeats
-      {std::string("\x06\x00", 2), pixels - 1}};
-  for (const auto& [mask, colours] : bad) {
-    EXPECT_FALSE(decode(with_mask(mask, colours), error).has_value())
-        << int(static_cast<unsigned char>(mask[0])) << " " << mask.size() << " " << colours;
-    EXPECT_NE(error.find("repeats"), std::string::npos) << error;
+  // Each refused by the check it names: the mask's own, or rgb's length against what it leaves.
+  struct Bad {
+    std::string mask;
+    std::size_t colours;
+    std::string field;
+  };
+  const Bad bad[] = {
+      {std::string("\x01\x00", 2), pixels - 1, "'repeats'"},  // the first has none before it
+      {std::string("\x00\x80", 2), pixels - 1, "'repeats'"},  // bit 15: past the 15th pixel
+      {std::string("\x02", 1), pixels - 1, "'repeats'"},       // a byte short
+      {std::string("\x02\x00\x00", 3), pixels - 1, "'repeats'"},
+      {std::string("\x02\x00", 2), pixels, "'rgb'"},  // colours for a pixel its bit repeats
+      {std::string("\x06\x00", 2), pixels - 1, "'rgb'"}};
+  for (const Bad& b : bad) {
+    EXPECT_FALSE(decode(with_mask(b.mask, b.colours), error).has_value())
+        << int(static_cast<unsigned char>(b.mask[0])) << " " << b.mask.size() << " " << b.colours;
+    EXPECT_NE(error.find("field " + b.field), std::string::npos) << error;
   }
 }
 

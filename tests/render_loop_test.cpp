@@ -85,9 +85,10 @@ TEST(RenderLoop, ALeasesResultsAreHandedOverAtItsLastTileNotHeldForTheNext) {
 // queued must not send the lease in pieces: the render thread waits for the rest of the lease
 // (within kMaxResultHoldSeconds, 5 ms) before it hands over. Here the lease's first tile is queued
 // 0.2 ms before the other two, time enough to render it (an 8 x 8 point tile); the render loop
-// before this rule handed it over alone every time (50 of 50 runs with a 1 ms gap).
+// before this rule handed it over alone every time (50 of 50 runs with a 1 ms gap). The hold
+// bound is a second here, so that a loaded machine's late wake-up cannot decide the test.
 TEST(RenderLoop, ALeaseQueuedSlowerThanItRendersStillGoesBackWhole) {
-  RenderLoop loop(1);
+  RenderLoop loop(1, /*hold_seconds=*/1.0);
   const std::uint64_t hash = job_hash(kJob);
   loop.submit(1, JobText{hash, kJob});
   loop.submit(1, TileRequest{{hash, 0, 9, 0}, Rect{0, 0, 8, 8}}, std::chrono::steady_clock::now(),

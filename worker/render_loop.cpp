@@ -116,7 +116,8 @@ const VariantParams* find_variant(const Job& job, std::uint32_t index) {
 
 }  // namespace
 
-RenderLoop::RenderLoop(int threads) : threads_(threads) {
+RenderLoop::RenderLoop(int threads, double hold_seconds)
+    : threads_(threads), hold_seconds_(hold_seconds) {
   wake_fd_ = eventfd(0, EFD_NONBLOCK | EFD_CLOEXEC);
   if (wake_fd_ < 0) throw std::system_error(errno, std::generic_category(), "eventfd");
   thread_ = std::thread([this] { run(); });
@@ -187,7 +188,7 @@ void RenderLoop::run() {
         // The lease's other tiles are on their way: wait for them up to the hold bound, so that a
         // render faster than the socket thread's queueing does not send the lease in pieces.
         const auto bound = oldest_ + std::chrono::duration_cast<Clock::duration>(
-                                         std::chrono::duration<double>(kMaxResultHoldSeconds));
+                                         std::chrono::duration<double>(hold_seconds_));
         wanted_.wait_until(lock, bound, [&] { return stopping_ || !queue_.empty(); });
       }
       if (queue_.empty() && !held_.empty()) {
@@ -211,12 +212,12 @@ void RenderLoop::run() {
     if (held_.empty()) oldest_ = now;
     const bool urgent = !done.outcome.error.empty();
     held_.push_back(std::move(done));
-    // Hand over when a lease is done, or when the oldest result would wait past
-    // kMaxResultHoldSeconds for another tile as long as this one; with nothing queued mid-lease,
+    // Hand over when a lease is done, or when the oldest result would wait past the hold bound
+    // (kMaxResultHoldSeconds) for another tile as long as this one; with nothing queued mid-lease,
     // the top of the loop waits for the rest of the lease within the same bound.
     const double held = seconds_between(oldest_, now) + seconds_between(began, now);
     mid_lease = std::holds_alternative<TileRequest>(item.request) && !item.ends_lease;
-    if (urgent || !mid_lease || held >= kMaxResultHoldSeconds) release_held();
+    if (urgent || !mid_lease || held >= hold_seconds_) release_held();
   }
 }
 

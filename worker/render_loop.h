@@ -43,8 +43,10 @@ inline constexpr double kMaxResultHoldSeconds = 0.005;
 
 class RenderLoop {
  public:
-  /// Starts the render thread with an arena of `threads` threads.
-  explicit RenderLoop(int threads);
+  /// Starts the render thread with an arena of `threads` threads, holding finished tiles back at
+  /// most `hold_seconds` (kMaxResultHoldSeconds; a test may lengthen it so that its timing cannot
+  /// decide what it checks).
+  explicit RenderLoop(int threads, double hold_seconds = kMaxResultHoldSeconds);
   /// Stops after the tile in progress and joins the thread; queued requests are dropped.
   ~RenderLoop();
   RenderLoop(const RenderLoop&) = delete;
@@ -75,6 +77,7 @@ class RenderLoop {
   void release_held();
 
   int threads_;
+  double hold_seconds_;
   int wake_fd_ = -1;
   mutable std::mutex mutex_;
   std::condition_variable wanted_;
