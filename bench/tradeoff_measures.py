@@ -235,8 +235,20 @@ def targets(folders):
 
 
 def main(argv):
-    if len(argv) > 2 and argv[1] == "--targets":
-        return targets(argv[2:])
+    if len(argv) < 2 or argv[1] in ("-h", "--help"):
+        print(__doc__.strip())
+        return 0 if len(argv) >= 2 else 2
+    folders = argv[2:] if argv[1] == "--targets" else argv[1:2]
+    if not folders:
+        print("tradeoff_measures: --targets needs at least one run's folder", file=sys.stderr)
+        return 2
+    for folder in folders:
+        if not os.path.isfile(os.path.join(folder, "report.json")):
+            print(f"tradeoff_measures: {folder}: no report.json (a folder of `solidfarm-master run "
+                  "jobs/tradeoff.toml --out DIR`)", file=sys.stderr)
+            return 2
+    if argv[1] == "--targets":
+        return targets(folders)
     folder = argv[1]
     report, grid = load(folder)
     if len(argv) > 2 and argv[2] == "--tables":
