@@ -177,6 +177,13 @@ void RenderLoop::run() {
   tbb::task_arena arena(threads_);
   ThreadClocks clocks(arena);
   clocks_ = &clocks;
+  // The render thread enters its arena once and stays, waiting for work inside it: entering and
+  // leaving once a tile cost the observer two reads of a thread's CPU clock, each a system call
+  // (about 3 us on this guest, perf: 4 reads a tile were 7 % of a point frame's render thread).
+  arena.execute([&] { serve(); });
+}
+
+void RenderLoop::serve() {
   // Whether the last tile rendered was not its lease's last: the socket thread is still queueing
   // the rest of its message, frame by frame.
   bool mid_lease = false;
@@ -205,7 +212,7 @@ void RenderLoop::run() {
     }
     Held done;
     const Clock::time_point began = Clock::now();
-    arena.execute([&] { done = process(item); });
+    done = process(item);
     if (!done.result && done.outcome.frame.empty() && done.outcome.error.empty())
       continue;  // a job, loaded quietly
     const Clock::time_point now = Clock::now();
