@@ -46,10 +46,11 @@ struct RenderLoop::Loaded {
 
 // The CPU time of the threads that work in the render arena (report.json's cpu_seconds): a
 // thread's own CPU clock is read when it enters the arena and when it leaves it, and the render
-// thread reads the clocks of those still inside when a tile ends (pthread_getcpuclockid). That is a
-// few clock reads a tile, against two for each of its TBB tasks were the tasks timed. The work
-// before a tile (parsing a job, building its scene) is not the tile's: spent() is called once
-// before each render to drop it.
+// thread reads the clocks of those still inside when a tile ends (pthread_getcpuclockid). The
+// render thread itself enters once and stays (serve), so a tile costs two reads of its clock,
+// plus one at each TBB worker's entry and exit, against two for each of its TBB tasks were the
+// tasks timed. What comes between tiles (the waits, encoding the results, parsing a job,
+// building its scene) is not a tile's: spent() is called once before each render to drop it.
 class RenderLoop::ThreadClocks : public tbb::task_scheduler_observer {
  public:
   explicit ThreadClocks(tbb::task_arena& arena) : tbb::task_scheduler_observer(arena) {
@@ -178,8 +179,9 @@ void RenderLoop::run() {
   ThreadClocks clocks(arena);
   clocks_ = &clocks;
   // The render thread enters its arena once and stays, waiting for work inside it: entering and
-  // leaving once a tile cost the observer two reads of a thread's CPU clock, each a system call
-  // (about 3 us on this guest, perf: 4 reads a tile were 7 % of a point frame's render thread).
+  // leaving once a tile cost the observer two more reads of its CPU clock, each a system call
+  // (about 3 us on this guest; perf over a point run with one thread a worker: clock_gettime 67
+  // of the render threads' 984 samples before, 29 of 947 after).
   arena.execute([&] { serve(); });
 }
 
