@@ -46,11 +46,10 @@ struct RenderLoop::Loaded {
 
 // The CPU time of the threads that work in the render arena (report.json's cpu_seconds): a
 // thread's own CPU clock is read when it enters the arena and when it leaves it, and the render
-// thread reads the clocks of those still inside when a tile ends (pthread_getcpuclockid). The
-// render thread itself enters once and stays (serve), so a tile costs two reads of its clock,
-// plus one at each TBB worker's entry and exit, against two for each of its TBB tasks were the
-// tasks timed. What comes between tiles (the waits, encoding the results, parsing a job,
-// building its scene) is not a tile's: spent() is called once before each render to drop it.
+// thread reads the clocks of those still inside when a tile ends (pthread_getcpuclockid). That is a
+// few clock reads a tile, against two for each of its TBB tasks were the tasks timed. The work
+// before a tile (parsing a job, building its scene) is not the tile's: spent() is called once
+// before each render to drop it.
 class RenderLoop::ThreadClocks : public tbb::task_scheduler_observer {
  public:
   explicit ThreadClocks(tbb::task_arena& arena) : tbb::task_scheduler_observer(arena) {
@@ -178,14 +177,6 @@ void RenderLoop::run() {
   tbb::task_arena arena(threads_);
   ThreadClocks clocks(arena);
   clocks_ = &clocks;
-  // The render thread enters its arena once and stays, waiting for work inside it: entering and
-  // leaving once a tile cost the observer two more reads of its CPU clock, each a system call
-  // (about 3 us on this guest; perf over a point run with one thread a worker: clock_gettime 67
-  // of the render threads' 984 samples before, 29 of 947 after).
-  arena.execute([&] { serve(); });
-}
-
-void RenderLoop::serve() {
   // Whether the last tile rendered was not its lease's last: the socket thread is still queueing
   // the rest of its message, frame by frame.
   bool mid_lease = false;
@@ -214,7 +205,7 @@ void RenderLoop::serve() {
     }
     Held done;
     const Clock::time_point began = Clock::now();
-    done = process(item);
+    arena.execute([&] { done = process(item); });
     if (!done.result && done.outcome.frame.empty() && done.outcome.error.empty())
       continue;  // a job, loaded quietly
     const Clock::time_point now = Clock::now();

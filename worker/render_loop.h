@@ -71,7 +71,6 @@ class RenderLoop {
   struct Held;
   class ThreadClocks;
   void run();
-  void serve();  ///< the render thread's loop, run inside its arena
   Held process(Item& item);
   /// Encodes the held results, each with its hold until now, hands them to the socket thread
   /// and wakes it (render thread).
