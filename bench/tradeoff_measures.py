@@ -249,7 +249,7 @@ def main(argv):
             return 2
     if argv[1] == "--targets":
         return targets(folders)
-    folder = argv[1]
+    folder = folders[0]
     report, grid = load(folder)
     if len(argv) > 2 and argv[2] == "--tables":
         return tables(report, grid)

@@ -165,6 +165,11 @@ TEST(Noise, FastPathIsBitIdenticalWhateverTheBatch) {
   }
   for (std::size_t i = 0; i < points.size(); ++i)
     ASSERT_TRUE(same_bits(noise(points[i]), whole[i]));
+  // A long batch whose last chunk is short enough to go point by point (197 = 3 x 64 + 5).
+  std::vector<float> tail_short(197);
+  noise(std::span(points).first(197), tail_short);
+  for (std::size_t i = 0; i < tail_short.size(); ++i)
+    ASSERT_TRUE(same_bits(tail_short[i], whole[i])) << i;
 }
 
 // The single-point noise as it was before it was made branch-free (commit 139668d's

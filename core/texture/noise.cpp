@@ -434,7 +434,7 @@ double turbulence_reference(const Vec3& p, int octaves) {
 // further point about 9 (BM_NoiseSmallBatchFresh, 2026-12-23: a block of 5 fresh points 64 ns,
 // 5 one by one 49; 6 one by one 65 against 67, 7 74 against 70): up to this many points go one
 // by one, the same bits (noise_of_one is the block's lane; Noise.FastPathIsBitIdenticalWhatever-
-// TheBatch). The octave mode's one-node pixels hand over a few kept octaves each: its plane frame
+// TheBatch), and so does a long batch's last chunk when it is that short. The octave mode's one-node pixels hand over a few kept octaves each: its plane frame
 // 12.75 to 12.35-12.64 ms (render_bench octave_cost, A/B in one run, two pairs).
 constexpr std::size_t kScalarPoints = 5;
 
@@ -461,14 +461,14 @@ void noise(std::span<const Vec3> points, std::span<float> out) {
 void noise(std::span<const double> x, std::span<const double> y, std::span<const double> z,
            std::span<float> out) {
   assert(x.size() == out.size() && y.size() == out.size() && z.size() == out.size());
-  if (out.size() <= kScalarPoints) {
-    for (std::size_t i = 0; i < out.size(); ++i) out[i] = noise_of_one({x[i], y[i], z[i]});
-    return;
-  }
   constexpr std::size_t kChunk = 64;
   alignas(32) float value[kChunk];
   for (std::size_t i = 0; i < out.size(); i += kChunk) {
     const std::size_t count = std::min(kChunk, out.size() - i);
+    if (count <= kScalarPoints) {  // a small batch, or a long one's short tail
+      for (std::size_t k = i; k < i + count; ++k) out[k] = noise_of_one({x[k], y[k], z[k]});
+      continue;
+    }
     noise_block(&x[i], &y[i], &z[i], count, value);
     std::copy(value, value + count, &out[i]);
   }
