@@ -4,6 +4,8 @@
 # loopback with --insecure (the hosts exist only inside this machine). Removes every namespace,
 # veth and bridge it made, whatever happens. Root only.
 #   bench/netns_farm.sh JOB.toml OUT_DIR [WORKERS] [THREADS_PER_WORKER]
+# RATE=1gbit (any tc rate) shapes each host's link to that rate with a token bucket, so that a
+# studio's network, where a tile's bytes take time on the wire, can be measured on one machine.
 set -euo pipefail
 job=$1 out=$2 workers=${3:-2} threads=${4:-1}
 bin=$(cd "$(dirname "$0")/.." && pwd)/build/bin
@@ -30,6 +32,9 @@ for h in "${hosts[@]}"; do
   ip -n "$ns" addr add "198.18.0.$n/24" dev "${tag}p$n"
   ip -n "$ns" link set "${tag}p$n" up
   ip -n "$ns" link set lo up
+  if [[ -n ${RATE:-} ]]; then
+    ip netns exec "$ns" tc qdisc add dev "${tag}p$n" root tbf rate "$RATE" burst 64kb latency 50ms
+  fi
   n=$((n + 1))
 done
 

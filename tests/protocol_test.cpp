@@ -231,10 +231,11 @@ TEST(Protocol, DropsUnknownTypeAndWrongArity) {
 
 // A result of sample_result's attempt and rectangle with the given binary fields (repeats, rgb,
 // evals, flags) as they are, with the schema's arity, so that only the fields can be wrong.
-std::string result_with_fields(const std::array<std::string, 4>& fields) {
+// A result whose binary fields (repeats, rgb, evals_repeats, evals, flags) are as given.
+std::string result_with_fields(const std::array<std::string, 5>& fields) {
   const TileResult good = sample_result();
   return packed([&](auto& pk) {
-    pk.pack_array(2 + 4 + 4 + 8);
+    pk.pack_array(2 + 4 + 4 + 9);
     pk.pack(kProtocolVersion);
     pk.pack(std::uint8_t{4});
     pk.pack(good.id.job);
@@ -255,8 +256,8 @@ std::string result_with_fields(const std::array<std::string, 4>& fields) {
 
 // The same with no repeats (every pixel's colour) and planes of the given lengths in bytes.
 std::string result_with_planes(std::size_t rgb, std::size_t evals, std::size_t flags) {
-  return result_with_fields(
-      {std::string(), std::string(rgb, '\0'), std::string(evals, '\0'), std::string(flags, '\0')});
+  return result_with_fields({std::string(), std::string(rgb, '\0'), std::string(),
+                             std::string(evals, '\0'), std::string(flags, '\0')});
 }
 
 TEST(Protocol, DropsPixelsThatDisagreeWithTheRectangle) {
@@ -312,8 +313,8 @@ TEST(Protocol, RepeatedColoursTravelAsABitAPixel) {
 
   // Malformed masks, each with an rgb field of the length its bits ask for.
   const auto with_mask = [&](const std::string& mask, std::size_t colours) {
-    return result_with_fields(
-        {mask, std::string(12 * colours, '\0'), std::string(pixels, '\1'), std::string()});
+    return result_with_fields({mask, std::string(12 * colours, '\0'), std::string(),
+                               std::string(pixels, '\1'), std::string()});
   };
   std::string error;
   ASSERT_TRUE(decode(with_mask(std::string("\x02\x00", 2), pixels - 1), error)) << error;
@@ -359,6 +360,57 @@ TEST(Protocol, ResultCountsTravelInTheNarrowestWidth) {
   unflagged.tile.flags[3] = kBounded;
   EXPECT_EQ(encode(unflagged).size(), full);
   EXPECT_EQ(round_trip(unflagged).tile.flags, unflagged.tile.flags);
+}
+
+// Version 6: a pixel whose count is the one before it's travels as a bit too. A point tile (one
+// count) is a bit a pixel and one count; counts that change at every pixel are sent whole; every
+// count comes back in its width; and a malformed mask, or counts of the wrong length for what it
+// leaves, are dropped.
+TEST(Protocol, RepeatedCountsTravelAsABitAPixel) {
+  const TileResult m = sample_result();  // 5 x 3 pixels, counts 75 + 27 i: 2 bytes each, distinct
+  const std::size_t pixels = m.tile.evals.size();
+  const std::size_t whole = encode(m).size();
+  // One count for every pixel: 2 bytes of bits and 1 of count instead of 2 bytes a pixel.
+  TileResult flat = m;
+  std::fill(flat.tile.evals.begin(), flat.tile.evals.end(), 9u);
+  EXPECT_EQ(encode(flat).size(), whole - 2 * pixels + 2 + 1);
+  EXPECT_EQ(round_trip(flat).tile.evals, flat.tile.evals);
+  // Two runs, the second's count in 4 bytes, and one pixel between them of its own.
+  TileResult runs = flat;
+  for (std::size_t i = 0; i < pixels; ++i) runs.tile.evals[i] = i < 6 ? 0u : 70000u;
+  runs.tile.evals[6] = 1;
+  EXPECT_EQ(encode(runs).size(), whole - 2 * pixels + 2 + 4 * 3);
+  EXPECT_EQ(round_trip(runs).tile.evals, runs.tile.evals);
+  // One repeat saves 2 bytes and costs 2: not sent.
+  TileResult one = m;
+  one.tile.evals[1] = one.tile.evals[0];
+  EXPECT_EQ(encode(one).size(), whole);
+  EXPECT_EQ(round_trip(one).tile.evals, one.tile.evals);
+
+  // Malformed: each with every colour sent, refused by the check it names.
+  const auto with_mask = [&](const std::string& mask, const std::string& counts) {
+    return result_with_fields(
+        {std::string(), std::string(12 * pixels, '\0'), mask, counts, std::string()});
+  };
+  std::string error;
+  const auto decoded = decode(with_mask(std::string("\xfe\x7f", 2), std::string("\x05", 1)), error);
+  ASSERT_TRUE(decoded) << error;
+  EXPECT_EQ(std::get<TileResult>(*decoded).tile.evals, std::vector<std::uint32_t>(pixels, 5u));
+  struct Bad {
+    std::string mask, counts, field;
+  };
+  const Bad bad[] = {
+      {std::string("\xff\x7f", 2), std::string(1, '\5'), "'evals_repeats'"},  // the first
+      {std::string("\xfe\xff", 2), std::string(1, '\5'), "'evals_repeats'"},  // bit 15
+      {std::string("\xfe", 1), std::string(1, '\5'), "'evals_repeats'"},       // a byte short
+      {std::string("\xfe\x7f", 2), std::string(3, '\5'), "'evals'"},  // 3 bytes for one count
+      {std::string("\xfe\x7f", 2), std::string(pixels, '\5'), "'evals'"},  // every pixel's
+      {std::string("\xfe\x3f", 2), std::string(1, '\5'), "'evals'"}};      // two counts left
+  for (const Bad& b : bad) {
+    EXPECT_FALSE(decode(with_mask(b.mask, b.counts), error).has_value())
+        << b.mask.size() << " " << b.counts.size();
+    EXPECT_NE(error.find("field " + b.field), std::string::npos) << error;
+  }
 }
 
 TEST(Protocol, DropsOutOfRangeFields) {

@@ -65,24 +65,52 @@ void pack_bytes(Packer& pk, const std::vector<T>& v) {
   pk.pack_bin_body(reinterpret_cast<const char*>(v.data()), size);
 }
 
-// A result's evaluation counts in the narrowest of 1, 2 or 4 bytes that holds the tile's largest
-// (little-endian, as the pixels: the build pins x86-64); the decoder tells the width from the
-// length, pixels x 1, 2 or 4.
+// A bit a pixel (raster order in the tile; bit i of byte i / 8) set where `same(i)`: the pixel has
+// the value of the one before it, which then stays out of the field after the mask. Returns how
+// many bits are set.
+template <class Same>
+std::size_t repeat_bits(std::size_t n, Same same, std::vector<std::uint8_t>& bits) {
+  bits.assign((n + 7) / 8, 0);
+  std::size_t repeated = 0;
+  for (std::size_t i = 1; i < n; ++i)
+    if (same(i)) {
+      bits[i / 8] |= static_cast<std::uint8_t>(1u << (i % 8));
+      ++repeated;
+    }
+  return repeated;
+}
+
+bool repeats_bit(const std::vector<std::uint8_t>& bits, std::size_t i) {
+  return bits[i / 8] >> (i % 8) & 1u;
+}
+
+// A result's evaluation counts (version 6): `evals_repeats`, a bit a pixel set where the count is
+// the pixel before it's (a point or Gauss tile is one or two counts), empty when that saves
+// nothing; then the counts of the pixels whose bit is clear, in the narrowest of 1, 2 or 4 bytes
+// that holds the tile's largest (little-endian, as the pixels: the build pins x86-64). The decoder
+// tells the width from the length: 1, 2 or 4 bytes for each pixel the mask leaves.
 void pack_counts(Packer& pk, const std::vector<std::uint32_t>& evals) {
+  const std::size_t n = evals.size();
   const std::uint32_t most = evals.empty() ? 0 : *std::max_element(evals.begin(), evals.end());
-  const auto narrow = [&](auto type) {
-    using T = decltype(type);
-    std::vector<T> packed(evals.size());
-    std::transform(evals.begin(), evals.end(), packed.begin(),
-                   [](std::uint32_t e) { return static_cast<T>(e); });
-    pack_bytes(pk, packed);
-  };
-  if (most <= UINT8_MAX)
-    narrow(std::uint8_t{});
-  else if (most <= UINT16_MAX)
-    narrow(std::uint16_t{});
+  const std::size_t width = most <= UINT8_MAX ? 1 : most <= UINT16_MAX ? 2 : 4;
+  std::vector<std::uint8_t> repeats;
+  const std::size_t repeated =
+      repeat_bits(n, [&](std::size_t i) { return evals[i] == evals[i - 1]; }, repeats);
+  const bool masked = repeated * width > repeats.size();
+  if (masked)
+    pack_bytes(pk, repeats);
   else
-    pack_bytes(pk, evals);
+    pk.pack_bin(0);
+  const std::size_t kept = masked ? n - repeated : n;
+  std::string packed(kept * width, '\0');
+  char* at = packed.data();
+  for (std::size_t i = 0; i < n; ++i) {
+    if (masked && repeats_bit(repeats, i)) continue;
+    std::memcpy(at, &evals[i], width);  // little-endian: the low `width` bytes are the value
+    at += width;
+  }
+  pk.pack_bin(static_cast<std::uint32_t>(packed.size()));
+  pk.pack_bin_body(packed.data(), static_cast<std::uint32_t>(packed.size()));
 }
 
 // A result's colours: `repeats`, a bit a pixel set where the pixel's three floats have the bits of
@@ -91,13 +119,13 @@ void pack_counts(Packer& pk, const std::vector<std::uint32_t>& evals) {
 // colour goes. Exact: a repeated pixel is a copy of the bits.
 void pack_colours(Packer& pk, const std::vector<float>& rgb) {
   const std::size_t n = rgb.size() / 3;
-  std::vector<std::uint8_t> repeats((n + 7) / 8, 0);
-  std::size_t repeated = 0;
-  for (std::size_t i = 1; i < n; ++i)
-    if (std::memcmp(&rgb[3 * i], &rgb[3 * (i - 1)], 3 * sizeof(float)) == 0) {
-      repeats[i / 8] |= static_cast<std::uint8_t>(1u << (i % 8));
-      ++repeated;
-    }
+  std::vector<std::uint8_t> repeats;
+  const std::size_t repeated = repeat_bits(
+      n,
+      [&](std::size_t i) {
+        return std::memcmp(&rgb[3 * i], &rgb[3 * (i - 1)], 3 * sizeof(float)) == 0;
+      },
+      repeats);
   if (repeated * 3 * sizeof(float) <= repeats.size()) {
     pk.pack_bin(0);
     pack_bytes(pk, rgb);
@@ -107,12 +135,12 @@ void pack_colours(Packer& pk, const std::vector<float>& rgb) {
   const auto size = static_cast<std::uint32_t>((n - repeated) * 3 * sizeof(float));
   pk.pack_bin(size);
   for (std::size_t i = 0; i < n;) {  // runs of pixels that are not repeats, one write each
-    if (repeats[i / 8] >> (i % 8) & 1u) {
+    if (repeats_bit(repeats, i)) {
       ++i;
       continue;
     }
     std::size_t end = i + 1;
-    while (end < n && !(repeats[end / 8] >> (end % 8) & 1u)) ++end;
+    while (end < n && !repeats_bit(repeats, end)) ++end;
     pk.pack_bin_body(reinterpret_cast<const char*>(&rgb[3 * i]),
                      static_cast<std::uint32_t>((end - i) * 3 * sizeof(float)));
     i = end;
@@ -179,7 +207,7 @@ struct Encoder {
     pack_rect(pk, m.rect);
   }
   void operator()(const TileResult& m) const {
-    pack_header(pk, Type::result, kAttemptFields + kRectFields + 8);
+    pack_header(pk, Type::result, kAttemptFields + kRectFields + 9);
     pack_attempt(pk, m.id);
     pack_rect(pk, m.tile.rect);
     pack_colours(pk, m.tile.rgb);
@@ -296,51 +324,69 @@ class Fields {
     if (!out.empty()) std::memcpy(out.data(), o.via.bin.ptr, o.via.bin.size);
   }
 
-  /// Evaluation counts (`out` already sized from the rectangle) from 1, 2 or 4 bytes each, the
-  /// width told by the field's length.
-  void counts(std::string_view name, std::vector<std::uint32_t>& out) {
-    const msgpack::object& o = next(name);
-    if (o.type != msgpack::type::BIN) throw Malformed{fmt_field(name, "is not binary")};
-    const std::size_t n = out.size(), size = o.via.bin.size;
-    const auto widen = [&](auto type) {
-      using T = decltype(type);
-      for (std::size_t i = 0; i < n; ++i) {
-        T value;
-        std::memcpy(&value, o.via.bin.ptr + i * sizeof(T), sizeof(T));
-        out[i] = value;
-      }
-    };
-    if (size == n)
-      widen(std::uint8_t{});
-    else if (size == 2 * n)
-      widen(std::uint16_t{});
-    else if (size == 4 * n)
-      std::memcpy(out.data(), o.via.bin.ptr, size);
-    else
-      throw Malformed{
-          fmt_field(name, "has the wrong length for the rectangle (1, 2 or 4 bytes a pixel)")};
-  }
-
-  /// Colours (`out` already sized from the rectangle) from `repeats` and `rgb` (pack_colours):
-  /// with no repeats, every pixel's; else a bit a pixel, the first pixel's clear and no bit past
-  /// the last set, and the colours of the pixels whose bit is clear.
-  void colours(std::vector<float>& out) {
-    const msgpack::object& r = next("repeats");
-    if (r.type != msgpack::type::BIN) throw Malformed{fmt_field("repeats", "is not binary")};
-    if (r.via.bin.size == 0) {
-      bytes("rgb", out);
-      return;
-    }
-    const std::size_t n = out.size() / 3;
+  /// A repeats mask (pack_counts, pack_colours) for `n` pixels: null when the field is empty, else
+  /// its bits, checked: a bit a pixel, the first pixel's clear and no bit past the last set.
+  /// `repeated` is how many are set.
+  const std::uint8_t* repeat_mask(std::string_view name, std::size_t n, std::size_t& repeated) {
+    const msgpack::object& r = next(name);
+    if (r.type != msgpack::type::BIN) throw Malformed{fmt_field(name, "is not binary")};
+    repeated = 0;
+    if (r.via.bin.size == 0) return nullptr;
     const auto* bits = reinterpret_cast<const std::uint8_t*>(r.via.bin.ptr);
     if (r.via.bin.size != (n + 7) / 8)
       throw Malformed{
-          fmt_field("repeats", "has the wrong length for the rectangle (0 or a bit a pixel)")};
+          fmt_field(name, "has the wrong length for the rectangle (0 or a bit a pixel)")};
     if ((bits[0] & 1u) || (n % 8 && bits[n / 8] >> (n % 8)))
-      throw Malformed{
-          fmt_field("repeats", "marks a pixel that has none before it, or none at all")};
-    std::size_t repeated = 0;
+      throw Malformed{fmt_field(name, "marks a pixel that has none before it, or none at all")};
     for (std::size_t b = 0; b < r.via.bin.size; ++b) repeated += std::popcount(bits[b]);
+    return bits;
+  }
+
+  /// Evaluation counts (`out` already sized from the rectangle) from `evals_repeats` and `evals`
+  /// (pack_counts): 1, 2 or 4 bytes for each pixel the mask leaves (every pixel with no mask), the
+  /// width told by the field's length.
+  void counts(std::vector<std::uint32_t>& out) {
+    const std::size_t n = out.size();
+    std::size_t repeated = 0;
+    const std::uint8_t* bits = repeat_mask("evals_repeats", n, repeated);
+    const msgpack::object& o = next("evals");
+    if (o.type != msgpack::type::BIN) throw Malformed{fmt_field("evals", "is not binary")};
+    const std::size_t kept = n - repeated, size = o.via.bin.size;
+    const auto widen = [&](auto type) {
+      using T = decltype(type);
+      const char* at = o.via.bin.ptr;
+      for (std::size_t i = 0; i < n; ++i) {
+        if (bits && (bits[i / 8] >> (i % 8) & 1u)) {
+          out[i] = out[i - 1];
+          continue;
+        }
+        T value;
+        std::memcpy(&value, at, sizeof(T));
+        at += sizeof(T);
+        out[i] = value;
+      }
+    };
+    if (size == kept)
+      widen(std::uint8_t{});
+    else if (size == 2 * kept)
+      widen(std::uint16_t{});
+    else if (size == 4 * kept)
+      widen(std::uint32_t{});
+    else
+      throw Malformed{fmt_field(
+          "evals", "has the wrong length for the rectangle (1, 2 or 4 bytes a pixel its repeats leave)")};
+  }
+
+  /// Colours (`out` already sized from the rectangle) from `repeats` and `rgb` (pack_colours):
+  /// with no repeats, every pixel's; else the colours of the pixels whose bit is clear.
+  void colours(std::vector<float>& out) {
+    const std::size_t n = out.size() / 3;
+    std::size_t repeated = 0;
+    const std::uint8_t* bits = repeat_mask("repeats", n, repeated);
+    if (!bits) {
+      bytes("rgb", out);
+      return;
+    }
     const msgpack::object& o = next("rgb");
     if (o.type != msgpack::type::BIN) throw Malformed{fmt_field("rgb", "is not binary")};
     if (o.via.bin.size != (n - repeated) * 3 * sizeof(float))
@@ -421,7 +467,7 @@ constexpr std::uint32_t arity(Type type) {
     case Type::tile:
       return kAttemptFields + kRectFields;
     case Type::result:
-      return kAttemptFields + kRectFields + 8;
+      return kAttemptFields + kRectFields + 9;
     case Type::heartbeat:
       return 0;
     case Type::goodbye:
@@ -471,7 +517,7 @@ Message decode_body(Type type, Fields& f) {
       m.tile.evals.resize(pixels);
       m.tile.flags.assign(pixels, 0);
       f.colours(m.tile.rgb);
-      f.counts("evals", m.tile.evals);
+      f.counts(m.tile.evals);
       f.flags("flags", m.tile.flags);
       m.tile.seconds = f.seconds("render_seconds");
       m.wait_seconds = f.seconds("wait_seconds");

@@ -29,7 +29,10 @@ namespace solidfarm {
 ///    set where the pixel's colour has the bits of the pixel before it, whose colour `rgb` then
 ///    leaves out; empty when that would save nothing. A background tile is 1/8 byte a pixel of
 ///    colour instead of 12 (docs/farm.md "Leases").
-inline constexpr std::uint32_t kProtocolVersion = 5;
+/// 6: a result's `evals_repeats`, the same bits for its evaluation counts (a point or Gauss tile
+///    has one or two counts): 1/8 byte a pixel of counts instead of 1; figure 8's 32 x 32 tiles
+///    7,189 to 6,362 bytes on average (docs/farm.md "Leases").
+inline constexpr std::uint32_t kProtocolVersion = 6;
 
 /// The most frames (each one protocol message) in one ZeroMQ message: a lease's job text and tile
 /// requests, or a worker's batch of results. A message with more is dropped whole.
