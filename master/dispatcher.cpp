@@ -69,6 +69,20 @@ std::size_t Dispatcher::ready(const Peer& peer, const Ready& ready, double now) 
     w.heard = now;
     return *known;
   }
+  // The same connection back after its goodbye: the same record, alive again.
+  for (std::size_t i = 0; i < workers_.size(); ++i) {
+    WorkerRecord& gone = workers_[i];
+    if (gone.alive || gone.identity != peer.identity || gone.peer != peer.name) continue;
+    gone.alive = true;
+    gone.farewell.clear();
+    gone.has_job = false;
+    gone.label = ready.worker;
+    gone.host = ready.host;
+    gone.threads = ready.threads;
+    gone.credit = std::min<std::size_t>(kInitialCredit, gone.threads + 1);
+    gone.heard = gone.sent = now;
+    return i;
+  }
   WorkerRecord w;
   w.identity = peer.identity;
   w.peer = peer.name;
@@ -82,6 +96,11 @@ std::size_t Dispatcher::ready(const Peer& peer, const Ready& ready, double now) 
   w.seconds_per_pixel.assign(estimate_.size(), 0.0);
   w.rendered_seconds.assign(estimate_.size(), 0.0);
   w.rendered_pixels.assign(estimate_.size(), 0.0);
+  for (std::size_t i = 0; i < workers_.size(); ++i)
+    if (!workers_[i].alive && workers_[i].dispatched == 0) {
+      workers_[i] = std::move(w);  // no attempt names the one it replaces
+      return i;
+    }
   workers_.push_back(std::move(w));
   return workers_.size() - 1;
 }
@@ -138,7 +157,8 @@ std::optional<std::size_t> Dispatcher::take(std::deque<std::size_t>& queue,
                                             std::optional<std::uint32_t> variant) {
   const auto holds = [&](std::size_t task) {
     return std::any_of(w.held.begin(), w.held.end(),
-                       [&](std::size_t a) { return attempts_[a].task == task; });
+                           [&](std::size_t a) { return attempts_[a].task == task; }) ||
+           has_failed(tasks_[task], w.peer);
   };
   for (auto it = queue.begin(); it != queue.end();) {
     const Task& t = tasks_[*it];
@@ -146,7 +166,8 @@ std::optional<std::size_t> Dispatcher::take(std::deque<std::size_t>& queue,
       it = queue.erase(it);  // finished meanwhile, or another worker took it meanwhile
       continue;
     }
-    if (holds(*it) || (variant && t.variant != *variant)) {  // a retry for another worker
+    // A retry for another worker: one that does not hold it, nor said it cannot render it.
+    if (holds(*it) || (variant && t.variant != *variant)) {
       ++it;
       continue;
     }
@@ -220,6 +241,7 @@ std::size_t Dispatcher::start(std::size_t worker, std::size_t task, double now,
   a.worker = worker;
   a.lease = lease;
   a.dispatch = now;
+  ++w.dispatched;
   if (a.id.attempt == 0) ++first_dispatches_;
   // The worker renders its tiles one after another: this one waits for those it already holds.
   const double expected = expected_seconds_per_pixel(worker, t.variant) *
@@ -228,6 +250,12 @@ std::size_t Dispatcher::start(std::size_t worker, std::size_t task, double now,
   const bool measured = w.seconds_per_pixel[t.variant] > 0.0 || slowest_[t.variant] > 0.0;
   double budget = std::max(kMinDeadlineSeconds, kDeadlineSlack * expected);
   if (!measured) budget = std::min(budget, kMaxFirstDeadlineSeconds);
+  // Measured times are what workers say (bounded by each attempt's time out: complete()); what
+  // rounds of such claims can grow a deadline to is bounded by the job's own estimate.
+  const double by_estimate = kDeadlineSlack * estimate_[t.variant] *
+                             static_cast<double>(t.rect.area()) *
+                             static_cast<double>(w.held.size() + tiles_elsewhere + 1);
+  budget = std::min(budget, std::max(kMaxFirstDeadlineSeconds, kMaxDeadlineOverEstimate * by_estimate));
   a.deadline = now + budget;
   ++t.fresh;
   t.tries.push_back(attempts_.size());
@@ -365,10 +393,15 @@ std::optional<std::size_t> Dispatcher::complete(std::size_t worker, const TileRe
     return std::nullopt;
   }
   a.state = AttemptState::done;
-  a.wait_seconds = result.wait_seconds;
-  a.render_seconds = result.tile.seconds;
-  a.cpu_seconds = result.tile.cpu_seconds;
-  a.hold_seconds = result.hold_seconds;
+  // The worker's durations, each on its own clock, lie within the time the attempt was out on
+  // the master's (0.1% and 1 ms allowed for two clocks): a claim past that is clamped to it, so
+  // that no peer stretches deadlines (start()) or lease sizes with a word. Its CPU time is at most
+  // that times the threads it claims.
+  const double out = std::max(0.0, now - a.dispatch) * 1.001 + 1e-3;
+  a.wait_seconds = std::clamp(result.wait_seconds, 0.0, out);
+  a.render_seconds = std::clamp(result.tile.seconds, 0.0, out);
+  a.cpu_seconds = std::clamp(result.tile.cpu_seconds, 0.0, out * static_cast<double>(w.threads));
+  a.hold_seconds = std::clamp(result.hold_seconds, 0.0, out);
   long evaluations = 0;
   for (std::uint32_t e : result.tile.evals) evaluations += e;
   a.evaluations = evaluations;
@@ -442,7 +475,41 @@ void Dispatcher::lose(std::size_t worker, const std::string& farewell) {
   }
 }
 
+bool Dispatcher::has_failed(const Task& t, const std::string& peer) {
+  return std::find(t.failed_on.begin(), t.failed_on.end(), peer) != t.failed_on.end();
+}
+
+void Dispatcher::fail_unplaceable(double now) {
+  // At most a few times a second: a turn of the loop may come every millisecond.
+  if (now < next_placement_check_) return;
+  next_placement_check_ = now + 0.25;
+  for (const std::size_t task : retry_) {
+    Task& t = tasks_[task];
+    if (t.done || t.failed_on.empty()) continue;
+    bool anyone = false, placeable = false;
+    for (std::size_t i = 0; !placeable && i < workers_.size(); ++i) {
+      if (!workers_[i].alive) continue;
+      anyone = true;
+      placeable = !has_failed(t, workers_[i].peer);
+    }
+    if (placeable || !anyone) {  // with no worker at all the job waits for one, as ever
+      t.unplaceable_since = -1.0;
+      continue;
+    }
+    if (t.unplaceable_since < 0.0) t.unplaceable_since = now;
+    if (now - t.unplaceable_since < kUnplaceableSeconds || !failure_.empty()) continue;
+    failure_ = "tile " + std::to_string(t.tile) + " of frame " + std::to_string(t.variant) +
+               " could not be rendered by any worker on the farm: ";
+    for (std::size_t i = 0; i < t.failed_on.size(); ++i)
+      failure_ += (i ? ", " : "") + t.failed_on[i];
+    failure_ += " said so, and no other joined for " +
+                std::to_string(static_cast<int>(kUnplaceableSeconds)) +
+                " s; the last saying: " + t.last_failure;
+  }
+}
+
 std::vector<std::size_t> Dispatcher::expire(double now) {
+  fail_unplaceable(now);
   std::vector<std::size_t> expired;
   for (WorkerRecord& w : workers_) {
     if (!w.alive) continue;
@@ -484,7 +551,8 @@ void Dispatcher::count_worker_failure(std::size_t worker) {
 void Dispatcher::count_tile_failure(std::size_t worker, std::size_t task, const std::string& why) {
   const std::string& peer = workers_[worker].peer;
   Task& t = tasks_[task];
-  if (std::find(t.failed_on.begin(), t.failed_on.end(), peer) != t.failed_on.end()) return;
+  t.last_failure = why;
+  if (has_failed(t, peer)) return;
   t.failed_on.push_back(peer);
   if (t.failed_on.size() < static_cast<std::size_t>(kMaxFailures) || !failure_.empty()) return;
   failure_ = "tile " + std::to_string(t.tile) + " of frame " + std::to_string(t.variant) +

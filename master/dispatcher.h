@@ -34,6 +34,9 @@ struct Task {
   /// set when its frame is ordered (order_by_estimate), used to size leases.
   double relative_cost = 1.0;
   std::vector<std::string> failed_on;  ///< peers that said they could not render it
+  std::string last_failure;            ///< what the last of them said
+  /// Since when every live worker is one of failed_on (the tile can go to none), or negative.
+  double unplaceable_since = -1.0;
   std::vector<std::size_t> tries;      ///< its attempts (indices into the dispatcher's), in order
 };
 
@@ -98,6 +101,7 @@ struct WorkerRecord {
   double heard = 0.0;             ///< the last message from it
   double sent = 0.0;              ///< the last message to it
   std::vector<std::size_t> held;  ///< attempts dispatched to it and not yet answered
+  std::size_t dispatched = 0;     ///< attempts ever dispatched to it (0: no attempt names it)
   long tiles_done = 0;
   std::vector<double> seconds_per_pixel;  ///< per variant, the slowest of its accepted tiles
   /// Per variant, the render seconds of its accepted tiles and their pixels weighted by each
@@ -113,6 +117,11 @@ struct WorkerRecord {
 /// A peer is blocklisted for the job after this many failed results; a tile that this many peers
 /// could not render fails the job.
 inline constexpr int kMaxFailures = 3;
+/// A peer that said it cannot render a tile is not handed that tile again. A tile that every live
+/// worker has said it cannot render, with none other joining for this long (longer than the
+/// farm's silence limit, so that a worker that dropped out and comes back is waited for), fails
+/// the job: with fewer than kMaxFailures workers there may be no third peer to ask.
+inline constexpr double kUnplaceableSeconds = 5.0;
 /// The most workers alive at once: a READY past it is refused, so that a flood of connections
 /// cannot grow the master's records without bound.
 inline constexpr std::size_t kMaxWorkers = 4096;
@@ -136,6 +145,10 @@ inline constexpr double kDeadlineSlack = 4.0;
 /// Before any tile of a variant has come back, the job's own estimate stands in, and a deadline
 /// from it is never more than this.
 inline constexpr double kMaxFirstDeadlineSeconds = 120.0;
+/// Once measured, a deadline is never more than this many times what the job's estimate gives
+/// (nor less than kMaxFirstDeadlineSeconds): the estimate may be off by 10x (assign_lease), and a
+/// peer's claimed times cannot grow deadlines past a hundred times it.
+inline constexpr double kMaxDeadlineOverEstimate = 100.0;
 
 class Dispatcher {
  public:
@@ -149,7 +162,9 @@ class Dispatcher {
              const std::vector<Rect>& tiles, std::vector<std::uint32_t> families = {});
 
   /// A READY on a connection: a new worker, or the same connection again (its record is
-  /// refreshed). Nothing the READY says identifies it: `peer` is what the master checked.
+  /// refreshed, or revived after a goodbye). Nothing the READY says identifies it: `peer` is what
+  /// the master checked. A new worker takes the place of a gone one that never held a tile, so
+  /// that connections coming and going (or READY and GOODBYE in turn) grow no list.
   std::size_t ready(const Peer& peer, const Ready& ready, double now);
   /// The live worker on this connection.
   std::optional<std::size_t> find(const std::string& identity) const;
@@ -187,7 +202,8 @@ class Dispatcher {
   /// tile waits again, first in line. Going away is no failure of the worker's or the tiles'.
   void lose(std::size_t worker, const std::string& farewell);
   /// Attempts in flight past their deadline: each is marked expired, its worker's credit halves,
-  /// and its tile waits again (for a worker that does not hold it). Returns them.
+  /// and its tile waits again (for a worker that does not hold it). Returns them. Also fails the
+  /// job when a tile has waited kUnplaceableSeconds for a worker that has not failed it.
   std::vector<std::size_t> expire(double now);
   /// Marks a tile done by an earlier run of the same job (--resume): it is never dispatched.
   void restore(std::size_t variant, std::size_t tile);
@@ -262,6 +278,10 @@ class Dispatcher {
                                   std::optional<std::uint32_t> variant = std::nullopt);
   void count_worker_failure(std::size_t worker);
   void count_tile_failure(std::size_t worker, std::size_t task, const std::string& why);
+  /// Whether `peer` said it cannot render the task.
+  static bool has_failed(const Task& t, const std::string& peer);
+  /// Fails the job on a tile no live worker will take for kUnplaceableSeconds (expire()).
+  void fail_unplaceable(double now);
 
   std::uint64_t job_;
   std::vector<double> estimate_;  ///< per variant, the job's estimate of a pixel's seconds
@@ -276,6 +296,7 @@ class Dispatcher {
   /// Tiles that go out again (lost, expired, rejected, failed), first in line; done ones and
   /// ones with a fresh attempt are skipped.
   std::deque<std::size_t> retry_;
+  double next_placement_check_ = 0.0;  ///< fail_unplaceable's next look, on the run's clock
   /// Per frame, its tiles not yet dispatched: in tile order until the frame opens (its first tile
   /// goes out), then dearest first (order_by_estimate). Done ones (--resume) are skipped.
   std::vector<std::deque<std::size_t>> pending_;

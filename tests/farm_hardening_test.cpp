@@ -562,5 +562,120 @@ TEST(FarmLeases, AWorkerThatDiesMidLeaseLosesOnlyItsUnansweredTiles) {
   EXPECT_GT(answered, 0u);
 }
 
+// Before: a peer that said it could not render a tile was handed it straight back, round after
+// round (an outside review counted 29,037 attempts in 3 s from one such peer), and with fewer than
+// kMaxFailures peers on the farm the job never failed: `run` with its two local workers hung on a
+// tile whose render always throws. Now the tile is not offered to that peer again, and once every
+// live worker has failed it and no other joins for kUnplaceableSeconds, the job fails naming it.
+TEST(FarmHardening, ATileItsOnlyWorkerCannotRenderIsNotOfferedAgainAndFailsTheJob) {
+  LoopbackFarm farm(1);
+  ASSERT_FALSE(farm.endpoint.empty()) << farm.master->output();
+  const Job job = load_job(farm.job.string());
+  const Renderer renderer(job);
+  FakeWorker failing(farm.endpoint, Ready{"failing", "fake", 1});
+  std::size_t offered = 0;
+  failing.serve(std::chrono::milliseconds(static_cast<int>(1000 * kUnplaceableSeconds)) + 8s,
+                [&](const TileRequest& tile) {
+                  if (tile.id.variant == 0 && tile.id.tile == 0) {
+                    ++offered;
+                    failing.send(TileFailed{tile.id, "the renderer failed: test"});
+                    return;
+                  }
+                  TileResult r;  // every other tile rendered for real
+                  r.id = tile.id;
+                  r.tile = renderer.render(job.variants[tile.id.variant], tile.rect);
+                  failing.send(r);
+                });
+  ASSERT_EQ(farm.master->wait(20s), 1) << farm.master->output();
+  EXPECT_EQ(offered, 1u) << "the tile went back to the peer that failed it";
+  const std::string log = farm.master->output();
+  EXPECT_NE(log.find("tile 0 of frame 0 could not be rendered by any worker on the farm: "
+                     "connection 1 said so"),
+            std::string::npos)
+      << log;
+  EXPECT_NE(log.find("the renderer failed: test"), std::string::npos) << log;
+}
+
+// Before: one result whose render_seconds said 4e9 s set its variant's slowest pixel, every later
+// deadline was ~1e10 s, and a peer that then kept its tiles (heartbeating, never answering) held
+// them for good. Now a worker's durations are clamped to the attempt's time out on the master's
+// clock, and deadlines stay bounded: the hoarded tiles pass their deadline and go to a real worker.
+TEST(FarmHardening, APeerLyingAboutItsRenderTimeStretchesNoDeadline) {
+  LoopbackFarm farm(1);
+  ASSERT_FALSE(farm.endpoint.empty()) << farm.master->output();
+  const Job job = load_job(farm.job.string());
+  const Renderer renderer(job);
+  FakeWorker liar(farm.endpoint, Ready{"liar", "fake", 1});
+  bool lied = false;
+  const auto on_tile = [&](const TileRequest& tile) {
+    if (lied) return;  // after one lie, it keeps every tile it is given
+    TileResult r;
+    r.id = tile.id;
+    r.tile = renderer.render(job.variants[tile.id.variant], tile.rect);
+    r.tile.seconds = 4e9;
+    r.hold_seconds = 4e9;
+    liar.send(r);
+    lied = true;
+  };
+  liar.serve(500ms, on_tile);
+  ASSERT_TRUE(lied) << farm.master->output();
+  std::thread keep_beating([&] { liar.serve(50s, on_tile); });
+  Process& real = farm.add_worker(2);
+  const int status = farm.master->wait(50s);
+  keep_beating.join();
+  ASSERT_EQ(status, 0) << farm.master->output();
+  EXPECT_EQ(real.wait(10s), 0) << real.output();
+  EXPECT_NE(farm.master->output().find("passed its deadline"), std::string::npos);
+  expect_single_process_pixels(farm.job, farm.out());
+  const nlohmann::json report = read_report(farm.out());
+  for (const auto& frame : report["variants"])
+    for (const auto& a : frame["attempts"])
+      if (a["worker"] == "liar" && a["state"] == "done") {
+        EXPECT_LT(a.at("render_seconds").get<double>(), 60.0) << a.dump();
+        EXPECT_LT(a.at("queue_seconds").get<double>(), 60.0) << a.dump();
+      }
+}
+
+// Before: each READY after a GOODBYE on the same connection added a worker record to every job's
+// dispatcher, never removed (an outside review grew a master from 17 to 143 MB in 2 s). Now the
+// same connection's record comes back to life, and a new worker takes the place of a gone one
+// that never held a tile: the job's report lists the peer once.
+TEST(FarmHardening, ReadyAndGoodbyeInTurnGrowNoWorkerList) {
+  LoopbackFarm farm(1);
+  ASSERT_FALSE(farm.endpoint.empty()) << farm.master->output();
+  {
+    FakeWorker churn(farm.endpoint, Ready{"churn", "fake", 1});
+    for (int i = 0; i < 300; ++i) {
+      churn.send(Goodbye{"leaving", false});
+      churn.send(Ready{"churn", "fake", 1});
+    }
+    churn.send(Goodbye{"leaving", false});
+    churn.serve(300ms, nullptr);
+  }
+  Process& worker = farm.add_worker(2);
+  ASSERT_EQ(farm.master->wait(60s), 0) << farm.master->output();
+  EXPECT_EQ(worker.wait(10s), 0) << worker.output();
+  expect_single_process_pixels(farm.job, farm.out());
+  EXPECT_LE(workers_in(read_report(farm.out())), 2u) << read_report(farm.out())["farm"].dump(1);
+}
+
+// Before: `cancel` reached a `run`'s one job, took it off the farm, and the run waited forever for
+// a job it no longer had. A run refuses cancels and submissions alike and renders its job.
+TEST(FarmHardening, ARunRefusesCancelAndSubmitAndStillFinishes) {
+  LoopbackFarm farm(1);
+  ASSERT_FALSE(farm.endpoint.empty()) << farm.master->output();
+  Process cancel({kMaster, "cancel", "1", "--to", farm.endpoint}, farm.dir.path() / "cancel.log");
+  EXPECT_EQ(cancel.wait(20s), 1) << cancel.output();
+  EXPECT_NE(cancel.output().find("runs one job"), std::string::npos) << cancel.output();
+  Process submit({kMaster, "submit", farm.job.string(), "--to", farm.endpoint},
+                 farm.dir.path() / "submit.log");
+  EXPECT_EQ(submit.wait(20s), 1) << submit.output();
+  EXPECT_NE(submit.output().find("runs one job"), std::string::npos) << submit.output();
+  Process& worker = farm.add_worker(2);
+  ASSERT_EQ(farm.master->wait(60s), 0) << farm.master->output();
+  EXPECT_EQ(worker.wait(10s), 0) << worker.output();
+  expect_single_process_pixels(farm.job, farm.out());
+}
+
 }  // namespace
 }  // namespace solidfarm

@@ -464,6 +464,10 @@ void Service::control(const Peer& peer, const Message& message) {
     const std::string text = status_json(static_cast<std::int64_t>(r.job));
     farm_.answer(to, encode(text.empty() ? Reply{false, "no job " + std::to_string(r.job)}
                                          : Reply{true, text}));
+  } else if (r.verb == "cancel" && single_) {
+    // `run` ends when its one job does: a job taken off its farm would leave it waiting forever.
+    farm_.answer(to, encode(Reply{false, "this master runs one job (`run`): stop it with Ctrl-C "
+                                         "or SIGTERM where it runs"}));
   } else if (r.verb == "cancel") {
     const auto id = static_cast<std::int64_t>(r.job);
     const std::optional<QueuedJob> q = queue_.get(id);
