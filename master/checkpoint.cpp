@@ -91,14 +91,18 @@ std::optional<std::pair<std::size_t, std::uint64_t>> header_of(std::string_view 
 }
 
 // The next whole record at or after `from`: a header that holds, and a frame that is all there
-// and matches its checksum. Scans a window of 1 MiB at a time.
-std::optional<std::size_t> next_whole_record(const TileLogFetch& fetch, std::size_t from) {
+// and matches its checksum. Scans a window of 1 MiB at a time. Each candidate's frame is taken off
+// `budget` (kMaxResyncFrameBytes for the whole log); none is found once it is spent.
+std::optional<std::size_t> next_whole_record(const TileLogFetch& fetch, std::size_t from,
+                                             std::size_t& budget) {
   constexpr std::size_t kWindow = std::size_t{1} << 20;
   for (std::size_t base = from;; base += kWindow) {
     const std::string window(fetch(base, kWindow + kTileRecordHeaderBytes - 1));
     for (std::size_t i = 0; i < kWindow && i + kTileRecordHeaderBytes <= window.size(); ++i) {
       const auto header = header_of(std::string_view(window).substr(i, kTileRecordHeaderBytes));
       if (!header) continue;
+      if (header->first > budget) return std::nullopt;
+      budget -= header->first;
       const std::string_view frame = fetch(base + i + kTileRecordHeaderBytes, header->first);
       if (frame.size() == header->first && XXH3_64bits(frame.data(), frame.size()) == header->second)
         return base + i;
@@ -121,6 +125,7 @@ std::size_t read_tile_log(const TileLogFetch& fetch,
     return 0;
   }
   std::size_t at = kTileLogMagic.size();
+  std::size_t resync_budget = kMaxResyncFrameBytes;
   for (;;) {
     const std::string_view bytes = fetch(at, kTileRecordHeaderBytes);
     if (bytes.empty()) return at;
@@ -129,7 +134,8 @@ std::size_t read_tile_log(const TileLogFetch& fetch,
       // Less than a header at the end is a torn tail; a header that does not hold is damage,
       // unless nothing whole follows it (then it is a torn tail too).
       const std::optional<std::size_t> next =
-          bytes.size() < kTileRecordHeaderBytes ? std::nullopt : next_whole_record(fetch, at + 1);
+          bytes.size() < kTileRecordHeaderBytes ? std::nullopt
+                                                : next_whole_record(fetch, at + 1, resync_budget);
       if (!next) return at;
       TileLogEntry damaged;
       damaged.offset = at;

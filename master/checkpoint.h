@@ -38,6 +38,12 @@ inline constexpr std::size_t kTileRecordHeaderBytes = 16;
 /// The longest frame a record may hold: a result of the largest tile the protocol allows.
 inline constexpr std::size_t kMaxTileRecordFrame = max_worker_frame_bytes(kMaxTilePixels);
 
+/// The most frame bytes read_tile_log hashes while stepping over damage, in one read of a log.
+/// Honest damage costs the next whole record's frame (a header that holds by chance, one offset
+/// in 2^32, at most a frame more); a file crafted with a header that holds every 8 bytes would
+/// otherwise have every offset hash up to kMaxTileRecordFrame.
+inline constexpr std::size_t kMaxResyncFrameBytes = 4 * kMaxTileRecordFrame;
+
 /// One record of a tile log, as appended: its header and `frame`.
 std::string tile_log_record(std::string_view frame);
 
@@ -59,7 +65,9 @@ using TileLogFetch = std::function<std::string_view(std::size_t offset, std::siz
 /// and visits the damaged span as an entry with an error; a record that runs past the end, or
 /// damage with no whole record after it, is a torn tail and ends the log. Returns where the last
 /// whole record ends; `error` says why the bytes are no log at all (then nothing is visited and 0
-/// is returned). Memory: a record, or a window of 1 MiB while stepping over damage.
+/// is returned). Memory: a record, or a window of 1 MiB while stepping over damage. Work: while
+/// stepping over damage it hashes at most kMaxResyncFrameBytes of candidate frames in all; past
+/// that, the rest of the log is treated as a torn tail (its tiles are rendered again).
 std::size_t read_tile_log(const TileLogFetch& fetch,
                           const std::function<void(const TileLogEntry&)>& visit,
                           std::string& error);

@@ -157,6 +157,31 @@ TEST(TileLog, ADamagedLengthIsSteppedOverToTheNextWholeRecord) {
   EXPECT_EQ(end, bytes.size());
 }
 
+// Before: after one damaged header, every later offset whose 4-byte length matched its own
+// checksum had its frame (up to kMaxTileRecordFrame) fetched and hashed; an outside review found
+// that a log of such headers every 8 bytes costs tens of terabytes for 40 MB. Now stepping over
+// damage hashes at most kMaxResyncFrameBytes in all, and the rest is a torn tail.
+TEST(TileLog, AFileOfHeadersThatHoldCostsABoundedScan) {
+  // A header that holds, for a frame of 1 MiB: its length and the length's checksum, 8 bytes.
+  const std::string pattern = tile_log_record(std::string(std::size_t{1} << 20, 'x')).substr(0, 8);
+  std::string bytes(kTileLogMagic);
+  bytes += '\x5a';  // one stray byte: the first header does not hold
+  for (std::size_t i = 0; i < (std::size_t{4} << 20) / pattern.size(); ++i) bytes += pattern;
+  std::size_t fetched = 0;
+  const auto fetch = [&](std::size_t offset, std::size_t n) {
+    fetched += n;
+    if (fetched > (std::size_t{1} << 30)) throw std::runtime_error("an unbounded scan");
+    return offset >= bytes.size() ? std::string_view() : std::string_view(bytes).substr(offset, n);
+  };
+  std::string error;
+  std::size_t visited = 0;
+  const std::size_t end = read_tile_log(fetch, [&](const TileLogEntry&) { ++visited; }, error);
+  EXPECT_TRUE(error.empty()) << error;
+  EXPECT_EQ(end, kTileLogMagic.size());  // a torn tail from the damage on
+  EXPECT_EQ(visited, 0u);
+  EXPECT_LE(fetched, kMaxResyncFrameBytes + (std::size_t{8} << 20));
+}
+
 TEST(TileLog, AFileThatIsNoLogIsRefusedAndKept) {
   TempDir dir;
   fs::create_directories(dir.path() / "tiles");
