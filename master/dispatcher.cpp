@@ -258,6 +258,7 @@ std::size_t Dispatcher::start(std::size_t worker, std::size_t task, double now,
   budget = std::min(budget, std::max(kMaxFirstDeadlineSeconds, kMaxDeadlineOverEstimate * by_estimate));
   a.deadline = now + budget;
   ++t.fresh;
+  t.unplaceable_since = -1.0;  // taken: a wait for a worker starts afresh if it comes back
   t.tries.push_back(attempts_.size());
   attempts_.push_back(a);
   w.held.push_back(attempts_.size() - 1);
