@@ -298,5 +298,38 @@ rule = "radon"
   EXPECT_LT(e[0], e[1]);
 }
 
+// A tile that every live worker has failed fails the job once it has waited kUnplaceableSeconds
+// for another; a worker that takes it in the meantime starts that wait afresh. Before: the wait's
+// start stayed on the tile when a worker took it between two checks, so when that worker was lost
+// the job failed at once.
+TEST(Failures, ATakenTileWaitsAfreshForAWorkerThatHasNotFailedIt) {
+  const std::vector<Rect> tiles = split_into_tiles(20, 20, 10);
+  Dispatcher d{kJob, {1e-6}, tiles};
+  const std::size_t a = d.ready(Peer{"a", "A", ""}, Ready{"a:1", "a", 1}, 0.0);
+  const std::vector<std::size_t> first = d.assign_lease(a, 0.0);
+  ASSERT_EQ(first.size(), 1u);
+  const AttemptId failed = d.attempts()[first[0]].id;
+  std::string why;
+  ASSERT_TRUE(d.fail(a, TileFailed{failed, "cannot"}, why)) << why;
+  // A is the only worker: the tile can go to none, and is not offered to A again.
+  d.expire(1.0);
+  for (std::size_t k : d.assign_lease(a, 1.0))
+    EXPECT_NE(d.attempts()[k].id.tile, failed.tile) << "offered again to the peer that failed it";
+  EXPECT_TRUE(d.failure().empty());
+  // B joins and takes it, between two checks; then B is lost with it.
+  const std::size_t b = d.ready(Peer{"b", "B", ""}, Ready{"b:1", "b", 1}, 3.0);
+  bool took = false;
+  for (int round = 0; round < 4 && !took; ++round)
+    for (std::size_t k : d.assign_lease(b, 3.0)) took |= d.attempts()[k].id.tile == failed.tile;
+  ASSERT_TRUE(took);
+  d.lose(b, "silent");
+  d.expire(10.0);  // A alone again: the wait starts now, not at 1 s
+  EXPECT_TRUE(d.failure().empty()) << d.failure();
+  d.expire(10.0 + kUnplaceableSeconds + 0.5);
+  EXPECT_NE(d.failure().find("could not be rendered by any worker on the farm: A said so"),
+            std::string::npos)
+      << d.failure();
+}
+
 }  // namespace
 }  // namespace solidfarm
