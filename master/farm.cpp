@@ -147,6 +147,11 @@ std::vector<std::uint32_t> lease_families(const std::vector<const VariantParams*
   return f;
 }
 
+std::size_t frame_memory_bytes(const Job& job) {
+  const std::size_t pixels = static_cast<std::size_t>(job.width) * static_cast<std::size_t>(job.height);
+  return variants_to_render(job).size() * pixels * (3 * sizeof(float) + sizeof(std::uint32_t) + 1);
+}
+
 JobRun::JobRun(std::int64_t id_, Job job_, std::string out_, bool resume)
     : id(id_),
       job(std::move(job_)),
@@ -369,7 +374,12 @@ void Farm::say_goodbye(const std::string& reason) {
 }
 
 void Farm::receive() {
-  for (;;) {
+  // At most kMaxMessagesPerTurn messages a turn, so that a flood from one peer cannot keep the
+  // loop from its silence checks, deadlines, dispatch and heartbeats; the rest wait for the next
+  // turn (ZeroMQ queues each peer fairly).
+  requests_this_turn_ = 0;
+  requests_by_peer_.clear();
+  for (std::size_t taken = 0; taken < kMaxMessagesPerTurn; ++taken) {
     std::vector<zmq::message_t> parts;
     if (!zmq::recv_multipart(router_, std::back_inserter(parts), zmq::recv_flags::dontwait)) return;
     // The identity and 1 to kMaxFramesPerMessage frames, each one message of the protocol (a
@@ -441,6 +451,13 @@ void Farm::handle(const Peer& sender, const zmq::message_t& payload) {
       send_to(identity, encode(Reply{false, "this master takes no requests"}));
       return;
     }
+    // A request may read the whole queue (status): a few a turn and a few of each connection,
+    // the others told to ask again; so one client's flood leaves room for the others' requests.
+    auto& mine = requests_by_peer_[identity];
+    if (++requests_this_turn_ > kMaxRequestsPerTurn || ++mine > kMaxRequestsPerPeerPerTurn) {
+      send_to(identity, encode(Reply{false, std::string(kServiceBusy)}));
+      return;
+    }
     control_(peer, *message);
     return;
   }
@@ -451,7 +468,19 @@ void Farm::handle(const Peer& sender, const zmq::message_t& payload) {
       send_to(identity, encode(Goodbye{"this is a client's key: a client may not take tiles", true}));
       return;
     }
-    if (peer.name.empty()) peer.name = "connection " + std::to_string(++connections_);
+    if (peer.name.empty()) {
+      // A connection back after its goodbye keeps its name (its failures, its record in each
+      // job); a new one gets the next. The names of the last kMaxWorkers connections are kept.
+      const auto named = std::find_if(connection_names_.begin(), connection_names_.end(),
+                                      [&](const auto& n) { return n.first == identity; });
+      if (named != connection_names_.end()) {
+        peer.name = named->second;
+      } else {
+        peer.name = "connection " + std::to_string(++connections_);
+        connection_names_.emplace_back(identity, peer.name);
+        if (connection_names_.size() > kMaxWorkers) connection_names_.pop_front();
+      }
+    }
     const bool blocked =
         std::find(refused_.begin(), refused_.end(), peer.name) != refused_.end() ||
         std::any_of(jobs_.begin(), jobs_.end(),
@@ -648,7 +677,17 @@ void Farm::retire_if_blocked(JobRun& job, std::size_t job_worker) {
   spdlog::warn("worker {} ({}) is blocklisted: its results failed the checks {} times", r.label,
                r.peer, kMaxFailures);
   // A peer whose results fail the checks is refused by the whole farm, not one job.
-  refused_.push_back(r.peer);
+  if (std::find(refused_.begin(), refused_.end(), r.peer) == refused_.end()) {
+    refused_.push_back(r.peer);
+    // Bounded for a service that runs for weeks: a connection's name is dropped first (it is
+    // refused again only while its name is remembered, connection_names_), then the oldest.
+    if (refused_.size() > kMaxWorkers) {
+      const auto plain = std::find_if(refused_.begin(), refused_.end(), [](const std::string& n) {
+        return n.starts_with("connection ");
+      });
+      refused_.erase(plain != refused_.end() ? plain : refused_.begin());
+    }
+  }
   if (const auto f = find(r.identity)) {
     send(*f, blocklisted_goodbye());
     lose(*f, "blocklisted");

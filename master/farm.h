@@ -9,7 +9,9 @@
 
 #include <chrono>
 #include <cstdint>
+#include <deque>
 #include <functional>
+#include <map>
 #include <memory>
 #include <optional>
 #include <string>
@@ -86,6 +88,11 @@ struct FarmRun {
 
 /// One job on the farm, from its first tile to its last: its tasks and attempts, its frames, its
 /// checkpoint files. Times in its Dispatcher and FarmRun are seconds since `start`.
+/// What a job's frames take of the master's memory while it runs: every frame whole, RGB floats, a
+/// 32-bit evaluation count and a flag byte a pixel (17 bytes). `check` prints it; a service
+/// admits a job only while its jobs on the farm together stay within --max-job-memory.
+std::size_t frame_memory_bytes(const Job& job);
+
 struct JobRun {
   /// Everything of the job but the farm's own state; `out` is its folder (checkpoints in
   /// out/tiles), and with `resume` the tiles found there are kept (checked) and not rendered.
@@ -196,6 +203,14 @@ class Farm {
 
   FarmOptions options_;
   std::size_t connections_ = 0;  ///< connections seen, to name peers without CURVE
+  /// A turn of the loop reads at most this many messages, and answers at most this many control
+  /// requests, at most kMaxRequestsPerPeerPerTurn of one connection (the others: kServiceBusy).
+  static constexpr std::size_t kMaxMessagesPerTurn = 64, kMaxRequestsPerTurn = 64,
+                               kMaxRequestsPerPeerPerTurn = 2;
+  std::size_t requests_this_turn_ = 0;
+  std::map<std::string, std::size_t> requests_by_peer_;  ///< this turn's, by routing id
+  /// Without CURVE, the names given to the last kMaxWorkers connections (routing id, name).
+  std::deque<std::pair<std::string, std::string>> connection_names_;
   std::uint64_t messages_ = 0;   ///< ZeroMQ messages received, a serial for FarmRun's counts
   zmq::context_t context_{1};
   std::unique_ptr<ZapHandler> zap_;  ///< before the router: it must answer the router's first peer

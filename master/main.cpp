@@ -15,7 +15,7 @@
 #include <fmt/core.h>
 #include <spdlog/cfg/env.h>
 #include <nlohmann/json.hpp>
-#include <spdlog/sinks/basic_file_sink.h>
+#include <spdlog/sinks/rotating_file_sink.h>
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 #include <CLI/CLI.hpp>
@@ -196,15 +196,18 @@ struct ServeOptions {
   bool charts = true;
   long max_tile = 128;
   std::size_t lease_tiles = kMaxLeaseTiles;
+  std::size_t max_job_memory_mib = kDefaultMaxJobMemory >> 20;
 };
 
 int serve(const ServeOptions& options) {
   std::filesystem::create_directories(options.state);
   // One service a folder: its queue and every job's outputs are its own.
   const FolderLock lock(options.state);
-  // The service's log: what it did, beside what it printed (spdlog, both sinks).
-  auto file = std::make_shared<spdlog::sinks::basic_file_sink_mt>(
-      (std::filesystem::path(options.state) / "service.log").string());
+  // The service's log: what it did, beside what it printed (spdlog, both sinks). It runs for weeks
+  // and peers can make it write: at most kLogFiles files of kLogBytes, the oldest dropped.
+  constexpr std::size_t kLogBytes = std::size_t{64} << 20, kLogFiles = 4;
+  auto file = std::make_shared<spdlog::sinks::rotating_file_sink_mt>(
+      (std::filesystem::path(options.state) / "service.log").string(), kLogBytes, kLogFiles);
   spdlog::default_logger()->sinks().push_back(file);
   ServiceOptions service_options;
   service_options.state = options.state;
@@ -215,6 +218,7 @@ int serve(const ServeOptions& options) {
   service_options.farm.max_tile_pixels = options.max_tile * options.max_tile;
   service_options.farm.accept_submits = true;
   service_options.farm.max_lease_tiles = options.lease_tiles;
+  service_options.max_job_memory = options.max_job_memory_mib << 20;
   Service service(service_options);
   fmt::print("serving {} on {}\n", options.state, service.endpoint());
   std::fflush(stdout);
@@ -373,9 +377,8 @@ void print_estimate(const Job& job) {
   for (const Rect& r : tiles) checkpoint_bytes += max_worker_frame_bytes(r.area());
   checkpoint_bytes *= frames.size();
   const std::size_t all_tiles = tiles.size() * frames.size();
-  // A frame's buffers: RGB floats, a 32-bit evaluation count and a flag byte a pixel; a tile's
-  // record: its Task and (at least) one Attempt, and its attempt's entry in report.json.
-  const double frame_bytes = pixels * (3 * sizeof(float) + sizeof(std::uint32_t) + 1);
+  // The frames' buffers (frame_memory_bytes); a tile's record: its Task and (at least) one
+  // Attempt, and its attempt's entry in report.json.
   const double record_bytes = static_cast<double>(sizeof(Task) + sizeof(Attempt));
   constexpr double kMiB = 1024.0 * 1024.0;
   // report.json holds each attempt: about 480 bytes of text (a tiny run's report, issue 12).
@@ -387,7 +390,7 @@ void print_estimate(const Job& job) {
       "about {:.1f} MiB\n",
       frames.size(), tiles.size(), all_tiles, all_tiles,
       static_cast<double>(checkpoint_bytes) / kMiB,
-      frame_bytes * static_cast<double>(frames.size()) / kMiB, record_bytes * tile_count / kMiB,
+      static_cast<double>(frame_memory_bytes(job)) / kMiB, record_bytes * tile_count / kMiB,
       kReportBytesPerAttempt * tile_count / kMiB);
   double evaluations = 0.0;
   for (const VariantParams* v : frames) evaluations += pixels * worst_evaluations_a_pixel(*v);
@@ -505,6 +508,13 @@ int main(int argc, char** argv) {
   serve_command->add_option("--max-tile", serve_options.max_tile,
                             "the largest tile (pixels a side) a submitted job may use")
       ->check(CLI::Range(1, 1024))
+      ->capture_default_str();
+  serve_command
+      ->add_option("--max-job-memory", serve_options.max_job_memory_mib,
+                   "MiB of the master's memory the frames of the jobs on the farm may take "
+                   "together (17 bytes a pixel a frame, `check` prints a job's); a job that "
+                   "alone needs more is refused")
+      ->check(CLI::Range(std::size_t{1}, std::size_t{1} << 30))
       ->capture_default_str();
 
   ClientCommand client;

@@ -3,11 +3,13 @@
 // submitters; keys off loopback.
 #include <gtest/gtest.h>
 
+#include <atomic>
 #include <csignal>
 #include <regex>
 #include <set>
 
 #include <zmq.hpp>
+#include <zmq_addon.hpp>
 
 #include "farm_harness.h"
 #include "tile_log.h"
@@ -313,6 +315,84 @@ TEST(Service, RefusesWhatItCannotRunAndChangesNothing) {
   EXPECT_EQ(s["jobs"][0]["id"], kept);
   EXPECT_FALSE(fs::exists(dir.path() / "escape"));
   EXPECT_FALSE(fs::exists(service.state() / "escape"));
+}
+
+// Before: a job whose frames need more of the master's memory than it has was queued, and the
+// service was killed when it came on, and again at every start (an outside review: 69,360 MiB of
+// frames from 8 KB of text). Now the service refuses it at submit, saying what it needs.
+TEST(Service, RefusesAJobWhoseFramesPassItsMemoryBound) {
+  TempDir dir;
+  Service service(dir.path());
+  std::string text = read_text(named_job(dir.path(), "huge"));
+  set_key(text, "width", "4096");
+  set_key(text, "height", "4096");
+  set_key(text, "tile", "128");
+  for (int i = 0; i < 20; ++i)  // 23 frames of 4096 x 4096: 6.5 GB at 17 bytes a pixel
+    text += "\n[[variant]]\nname = \"p" + std::to_string(i) + "\"\nmode = \"point\"\n";
+  std::ofstream(dir.path() / "huge.toml") << text;
+  std::vector<std::string> args = service.client("submit");
+  args.push_back((dir.path() / "huge.toml").string());
+  const auto [status, out] = run_client(args, dir.path() / "huge.log");
+  EXPECT_EQ(status, 1) << out;
+  EXPECT_NE(out.find("MiB of the master's memory; this farm takes at most 4096 MiB"),
+            std::string::npos)
+      << out;
+  const nlohmann::json s = status_of(service, dir.path() / "status.log");
+  EXPECT_EQ(s["jobs"].size(), 0u) << s.dump(1);
+}
+
+// Before: the poll loop read messages until the socket was empty and answered every request in
+// them: a client sending 32 `status` requests a message without pause kept the loop from its
+// heartbeats, and the workers took the master for dead every 3 s (outside review). Now a turn
+// reads at most 64 messages and answers at most 16 requests, telling the rest to ask again (the
+// client does): the job goes on beside the flood, and a client's `status` still gets through.
+TEST(Service, AFloodOfRequestsDoesNotStarveTheFarm) {
+  TempDir dir;
+  Service service(dir.path());
+  const long id =
+      submit(service, named_job(dir.path(), "flooded", /*longer=*/true), 0, dir.path() / "s.log");
+  ASSERT_GT(id, 0);
+  std::atomic<bool> stop{false};
+  std::atomic<std::size_t> busy{0};
+  std::thread flood([&] {
+    zmq::context_t context;
+    zmq::socket_t socket(context, zmq::socket_type::dealer);
+    socket.set(zmq::sockopt::linger, 0);
+    socket.connect(service.endpoint);
+    const std::string frame = encode(Request{"status", 0});
+    const std::vector<zmq::const_buffer> parts(kMaxFramesPerMessage, zmq::buffer(frame));
+    while (!stop) {
+      if (!zmq::send_multipart(socket, parts, zmq::send_flags::dontwait))
+        std::this_thread::sleep_for(1ms);  // its pipe is full: the service is behind
+      zmq::message_t reply;
+      while (socket.recv(reply, zmq::recv_flags::dontwait)) {
+        std::string error;
+        const std::optional<Message> m = decode(reply.to_string_view(), error);
+        if (m && std::holds_alternative<Reply>(*m) && std::get<Reply>(*m).text == kServiceBusy)
+          ++busy;
+      }
+    }
+  });
+  std::this_thread::sleep_for(500ms);
+  Process w1 = start_worker(service, dir.path() / "w1.log");
+  Process w2 = start_worker(service, dir.path() / "w2.log");
+  bool done = false;
+  for (const auto until = Clock::now() + 60s; !done && Clock::now() < until;) {
+    std::this_thread::sleep_for(500ms);
+    const nlohmann::json s = status_of(service, dir.path() / "status.log");
+    const nlohmann::json* j = job_in(s, id);
+    done = j && (*j)["state"] == "done";
+  }
+  stop = true;
+  flood.join();
+  EXPECT_TRUE(done) << service.process->output();
+  EXPECT_GT(busy.load(), 0u) << "the flood never reached the bound: the test measured nothing";
+  EXPECT_EQ(service.process->output().find("silent for"), std::string::npos)
+      << service.process->output();
+  EXPECT_EQ(w1.output().find("reconnecting"), std::string::npos) << w1.output();
+  EXPECT_EQ(w2.output().find("reconnecting"), std::string::npos) << w2.output();
+  kill(service.process->pid(), SIGTERM);
+  EXPECT_EQ(service.process->wait(20s), 0) << service.process->output();
 }
 
 TEST(Service, OffLoopbackOnlyClientKeysMaySubmit) {

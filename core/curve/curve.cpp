@@ -199,9 +199,15 @@ void ZapHandler::answer() {
       spdlog::debug("ZAP: admitted a worker from {}", address);
     } else {
       ++refused_;
-      // A refused peer retries every reconnect interval: one warning per key, not per try.
-      if (std::find(refused_keys_.begin(), refused_keys_.end(), key) == refused_keys_.end()) {
+      // A refused peer retries every reconnect interval: one warning per key, not per try, for
+      // the first kMaxLoggedRefusals keys (anyone with the master's public key can make new ones;
+      // past that bound, refusals are counted and not logged).
+      if (refused_keys_.size() < kMaxLoggedRefusals &&
+          std::find(refused_keys_.begin(), refused_keys_.end(), key) == refused_keys_.end()) {
         refused_keys_.push_back(key);
+        if (refused_keys_.size() == kMaxLoggedRefusals)
+          spdlog::warn("ZAP: {} keys refused: further refusals are counted, not logged",
+                       kMaxLoggedRefusals);
         char z85[kZ85KeyChars + 1] = {};
         if (curve)
           zmq_z85_encode(z85, reinterpret_cast<const std::uint8_t*>(key.data()), key.size());

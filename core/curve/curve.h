@@ -82,7 +82,9 @@ class ZapHandler {
   zmq::socket_t socket_;
   std::vector<std::string> allowed_;       ///< 32-byte binary keys
   std::vector<std::string> names_;         ///< each allowed key's name, its User-Id
-  std::vector<std::string> refused_keys_;  ///< logged once each, then quietly refused
+  /// Logged once each, then quietly refused; at most kMaxLoggedRefusals.
+  std::vector<std::string> refused_keys_;
+  static constexpr std::size_t kMaxLoggedRefusals = 1024;
   std::size_t admitted_ = 0;
   std::size_t refused_ = 0;
 };

@@ -140,6 +140,10 @@ struct Request {
 
 /// master service -> client: the answer to a Submit or Request. `text` is JSON for a status and a
 /// submit (docs/farm.md), a sentence otherwise.
+/// What a service under a flood of requests answers past the few it takes a turn; a client asks
+/// again after a pause (master/farm.h kMaxRequestsPerTurn).
+inline constexpr std::string_view kServiceBusy = "the service is busy: ask again";
+
 struct Reply {
   bool ok = false;
   std::string text;

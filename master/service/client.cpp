@@ -6,6 +6,7 @@
 #include <iterator>
 #include <map>
 #include <stdexcept>
+#include <thread>
 
 #include <zmq.hpp>
 #include <zmq_addon.hpp>
@@ -102,8 +103,24 @@ Message Client::receive(double timeout_seconds) {
 }
 
 Reply Client::ask(const Message& message) {
-  connection_->socket.send(zmq::buffer(encode(message)), zmq::send_flags::none);
-  Message answer = receive(options_.timeout_seconds);
+  // A service under a flood of requests answers a few a turn and tells the others to ask again
+  // (master/farm.h kMaxRequestsPerTurn): asked again after a pause, up to the client's timeout.
+  const auto until = std::chrono::steady_clock::now() +
+                     std::chrono::duration<double>(options_.timeout_seconds);
+  for (;;) {
+    connection_->socket.send(zmq::buffer(encode(message)), zmq::send_flags::none);
+    Message answer = receive(options_.timeout_seconds);
+    auto* reply = std::get_if<Reply>(&answer);
+    if (reply && !reply->ok && reply->text == kServiceBusy &&
+        std::chrono::steady_clock::now() + std::chrono::milliseconds(50) < until) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+      continue;
+    }
+    return handle_answer(std::move(answer));
+  }
+}
+
+Reply Client::handle_answer(Message answer) {
   if (auto* reply = std::get_if<Reply>(&answer)) return std::move(*reply);
   if (auto* bye = std::get_if<Goodbye>(&answer))
     throw std::runtime_error("the service refused this connection: " + bye->reason);

@@ -41,6 +41,8 @@ class Client {
   Reply fetch(std::uint64_t id, const std::string& dir);
 
  private:
+  /// A Reply as it is; a Goodbye or any other message as the error it means.
+  Reply handle_answer(Message answer);
   struct Connection;
   Message receive(double timeout_seconds);
   std::unique_ptr<Connection> connection_;

@@ -91,6 +91,11 @@ std::int64_t Service::submit(const std::string& source, const std::string& origi
     throw JobError(origin, 0, 0,
                    fmt::format("tile {} is larger than this farm's tiles may be ({} pixels)",
                                job.tile, options_.farm.max_tile_pixels));
+  if (!single_ && frame_memory_bytes(job) > options_.max_job_memory)
+    throw std::runtime_error(fmt::format(
+        "{}: the job's frames take {} MiB of the master's memory; this farm takes at most {} MiB "
+        "(serve --max-job-memory)",
+        origin, frame_memory_bytes(job) >> 20, options_.max_job_memory >> 20));
   const long tiles = static_cast<long>(variants_to_render(job).size() *
                                        split_into_tiles(job.width, job.height, job.tile).size());
   const std::int64_t id =
@@ -148,6 +153,23 @@ void Service::activate() {
     std::unique_ptr<JobRun> run;
     try {
       Job job = parse_job(next->source, next->origin);
+      if (!single_) {
+        // Its frames are allocated whole when it comes on: it waits while the farm's jobs would
+        // pass the bound together, and one that alone would (queued under a larger bound) fails
+        // here rather than take the service down at every start.
+        std::size_t on_farm = 0;
+        for (const auto& j : farm_.jobs()) on_farm += frame_memory_bytes(j->job);
+        const std::size_t needs = frame_memory_bytes(job);
+        if (needs > options_.max_job_memory)
+          throw std::runtime_error(fmt::format(
+              "its frames take {} MiB of the master's memory; this farm takes at most {} MiB "
+              "(serve --max-job-memory)",
+              needs >> 20, options_.max_job_memory >> 20));
+        if (on_farm + needs > options_.max_job_memory) {
+          maybe_runnable_ = false;  // looked at again when a job on the farm ends (end())
+          return;
+        }
+      }
       run = std::make_unique<JobRun>(next->id, std::move(job), job_dir(next->id), resume);
     } catch (const std::exception& e) {
       spdlog::error("job {} ({}) cannot start: {}", next->id, next->name, e.what());

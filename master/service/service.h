@@ -24,6 +24,9 @@ class LocalWorkers;
 /// The most jobs on the farm at once: the next comes on only while fewer are.
 inline constexpr std::size_t kMaxActiveJobs = 8;
 
+/// serve's --max-job-memory by default: 4 GiB of frames (figure 8 at 1280 x 960 takes 209 MB).
+inline constexpr std::size_t kDefaultMaxJobMemory = std::size_t{4} << 30;
+
 struct ServiceOptions {
   FarmOptions farm;
   /// The service's folder: DIR/state.sqlite and DIR/jobs/ID/. Empty: an in-memory queue (run).
@@ -34,6 +37,9 @@ struct ServiceOptions {
   /// earlier run left there are kept.
   std::string run_out;
   bool run_resume = false;
+  /// The most memory the frames of the jobs on the farm take together (frame_memory_bytes): a job
+  /// waits in the queue while it would pass it, and one that alone would is refused (serve only).
+  std::size_t max_job_memory = kDefaultMaxJobMemory;
 };
 
 /// What a finished job left: where, and the figures `run` prints.
