@@ -699,6 +699,14 @@ void Farm::send_to(const std::string& identity, const std::string& frame) {
   answer(identity, frame);
 }
 
+Farm::Offer Farm::offer(const std::string& identity, const std::string& frame) {
+  try {
+    return send_message(router_, identity, {frame}) ? Offer::sent : Offer::full;
+  } catch (const zmq::error_t&) {
+    return Offer::gone;  // ROUTER_MANDATORY: no such connection any more
+  }
+}
+
 bool Farm::answer(const std::string& identity, const std::string& frame) {
   try {
     return send_message(router_, identity, {frame});

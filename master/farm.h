@@ -166,6 +166,10 @@ class Farm {
   void on_control(ControlHandler handler) { control_ = std::move(handler); }
   /// Sends a frame to a client (the identity of a Peer given to the handler).
   bool answer(const std::string& identity, const std::string& frame);
+  /// The same, telling a full queue to the client (it reads slower than we send: try again
+  /// later) from a client that is gone.
+  enum class Offer { sent, full, gone };
+  Offer offer(const std::string& identity, const std::string& frame);
 
   /// One turn of the loop: waits up to `slice` for messages, answers them, finds the silent
   /// workers and the expired attempts, dispatches within credit, heartbeats. With `dispatch`

@@ -395,6 +395,62 @@ TEST(Service, AFloodOfRequestsDoesNotStarveTheFarm) {
   EXPECT_EQ(service.process->wait(20s), 0) << service.process->output();
 }
 
+// The master's resident memory, from /proc.
+std::size_t resident_bytes(pid_t pid) {
+  std::ifstream in("/proc/" + std::to_string(pid) + "/status");
+  std::string line;
+  while (std::getline(in, line))
+    if (line.starts_with("VmRSS:")) return std::stoul(line.substr(6)) * 1024;
+  return 0;
+}
+
+// `wait --out` fetches a done job's files (the `files` request) byte for byte, a large one among
+// them; and a client that asks for them and never reads makes the master hold at most its
+// socket's high-water mark of chunks (64 MiB), not the files. Before: every file was read and
+// queued in one turn of the loop (an outside review: a 1.5 GB file took the master from 15 to
+// 830 MB and held the loop 3.5 s, long enough for its workers to take it for dead).
+TEST(Service, FilesGoOutNoFasterThanTheClientReads) {
+  TempDir dir;
+  Service service(dir.path());
+  const long id = submit(service, named_job(dir.path(), "fetched"), 0, dir.path() / "s.log");
+  ASSERT_GT(id, 0);
+  Process worker = start_worker(service, dir.path() / "w.log");
+  std::vector<std::string> wait = service.client("wait");
+  wait.push_back(std::to_string(id));
+  const auto [waited, waited_out] = run_client(wait, dir.path() / "wait.log");
+  ASSERT_EQ(waited, 0) << waited_out;
+  // A large file beside the outputs, as a large job's EXR images would be.
+  std::string big(std::size_t{300} << 20, '\0');
+  for (std::size_t i = 0; i < big.size(); i += 4096) big[i] = static_cast<char>(i / 4096);
+  std::ofstream(service.job_dir(id) / "big.bin", std::ios::binary) << big;
+  const std::size_t before = resident_bytes(service.process->pid());
+  {
+    // It asks and reads nothing: its own queue holds one message, its socket's buffer 4 KiB.
+    zmq::context_t context;
+    zmq::socket_t idle(context, zmq::socket_type::dealer);
+    idle.set(zmq::sockopt::linger, 0);
+    idle.set(zmq::sockopt::rcvhwm, 1);
+    idle.set(zmq::sockopt::rcvbuf, 4096);
+    idle.connect(service.endpoint);
+    idle.send(zmq::buffer(encode(Request{"files", static_cast<std::uint64_t>(id)})));
+    std::this_thread::sleep_for(3s);
+    const std::size_t during = resident_bytes(service.process->pid());
+    EXPECT_LT(during, before + (std::size_t{120} << 20))
+        << "before " << before << ", with a client that does not read " << during;
+    // The loop goes on meanwhile: a status request is answered.
+    const nlohmann::json s = status_of(service, dir.path() / "status.log");
+    EXPECT_NE(job_in(s, id), nullptr);
+  }
+  // A client that reads gets every file whole.
+  wait.insert(wait.end(), {"--out", (dir.path() / "fetched").string()});
+  const auto [fetched, fetched_out] = run_client(wait, dir.path() / "fetch.log");
+  ASSERT_EQ(fetched, 0) << fetched_out << service.process->output();
+  EXPECT_EQ(read_text(dir.path() / "fetched" / "big.bin") == big, true);
+  EXPECT_TRUE(fs::exists(dir.path() / "fetched" / "report.json"));
+  kill(service.process->pid(), SIGTERM);
+  EXPECT_EQ(service.process->wait(20s), 0) << service.process->output();
+}
+
 TEST(Service, OffLoopbackOnlyClientKeysMaySubmit) {
   Hosts hosts;
   if (!hosts.refusal().empty())

@@ -139,6 +139,20 @@ std::string file_problem(const std::string& name) {
 }  // namespace
 
 Reply Client::fetch(std::uint64_t id, const std::string& dir) {
+  // A service sending as many clients their files as it will at once says it is busy: asked
+  // again after a pause, up to the client's timeout.
+  const auto until = std::chrono::steady_clock::now() +
+                     std::chrono::duration<double>(options_.timeout_seconds);
+  for (;;) {
+    Reply reply = fetch_once(id, dir);
+    if (reply.ok || reply.text != kServiceBusy ||
+        std::chrono::steady_clock::now() + std::chrono::milliseconds(200) >= until)
+      return reply;
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+  }
+}
+
+Reply Client::fetch_once(std::uint64_t id, const std::string& dir) {
   connection_->socket.send(zmq::buffer(encode(Request{"files", id})), zmq::send_flags::none);
   std::map<std::string, std::string> files;  // name -> bytes so far
   std::string current;

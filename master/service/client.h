@@ -43,6 +43,8 @@ class Client {
  private:
   /// A Reply as it is; a Goodbye or any other message as the error it means.
   Reply handle_answer(Message answer);
+  /// One `files` request and its answer (fetch asks again while the service is busy).
+  Reply fetch_once(std::uint64_t id, const std::string& dir);
   struct Connection;
   Message receive(double timeout_seconds);
   std::unique_ptr<Connection> connection_;

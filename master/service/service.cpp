@@ -24,6 +24,14 @@ namespace fs = std::filesystem;
 using Json = nlohmann::ordered_json;
 
 constexpr auto kPollSlice = std::chrono::milliseconds(100);
+// A job's files go to a client in chunks of kTransferChunkBytes, at most kTransferBytesPerTurn a
+// turn of the loop over every transfer, each no faster than its client reads: ZeroMQ then holds
+// at most its high-water mark (1000 messages) of chunks for one client, 64 MiB, and at most
+// kMaxTransfers clients' at once; the loop is never held up by a large file.
+constexpr std::size_t kTransferChunkBytes = std::size_t{64} << 10;
+constexpr std::size_t kTransferBytesPerTurn = std::size_t{4} << 20;
+constexpr std::size_t kMaxTransfers = 8;
+constexpr double kTransferStallSeconds = 30.0;
 // How often `serve` logs each running job's progress.
 constexpr double kLogSeconds = 10.0;
 // A status lists every queued and running job and at most this many finished ones, newest first.
@@ -261,7 +269,9 @@ void Service::collect_finished(bool wait) {
 }
 
 void Service::step(bool may_dispatch) {
-  farm_.turn(kPollSlice, may_dispatch);
+  // Files on their way are sent a few chunks a turn: the turn then waits little for messages.
+  farm_.turn(transfers_.empty() ? kPollSlice : std::chrono::milliseconds(1), may_dispatch);
+  pump_transfers();
   for (const auto& j : farm_.jobs()) commit_written(*j);
   for (auto& ended : farm_.take_ended()) end(std::move(ended));
   collect_finished(false);
@@ -419,6 +429,21 @@ std::string Service::status_json(std::int64_t id) const {
   return s.dump();
 }
 
+// One client's files on their way: the list checked when it asked, the chunk waiting for room in
+// its queue, and how far it has got.
+struct Service::Transfer {
+  std::string identity;
+  std::int64_t id = 0;
+  std::vector<std::pair<fs::path, std::string>> files;  // (path, name the client is told)
+  std::size_t next_file = 0;  // the file being read is files[next_file - 1]
+  std::ifstream in;
+  std::string pending;  // an encoded FilePart the client's queue had no room for yet
+  bool opened = false;  // files[next_file - 1] is open in `in`
+  bool closing = false;  // `pending` is the closing Reply
+  std::size_t bytes = 0;
+  double progress = 0.0;  // the farm's clock when the client's queue last took a chunk
+};
+
 void Service::send_files(const std::string& identity, std::int64_t id) {
   const std::optional<QueuedJob> q = queue_.get(id);
   if (!q) {
@@ -431,8 +456,15 @@ void Service::send_files(const std::string& identity, std::int64_t id) {
                                                            job_state_name(q->state))}));
     return;
   }
+  if (transfers_.size() >= kMaxTransfers) {
+    farm_.answer(identity, encode(Reply{false, std::string(kServiceBusy)}));
+    return;
+  }
+  auto t = std::make_unique<Transfer>();
+  t->identity = identity;
+  t->id = id;
+  t->progress = farm_.now();
   const fs::path dir = job_dir(id);
-  std::vector<std::pair<fs::path, std::string>> files;  // (path, name the client is told)
   for (const std::string sub : {"", "maps"}) {
     const fs::path folder = sub.empty() ? dir : dir / sub;
     std::error_code error;
@@ -440,27 +472,64 @@ void Service::send_files(const std::string& identity, std::int64_t id) {
     for (const fs::directory_entry& e : fs::directory_iterator(folder)) {
       const std::string name = e.path().filename().string();
       if (!e.is_regular_file() || e.is_symlink() || !file_name_problem(name).empty()) continue;
-      files.emplace_back(e.path(), sub.empty() ? name : sub + "/" + name);
+      t->files.emplace_back(e.path(), sub.empty() ? name : sub + "/" + name);
     }
   }
-  std::sort(files.begin(), files.end());
-  std::size_t bytes = 0;
-  for (const auto& [path, name] : files) {
-    std::ifstream in(path, std::ios::binary);
-    std::string chunk(kMaxFilePartBytes, '\0');
-    for (;;) {
-      in.read(chunk.data(), static_cast<std::streamsize>(chunk.size()));
-      const auto n = static_cast<std::size_t>(in.gcount());
-      const bool last = !in || in.peek() == std::char_traits<char>::eof();
-      if (!farm_.answer(identity, encode(FilePart{name, chunk.substr(0, n), last}))) {
-        spdlog::warn("job {}: the client went away while its files were sent", id);
-        return;
+  std::sort(t->files.begin(), t->files.end());
+  transfers_.push_back(std::move(t));
+}
+
+void Service::pump_transfers() {
+  std::size_t budget = kTransferBytesPerTurn;
+  for (auto it = transfers_.begin(); it != transfers_.end();) {
+    Transfer& t = **it;
+    bool finished = false, gone = false;
+    while (budget > 0) {
+      if (t.pending.empty() && !t.opened && t.next_file == t.files.size()) {
+        // Every file sent: the closing Reply, which waits for room like the chunks.
+        t.pending = encode(Reply{true, fmt::format("{} files, {} bytes", t.files.size(), t.bytes)});
+        t.closing = true;
       }
-      bytes += n;
-      if (last) break;
+      if (t.pending.empty()) {
+        // The next chunk: of the open file, or the next file's first (an empty file is one chunk).
+        if (!t.opened) {
+          t.in = std::ifstream(t.files[t.next_file++].first, std::ios::binary);
+          t.opened = true;
+        }
+        std::string chunk(kTransferChunkBytes, '\0');
+        t.in.read(chunk.data(), static_cast<std::streamsize>(chunk.size()));
+        chunk.resize(static_cast<std::size_t>(t.in.gcount()));
+        const bool last = !t.in || t.in.peek() == std::char_traits<char>::eof();
+        if (last) t.opened = false;
+        t.bytes += chunk.size();
+        t.pending = encode(FilePart{t.files[t.next_file - 1].second, std::move(chunk), last});
+      }
+      const Farm::Offer offered = farm_.offer(t.identity, t.pending);
+      if (offered == Farm::Offer::full) break;  // it reads slower than this: the next turn
+      if (offered == Farm::Offer::gone) {
+        gone = true;
+        break;
+      }
+      budget -= std::min(budget, t.pending.size());
+      t.pending.clear();
+      t.progress = farm_.now();
+      if (t.closing) {
+        finished = true;
+        break;
+      }
     }
+    if (finished) {
+      it = transfers_.erase(it);
+      continue;
+    }
+    if (gone || farm_.now() - t.progress > kTransferStallSeconds) {
+      spdlog::warn("job {}: the client {} while its files were sent", t.id,
+                   gone ? "went away" : "stopped reading");
+      it = transfers_.erase(it);
+      continue;
+    }
+    ++it;
   }
-  farm_.answer(identity, encode(Reply{true, fmt::format("{} files, {} bytes", files.size(), bytes)}));
 }
 
 void Service::control(const Peer& peer, const Message& message) {

@@ -9,6 +9,7 @@
 #include <atomic>
 #include <cstdint>
 #include <future>
+#include <deque>
 #include <memory>
 #include <optional>
 #include <string>
@@ -92,7 +93,15 @@ class Service {
   void collect_finished(bool wait);
   void control(const Peer& peer, const Message& message);
   std::string status_json(std::int64_t id) const;
+  /// Starts sending job `id`'s files to a client: checked and listed here, sent by
+  /// pump_transfers a few chunks a turn.
   void send_files(const std::string& identity, std::int64_t id);
+  /// Sends the transfers' next chunks, at most kTransferBytesPerTurn a turn in all, each only as
+  /// fast as its client reads (a full queue waits for the next turn); a transfer whose client
+  /// took nothing for kTransferStallSeconds, or went away, ends.
+  void pump_transfers();
+  struct Transfer;
+  std::deque<std::unique_ptr<Transfer>> transfers_;
   void log_progress();
 
   ServiceOptions options_;
