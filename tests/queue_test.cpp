@@ -57,6 +57,35 @@ TEST(Queue, ServesRunningFirstThenPriorityThenSubmissionOrder) {
   EXPECT_FALSE(q.get(99));
 }
 
+// What `status` reads: every job still to render and the last few others, without their texts,
+// a done job's tiles all done without counting them, the others' counted; and how many are left.
+TEST(Queue, AnOverviewListsTheUnfinishedAndTheLastFinishedWithoutTheirTexts) {
+  JobQueue q(":memory:");
+  const auto a = add(q, "a", 0), b = add(q, "b", 0), c = add(q, "c", 0), d = add(q, "d", 0);
+  q.start(a, 101.0);
+  q.add_done_tiles(a, {{0, 1}, {0, 2}});
+  q.finish(a, JobState::done, "", 102.0);
+  q.start(b, 103.0);
+  q.add_done_tiles(b, {{0, 3}});
+  q.finish(b, JobState::failed, "a tile", 104.0);
+  q.start(c, 105.0);
+  q.add_done_tiles(c, {{0, 4}});
+  EXPECT_EQ(q.unfinished(), 2u);  // c running, d queued
+  std::vector<std::int64_t> ids;
+  for (const QueuedJob& j : q.overview(1)) {
+    ids.push_back(j.id);
+    EXPECT_TRUE(j.source.empty());
+    EXPECT_EQ(j.hash, q.get(j.id)->hash);
+  }
+  EXPECT_EQ(ids, (std::vector<std::int64_t>{b, c, d}));  // a is older than the last finished
+  const std::vector<QueuedJob> all = q.overview(10);
+  ASSERT_EQ(all.size(), 4u);
+  EXPECT_EQ(all[0].tiles_done, all[0].tiles);  // done: its tiles, uncounted
+  EXPECT_EQ(all[1].tiles_done, 1);             // failed: counted
+  EXPECT_EQ(all[2].tiles_done, 1);
+  EXPECT_EQ(all[3].tiles_done, 0);
+}
+
 TEST(Queue, KeepsJobsAndDoneTilesAcrossReopening) {
   Folder f;
   std::int64_t id = 0;

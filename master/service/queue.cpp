@@ -41,6 +41,12 @@ CREATE TABLE IF NOT EXISTS tiles (
 constexpr const char* kColumns =
     "SELECT id, name, origin, client, source, hash, priority, state, submitted, started, "
     "finished, error, tiles, (SELECT count(*) FROM tiles WHERE tiles.job = jobs.id) FROM jobs ";
+// The same without the job's text (status shows none): no text read, and a done job's tiles are
+// all done, so only the others' are counted.
+constexpr const char* kOverviewColumns =
+    "SELECT id, name, origin, client, '', hash, priority, state, submitted, started, finished, "
+    "error, tiles, CASE WHEN state = 'done' THEN tiles ELSE "
+    "(SELECT count(*) FROM tiles WHERE tiles.job = jobs.id) END FROM jobs ";
 
 // One prepared statement, finalized on every path out.
 class Statement {
@@ -181,7 +187,7 @@ std::int64_t JobQueue::add(const std::string& name, const std::string& origin,
   return sqlite3_last_insert_rowid(db_);
 }
 
-QueuedJob JobQueue::row(void* statement) const {
+QueuedJob JobQueue::row(void* statement, bool with_source) const {
   auto* s = static_cast<sqlite3_stmt*>(statement);
   QueuedJob j;
   j.id = sqlite3_column_int64(s, 0);
@@ -206,9 +212,16 @@ QueuedJob JobQueue::row(void* statement) const {
   const std::optional<JobState> parsed = parse_job_state(state);
   if (!parsed) throw bad("has the unknown state '" + state + "'");
   j.state = *parsed;
-  if (h.size() != 16 || h != hex(job_hash(j.source)))
-    throw bad("has a hash that does not match its text");
-  j.hash = job_hash(j.source);
+  if (with_source) {
+    if (h.size() != 16 || h != hex(job_hash(j.source)))
+      throw bad("has a hash that does not match its text");
+    j.hash = job_hash(j.source);
+  } else {
+    // Its text is checked when the job is read to run (runnable, get); here only the hash's form.
+    if (h.size() != 16 || h.find_first_not_of("0123456789abcdef") != std::string::npos)
+      throw bad("has a hash that is not 16 hex digits");
+    j.hash = std::stoull(h, nullptr, 16);
+  }
   if (j.priority < -kMaxPriority || j.priority > kMaxPriority) throw bad("has a priority out of range");
   if (j.tiles < 0 || j.tiles_done < 0 || j.tiles_done > j.tiles)
     throw bad("has tile counts out of range");
@@ -218,15 +231,31 @@ QueuedJob JobQueue::row(void* statement) const {
 std::vector<QueuedJob> JobQueue::select(const char* where) const {
   Statement s(db_, (std::string(kColumns) + where).c_str());
   std::vector<QueuedJob> jobs;
-  while (s.step()) jobs.push_back(row(s.get()));
+  while (s.step()) jobs.push_back(row(s.get(), true));
   return jobs;
+}
+
+std::vector<QueuedJob> JobQueue::overview(std::size_t finished) const {
+  Statement s(db_, (std::string(kOverviewColumns) +
+                    "WHERE state IN ('queued', 'running') OR id IN (SELECT id FROM jobs WHERE "
+                    "state NOT IN ('queued', 'running') ORDER BY id DESC LIMIT ?) ORDER BY id")
+                       .c_str());
+  s.bind(1, static_cast<std::int64_t>(finished));
+  std::vector<QueuedJob> jobs;
+  while (s.step()) jobs.push_back(row(s.get(), false));
+  return jobs;
+}
+
+std::size_t JobQueue::unfinished() const {
+  Statement s(db_, "SELECT count(*) FROM jobs WHERE state IN ('queued', 'running')");
+  return s.step() ? static_cast<std::size_t>(sqlite3_column_int64(s.get(), 0)) : 0;
 }
 
 std::optional<QueuedJob> JobQueue::get(std::int64_t id) const {
   Statement s(db_, (std::string(kColumns) + "WHERE id = ?").c_str());
   s.bind(1, id);
   if (!s.step()) return std::nullopt;
-  return row(s.get());
+  return row(s.get(), true);
 }
 
 std::vector<QueuedJob> JobQueue::list() const { return select("ORDER BY id"); }

@@ -56,6 +56,11 @@ class JobQueue {
   std::optional<QueuedJob> get(std::int64_t id) const;
   /// Every job, newest last.
   std::vector<QueuedJob> list() const;
+  /// What `status` shows: every job still to render and the last `finished` of the others,
+  /// newest last, without their texts (`source` empty; the hash is the column's).
+  std::vector<QueuedJob> overview(std::size_t finished) const;
+  /// How many jobs are queued or running.
+  std::size_t unfinished() const;
   /// The jobs still to render, in the order they are served: running before queued (a restarted
   /// service resumes what it was doing), then higher priority, then submission order.
   std::vector<QueuedJob> runnable() const;
@@ -71,7 +76,8 @@ class JobQueue {
 
  private:
   void exec(const char* sql) const;
-  QueuedJob row(void* statement) const;
+  /// A row read and checked; with `with_source`, its text read and checked against its hash.
+  QueuedJob row(void* statement, bool with_source) const;
   std::vector<QueuedJob> select(const char* sql) const;
 
   std::string path_;

@@ -36,6 +36,9 @@ constexpr double kTransferStallSeconds = 30.0;
 constexpr double kLogSeconds = 10.0;
 // A status lists every queued and running job and at most this many finished ones, newest first.
 constexpr std::size_t kStatusFinished = 100;
+// The most jobs queued or running at once: a submit past it is refused. Each is read (its text
+// checked against its hash) when the queue is ordered, and `status` lists them all.
+constexpr std::size_t kMaxUnfinishedJobs = 1000;
 
 double unix_now() {
   return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
@@ -94,6 +97,10 @@ std::int64_t Service::submit(const std::string& source, const std::string& origi
   if (priority < -kMaxPriority || priority > kMaxPriority)
     throw std::runtime_error(fmt::format("the priority {} is outside -{}..{}", priority,
                                          kMaxPriority, kMaxPriority));
+  if (!single_ && queue_.unfinished() >= kMaxUnfinishedJobs)
+    throw std::runtime_error(fmt::format(
+        "the queue holds {} jobs still to render, as many as it takes: submit again when some "
+        "have run", kMaxUnfinishedJobs));
   const Job job = parse_job(source, origin);
   if (static_cast<long>(job.tile) * job.tile > options_.farm.max_tile_pixels)
     throw JobError(origin, 0, 0,
@@ -415,12 +422,9 @@ std::string Service::status_json(std::int64_t id) const {
   }
   s["workers"] = workers;
   Json jobs = Json::array();
-  std::vector<QueuedJob> all = queue_.list();
-  std::size_t finished = 0;
-  for (auto it = all.rbegin(); it != all.rend(); ++it)
-    if (is_final(it->state) && ++finished > kStatusFinished) it->id = 0;  // too old to list
-  for (const QueuedJob& q : all)
-    if (q.id != 0) jobs.push_back(job_json(q, live(q.id)));
+  // Every job still to render (at most kMaxUnfinishedJobs) and the last kStatusFinished others,
+  // read without their texts: a status costs what it shows, not the queue's whole history.
+  for (const QueuedJob& q : queue_.overview(kStatusFinished)) jobs.push_back(job_json(q, live(q.id)));
   s["jobs"] = jobs;
   Json gaps = Json::array();
   for (const Boundary& b : farm_.boundaries())
