@@ -187,7 +187,11 @@ JobRun::JobRun(std::int64_t id_, Job job_, std::string out_, bool resume)
 JobRun::~JobRun() = default;
 
 bool JobRun::has_waiting() const {
-  return std::any_of(dispatcher.tasks().begin(), dispatcher.tasks().end(),
+  // A task once done stays done: the scan starts past the done ones at the front, which it skips
+  // once, instead of passing every finished tile on each turn of the loop.
+  const std::vector<Task>& tasks = dispatcher.tasks();
+  while (done_before_ < tasks.size() && tasks[done_before_].done) ++done_before_;
+  return std::any_of(tasks.begin() + static_cast<std::ptrdiff_t>(done_before_), tasks.end(),
                      [](const Task& t) { return !t.done && t.fresh == 0; });
 }
 

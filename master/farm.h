@@ -114,6 +114,7 @@ struct JobRun {
   bool finished() const { return dispatcher.finished(); }
   /// Whether a tile of it waits for a worker (none in flight that is fresh).
   bool has_waiting() const;
+  mutable std::size_t done_before_ = 0;  ///< has_waiting: every task before it is done
   double now() const;
 };
 
