@@ -245,15 +245,25 @@ TEST(FarmHardening, WorkersThatDieFailNoTile) {
 TEST(FarmHardening, ATileNoWorkerCanRenderFailsTheJobByName) {
   LoopbackFarm farm(1);
   ASSERT_FALSE(farm.endpoint.empty()) << farm.master->output();
+  const Job job = load_job(farm.job.string());
+  const Renderer renderer(job);
   for (int peer = 0; peer < kMaxFailures; ++peer) {
     FakeWorker failing(farm.endpoint, Ready{"failing", "fake", 1});
     bool reported = false;
+    // Every other tile it renders for real: the tiles a peer that left held go out again before
+    // the failed one, so a peer reaches it after those.
     failing.serve(3s, [&](const TileRequest& tile) {
-      if (tile.id.tile == 0 && tile.id.variant == 0 && !reported) {
+      if (reported) return;
+      if (tile.id.tile == 0 && tile.id.variant == 0) {
         failing.send(TileFailed{tile.id, "the renderer failed: test"});
         reported = true;
         failing.goodbye = Goodbye{"stop serving", false};
+        return;
       }
+      TileResult r;
+      r.id = tile.id;
+      r.tile = renderer.render(job.variants[tile.id.variant], tile.rect);
+      failing.send(r);
     });
     ASSERT_TRUE(reported) << farm.master->output();
     failing.send(Goodbye{"leaving", false});
