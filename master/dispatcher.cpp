@@ -156,9 +156,9 @@ std::optional<std::size_t> Dispatcher::take(std::deque<std::size_t>& queue,
                                             const WorkerRecord& w,
                                             std::optional<std::uint32_t> variant) {
   const auto holds = [&](std::size_t task) {
-    return std::any_of(w.held.begin(), w.held.end(),
-                           [&](std::size_t a) { return attempts_[a].task == task; }) ||
-           has_failed(tasks_[task], w.peer);
+    const bool held = std::any_of(w.held.begin(), w.held.end(),
+                                  [&](std::size_t a) { return attempts_[a].task == task; });
+    return held || has_failed(tasks_[task], w.peer);
   };
   for (auto it = queue.begin(); it != queue.end();) {
     const Task& t = tasks_[*it];
@@ -255,7 +255,8 @@ std::size_t Dispatcher::start(std::size_t worker, std::size_t task, double now,
   const double by_estimate = kDeadlineSlack * estimate_[t.variant] *
                              static_cast<double>(t.rect.area()) *
                              static_cast<double>(w.held.size() + tiles_elsewhere + 1);
-  budget = std::min(budget, std::max(kMaxFirstDeadlineSeconds, kMaxDeadlineOverEstimate * by_estimate));
+  budget = std::min(budget,
+                    std::max(kMaxFirstDeadlineSeconds, kMaxDeadlineOverEstimate * by_estimate));
   a.deadline = now + budget;
   ++t.fresh;
   t.unplaceable_since = -1.0;  // taken: a wait for a worker starts afresh if it comes back
@@ -486,7 +487,7 @@ void Dispatcher::fail_unplaceable(double now) {
   next_placement_check_ = now + 0.25;
   for (const std::size_t task : retry_) {
     Task& t = tasks_[task];
-    if (t.done || t.failed_on.empty()) continue;
+    if (t.done || t.fresh > 0 || t.failed_on.empty()) continue;  // done, or being rendered
     bool anyone = false, placeable = false;
     for (std::size_t i = 0; !placeable && i < workers_.size(); ++i) {
       if (!workers_[i].alive) continue;

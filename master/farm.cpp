@@ -148,8 +148,10 @@ std::vector<std::uint32_t> lease_families(const std::vector<const VariantParams*
 }
 
 std::size_t frame_memory_bytes(const Job& job) {
-  const std::size_t pixels = static_cast<std::size_t>(job.width) * static_cast<std::size_t>(job.height);
-  return variants_to_render(job).size() * pixels * (3 * sizeof(float) + sizeof(std::uint32_t) + 1);
+  const auto pixels =
+      static_cast<std::size_t>(job.width) * static_cast<std::size_t>(job.height);
+  return variants_to_render(job).size() * pixels *
+         (3 * sizeof(float) + sizeof(std::uint32_t) + 1);
 }
 
 JobRun::JobRun(std::int64_t id_, Job job_, std::string out_, bool resume)

@@ -86,13 +86,13 @@ struct FarmRun {
   std::uint64_t last_message = 0;  ///< the farm's serial of the last message a result came in
 };
 
-/// One job on the farm, from its first tile to its last: its tasks and attempts, its frames, its
-/// checkpoint files. Times in its Dispatcher and FarmRun are seconds since `start`.
 /// What a job's frames take of the master's memory while it runs: every frame whole, RGB floats, a
 /// 32-bit evaluation count and a flag byte a pixel (17 bytes). `check` prints it; a service
 /// admits a job only while its jobs on the farm together stay within --max-job-memory.
 std::size_t frame_memory_bytes(const Job& job);
 
+/// One job on the farm, from its first tile to its last: its tasks and attempts, its frames, its
+/// checkpoint files. Times in its Dispatcher and FarmRun are seconds since `start`.
 struct JobRun {
   /// Everything of the job but the farm's own state; `out` is its folder (checkpoints in
   /// out/tiles), and with `resume` the tiles found there are kept (checked) and not rendered.

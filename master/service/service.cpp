@@ -25,9 +25,9 @@ using Json = nlohmann::ordered_json;
 
 constexpr auto kPollSlice = std::chrono::milliseconds(100);
 // A job's files go to a client in chunks of kTransferChunkBytes, at most kTransferBytesPerTurn a
-// turn of the loop over every transfer, each no faster than its client reads: ZeroMQ then holds
-// at most its high-water mark (1000 messages) of chunks for one client, 64 MiB, and at most
-// kMaxTransfers clients' at once; the loop is never held up by a large file.
+// turn of the loop (5 ms while files are on their way) over every transfer, each no faster than
+// its client reads: ZeroMQ then holds at most its high-water mark (1000 messages) of chunks for
+// one client, 64 MiB, and at most kMaxTransfers clients' at once; no turn waits on a large file.
 constexpr std::size_t kTransferChunkBytes = std::size_t{64} << 10;
 constexpr std::size_t kTransferBytesPerTurn = std::size_t{4} << 20;
 constexpr std::size_t kMaxTransfers = 8;
@@ -277,7 +277,7 @@ void Service::collect_finished(bool wait) {
 
 void Service::step(bool may_dispatch) {
   // Files on their way are sent a few chunks a turn: the turn then waits little for messages.
-  farm_.turn(transfers_.empty() ? kPollSlice : std::chrono::milliseconds(1), may_dispatch);
+  farm_.turn(transfers_.empty() ? kPollSlice : std::chrono::milliseconds(5), may_dispatch);
   pump_transfers();
   for (const auto& j : farm_.jobs()) commit_written(*j);
   for (auto& ended : farm_.take_ended()) end(std::move(ended));
@@ -424,7 +424,8 @@ std::string Service::status_json(std::int64_t id) const {
   Json jobs = Json::array();
   // Every job still to render (at most kMaxUnfinishedJobs) and the last kStatusFinished others,
   // read without their texts: a status costs what it shows, not the queue's whole history.
-  for (const QueuedJob& q : queue_.overview(kStatusFinished)) jobs.push_back(job_json(q, live(q.id)));
+  for (const QueuedJob& q : queue_.overview(kStatusFinished))
+    jobs.push_back(job_json(q, live(q.id)));
   s["jobs"] = jobs;
   Json gaps = Json::array();
   for (const Boundary& b : farm_.boundaries())
@@ -491,7 +492,8 @@ void Service::pump_transfers() {
     while (budget > 0) {
       if (t.pending.empty() && !t.opened && t.next_file == t.files.size()) {
         // Every file sent: the closing Reply, which waits for room like the chunks.
-        t.pending = encode(Reply{true, fmt::format("{} files, {} bytes", t.files.size(), t.bytes)});
+        t.pending =
+            encode(Reply{true, fmt::format("{} files, {} bytes", t.files.size(), t.bytes)});
         t.closing = true;
       }
       if (t.pending.empty()) {
