@@ -140,9 +140,12 @@ std::string file_problem(const std::string& name) {
 
 Reply Client::fetch(std::uint64_t id, const std::string& dir) {
   // A service sending as many clients their files as it will at once says it is busy: asked
-  // again after a pause, up to the client's timeout.
+  // again after a pause, for as long as other clients' files may take (kBusyFetchSeconds), or
+  // the client's timeout if longer.
+  constexpr double kBusyFetchSeconds = 600.0;
   const auto until = std::chrono::steady_clock::now() +
-                     std::chrono::duration<double>(options_.timeout_seconds);
+                     std::chrono::duration<double>(std::max(options_.timeout_seconds,
+                                                            kBusyFetchSeconds));
   for (;;) {
     Reply reply = fetch_once(id, dir);
     if (reply.ok || reply.text != kServiceBusy ||

@@ -31,7 +31,9 @@ constexpr auto kPollSlice = std::chrono::milliseconds(100);
 constexpr std::size_t kTransferChunkBytes = std::size_t{64} << 10;
 constexpr std::size_t kTransferBytesPerTurn = std::size_t{4} << 20;
 constexpr std::size_t kMaxTransfers = 8;
-constexpr double kTransferStallSeconds = 30.0;
+// A client whose queue stays full this long is given up. ZeroMQ makes room again only once half
+// its high-water mark is read (500 chunks, 32 MiB): 120 s keeps a client that reads 0.3 MB/s.
+constexpr double kTransferStallSeconds = 120.0;
 // How often `serve` logs each running job's progress.
 constexpr double kLogSeconds = 10.0;
 // A status lists every queued and running job and at most this many finished ones, newest first.
@@ -172,8 +174,9 @@ void Service::activate() {
         // Its frames are allocated whole when it comes on: it waits while the farm's jobs would
         // pass the bound together, and one that alone would (queued under a larger bound) fails
         // here rather than take the service down at every start.
-        std::size_t on_farm = 0;
+        std::size_t on_farm = 0;  // the jobs on the farm, and those whose outputs are written
         for (const auto& j : farm_.jobs()) on_farm += frame_memory_bytes(j->job);
+        for (const auto& f : finishing_) on_farm += frame_memory_bytes(f->job->job);
         const std::size_t needs = frame_memory_bytes(job);
         if (needs > options_.max_job_memory)
           throw std::runtime_error(fmt::format(
@@ -461,6 +464,11 @@ void Service::send_files(const std::string& identity, std::int64_t id) {
                                                            job_state_name(q->state))}));
     return;
   }
+  if (std::any_of(transfers_.begin(), transfers_.end(),
+                  [&](const auto& t) { return t->identity == identity; })) {
+    farm_.answer(identity, encode(Reply{false, "files are already on their way to this connection"}));
+    return;
+  }
   if (transfers_.size() >= kMaxTransfers) {
     farm_.answer(identity, encode(Reply{false, std::string(kServiceBusy)}));
     return;
@@ -485,10 +493,15 @@ void Service::send_files(const std::string& identity, std::int64_t id) {
 }
 
 void Service::pump_transfers() {
-  std::size_t budget = kTransferBytesPerTurn;
+  // Each transfer its share of the turn's bytes (at least a chunk), so that a fast client does
+  // not take every turn's and leave another looking stalled.
+  const std::size_t share =
+      transfers_.empty() ? 0
+                         : std::max(kTransferChunkBytes, kTransferBytesPerTurn / transfers_.size());
   for (auto it = transfers_.begin(); it != transfers_.end();) {
     Transfer& t = **it;
-    bool finished = false, gone = false;
+    bool finished = false, gone = false, full = false;
+    std::size_t budget = share;
     while (budget > 0) {
       if (t.pending.empty() && !t.opened && t.next_file == t.files.size()) {
         // Every file sent: the closing Reply, which waits for room like the chunks.
@@ -511,7 +524,10 @@ void Service::pump_transfers() {
         t.pending = encode(FilePart{t.files[t.next_file - 1].second, std::move(chunk), last});
       }
       const Farm::Offer offered = farm_.offer(t.identity, t.pending);
-      if (offered == Farm::Offer::full) break;  // it reads slower than this: the next turn
+      if (offered == Farm::Offer::full) {  // it reads slower than this: the next turn
+        full = true;
+        break;
+      }
       if (offered == Farm::Offer::gone) {
         gone = true;
         break;
@@ -528,6 +544,8 @@ void Service::pump_transfers() {
       it = transfers_.erase(it);
       continue;
     }
+    // Stalled only while its queue stays full: a turn that had room for it is progress.
+    if (!full) t.progress = farm_.now();
     if (gone || farm_.now() - t.progress > kTransferStallSeconds) {
       spdlog::warn("job {}: the client {} while its files were sent", t.id,
                    gone ? "went away" : "stopped reading");
@@ -583,6 +601,7 @@ void Service::control(const Peer& peer, const Message& message) {
       maybe_runnable_ = true;
       std::unique_ptr<JobRun> removed = farm_.remove(id);
       if (removed) commit_written(*removed);
+      removed.reset();  // its frames go before the next job's come
       queue_.finish(id, JobState::cancelled, "cancelled by " + client, unix_now());
       spdlog::info("job {} ({}) cancelled by {}", id, q->name, client);
       activate();
