@@ -35,12 +35,18 @@ struct Service {
   std::unique_ptr<Process> process;
   int starts = 0;
 
-  explicit Service(const fs::path& d, bool debug = false) : dir(d) { start(debug); }
+  std::vector<std::string> extra;  ///< more options for `serve`
+
+  explicit Service(const fs::path& d, bool debug = false, std::vector<std::string> more = {})
+      : dir(d), extra(std::move(more)) {
+    start(debug);
+  }
   void start(bool debug = false) {
     ++starts;
     std::vector<std::string> args = {"env", debug ? "SPDLOG_LEVEL=debug" : "SPDLOG_LEVEL=info",
                                      kMaster,  "serve", "--no-charts", "--state",
                                      state().string(), "--bind", endpoint};
+    args.insert(args.end(), extra.begin(), extra.end());
     process = std::make_unique<Process>(
         args, dir / ("serve-" + std::to_string(starts) + ".log"));
   }
@@ -391,6 +397,36 @@ TEST(Service, AFloodOfRequestsDoesNotStarveTheFarm) {
       << service.process->output();
   EXPECT_EQ(w1.output().find("reconnecting"), std::string::npos) << w1.output();
   EXPECT_EQ(w2.output().find("reconnecting"), std::string::npos) << w2.output();
+  kill(service.process->pid(), SIGTERM);
+  EXPECT_EQ(service.process->wait(20s), 0) << service.process->output();
+}
+
+// Two jobs whose frames fit --max-job-memory only one at a time: the second comes on the farm
+// only when the first has written its outputs and let its frames go. Before: the bound counted
+// the jobs on the farm alone, so the second came on as soon as the first's last tile was in,
+// while the first's frames were still held for its images and report (a third review).
+TEST(Service, AJobComesOnOnlyWhenTheFramesBeforeItAreGone) {
+  TempDir dir;
+  Service service(dir.path(), false, {"--max-job-memory", "2"});
+  std::vector<long> ids;
+  for (const std::string name : {"first", "second"}) {
+    std::string text = read_text(named_job(dir.path(), name));
+    set_key(text, "width", "256");  // 3 frames of 256 x 128: 1.6 MiB, two of them over 2 MiB
+    set_key(text, "height", "128");
+    std::ofstream(dir.path() / (name + ".toml")) << text;
+    ids.push_back(submit(service, dir.path() / (name + ".toml"), 0, dir.path() / "s.log"));
+  }
+  Process worker = start_worker(service, dir.path() / "w.log");
+  std::vector<std::string> wait = service.client("wait");
+  wait.push_back(std::to_string(ids[1]));
+  const auto [status, out] = run_client(wait, dir.path() / "wait.log");
+  ASSERT_EQ(status, 0) << out << service.process->output();
+  const std::string log = service.process->output();
+  const std::size_t first_done = log.find("job " + std::to_string(ids[0]) + " (first) done:");
+  const std::size_t second_on = log.find("job " + std::to_string(ids[1]) + " (second) on the farm");
+  ASSERT_NE(first_done, std::string::npos) << log;
+  ASSERT_NE(second_on, std::string::npos) << log;
+  EXPECT_LT(first_done, second_on) << log;
   kill(service.process->pid(), SIGTERM);
   EXPECT_EQ(service.process->wait(20s), 0) << service.process->output();
 }
