@@ -714,11 +714,7 @@ Farm::Offer Farm::offer(const std::string& identity, const std::string& frame) {
 }
 
 bool Farm::answer(const std::string& identity, const std::string& frame) {
-  try {
-    return send_message(router_, identity, {frame});
-  } catch (const zmq::error_t&) {
-    return false;  // the client has gone
-  }
+  return offer(identity, frame) == Offer::sent;  // the client has gone, or reads nothing
 }
 
 bool Farm::send(std::size_t worker, const std::string& frame) {

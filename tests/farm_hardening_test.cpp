@@ -76,6 +76,14 @@ struct FakeWorker {
 
 std::size_t workers_in(const nlohmann::json& report) { return report["farm"]["workers"].size(); }
 
+// The result a real worker would send for `tile`: its pixels as the renderer makes them.
+TileResult rendered(const Renderer& renderer, const Job& job, const TileRequest& tile) {
+  TileResult r;
+  r.id = tile.id;
+  r.tile = renderer.render(job.variants[tile.id.variant], tile.rect);
+  return r;
+}
+
 // Before: the peer's credit was its claimed threads + 1, so it took all 24 of 24 tiles... here,
 // every tile of the long job, and the master waited for it forever.
 TEST(FarmHardening, APeerThatHeartbeatsButNeverAnswersStallsNothing) {
@@ -260,10 +268,7 @@ TEST(FarmHardening, ATileNoWorkerCanRenderFailsTheJobByName) {
         failing.goodbye = Goodbye{"stop serving", false};
         return;
       }
-      TileResult r;
-      r.id = tile.id;
-      r.tile = renderer.render(job.variants[tile.id.variant], tile.rect);
-      failing.send(r);
+      failing.send(rendered(renderer, job, tile));
     });
     ASSERT_TRUE(reported) << farm.master->output();
     failing.send(Goodbye{"leaving", false});
@@ -506,9 +511,7 @@ TEST(FarmLeases, AWorkerThatDiesMidLeaseLosesOnlyItsUnansweredTiles) {
   const Job job = load_job(farm.job.string());
   const Renderer renderer(job);
   const auto answer = [&](FakeWorker& w, const TileRequest& tile) {
-    TileResult r;
-    r.id = tile.id;
-    r.tile = renderer.render(job.variants[tile.id.variant], tile.rect);
+    TileResult r = rendered(renderer, job, tile);
     r.tile.seconds = 1e-5;  // what it says its render took: the master sizes leases by it
     w.send(r);
   };
@@ -591,10 +594,7 @@ TEST(FarmHardening, ATileItsOnlyWorkerCannotRenderIsNotOfferedAgainAndFailsTheJo
                     failing.send(TileFailed{tile.id, "the renderer failed: test"});
                     return;
                   }
-                  TileResult r;  // every other tile rendered for real
-                  r.id = tile.id;
-                  r.tile = renderer.render(job.variants[tile.id.variant], tile.rect);
-                  failing.send(r);
+                  failing.send(rendered(renderer, job, tile));  // every other tile for real
                 });
   ASSERT_EQ(farm.master->wait(20s), 1) << farm.master->output();
   EXPECT_EQ(offered, 1u) << "the tile went back to the peer that failed it";
@@ -619,9 +619,7 @@ TEST(FarmHardening, APeerLyingAboutItsRenderTimeStretchesNoDeadline) {
   bool lied = false;
   const auto on_tile = [&](const TileRequest& tile) {
     if (lied) return;  // after one lie, it keeps every tile it is given
-    TileResult r;
-    r.id = tile.id;
-    r.tile = renderer.render(job.variants[tile.id.variant], tile.rect);
+    TileResult r = rendered(renderer, job, tile);
     r.tile.seconds = 4e9;
     r.hold_seconds = 4e9;
     liar.send(r);

@@ -80,9 +80,8 @@ std::size_t repeat_bits(std::size_t n, Same same, std::vector<std::uint8_t>& bit
   return repeated;
 }
 
-bool repeats_bit(const std::vector<std::uint8_t>& bits, std::size_t i) {
-  return bits[i / 8] >> (i % 8) & 1u;
-}
+// Pixel i's bit in a repeats mask (repeat_bits; Fields::repeat_mask reads one back).
+bool repeats_bit(const std::uint8_t* bits, std::size_t i) { return bits[i / 8] >> (i % 8) & 1u; }
 
 // A result's evaluation counts (version 6): `evals_repeats`, a bit a pixel set where the count is
 // the pixel before it's (a point or Gauss tile is one or two counts), empty when that saves
@@ -105,7 +104,7 @@ void pack_counts(Packer& pk, const std::vector<std::uint32_t>& evals) {
   std::string packed(kept * width, '\0');
   char* at = packed.data();
   for (std::size_t i = 0; i < n; ++i) {
-    if (masked && repeats_bit(repeats, i)) continue;
+    if (masked && repeats_bit(repeats.data(), i)) continue;
     std::memcpy(at, &evals[i], width);  // little-endian: the low `width` bytes are the value
     at += width;
   }
@@ -135,12 +134,12 @@ void pack_colours(Packer& pk, const std::vector<float>& rgb) {
   const auto size = static_cast<std::uint32_t>((n - repeated) * 3 * sizeof(float));
   pk.pack_bin(size);
   for (std::size_t i = 0; i < n;) {  // runs of pixels that are not repeats, one write each
-    if (repeats_bit(repeats, i)) {
+    if (repeats_bit(repeats.data(), i)) {
       ++i;
       continue;
     }
     std::size_t end = i + 1;
-    while (end < n && !repeats_bit(repeats, end)) ++end;
+    while (end < n && !repeats_bit(repeats.data(), end)) ++end;
     pk.pack_bin_body(reinterpret_cast<const char*>(&rgb[3 * i]),
                      static_cast<std::uint32_t>((end - i) * 3 * sizeof(float)));
     i = end;
@@ -356,7 +355,7 @@ class Fields {
       using T = decltype(type);
       const char* at = o.via.bin.ptr;
       for (std::size_t i = 0; i < n; ++i) {
-        if (bits && (bits[i / 8] >> (i % 8) & 1u)) {
+        if (bits && repeats_bit(bits, i)) {
           out[i] = out[i - 1];
           continue;
         }
@@ -373,8 +372,8 @@ class Fields {
     else if (size == 4 * kept)
       widen(std::uint32_t{});
     else
-      throw Malformed{fmt_field(
-          "evals", "has the wrong length for the rectangle (1, 2 or 4 bytes a pixel its repeats leave)")};
+      throw Malformed{fmt_field("evals", "has the wrong length for the rectangle (1, 2 or 4 "
+                                         "bytes a pixel its repeats leave)")};
   }
 
   /// Colours (`out` already sized from the rectangle) from `repeats` and `rgb` (pack_colours):
@@ -393,7 +392,7 @@ class Fields {
       throw Malformed{fmt_field("rgb", "has the wrong length for the pixels its repeats leave")};
     const char* next_colour = o.via.bin.ptr;
     for (std::size_t i = 0; i < n; ++i) {
-      if (bits[i / 8] >> (i % 8) & 1u) {
+      if (repeats_bit(bits, i)) {
         std::memcpy(&out[3 * i], &out[3 * (i - 1)], 3 * sizeof(float));
       } else {
         std::memcpy(&out[3 * i], next_colour, 3 * sizeof(float));

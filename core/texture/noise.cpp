@@ -434,8 +434,9 @@ double turbulence_reference(const Vec3& p, int octaves) {
 // further point about 9 (BM_NoiseSmallBatchFresh, 2026-12-23: a block of 5 fresh points 64 ns,
 // 5 one by one 49; 6 one by one 65 against 67, 7 74 against 70): up to this many points go one
 // by one, the same bits (noise_of_one is the block's lane; Noise.FastPathIsBitIdenticalWhatever-
-// TheBatch), and so does a long batch's last chunk when it is that short. The octave mode's one-node pixels hand over a few kept octaves each: its plane frame
-// 12.75 to 12.35-12.64 ms (render_bench octave_cost, A/B in one run, two pairs).
+// TheBatch), and so does a long batch's last chunk when it is that short. The octave mode's
+// one-node pixels hand over a few kept octaves each: its plane frame 12.75 to 12.35-12.64 ms
+// (render_bench octave_cost, A/B in one run, two pairs).
 constexpr std::size_t kScalarPoints = 5;
 
 float noise(const Vec3& p) {

@@ -1,5 +1,6 @@
 #include "master/service/client.h"
 
+#include <algorithm>
 #include <chrono>
 #include <cstring>
 #include <filesystem>
@@ -102,22 +103,29 @@ Message Client::receive(double timeout_seconds) {
   }
 }
 
-Reply Client::ask(const Message& message) {
-  // A service under a flood of requests answers a few a turn and tells the others to ask again
-  // (master/farm.h kMaxRequestsPerTurn): asked again after a pause, up to the client's timeout.
-  const auto until = std::chrono::steady_clock::now() +
-                     std::chrono::duration<double>(options_.timeout_seconds);
+namespace {
+
+// Asks by `once` again, after `pause`, while the answer says the service is busy (kServiceBusy:
+// a service under a flood answers a few requests a turn, master/farm.h kMaxRequestsPerTurn, and
+// sends at most a few clients their files at once), for at most `seconds`.
+template <class Once>
+Reply again_while_busy(double seconds, std::chrono::milliseconds pause, Once once) {
+  const auto until = std::chrono::steady_clock::now() + std::chrono::duration<double>(seconds);
   for (;;) {
-    connection_->socket.send(zmq::buffer(encode(message)), zmq::send_flags::none);
-    Message answer = receive(options_.timeout_seconds);
-    auto* reply = std::get_if<Reply>(&answer);
-    if (reply && !reply->ok && reply->text == kServiceBusy &&
-        std::chrono::steady_clock::now() + std::chrono::milliseconds(50) < until) {
-      std::this_thread::sleep_for(std::chrono::milliseconds(50));
-      continue;
-    }
-    return handle_answer(std::move(answer));
+    Reply reply = once();
+    if (reply.ok || reply.text != kServiceBusy || std::chrono::steady_clock::now() + pause >= until)
+      return reply;
+    std::this_thread::sleep_for(pause);
   }
+}
+
+}  // namespace
+
+Reply Client::ask(const Message& message) {
+  return again_while_busy(options_.timeout_seconds, std::chrono::milliseconds(50), [&] {
+    connection_->socket.send(zmq::buffer(encode(message)), zmq::send_flags::none);
+    return handle_answer(receive(options_.timeout_seconds));
+  });
 }
 
 Reply Client::handle_answer(Message answer) {
@@ -139,20 +147,11 @@ std::string file_problem(const std::string& name) {
 }  // namespace
 
 Reply Client::fetch(std::uint64_t id, const std::string& dir) {
-  // A service sending as many clients their files as it will at once says it is busy: asked
-  // again after a pause, for as long as other clients' files may take (kBusyFetchSeconds), or
-  // the client's timeout if longer.
+  // Busy while it sends as many clients their files as it will: asked again for as long as other
+  // clients' files may take (kBusyFetchSeconds), or the client's timeout if longer.
   constexpr double kBusyFetchSeconds = 600.0;
-  const auto until = std::chrono::steady_clock::now() +
-                     std::chrono::duration<double>(std::max(options_.timeout_seconds,
-                                                            kBusyFetchSeconds));
-  for (;;) {
-    Reply reply = fetch_once(id, dir);
-    if (reply.ok || reply.text != kServiceBusy ||
-        std::chrono::steady_clock::now() + std::chrono::milliseconds(200) >= until)
-      return reply;
-    std::this_thread::sleep_for(std::chrono::milliseconds(200));
-  }
+  return again_while_busy(std::max(options_.timeout_seconds, kBusyFetchSeconds),
+                          std::chrono::milliseconds(200), [&] { return fetch_once(id, dir); });
 }
 
 Reply Client::fetch_once(std::uint64_t id, const std::string& dir) {

@@ -108,11 +108,10 @@ std::int64_t Service::submit(const std::string& source, const std::string& origi
     throw JobError(origin, 0, 0,
                    fmt::format("tile {} is larger than this farm's tiles may be ({} pixels)",
                                job.tile, options_.farm.max_tile_pixels));
-  if (!single_ && frame_memory_bytes(job) > options_.max_job_memory)
-    throw std::runtime_error(fmt::format(
-        "{}: the job's frames take {} MiB of the master's memory; this farm takes at most {} MiB "
-        "(serve --max-job-memory)",
-        origin, frame_memory_bytes(job) >> 20, options_.max_job_memory >> 20));
+  if (!single_) {
+    if (const std::string why = too_large(job); !why.empty())
+      throw std::runtime_error(origin + ": the job's " + why);
+  }
   const long tiles = static_cast<long>(variants_to_render(job).size() *
                                        split_into_tiles(job.width, job.height, job.tile).size());
   const std::int64_t id =
@@ -131,6 +130,14 @@ void Service::commit_written(JobRun& job) {
   keys.reserve(written.size());
   for (const AttemptId& id : written) keys.emplace_back(id.variant, id.tile);
   queue_.add_done_tiles(job.id, keys);
+}
+
+std::string Service::too_large(const Job& job) const {
+  const std::size_t needs = frame_memory_bytes(job);
+  if (needs <= options_.max_job_memory) return {};
+  return fmt::format("frames take {} MiB of the master's memory; this farm takes at most {} MiB "
+                     "(serve --max-job-memory)",
+                     needs >> 20, options_.max_job_memory >> 20);
 }
 
 void Service::activate() {
@@ -177,13 +184,9 @@ void Service::activate() {
         std::size_t on_farm = 0;  // the jobs on the farm, and those whose outputs are written
         for (const auto& j : farm_.jobs()) on_farm += frame_memory_bytes(j->job);
         for (const auto& f : finishing_) on_farm += frame_memory_bytes(f->job->job);
-        const std::size_t needs = frame_memory_bytes(job);
-        if (needs > options_.max_job_memory)
-          throw std::runtime_error(fmt::format(
-              "its frames take {} MiB of the master's memory; this farm takes at most {} MiB "
-              "(serve --max-job-memory)",
-              needs >> 20, options_.max_job_memory >> 20));
-        if (on_farm + needs > options_.max_job_memory) {
+        if (const std::string why = too_large(job); !why.empty())
+          throw std::runtime_error("its " + why);
+        if (on_farm + frame_memory_bytes(job) > options_.max_job_memory) {
           maybe_runnable_ = false;  // looked at again when a job on the farm ends (end())
           return;
         }

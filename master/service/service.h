@@ -88,6 +88,8 @@ class Service {
   struct Finishing;
   void step(bool may_dispatch);
   void activate();
+  /// Why a job's frames alone pass max_job_memory, or empty when they fit.
+  std::string too_large(const Job& job) const;
   void commit_written(JobRun& job);
   void end(std::unique_ptr<JobRun> job);
   void collect_finished(bool wait);
