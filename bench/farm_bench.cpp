@@ -13,6 +13,7 @@
 
 #include <signal.h>
 #include <sys/eventfd.h>
+#include <sys/resource.h>
 #include <sys/syscall.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -29,6 +30,7 @@
 #include <nlohmann/json.hpp>
 
 #include "core/job/job.h"
+#include "core/keep_memory.h"
 #include "core/protocol/protocol.h"
 #include "core/render/render.h"
 #include "core/render/tile_check.h"
@@ -474,6 +476,103 @@ void BM_SystemCall(benchmark::State& state) {
   for (auto _ : state) benchmark::DoNotOptimize(syscall(SYS_getpid));
 }
 BENCHMARK(BM_SystemCall)->Unit(benchmark::kNanosecond);
+
+double process_cpu_seconds() {
+  rusage u{};
+  getrusage(RUSAGE_SELF, &u);
+  return static_cast<double>(u.ru_utime.tv_sec + u.ru_stime.tv_sec) +
+         1e-6 * static_cast<double>(u.ru_utime.tv_usec + u.ru_stime.tv_usec);
+}
+
+// What libzmq costs a result by how it travels (protocol 7): 7200 results of 6,362 bytes (figure
+// 8's mean 32 x 32 tile) from a child process's DEALER to this one's ROUTER over CURVE on
+// loopback, 16 a message, either a frame each (state.range(0) == 0, protocol 6) or back to back in
+// one frame (1, protocol 7). Both processes keep freed memory as the master and the worker do.
+// The counters are each side's CPU (getrusage: every thread of the process, ZeroMQ's I/O thread
+// included) a result.
+void BM_ResultFrames(benchmark::State& state) {
+  keep_freed_memory();
+  const bool one_frame = state.range(0) != 0;
+  constexpr int kResults = 7200, kPerMessage = 16;
+  constexpr std::size_t kBytes = 6362;
+  char server_public[41], server_secret[41], client_public[41], client_secret[41];
+  if (zmq_curve_keypair(server_public, server_secret) != 0 ||
+      zmq_curve_keypair(client_public, client_secret) != 0) {
+    state.SkipWithError("this libzmq has no CURVE");
+    return;
+  }
+  double sender = 0.0, receiver = 0.0;
+  for (auto _ : state) {
+    zmq::context_t context(1);
+    zmq::socket_t router(context, zmq::socket_type::router);
+    router.set(zmq::sockopt::curve_server, 1);
+    router.set(zmq::sockopt::curve_secretkey, std::string(server_secret));
+    router.bind("tcp://127.0.0.1:*");
+    const std::string endpoint = router.get(zmq::sockopt::last_endpoint);
+    const pid_t child = fork();
+    if (child == 0) {
+      zmq::context_t own(1);
+      zmq::socket_t dealer(own, zmq::socket_type::dealer);
+      dealer.set(zmq::sockopt::curve_serverkey, std::string(server_public));
+      dealer.set(zmq::sockopt::curve_publickey, std::string(client_public));
+      dealer.set(zmq::sockopt::curve_secretkey, std::string(client_secret));
+      dealer.connect(endpoint);
+      std::string result(kBytes, '\0');
+      for (std::size_t i = 0; i < kBytes; ++i) result[i] = static_cast<char>((i * 2654435761u) >> 13);
+      dealer.send(zmq::str_buffer("ready"));
+      zmq::message_t go;
+      (void)dealer.recv(go);
+      const double start = process_cpu_seconds();
+      for (int sent = 0; sent < kResults; sent += kPerMessage) {
+        if (one_frame) {
+          std::string frame;
+          for (int k = 0; k < kPerMessage; ++k) frame += result;
+          dealer.send(zmq::buffer(frame));
+        } else {
+          for (int k = 0; k < kPerMessage; ++k)
+            dealer.send(zmq::buffer(result),
+                        k + 1 < kPerMessage ? zmq::send_flags::sndmore : zmq::send_flags::none);
+        }
+      }
+      zmq::message_t done;
+      (void)dealer.recv(done);
+      const std::string spent = std::to_string(process_cpu_seconds() - start);
+      dealer.send(zmq::buffer(spent));
+      zmq::message_t bye;
+      (void)dealer.recv(bye);
+      _exit(0);
+    }
+    std::vector<zmq::message_t> parts;
+    (void)zmq::recv_multipart(router, std::back_inserter(parts));
+    const std::string identity = parts.at(0).to_string();
+    const auto reply = [&](std::string_view text) {
+      std::array<zmq::const_buffer, 2> out = {zmq::buffer(identity), zmq::buffer(text)};
+      zmq::send_multipart(router, out);
+    };
+    const double start = process_cpu_seconds();
+    reply("go");
+    std::size_t bytes = 0;
+    while (bytes < kResults * kBytes) {
+      parts.clear();
+      (void)zmq::recv_multipart(router, std::back_inserter(parts));
+      for (std::size_t i = 1; i < parts.size(); ++i) bytes += parts[i].size();
+    }
+    receiver += process_cpu_seconds() - start;
+    reply("done");
+    parts.clear();
+    (void)zmq::recv_multipart(router, std::back_inserter(parts));
+    sender += std::stod(parts.at(1).to_string());
+    reply("bye");
+    int status = 0;
+    waitpid(child, &status, 0);
+  }
+  const double n = static_cast<double>(state.iterations()) * kResults;
+  if (n > 0) {
+    state.counters["sender_us_per_result"] = 1e6 * sender / n;
+    state.counters["receiver_us_per_result"] = 1e6 * receiver / n;
+  }
+}
+BENCHMARK(BM_ResultFrames)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 void BM_ThreadWakeUpPair(benchmark::State& state) {
   const int ping = eventfd(0, EFD_CLOEXEC), pong = eventfd(0, EFD_CLOEXEC);

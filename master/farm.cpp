@@ -72,19 +72,14 @@ std::string blocklisted_goodbye() {
                         true});
 }
 
-// The identity, then `frames` as one ZeroMQ message, none of it waiting: false if the peer's pipe
-// is full. A multipart message is queued whole once its first part is accepted. Throws
-// zmq::error_t where ROUTER_MANDATORY finds the peer gone (EHOSTUNREACH).
-bool send_message(zmq::socket_t& router, const std::string& identity,
-                  const std::vector<std::string>& frames) {
+// The identity, then `frame` (one or more messages back to back) as one ZeroMQ message, none of
+// it waiting: false if the peer's pipe is full. A multipart message is queued whole once its
+// first part is accepted. Throws zmq::error_t where ROUTER_MANDATORY finds the peer gone
+// (EHOSTUNREACH).
+bool send_message(zmq::socket_t& router, const std::string& identity, const std::string& frame) {
   if (!router.send(zmq::buffer(identity), zmq::send_flags::sndmore | zmq::send_flags::dontwait))
     return false;
-  for (std::size_t n = 0; n < frames.size(); ++n)
-    if (!router.send(zmq::buffer(frames[n]),
-                     n + 1 < frames.size() ? zmq::send_flags::sndmore | zmq::send_flags::dontwait
-                                           : zmq::send_flags::dontwait))
-      return false;
-  return true;
+  return router.send(zmq::buffer(frame), zmq::send_flags::dontwait).has_value();
 }
 
 bool is_control(const Message& m) {
@@ -243,7 +238,7 @@ Farm::Farm(const FarmOptions& options)
   }
   router_.set(zmq::sockopt::router_mandatory, 1);
   router_.set(zmq::sockopt::linger, 0);
-  std::size_t largest = max_worker_frame_bytes(options.max_tile_pixels);
+  std::size_t largest = max_batch_frame_bytes(options.max_tile_pixels);
   if (options.accept_submits) largest = std::max(largest, kMaxJobSourceBytes + 4096);
   router_.set(zmq::sockopt::maxmsgsize, static_cast<std::int64_t>(largest));
   router_.set(zmq::sockopt::rcvhwm, kReceiveHighWater);
@@ -385,20 +380,44 @@ void Farm::receive() {
   // turn (ZeroMQ queues each peer fairly).
   requests_this_turn_ = 0;
   requests_by_peer_.clear();
+  std::vector<FramedMessage> messages;
   for (std::size_t taken = 0; taken < kMaxMessagesPerTurn; ++taken) {
     std::vector<zmq::message_t> parts;
     if (!zmq::recv_multipart(router_, std::back_inserter(parts), zmq::recv_flags::dontwait)) return;
-    // The identity and 1 to kMaxFramesPerMessage frames, each one message of the protocol (a
-    // worker's batch of results): a peer that sends more is not a solidfarm peer.
-    if (parts.size() < 2 || parts.size() > 1 + kMaxFramesPerMessage) {
-      spdlog::warn("dropped a message of {} frames (1 to {} allowed)", parts.size() - 1,
-                   kMaxFramesPerMessage);
+    // The identity and one frame of 1 to kMaxMessagesPerFrame messages of the protocol (a
+    // worker's batch of results): a peer that sends more frames is not a solidfarm peer.
+    if (parts.size() != 2) {
+      spdlog::warn("dropped a message of {} frames (one allowed)", parts.size() - 1);
       continue;
     }
-    const std::string identity = parts[0].to_string();
     ++messages_;
-    for (std::size_t i = 1; i < parts.size(); ++i) handle(peer_of(identity, parts[i]), parts[i]);
+    const Peer peer = peer_of(parts[0].to_string(), parts[1]);
+    const auto start = Clock::now();
+    std::string error;
+    if (!decode_frame(parts[1].to_string_view(), messages, error)) {
+      // A peer of another version may still be told so: its first message says which it is.
+      if (!warn_other_version(peer, parts[1].to_string_view()))
+        spdlog::warn("dropped a frame of {} bytes: {}", parts[1].size(), error);
+      continue;
+    }
+    // Each message's cost on the master counts its share of the frame's decoding.
+    const auto share = (Clock::now() - start) / messages.size();
+    for (FramedMessage& m : messages) handle(peer, m, Clock::now() - share);
   }
+}
+
+bool Farm::warn_other_version(const Peer& peer, std::string_view bytes) {
+  const std::optional<std::uint32_t> version = message_version(bytes);
+  if (!version || *version == kProtocolVersion || *version < 1) return false;
+  // A peer of another version cannot read this one's goodbye, but a version 1 worker can read
+  // its own: tell it what is wrong instead of leaving it to wait.
+  spdlog::warn("a peer ({}) speaks protocol version {}, this master {}: told it to update",
+               peer.address.empty() ? "local" : peer.address, *version, kProtocolVersion);
+  if (*version == 1)
+    send_to(peer.identity, encode_version1_goodbye("this master speaks solidfarm protocol version " +
+                                              std::to_string(kProtocolVersion) +
+                                              ": update solidfarm-worker"));
+  return true;
 }
 
 Peer Farm::peer_of(const std::string& identity, const zmq::message_t& payload) {
@@ -420,26 +439,13 @@ bool Farm::is_client(const Peer& peer) const {
   return zap_ && peer.name.starts_with("key " + std::string(kClientPrefix));
 }
 
-void Farm::handle(const Peer& sender, const zmq::message_t& payload) {
+void Farm::handle(const Peer& sender, FramedMessage& framed, Clock::time_point cost_start) {
   Peer peer = sender;
   const std::string& identity = peer.identity;
-  const auto cost_start = Clock::now();
-  std::string error;
-  std::optional<Message> message = decode(payload.to_string_view(), error);
+  std::optional<Message>& message = framed.message;
   if (!message) {
-    const std::optional<std::uint32_t> version = message_version(payload.to_string_view());
-    if (version && *version != kProtocolVersion && *version >= 1) {
-      // A peer of another version cannot read this one's goodbye, but a version 1 worker can
-      // read its own: tell it what is wrong instead of leaving it to wait.
-      spdlog::warn("a peer ({}) speaks protocol version {}, this master {}: told it to update",
-                   peer.address.empty() ? "local" : peer.address, *version, kProtocolVersion);
-      if (*version == 1)
-        send_to(identity, encode_version1_goodbye(
-                              "this master speaks solidfarm protocol version " +
-                              std::to_string(kProtocolVersion) + ": update solidfarm-worker"));
-      return;
-    }
-    spdlog::warn("dropped a message of {} bytes: {}", payload.size(), error);
+    if (!warn_other_version(peer, framed.bytes))
+      spdlog::warn("dropped a message of {} bytes: {}", framed.bytes.size(), framed.error);
     return;
   }
   if (is_control(*message)) {
@@ -539,7 +545,7 @@ void Farm::handle(const Peer& sender, const zmq::message_t& payload) {
                     result->id.job);
       return;
     }
-    accept(*job, *k, *result, payload, cost_start);
+    accept(*job, *k, *result, framed.bytes, cost_start);
   } else if (const auto* failed = std::get_if<TileFailed>(&*message)) {
     JobRun* job = job_of(failed->id.job);
     const auto k = job ? job->dispatcher.find(identity) : std::nullopt;
@@ -562,7 +568,7 @@ void Farm::handle(const Peer& sender, const zmq::message_t& payload) {
 }
 
 void Farm::accept(JobRun& job, std::size_t worker, const TileResult& result,
-                  const zmq::message_t& payload, Clock::time_point cost_start) {
+                  std::string_view bytes, Clock::time_point cost_start) {
   // The pixels are checked before anything else believes them; a variant out of range is
   // complete()'s to refuse.
   const std::string problem =
@@ -581,7 +587,7 @@ void Farm::accept(JobRun& job, std::size_t worker, const TileResult& result,
     retire_if_blocked(job, worker);
     return;
   }
-  if (job.checkpoint) job.checkpoint->write_later(result.id, payload.to_string_view());
+  if (job.checkpoint) job.checkpoint->write_later(result.id, bytes);
   ++job.run.results_received;
   if (job.run.last_message != messages_) {
     job.run.last_message = messages_;
@@ -590,7 +596,7 @@ void Farm::accept(JobRun& job, std::size_t worker, const TileResult& result,
   job.run.frames[result.id.variant].blit(result.tile);
   job.run.last_receive[result.id.variant] = t;
   Attempt& a = d.attempts()[*done];
-  a.bytes_received = payload.size();
+  a.bytes_received = bytes.size();
   a.master_seconds = std::chrono::duration<double>(Clock::now() - cost_start).count();
 }
 
@@ -619,19 +625,20 @@ void Farm::dispatch() {
             k, job.now(), units - mine_units, tiles - mine_tiles, options_.max_lease_tiles);
         if (lease.empty()) break;
         FarmWorker& w = workers_[i];
-        std::vector<std::string> frames;
-        std::size_t bytes = 0;
+        // One frame: the job text the first time, then the lease's tile requests.
+        std::string frame;
         const bool with_job = !d.workers()[k].has_job;
-        if (with_job) {
-          frames.push_back(job.job_frame);
-          bytes += job.job_frame.size();
-        }
+        if (with_job) frame = job.job_frame;
+        const std::size_t job_bytes = frame.size();
+        std::vector<std::size_t> request_bytes;
         for (std::size_t attempt : lease) {
           const Attempt& a = d.attempts()[attempt];
           if (a.id.attempt > 0)
             spdlog::info("re-dispatched tile {} of frame {} of job {} (attempt {}) to {}",
                          a.id.tile, a.id.variant, job.job.name, a.id.attempt, d.workers()[k].label);
-          frames.push_back(encode(TileRequest{a.id, d.tasks()[a.task].rect}));
+          const std::size_t before = frame.size();
+          frame += encode(TileRequest{a.id, d.tasks()[a.task].rect});
+          request_bytes.push_back(frame.size() - before);
         }
         if (w.last_job != job.id) {
           // A job boundary on this worker: how long it went without work, if it did.
@@ -642,7 +649,7 @@ void Farm::dispatch() {
           w.last_job = job.id;
           ++w.jobs_served;
         }
-        if (!send(i, frames)) break;
+        if (!send(i, frame)) break;
         if (with_job) d.workers()[k].has_job = true;
         ++job.run.messages_sent;
         job.run.requests_sent += lease.size();
@@ -651,7 +658,7 @@ void Farm::dispatch() {
         for (std::size_t n = 0; n < lease.size(); ++n) {
           Attempt& a = d.attempts()[lease[n]];
           // Each tile its request's bytes; the job text, when it went along, on the first.
-          a.bytes_sent = frames[(with_job ? 1 : 0) + n].size() + (n == 0 ? bytes : 0);
+          a.bytes_sent = request_bytes[n] + (n == 0 ? job_bytes : 0);
           spdlog::debug("dispatched tile {} of frame {} of job {} to {} (lease {}, {} tiles)",
                         a.id.tile, a.id.variant, job.id, w.ready.worker, a.lease, lease.size());
           double& first = job.run.first_dispatch[a.id.variant];
@@ -707,7 +714,7 @@ void Farm::send_to(const std::string& identity, const std::string& frame) {
 
 Farm::Offer Farm::offer(const std::string& identity, const std::string& frame) {
   try {
-    return send_message(router_, identity, {frame}) ? Offer::sent : Offer::full;
+    return send_message(router_, identity, frame) ? Offer::sent : Offer::full;
   } catch (const zmq::error_t&) {
     return Offer::gone;  // ROUTER_MANDATORY: no such connection any more
   }
@@ -718,14 +725,10 @@ bool Farm::answer(const std::string& identity, const std::string& frame) {
 }
 
 bool Farm::send(std::size_t worker, const std::string& frame) {
-  return send(worker, std::vector<std::string>{frame});
-}
-
-bool Farm::send(std::size_t worker, const std::vector<std::string>& frames) {
   FarmWorker& w = workers_[worker];
   try {
     // Credit keeps every pipe short, so a full one means the worker is not reading.
-    if (send_message(router_, w.peer.identity, frames)) {
+    if (send_message(router_, w.peer.identity, frame)) {
       w.sent = now();
       return true;
     }

@@ -188,10 +188,15 @@ class Farm {
 
  private:
   void receive();
-  void handle(const Peer& sender, const zmq::message_t& payload);
-  void accept(JobRun& job, std::size_t worker, const TileResult& result,
-              const zmq::message_t& payload, std::chrono::steady_clock::time_point cost_start);
+  /// One message of a frame; `cost_start` counts its share of the frame's decoding.
+  void handle(const Peer& sender, FramedMessage& framed,
+              std::chrono::steady_clock::time_point cost_start);
+  void accept(JobRun& job, std::size_t worker, const TileResult& result, std::string_view bytes,
+              std::chrono::steady_clock::time_point cost_start);
   Peer peer_of(const std::string& identity, const zmq::message_t& payload);
+  /// Whether `bytes` start a message of another protocol version, which is then logged (and a
+  /// version 1 peer told, in its own schema).
+  bool warn_other_version(const Peer& peer, std::string_view bytes);
   std::optional<std::size_t> find(const std::string& identity) const;
   JobRun* job_of(std::uint64_t hash);
   void join(JobRun& job, const FarmWorker& worker);
@@ -200,9 +205,9 @@ class Farm {
   /// The worker is gone from every job: its tiles wait again.
   void lose(std::size_t worker, const std::string& farewell);
   void retire_if_blocked(JobRun& job, std::size_t job_worker);
+  /// One frame of one or more messages (a lease) to a worker; false, and the worker lost, if it
+  /// cannot take it.
   bool send(std::size_t worker, const std::string& frame);
-  /// Several frames as one ZeroMQ message (a lease): one wake-up and one pipe write for all.
-  bool send(std::size_t worker, const std::vector<std::string>& frames);
   void send_to(const std::string& identity, const std::string& frame);
   bool is_client(const Peer& peer) const;
 

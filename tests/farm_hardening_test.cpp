@@ -57,13 +57,12 @@ struct FakeWorker {
       zmq::poll(&item, 1, 50ms);
       zmq::message_t frame;
       while (socket.recv(frame, zmq::recv_flags::dontwait)) {
-        std::string error;
-        const std::optional<Message> m = decode(frame.to_string_view(), error);
-        if (!m) continue;
-        if (const auto* bye = std::get_if<Goodbye>(&*m)) goodbye = *bye;
-        if (const auto* tile = std::get_if<TileRequest>(&*m)) {
-          ++tiles;
-          if (on_tile) on_tile(*tile);
+        for (const Message& m : messages_in(frame.to_string_view())) {
+          if (const auto* bye = std::get_if<Goodbye>(&m)) goodbye = *bye;
+          if (const auto* tile = std::get_if<TileRequest>(&m)) {
+            ++tiles;
+            if (on_tile) on_tile(*tile);
+          }
         }
       }
       if (Clock::now() - beat > 500ms) {
@@ -528,12 +527,9 @@ TEST(FarmLeases, AWorkerThatDiesMidLeaseLosesOnlyItsUnansweredTiles) {
       zmq::poll(&item, 1, 50ms);
       std::vector<TileRequest> lease;
       zmq::message_t frame;
-      while (dying.socket.recv(frame, zmq::recv_flags::dontwait)) {
-        std::string error;
-        const std::optional<Message> m = decode(frame.to_string_view(), error);
-        if (m && std::holds_alternative<TileRequest>(*m)) lease.push_back(std::get<TileRequest>(*m));
-        if (!frame.more()) break;  // the end of one ZeroMQ message: one lease
-      }
+      if (dying.socket.recv(frame, zmq::recv_flags::dontwait))  // one frame: one lease
+        for (const Message& m : messages_in(frame.to_string_view()))
+          if (const auto* t = std::get_if<TileRequest>(&m)) lease.push_back(*t);
       if (lease.size() >= 4) {
         for (std::size_t i = 0; i < lease.size() / 2; ++i) answer(dying, lease[i]);
         answered += lease.size() / 2;

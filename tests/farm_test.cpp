@@ -280,14 +280,17 @@ TEST(Farm, MasterDropsGarbageAndRedispatchesASilentWorkersTiles) {
     zmq::poll(&item, 1, 100ms);
     zmq::message_t frame;
     while (fake.recv(frame, zmq::recv_flags::dontwait)) {
+      std::vector<FramedMessage> messages;
       std::string error;
-      const std::optional<Message> m = decode(frame.to_string_view(), error);
-      ASSERT_TRUE(m.has_value()) << error;
-      if (std::holds_alternative<JobText>(*m)) job_seen = true;
-      if (const auto* t = std::get_if<TileRequest>(&*m)) {
-        EXPECT_TRUE(job_seen) << "a tile before the job";
-        ++tiles;
-        held = t->id;
+      ASSERT_TRUE(decode_frame(frame.to_string_view(), messages, error)) << error;
+      for (const FramedMessage& m : messages) {
+        ASSERT_TRUE(m.message.has_value()) << m.error;
+        if (std::holds_alternative<JobText>(*m.message)) job_seen = true;
+        if (const auto* t = std::get_if<TileRequest>(&*m.message)) {
+          EXPECT_TRUE(job_seen) << "a tile before the job";
+          ++tiles;
+          held = t->id;
+        }
       }
     }
     send(encode(Heartbeat{}));
@@ -334,8 +337,8 @@ TEST(Farm, WorkerRendersForAnyMasterAndSaysGoodbyeOnSigterm) {
   Process worker({kWorker, "--connect", router.get(zmq::sockopt::last_endpoint), "--threads", "2"},
                  dir.path() / "worker.log");
 
-  // One ZeroMQ message may carry several protocol messages (a batch of results): each frame
-  // after the identity is one.
+  // One ZeroMQ message may carry several protocol messages (a batch of results): the one frame
+  // after the identity holds them back to back.
   std::deque<Message> received;
   const auto receive = [&](std::chrono::milliseconds timeout) -> std::optional<Message> {
     zmq::pollitem_t item{router.handle(), 0, ZMQ_POLLIN, 0};
@@ -350,12 +353,14 @@ TEST(Farm, WorkerRendersForAnyMasterAndSaysGoodbyeOnSigterm) {
       std::vector<zmq::message_t> parts;
       if (!zmq::recv_multipart(router, std::back_inserter(parts), zmq::recv_flags::dontwait))
         continue;
-      EXPECT_LE(parts.size(), 1 + kMaxFramesPerMessage);
-      for (std::size_t i = 1; i < parts.size(); ++i) {
-        std::string error;
-        std::optional<Message> m = decode(parts[i].to_string_view(), error);
-        EXPECT_TRUE(m.has_value()) << error;
-        if (m) received.push_back(std::move(*m));
+      EXPECT_EQ(parts.size(), 2u);
+      std::vector<FramedMessage> messages;
+      std::string error;
+      EXPECT_TRUE(decode_frame(parts.back().to_string_view(), messages, error)) << error;
+      EXPECT_LE(messages.size(), kMaxMessagesPerFrame);
+      for (FramedMessage& m : messages) {
+        EXPECT_TRUE(m.message.has_value()) << m.error;
+        if (m.message) received.push_back(std::move(*m.message));
       }
     }
     return std::nullopt;

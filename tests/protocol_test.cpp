@@ -523,17 +523,112 @@ TEST(Protocol, WorkerFramesFitTheirBound) {
   EXPECT_LE(encode(Heartbeat{}).size(), max_worker_frame_bytes(1));
 }
 
-// The worker's ZMQ_MAXMSGSIZE: the largest job the master may send, with its header, fits.
-TEST(Protocol, LargestJobFitsTheWorkersBound) {
+// The worker's ZMQ_MAXMSGSIZE: the largest lease the master may send (the largest job with its
+// header, then a frame's worth of the largest tile requests) fits.
+TEST(Protocol, LargestLeaseFitsTheWorkersBound) {
   const std::string source(kMaxJobSourceBytes, '#');
-  const std::string frame = encode(JobText{job_hash(source), source});
+  std::string frame = encode(JobText{job_hash(source), source});
+  const std::string request =
+      encode(TileRequest{{UINT64_MAX, UINT32_MAX, UINT32_MAX, UINT32_MAX},
+                         Rect{(1 << 20) - 1, (1 << 20) - 1, 1 << 20, 1 << 20}});
+  EXPECT_LE(request.size(), kMaxTileRequestBytes);
+  for (std::size_t n = 1; n < kMaxMessagesPerFrame; ++n) frame += request;
   EXPECT_LE(frame.size(), kMaxMasterFrameBytes);
+  std::vector<FramedMessage> messages;
   std::string error;
-  EXPECT_TRUE(decode(frame, error).has_value()) << error;
-  EXPECT_LE(
-      encode(TileRequest{{UINT64_MAX, UINT32_MAX, UINT32_MAX, UINT32_MAX}, Rect{0, 0, 1 << 20, 1}})
-          .size(),
-      kMaxMasterFrameBytes);
+  ASSERT_TRUE(decode_frame(frame, messages, error)) << error;
+  ASSERT_EQ(messages.size(), kMaxMessagesPerFrame);
+  EXPECT_TRUE(std::holds_alternative<JobText>(*messages.front().message));
+  EXPECT_TRUE(std::holds_alternative<TileRequest>(*messages.back().message));
+}
+
+// A worker's batch (kMaxMessagesPerFrame results, or fewer once kMaxBatchBytes is passed, the
+// rule of worker/worker.cpp) fits the master's bound for its tile, max_batch_frame_bytes, which
+// is never less than one message's and never more than kMaxBatchBytes unless one message is.
+TEST(Protocol, WorkerBatchesFitTheirBound) {
+  for (const long side : {1L, 8L, 32L, 64L, 128L, 256L, 1024L}) {
+    const long pixels = side * side;
+    const std::size_t one = max_worker_frame_bytes(pixels);
+    const std::size_t bound = max_batch_frame_bytes(pixels);
+    EXPECT_GE(bound, one) << side;
+    EXPECT_LE(bound, std::max(one, kMaxBatchBytes)) << side;
+    // The worker's rule with results of the largest size: count and bytes.
+    std::size_t frame = 0, in_frame = 0;
+    for (std::size_t n = 0; n < 3 * kMaxMessagesPerFrame; ++n) {
+      if (in_frame == kMaxMessagesPerFrame || (in_frame > 0 && frame + one > kMaxBatchBytes))
+        frame = in_frame = 0;
+      frame += one;
+      ++in_frame;
+      EXPECT_LE(frame, bound) << side;
+    }
+  }
+  // Tile 32, figure 8's: a whole batch of 32 is 566 KB at most.
+  EXPECT_EQ(max_batch_frame_bytes(32 * 32), kMaxMessagesPerFrame * max_worker_frame_bytes(1024));
+}
+
+// A frame holds messages back to back: each comes out with its own bytes, as encode() made them.
+TEST(Protocol, AFrameOfMessagesSplitsIntoThem) {
+  TileResult r;
+  r.id = {7, 1, 2, 0};
+  r.tile = TileBuffer(Rect{0, 0, 4, 4});
+  for (std::size_t i = 0; i < r.tile.rgb.size(); ++i) r.tile.rgb[i] = 0.25f * static_cast<float>(i);
+  const std::vector<std::string> parts = {encode(Ready{"w", "h", 2}), encode(r), encode(Heartbeat{}),
+                                          encode(TileFailed{{7, 1, 3, 0}, "it threw"})};
+  std::string frame;
+  for (const std::string& p : parts) frame += p;
+  std::vector<FramedMessage> messages;
+  std::string error;
+  ASSERT_TRUE(decode_frame(frame, messages, error)) << error;
+  ASSERT_EQ(messages.size(), parts.size());
+  for (std::size_t n = 0; n < parts.size(); ++n) {
+    EXPECT_EQ(messages[n].bytes, parts[n]) << n;
+    ASSERT_TRUE(messages[n].message.has_value()) << messages[n].error;
+    EXPECT_EQ(encode(*messages[n].message), parts[n]) << n;
+  }
+  // One message is a frame of one, the same bytes as before version 7.
+  ASSERT_TRUE(decode_frame(parts[1], messages, error)) << error;
+  ASSERT_EQ(messages.size(), 1u);
+  EXPECT_EQ(std::get<TileResult>(*messages[0].message).tile.rgb, r.tile.rgb);
+}
+
+// A frame that is not whole msgpack values, or holds too many, goes whole; a whole value that
+// fails the schema goes alone.
+TEST(Protocol, AFrameIsDroppedWholeOnlyWhereItsBoundariesAreLost) {
+  const std::string beat = encode(Heartbeat{});
+  const std::string ready = encode(Ready{"w", "h", 1});
+  std::vector<FramedMessage> messages;
+  std::string error;
+  std::string full;
+  for (std::size_t n = 0; n < kMaxMessagesPerFrame; ++n) full += beat;
+  EXPECT_TRUE(decode_frame(full, messages, error)) << error;
+  EXPECT_EQ(messages.size(), kMaxMessagesPerFrame);
+  EXPECT_FALSE(decode_frame(full + beat, messages, error));
+  EXPECT_NE(error.find("more than 32 messages"), std::string::npos) << error;
+  EXPECT_TRUE(messages.empty());
+  // Every truncation of a frame of two: the second message cut short loses the frame.
+  const std::string two = ready + beat + ready;
+  for (std::size_t cut = 0; cut < two.size(); ++cut) {
+    const bool whole = cut == 0 || cut == ready.size() || cut == ready.size() + beat.size();
+    EXPECT_EQ(decode_frame(two.substr(0, cut), messages, error), whole && cut > 0) << cut;
+  }
+  EXPECT_FALSE(decode_frame(beat + "\xc1", messages, error));  // 0xc1: never used by msgpack
+  // A whole value of another version, or of the wrong arity, between good ones.
+  msgpack::sbuffer other;
+  msgpack::packer<msgpack::sbuffer>(other).pack_array(2).pack(kProtocolVersion + 1).pack(5);
+  msgpack::sbuffer arity;
+  msgpack::packer<msgpack::sbuffer>(arity).pack_array(3).pack(kProtocolVersion).pack(5).pack(1);
+  const std::string mixed = ready + std::string(other.data(), other.size()) + beat +
+                            std::string(arity.data(), arity.size());
+  ASSERT_TRUE(decode_frame(mixed, messages, error)) << error;
+  ASSERT_EQ(messages.size(), 4u);
+  EXPECT_TRUE(messages[0].message && std::holds_alternative<Ready>(*messages[0].message));
+  EXPECT_FALSE(messages[1].message);
+  EXPECT_NE(messages[1].error.find("protocol version"), std::string::npos) << messages[1].error;
+  EXPECT_EQ(message_version(messages[1].bytes), kProtocolVersion + 1);
+  EXPECT_TRUE(messages[2].message && std::holds_alternative<Heartbeat>(*messages[2].message));
+  EXPECT_FALSE(messages[3].message);
+  EXPECT_FALSE(messages[3].error.empty());
+  EXPECT_FALSE(decode_frame("", messages, error));
 }
 
 // A duration is at most 2^32 s. The fuzzer found the reason: an integer near 2^64 read as a
@@ -633,20 +728,25 @@ namespace {
 // from bytes the decoder drops at the header.
 TEST(Protocol, TheFuzzSeedsAreMessagesOfThisVersion) {
   namespace fs = std::filesystem;
-  std::size_t seeds = 0;
+  std::size_t seeds = 0, frames = 0;
   std::set<std::string> types;
   for (const fs::directory_entry& e :
        fs::directory_iterator(fs::path(SOLIDFARM_SOURCE_DIR) / "tests/fuzz/corpus/protocol")) {
     if (e.path().filename().string().starts_with("regression")) continue;
     std::ifstream in(e.path(), std::ios::binary);
     const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    std::vector<FramedMessage> messages;
     std::string error;
-    const std::optional<Message> m = decode(bytes, error);
-    ASSERT_TRUE(m.has_value()) << e.path() << ": " << error;
-    types.insert(std::string(message_name(*m)));
+    ASSERT_TRUE(decode_frame(bytes, messages, error)) << e.path() << ": " << error;
+    for (const FramedMessage& m : messages) {
+      ASSERT_TRUE(m.message.has_value()) << e.path() << ": " << m.error;
+      types.insert(std::string(message_name(*m.message)));
+    }
+    frames += messages.size() > 1;
     ++seeds;
   }
   EXPECT_EQ(types.size(), std::variant_size_v<Message>) << seeds << " seeds";
+  EXPECT_GE(frames, 2u) << "a lease and a batch of results, each one frame";
 }
 
 }  // namespace

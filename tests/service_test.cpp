@@ -365,10 +365,11 @@ TEST(Service, AFloodOfRequestsDoesNotStarveTheFarm) {
     zmq::socket_t socket(context, zmq::socket_type::dealer);
     socket.set(zmq::sockopt::linger, 0);
     socket.connect(service.endpoint);
-    const std::string frame = encode(Request{"status", 0});
-    const std::vector<zmq::const_buffer> parts(kMaxFramesPerMessage, zmq::buffer(frame));
+    // Each frame as many requests as a frame may hold.
+    std::string frame;
+    for (std::size_t n = 0; n < kMaxMessagesPerFrame; ++n) frame += encode(Request{"status", 0});
     while (!stop) {
-      if (!zmq::send_multipart(socket, parts, zmq::send_flags::dontwait))
+      if (!socket.send(zmq::buffer(frame), zmq::send_flags::dontwait))
         std::this_thread::sleep_for(1ms);  // its pipe is full: the service is behind
       zmq::message_t reply;
       while (socket.recv(reply, zmq::recv_flags::dontwait)) {

@@ -166,25 +166,14 @@ class Connection {
 
   // dontwait: with credit-based dispatch the pipe never fills; if it did, the master would
   // re-dispatch what was lost, which is better than a worker stuck in send.
-  void send(const Message& message) {
-    const std::string frame = encode(message);
-    send_frame(frame);
-  }
-  /// Frames as one ZeroMQ message: one, or a batch of results (at most kMaxFramesPerMessage).
-  void send_frames(const std::vector<std::string>& frames) {
-    for (std::size_t n = 0; n < frames.size(); ++n) {
-      const bool more = n + 1 < frames.size();
-      if (!socket_.send(zmq::buffer(frames[n]),
-                        more ? zmq::send_flags::sndmore | zmq::send_flags::dontwait
-                             : zmq::send_flags::dontwait)) {
-        // Before the handshake there is no pipe to the master yet: ZeroMQ has nowhere to queue.
-        if (handshaken_) spdlog::warn("the master's pipe is full, a message was dropped");
-        break;
-      }
-    }
+  void send(const Message& message) { send_frame(encode(message)); }
+  /// One frame of one message, or of a batch of results back to back.
+  void send_frame(const std::string& frame) {
+    // Before the handshake there is no pipe to the master yet: ZeroMQ has nowhere to queue.
+    if (!socket_.send(zmq::buffer(frame), zmq::send_flags::dontwait) && handshaken_)
+      spdlog::warn("the master's pipe is full, a message was dropped");
     sent_ = Clock::now();
   }
-  void send_frame(const std::string& frame) { send_frames({frame}); }
 
   zmq::socket_t& socket() { return socket_; }
   std::uint64_t session() const { return session_; }
@@ -213,6 +202,18 @@ class Connection {
   Clock::time_point heard_, sent_;
   bool answered_ = false;
 };
+
+// Whether `bytes` start a message of another protocol version than this worker's, which it then
+// says: the worker cannot work for that master.
+bool other_version(std::string_view bytes) {
+  const std::optional<std::uint32_t> version = message_version(bytes);
+  if (!version || *version == kProtocolVersion) return false;
+  spdlog::error(
+      "the master speaks solidfarm protocol version {}, this worker {}: run the same solidfarm "
+      "build on both",
+      *version, kProtocolVersion);
+  return true;
+}
 
 // Sleeps for `span` unless `stop` is raised first.
 void sleep_unless_stopped(Clock::duration span, const std::atomic<bool>& stop) {
@@ -253,46 +254,48 @@ int run_worker(const WorkerOptions& options, const std::atomic<bool>& stop) {
 
     if (items[0].revents & ZMQ_POLLIN) {
       zmq::message_t frame;
+      std::vector<FramedMessage> messages;
       while (connection.socket().recv(frame, zmq::recv_flags::dontwait)) {
         connection.mark_heard();
         backoff = kFirstBackoff;
         std::string error;
-        std::optional<Message> message = decode(frame.to_string_view(), error);
-        if (!message) {
-          const std::optional<std::uint32_t> version = message_version(frame.to_string_view());
-          if (version && *version != kProtocolVersion) {
-            spdlog::error(
-                "the master speaks solidfarm protocol version {}, this worker {}: run the same "
-                "solidfarm build on both",
-                *version, kProtocolVersion);
-            return 1;
-          }
-          spdlog::warn("dropped a message from the master: {}", error);
+        if (!decode_frame(frame.to_string_view(), messages, error)) {
+          if (other_version(frame.to_string_view())) return 1;
+          spdlog::warn("dropped a frame from the master: {}", error);
           continue;
         }
-        if (auto* job = std::get_if<JobText>(&*message)) {
-          spdlog::debug("job {:016x}, {} bytes", job->hash, job->source.size());
-          renderer.submit(connection.session(), std::move(*job));
-        } else if (auto* tile = std::get_if<TileRequest>(&*message)) {
-          // A lease is one message: its last frame is its last tile.
-          renderer.submit(connection.session(), *tile, Clock::now(), !frame.more());
-        } else if (auto* bye = std::get_if<Goodbye>(&*message)) {
-          if (bye->refused) {
-            spdlog::error("the master refused this worker: {}", bye->reason);
-            return 1;
+        for (std::size_t n = 0; n < messages.size(); ++n) {
+          std::optional<Message>& message = messages[n].message;
+          if (!message) {
+            if (other_version(messages[n].bytes)) return 1;
+            spdlog::warn("dropped a message from the master: {}", messages[n].error);
+          } else if (auto* job = std::get_if<JobText>(&*message)) {
+            spdlog::debug("job {:016x}, {} bytes", job->hash, job->source.size());
+            renderer.submit(connection.session(), std::move(*job));
+          } else if (auto* tile = std::get_if<TileRequest>(&*message)) {
+            // A lease is one frame: its last message is its last tile.
+            renderer.submit(connection.session(), *tile, Clock::now(), n + 1 == messages.size());
+          } else if (auto* bye = std::get_if<Goodbye>(&*message)) {
+            if (bye->refused) {
+              spdlog::error("the master refused this worker: {}", bye->reason);
+              return 1;
+            }
+            spdlog::info("the master said goodbye: {}", bye->reason);
+            return 0;
+          } else if (!std::holds_alternative<Heartbeat>(*message)) {
+            spdlog::warn("dropped a '{}' message: only a master sends those to a worker",
+                         message_name(*message));
           }
-          spdlog::info("the master said goodbye: {}", bye->reason);
-          return 0;
-        } else if (!std::holds_alternative<Heartbeat>(*message)) {
-          spdlog::warn("dropped a '{}' message: only a master sends those to a worker",
-                       message_name(*message));
         }
       }
     }
 
     if (items[1].revents & ZMQ_POLLIN) {
-      // What finished since the last wake-up goes back as one message (docs/farm.md "Leases").
-      std::vector<std::string> batch;
+      // What finished since the last wake-up goes back as one frame (docs/farm.md "Leases"), of
+      // at most kMaxMessagesPerFrame results and kMaxBatchBytes unless one result is larger:
+      // within the master's bound, max_batch_frame_bytes.
+      std::string batch;
+      std::size_t in_batch = 0;
       for (RenderOutcome& outcome : renderer.take_finished()) {
         if (outcome.session != connection.session()) continue;  // the master has re-dispatched it
         if (!outcome.error.empty()) {
@@ -300,10 +303,15 @@ int run_worker(const WorkerOptions& options, const std::atomic<bool>& stop) {
           connection.say_goodbye(outcome.error);
           return 1;
         }
-        batch.push_back(std::move(outcome.frame));
-        if (batch.size() == kMaxFramesPerMessage) connection.send_frames(std::exchange(batch, {}));
+        if (in_batch == kMaxMessagesPerFrame ||
+            (in_batch > 0 && batch.size() + outcome.frame.size() > kMaxBatchBytes)) {
+          connection.send_frame(std::exchange(batch, {}));
+          in_batch = 0;
+        }
+        batch += outcome.frame;
+        ++in_batch;
       }
-      if (!batch.empty()) connection.send_frames(batch);
+      if (in_batch > 0) connection.send_frame(batch);
     }
 
     const auto now = Clock::now();

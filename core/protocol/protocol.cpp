@@ -649,35 +649,37 @@ std::string encode(const Message& message) {
   return out;
 }
 
-std::optional<Message> decode(std::string_view bytes, std::string& error) {
-  if (bytes.size() > kMaxMessageBytes) {
-    error = "the message is larger than the protocol allows";
-    return std::nullopt;
-  }
+namespace {
+
+// The limits bound what a hostile frame can make the unpacker allocate.
+const msgpack::unpack_limit kUnpackLimit(/*array=*/32, /*map=*/0, /*str=*/kMaxReplyBytes,
+                                         /*bin=*/static_cast<std::size_t>(kMaxTilePixels) * 12,
+                                         /*ext=*/0, /*depth=*/2);
+
+// One unpacked msgpack value against the schema; throws Malformed.
+Message decode_value(const msgpack::object& root) {
+  if (root.type != msgpack::type::ARRAY) throw Malformed{"the message is not an array"};
+  Fields f(root.via.array);
+  if (f.size() < 2) throw Malformed{"the message has no header"};
+  const auto version = f.integer<std::uint32_t>("version", 0, UINT32_MAX);
+  if (version != kProtocolVersion)
+    throw Malformed{"protocol version " + std::to_string(version) + ", expected " +
+                    std::to_string(kProtocolVersion)};
+  const auto code = f.integer<std::uint8_t>("type", 1, kLastType);
+  const auto type = static_cast<Type>(code);
+  if (f.size() != 2 + arity(type))
+    throw Malformed{"a '" + std::string(kTypeNames[code - 1]) + "' message with " +
+                    std::to_string(f.size() - 2) + " fields, expected " +
+                    std::to_string(arity(type))};
+  return decode_body(type, f);
+}
+
+// Runs `body`, turning whatever it throws into `error`; false if it threw.
+template <typename Body>
+bool guarded(std::string& error, Body&& body) {
   try {
-    // The limits bound what a hostile frame can make the unpacker allocate.
-    const msgpack::unpack_limit limit(/*array=*/32, /*map=*/0, /*str=*/kMaxReplyBytes,
-                                      /*bin=*/static_cast<std::size_t>(kMaxTilePixels) * 12,
-                                      /*ext=*/0, /*depth=*/2);
-    std::size_t offset = 0;
-    const msgpack::object_handle handle =
-        msgpack::unpack(bytes.data(), bytes.size(), offset, nullptr, nullptr, limit);
-    if (offset != bytes.size()) throw Malformed{"trailing bytes after the message"};
-    const msgpack::object& root = handle.get();
-    if (root.type != msgpack::type::ARRAY) throw Malformed{"the message is not an array"};
-    Fields f(root.via.array);
-    if (f.size() < 2) throw Malformed{"the message has no header"};
-    const auto version = f.integer<std::uint32_t>("version", 0, UINT32_MAX);
-    if (version != kProtocolVersion)
-      throw Malformed{"protocol version " + std::to_string(version) + ", expected " +
-                      std::to_string(kProtocolVersion)};
-    const auto code = f.integer<std::uint8_t>("type", 1, kLastType);
-    const auto type = static_cast<Type>(code);
-    if (f.size() != 2 + arity(type))
-      throw Malformed{"a '" + std::string(kTypeNames[code - 1]) + "' message with " +
-                      std::to_string(f.size() - 2) + " fields, expected " +
-                      std::to_string(arity(type))};
-    return decode_body(type, f);
+    body();
+    return true;
   } catch (const Malformed& m) {
     error = m.what;
   } catch (const std::exception& e) {
@@ -685,7 +687,55 @@ std::optional<Message> decode(std::string_view bytes, std::string& error) {
   } catch (...) {
     error = "undecodable";
   }
-  return std::nullopt;
+  return false;
+}
+
+}  // namespace
+
+std::optional<Message> decode(std::string_view bytes, std::string& error) {
+  if (bytes.size() > kMaxMessageBytes) {
+    error = "the message is larger than the protocol allows";
+    return std::nullopt;
+  }
+  std::optional<Message> message;
+  guarded(error, [&] {
+    std::size_t offset = 0;
+    const msgpack::object_handle handle =
+        msgpack::unpack(bytes.data(), bytes.size(), offset, nullptr, nullptr, kUnpackLimit);
+    if (offset != bytes.size()) throw Malformed{"trailing bytes after the message"};
+    message = decode_value(handle.get());
+  });
+  return message;
+}
+
+bool decode_frame(std::string_view frame, std::vector<FramedMessage>& messages,
+                  std::string& error) {
+  messages.clear();
+  if (frame.size() > kMaxMessageBytes) {
+    error = "the frame is larger than the protocol allows";
+    return false;
+  }
+  if (frame.empty()) {
+    error = "the frame is empty";
+    return false;
+  }
+  const bool whole = guarded(error, [&] {
+    std::size_t offset = 0;
+    while (offset < frame.size()) {
+      if (messages.size() == kMaxMessagesPerFrame)
+        throw Malformed{"the frame holds more than " + std::to_string(kMaxMessagesPerFrame) +
+                        " messages"};
+      const std::size_t start = offset;
+      // A value that does not parse leaves no boundary to go on from: it throws out of here.
+      const msgpack::object_handle handle =
+          msgpack::unpack(frame.data(), frame.size(), offset, nullptr, nullptr, kUnpackLimit);
+      FramedMessage& m = messages.emplace_back();
+      m.bytes = frame.substr(start, offset - start);
+      guarded(m.error, [&] { m.message = decode_value(handle.get()); });
+    }
+  });
+  if (!whole) messages.clear();
+  return whole;
 }
 
 }  // namespace solidfarm

@@ -1,6 +1,7 @@
 // The farm's wire messages (docs/farm.md): one versioned schema, one encoder, one decoder that
-// checks every field and length. Each message is one ZeroMQ frame holding one msgpack array
-// [version, type, fields...]; the ROUTER's identity frame in front of it is the socket's business.
+// checks every field and length. Each message is one msgpack array [version, type, fields...];
+// a ZeroMQ message is one frame holding 1 to kMaxMessagesPerFrame such messages back to back
+// (since version 7); the ROUTER's identity frame in front of it is the socket's business.
 //
 // CONTRACT: used by the master, the worker and the tests.
 #pragma once
@@ -11,6 +12,7 @@
 #include <string>
 #include <string_view>
 #include <variant>
+#include <vector>
 
 #include "core/render/render.h"
 
@@ -20,7 +22,7 @@ namespace solidfarm {
 /// 2: Goodbye says whether the peer is refused; TileFailed; every string must be UTF-8; a result
 ///    carries the CPU time its render threads spent.
 /// 3: the service's control messages: Submit, Request, Reply, FilePart (docs/farm.md "The
-///    service"); a ZeroMQ message may hold up to kMaxFramesPerMessage frames, each one message
+///    service"); a ZeroMQ message may hold up to 32 frames, each one message
 ///    of this schema (a lease's tile requests, a batch of results: docs/farm.md "Leases").
 /// 4: a result's evaluation counts in the narrowest of 1, 2 or 4 bytes a pixel that holds the
 ///    tile's largest (the width told by the field's length), and its flags as an empty field when
@@ -32,11 +34,20 @@ namespace solidfarm {
 /// 6: a result's `evals_repeats`, the same bits for its evaluation counts (a point or Gauss tile
 ///    has one or two counts): 1/8 byte a pixel of counts instead of 1; figure 8's 32 x 32 tiles
 ///    7,189 to 6,362 bytes on average (docs/farm.md "Leases").
-inline constexpr std::uint32_t kProtocolVersion = 6;
+/// 7: a ZeroMQ message is one frame, and a lease (its job text and tile requests) or a batch of
+///    results is 1 to kMaxMessagesPerFrame messages back to back in it, instead of a frame each:
+///    libzmq spends about 25 us of CPU across both ends on each 6 KB frame, most of it gone when
+///    the frames are one (docs/farm.md "Leases"). A ZeroMQ message of more than one frame is
+///    dropped.
+inline constexpr std::uint32_t kProtocolVersion = 7;
 
-/// The most frames (each one protocol message) in one ZeroMQ message: a lease's job text and tile
-/// requests, or a worker's batch of results. A message with more is dropped whole.
-inline constexpr std::size_t kMaxFramesPerMessage = 32;
+/// The most protocol messages in one frame: a lease's job text and tile requests, or a worker's
+/// batch of results. A frame with more is dropped whole.
+inline constexpr std::size_t kMaxMessagesPerFrame = 32;
+/// A worker's batch of results stops growing at this many bytes (unless one result alone is
+/// larger): the master's bound on a worker's frame is then at most this for tiles whose 32
+/// results would pass it.
+inline constexpr std::size_t kMaxBatchBytes = std::size_t{4} << 20;
 
 /// ZMQ_MAXMSGSIZE on both ends, and the decoder's own bound: nothing larger is even read.
 inline constexpr std::size_t kMaxMessageBytes = std::size_t{32} << 20;
@@ -57,8 +68,21 @@ constexpr std::size_t max_worker_frame_bytes(long pixels) {
   const std::size_t labels = 2 * kMaxLabelBytes + 256;
   return result > labels ? result : labels;
 }
-/// The largest frame a master sends (the job text and its header): the worker's ZMQ_MAXMSGSIZE.
-inline constexpr std::size_t kMaxMasterFrameBytes = kMaxJobSourceBytes + 256;
+/// The largest frame of a worker's for tiles of `pixels` pixels: one message as above, or a batch
+/// of up to kMaxMessagesPerFrame of them, at most kMaxBatchBytes unless it is one message. The
+/// master's ZMQ_MAXMSGSIZE for its job's tile.
+constexpr std::size_t max_batch_frame_bytes(long pixels) {
+  const std::size_t one = max_worker_frame_bytes(pixels);
+  const std::size_t many = kMaxMessagesPerFrame * one;
+  const std::size_t batch = many < kMaxBatchBytes ? many : kMaxBatchBytes;
+  return one > batch ? one : batch;
+}
+/// The largest tile request (header, attempt, rectangle), every integer at its widest.
+inline constexpr std::size_t kMaxTileRequestBytes = 64;
+/// The largest frame a master sends (a lease: the job text and its header, then at most
+/// kMaxMessagesPerFrame - 1 tile requests): the worker's ZMQ_MAXMSGSIZE.
+inline constexpr std::size_t kMaxMasterFrameBytes =
+    kMaxJobSourceBytes + 256 + (kMaxMessagesPerFrame - 1) * kMaxTileRequestBytes;
 
 /// Identifies one try at one tile: late or repeated results are recognised by it (issue 7).
 struct AttemptId {
@@ -178,9 +202,25 @@ std::string encode_version1_goodbye(std::string_view reason);
 bool is_utf8(std::string_view text);
 
 /// The one decoder. Returns the message, or nothing with `error` saying what was wrong: a garbled,
-/// truncated, oversized, trailing-byte or wrong-version frame, a field of the wrong type, a length
-/// that disagrees with the rectangle, a value out of range, a string that is not UTF-8. It never
-/// throws.
+/// truncated, oversized, trailing-byte or wrong-version message, a field of the wrong type, a
+/// length that disagrees with the rectangle, a value out of range, a string that is not UTF-8. It
+/// never throws.
 std::optional<Message> decode(std::string_view bytes, std::string& error);
+
+/// One message of a frame: its bytes (what decode() reads, and what the tile log keeps), and the
+/// message, or nothing with `error` saying why (as decode() says it).
+struct FramedMessage {
+  std::string_view bytes;
+  std::optional<Message> message;
+  std::string error;
+};
+
+/// Splits a frame into its messages and decodes each. A sender makes the frame by appending
+/// encode()'s bytes of each message to it. False, with `error`, when the frame is not
+/// 1 to kMaxMessagesPerFrame whole msgpack values back to back (garbled or truncated, or too many):
+/// such a frame is dropped whole, since no boundary after the damage can be trusted. A value that
+/// is whole but fails the schema is one message with its own error, and the others stand. It
+/// never throws.
+bool decode_frame(std::string_view frame, std::vector<FramedMessage>& messages, std::string& error);
 
 }  // namespace solidfarm
