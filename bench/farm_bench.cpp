@@ -281,6 +281,44 @@ void BM_TileRoundTrip(benchmark::State& state) {
 }
 BENCHMARK(BM_TileRoundTrip)->Arg(0)->Arg(1)->Unit(benchmark::kMicrosecond);
 
+// What the worker spends on a rendered tile besides rendering it: encoding the result (protocol
+// 7's repeats and narrow counts), for every 32 x 32 tile of figure 8's first point (0) or Gauss
+// (1) frame in turn.
+void BM_WorkerEncodePerTile(benchmark::State& state) {
+  const std::string text = figure8_job(state.range(0) == 0 ? "point" : "gauss");
+  const Job job = parse_job(text, "figure8");
+  const Renderer renderer(job);
+  std::vector<TileResult> results;
+  for (const Rect& r : split_into_tiles(job.width, job.height, job.tile)) {
+    TileResult result;
+    result.id = {job_hash(text), 0, static_cast<std::uint32_t>(results.size()), 0};
+    result.tile = renderer.render(job.variants.front(), r);
+    results.push_back(std::move(result));
+  }
+  std::size_t next = 0, bytes = 0;
+  for (auto _ : state) {
+    const std::string frame = encode(results[next]);
+    bytes += frame.size();
+    benchmark::DoNotOptimize(frame.data());
+    next = (next + 1) % results.size();
+  }
+  state.counters["bytes_per_tile"] =
+      static_cast<double>(bytes) / static_cast<double>(state.iterations());
+}
+BENCHMARK(BM_WorkerEncodePerTile)->Arg(0)->Arg(1)->Unit(benchmark::kMicrosecond);
+
+// What a worker spends on a job before its first tile: parsing figure 8's point (0) or Gauss (1)
+// variants and building their renderer (scene, camera, textures), as the render thread does.
+void BM_WorkerJobLoad(benchmark::State& state) {
+  const std::string text = figure8_job(state.range(0) == 0 ? "point" : "gauss");
+  for (auto _ : state) {
+    const Job job = parse_job(text, "figure8");
+    const Renderer renderer(job);
+    benchmark::DoNotOptimize(&renderer);
+  }
+}
+BENCHMARK(BM_WorkerJobLoad)->Arg(0)->Arg(1)->Unit(benchmark::kMicrosecond);
+
 // What the master does with one result: decode and check it, match it to its attempt, copy its
 // pixels into the frame and record it. Tiles of edge state.range(0) over a 320 x 240 frame.
 void BM_MasterCostPerTile(benchmark::State& state) {
