@@ -380,7 +380,7 @@ void Farm::receive() {
   // turn (ZeroMQ queues each peer fairly).
   requests_this_turn_ = 0;
   requests_by_peer_.clear();
-  std::vector<FramedMessage> messages;
+  std::vector<std::string_view> messages;
   for (std::size_t taken = 0; taken < kMaxMessagesPerTurn; ++taken) {
     std::vector<zmq::message_t> parts;
     if (!zmq::recv_multipart(router_, std::back_inserter(parts), zmq::recv_flags::dontwait)) return;
@@ -392,31 +392,30 @@ void Farm::receive() {
     }
     ++messages_;
     const Peer peer = peer_of(parts[0].to_string(), parts[1]);
-    const auto start = Clock::now();
     std::string error;
-    if (!decode_frame(parts[1].to_string_view(), messages, error)) {
+    if (!split_frame(parts[1].to_string_view(), messages, error)) {
       // A peer of another version may still be told so: its first message says which it is.
       if (!warn_other_version(peer, parts[1].to_string_view()))
         spdlog::warn("dropped a frame of {} bytes: {}", parts[1].size(), error);
       continue;
     }
-    // Each message's cost on the master counts its share of the frame's decoding.
-    const auto share = (Clock::now() - start) / messages.size();
-    for (FramedMessage& m : messages) handle(peer, m, Clock::now() - share);
+    // One message decoded and handled at a time: a frame's results are never all held decoded.
+    for (const std::string_view m : messages) handle(peer, m);
   }
 }
 
 bool Farm::warn_other_version(const Peer& peer, std::string_view bytes) {
   const std::optional<std::uint32_t> version = message_version(bytes);
   if (!version || *version == kProtocolVersion || *version < 1) return false;
-  // A peer of another version cannot read this one's goodbye, but a version 1 worker can read
-  // its own: tell it what is wrong instead of leaving it to wait.
+  // A peer of another version cannot read this one's messages, but a worker built since 786d520
+  // (protocol 2) that hears another version exits saying both, and a version 1 worker can read a
+  // goodbye in its own schema: either way it is told instead of being left to wait.
   spdlog::warn("a peer ({}) speaks protocol version {}, this master {}: told it to update",
                peer.address.empty() ? "local" : peer.address, *version, kProtocolVersion);
-  if (*version == 1)
-    send_to(peer.identity, encode_version1_goodbye("this master speaks solidfarm protocol version " +
-                                              std::to_string(kProtocolVersion) +
-                                              ": update solidfarm-worker"));
+  const std::string reason = "this master speaks solidfarm protocol version " +
+                             std::to_string(kProtocolVersion) + ": update solidfarm-worker";
+  send_to(peer.identity,
+          *version == 1 ? encode_version1_goodbye(reason) : encode(Goodbye{reason, true}));
   return true;
 }
 
@@ -439,13 +438,15 @@ bool Farm::is_client(const Peer& peer) const {
   return zap_ && peer.name.starts_with("key " + std::string(kClientPrefix));
 }
 
-void Farm::handle(const Peer& sender, FramedMessage& framed, Clock::time_point cost_start) {
+void Farm::handle(const Peer& sender, std::string_view bytes) {
   Peer peer = sender;
   const std::string& identity = peer.identity;
-  std::optional<Message>& message = framed.message;
+  const auto cost_start = Clock::now();
+  std::string error;
+  std::optional<Message> message = decode(bytes, error);
   if (!message) {
-    if (!warn_other_version(peer, framed.bytes))
-      spdlog::warn("dropped a message of {} bytes: {}", framed.bytes.size(), framed.error);
+    if (!warn_other_version(peer, bytes))
+      spdlog::warn("dropped a message of {} bytes: {}", bytes.size(), error);
     return;
   }
   if (is_control(*message)) {
@@ -545,7 +546,7 @@ void Farm::handle(const Peer& sender, FramedMessage& framed, Clock::time_point c
                     result->id.job);
       return;
     }
-    accept(*job, *k, *result, framed.bytes, cost_start);
+    accept(*job, *k, *result, bytes, cost_start);
   } else if (const auto* failed = std::get_if<TileFailed>(&*message)) {
     JobRun* job = job_of(failed->id.job);
     const auto k = job ? job->dispatcher.find(identity) : std::nullopt;
@@ -626,6 +627,8 @@ void Farm::dispatch() {
         if (lease.empty()) break;
         FarmWorker& w = workers_[i];
         // One frame: the job text the first time, then the lease's tile requests.
+        static_assert(kMaxLeaseTiles + 1 <= kMaxMessagesPerFrame,
+                      "a lease and its job text must fit one frame");
         std::string frame;
         const bool with_job = !d.workers()[k].has_job;
         if (with_job) frame = job.job_frame;

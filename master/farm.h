@@ -188,14 +188,13 @@ class Farm {
 
  private:
   void receive();
-  /// One message of a frame; `cost_start` counts its share of the frame's decoding.
-  void handle(const Peer& sender, FramedMessage& framed,
-              std::chrono::steady_clock::time_point cost_start);
+  /// One message of a frame, decoded here.
+  void handle(const Peer& sender, std::string_view bytes);
   void accept(JobRun& job, std::size_t worker, const TileResult& result, std::string_view bytes,
               std::chrono::steady_clock::time_point cost_start);
   Peer peer_of(const std::string& identity, const zmq::message_t& payload);
-  /// Whether `bytes` start a message of another protocol version, which is then logged (and a
-  /// version 1 peer told, in its own schema).
+  /// Whether `bytes` start a message of another protocol version; if so the peer is told with a
+  /// refusing goodbye (a version 1 peer in its own schema), and it is logged.
   bool warn_other_version(const Peer& peer, std::string_view bytes);
   std::optional<std::size_t> find(const std::string& identity) const;
   JobRun* job_of(std::uint64_t hash);

@@ -177,11 +177,13 @@ TEST(Failure, RoguePeerOnTheMastersPortChangesNothing) {
   for (std::size_t n = 1; n < ready.size(); n += 3) send_frame(ready.substr(0, n));
   std::vector<zmq::const_buffer> many(50, zmq::str_buffer("frame"));
   zmq::send_multipart(rogue, many, zmq::send_flags::dontwait);
-  // One frame of more messages than a frame may hold, and one whose second message is cut short.
-  std::string crowded;
-  for (std::size_t n = 0; n <= kMaxMessagesPerFrame; ++n) crowded += encode(Heartbeat{});
+  // One frame of more messages than a frame may hold, and one whose second message is cut short,
+  // each opening with a whole READY: were either not dropped whole, the rogue would join the
+  // farm, and the report below would list it.
+  std::string crowded = ready;
+  for (std::size_t n = 0; n < kMaxMessagesPerFrame; ++n) crowded += encode(Heartbeat{});
   send_frame(crowded);
-  send_frame(encode(Heartbeat{}) + ready.substr(0, ready.size() - 2));
+  send_frame(ready + ready.substr(0, ready.size() - 2));
   TileResult forged;
   forged.id = AttemptId{job_hash(read_text(farm.job)), 0, 0, 0};
   forged.tile = TileBuffer(Rect{0, 0, 8, 8});

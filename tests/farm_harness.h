@@ -203,19 +203,19 @@ inline std::string wait_for_endpoint(const fs::path& file, Process& master) {
   return endpoint;
 }
 
-// A loopback port nobody listens on, for workers that start before their master.
 /// The messages of a frame (a lease from the master: its job text and tile requests; a worker's
 /// batch of results) that decode; none when the frame does not split into whole messages.
 inline std::vector<Message> messages_in(std::string_view frame) {
-  std::vector<FramedMessage> framed;
+  std::vector<std::string_view> parts;
   std::string error;
   std::vector<Message> messages;
-  if (decode_frame(frame, framed, error))
-    for (FramedMessage& m : framed)
-      if (m.message) messages.push_back(std::move(*m.message));
+  if (split_frame(frame, parts, error))
+    for (const std::string_view part : parts)
+      if (std::optional<Message> m = decode(part, error)) messages.push_back(std::move(*m));
   return messages;
 }
 
+// A loopback port nobody listens on, for workers that start before their master.
 inline std::string free_loopback_endpoint() {
   zmq::context_t context;
   zmq::socket_t probe(context, zmq::socket_type::router);

@@ -280,13 +280,14 @@ TEST(Farm, MasterDropsGarbageAndRedispatchesASilentWorkersTiles) {
     zmq::poll(&item, 1, 100ms);
     zmq::message_t frame;
     while (fake.recv(frame, zmq::recv_flags::dontwait)) {
-      std::vector<FramedMessage> messages;
+      std::vector<std::string_view> parts;
       std::string error;
-      ASSERT_TRUE(decode_frame(frame.to_string_view(), messages, error)) << error;
-      for (const FramedMessage& m : messages) {
-        ASSERT_TRUE(m.message.has_value()) << m.error;
-        if (std::holds_alternative<JobText>(*m.message)) job_seen = true;
-        if (const auto* t = std::get_if<TileRequest>(&*m.message)) {
+      ASSERT_TRUE(split_frame(frame.to_string_view(), parts, error)) << error;
+      for (const std::string_view part : parts) {
+        const std::optional<Message> m = decode(part, error);
+        ASSERT_TRUE(m.has_value()) << error;
+        if (std::holds_alternative<JobText>(*m)) job_seen = true;
+        if (const auto* t = std::get_if<TileRequest>(&*m)) {
           EXPECT_TRUE(job_seen) << "a tile before the job";
           ++tiles;
           held = t->id;
@@ -354,13 +355,14 @@ TEST(Farm, WorkerRendersForAnyMasterAndSaysGoodbyeOnSigterm) {
       if (!zmq::recv_multipart(router, std::back_inserter(parts), zmq::recv_flags::dontwait))
         continue;
       EXPECT_EQ(parts.size(), 2u);
-      std::vector<FramedMessage> messages;
+      std::vector<std::string_view> messages;
       std::string error;
-      EXPECT_TRUE(decode_frame(parts.back().to_string_view(), messages, error)) << error;
+      EXPECT_TRUE(split_frame(parts.back().to_string_view(), messages, error)) << error;
       EXPECT_LE(messages.size(), kMaxMessagesPerFrame);
-      for (FramedMessage& m : messages) {
-        EXPECT_TRUE(m.message.has_value()) << m.error;
-        if (m.message) received.push_back(std::move(*m.message));
+      for (const std::string_view bytes : messages) {
+        std::optional<Message> m = decode(bytes, error);
+        EXPECT_TRUE(m.has_value()) << error;
+        if (m) received.push_back(std::move(*m));
       }
     }
     return std::nullopt;

@@ -534,36 +534,66 @@ TEST(Protocol, LargestLeaseFitsTheWorkersBound) {
   EXPECT_LE(request.size(), kMaxTileRequestBytes);
   for (std::size_t n = 1; n < kMaxMessagesPerFrame; ++n) frame += request;
   EXPECT_LE(frame.size(), kMaxMasterFrameBytes);
-  std::vector<FramedMessage> messages;
+  std::vector<std::string_view> messages;
   std::string error;
-  ASSERT_TRUE(decode_frame(frame, messages, error)) << error;
+  ASSERT_TRUE(split_frame(frame, messages, error)) << error;
   ASSERT_EQ(messages.size(), kMaxMessagesPerFrame);
-  EXPECT_TRUE(std::holds_alternative<JobText>(*messages.front().message));
-  EXPECT_TRUE(std::holds_alternative<TileRequest>(*messages.back().message));
+  const std::optional<Message> job = decode(messages.front(), error);
+  ASSERT_TRUE(job.has_value()) << error;
+  EXPECT_TRUE(std::holds_alternative<JobText>(*job));
+  const std::optional<Message> tile = decode(messages.back(), error);
+  ASSERT_TRUE(tile.has_value()) << error;
+  EXPECT_TRUE(std::holds_alternative<TileRequest>(*tile));
 }
 
-// A worker's batch (kMaxMessagesPerFrame results, or fewer once kMaxBatchBytes is passed, the
-// rule of worker/worker.cpp) fits the master's bound for its tile, max_batch_frame_bytes, which
-// is never less than one message's and never more than kMaxBatchBytes unless one message is.
+// A worker's batch goes in frames by pack_frames (worker/worker.cpp's rule): each frame of results
+// for a tile fits the master's bound for it, max_batch_frame_bytes, which is never less than one
+// message's and never more than kMaxBatchBytes unless one message is; every message arrives once,
+// in order.
 TEST(Protocol, WorkerBatchesFitTheirBound) {
-  for (const long side : {1L, 8L, 32L, 64L, 128L, 256L, 1024L}) {
-    const long pixels = side * side;
+  for (const int side : {1, 8, 32, 64, 128, 256, 1024}) {
+    const long pixels = long{side} * side;
     const std::size_t one = max_worker_frame_bytes(pixels);
     const std::size_t bound = max_batch_frame_bytes(pixels);
     EXPECT_GE(bound, one) << side;
     EXPECT_LE(bound, std::max(one, kMaxBatchBytes)) << side;
-    // The worker's rule with results of the largest size: count and bytes.
-    std::size_t frame = 0, in_frame = 0;
-    for (std::size_t n = 0; n < 3 * kMaxMessagesPerFrame; ++n) {
-      if (in_frame == kMaxMessagesPerFrame || (in_frame > 0 && frame + one > kMaxBatchBytes))
-        frame = in_frame = 0;
-      frame += one;
-      ++in_frame;
-      EXPECT_LE(frame, bound) << side;
+    // Results of every pixel distinct, each at its largest (the fields' widest values).
+    TileResult r;
+    r.id = {UINT64_MAX, UINT32_MAX, UINT32_MAX, UINT32_MAX};
+    r.tile = TileBuffer(Rect{0, 0, side, side});
+    for (std::size_t i = 0; i < r.tile.rgb.size(); ++i) r.tile.rgb[i] = static_cast<float>(i);
+    for (std::size_t i = 0; i < r.tile.evals.size(); ++i)
+      r.tile.evals[i] = static_cast<std::uint32_t>(UINT32_MAX - i);
+    for (std::size_t i = 0; i < r.tile.flags.size(); ++i) r.tile.flags[i] = 1;
+    const std::string message = encode(r);
+    EXPECT_LE(message.size(), one) << side;
+    const std::size_t count = side <= 256 ? 3 * kMaxMessagesPerFrame + 5 : 3;
+    const std::vector<std::string> frames =
+        pack_frames(std::vector<std::string>(count, message));
+    std::size_t seen = 0;
+    for (const std::string& frame : frames) {
+      EXPECT_LE(frame.size(), bound) << side;
+      std::vector<std::string_view> parts;
+      std::string error;
+      ASSERT_TRUE(split_frame(frame, parts, error)) << side << ": " << error;
+      for (const std::string_view part : parts) EXPECT_EQ(part, message);
+      seen += parts.size();
     }
+    EXPECT_EQ(seen, count) << side;
   }
   // Tile 32, figure 8's: a whole batch of 32 is 566 KB at most.
   EXPECT_EQ(max_batch_frame_bytes(32 * 32), kMaxMessagesPerFrame * max_worker_frame_bytes(1024));
+  // Messages of several sizes keep their order, and a frame never passes kMaxBatchBytes with two.
+  std::vector<std::string> mixed;
+  for (int n = 0; n < 40; ++n)
+    mixed.push_back(std::string(std::size_t(n % 7 + 1) << 19, static_cast<char>('a' + n % 26)));
+  std::string joined, rejoined;
+  for (const std::string& m : mixed) joined += m;
+  for (const std::string& f : pack_frames(mixed)) {
+    rejoined += f;
+    EXPECT_LE(f.size(), kMaxBatchBytes);
+  }
+  EXPECT_EQ(rejoined, joined);
 }
 
 // A frame holds messages back to back: each comes out with its own bytes, as encode() made them.
@@ -576,42 +606,55 @@ TEST(Protocol, AFrameOfMessagesSplitsIntoThem) {
                                           encode(TileFailed{{7, 1, 3, 0}, "it threw"})};
   std::string frame;
   for (const std::string& p : parts) frame += p;
-  std::vector<FramedMessage> messages;
+  std::vector<std::string_view> messages;
   std::string error;
-  ASSERT_TRUE(decode_frame(frame, messages, error)) << error;
+  ASSERT_TRUE(split_frame(frame, messages, error)) << error;
   ASSERT_EQ(messages.size(), parts.size());
   for (std::size_t n = 0; n < parts.size(); ++n) {
-    EXPECT_EQ(messages[n].bytes, parts[n]) << n;
-    ASSERT_TRUE(messages[n].message.has_value()) << messages[n].error;
-    EXPECT_EQ(encode(*messages[n].message), parts[n]) << n;
+    EXPECT_EQ(messages[n], parts[n]) << n;
+    const std::optional<Message> m = decode(messages[n], error);
+    ASSERT_TRUE(m.has_value()) << error;
+    EXPECT_EQ(encode(*m), parts[n]) << n;
   }
   // One message is a frame of one, the same bytes as before version 7.
-  ASSERT_TRUE(decode_frame(parts[1], messages, error)) << error;
+  ASSERT_TRUE(split_frame(parts[1], messages, error)) << error;
   ASSERT_EQ(messages.size(), 1u);
-  EXPECT_EQ(std::get<TileResult>(*messages[0].message).tile.rgb, r.tile.rgb);
+  EXPECT_EQ(messages[0], parts[1]);
 }
 
-// A frame that is not whole msgpack values, or holds too many, goes whole; a whole value that
-// fails the schema goes alone.
+// A frame that is not whole msgpack values within the decoder's bounds, or holds too many, goes
+// whole; a whole value that fails the schema is a message of its own, which decode() refuses.
 TEST(Protocol, AFrameIsDroppedWholeOnlyWhereItsBoundariesAreLost) {
   const std::string beat = encode(Heartbeat{});
   const std::string ready = encode(Ready{"w", "h", 1});
-  std::vector<FramedMessage> messages;
+  std::vector<std::string_view> messages;
   std::string error;
   std::string full;
   for (std::size_t n = 0; n < kMaxMessagesPerFrame; ++n) full += beat;
-  EXPECT_TRUE(decode_frame(full, messages, error)) << error;
+  EXPECT_TRUE(split_frame(full, messages, error)) << error;
   EXPECT_EQ(messages.size(), kMaxMessagesPerFrame);
-  EXPECT_FALSE(decode_frame(full + beat, messages, error));
+  EXPECT_FALSE(split_frame(full + beat, messages, error));
   EXPECT_NE(error.find("more than 32 messages"), std::string::npos) << error;
   EXPECT_TRUE(messages.empty());
-  // Every truncation of a frame of two: the second message cut short loses the frame.
-  const std::string two = ready + beat + ready;
-  for (std::size_t cut = 0; cut < two.size(); ++cut) {
-    const bool whole = cut == 0 || cut == ready.size() || cut == ready.size() + beat.size();
-    EXPECT_EQ(decode_frame(two.substr(0, cut), messages, error), whole && cut > 0) << cut;
+  // Every truncation of a frame of three: one cut short loses the frame.
+  const std::string three = ready + beat + ready;
+  for (std::size_t cut = 1; cut < three.size(); ++cut) {
+    const bool whole = cut == ready.size() || cut == ready.size() + beat.size();
+    EXPECT_EQ(split_frame(three.substr(0, cut), messages, error), whole) << cut;
   }
-  EXPECT_FALSE(decode_frame(beat + "\xc1", messages, error));  // 0xc1: never used by msgpack
+  EXPECT_FALSE(split_frame(beat + "\xc1", messages, error));  // 0xc1: never used by msgpack
+  EXPECT_FALSE(split_frame("", messages, error));
+  // Past the unpacker's bounds: a map, an array of 33, arrays nested 3 deep.
+  msgpack::sbuffer map, wide, deep;
+  msgpack::packer<msgpack::sbuffer>(map).pack_map(0);
+  msgpack::packer<msgpack::sbuffer> w(wide);
+  w.pack_array(33);
+  for (int n = 0; n < 33; ++n) w.pack(n);
+  msgpack::packer<msgpack::sbuffer>(deep).pack_array(1).pack_array(1).pack_array(0);
+  for (const msgpack::sbuffer* b : {&map, &wide, &deep}) {
+    EXPECT_FALSE(split_frame(beat + std::string(b->data(), b->size()), messages, error));
+    EXPECT_TRUE(messages.empty());
+  }
   // A whole value of another version, or of the wrong arity, between good ones.
   msgpack::sbuffer other;
   msgpack::packer<msgpack::sbuffer>(other).pack_array(2).pack(kProtocolVersion + 1).pack(5);
@@ -619,16 +662,37 @@ TEST(Protocol, AFrameIsDroppedWholeOnlyWhereItsBoundariesAreLost) {
   msgpack::packer<msgpack::sbuffer>(arity).pack_array(3).pack(kProtocolVersion).pack(5).pack(1);
   const std::string mixed = ready + std::string(other.data(), other.size()) + beat +
                             std::string(arity.data(), arity.size());
-  ASSERT_TRUE(decode_frame(mixed, messages, error)) << error;
+  ASSERT_TRUE(split_frame(mixed, messages, error)) << error;
   ASSERT_EQ(messages.size(), 4u);
-  EXPECT_TRUE(messages[0].message && std::holds_alternative<Ready>(*messages[0].message));
-  EXPECT_FALSE(messages[1].message);
-  EXPECT_NE(messages[1].error.find("protocol version"), std::string::npos) << messages[1].error;
-  EXPECT_EQ(message_version(messages[1].bytes), kProtocolVersion + 1);
-  EXPECT_TRUE(messages[2].message && std::holds_alternative<Heartbeat>(*messages[2].message));
-  EXPECT_FALSE(messages[3].message);
-  EXPECT_FALSE(messages[3].error.empty());
-  EXPECT_FALSE(decode_frame("", messages, error));
+  EXPECT_TRUE(decode(messages[0], error).has_value()) << error;
+  EXPECT_FALSE(decode(messages[1], error).has_value());
+  EXPECT_NE(error.find("protocol version"), std::string::npos) << error;
+  EXPECT_EQ(message_version(messages[1]), kProtocolVersion + 1);
+  EXPECT_TRUE(decode(messages[2], error).has_value()) << error;
+  EXPECT_FALSE(decode(messages[3], error).has_value());
+}
+
+// A result whose pixel fields are shorter than any encoding of its rectangle is refused before its
+// pixels are allocated: 40 bytes cannot claim a million pixels' worth of memory.
+TEST(Protocol, AResultTooShortForItsRectangleIsRefusedBeforeItsPixels) {
+  msgpack::sbuffer b;
+  msgpack::packer<msgpack::sbuffer> pk(b);
+  pk.pack_array(2 + 17);
+  pk.pack(kProtocolVersion).pack(4);                // result
+  pk.pack(1).pack(0).pack(0).pack(0);               // attempt id
+  pk.pack(0).pack(0).pack(1024).pack(1024);         // rect: 2^20 pixels
+  for (int field = 0; field < 5; ++field) pk.pack_bin(0);  // repeats, rgb, evals_repeats, evals, flags
+  for (int field = 0; field < 4; ++field) pk.pack(0.0);    // the durations
+  std::string error;
+  EXPECT_FALSE(decode(std::string(b.data(), b.size()), error).has_value());
+  EXPECT_NE(error.find("shorter than any encoding"), std::string::npos) << error;
+  // The tersest whole encoding of a tile is accepted: every pixel the first one's colour and count.
+  TileResult flat;
+  flat.id = {1, 0, 0, 0};
+  flat.tile = TileBuffer(Rect{0, 0, 64, 64});
+  const std::optional<Message> back = decode(encode(flat), error);
+  ASSERT_TRUE(back.has_value()) << error;
+  EXPECT_EQ(std::get<TileResult>(*back).tile.rgb, flat.tile.rgb);
 }
 
 // A duration is at most 2^32 s. The fuzzer found the reason: an integer near 2^64 read as a
@@ -735,12 +799,13 @@ TEST(Protocol, TheFuzzSeedsAreMessagesOfThisVersion) {
     if (e.path().filename().string().starts_with("regression")) continue;
     std::ifstream in(e.path(), std::ios::binary);
     const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-    std::vector<FramedMessage> messages;
+    std::vector<std::string_view> messages;
     std::string error;
-    ASSERT_TRUE(decode_frame(bytes, messages, error)) << e.path() << ": " << error;
-    for (const FramedMessage& m : messages) {
-      ASSERT_TRUE(m.message.has_value()) << e.path() << ": " << m.error;
-      types.insert(std::string(message_name(*m.message)));
+    ASSERT_TRUE(split_frame(bytes, messages, error)) << e.path() << ": " << error;
+    for (const std::string_view part : messages) {
+      const std::optional<Message> m = decode(part, error);
+      ASSERT_TRUE(m.has_value()) << e.path() << ": " << error;
+      types.insert(std::string(message_name(*m)));
     }
     frames += messages.size() > 1;
     ++seeds;

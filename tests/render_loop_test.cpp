@@ -64,7 +64,7 @@ TEST(RenderLoop, ALeasesResultsAreHandedOverAtItsLastTileNotHeldForTheNext) {
   ASSERT_EQ(first.size(), 3u) << "lease A's results, alone";
   for (const RenderOutcome& o : first) {
     std::string error;
-    const std::optional<Message> m = decode(o.frame, error);
+    const std::optional<Message> m = decode(o.message, error);
     ASSERT_TRUE(m && std::holds_alternative<TileResult>(*m)) << error;
     const TileResult& r = std::get<TileResult>(*m);
     EXPECT_EQ(r.id.variant, 0u);

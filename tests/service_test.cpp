@@ -315,7 +315,19 @@ TEST(Service, RefusesWhatItCannotRunAndChangesNothing) {
   EXPECT_EQ(nowhere, 1);
   EXPECT_NE(nowhere_out.find("cannot connect to 'nowhere'"), std::string::npos) << nowhere_out;
   // A garbled frame is dropped; the service goes on.
-  EXPECT_FALSE(ask_raw(service.endpoint, "\x93garbage"));
+  EXPECT_FALSE(ask_raw(service.endpoint, "\xc1garbage"));
+  // A peer of an older version (6: a READY, as such a worker says first) is told to update in a
+  // goodbye of this version, which a worker since protocol 2 reads as another version's and
+  // names both; before, only a version 1 peer was told.
+  msgpack::sbuffer older;
+  msgpack::packer<msgpack::sbuffer>(older).pack_array(5).pack(6).pack(1).pack("w").pack("h").pack(1);
+  const auto told = ask_raw(service.endpoint, std::string(older.data(), older.size()));
+  ASSERT_TRUE(told && std::holds_alternative<Goodbye>(*told));
+  EXPECT_TRUE(std::get<Goodbye>(*told).refused);
+  EXPECT_NE(std::get<Goodbye>(*told).reason.find("protocol version " +
+                                                 std::to_string(kProtocolVersion)),
+            std::string::npos)
+      << std::get<Goodbye>(*told).reason;
   const nlohmann::json s = status_of(service, dir.path() / "status.log");
   ASSERT_EQ(s["jobs"].size(), 1u) << s.dump(1);
   EXPECT_EQ(s["jobs"][0]["id"], kept);

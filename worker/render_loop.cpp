@@ -33,7 +33,7 @@ struct RenderLoop::Item {
 };
 
 struct RenderLoop::Held {
-  RenderOutcome outcome;            ///< its frame empty while `result` waits to be encoded
+  RenderOutcome outcome;            ///< its message empty while `result` waits to be encoded
   std::optional<TileResult> result;  ///< a rendered tile, encoded when it is handed over
   Clock::time_point arrived;        ///< when its request arrived
 };
@@ -178,7 +178,7 @@ void RenderLoop::run() {
   ThreadClocks clocks(arena);
   clocks_ = &clocks;
   // Whether the last tile rendered was not its lease's last: the socket thread is still queueing
-  // the rest of its message, frame by frame.
+  // the rest of its frame, message by message.
   bool mid_lease = false;
   for (;;) {
     Item item;
@@ -206,7 +206,7 @@ void RenderLoop::run() {
     Held done;
     const Clock::time_point began = Clock::now();
     arena.execute([&] { done = process(item); });
-    if (!done.result && done.outcome.frame.empty() && done.outcome.error.empty())
+    if (!done.result && done.outcome.message.empty() && done.outcome.error.empty())
       continue;  // a job, loaded quietly
     const Clock::time_point now = Clock::now();
     if (held_.empty()) oldest_ = now;
@@ -228,7 +228,7 @@ void RenderLoop::release_held() {
   for (Held& h : held_) {
     if (h.result) {
       h.result->hold_seconds = seconds_between(h.arrived, now);
-      h.outcome.frame = encode(*h.result);
+      h.outcome.message = encode(*h.result);
     }
     outcomes.push_back(std::move(h.outcome));
   }
@@ -307,7 +307,7 @@ RenderLoop::Held RenderLoop::process(Item& item) {
   } catch (const std::exception& e) {
     std::string reason = std::string("the renderer failed: ") + e.what();
     if (reason.size() > kMaxLabelBytes || !is_utf8(reason)) reason = "the renderer failed";
-    outcome.frame = encode(TileFailed{request.id, reason});
+    outcome.message = encode(TileFailed{request.id, reason});
     return held;
   }
   const Clock::time_point end = Clock::now();

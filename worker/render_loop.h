@@ -17,12 +17,12 @@
 
 namespace solidfarm {
 
-/// What the render thread hands back: an encoded frame for the master, or why it cannot go on.
+/// What the render thread hands back: an encoded message for the master, or why it cannot go on.
 struct RenderOutcome {
   std::uint64_t session = 0;  ///< the connection the request came on; stale ones are dropped
   /// An encoded TileResult, or a TileFailed when the renderer threw on the tile (the worker goes
   /// on: one tile it cannot render is the tile's problem, not the worker's).
-  std::string frame;
+  std::string message;
   std::string error;  ///< the worker cannot go on: a job that does not parse
 };
 
@@ -36,7 +36,7 @@ inline constexpr std::size_t kMaxKeptJobTexts = 32;
 /// thread wakes the socket thread when a lease's last tile is done (the master then has the
 /// lease's credit back while the next lease renders), or when the oldest result waiting would pass
 /// this bound before the next tile could finish (judged by the last tile's time). With nothing
-/// queued in the middle of a lease (the socket thread still queueing its frames) it waits for the
+/// queued in the middle of a lease (the socket thread still queueing its messages) it waits for the
 /// rest up to this bound; with nothing queued otherwise (a reconnect dropped the queue) it hands
 /// over at once.
 inline constexpr double kMaxResultHoldSeconds = 0.005;
@@ -54,8 +54,9 @@ class RenderLoop {
 
   /// Queues a job; the tiles after it are rendered with its Renderer (one per job hash).
   void submit(std::uint64_t session, JobText job);
-  /// Queues a tile request that arrived at `arrived`; `ends_lease` when it was the last frame of
-  /// its message (a lease's last tile): its result goes back at once with the lease's others.
+  /// Queues a tile request that arrived at `arrived`; `ends_lease` when it was the last tile
+  /// request of its frame (a lease's last tile): its result goes back at once with the lease's
+  /// others.
   void submit(std::uint64_t session, const TileRequest& request,
               std::chrono::steady_clock::time_point arrived, bool ends_lease = true);
   /// Drops every queued request of sessions before `session` (the connection was replaced).

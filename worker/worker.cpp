@@ -254,27 +254,35 @@ int run_worker(const WorkerOptions& options, const std::atomic<bool>& stop) {
 
     if (items[0].revents & ZMQ_POLLIN) {
       zmq::message_t frame;
-      std::vector<FramedMessage> messages;
+      std::vector<std::string_view> parts;
       while (connection.socket().recv(frame, zmq::recv_flags::dontwait)) {
         connection.mark_heard();
         backoff = kFirstBackoff;
         std::string error;
-        if (!decode_frame(frame.to_string_view(), messages, error)) {
+        if (!split_frame(frame.to_string_view(), parts, error)) {
           if (other_version(frame.to_string_view())) return 1;
           spdlog::warn("dropped a frame from the master: {}", error);
           continue;
         }
+        std::vector<std::optional<Message>> messages;
+        for (const std::string_view part : parts) {
+          messages.push_back(decode(part, error));
+          if (messages.back()) continue;
+          if (other_version(part)) return 1;
+          spdlog::warn("dropped a message from the master: {}", error);
+        }
+        // A lease is one frame: its last tile request is its last tile.
+        std::size_t last_tile = messages.size();
+        for (std::size_t n = 0; n < messages.size(); ++n)
+          if (messages[n] && std::holds_alternative<TileRequest>(*messages[n])) last_tile = n;
         for (std::size_t n = 0; n < messages.size(); ++n) {
-          std::optional<Message>& message = messages[n].message;
-          if (!message) {
-            if (other_version(messages[n].bytes)) return 1;
-            spdlog::warn("dropped a message from the master: {}", messages[n].error);
-          } else if (auto* job = std::get_if<JobText>(&*message)) {
+          std::optional<Message>& message = messages[n];
+          if (!message) continue;
+          if (auto* job = std::get_if<JobText>(&*message)) {
             spdlog::debug("job {:016x}, {} bytes", job->hash, job->source.size());
             renderer.submit(connection.session(), std::move(*job));
           } else if (auto* tile = std::get_if<TileRequest>(&*message)) {
-            // A lease is one frame: its last message is its last tile.
-            renderer.submit(connection.session(), *tile, Clock::now(), n + 1 == messages.size());
+            renderer.submit(connection.session(), *tile, Clock::now(), n == last_tile);
           } else if (auto* bye = std::get_if<Goodbye>(&*message)) {
             if (bye->refused) {
               spdlog::error("the master refused this worker: {}", bye->reason);
@@ -291,11 +299,9 @@ int run_worker(const WorkerOptions& options, const std::atomic<bool>& stop) {
     }
 
     if (items[1].revents & ZMQ_POLLIN) {
-      // What finished since the last wake-up goes back as one frame (docs/farm.md "Leases"), of
-      // at most kMaxMessagesPerFrame results and kMaxBatchBytes unless one result is larger:
-      // within the master's bound, max_batch_frame_bytes.
-      std::string batch;
-      std::size_t in_batch = 0;
+      // What finished since the last wake-up goes back as one frame (docs/farm.md "Leases"), or
+      // several where one would pass its bounds (pack_frames).
+      std::vector<std::string> batch;
       for (RenderOutcome& outcome : renderer.take_finished()) {
         if (outcome.session != connection.session()) continue;  // the master has re-dispatched it
         if (!outcome.error.empty()) {
@@ -303,15 +309,9 @@ int run_worker(const WorkerOptions& options, const std::atomic<bool>& stop) {
           connection.say_goodbye(outcome.error);
           return 1;
         }
-        if (in_batch == kMaxMessagesPerFrame ||
-            (in_batch > 0 && batch.size() + outcome.frame.size() > kMaxBatchBytes)) {
-          connection.send_frame(std::exchange(batch, {}));
-          in_batch = 0;
-        }
-        batch += outcome.frame;
-        ++in_batch;
+        batch.push_back(std::move(outcome.message));
       }
-      if (in_batch > 0) connection.send_frame(batch);
+      for (const std::string& frame : pack_frames(std::move(batch))) connection.send_frame(frame);
     }
 
     const auto now = Clock::now();

@@ -9,6 +9,7 @@
 #include <type_traits>
 
 #include <msgpack.hpp>
+#include <msgpack/null_visitor.hpp>
 
 namespace solidfarm {
 namespace {
@@ -420,6 +421,24 @@ class Fields {
     return std::string(o.via.bin.ptr, o.via.bin.size);
   }
 
+  /// Before a result's `n` pixels are allocated: the bytes of its next four fields (repeats, rgb,
+  /// evals_repeats, evals) are at least what the tersest encoding of n pixels takes, a repeats
+  /// mask and one colour, a mask and one count. A result that is shorter cannot be whole, and is
+  /// refused before it costs 17 bytes a pixel of memory; one that passes has at most about 70
+  /// decoded bytes for each byte on the wire.
+  void check_pixel_bytes(std::size_t n) {
+    if (index_ + 4 > array_.size) return;  // next() says which field is missing
+    std::size_t bytes = 0;
+    for (std::size_t k = 0; k < 4; ++k) {
+      const msgpack::object& o = array_.ptr[index_ + k];
+      if (o.type == msgpack::type::BIN) bytes += o.via.bin.size;
+    }
+    const std::size_t mask = (n + 7) / 8;
+    if (bytes < std::min(12 * n, mask + 12) + std::min(n, mask + 1))
+      throw Malformed{"the result's pixel fields are shorter than any encoding of its rectangle's " +
+                      std::to_string(n) + " pixels"};
+  }
+
   AttemptId attempt() {
     AttemptId id;
     id.job = integer<std::uint64_t>("job", 0, UINT64_MAX);
@@ -510,7 +529,9 @@ Message decode_body(Type type, Fields& f) {
     case Type::result: {
       TileResult m;
       m.id = f.attempt();
-      m.tile = TileBuffer(f.rect());
+      const Rect rect = f.rect();
+      f.check_pixel_bytes(static_cast<std::size_t>(rect.area()));
+      m.tile = TileBuffer(rect);
       const auto pixels = static_cast<std::size_t>(m.tile.rect.area());
       m.tile.rgb.resize(3 * pixels);
       m.tile.evals.resize(pixels);
@@ -674,22 +695,6 @@ Message decode_value(const msgpack::object& root) {
   return decode_body(type, f);
 }
 
-// Runs `body`, turning whatever it throws into `error`; false if it threw.
-template <typename Body>
-bool guarded(std::string& error, Body&& body) {
-  try {
-    body();
-    return true;
-  } catch (const Malformed& m) {
-    error = m.what;
-  } catch (const std::exception& e) {
-    error = std::string("undecodable: ") + e.what();
-  } catch (...) {
-    error = "undecodable";
-  }
-  return false;
-}
-
 }  // namespace
 
 std::optional<Message> decode(std::string_view bytes, std::string& error) {
@@ -697,19 +702,58 @@ std::optional<Message> decode(std::string_view bytes, std::string& error) {
     error = "the message is larger than the protocol allows";
     return std::nullopt;
   }
-  std::optional<Message> message;
-  guarded(error, [&] {
+  try {
     std::size_t offset = 0;
     const msgpack::object_handle handle =
         msgpack::unpack(bytes.data(), bytes.size(), offset, nullptr, nullptr, kUnpackLimit);
     if (offset != bytes.size()) throw Malformed{"trailing bytes after the message"};
-    message = decode_value(handle.get());
-  });
-  return message;
+    return decode_value(handle.get());
+  } catch (const Malformed& m) {
+    error = m.what;
+  } catch (const std::exception& e) {
+    error = std::string("undecodable: ") + e.what();
+  } catch (...) {
+    error = "undecodable";
+  }
+  return std::nullopt;
 }
 
-bool decode_frame(std::string_view frame, std::vector<FramedMessage>& messages,
-                  std::string& error) {
+namespace {
+
+// Finds where each value of a frame ends, within the unpacker's own bounds (kUnpackLimit), and
+// builds nothing: a value the decoder would refuse to unpack stops the split.
+struct Boundaries : msgpack::null_visitor {
+  std::size_t depth = 0;
+  std::string problem;
+  bool refuse(std::string why) {
+    problem = std::move(why);
+    return false;
+  }
+  bool visit_str(const char*, std::uint32_t size) {
+    return size <= kMaxReplyBytes || refuse("a string longer than the protocol allows");
+  }
+  bool visit_bin(const char*, std::uint32_t size) {
+    return size <= static_cast<std::size_t>(kMaxTilePixels) * 12 ||
+           refuse("a binary field longer than the protocol allows");
+  }
+  bool visit_ext(const char*, std::uint32_t) { return refuse("an ext value"); }
+  bool start_array(std::uint32_t elements) {
+    if (elements > 32) return refuse("an array of more than 32 elements");
+    return ++depth <= 2 || refuse("arrays nested deeper than 2");
+  }
+  bool end_array() {
+    --depth;
+    return true;
+  }
+  bool start_map(std::uint32_t) { return refuse("a map"); }
+  void parse_error(std::size_t, std::size_t) { problem = "bytes that are not msgpack"; }
+  void insufficient_bytes(std::size_t, std::size_t) { problem = "a message cut short"; }
+};
+
+}  // namespace
+
+bool split_frame(std::string_view frame, std::vector<std::string_view>& messages,
+                 std::string& error) {
   messages.clear();
   if (frame.size() > kMaxMessageBytes) {
     error = "the frame is larger than the protocol allows";
@@ -719,23 +763,47 @@ bool decode_frame(std::string_view frame, std::vector<FramedMessage>& messages,
     error = "the frame is empty";
     return false;
   }
-  const bool whole = guarded(error, [&] {
-    std::size_t offset = 0;
-    while (offset < frame.size()) {
-      if (messages.size() == kMaxMessagesPerFrame)
-        throw Malformed{"the frame holds more than " + std::to_string(kMaxMessagesPerFrame) +
-                        " messages"};
-      const std::size_t start = offset;
-      // A value that does not parse leaves no boundary to go on from: it throws out of here.
-      const msgpack::object_handle handle =
-          msgpack::unpack(frame.data(), frame.size(), offset, nullptr, nullptr, kUnpackLimit);
-      FramedMessage& m = messages.emplace_back();
-      m.bytes = frame.substr(start, offset - start);
-      guarded(m.error, [&] { m.message = decode_value(handle.get()); });
+  std::size_t offset = 0;
+  while (offset < frame.size()) {
+    if (messages.size() == kMaxMessagesPerFrame) {
+      error = "the frame holds more than " + std::to_string(kMaxMessagesPerFrame) + " messages";
+      messages.clear();
+      return false;
     }
-  });
-  if (!whole) messages.clear();
-  return whole;
+    const std::size_t start = offset;
+    Boundaries boundaries;
+    bool parsed = false;
+    try {
+      parsed = msgpack::parse(frame.data(), frame.size(), offset, boundaries);
+    } catch (...) {
+      parsed = false;  // msgpack-cxx throws for some malformed input; it is refused all the same
+    }
+    if (!parsed || offset <= start) {
+      error = "message " + std::to_string(messages.size() + 1) + " of the frame, at byte " +
+              std::to_string(start) + ": " +
+              (boundaries.problem.empty() ? "not a whole msgpack value" : boundaries.problem);
+      messages.clear();
+      return false;
+    }
+    messages.push_back(frame.substr(start, offset - start));
+  }
+  return true;
+}
+
+std::vector<std::string> pack_frames(std::vector<std::string> messages) {
+  std::vector<std::string> frames;
+  std::size_t in_frame = 0;
+  for (std::string& m : messages) {
+    if (frames.empty() || in_frame == kMaxMessagesPerFrame ||
+        frames.back().size() + m.size() > kMaxBatchBytes) {
+      frames.push_back(std::move(m));
+      in_frame = 1;
+      continue;
+    }
+    frames.back() += m;
+    ++in_frame;
+  }
+  return frames;
 }
 
 }  // namespace solidfarm

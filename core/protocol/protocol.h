@@ -61,16 +61,17 @@ inline constexpr std::size_t kMaxLabelBytes = 1024;
 inline constexpr int kMaxWorkerThreads = 4096;
 
 /// The largest frame a worker can need to send for a tile of `pixels` pixels (a result: 17 bytes a
-/// pixel and a header), and never less than a READY or GOODBYE with labels at their bound. The
-/// master sets ZMQ_MAXMSGSIZE to this for its job's tile, so no peer can make it take more.
+/// pixel and a header), and never less than a READY or GOODBYE with labels at their bound: one
+/// message of a worker's frame (the frame's bound is max_batch_frame_bytes).
 constexpr std::size_t max_worker_frame_bytes(long pixels) {
   const std::size_t result = static_cast<std::size_t>(pixels) * 17 + 256;
   const std::size_t labels = 2 * kMaxLabelBytes + 256;
   return result > labels ? result : labels;
 }
 /// The largest frame of a worker's for tiles of `pixels` pixels: one message as above, or a batch
-/// of up to kMaxMessagesPerFrame of them, at most kMaxBatchBytes unless it is one message. The
-/// master's ZMQ_MAXMSGSIZE for its job's tile.
+/// of up to kMaxMessagesPerFrame of them, at most kMaxBatchBytes unless it is one message
+/// (pack_frames). The master sets ZMQ_MAXMSGSIZE to this for its job's tile, so no peer can make
+/// it take more.
 constexpr std::size_t max_batch_frame_bytes(long pixels) {
   const std::size_t one = max_worker_frame_bytes(pixels);
   const std::size_t many = kMaxMessagesPerFrame * one;
@@ -207,20 +208,20 @@ bool is_utf8(std::string_view text);
 /// never throws.
 std::optional<Message> decode(std::string_view bytes, std::string& error);
 
-/// One message of a frame: its bytes (what decode() reads, and what the tile log keeps), and the
-/// message, or nothing with `error` saying why (as decode() says it).
-struct FramedMessage {
-  std::string_view bytes;
-  std::optional<Message> message;
-  std::string error;
-};
+/// Splits a frame into its messages, back to back, without decoding them: each is then read by
+/// decode() on its own, so that no more than one decoded message need be held at a time. False,
+/// with `error`, when the frame is not 1 to kMaxMessagesPerFrame whole msgpack values within the
+/// decoder's bounds (garbled, cut short, too deep or too many): such a frame is dropped whole,
+/// since no boundary after the damage can be trusted. A value that is whole but fails the schema
+/// is one message, which decode() refuses on its own. It never throws, and allocates nothing but
+/// `messages`.
+bool split_frame(std::string_view frame, std::vector<std::string_view>& messages,
+                 std::string& error);
 
-/// Splits a frame into its messages and decodes each. A sender makes the frame by appending
-/// encode()'s bytes of each message to it. False, with `error`, when the frame is not
-/// 1 to kMaxMessagesPerFrame whole msgpack values back to back (garbled or truncated, or too many):
-/// such a frame is dropped whole, since no boundary after the damage can be trusted. A value that
-/// is whole but fails the schema is one message with its own error, and the others stand. It
-/// never throws.
-bool decode_frame(std::string_view frame, std::vector<FramedMessage>& messages, std::string& error);
+/// The frames a batch of encoded messages goes in, in order (a worker's results): at most
+/// kMaxMessagesPerFrame a frame, and a new frame where the next message would take one past
+/// kMaxBatchBytes (a message larger than that is a frame alone). Each frame of results for tiles
+/// of at most `pixels` pixels is then within max_batch_frame_bytes(pixels).
+std::vector<std::string> pack_frames(std::vector<std::string> messages);
 
 }  // namespace solidfarm
