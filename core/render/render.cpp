@@ -288,7 +288,7 @@ struct Renderer::Impl {
       }
       scene->intersect8(rays, hits);
       for (int lane = 0; lane < 8 && rays.active[lane]; ++lane)
-        s.hits[std::size_t(8 * j + lane)] = hits.hit(lane);
+        hits.write(lane, s.hits[std::size_t(8 * j + lane)]);
     }
 
     // The texture colours, one batched call per textured body the samples hit.

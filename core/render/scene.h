@@ -69,7 +69,22 @@ struct HitPacket {
 
   Hit hit(int k) const {
     Hit h;
-    if (!valid[k]) return h;
+    if (valid[k]) write(k, h);
+    return h;
+  }
+  /// Lane k into `h` in place, field by field (a miss as Hit{}'s values). For a loop that fills
+  /// an array of hits: `hits[i] = hit(k)` builds the Hit on the stack with narrow stores and
+  /// copies it with wide loads, which the CPU cannot forward from those stores; in the
+  /// supersampler's loop that stall cost a fifth of its time (docs/render.md, "The supersampler").
+  void write(int k, Hit& h) const {
+    if (!valid[k]) {
+      h.valid = false;
+      h.body = -1;
+      h.t = h.exit = 0.0;
+      h.point = h.normal = Vec3{};
+      h.bounded_eye_inside = false;
+      return;
+    }
     h.valid = true;
     h.body = body[k];
     h.t = t[k];
@@ -77,7 +92,6 @@ struct HitPacket {
     h.point = {point[0][k], point[1][k], point[2][k]};
     h.normal = {normal[0][k], normal[1][k], normal[2][k]};
     h.bounded_eye_inside = bounded_eye_inside[k];
-    return h;
   }
   void set(int k, const Hit& h) {
     valid[k] = h.valid;
