@@ -312,7 +312,7 @@ void Scene::intersect8(const Ray (&rays)[8], const bool (&active)[8], Hit (&hits
   HitPacket answer;
   intersect8(packet, answer);
   for (int k = 0; k < 8; ++k)
-    if (active[k]) hits[k] = answer.hit(k);
+    if (active[k]) answer.write(k, hits[k]);
 }
 
 void Scene::intersect8(const RayPacket& rays, HitPacket& hits) const {
