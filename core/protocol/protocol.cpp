@@ -730,16 +730,15 @@ struct Boundaries : msgpack::null_visitor {
     return false;
   }
   bool visit_str(const char*, std::uint32_t size) {
-    return size <= kMaxReplyBytes || refuse("a string longer than the protocol allows");
+    return size <= kUnpackLimit.str() || refuse("a string longer than the protocol allows");
   }
   bool visit_bin(const char*, std::uint32_t size) {
-    return size <= static_cast<std::size_t>(kMaxTilePixels) * 12 ||
-           refuse("a binary field longer than the protocol allows");
+    return size <= kUnpackLimit.bin() || refuse("a binary field longer than the protocol allows");
   }
   bool visit_ext(const char*, std::uint32_t) { return refuse("an ext value"); }
   bool start_array(std::uint32_t elements) {
-    if (elements > 32) return refuse("an array of more than 32 elements");
-    return ++depth <= 2 || refuse("arrays nested deeper than 2");
+    if (elements > kUnpackLimit.array()) return refuse("an array of more elements than any message");
+    return ++depth <= kUnpackLimit.depth() || refuse("arrays nested deeper than any message");
   }
   bool end_array() {
     --depth;

@@ -221,7 +221,7 @@ bool split_frame(std::string_view frame, std::vector<std::string_view>& messages
 /// The frames a batch of encoded messages goes in, in order (a worker's results): at most
 /// kMaxMessagesPerFrame a frame, and a new frame where the next message would take one past
 /// kMaxBatchBytes (a message larger than that is a frame alone). Each frame of results for tiles
-/// of at most `pixels` pixels is then within max_batch_frame_bytes(pixels).
+/// of at most P pixels is then within max_batch_frame_bytes(P).
 std::vector<std::string> pack_frames(std::vector<std::string> messages);
 
 }  // namespace solidfarm
