@@ -417,6 +417,10 @@ void supersample(benchmark::State& state, int samples, bool old_path) {
 // `edges` (0: none) or, with order 0, supersampling `edges` x `edges`: what a frame costs in
 // CPU (the process's, both render threads) beside the others in one run, and how many pixels the
 // edge test sends to supersampling. docs/tradeoff.md's study measures the same frames on the farm.
+// Each iteration also renders the frame one pixel's nodes at a time (Renderer::Batching::pixels,
+// the two in alternating order): `pixels_cpu_ms` and `rows_vs_pixels` (CPU) say what gathering a
+// row's nodes into one texture call gains, and the run stops with an error if the two images'
+// bits differ.
 void pixel_filter(benchmark::State& state) {
   const int order = int(state.range(0)), edges = int(state.range(1));
   VariantParams v;
@@ -431,20 +435,37 @@ void pixel_filter(benchmark::State& state) {
     v.edges = edges;
   }
   const Job& job = figure8();
-  double cpu_s = 0.0;
+  const Rect all{0, 0, job.width, job.height};
+  double cpu_s = 0.0, pixels_cpu_s = 0.0;
   long edge_pixels = 0;
+  bool odd = false;
   for (auto _ : state) {
+    TileBuffer by_pixels(all);
+    auto pixels = [&] {
+      const double cpu = process_seconds();
+      by_pixels = renderer().render(v, all, Renderer::Batching::pixels);
+      pixels_cpu_s += process_seconds() - cpu;
+    };
+    if (odd) pixels();
     const double cpu = process_seconds();
     const auto start = std::chrono::steady_clock::now();
-    const TileBuffer f = renderer().render(v, Rect{0, 0, job.width, job.height});
+    const TileBuffer f = renderer().render(v, all);
     state.SetIterationTime(
         std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
     cpu_s += process_seconds() - cpu;
+    if (!odd) pixels();
+    odd = !odd;
     benchmark::DoNotOptimize(f.rgb.data());
+    if (!same_bits(f, by_pixels)) {
+      state.SkipWithError("the frame's bits depend on how its nodes are batched");
+      break;
+    }
     edge_pixels = 0;
     for (const std::uint8_t flag : f.flags) edge_pixels += (flag & kEdgeSampled) != 0;
   }
   state.counters["cpu_ms"] = cpu_s / double(state.iterations()) * 1e3;
+  state.counters["pixels_cpu_ms"] = pixels_cpu_s / double(state.iterations()) * 1e3;
+  state.counters["rows_vs_pixels"] = cpu_s / pixels_cpu_s;
   state.counters["edge_pixels"] = double(edge_pixels);
 }
 BENCHMARK(pixel_filter)

@@ -15,7 +15,6 @@
 #include "core/render/render.h"
 #include "core/render/scene.h"
 #include "core/render/tile_check.h"
-#include "tests/tile_bits.h"
 
 namespace solidfarm {
 namespace {

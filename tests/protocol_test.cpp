@@ -1,4 +1,5 @@
 #include "core/protocol/protocol.h"
+#include "core/render/render.h"
 
 #include <gtest/gtest.h>
 
@@ -15,7 +16,6 @@
 
 #include <msgpack.hpp>
 
-#include "tests/tile_bits.h"
 
 namespace solidfarm {
 namespace {

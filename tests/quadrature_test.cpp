@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstring>
 #include <functional>
 #include <span>
 #include <stdexcept>
@@ -10,6 +11,7 @@
 
 #include "core/color.h"
 #include "core/texture/figure1.h"
+#include "core/quadrature/composite.h"
 #include "core/quadrature/cubature.h"
 #include "core/quadrature/kernel.h"
 #include "core/quadrature/quadrature.h"
@@ -493,6 +495,49 @@ TEST(Cubature, PaperStartSeesAWavelengthOnlyWithTwoNodesToIt) {
   EXPECT_TRUE(paper_start_sees(Vec3{0.2, 0.2, 0.2}, 0.5, 0.2));
   EXPECT_FALSE(paper_start_sees(Vec3{0.2, 0.2, 0.21}, 0.5, 0.2));
   EXPECT_TRUE(paper_start_sees(Vec3{1e9, 1e9, 1e9}, 1.0, INFINITY));
+}
+
+}  // namespace
+}  // namespace solidfarm
+
+namespace solidfarm {
+namespace {
+
+// A FixedRule is integrate_gauss_flat or integrate_radon split in two (the renderer evaluates many
+// pixels' nodes at once): the same nodes in the same order, and the same integral bit for bit.
+TEST(Quadrature, AFixedRuleIsItsIntegratorBitForBit) {
+  auto f = [](const Vec3& p) {
+    return Rgb{std::sin(3.1 * p.x + 0.7) * std::cos(2.3 * p.y), 0.4 + p.x * p.y * p.y,
+               std::exp(0.5 * p.x - 0.25 * p.y)};
+  };
+  auto check = [&](const FixedRule& rule, auto&& integrate, const char* what) {
+    std::vector<Vec3> seen;
+    const QuadratureResult direct = integrate([&](std::span<const Vec3> uvw, std::span<Rgb> out) {
+      for (std::size_t i = 0; i < uvw.size(); ++i) {
+        seen.push_back(uvw[i]);
+        out[i] = f(uvw[i]);
+      }
+    });
+    ASSERT_EQ(rule.nodes().size(), seen.size()) << what;
+    std::vector<Rgb> values;
+    for (std::size_t i = 0; i < seen.size(); ++i) {
+      EXPECT_EQ(std::memcmp(&rule.nodes()[i], &seen[i], sizeof(Vec3)), 0) << what << " node " << i;
+      values.push_back(f(rule.nodes()[i]));
+    }
+    const Rgb split = rule.integral(values.data());
+    EXPECT_EQ(std::memcmp(&split, &direct.value, sizeof(Rgb)), 0) << what;
+    EXPECT_EQ(long(seen.size()), direct.evaluations) << what;
+  };
+  for (const Weight weight : {Weight::box, Weight::bartlett, Weight::gaussian}) {
+    for (int order = 1; order <= kMaxGaussOrder; ++order) {
+      for (const bool split : {false, true}) {
+        const GaussParams params{order, split};
+        check(FixedRule::gauss_flat(weight, params),
+              [&](auto&& g) { return integrate_gauss_flat(g, weight, params); }, "gauss");
+      }
+    }
+  }
+  check(FixedRule::radon(), [&](auto&& g) { return integrate_radon(g); }, "radon");
 }
 
 }  // namespace

@@ -13,7 +13,6 @@
 #include "core/job/job.h"
 #include "core/render/render.h"
 #include "core/texture/texture.h"
-#include "tests/tile_bits.h"
 
 namespace solidfarm {
 namespace {
@@ -151,6 +150,60 @@ TEST(Render, TilesAreBitIdenticalHoweverSplitOrThreaded) {
     one.execute([&] { single = render_in_tiles(renderer, v, 3, 2); });
     EXPECT_TRUE(same_bits(whole, single)) << v.name;
   }
+}
+
+// The flat pixel kernel's Gauss and Radon's rule gather a task's nodes into one texture call
+// (Renderer::Batching::rows, the default): every bit must be what the pixel-by-pixel path gives,
+// with the textures of three bodies interleaved along a row, edge pixels supersampled between
+// gathered ones, a kernel with depth flat only on the plane, and tiles cut through packets.
+TEST(Render, GatheredRowsAreBitIdenticalToOnePixelAtATime) {
+  std::string text = kSmallJob;
+  text += R"(
+[[variant]]
+name = "pixel-gauss-2-edges-3"
+mode = "gauss"
+kernel = "pixel"
+depth = 0.0
+order = 2
+edges = 3
+
+[[variant]]
+name = "pixel-gauss-4-bartlett-split"
+mode = "gauss"
+kernel = "pixel"
+weight = "bartlett"
+split_kink = true
+depth = 0.0
+order = 4
+
+[[variant]]
+name = "pixel-gauss-gaussian-deep"
+mode = "gauss"
+kernel = "pixel"
+weight = "gaussian"
+depth = 0.2
+order = 2
+
+[[variant]]
+name = "pixel-radon-edges-2"
+mode = "gauss"
+kernel = "pixel"
+rule = "radon"
+depth = 0.0
+edges = 2
+)";
+  const Job job = parse_job(text, "small.toml");
+  const Renderer renderer(job);
+  int gathered = 0;
+  for (const VariantParams& v : job.variants) {
+    for (const Rect& r : {Rect{0, 0, job.width, job.height}, Rect{3, 2, 29, 17}}) {
+      const TileBuffer rows = renderer.render(v, r);
+      const TileBuffer pixels = renderer.render(v, r, Renderer::Batching::pixels);
+      EXPECT_TRUE(same_bits(rows, pixels)) << v.name;
+    }
+    gathered += v.mode == Mode::gauss && v.kernel == KernelKind::pixel;
+  }
+  EXPECT_EQ(gathered, 5);  // the small job's own pixel-gauss and the four above
 }
 
 TEST(Render, EveryPixelIsFiniteAndEvaluationsMatchTheMode) {

@@ -75,6 +75,29 @@ TEST(Texture, EvalInAFrameIsEvalAtTheMappedPoints) {
   }
 }
 
+TEST(Texture, ManyFramesInOneCallAreEachFramesEval) {
+  // The renderer's gathered rows: the same nodes in many frames, one call, each frame's bits as
+  // its own frame eval gives them (node counts that do and do not divide the 64-point chunk).
+  const auto nodes = random_points(9, 1.0, 11);
+  std::vector<NodeFrame> frames;
+  for (const Vec3& p : random_points(23, 3.0, 13))
+    frames.push_back({p, Vec3{0.011, 0.002, -0.004} * (1.0 + p.x), Vec3{-0.003, 0.009, 0.001},
+                      Vec3{0.0005, 0.0002, 0.004} * p.y});
+  for (TextureKind kind : kAllKinds) {
+    const Texture texture = make(kind, 2.5, {0.1, 0.2, -0.3});
+    for (const std::size_t n : {std::size_t(1), std::size_t(4), std::size_t(7), nodes.size()}) {
+      const std::span<const Vec3> uvw(nodes.data(), n);
+      std::vector<Rgb> all(frames.size() * n), one(n);
+      texture.eval(frames, uvw, all);
+      for (std::size_t f = 0; f < frames.size(); ++f) {
+        texture.eval(frames[f].origin, frames[f].a, frames[f].b, frames[f].c, uvw, one);
+        for (std::size_t i = 0; i < n; ++i)
+          ASSERT_TRUE(same_bits(all[f * n + i], one[i])) << int(kind) << " frame " << f;
+      }
+    }
+  }
+}
+
 TEST(Texture, NoiseIsGreyHalfPlusHalfNoise) {
   const Texture texture = make(TextureKind::noise);
   for (const Vec3& p : random_points(200, 20.0, 5)) {

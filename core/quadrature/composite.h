@@ -89,16 +89,44 @@ QuadratureResult integrate_composite(F&& f, Weight weight, const GaussParams& pa
   return detail::integrate_product(f, view(axes[0]), view(axes[1]), view(axes[2]));
 }
 
+namespace detail {
+/// The flat axis of integrate_gauss_flat and FixedRule: one node at 0 of weight 1.
+inline constexpr double kFlatCentre = 0.0, kFlatWhole = 1.0;
+inline constexpr AxisView kFlatAxis{&kFlatCentre, &kFlatWhole, 1, 1.0};
+}  // namespace detail
+
 /// Gauss over a flat box (the pixel kernel at depth 0, issue 14): the variant's own Gauss axis on
 /// u and v and one node on w. The same numbers as integrate_composite over one panel with w flat,
 /// so the same bits, without building three axes a pixel.
 template <class F>
 QuadratureResult integrate_gauss_flat(F&& f, Weight weight, const GaussParams& params) {
   const detail::AxisRule& g = detail::gauss_axis(weight, params);
-  static constexpr double kCentre = 0.0, kWhole = 1.0;
   const detail::AxisView uv{g.t.data(), g.a.data(), g.count, g.sum};
-  const detail::AxisView flat{&kCentre, &kWhole, 1, 1.0};
-  return detail::integrate_product(f, uv, uv, flat);
+  return detail::integrate_product(f, uv, uv, detail::kFlatAxis);
 }
+
+/// A rule whose nodes are the same for every box: Gauss over a flat box, or Radon's 7 points. It
+/// is split into its nodes and the sum of the integrand's values at them, so that a caller can
+/// evaluate the nodes of many boxes in one batch (the renderer does, a row of pixels at a time).
+/// integral() of the values at nodes() is what integrate_gauss_flat or integrate_radon returns,
+/// bit for bit: the same nodes in the same order, summed by the same functions.
+class FixedRule {
+ public:
+  /// integrate_gauss_flat's rule; throws std::invalid_argument for an order outside 1..8.
+  static FixedRule gauss_flat(Weight weight, const GaussParams& params);
+  /// integrate_radon's rule.
+  static FixedRule radon();
+
+  std::span<const Vec3> nodes() const { return {nodes_.data(), std::size_t(count_)}; }
+  /// The normalised integral from the values at nodes(), in their order: nodes().size() of them.
+  Rgb integral(const Rgb* values) const;
+
+ private:
+  bool radon_ = false;
+  detail::AxisView uv_{nullptr, nullptr, 0, 0.0};
+  int count_ = 0;
+  /// Gauss over a flat box has at most (2 x kMaxGaussOrder)^2 nodes (split at Bartlett's kink).
+  std::array<Vec3, 4 * kMaxGaussOrder * kMaxGaussOrder> nodes_;
+};
 
 }  // namespace solidfarm

@@ -144,6 +144,31 @@ const AxisRule& weighted_gauss3(Weight weight) {
   return tables().weighted3[int(weight)];
 }
 
+void product_sum(const AxisView& au, const AxisView& av, const AxisView& aw, int i0, int i1,
+                 const Rgb* c, Rgb& sum) {
+  for (int i = i0; i < i1; ++i) {
+    Rgb plane_sum;
+    for (int j = 0; j < av.count; ++j) {
+      Rgb line;
+      for (int k = 0; k < aw.count; ++k) line += *c++ * aw.a[k];
+      plane_sum += line * av.a[j];
+    }
+    sum += plane_sum * au.a[i];
+  }
+}
+
+Rgb product_normalised(const Rgb& sum, const AxisView& au, const AxisView& av,
+                       const AxisView& aw) {
+  return sum * (1.0 / (au.sum * av.sum * aw.sum));
+}
+
+Rgb radon_sum(const Rgb* colour) {
+  const RadonRule& rule = radon_rule();
+  Rgb sum;
+  for (int i = 0; i < kRadonPoints; ++i) sum += colour[i] * rule.weights[std::size_t(i)];
+  return sum;
+}
+
 GaussScratch& gauss_scratch() {
   thread_local GaussScratch scratch;
   return scratch;

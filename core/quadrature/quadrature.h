@@ -263,23 +263,38 @@ inline constexpr std::size_t kGaussBatch = 512;
 
 }  // namespace detail
 
+namespace detail {
+
+/// Radon's nodes and weights (integrate_radon's, and FixedRule's).
+struct RadonRule {
+  std::array<Vec3, kRadonPoints> nodes;
+  std::array<double, kRadonPoints> weights;
+};
+inline const RadonRule& radon_rule() {
+  static const RadonRule rule = [] {
+    const double a = std::sqrt(14.0 / 15.0), b = std::sqrt(3.0 / 5.0), c = std::sqrt(1.0 / 3.0);
+    return RadonRule{{Vec3{0.0, 0.0, 0.0}, Vec3{0.0, -a, 0.0}, Vec3{0.0, a, 0.0},
+                      Vec3{-b, -c, 0.0}, Vec3{b, -c, 0.0}, Vec3{-b, c, 0.0}, Vec3{b, c, 0.0}},
+                     {2.0 / 7.0, 5.0 / 63.0, 5.0 / 63.0, 5.0 / 36.0, 5.0 / 36.0, 5.0 / 36.0,
+                      5.0 / 36.0}};
+  }();
+  return rule;
+}
+/// The rule's sum over its nodes' values, in node order (out of line: see product_sum).
+Rgb radon_sum(const Rgb* colour);
+
+}  // namespace detail
+
 /// Radon's 7-point rule (Radon 1948; Stroud's C2 5-1) for the mean over the square [-1, 1]^2 at
 /// w = 0 with a constant weight: the centre (weight 2/7), (0, +-sqrt(14/15)) (5/63 each) and
 /// (+-sqrt(3/5), +-sqrt(1/3)) (5/36 each). Exact for every polynomial of degree 5 or less, as the
 /// 3 x 3 Gauss product is, with 7 nodes instead of 9 (tests/quadrature_test.cpp).
 template <class F>
 QuadratureResult integrate_radon(F&& f) {
-  static const double a = std::sqrt(14.0 / 15.0), b = std::sqrt(3.0 / 5.0),
-                      c = std::sqrt(1.0 / 3.0);
-  const Vec3 node[kRadonPoints] = {{0.0, 0.0, 0.0}, {0.0, -a, 0.0}, {0.0, a, 0.0}, {-b, -c, 0.0},
-                                   {b, -c, 0.0},    {-b, c, 0.0},   {b, c, 0.0}};
-  static constexpr double kWeight[kRadonPoints] = {2.0 / 7.0,  5.0 / 63.0, 5.0 / 63.0, 5.0 / 36.0,
-                                                   5.0 / 36.0, 5.0 / 36.0, 5.0 / 36.0};
+  const detail::RadonRule& rule = detail::radon_rule();
   Rgb colour[kRadonPoints];
-  f(std::span<const Vec3>(node, kRadonPoints), std::span<Rgb>(colour, kRadonPoints));
-  Rgb sum;
-  for (int i = 0; i < kRadonPoints; ++i) sum += colour[i] * kWeight[i];
-  return {sum, kRadonPoints, false};
+  f(std::span<const Vec3>(rule.nodes.data(), kRadonPoints), std::span<Rgb>(colour, kRadonPoints));
+  return {detail::radon_sum(colour), kRadonPoints, false};
 }
 
 template <class F>
@@ -301,10 +316,33 @@ struct AxisView {
   double sum;
 };
 
+/// The nodes of u-planes i0..i1-1 of the product of three axis rules, in the order (u, v, w),
+/// written to `out`; returns how many.
+inline std::size_t product_nodes(const AxisView& au, const AxisView& av, const AxisView& aw,
+                                 int i0, int i1, Vec3* out) {
+  std::size_t count = 0;
+  for (int i = i0; i < i1; ++i)
+    for (int j = 0; j < av.count; ++j)
+      for (int k = 0; k < aw.count; ++k) out[count++] = {au.t[i], av.t[j], aw.t[k]};
+  return count;
+}
+
+/// Adds to `sum` the weighted values `c` of u-planes i0..i1-1's nodes (product_nodes' order):
+/// lines along w, then planes along v, then the planes along u. Out of line on purpose, as are
+/// product_normalised and radon_sum: the compiler fuses multiplies and adds (FMA) as the context
+/// of each inlined copy lets it, and one copy for every caller is what makes the rules that share
+/// these sums (Gauss, the composite rule, FixedRule) agree bit for bit.
+void product_sum(const AxisView& au, const AxisView& av, const AxisView& aw, int i0, int i1,
+                 const Rgb* c, Rgb& sum);
+
+/// The product rule's sum normalised by the weights' own integral.
+Rgb product_normalised(const Rgb& sum, const AxisView& au, const AxisView& av,
+                       const AxisView& aw);
+
 /// The normalised weighted integral over [-1, 1]^3 by the product of three axis rules. Nodes go
 /// to the integrand in batches of whole (u) planes; the sum runs in node order (u, v, w). Gauss
-/// (three equal axes) and the composite rule (core/quadrature/composite.h) share it, so one
-/// panel of the composite rule is Gauss bit for bit.
+/// (three equal axes), the composite rule (core/quadrature/composite.h) and FixedRule share it,
+/// so one panel of the composite rule is Gauss bit for bit.
 template <class F>
 QuadratureResult integrate_product(F&& f, const AxisView& au, const AxisView& av,
                                    const AxisView& aw) {
@@ -318,25 +356,13 @@ QuadratureResult integrate_product(F&& f, const AxisView& au, const AxisView& av
   long evaluations = 0;
   for (int i0 = 0; i0 < au.count; i0 += planes_per_call) {
     const int i1 = std::min(au.count, i0 + planes_per_call);
-    std::size_t count = 0;
-    for (int i = i0; i < i1; ++i)
-      for (int j = 0; j < av.count; ++j)
-        for (int k = 0; k < aw.count; ++k) scratch.nodes[count++] = {au.t[i], av.t[j], aw.t[k]};
+    const std::size_t count = product_nodes(au, av, aw, i0, i1, scratch.nodes.data());
     f(std::span<const Vec3>(scratch.nodes.data(), count),
       std::span<Rgb>(scratch.colours.data(), count));
     evaluations += long(count);
-    const Rgb* c = scratch.colours.data();
-    for (int i = i0; i < i1; ++i) {
-      Rgb plane_sum;
-      for (int j = 0; j < av.count; ++j) {
-        Rgb line;
-        for (int k = 0; k < aw.count; ++k) line += *c++ * aw.a[k];
-        plane_sum += line * av.a[j];
-      }
-      sum += plane_sum * au.a[i];
-    }
+    product_sum(au, av, aw, i0, i1, scratch.colours.data(), sum);
   }
-  return {sum * (1.0 / (au.sum * av.sum * aw.sum)), evaluations, false};
+  return {product_normalised(sum, au, av, aw), evaluations, false};
 }
 
 }  // namespace detail

@@ -41,6 +41,14 @@ void TileBuffer::blit(const TileBuffer& tile) {
   }
 }
 
+bool same_floats(const std::vector<float>& a, const std::vector<float>& b) {
+  return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(float)) == 0;
+}
+
+bool same_bits(const TileBuffer& a, const TileBuffer& b) {
+  return a.rect == b.rect && same_floats(a.rgb, b.rgb) && a.evals == b.evals && a.flags == b.flags;
+}
+
 void set_rendering_fp_state() {
   _MM_SET_FLUSH_ZERO_MODE(_MM_FLUSH_ZERO_ON);
   _MM_SET_DENORMALS_ZERO_MODE(_MM_DENORMALS_ZERO_ON);
@@ -135,8 +143,9 @@ struct Renderer::Impl {
     return soup;
   }
 
-  Rgb shade(const Hit& hit, const Rgb& colour) const {
-    const double diffuse = std::max(0.0, dot(hit.normal, to_light));
+  Rgb shade(const Hit& hit, const Rgb& colour) const { return shade(hit.normal, colour); }
+  Rgb shade(const Vec3& normal, const Rgb& colour) const {
+    const double diffuse = std::max(0.0, dot(normal, to_light));
     return colour * (job.light.ambient + (1.0 - job.light.ambient) * diffuse);
   }
 
@@ -164,14 +173,90 @@ struct Renderer::Impl {
     return factor[std::size_t(weight)];
   }
 
-  Filtered filter(const VariantParams& variant, const Camera& camera, const Ray& ray,
-                  const Hit& hit, const Vec3& dx, const Vec3& dy) const {
+  /// The pixels whose integral is a FixedRule, gathered by filter() (Batching::rows) over a
+  /// task's rows: their nodes go to each texture in one call (flush), which finishes and stores
+  /// them. One per render task.
+  struct RowBatch {
+    const FixedRule* rule = nullptr;
+    struct Pending {
+      std::size_t texture, first;  ///< the texture and the pixel's first node in its values
+      Vec3 normal;                 ///< the hit's, for shading
+      std::uint8_t flags;
+      float* rgb;
+      std::uint32_t* evals;
+      std::uint8_t* pixel_flags;
+    };
+    std::vector<Pending> pending;
+    std::vector<std::vector<NodeFrame>> frames;  ///< per texture, in the order of `pending`
+    std::vector<Rgb> values;
+  };
+
+  /// A task's gathered nodes are evaluated at the end of the first row that brings them to this
+  /// many (and at the task's end): a few of the texture's 64-point chunks.
+  static constexpr std::size_t kRowBatchNodes = 256;
+
+  /// Whether filter() integrates this box by a FixedRule: its branches for Radon's rule and for
+  /// Gauss over a flat pixel kernel, in the same order.
+  static bool fixed_rule_box(const VariantParams& variant, const Box& box) {
+    return variant.mode == Mode::gauss &&
+           (variant.gauss.cubature == GaussCubature::radon ||
+            (variant.kernel == KernelKind::pixel && box.half_w == 0.0));
+  }
+
+  /// The variant's FixedRule, if filter() can use one at all (fixed_rule_box decides per pixel).
+  static std::optional<FixedRule> fixed_rule(const VariantParams& variant) {
+    if (variant.mode != Mode::gauss) return std::nullopt;
+    if (variant.gauss.cubature == GaussCubature::radon) return FixedRule::radon();
+    if (variant.kernel == KernelKind::pixel) return FixedRule::gauss_flat(variant.weight, variant.gauss);
+    return std::nullopt;
+  }
+
+  /// The finished colours of a row's gathered pixels: each texture's nodes in one batch, then
+  /// each pixel's integral, shaded and stored, in the order they were gathered.
+  void flush(RowBatch& batch) const {
+    if (batch.pending.empty()) return;
+    const std::span<const Vec3> nodes = batch.rule->nodes();
+    std::vector<std::size_t> start(batch.frames.size(), 0);
+    std::size_t total = 0;
+    for (std::size_t t = 0; t < batch.frames.size(); ++t) {
+      start[t] = total;
+      total += batch.frames[t].size() * nodes.size();
+    }
+    batch.values.resize(total);
+    for (std::size_t t = 0; t < batch.frames.size(); ++t) {
+      if (batch.frames[t].empty()) continue;
+      textures[t].eval(batch.frames[t], nodes,
+                       std::span<Rgb>(batch.values.data() + start[t],
+                                      batch.frames[t].size() * nodes.size()));
+      batch.frames[t].clear();
+    }
+    for (const RowBatch::Pending& p : batch.pending) {
+      const Rgb colour = batch.rule->integral(batch.values.data() + start[p.texture] + p.first);
+      store(shade(p.normal, colour), long(nodes.size()), p.flags, p.rgb, *p.evals, *p.pixel_flags);
+    }
+    batch.pending.clear();
+  }
+
+  /// A kernel box in a body's texture space: a rigid map, so the normalised integral is the same.
+  static NodeFrame object_frame(const Body& body, const Box& box) {
+    return {body.to_object(box.center), body.rotation.apply_inverse(box.u) * box.half_u,
+            body.rotation.apply_inverse(box.v) * box.half_v,
+            body.rotation.apply_inverse(box.w) * box.half_w};
+  }
+
+  // With `batch`, a pixel whose integral is the batch's FixedRule is gathered into it, to be
+  // finished by flush(), and filter() returns nothing; any other pixel is finished here.
+  std::optional<Filtered> filter(const VariantParams& variant, const Camera& camera,
+                                 const Ray& ray, const Hit& hit, const Vec3& dx, const Vec3& dy,
+                                 RowBatch* batch = nullptr, float* rgb = nullptr,
+                                 std::uint32_t* evals = nullptr,
+                                 std::uint8_t* pixel_flags = nullptr) const {
     const Body& body = scene->bodies()[hit.body];
-    if (body.texture < 0) return {body.colour, 0, 0};
+    if (body.texture < 0) return Filtered{body.colour, 0, 0};
     const Texture& texture = textures[body.texture];
     const Vec3 p_object = body.to_object(hit.point);
     if (variant.mode == Mode::point || variant.mode == Mode::supersample)
-      return {texture.eval(p_object), 1, 0};
+      return Filtered{texture.eval(p_object), 1, 0};
 
     const Footprint f = footprint(camera, ray, hit);
     const Box box = kernel_box(variant, f, dx, dy);
@@ -180,15 +265,20 @@ struct Renderer::Impl {
       // The footprint's width on the surface, from the same pixel cone (docs/kernels.md).
       ClampParams clamp = variant.clamp;
       clamp.width = clamp_width(box);
-      return {texture.eval_clamped(p_object, clamp, slice_octave_means[std::size_t(hit.body)]), 1,
-              bounded};
+      return Filtered{
+          texture.eval_clamped(p_object, clamp, slice_octave_means[std::size_t(hit.body)]), 1,
+          bounded};
     }
 
-    // The box in the texture's object space (a rigid map, so the normalised integral is the same).
-    const Vec3 c = body.to_object(box.center);
-    const Vec3 u = body.rotation.apply_inverse(box.u) * box.half_u;
-    const Vec3 v = body.rotation.apply_inverse(box.v) * box.half_v;
-    const Vec3 w = body.rotation.apply_inverse(box.w) * box.half_w;
+    const NodeFrame frame = object_frame(body, box);
+    if (batch != nullptr && fixed_rule_box(variant, box)) {
+      const std::size_t t = std::size_t(body.texture);
+      batch->pending.push_back({t, batch->frames[t].size() * batch->rule->nodes().size(),
+                                hit.normal, bounded, rgb, evals, pixel_flags});
+      batch->frames[t].push_back(frame);
+      return std::nullopt;
+    }
+    const Vec3 &c = frame.origin, &u = frame.a, &v = frame.b, &w = frame.c;
     auto integrand = [&](std::span<const Vec3> uvw, std::span<Rgb> out) {
       texture.eval(c, u, v, w, uvw, out);
     };
@@ -243,9 +333,9 @@ struct Renderer::Impl {
         result = integrate_cubature(integrand, variant.weight, params, lengths, panels);
       }
     }
-    return {result.value, result.evaluations,
-            std::uint8_t(bounded | (result.unresolved ? kUnresolved : 0) |
-                         (result.coarse ? kCoarseNodes : 0))};
+    return Filtered{result.value, result.evaluations,
+                    std::uint8_t(bounded | (result.unresolved ? kUnresolved : 0) |
+                                 (result.coarse ? kCoarseNodes : 0))};
   }
 
   /// What one pixel's supersamples need, reused from pixel to pixel by a task (its thread).
@@ -329,9 +419,10 @@ struct Renderer::Impl {
 
   // One ray a pixel, through its centre (x, y), already cast; with `edges`, a pixel whose square
   // leaves the surface the centre hit is supersampled instead (docs/kernels.md, "Edges").
+  // With `batch`, a pixel integrated by its FixedRule is finished by flush() (filter()).
   void pixel_at(const VariantParams& variant, const Camera& camera, int x, int y, const Ray& ray,
-                const Hit& hit, SampleScratch& scratch, float* rgb, std::uint32_t& evals,
-                std::uint8_t& flags) const {
+                const Hit& hit, SampleScratch& scratch, RowBatch* batch, float* rgb,
+                std::uint32_t& evals, std::uint8_t& flags) const {
     if (!hit.valid) {
       store(job.light.background, 0, 0, rgb, evals, flags);
       return;
@@ -347,8 +438,9 @@ struct Renderer::Impl {
                   kEdgeSampled);
       return;
     }
-    const Filtered f = filter(variant, camera, ray, hit, dx, dy);
-    store(shade(hit, f.colour), f.evaluations, f.flags, rgb, evals, flags);
+    const std::optional<Filtered> f =
+        filter(variant, camera, ray, hit, dx, dy, batch, rgb, &evals, &flags);
+    if (f) store(shade(hit, f->colour), f->evaluations, f->flags, rgb, evals, flags);
   }
 
   static void store(const Rgb& colour, long evaluations, std::uint8_t pixel_flags, float* rgb,
@@ -377,7 +469,8 @@ const Job& Renderer::job() const {
   return impl_->job;
 }
 
-TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect) const {
+TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect,
+                            Batching batching) const {
   const auto start = std::chrono::steady_clock::now();
   TileBuffer tile(rect);
   const Camera camera(variant.camera.value_or(impl_->job.camera), impl_->job.width,
@@ -392,6 +485,10 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect) cons
   // (Scene::intersect8), so every pixel meets Embree in the same packet every time. The tasks
   // split the rect's rows and its packets, so only a tile's edge casts rays outside it.
   const int first_packet = rect.x0 / 8, end_packet = (rect.x1 + 7) / 8;
+  // The pixels of a FixedRule go to the texture a few rows at a time (Impl::RowBatch): the same
+  // bits as one pixel at a time, with the fixed cost of a texture call spread over many nodes.
+  const std::optional<FixedRule> rule =
+      batching == Batching::rows ? Impl::fixed_rule(variant) : std::nullopt;
   tbb::parallel_for(
       tbb::blocked_range2d<int>(rect.y0, rect.y1, 4, first_packet, end_packet, 1),
       [&](const tbb::blocked_range2d<int>& r) {
@@ -400,6 +497,13 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect) cons
         // One packet's rays and hits, reused: intersect8 writes every active lane's hit.
         RayPacket rays;
         HitPacket hits;
+        Impl::RowBatch row_batch;
+        Impl::RowBatch* batch = nullptr;
+        if (rule) {
+          row_batch.rule = &*rule;
+          row_batch.frames.resize(impl_->textures.size());
+          batch = &row_batch;
+        }
         for (int y = r.rows().begin(); y < r.rows().end(); ++y) {
           for (int packet = r.cols().begin(); packet < r.cols().end(); ++packet) {
             const int base = 8 * packet;
@@ -417,10 +521,14 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect) cons
             for (int x = x0; x < x1; ++x) {
               const std::size_t i = index(x, y);
               impl_->pixel_at(variant, camera, x, y, rays.ray(x - base), hits.hit(x - base),
-                              scratch, &tile.rgb[3 * i], tile.evals[i], tile.flags[i]);
+                              scratch, batch, &tile.rgb[3 * i], tile.evals[i], tile.flags[i]);
             }
           }
+          // Each flush spends at least a texture chunk's nodes where the task has them.
+          if (batch && batch->pending.size() * rule->nodes().size() >= Impl::kRowBatchNodes)
+            impl_->flush(*batch);
         }
+        if (batch) impl_->flush(*batch);
       });
   tile.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   return tile;

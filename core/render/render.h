@@ -65,6 +65,11 @@ void set_rendering_fp_state();
 double supersample_jitter(std::uint64_t x, std::uint64_t y, std::uint64_t k);
 
 /// A job's scene, built once (Embree), ready to render any variant's pixels on any thread.
+/// True when the two hold the same floats bit for bit (+0 is not -0), which == does not tell.
+bool same_floats(const std::vector<float>& a, const std::vector<float>& b);
+/// True when the two tiles cover the same rectangle with the same bits: RGB, counts and flags.
+bool same_bits(const TileBuffer& a, const TileBuffer& b);
+
 class Renderer {
  public:
   explicit Renderer(const Job& job);
@@ -72,8 +77,18 @@ class Renderer {
   Renderer(const Renderer&) = delete;
   Renderer& operator=(const Renderer&) = delete;
 
+  /// How the one-ray modes hand a row's nodes to the texture (render's last argument).
+  enum class Batching {
+    /// A row's pixels whose integral is a FixedRule (Gauss over a flat pixel kernel, Radon's
+    /// rule) send their nodes to each texture in one call: the default, and the fast way.
+    rows,
+    /// Every pixel's nodes in a call of their own, as filter() integrates any other pixel: the
+    /// same bits, slower; for the tests and benchmarks that prove the two the same.
+    pixels,
+  };
   /// Renders `rect` of `variant` with TBB on the calling arena's threads.
-  TileBuffer render(const VariantParams& variant, const Rect& rect) const;
+  TileBuffer render(const VariantParams& variant, const Rect& rect,
+                    Batching batching = Batching::rows) const;
   const Job& job() const;
 
  private:

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <array>
+#include <cassert>
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
@@ -421,11 +422,38 @@ void Texture::eval(std::span<const Vec3> points, std::span<Rgb> out) const {
   eval_batch(params_, points.size(), [&](std::size_t i) { return points[i]; }, out.data());
 }
 
+namespace {
+// A node of a frame, formed as written: both frame evals below go through it, so the points (and
+// so the colours) of the two are the same bits.
+inline Vec3 frame_point(const Vec3& origin, const Vec3& a, const Vec3& b, const Vec3& c,
+                        const Vec3& uvw) {
+  return origin + a * uvw.x + b * uvw.y + c * uvw.z;
+}
+}  // namespace
+
 void Texture::eval(const Vec3& origin, const Vec3& a, const Vec3& b, const Vec3& c,
                    std::span<const Vec3> uvw, std::span<Rgb> out) const {
   eval_batch(
-      params_, uvw.size(),
-      [&](std::size_t i) { return origin + a * uvw[i].x + b * uvw[i].y + c * uvw[i].z; },
+      params_, uvw.size(), [&](std::size_t i) { return frame_point(origin, a, b, c, uvw[i]); },
+      out.data());
+}
+
+void Texture::eval(std::span<const NodeFrame> frames, std::span<const Vec3> uvw,
+                   std::span<Rgb> out) const {
+  // eval_batch asks for the points in order, 0, 1, 2, ...: walk the frames and their nodes
+  // alongside instead of dividing each index by the node count.
+  const std::size_t n = uvw.size();
+  std::size_t frame = 0, node = 0;
+  eval_batch(
+      params_, frames.size() * n,
+      [&](std::size_t i) {
+        assert(i == frame * n + node);
+        (void)i;
+        const NodeFrame& f = frames[frame];
+        const Vec3 p = frame_point(f.origin, f.a, f.b, f.c, uvw[node]);
+        if (++node == n) node = 0, ++frame;
+        return p;
+      },
       out.data());
 }
 

@@ -77,6 +77,12 @@ struct MeanEstimate {
   Rgb standard_error;
 };
 
+/// A frame of quadrature nodes in the texture's object space: node (x, y, z) is the point
+/// origin + a x + b y + c z (a kernel box's centre and half axes).
+struct NodeFrame {
+  Vec3 origin, a, b, c;
+};
+
 /// A texture ready to evaluate. Immutable after construction, so any thread may use it.
 class Texture {
  public:
@@ -92,6 +98,11 @@ class Texture {
   /// written, as it is read (no array of points in between). uvw.size() == out.size().
   void eval(const Vec3& origin, const Vec3& a, const Vec3& b, const Vec3& c,
             std::span<const Vec3> uvw, std::span<Rgb> out) const;
+  /// The same nodes `uvw` in many frames in one call: out[f * uvw.size() + i] is what the frame
+  /// eval above gives for frames[f] at uvw[i], bit for bit (a point's bits never depend on its
+  /// batch). out.size() == frames.size() * uvw.size().
+  void eval(std::span<const NodeFrame> frames, std::span<const Vec3> uvw,
+            std::span<Rgb> out) const;
   /// The texture with its octave sum clamped to the footprint width (the `clamp` mode).
   /// `octave_means`: the mean of each octave's |noise| where the pixels are (slice_octave_means),
   /// in the order the texture sums its octaves, for the `mean` compensation (and `scale`'s fallback);
