@@ -614,6 +614,51 @@ BENCHMARK_CAPTURE(supersample, old_16x16, 16, true)
     ->UseManualTime()
     ->Iterations(1);
 
+// A Gauss frame of figure 8 with its pixels' nodes gathered a few rows at a time into each texture
+// call (the renderer's default) and one pixel at a time (Renderer::Batching::pixels), the two in
+// alternating order every iteration: each one's CPU (the process's, both render threads) and
+// `rows_vs_pixels`. The run stops with an error if the two images' bits differ.
+void gathered_rows(benchmark::State& state, const std::string& variant_name) {
+  const Job& job = figure8();
+  const VariantParams* variant = find_variant(state, job, variant_name);
+  if (!variant) return;
+  const Rect all{0, 0, job.width, job.height};
+  double rows_cpu = 0.0, pixels_cpu = 0.0;
+  bool odd = false;
+  for (auto _ : state) {
+    TileBuffer rows(all), pixels(all);
+    auto render = [&](Renderer::Batching how, TileBuffer& out, double& cpu) {
+      const double t0 = process_seconds();
+      out = renderer().render(*variant, all, how);
+      cpu += process_seconds() - t0;
+    };
+    const auto start = std::chrono::steady_clock::now();
+    if (odd) render(Renderer::Batching::pixels, pixels, pixels_cpu);
+    render(Renderer::Batching::rows, rows, rows_cpu);
+    if (!odd) render(Renderer::Batching::pixels, pixels, pixels_cpu);
+    state.SetIterationTime(
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
+    odd = !odd;
+    if (!same_bits(rows, pixels)) {
+      state.SkipWithError("the frame's bits depend on how its nodes are batched");
+      break;
+    }
+  }
+  const double n = double(state.iterations());
+  state.counters["rows_cpu_ms"] = rows_cpu / n * 1e3;
+  state.counters["pixels_cpu_ms"] = pixels_cpu / n * 1e3;
+  state.counters["rows_vs_pixels"] = rows_cpu / pixels_cpu;
+}
+BENCHMARK_CAPTURE(gathered_rows, gauss3_box, std::string("gauss-box-s1"))
+    ->Unit(benchmark::kMillisecond)
+    ->UseManualTime();
+BENCHMARK_CAPTURE(gathered_rows, gauss3_bartlett, std::string("gauss-bartlett-s1"))
+    ->Unit(benchmark::kMillisecond)
+    ->UseManualTime();
+BENCHMARK_CAPTURE(gathered_rows, gauss3_volume, std::string("gauss-volume-d0.1"))
+    ->Unit(benchmark::kMillisecond)
+    ->UseManualTime();
+
 BENCHMARK_CAPTURE(frame, point, std::string("point-box-s1"), std::size_t{1})
     ->Unit(benchmark::kMillisecond)
     ->UseManualTime();

@@ -503,8 +503,9 @@ TEST(Cubature, PaperStartSeesAWavelengthOnlyWithTwoNodesToIt) {
 namespace solidfarm {
 namespace {
 
-// A FixedRule is integrate_gauss_flat or integrate_radon split in two (the renderer evaluates many
-// pixels' nodes at once): the same nodes in the same order, and the same integral bit for bit.
+// A FixedRule is integrate_gauss, integrate_gauss_flat or integrate_radon split in two (the
+// renderer evaluates many pixels' nodes at once): the same nodes in the same order, and the same
+// integral bit for bit.
 TEST(Quadrature, AFixedRuleIsItsIntegratorBitForBit) {
   auto f = [](const Vec3& p) {
     return Rgb{std::sin(3.1 * p.x + 0.7) * std::cos(2.3 * p.y), 0.4 + p.x * p.y * p.y,
@@ -533,7 +534,10 @@ TEST(Quadrature, AFixedRuleIsItsIntegratorBitForBit) {
       for (const bool split : {false, true}) {
         const GaussParams params{order, split};
         check(FixedRule::gauss_flat(weight, params),
-              [&](auto&& g) { return integrate_gauss_flat(g, weight, params); }, "gauss");
+              [&](auto&& g) { return integrate_gauss_flat(g, weight, params); }, "gauss flat");
+        // Up to (2 x 8)^3 = 4096 nodes, which integrate_gauss hands over in several calls.
+        check(FixedRule::gauss(weight, params),
+              [&](auto&& g) { return integrate_gauss(g, weight, params); }, "gauss");
       }
     }
   }

@@ -152,10 +152,11 @@ TEST(Render, TilesAreBitIdenticalHoweverSplitOrThreaded) {
   }
 }
 
-// The flat pixel kernel's Gauss and Radon's rule gather a task's nodes into one texture call
-// (Renderer::Batching::rows, the default): every bit must be what the pixel-by-pixel path gives,
-// with the textures of three bodies interleaved along a row, edge pixels supersampled between
-// gathered ones, a kernel with depth flat only on the plane, and tiles cut through packets.
+// Gauss variants gather a task's nodes into one texture call a rule (Renderer::Batching::rows,
+// the default): every bit must be what the pixel-by-pixel path gives, with the textures of three
+// bodies interleaved along a row, edge pixels supersampled between gathered ones, a pixel kernel
+// with depth flat only on the plane (two rules in one frame), K_surf split at the kink (more
+// nodes than integrate_gauss hands over at once), and tiles cut through packets.
 TEST(Render, GatheredRowsAreBitIdenticalToOnePixelAtATime) {
   std::string text = kSmallJob;
   text += R"(
@@ -185,6 +186,13 @@ depth = 0.2
 order = 2
 
 [[variant]]
+name = "gauss-4-split"
+mode = "gauss"
+weight = "bartlett"
+split_kink = true
+order = 4
+
+[[variant]]
 name = "pixel-radon-edges-2"
 mode = "gauss"
 kernel = "pixel"
@@ -201,9 +209,9 @@ edges = 2
       const TileBuffer pixels = renderer.render(v, r, Renderer::Batching::pixels);
       EXPECT_TRUE(same_bits(rows, pixels)) << v.name;
     }
-    gathered += v.mode == Mode::gauss && v.kernel == KernelKind::pixel;
+    gathered += v.mode == Mode::gauss;
   }
-  EXPECT_EQ(gathered, 5);  // the small job's own pixel-gauss and the four above
+  EXPECT_EQ(gathered, 8);  // the small job's gauss, ray and pixel-gauss, and the five above
 }
 
 TEST(Render, EveryPixelIsFiniteAndEvaluationsMatchTheMode) {

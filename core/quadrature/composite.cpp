@@ -125,31 +125,38 @@ Panels3 octave_panels(const std::array<double, 3>& extent, double frequency,
   return p;
 }
 
-FixedRule FixedRule::gauss_flat(Weight weight, const GaussParams& params) {
+FixedRule FixedRule::product(Weight weight, const GaussParams& params, bool flat) {
   const detail::AxisRule& g = detail::gauss_axis(weight, params);
   FixedRule rule;
-  rule.uv_ = {g.t.data(), g.a.data(), g.count, g.sum};
-  rule.count_ = int(detail::product_nodes(rule.uv_, rule.uv_, detail::kFlatAxis, 0, g.count,
-                                          rule.nodes_.data()));
+  rule.u_ = rule.v_ = rule.w_ = {g.t.data(), g.a.data(), g.count, g.sum};
+  if (flat) rule.w_ = detail::kFlatAxis;
+  rule.nodes_.resize(std::size_t(rule.u_.count) * std::size_t(rule.v_.count) *
+                     std::size_t(rule.w_.count));
+  detail::product_nodes(rule.u_, rule.v_, rule.w_, 0, rule.u_.count, rule.nodes_.data());
   return rule;
+}
+
+FixedRule FixedRule::gauss(Weight weight, const GaussParams& params) {
+  return product(weight, params, false);
+}
+
+FixedRule FixedRule::gauss_flat(Weight weight, const GaussParams& params) {
+  return product(weight, params, true);
 }
 
 FixedRule FixedRule::radon() {
   const detail::RadonRule& radon = detail::radon_rule();
   FixedRule rule;
   rule.radon_ = true;
-  rule.count_ = kRadonPoints;
-  std::copy(radon.nodes.begin(), radon.nodes.end(), rule.nodes_.begin());
+  rule.nodes_.assign(radon.nodes.begin(), radon.nodes.end());
   return rule;
 }
 
 Rgb FixedRule::integral(const Rgb* values) const {
   if (radon_) return detail::radon_sum(values);
-  // integrate_product's one batch: kGaussBatch holds every u-plane of a flat box.
-  static_assert(detail::kGaussBatch >= 4 * kMaxGaussOrder * kMaxGaussOrder);
   Rgb sum;
-  detail::product_sum(uv_, uv_, detail::kFlatAxis, 0, uv_.count, values, sum);
-  return detail::product_normalised(sum, uv_, uv_, detail::kFlatAxis);
+  detail::product_sum(u_, v_, w_, 0, u_.count, values, sum);
+  return detail::product_normalised(sum, u_, v_, w_);
 }
 
 }  // namespace solidfarm

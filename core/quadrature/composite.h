@@ -105,28 +105,34 @@ QuadratureResult integrate_gauss_flat(F&& f, Weight weight, const GaussParams& p
   return detail::integrate_product(f, uv, uv, detail::kFlatAxis);
 }
 
-/// A rule whose nodes are the same for every box: Gauss over a flat box, or Radon's 7 points. It
-/// is split into its nodes and the sum of the integrand's values at them, so that a caller can
-/// evaluate the nodes of many boxes in one batch (the renderer does, a row of pixels at a time).
-/// integral() of the values at nodes() is what integrate_gauss_flat or integrate_radon returns,
-/// bit for bit: the same nodes in the same order, summed by the same functions.
+/// A rule whose nodes are the same for every box: Gauss (integrate_gauss), Gauss over a flat box
+/// (integrate_gauss_flat) or Radon's 7 points (integrate_radon). It is split into its nodes and
+/// the sum of the integrand's values at them, so that a caller can evaluate the nodes of many
+/// boxes in one batch (the renderer does, a few rows of pixels at a time). integral() of the
+/// values at nodes() is what its integrator returns, bit for bit: the same nodes in the same order,
+/// summed by the same out-of-line functions (detail::product_sum, detail::radon_sum), in one pass
+/// where the integrator may take several batches of u-planes (the sum runs in the same order).
 class FixedRule {
  public:
-  /// integrate_gauss_flat's rule; throws std::invalid_argument for an order outside 1..8.
+  /// integrate_gauss's rule (order^3 nodes, (2 order)^3 split); throws std::invalid_argument for
+  /// an order outside 1..8.
+  static FixedRule gauss(Weight weight, const GaussParams& params);
+  /// integrate_gauss_flat's rule; throws as gauss() does.
   static FixedRule gauss_flat(Weight weight, const GaussParams& params);
   /// integrate_radon's rule.
   static FixedRule radon();
 
-  std::span<const Vec3> nodes() const { return {nodes_.data(), std::size_t(count_)}; }
+  std::span<const Vec3> nodes() const { return nodes_; }
   /// The normalised integral from the values at nodes(), in their order: nodes().size() of them.
   Rgb integral(const Rgb* values) const;
 
  private:
+  /// The Gauss axis on u and v, and on w too unless `flat` (one node at 0).
+  static FixedRule product(Weight weight, const GaussParams& params, bool flat);
+
   bool radon_ = false;
-  detail::AxisView uv_{nullptr, nullptr, 0, 0.0};
-  int count_ = 0;
-  /// Gauss over a flat box has at most (2 x kMaxGaussOrder)^2 nodes (split at Bartlett's kink).
-  std::array<Vec3, 4 * kMaxGaussOrder * kMaxGaussOrder> nodes_;
+  detail::AxisView u_{nullptr, nullptr, 0, 0.0}, v_ = u_, w_ = u_;
+  std::vector<Vec3> nodes_;
 };
 
 }  // namespace solidfarm

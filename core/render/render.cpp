@@ -173,68 +173,84 @@ struct Renderer::Impl {
     return factor[std::size_t(weight)];
   }
 
-  /// The pixels whose integral is a FixedRule, gathered by filter() (Batching::rows) over a
-  /// task's rows: their nodes go to each texture in one call (flush), which finishes and stores
-  /// them. One per render task.
+  /// The pixels of a Gauss variant, gathered by filter() (Batching::rows) over a task's rows:
+  /// their nodes go to each texture in one call a rule (flush), which finishes and stores them.
+  /// One per render task.
   struct RowBatch {
-    const FixedRule* rule = nullptr;
+    const std::vector<FixedRule>* rules = nullptr;  ///< fixed_rules(variant)
+    std::size_t textures = 0;
     struct Pending {
-      std::size_t texture, first;  ///< the texture and the pixel's first node in its values
-      Vec3 normal;                 ///< the hit's, for shading
+      std::size_t group, first;  ///< its rule and texture (group_of), its first node's value
+      Vec3 normal;               ///< the hit's, for shading
       std::uint8_t flags;
       float* rgb;
       std::uint32_t* evals;
       std::uint8_t* pixel_flags;
     };
     std::vector<Pending> pending;
-    std::vector<std::vector<NodeFrame>> frames;  ///< per texture, in the order of `pending`
+    std::size_t nodes = 0;                       ///< the pending pixels' nodes
+    std::vector<std::vector<NodeFrame>> frames;  ///< per group, in the order of `pending`
+    std::vector<std::size_t> start;              ///< per group, its first value in `values`
     std::vector<Rgb> values;
+
+    std::size_t group_of(std::size_t rule, std::size_t texture) const {
+      return rule * textures + texture;
+    }
   };
 
-  /// A task's gathered nodes are evaluated at the end of the first row that brings them to this
-  /// many (and at the task's end): a few of the texture's 64-point chunks.
+  /// A task's gathered nodes are evaluated after the first packet of pixels that brings them to
+  /// this many (and at the task's end): a few of the texture's 64-point chunks, and never more
+  /// than a packet's pixels past it.
   static constexpr std::size_t kRowBatchNodes = 256;
 
-  /// Whether filter() integrates this box by a FixedRule: its branches for Radon's rule and for
-  /// Gauss over a flat pixel kernel, in the same order.
-  static bool fixed_rule_box(const VariantParams& variant, const Box& box) {
-    return variant.mode == Mode::gauss &&
-           (variant.gauss.cubature == GaussCubature::radon ||
-            (variant.kernel == KernelKind::pixel && box.half_w == 0.0));
+  /// The rules of a Gauss variant's pixels, one for each of filter()'s Gauss branches it can
+  /// take: Radon's; Gauss over a flat pixel kernel, then the full product for a pixel kernel with
+  /// depth (flat where the body has no inside, as on a plane); the full product for the others.
+  /// Empty for every other mode.
+  static std::vector<FixedRule> fixed_rules(const VariantParams& variant) {
+    if (variant.mode != Mode::gauss) return {};
+    if (variant.gauss.cubature == GaussCubature::radon) return {FixedRule::radon()};
+    if (variant.kernel == KernelKind::pixel)
+      return {FixedRule::gauss_flat(variant.weight, variant.gauss),
+              FixedRule::gauss(variant.weight, variant.gauss)};
+    return {FixedRule::gauss(variant.weight, variant.gauss)};
   }
 
-  /// The variant's FixedRule, if filter() can use one at all (fixed_rule_box decides per pixel).
-  static std::optional<FixedRule> fixed_rule(const VariantParams& variant) {
-    if (variant.mode != Mode::gauss) return std::nullopt;
-    if (variant.gauss.cubature == GaussCubature::radon) return FixedRule::radon();
-    if (variant.kernel == KernelKind::pixel) return FixedRule::gauss_flat(variant.weight, variant.gauss);
-    return std::nullopt;
+  /// Which of fixed_rules(variant) filter() integrates this box by: its branches for Gauss in
+  /// their order (Radon's rule, a flat pixel kernel, the product rule).
+  static std::size_t fixed_rule_of(const VariantParams& variant, const Box& box) {
+    if (variant.gauss.cubature == GaussCubature::radon) return 0;
+    if (variant.kernel == KernelKind::pixel) return box.half_w == 0.0 ? 0 : 1;
+    return 0;
   }
 
-  /// The finished colours of a row's gathered pixels: each texture's nodes in one batch, then
-  /// each pixel's integral, shaded and stored, in the order they were gathered.
+  /// The finished colours of the gathered pixels: each group's nodes in one call to its
+  /// texture, then each pixel's integral, shaded and stored, in the order they were gathered.
   void flush(RowBatch& batch) const {
     if (batch.pending.empty()) return;
-    const std::span<const Vec3> nodes = batch.rule->nodes();
-    std::vector<std::size_t> start(batch.frames.size(), 0);
+    const std::vector<FixedRule>& rules = *batch.rules;
     std::size_t total = 0;
-    for (std::size_t t = 0; t < batch.frames.size(); ++t) {
-      start[t] = total;
-      total += batch.frames[t].size() * nodes.size();
+    for (std::size_t g = 0; g < batch.frames.size(); ++g) {
+      batch.start[g] = total;
+      total += batch.frames[g].size() * rules[g / batch.textures].nodes().size();
     }
     batch.values.resize(total);
-    for (std::size_t t = 0; t < batch.frames.size(); ++t) {
-      if (batch.frames[t].empty()) continue;
-      textures[t].eval(batch.frames[t], nodes,
-                       std::span<Rgb>(batch.values.data() + start[t],
-                                      batch.frames[t].size() * nodes.size()));
-      batch.frames[t].clear();
+    for (std::size_t g = 0; g < batch.frames.size(); ++g) {
+      if (batch.frames[g].empty()) continue;
+      const std::span<const Vec3> nodes = rules[g / batch.textures].nodes();
+      textures[g % batch.textures].eval(
+          batch.frames[g], nodes,
+          std::span<Rgb>(batch.values.data() + batch.start[g], batch.frames[g].size() * nodes.size()));
+      batch.frames[g].clear();
     }
     for (const RowBatch::Pending& p : batch.pending) {
-      const Rgb colour = batch.rule->integral(batch.values.data() + start[p.texture] + p.first);
-      store(shade(p.normal, colour), long(nodes.size()), p.flags, p.rgb, *p.evals, *p.pixel_flags);
+      const FixedRule& rule = rules[p.group / batch.textures];
+      const Rgb colour = rule.integral(batch.values.data() + batch.start[p.group] + p.first);
+      store(shade(p.normal, colour), long(rule.nodes().size()), p.flags, p.rgb, *p.evals,
+            *p.pixel_flags);
     }
     batch.pending.clear();
+    batch.nodes = 0;
   }
 
   /// A kernel box in a body's texture space: a rigid map, so the normalised integral is the same.
@@ -271,11 +287,15 @@ struct Renderer::Impl {
     }
 
     const NodeFrame frame = object_frame(body, box);
-    if (batch != nullptr && fixed_rule_box(variant, box)) {
-      const std::size_t t = std::size_t(body.texture);
-      batch->pending.push_back({t, batch->frames[t].size() * batch->rule->nodes().size(),
-                                hit.normal, bounded, rgb, evals, pixel_flags});
-      batch->frames[t].push_back(frame);
+    if (batch != nullptr) {
+      // Gauss, whichever of its rules: filter()'s branches below, in a batch (flush).
+      const std::size_t rule = fixed_rule_of(variant, box);
+      const std::size_t group = batch->group_of(rule, std::size_t(body.texture));
+      const std::size_t nodes = (*batch->rules)[rule].nodes().size();
+      batch->pending.push_back({group, batch->frames[group].size() * nodes, hit.normal, bounded,
+                                rgb, evals, pixel_flags});
+      batch->frames[group].push_back(frame);
+      batch->nodes += nodes;
       return std::nullopt;
     }
     const Vec3 &c = frame.origin, &u = frame.a, &v = frame.b, &w = frame.c;
@@ -485,10 +505,10 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect,
   // (Scene::intersect8), so every pixel meets Embree in the same packet every time. The tasks
   // split the rect's rows and its packets, so only a tile's edge casts rays outside it.
   const int first_packet = rect.x0 / 8, end_packet = (rect.x1 + 7) / 8;
-  // The pixels of a FixedRule go to the texture a few rows at a time (Impl::RowBatch): the same
+  // A Gauss variant's pixels go to the texture a few rows at a time (Impl::RowBatch): the same
   // bits as one pixel at a time, with the fixed cost of a texture call spread over many nodes.
-  const std::optional<FixedRule> rule =
-      batching == Batching::rows ? Impl::fixed_rule(variant) : std::nullopt;
+  const std::vector<FixedRule> rules =
+      batching == Batching::rows ? Impl::fixed_rules(variant) : std::vector<FixedRule>{};
   tbb::parallel_for(
       tbb::blocked_range2d<int>(rect.y0, rect.y1, 4, first_packet, end_packet, 1),
       [&](const tbb::blocked_range2d<int>& r) {
@@ -499,9 +519,11 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect,
         HitPacket hits;
         Impl::RowBatch row_batch;
         Impl::RowBatch* batch = nullptr;
-        if (rule) {
-          row_batch.rule = &*rule;
-          row_batch.frames.resize(impl_->textures.size());
+        if (!rules.empty() && !impl_->textures.empty()) {
+          row_batch.rules = &rules;
+          row_batch.textures = impl_->textures.size();
+          row_batch.frames.resize(rules.size() * row_batch.textures);
+          row_batch.start.resize(row_batch.frames.size());
           batch = &row_batch;
         }
         for (int y = r.rows().begin(); y < r.rows().end(); ++y) {
@@ -523,10 +545,8 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect,
               impl_->pixel_at(variant, camera, x, y, rays.ray(x - base), hits.hit(x - base),
                               scratch, batch, &tile.rgb[3 * i], tile.evals[i], tile.flags[i]);
             }
+            if (batch && batch->nodes >= Impl::kRowBatchNodes) impl_->flush(*batch);
           }
-          // Each flush spends at least a texture chunk's nodes where the task has them.
-          if (batch && batch->pending.size() * rule->nodes().size() >= Impl::kRowBatchNodes)
-            impl_->flush(*batch);
         }
         if (batch) impl_->flush(*batch);
       });
