@@ -486,6 +486,10 @@ BENCHMARK(pixel_filter)
 // is one evaluation and one ray a pixel, so its evaluations alone are no floor for it.
 // vs_floor_and_raw_rays takes raw Embree's packets for the rays instead (issue 15's floor for
 // point frames): the project's own ray path is part of what is measured, not of the floor.
+// `batch`: the floor's evaluations a call, as the frame's own reach the texture. Point and Gauss
+// frames gather a few rows' nodes into each call (Renderer::Batching::rows: 256 and more, 270 for
+// Gauss-3's 27 a pixel), so their floors take batches that large; the adaptive rules hand over
+// one pixel's nodes at a time (75 for the paper's thin start).
 void frame(benchmark::State& state, const std::string& variant_name, std::size_t batch) {
   const Job& job = figure8();
   const VariantParams* variant = find_variant(state, job, variant_name);
@@ -614,7 +618,7 @@ BENCHMARK_CAPTURE(supersample, old_16x16, 16, true)
     ->UseManualTime()
     ->Iterations(1);
 
-// A Gauss frame of figure 8 with its pixels' nodes gathered a few rows at a time into each texture
+// A point or Gauss frame of figure 8 with its pixels' nodes gathered a few rows at a time into each texture
 // call (the renderer's default) and one pixel at a time (Renderer::Batching::pixels), the two in
 // alternating order every iteration: each one's CPU (the process's, both render threads) and
 // `rows_vs_pixels`. The run stops with an error if the two images' bits differ.
@@ -649,6 +653,9 @@ void gathered_rows(benchmark::State& state, const std::string& variant_name) {
   state.counters["pixels_cpu_ms"] = pixels_cpu / n * 1e3;
   state.counters["rows_vs_pixels"] = rows_cpu / pixels_cpu;
 }
+BENCHMARK_CAPTURE(gathered_rows, point, std::string("point-box-s1"))
+    ->Unit(benchmark::kMillisecond)
+    ->UseManualTime();
 BENCHMARK_CAPTURE(gathered_rows, gauss3_box, std::string("gauss-box-s1"))
     ->Unit(benchmark::kMillisecond)
     ->UseManualTime();
@@ -659,13 +666,13 @@ BENCHMARK_CAPTURE(gathered_rows, gauss3_volume, std::string("gauss-volume-d0.1")
     ->Unit(benchmark::kMillisecond)
     ->UseManualTime();
 
-BENCHMARK_CAPTURE(frame, point, std::string("point-box-s1"), std::size_t{1})
+BENCHMARK_CAPTURE(frame, point, std::string("point-box-s1"), std::size_t{256})
     ->Unit(benchmark::kMillisecond)
     ->UseManualTime();
-BENCHMARK_CAPTURE(frame, gauss3_box, std::string("gauss-box-s1"), std::size_t{27})
+BENCHMARK_CAPTURE(frame, gauss3_box, std::string("gauss-box-s1"), std::size_t{270})
     ->Unit(benchmark::kMillisecond)
     ->UseManualTime();
-BENCHMARK_CAPTURE(frame, gauss3_volume, std::string("gauss-volume-d0.1"), std::size_t{27})
+BENCHMARK_CAPTURE(frame, gauss3_volume, std::string("gauss-volume-d0.1"), std::size_t{270})
     ->Unit(benchmark::kMillisecond)
     ->UseManualTime();
 BENCHMARK_CAPTURE(frame, adaptive_box, std::string("adaptive-box-s1"), std::size_t{75})

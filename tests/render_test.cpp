@@ -152,8 +152,8 @@ TEST(Render, TilesAreBitIdenticalHoweverSplitOrThreaded) {
   }
 }
 
-// Gauss variants gather a task's nodes into one texture call a rule (Renderer::Batching::rows,
-// the default): every bit must be what the pixel-by-pixel path gives, with the textures of three
+// Gauss and point variants gather a task's nodes into one texture call a rule
+// (Renderer::Batching::rows, the default): every bit must be what the pixel-by-pixel path gives, with the textures of three
 // bodies interleaved along a row, edge pixels supersampled between gathered ones, a pixel kernel
 // with depth flat only on the plane (two rules in one frame), K_surf split at the kink (more
 // nodes than integrate_gauss hands over at once), and tiles cut through packets.
@@ -209,9 +209,9 @@ edges = 2
       const TileBuffer pixels = renderer.render(v, r, Renderer::Batching::pixels);
       EXPECT_TRUE(same_bits(rows, pixels)) << v.name;
     }
-    gathered += v.mode == Mode::gauss;
+    gathered += v.mode == Mode::gauss || v.mode == Mode::point;
   }
-  EXPECT_EQ(gathered, 8);  // the small job's gauss, ray and pixel-gauss, and the five above
+  EXPECT_EQ(gathered, 9);  // the small job's point, gauss, ray and pixel-gauss, the five above
 }
 
 TEST(Render, EveryPixelIsFiniteAndEvaluationsMatchTheMode) {

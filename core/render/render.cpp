@@ -173,11 +173,11 @@ struct Renderer::Impl {
     return factor[std::size_t(weight)];
   }
 
-  /// The pixels of a Gauss variant, gathered by filter() (Batching::rows) over a task's rows:
-  /// their nodes go to each texture in one call a rule (flush), which finishes and stores them.
-  /// One per render task.
+  /// The pixels of a Gauss or point variant, gathered by filter() (Batching::rows) over a task's
+  /// rows: their nodes (a point variant's hit points) go to each texture in one call a rule
+  /// (flush), which finishes and stores them. One per render task.
   struct RowBatch {
-    const std::vector<FixedRule>* rules = nullptr;  ///< fixed_rules(variant)
+    const std::vector<FixedRule>* rules = nullptr;  ///< fixed_rules(variant); none for point
     std::size_t textures = 0;
     struct Pending {
       std::size_t group, first;  ///< its rule and texture (group_of), its first node's value
@@ -190,6 +190,7 @@ struct Renderer::Impl {
     std::vector<Pending> pending;
     std::size_t nodes = 0;                       ///< the pending pixels' nodes
     std::vector<std::vector<NodeFrame>> frames;  ///< per group, in the order of `pending`
+    std::vector<std::vector<Vec3>> points;       ///< point mode: per texture, the hit points
     std::vector<std::size_t> start;              ///< per group, its first value in `values`
     std::vector<Rgb> values;
 
@@ -228,6 +229,7 @@ struct Renderer::Impl {
   /// texture, then each pixel's integral, shaded and stored, in the order they were gathered.
   void flush(RowBatch& batch) const {
     if (batch.pending.empty()) return;
+    if (batch.rules->empty()) return flush_points(batch);
     const std::vector<FixedRule>& rules = *batch.rules;
     std::size_t total = 0;
     for (std::size_t g = 0; g < batch.frames.size(); ++g) {
@@ -253,6 +255,27 @@ struct Renderer::Impl {
     batch.nodes = 0;
   }
 
+  /// flush() for point sampling: each texture's points in one call, as filter() gives them one
+  /// at a time (one evaluation, no flag).
+  void flush_points(RowBatch& batch) const {
+    std::size_t total = 0;
+    for (std::size_t t = 0; t < batch.points.size(); ++t) {
+      batch.start[t] = total;
+      total += batch.points[t].size();
+    }
+    batch.values.resize(total);
+    for (std::size_t t = 0; t < batch.points.size(); ++t) {
+      textures[t].eval(batch.points[t],
+                       std::span<Rgb>(batch.values.data() + batch.start[t], batch.points[t].size()));
+      batch.points[t].clear();
+    }
+    for (const RowBatch::Pending& p : batch.pending)
+      store(shade(p.normal, batch.values[batch.start[p.group] + p.first]), 1, 0, p.rgb, *p.evals,
+            *p.pixel_flags);
+    batch.pending.clear();
+    batch.nodes = 0;
+  }
+
   /// A kernel box in a body's texture space: a rigid map, so the normalised integral is the same.
   static NodeFrame object_frame(const Body& body, const Box& box) {
     return {body.to_object(box.center), body.rotation.apply_inverse(box.u) * box.half_u,
@@ -271,6 +294,13 @@ struct Renderer::Impl {
     if (body.texture < 0) return Filtered{body.colour, 0, 0};
     const Texture& texture = textures[body.texture];
     const Vec3 p_object = body.to_object(hit.point);
+    if (variant.mode == Mode::point && batch != nullptr) {
+      const std::size_t t = std::size_t(body.texture);
+      batch->pending.push_back({t, batch->points[t].size(), hit.normal, 0, rgb, evals, pixel_flags});
+      batch->points[t].push_back(p_object);
+      ++batch->nodes;
+      return std::nullopt;
+    }
     if (variant.mode == Mode::point || variant.mode == Mode::supersample)
       return Filtered{texture.eval(p_object), 1, 0};
 
@@ -505,10 +535,12 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect,
   // (Scene::intersect8), so every pixel meets Embree in the same packet every time. The tasks
   // split the rect's rows and its packets, so only a tile's edge casts rays outside it.
   const int first_packet = rect.x0 / 8, end_packet = (rect.x1 + 7) / 8;
-  // A Gauss variant's pixels go to the texture a few rows at a time (Impl::RowBatch): the same
-  // bits as one pixel at a time, with the fixed cost of a texture call spread over many nodes.
-  const std::vector<FixedRule> rules =
-      batching == Batching::rows ? Impl::fixed_rules(variant) : std::vector<FixedRule>{};
+  // A Gauss or point variant's pixels go to the texture a few rows at a time (Impl::RowBatch):
+  // the same bits as one pixel at a time, with the fixed cost of a texture call spread over many
+  // nodes.
+  const std::vector<FixedRule> rules = Impl::fixed_rules(variant);
+  const bool gather = batching == Batching::rows && !impl_->textures.empty() &&
+                      (!rules.empty() || variant.mode == Mode::point);
   tbb::parallel_for(
       tbb::blocked_range2d<int>(rect.y0, rect.y1, 4, first_packet, end_packet, 1),
       [&](const tbb::blocked_range2d<int>& r) {
@@ -519,11 +551,12 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect,
         HitPacket hits;
         Impl::RowBatch row_batch;
         Impl::RowBatch* batch = nullptr;
-        if (!rules.empty() && !impl_->textures.empty()) {
+        if (gather) {
           row_batch.rules = &rules;
           row_batch.textures = impl_->textures.size();
           row_batch.frames.resize(rules.size() * row_batch.textures);
-          row_batch.start.resize(row_batch.frames.size());
+          row_batch.points.resize(rules.empty() ? row_batch.textures : 0);
+          row_batch.start.resize(std::max(row_batch.frames.size(), row_batch.points.size()));
           batch = &row_batch;
         }
         for (int y = r.rows().begin(); y < r.rows().end(); ++y) {
