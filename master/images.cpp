@@ -2,6 +2,7 @@
 #include <stdexcept>
 
 #include <fmt/core.h>
+#include <tbb/parallel_for.h>
 
 #include "core/render/image.h"
 #include "core/stop_signal.h"
@@ -35,31 +36,40 @@ int contact_sheet_columns(std::size_t count) {
   return static_cast<int>(std::ceil(std::sqrt(static_cast<double>(count))));
 }
 
+// The frames' files are independent (each written whole to a temporary and renamed), so they go
+// out in parallel over the master's cores, the contact sheet beside them: at the job's end the
+// workers are idle, and zlib's deflate (in both the EXR's ZIP blocks and the PNG) was most of the
+// master's time after the dispatch (docs/farm.md, "The job's end").
 std::vector<std::string> write_images(const Job& job, const FarmRun& run,
                                       const Dispatcher& dispatcher, const std::string& dir) {
   const std::vector<const VariantParams*> variants = variants_to_render(job);
-  std::vector<std::string> paths;
   std::vector<const TileBuffer*> sheet;
-  for (std::size_t i = 0; i < variants.size(); ++i) {
+  // The sheet is the variants' grid; the reference stands beside it as its own image.
+  for (std::size_t i = 0; i < variants.size() && i < job.variants.size(); ++i)
+    sheet.push_back(&run.frames[i]);
+  const std::string sheet_path = dir + "/contact_sheet.png";
+  // Task i < variants.size() writes frame i; the last one, the sheet.
+  tbb::parallel_for(std::size_t{0}, variants.size() + 1, [&](std::size_t i) {
     // A SIGTERM while the images are written stops the run; every file written is whole.
     if (stop_requested)
       throw std::runtime_error("stopped by a signal while writing the images in " + dir);
+    if (i == variants.size()) {
+      if (!sheet.empty()) write_contact_sheet(sheet_path, sheet, contact_sheet_columns(sheet.size()));
+      return;
+    }
     const VariantParams& v = *variants[i];
     TileBuffer frame = run.frames[i];
     frame.seconds = dispatcher.render_seconds(i);
     const std::string base = dir + "/" + v.name;
     write_exr(base + ".exr", frame, attributes(job, v, frame.seconds));
     write_png(base + ".png", frame);
-    paths.push_back(base + ".exr");
-    paths.push_back(base + ".png");
-    // The sheet is the variants' grid; the reference stands beside it as its own image.
-    if (i < job.variants.size()) sheet.push_back(&run.frames[i]);
+  });
+  std::vector<std::string> paths;
+  for (const VariantParams* v : variants) {
+    paths.push_back(dir + "/" + v->name + ".exr");
+    paths.push_back(dir + "/" + v->name + ".png");
   }
-  if (!sheet.empty()) {
-    const std::string path = dir + "/contact_sheet.png";
-    write_contact_sheet(path, sheet, contact_sheet_columns(sheet.size()));
-    paths.push_back(path);
-  }
+  if (!sheet.empty()) paths.push_back(sheet_path);
   return paths;
 }
 
