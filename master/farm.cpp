@@ -320,7 +320,7 @@ std::vector<std::unique_ptr<JobRun>> Farm::take_ended() {
   return ended;
 }
 
-void Farm::turn(std::chrono::milliseconds slice, bool may_dispatch) {
+void Farm::turn(std::chrono::milliseconds slice, std::size_t quorum) {
   zmq::pollitem_t items[] = {{router_.handle(), 0, ZMQ_POLLIN, 0},
                              {zap_ ? zap_->socket().handle() : nullptr, 0, ZMQ_POLLIN, 0}};
   try {
@@ -356,7 +356,7 @@ void Farm::turn(std::chrono::milliseconds slice, bool may_dispatch) {
       if (const auto f = find(w.identity)) workers_[*f].credit = w.credit;
     }
   }
-  if (may_dispatch) dispatch();
+  if (alive() >= quorum) dispatch();
   keep_alive();
   // A service runs for weeks and workers come and go: the records of those gone are dropped (each
   // job's Dispatcher keeps its own for its report), and the boundaries kept are the latest.

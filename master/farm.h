@@ -173,9 +173,10 @@ class Farm {
   Offer offer(const std::string& identity, const std::string& frame);
 
   /// One turn of the loop: waits up to `slice` for messages, answers them, finds the silent
-  /// workers and the expired attempts, dispatches within credit, heartbeats. With `dispatch`
-  /// false no tile goes out (a quorum not yet met).
-  void turn(std::chrono::milliseconds slice, bool dispatch = true);
+  /// workers and the expired attempts, dispatches within credit, heartbeats. No tile goes out
+  /// while fewer than `quorum` workers are alive, counted after this turn's messages, so that the
+  /// READY that meets a quorum gets its tiles in the same turn.
+  void turn(std::chrono::milliseconds slice, std::size_t quorum = 0);
   /// Goodbye to every live worker (LINGER raised so that it leaves).
   void say_goodbye(const std::string& reason);
 

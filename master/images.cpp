@@ -48,15 +48,16 @@ std::vector<std::string> write_images(const Job& job, const FarmRun& run,
   for (std::size_t i = 0; i < variants.size() && i < job.variants.size(); ++i)
     sheet.push_back(&run.frames[i]);
   const std::string sheet_path = dir + "/contact_sheet.png";
-  // Task i < variants.size() writes frame i; the last one, the sheet.
-  tbb::parallel_for(std::size_t{0}, variants.size() + 1, [&](std::size_t i) {
+  // Task 0 writes the sheet, the largest file, first; task i > 0 frame i - 1.
+  tbb::parallel_for(std::size_t{0}, variants.size() + 1, [&](std::size_t task) {
     // A SIGTERM while the images are written stops the run; every file written is whole.
     if (stop_requested)
       throw std::runtime_error("stopped by a signal while writing the images in " + dir);
-    if (i == variants.size()) {
+    if (task == 0) {
       if (!sheet.empty()) write_contact_sheet(sheet_path, sheet, contact_sheet_columns(sheet.size()));
       return;
     }
+    const std::size_t i = task - 1;
     const VariantParams& v = *variants[i];
     TileBuffer frame = run.frames[i];
     frame.seconds = dispatcher.render_seconds(i);

@@ -281,9 +281,9 @@ void Service::collect_finished(bool wait) {
   }
 }
 
-void Service::step(bool may_dispatch) {
+void Service::step(std::size_t quorum) {
   // Files on their way are sent a few chunks a turn: the turn then waits little for messages.
-  farm_.turn(transfers_.empty() ? kPollSlice : std::chrono::milliseconds(5), may_dispatch);
+  farm_.turn(transfers_.empty() ? kPollSlice : std::chrono::milliseconds(5), quorum);
   pump_transfers();
   for (const auto& j : farm_.jobs()) commit_written(*j);
   for (auto& ended : farm_.take_ended()) end(std::move(ended));
@@ -305,7 +305,7 @@ void Service::serve(const std::atomic<bool>& stop) {
   spdlog::info("serving on {}: {} workers may connect; `solidfarm-master submit JOB --to {}`",
                farm_.endpoint(), farm_.alive(), farm_.endpoint());
   while (!stop) {
-    step(true);
+    step(0);
     log_progress();
   }
   spdlog::info("stopping: no more tiles go out; keeping every finished tile");
@@ -341,11 +341,13 @@ std::unique_ptr<JobRun> Service::run(std::int64_t id, LocalWorkers* local,
       // A local worker that died before joining lowers the quorum rather than stall it.
       quorum = std::min(quorum, running);
     }
-    const bool may_dispatch = farm_.alive() >= quorum;
-    if (may_dispatch) quorum = 0;
     const std::size_t done = farm_.jobs().empty() ? 0 : farm_.jobs().front()->dispatcher.tiles_done();
     const double t = farm_.jobs().empty() ? 0.0 : farm_.jobs().front()->now();
-    step(may_dispatch);
+    // The quorum is counted inside the turn, after its READYs: counted before it, the READY
+    // that met it waited a whole poll slice (100 ms) for its first tiles.
+    step(quorum);
+    // Met once, it stays met: a worker lost later does not hold the others' tiles back.
+    if (farm_.alive() >= quorum) quorum = 0;
     progress.update(done, farm_.alive(), t, farm_.endpoint());
   }
   std::unique_ptr<JobRun> ended = std::move(ended_.front());
