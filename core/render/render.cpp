@@ -549,7 +549,9 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect,
         // One packet's rays and hits, reused: intersect8 writes every active lane's hit.
         RayPacket rays;
         HitPacket hits;
-        Impl::RowBatch row_batch;
+        // Reused from task to task on this thread: a tile-sized task would otherwise allocate its
+        // lists afresh (the farm renders one tile a call).
+        thread_local Impl::RowBatch row_batch;
         Impl::RowBatch* batch = nullptr;
         if (gather) {
           row_batch.rules = &rules;
