@@ -197,6 +197,20 @@ struct Renderer::Impl {
     std::size_t group_of(std::size_t rule, std::size_t texture) const {
       return rule * textures + texture;
     }
+
+    /// Ready for a task of a render with these rules. Whatever an earlier task left (one that
+    /// threw before its flush) is dropped: its pixels' pointers are into a tile that is gone.
+    void reset(const std::vector<FixedRule>& variant_rules, std::size_t texture_count) {
+      rules = &variant_rules;
+      textures = texture_count;
+      pending.clear();
+      nodes = 0;
+      frames.resize(rules->size() * textures);
+      for (auto& f : frames) f.clear();
+      points.resize(rules->empty() ? textures : 0);
+      for (auto& p : points) p.clear();
+      start.resize(std::max(frames.size(), points.size()));
+    }
   };
 
   /// A task's gathered nodes are evaluated after the first packet of pixels that brings them to
@@ -554,11 +568,7 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect,
         thread_local Impl::RowBatch row_batch;
         Impl::RowBatch* batch = nullptr;
         if (gather) {
-          row_batch.rules = &rules;
-          row_batch.textures = impl_->textures.size();
-          row_batch.frames.resize(rules.size() * row_batch.textures);
-          row_batch.points.resize(rules.empty() ? row_batch.textures : 0);
-          row_batch.start.resize(std::max(row_batch.frames.size(), row_batch.points.size()));
+          row_batch.reset(rules, impl_->textures.size());
           batch = &row_batch;
         }
         for (int y = r.rows().begin(); y < r.rows().end(); ++y) {
