@@ -320,7 +320,7 @@ std::vector<std::unique_ptr<JobRun>> Farm::take_ended() {
   return ended;
 }
 
-void Farm::turn(std::chrono::milliseconds slice, std::size_t quorum) {
+bool Farm::turn(std::chrono::milliseconds slice, std::size_t quorum) {
   zmq::pollitem_t items[] = {{router_.handle(), 0, ZMQ_POLLIN, 0},
                              {zap_ ? zap_->socket().handle() : nullptr, 0, ZMQ_POLLIN, 0}};
   try {
@@ -356,7 +356,8 @@ void Farm::turn(std::chrono::milliseconds slice, std::size_t quorum) {
       if (const auto f = find(w.identity)) workers_[*f].credit = w.credit;
     }
   }
-  if (alive() >= quorum) dispatch();
+  const bool met = alive() >= quorum;
+  if (met) dispatch();
   keep_alive();
   // A service runs for weeks and workers come and go: the records of those gone are dropped (each
   // job's Dispatcher keeps its own for its report), and the boundaries kept are the latest.
@@ -364,6 +365,7 @@ void Farm::turn(std::chrono::milliseconds slice, std::size_t quorum) {
   if (boundaries_.size() > kMaxBoundaries)
     boundaries_.erase(boundaries_.begin(),
                       boundaries_.begin() + static_cast<std::ptrdiff_t>(boundaries_.size() - kMaxBoundaries));
+  return met;
 }
 
 void Farm::say_goodbye(const std::string& reason) {

@@ -175,8 +175,9 @@ class Farm {
   /// One turn of the loop: waits up to `slice` for messages, answers them, finds the silent
   /// workers and the expired attempts, dispatches within credit, heartbeats. No tile goes out
   /// while fewer than `quorum` workers are alive, counted after this turn's messages, so that the
-  /// READY that meets a quorum gets its tiles in the same turn.
-  void turn(std::chrono::milliseconds slice, std::size_t quorum = 0);
+  /// READY that meets a quorum gets its tiles in the same turn. Returns whether the quorum was
+  /// met (and so tiles may have gone out), whatever workers the turn lost afterwards.
+  bool turn(std::chrono::milliseconds slice, std::size_t quorum = 0);
   /// Goodbye to every live worker (LINGER raised so that it leaves).
   void say_goodbye(const std::string& reason);
 

@@ -58,12 +58,11 @@ std::vector<std::string> write_images(const Job& job, const FarmRun& run,
       return;
     }
     const std::size_t i = task - 1;
+    // The frame itself, not a copy: the tasks at once would otherwise hold a frame more each.
     const VariantParams& v = *variants[i];
-    TileBuffer frame = run.frames[i];
-    frame.seconds = dispatcher.render_seconds(i);
     const std::string base = dir + "/" + v.name;
-    write_exr(base + ".exr", frame, attributes(job, v, frame.seconds));
-    write_png(base + ".png", frame);
+    write_exr(base + ".exr", run.frames[i], attributes(job, v, dispatcher.render_seconds(i)));
+    write_png(base + ".png", run.frames[i]);
   });
   std::vector<std::string> paths;
   for (const VariantParams* v : variants) {

@@ -552,9 +552,9 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect,
   // A Gauss or point variant's pixels go to the texture a few rows at a time (Impl::RowBatch):
   // the same bits as one pixel at a time, with the fixed cost of a texture call spread over many
   // nodes.
-  const std::vector<FixedRule> rules = Impl::fixed_rules(variant);
   const bool gather = batching == Batching::rows && !impl_->textures.empty() &&
-                      (!rules.empty() || variant.mode == Mode::point);
+                      (variant.mode == Mode::gauss || variant.mode == Mode::point);
+  const std::vector<FixedRule> rules = gather ? Impl::fixed_rules(variant) : std::vector<FixedRule>{};
   tbb::parallel_for(
       tbb::blocked_range2d<int>(rect.y0, rect.y1, 4, first_packet, end_packet, 1),
       [&](const tbb::blocked_range2d<int>& r) {

@@ -64,12 +64,12 @@ void set_rendering_fp_state();
 /// (SplitMix64's finaliser).
 double supersample_jitter(std::uint64_t x, std::uint64_t y, std::uint64_t k);
 
-/// A job's scene, built once (Embree), ready to render any variant's pixels on any thread.
 /// True when the two hold the same floats bit for bit (+0 is not -0), which == does not tell.
 bool same_floats(const std::vector<float>& a, const std::vector<float>& b);
 /// True when the two tiles cover the same rectangle with the same bits: RGB, counts and flags.
 bool same_bits(const TileBuffer& a, const TileBuffer& b);
 
+/// A job's scene, built once (Embree), ready to render any variant's pixels on any thread.
 class Renderer {
  public:
   explicit Renderer(const Job& job);

@@ -358,6 +358,8 @@ namespace {
 
 // The batched path over `count` points, point_at(i) giving the i-th in object space: chunks of
 // texture-space coordinates through the fast path, so no point's colour depends on its batch.
+// point_at is called exactly once for each i, in increasing order: Texture::eval over many
+// frames relies on it (it walks its frames and nodes alongside), so keep it so.
 template <class PointAt>
 void eval_batch(const TextureParams& tp, std::size_t count, PointAt&& point_at, Rgb* out) {
   for (std::size_t begin = 0; begin < count; begin += kChunk) {

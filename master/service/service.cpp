@@ -281,14 +281,16 @@ void Service::collect_finished(bool wait) {
   }
 }
 
-void Service::step(std::size_t quorum) {
+bool Service::step(std::size_t quorum) {
   // Files on their way are sent a few chunks a turn: the turn then waits little for messages.
-  farm_.turn(transfers_.empty() ? kPollSlice : std::chrono::milliseconds(5), quorum);
+  const bool met =
+      farm_.turn(transfers_.empty() ? kPollSlice : std::chrono::milliseconds(5), quorum);
   pump_transfers();
   for (const auto& j : farm_.jobs()) commit_written(*j);
   for (auto& ended : farm_.take_ended()) end(std::move(ended));
   collect_finished(false);
   activate();
+  return met;
 }
 
 void Service::log_progress() {
@@ -345,9 +347,9 @@ std::unique_ptr<JobRun> Service::run(std::int64_t id, LocalWorkers* local,
     const double t = farm_.jobs().empty() ? 0.0 : farm_.jobs().front()->now();
     // The quorum is counted inside the turn, after its READYs: counted before it, the READY
     // that met it waited a whole poll slice (100 ms) for its first tiles.
-    step(quorum);
-    // Met once, it stays met: a worker lost later does not hold the others' tiles back.
-    if (farm_.alive() >= quorum) quorum = 0;
+    // Met once, it stays met: a worker lost later (even in the same turn, after the tiles went
+    // out) does not hold the others' tiles back.
+    if (step(quorum)) quorum = 0;
     progress.update(done, farm_.alive(), t, farm_.endpoint());
   }
   std::unique_ptr<JobRun> ended = std::move(ended_.front());

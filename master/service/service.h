@@ -87,8 +87,9 @@ class Service {
  private:
   struct Finishing;
   /// One turn of the farm (no tile out while fewer than `quorum` workers are alive) and of the
-  /// service's own work: transfers, commits, ended jobs, the next job.
-  void step(std::size_t quorum);
+  /// service's own work: transfers, commits, ended jobs, the next job. Returns whether the
+  /// quorum was met in the farm's turn (Farm::turn).
+  bool step(std::size_t quorum);
   void activate();
   /// Why a job's frames alone pass max_job_memory, or empty when they fit.
   std::string too_large(const Job& job) const;
