@@ -413,6 +413,34 @@ void supersample(benchmark::State& state, int samples, bool old_path) {
   }
 }
 
+// A frame rendered both ways, gathered (Renderer::Batching::rows, the default) and one pixel's
+// nodes at a time (Batching::pixels), in alternating order from call to call so that neither
+// always meets the machine first; each way's CPU (the process's, every render thread) summed.
+struct GatheredAgainstPixels {
+  double rows_cpu = 0.0, pixels_cpu = 0.0;
+  bool odd = false;
+
+  /// The gathered frame in `rows`, and its wall seconds in `rows_wall`; false when the two
+  /// frames' bits differ.
+  bool render(const VariantParams& v, const Rect& all, TileBuffer& rows, double& rows_wall) {
+    TileBuffer pixels(all);
+    auto by_pixels = [&] {
+      const double cpu = process_seconds();
+      pixels = renderer().render(v, all, Renderer::Batching::pixels);
+      pixels_cpu += process_seconds() - cpu;
+    };
+    if (odd) by_pixels();
+    const double cpu = process_seconds();
+    const auto start = std::chrono::steady_clock::now();
+    rows = renderer().render(v, all);
+    rows_wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    rows_cpu += process_seconds() - cpu;
+    if (!odd) by_pixels();
+    odd = !odd;
+    return same_bits(rows, pixels);
+  }
+};
+
 // Issue 14's pixel kernel on figure 8's frame, Gauss of `order` (n x n nodes: depth 0) with
 // `edges` (0: none) or, with order 0, supersampling `edges` x `edges`: what a frame costs in
 // CPU (the process's, both render threads) beside the others in one run, and how many pixels the
@@ -436,36 +464,24 @@ void pixel_filter(benchmark::State& state) {
   }
   const Job& job = figure8();
   const Rect all{0, 0, job.width, job.height};
-  double cpu_s = 0.0, pixels_cpu_s = 0.0;
+  GatheredAgainstPixels both;
   long edge_pixels = 0;
-  bool odd = false;
   for (auto _ : state) {
-    TileBuffer by_pixels(all);
-    auto pixels = [&] {
-      const double cpu = process_seconds();
-      by_pixels = renderer().render(v, all, Renderer::Batching::pixels);
-      pixels_cpu_s += process_seconds() - cpu;
-    };
-    if (odd) pixels();
-    const double cpu = process_seconds();
-    const auto start = std::chrono::steady_clock::now();
-    const TileBuffer f = renderer().render(v, all);
-    state.SetIterationTime(
-        std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
-    cpu_s += process_seconds() - cpu;
-    if (!odd) pixels();
-    odd = !odd;
+    TileBuffer f(all);
+    double wall = 0.0;
+    const bool same = both.render(v, all, f, wall);
+    state.SetIterationTime(wall);
     benchmark::DoNotOptimize(f.rgb.data());
-    if (!same_bits(f, by_pixels)) {
+    if (!same) {
       state.SkipWithError("the frame's bits depend on how its nodes are batched");
       break;
     }
     edge_pixels = 0;
     for (const std::uint8_t flag : f.flags) edge_pixels += (flag & kEdgeSampled) != 0;
   }
-  state.counters["cpu_ms"] = cpu_s / double(state.iterations()) * 1e3;
-  state.counters["pixels_cpu_ms"] = pixels_cpu_s / double(state.iterations()) * 1e3;
-  state.counters["rows_vs_pixels"] = cpu_s / pixels_cpu_s;
+  state.counters["cpu_ms"] = both.rows_cpu / double(state.iterations()) * 1e3;
+  state.counters["pixels_cpu_ms"] = both.pixels_cpu / double(state.iterations()) * 1e3;
+  state.counters["rows_vs_pixels"] = both.rows_cpu / both.pixels_cpu;
   state.counters["edge_pixels"] = double(edge_pixels);
 }
 BENCHMARK(pixel_filter)
@@ -627,31 +643,23 @@ void gathered_rows(benchmark::State& state, const std::string& variant_name) {
   const VariantParams* variant = find_variant(state, job, variant_name);
   if (!variant) return;
   const Rect all{0, 0, job.width, job.height};
-  double rows_cpu = 0.0, pixels_cpu = 0.0;
-  bool odd = false;
+  GatheredAgainstPixels both;
   for (auto _ : state) {
-    TileBuffer rows(all), pixels(all);
-    auto render = [&](Renderer::Batching how, TileBuffer& out, double& cpu) {
-      const double t0 = process_seconds();
-      out = renderer().render(*variant, all, how);
-      cpu += process_seconds() - t0;
-    };
+    TileBuffer rows(all);
+    double wall = 0.0;
     const auto start = std::chrono::steady_clock::now();
-    if (odd) render(Renderer::Batching::pixels, pixels, pixels_cpu);
-    render(Renderer::Batching::rows, rows, rows_cpu);
-    if (!odd) render(Renderer::Batching::pixels, pixels, pixels_cpu);
+    const bool same = both.render(*variant, all, rows, wall);
     state.SetIterationTime(
         std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
-    odd = !odd;
-    if (!same_bits(rows, pixels)) {
+    if (!same) {
       state.SkipWithError("the frame's bits depend on how its nodes are batched");
       break;
     }
   }
   const double n = double(state.iterations());
-  state.counters["rows_cpu_ms"] = rows_cpu / n * 1e3;
-  state.counters["pixels_cpu_ms"] = pixels_cpu / n * 1e3;
-  state.counters["rows_vs_pixels"] = rows_cpu / pixels_cpu;
+  state.counters["rows_cpu_ms"] = both.rows_cpu / n * 1e3;
+  state.counters["pixels_cpu_ms"] = both.pixels_cpu / n * 1e3;
+  state.counters["rows_vs_pixels"] = both.rows_cpu / both.pixels_cpu;
 }
 BENCHMARK_CAPTURE(gathered_rows, point, std::string("point-box-s1"))
     ->Unit(benchmark::kMillisecond)
