@@ -37,9 +37,10 @@ int contact_sheet_columns(std::size_t count) {
 }
 
 // The frames' files are independent (each written whole to a temporary and renamed), so they go
-// out in parallel over the master's cores, the contact sheet beside them: at the job's end the
-// workers are idle, and zlib's deflate (in both the EXR's ZIP blocks and the PNG) was most of the
-// master's time after the dispatch (docs/farm.md, "The job's end").
+// out in parallel over the master's cores, the contact sheet beside them: zlib's deflate (in both
+// the EXR's ZIP blocks and the PNG) was most of the master's time after the dispatch, while a
+// run's workers sat idle (docs/farm.md, "The job's end"). Under `serve` the next job may already
+// be rendering, and local workers then share the cores with these writes.
 std::vector<std::string> write_images(const Job& job, const FarmRun& run,
                                       const Dispatcher& dispatcher, const std::string& dir) {
   const std::vector<const VariantParams*> variants = variants_to_render(job);
