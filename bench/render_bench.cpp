@@ -634,9 +634,9 @@ BENCHMARK_CAPTURE(supersample, old_16x16, 16, true)
     ->UseManualTime()
     ->Iterations(1);
 
-// A point or Gauss frame of figure 8 with its pixels' nodes gathered a few rows at a time into each texture
-// call (the renderer's default) and one pixel at a time (Renderer::Batching::pixels), the two in
-// alternating order every iteration: each one's CPU (the process's, both render threads) and
+// A point or Gauss frame of figure 8 with its pixels' nodes gathered a few rows at a time into each
+// texture call (the renderer's default) and one pixel at a time (Renderer::Batching::pixels), the
+// two in alternating order every iteration: each one's CPU (the process's, both render threads) and
 // `rows_vs_pixels`. The run stops with an error if the two images' bits differ.
 void gathered_rows(benchmark::State& state, const std::string& variant_name) {
   const Job& job = figure8();

@@ -55,7 +55,8 @@ std::vector<std::string> write_images(const Job& job, const FarmRun& run,
     if (stop_requested)
       throw std::runtime_error("stopped by a signal while writing the images in " + dir);
     if (task == 0) {
-      if (!sheet.empty()) write_contact_sheet(sheet_path, sheet, contact_sheet_columns(sheet.size()));
+      if (!sheet.empty())
+        write_contact_sheet(sheet_path, sheet, contact_sheet_columns(sheet.size()));
       return;
     }
     const std::size_t i = task - 1;

@@ -16,7 +16,6 @@
 
 #include <msgpack.hpp>
 
-
 namespace solidfarm {
 namespace {
 

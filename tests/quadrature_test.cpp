@@ -10,14 +10,14 @@
 #include <vector>
 
 #include "core/color.h"
-#include "core/texture/figure1.h"
 #include "core/quadrature/composite.h"
 #include "core/quadrature/cubature.h"
 #include "core/quadrature/kernel.h"
 #include "core/quadrature/quadrature.h"
+#include "core/quadrature/weight.h"
+#include "core/texture/figure1.h"
 #include "core/texture/texture.h"
 #include "core/vec.h"
-#include "core/quadrature/weight.h"
 
 namespace solidfarm {
 namespace {
@@ -533,15 +533,18 @@ TEST(Quadrature, AFixedRuleIsItsIntegratorBitForBit) {
     for (int order = 1; order <= kMaxGaussOrder; ++order) {
       for (const bool split : {false, true}) {
         const GaussParams params{order, split};
-        check(FixedRule::gauss_flat(weight, params),
-              [&](auto&& g) { return integrate_gauss_flat(g, weight, params); }, "gauss flat");
+        check(
+            FixedRule::gauss_flat(weight, params),
+            [&](auto&& g) { return integrate_gauss_flat(g, weight, params); }, "gauss flat");
         // Up to (2 x 8)^3 = 4096 nodes, which integrate_gauss hands over in several calls.
-        check(FixedRule::gauss(weight, params),
-              [&](auto&& g) { return integrate_gauss(g, weight, params); }, "gauss");
+        check(
+            FixedRule::gauss(weight, params),
+            [&](auto&& g) { return integrate_gauss(g, weight, params); }, "gauss");
       }
     }
   }
-  check(FixedRule::radon(), [&](auto&& g) { return integrate_radon(g); }, "radon");
+  check(
+      FixedRule::radon(), [&](auto&& g) { return integrate_radon(g); }, "radon");
 }
 
 }  // namespace

@@ -153,10 +153,10 @@ TEST(Render, TilesAreBitIdenticalHoweverSplitOrThreaded) {
 }
 
 // Gauss and point variants gather a task's nodes into one texture call a rule
-// (Renderer::Batching::rows, the default): every bit must be what the pixel-by-pixel path gives, with the textures of three
-// bodies interleaved along a row, edge pixels supersampled between gathered ones, a pixel kernel
-// with depth flat only on the plane (two rules in one frame), K_surf split at the kink (more
-// nodes than integrate_gauss hands over at once), and tiles cut through packets.
+// (Renderer::Batching::rows, the default): every bit must be what the pixel-by-pixel path gives,
+// with the textures of three bodies interleaved along a row, edge pixels supersampled between
+// gathered ones, a pixel kernel with depth flat only on the plane (two rules in one frame), K_surf
+// split at the kink (512 nodes a pixel, past one flush's bound), and tiles cut through packets.
 TEST(Render, GatheredRowsAreBitIdenticalToOnePixelAtATime) {
   std::string text = kSmallJob;
   text += R"(

@@ -157,8 +157,7 @@ void product_sum(const AxisView& au, const AxisView& av, const AxisView& aw, int
   }
 }
 
-Rgb product_normalised(const Rgb& sum, const AxisView& au, const AxisView& av,
-                       const AxisView& aw) {
+Rgb product_normalised(const Rgb& sum, const AxisView& au, const AxisView& av, const AxisView& aw) {
   return sum * (1.0 / (au.sum * av.sum * aw.sum));
 }
 

@@ -273,10 +273,10 @@ struct RadonRule {
 inline const RadonRule& radon_rule() {
   static const RadonRule rule = [] {
     const double a = std::sqrt(14.0 / 15.0), b = std::sqrt(3.0 / 5.0), c = std::sqrt(1.0 / 3.0);
-    return RadonRule{{Vec3{0.0, 0.0, 0.0}, Vec3{0.0, -a, 0.0}, Vec3{0.0, a, 0.0},
-                      Vec3{-b, -c, 0.0}, Vec3{b, -c, 0.0}, Vec3{-b, c, 0.0}, Vec3{b, c, 0.0}},
-                     {2.0 / 7.0, 5.0 / 63.0, 5.0 / 63.0, 5.0 / 36.0, 5.0 / 36.0, 5.0 / 36.0,
-                      5.0 / 36.0}};
+    return RadonRule{
+        {Vec3{0.0, 0.0, 0.0}, Vec3{0.0, -a, 0.0}, Vec3{0.0, a, 0.0}, Vec3{-b, -c, 0.0},
+         Vec3{b, -c, 0.0}, Vec3{-b, c, 0.0}, Vec3{b, c, 0.0}},
+        {2.0 / 7.0, 5.0 / 63.0, 5.0 / 63.0, 5.0 / 36.0, 5.0 / 36.0, 5.0 / 36.0, 5.0 / 36.0}};
   }();
   return rule;
 }
@@ -318,8 +318,8 @@ struct AxisView {
 
 /// The nodes of u-planes i0..i1-1 of the product of three axis rules, in the order (u, v, w),
 /// written to `out`; returns how many.
-inline std::size_t product_nodes(const AxisView& au, const AxisView& av, const AxisView& aw,
-                                 int i0, int i1, Vec3* out) {
+inline std::size_t product_nodes(const AxisView& au, const AxisView& av, const AxisView& aw, int i0,
+                                 int i1, Vec3* out) {
   std::size_t count = 0;
   for (int i = i0; i < i1; ++i)
     for (int j = 0; j < av.count; ++j)
@@ -336,8 +336,7 @@ void product_sum(const AxisView& au, const AxisView& av, const AxisView& aw, int
                  const Rgb* c, Rgb& sum);
 
 /// The product rule's sum normalised by the weights' own integral.
-Rgb product_normalised(const Rgb& sum, const AxisView& au, const AxisView& av,
-                       const AxisView& aw);
+Rgb product_normalised(const Rgb& sum, const AxisView& au, const AxisView& av, const AxisView& aw);
 
 /// The normalised weighted integral over [-1, 1]^3 by the product of three axis rules. Nodes go
 /// to the integrand in batches of whole (u) planes; the sum runs in node order (u, v, w). Gauss

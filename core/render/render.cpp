@@ -254,9 +254,9 @@ struct Renderer::Impl {
     for (std::size_t g = 0; g < batch.frames.size(); ++g) {
       if (batch.frames[g].empty()) continue;
       const std::span<const Vec3> nodes = rules[g / batch.textures].nodes();
-      textures[g % batch.textures].eval(
-          batch.frames[g], nodes,
-          std::span<Rgb>(batch.values.data() + batch.start[g], batch.frames[g].size() * nodes.size()));
+      textures[g % batch.textures].eval(batch.frames[g], nodes,
+                                        std::span<Rgb>(batch.values.data() + batch.start[g],
+                                                       batch.frames[g].size() * nodes.size()));
       batch.frames[g].clear();
     }
     for (const RowBatch::Pending& p : batch.pending) {
@@ -279,8 +279,8 @@ struct Renderer::Impl {
     }
     batch.values.resize(total);
     for (std::size_t t = 0; t < batch.points.size(); ++t) {
-      textures[t].eval(batch.points[t],
-                       std::span<Rgb>(batch.values.data() + batch.start[t], batch.points[t].size()));
+      textures[t].eval(batch.points[t], std::span<Rgb>(batch.values.data() + batch.start[t],
+                                                       batch.points[t].size()));
       batch.points[t].clear();
     }
     for (const RowBatch::Pending& p : batch.pending)
@@ -299,8 +299,8 @@ struct Renderer::Impl {
 
   // With `batch`, a pixel whose integral is the batch's FixedRule is gathered into it, to be
   // finished by flush(), and filter() returns nothing; any other pixel is finished here.
-  std::optional<Filtered> filter(const VariantParams& variant, const Camera& camera,
-                                 const Ray& ray, const Hit& hit, const Vec3& dx, const Vec3& dy,
+  std::optional<Filtered> filter(const VariantParams& variant, const Camera& camera, const Ray& ray,
+                                 const Hit& hit, const Vec3& dx, const Vec3& dy,
                                  RowBatch* batch = nullptr, float* rgb = nullptr,
                                  std::uint32_t* evals = nullptr,
                                  std::uint8_t* pixel_flags = nullptr) const {
@@ -310,7 +310,8 @@ struct Renderer::Impl {
     const Vec3 p_object = body.to_object(hit.point);
     if (variant.mode == Mode::point && batch != nullptr) {
       const std::size_t t = std::size_t(body.texture);
-      batch->pending.push_back({t, batch->points[t].size(), hit.normal, 0, rgb, evals, pixel_flags});
+      batch->pending.push_back(
+          {t, batch->points[t].size(), hit.normal, 0, rgb, evals, pixel_flags});
       batch->points[t].push_back(p_object);
       ++batch->nodes;
       return std::nullopt;
@@ -554,7 +555,8 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect,
   // nodes.
   const bool gather = batching == Batching::rows && !impl_->textures.empty() &&
                       (variant.mode == Mode::gauss || variant.mode == Mode::point);
-  const std::vector<FixedRule> rules = gather ? Impl::fixed_rules(variant) : std::vector<FixedRule>{};
+  const std::vector<FixedRule> rules =
+      gather ? Impl::fixed_rules(variant) : std::vector<FixedRule>{};
   tbb::parallel_for(
       tbb::blocked_range2d<int>(rect.y0, rect.y1, 4, first_packet, end_packet, 1),
       [&](const tbb::blocked_range2d<int>& r) {

@@ -101,8 +101,7 @@ class Texture {
   /// The same nodes `uvw` in many frames in one call: out[f * uvw.size() + i] is what the frame
   /// eval above gives for frames[f] at uvw[i], bit for bit (a point's bits never depend on its
   /// batch). out.size() == frames.size() * uvw.size().
-  void eval(std::span<const NodeFrame> frames, std::span<const Vec3> uvw,
-            std::span<Rgb> out) const;
+  void eval(std::span<const NodeFrame> frames, std::span<const Vec3> uvw, std::span<Rgb> out) const;
   /// The texture with its octave sum clamped to the footprint width (the `clamp` mode).
   /// `octave_means`: the mean of each octave's |noise| where the pixels are (slice_octave_means),
   /// in the order the texture sums its octaves, for the `mean` compensation (and `scale`'s fallback);
