@@ -106,6 +106,47 @@ TEST(Composite, IsFlatGaussExactlyWhereTheCompositeRuleIsGaussFlat) {
       }
 }
 
+// The renderer gathers an octave pixel into FixedRule::gauss where is_gauss says the composite
+// rule is it: the same nodes in the same order and the same bits, for every panel count that
+// composite_axis turns into the tabulated axis on all three axes; no for more panels on any axis,
+// or for a flat one.
+TEST(Composite, IsGaussExactlyWhereTheCompositeRuleIsGauss) {
+  for (const Weight weight : kWeights)
+    for (const bool split : {false, true})
+      for (int order = 1; order <= kMaxGaussOrder; ++order) {
+        const GaussParams params{order, split};
+        const FixedRule rule = FixedRule::gauss(weight, params);
+        const double one = split ? 2.0 : 1.0;
+        for (int axis = 0; axis < 3; ++axis)
+          for (const double panels : {0.25, 1.0, 1.5, 2.0, 2.5}) {
+            Panels3 p;
+            p.panels = {one, one, one};
+            p.panels[std::size_t(axis)] = panels;
+            const bool is = panels <= one;
+            ASSERT_EQ(is_gauss(params, p), is) << panels << " " << split << " axis " << axis;
+            Panels3 flat = p;
+            flat.flat[std::size_t(axis)] = true;
+            EXPECT_FALSE(is_gauss(params, flat));
+            if (!is) continue;
+            std::vector<Vec3> seen;
+            Integrand a{[&](const Vec3& q) {
+              seen.push_back(q);
+              return wavy(q);
+            }};
+            const QuadratureResult composite = integrate_composite(a, weight, params, p);
+            ASSERT_EQ(seen.size(), rule.nodes().size());
+            EXPECT_EQ(std::memcmp(seen.data(), rule.nodes().data(), seen.size() * sizeof(Vec3)), 0);
+            std::vector<Rgb> values;
+            for (const Vec3& q : rule.nodes()) {
+              const double v = wavy(q);
+              values.push_back({v, 0.5 * v, -v});  // as Integrand gives it
+            }
+            EXPECT_TRUE(same_bits(composite.value, rule.integral(values.data())))
+                << order << " " << panels << " axis " << axis;
+          }
+      }
+}
+
 // A flat axis gets one node: for a box of zero depth, whose w nodes would all be one point, the
 // n x n rule gives what the n x n x n rule gives, to rounding, with n times fewer nodes.
 TEST(Composite, AFlatAxisIsOneNodeAndChangesNothingButTheCount) {

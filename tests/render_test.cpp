@@ -152,11 +152,14 @@ TEST(Render, TilesAreBitIdenticalHoweverSplitOrThreaded) {
   }
 }
 
-// Gauss and point variants gather a task's nodes into one texture call a rule
+// Gauss, octave and point variants gather a task's nodes into one texture call a rule
 // (Renderer::Batching::rows, the default): every bit must be what the pixel-by-pixel path gives,
 // with the textures of three bodies interleaved along a row, edge pixels supersampled between
 // gathered ones, a pixel kernel with depth flat only on the plane (two rules in one frame), K_surf
 // split at the kink (512 nodes a pixel, past one flush's bound), and tiles cut through packets.
+// The octave variants mix, in one frame, pixels gathered (one panel an axis, flat or not) with
+// pixels finished at once (every octave replaced, or several panels), on marble's colour map and
+// on turbulence.
 TEST(Render, GatheredRowsAreBitIdenticalToOnePixelAtATime) {
   std::string text = kSmallJob;
   text += R"(
@@ -199,6 +202,40 @@ kernel = "pixel"
 rule = "radon"
 depth = 0.0
 edges = 2
+
+[[variant]]
+name = "pixel-octave-1-1e-1"
+mode = "octave"
+kernel = "pixel"
+depth = 0.0
+order = 1
+tolerance = 1e-1
+
+[[variant]]
+name = "pixel-octave-2-1e-2-edges-3"
+mode = "octave"
+kernel = "pixel"
+depth = 0.0
+order = 2
+tolerance = 1e-2
+edges = 3
+
+[[variant]]
+name = "octave-3-2e-2-split"
+mode = "octave"
+weight = "bartlett"
+split_kink = true
+order = 3
+tolerance = 2e-2
+
+[[variant]]
+name = "pixel-octave-2-5e-2-deep"
+mode = "octave"
+kernel = "pixel"
+weight = "gaussian"
+depth = 0.2
+order = 2
+tolerance = 5e-2
 )";
   const Job job = parse_job(text, "small.toml");
   const Renderer renderer(job);
@@ -209,9 +246,10 @@ edges = 2
       const TileBuffer pixels = renderer.render(v, r, Renderer::Batching::pixels);
       EXPECT_TRUE(same_bits(rows, pixels)) << v.name;
     }
-    gathered += v.mode == Mode::gauss || v.mode == Mode::point;
+    gathered += v.mode == Mode::gauss || v.mode == Mode::point || v.mode == Mode::octave;
   }
-  EXPECT_EQ(gathered, 9);  // the small job's point, gauss, ray and pixel-gauss, the five above
+  // The small job's point, gauss, ray and pixel-gauss, the five Gauss and four octave above.
+  EXPECT_EQ(gathered, 13);
 }
 
 TEST(Render, EveryPixelIsFiniteAndEvaluationsMatchTheMode) {

@@ -98,6 +98,49 @@ TEST(Texture, ManyFramesInOneCallAreEachFramesEval) {
   }
 }
 
+TEST(Texture, ManyFramesWithTheirPlansInOneOctaveCallAreEachFramesEvalOctave) {
+  // The renderer's gathered octave pixels: each frame with its own plan (from every octave kept
+  // to every octave replaced), many frames in one call, each frame's bits as its own call gives
+  // them. With 12 octaves a call's pairs fill up in the middle of a frame's nodes.
+  const auto nodes = random_points(9, 1.0, 17);
+  std::vector<NodeFrame> frames;
+  std::vector<double> widths;
+  int f = 0;
+  for (const Vec3& p : random_points(40, 3.0, 19)) {
+    frames.push_back(
+        {p, Vec3{0.011, 0.002, -0.004}, Vec3{-0.003, 0.009, 0.001}, Vec3{0.0005, 0.0002, 0.004}});
+    widths.push_back(std::pow(10.0, -4.0 + 5.0 * (f++ % 7) / 6.0));  // 1e-4 to 10
+  }
+  for (TextureKind kind : kAllKinds) {
+    TextureParams params;
+    params.kind = kind;
+    params.scale = 2.5;
+    params.octaves = 12;
+    const Texture texture(params);
+    std::vector<OctavePlan> plans;
+    std::size_t constant = 0;
+    for (const double w : widths) {
+      plans.push_back(texture.octave_plan({{w, w, 0.0}, 1.0, 2e-2, {}, 2}));
+      constant += plans.back().constant;
+    }
+    if (kind == TextureKind::turbulence) {
+      EXPECT_GT(constant, 0u);  // some frames replace every octave
+      EXPECT_LT(constant, plans.size());
+    }
+    for (const std::size_t n : {std::size_t(1), std::size_t(4), nodes.size()}) {
+      const std::span<const Vec3> uvw(nodes.data(), n);
+      std::vector<Rgb> all(frames.size() * n), one(n);
+      texture.eval_octave(frames, plans, uvw, all);
+      for (std::size_t i = 0; i < frames.size(); ++i) {
+        texture.eval_octave(frames[i].origin, frames[i].a, frames[i].b, frames[i].c, uvw, plans[i],
+                            one);
+        for (std::size_t k = 0; k < n; ++k)
+          ASSERT_TRUE(same_bits(all[i * n + k], one[k])) << int(kind) << " frame " << i;
+      }
+    }
+  }
+}
+
 TEST(Texture, NoiseIsGreyHalfPlusHalfNoise) {
   const Texture texture = make(TextureKind::noise);
   for (const Vec3& p : random_points(200, 20.0, 5)) {

@@ -41,6 +41,13 @@ bool is_flat_gauss(const GaussParams& params, const Panels3& p) {
          is_tabulated_axis(params, checked_panels(p.panels[1]));
 }
 
+bool is_gauss(const GaussParams& params, const Panels3& p) {
+  return !p.flat[0] && !p.flat[1] && !p.flat[2] &&
+         is_tabulated_axis(params, checked_panels(p.panels[0])) &&
+         is_tabulated_axis(params, checked_panels(p.panels[1])) &&
+         is_tabulated_axis(params, checked_panels(p.panels[2]));
+}
+
 long composite_nodes(const GaussParams& params, const Panels3& p) {
   long n = 1;
   for (int k = 0; k < 3; ++k) n *= composite_axis_nodes(params, p.panels[k], p.flat[k]);

@@ -62,6 +62,9 @@ long composite_nodes(const GaussParams& params, const Panels3& p);
 /// split_kink: the variant's own tabulated Gauss axis, composite_axis) and w flat. The octave mode
 /// then skips building three axes a pixel (the same nodes, weights and bits).
 bool is_flat_gauss(const GaussParams& params, const Panels3& p);
+/// Whether integrate_composite over `p` is integrate_gauss: every axis one panel (two with
+/// split_kink) and none flat. The renderer then gathers the pixel's nodes (FixedRule::gauss).
+bool is_gauss(const GaussParams& params, const Panels3& p);
 
 /// The octave mode's nodes per wavelength of the finest octave it keeps, along each axis.
 inline constexpr double kOctaveNodesPerWavelength = 2.0;

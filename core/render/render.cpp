@@ -82,6 +82,8 @@ struct Renderer::Impl {
   /// Per body: a plane along a lattice axis of its texture is one slice of the noise lattice,
   /// whose octaves have their own means; compensated clamping puts those back (empty elsewhere).
   std::vector<std::vector<double>> slice_octave_means;
+  /// Per body: its texture's octave statistics over those means, for the octave mode's plans.
+  std::vector<OctaveStats> octave_stats;
 
   explicit Impl(const Job& j) : job(j), to_light(-normalize(j.light.direction)) {
     for (const NamedTexture& t : job.textures) textures.emplace_back(t.params);
@@ -102,6 +104,11 @@ struct Renderer::Impl {
         slice_octave_means[i] = textures[std::size_t(b.texture)].slice_octave_means(
             b.rotation.apply_inverse(b.normal));
     }
+    octave_stats.resize(bodies.size());
+    for (std::size_t i = 0; i < bodies.size(); ++i)
+      if (bodies[i].texture >= 0)
+        octave_stats[i] =
+            textures[std::size_t(bodies[i].texture)].octave_stats(slice_octave_means[i]);
     scene = std::make_unique<Scene>(std::move(bodies));
   }
 
@@ -173,11 +180,12 @@ struct Renderer::Impl {
     return factor[std::size_t(weight)];
   }
 
-  /// The pixels of a Gauss or point variant, gathered by filter() (Batching::rows) over a task's
-  /// rows: their nodes (a point variant's hit points) go to each texture in one call a rule
-  /// (flush), which finishes and stores them. One per render task.
+  /// The pixels of a Gauss, octave or point variant, gathered by filter() (Batching::rows) over a
+  /// task's rows: their nodes (a point variant's hit points) go to each texture in one call a
+  /// rule (flush), which finishes and stores them. One per render task.
   struct RowBatch {
     const std::vector<FixedRule>* rules = nullptr;  ///< fixed_rules(variant); none for point
+    bool octave = false;  ///< the octave mode: each frame has its plan (eval_octave)
     std::size_t textures = 0;
     struct Pending {
       std::size_t group, first;  ///< its rule and texture (group_of), its first node's value
@@ -190,6 +198,10 @@ struct Renderer::Impl {
     std::vector<Pending> pending;
     std::size_t nodes = 0;                       ///< the pending pixels' nodes
     std::vector<std::vector<NodeFrame>> frames;  ///< per group, in the order of `pending`
+    /// The octave mode: per group, each frame's plan; a group's first frames[group].size() are
+    /// its pending pixels', and the one after them is where filter() plans the next pixel (kept
+    /// from flush to flush, so that no plan is copied or cleared).
+    std::vector<std::vector<OctavePlan>> plans;
     std::vector<std::vector<Vec3>> points;       ///< point mode: per texture, the hit points
     std::vector<std::size_t> start;              ///< per group, its first value in `values`
     std::vector<Rgb> values;
@@ -200,13 +212,16 @@ struct Renderer::Impl {
 
     /// Ready for a task of a render with these rules. Whatever an earlier task left (one that
     /// threw before its flush) is dropped: its pixels' pointers are into a tile that is gone.
-    void reset(const std::vector<FixedRule>& variant_rules, std::size_t texture_count) {
+    void reset(const std::vector<FixedRule>& variant_rules, bool octave_mode,
+               std::size_t texture_count) {
       rules = &variant_rules;
+      octave = octave_mode;
       textures = texture_count;
       pending.clear();
       nodes = 0;
       frames.resize(rules->size() * textures);
       for (auto& f : frames) f.clear();
+      plans.resize(octave ? frames.size() : 0);
       points.resize(rules->empty() ? textures : 0);
       for (auto& p : points) p.clear();
       start.resize(std::max(frames.size(), points.size()));
@@ -221,8 +236,13 @@ struct Renderer::Impl {
   /// The rules of a Gauss variant's pixels, one for each of filter()'s Gauss branches it can
   /// take: Radon's; Gauss over a flat pixel kernel, then the full product for a pixel kernel with
   /// depth (flat where the body has no inside, as on a plane); the full product for the others.
+  /// An octave variant's: the composite rule where it is Gauss over a flat box, then where it is
+  /// the full product (kOctaveFlat, kOctaveFull; other pixels are finished one at a time).
   /// Empty for every other mode.
   static std::vector<FixedRule> fixed_rules(const VariantParams& variant) {
+    if (variant.mode == Mode::octave)
+      return {FixedRule::gauss_flat(variant.weight, variant.gauss),
+              FixedRule::gauss(variant.weight, variant.gauss)};
     if (variant.mode != Mode::gauss) return {};
     if (variant.gauss.cubature == GaussCubature::radon) return {FixedRule::radon()};
     if (variant.kernel == KernelKind::pixel)
@@ -230,6 +250,8 @@ struct Renderer::Impl {
               FixedRule::gauss(variant.weight, variant.gauss)};
     return {FixedRule::gauss(variant.weight, variant.gauss)};
   }
+
+  static constexpr std::size_t kOctaveFlat = 0, kOctaveFull = 1;
 
   /// Which of fixed_rules(variant) filter() integrates this box by: its branches for Gauss in
   /// their order (Radon's rule, a flat pixel kernel, the product rule).
@@ -254,9 +276,16 @@ struct Renderer::Impl {
     for (std::size_t g = 0; g < batch.frames.size(); ++g) {
       if (batch.frames[g].empty()) continue;
       const std::span<const Vec3> nodes = rules[g / batch.textures].nodes();
-      textures[g % batch.textures].eval(batch.frames[g], nodes,
-                                        std::span<Rgb>(batch.values.data() + batch.start[g],
-                                                       batch.frames[g].size() * nodes.size()));
+      const std::span<Rgb> out(batch.values.data() + batch.start[g],
+                               batch.frames[g].size() * nodes.size());
+      const Texture& texture = textures[g % batch.textures];
+      if (batch.octave) {
+        texture.eval_octave(
+            batch.frames[g],
+            std::span<const OctavePlan>(batch.plans[g].data(), batch.frames[g].size()), nodes, out);
+      } else {
+        texture.eval(batch.frames[g], nodes, out);
+      }
       batch.frames[g].clear();
     }
     for (const RowBatch::Pending& p : batch.pending) {
@@ -332,15 +361,19 @@ struct Renderer::Impl {
     }
 
     const NodeFrame frame = object_frame(body, box);
-    if (batch != nullptr) {
-      // Gauss, whichever of its rules: filter()'s branches below, in a batch (flush).
-      const std::size_t rule = fixed_rule_of(variant, box);
+    // Gathers the pixel into `batch` for fixed_rules(variant)[rule] (flush finishes it).
+    const auto gather = [&](std::size_t rule, std::uint8_t flags) {
       const std::size_t group = batch->group_of(rule, std::size_t(body.texture));
       const std::size_t nodes = (*batch->rules)[rule].nodes().size();
-      batch->pending.push_back({group, batch->frames[group].size() * nodes, hit.normal, bounded,
-                                rgb, evals, pixel_flags});
+      batch->pending.push_back(
+          {group, batch->frames[group].size() * nodes, hit.normal, flags, rgb, evals, pixel_flags});
       batch->frames[group].push_back(frame);
       batch->nodes += nodes;
+      return group;
+    };
+    if (batch != nullptr && variant.mode == Mode::gauss) {
+      // Gauss, whichever of its rules: filter()'s branches below, in a batch (flush).
+      gather(fixed_rule_of(variant, box), bounded);
       return std::nullopt;
     }
     const Vec3 &c = frame.origin, &u = frame.a, &v = frame.b, &w = frame.c;
@@ -353,9 +386,22 @@ struct Renderer::Impl {
       // the kept ones integrated by composite Gauss panels as fine as the finest of them; one
       // evaluation when nothing is left to integrate.
       const std::array<double, 3> extent{2.0 * box.half_u, 2.0 * box.half_v, 2.0 * box.half_w};
-      const OctavePlan plan = texture.octave_plan(
-          {extent, averaging(variant.weight), variant.adaptive.tolerance,
-           slice_octave_means[std::size_t(hit.body)], variant.gauss.order});
+      // Gathered, the pixel is planned in its place in the batch: its group is its rule's
+      // (flat on w or not, as is_flat_gauss and is_gauss ask) and its texture's.
+      const std::size_t octave_rule = extent[2] > 0.0 ? kOctaveFull : kOctaveFlat;
+      OctavePlan local;
+      OctavePlan* slot = &local;
+      if (batch != nullptr) {
+        const std::size_t group = batch->group_of(octave_rule, std::size_t(body.texture));
+        std::vector<OctavePlan>& plans = batch->plans[group];
+        const std::size_t next = batch->frames[group].size();
+        if (plans.size() <= next) plans.resize(next + 1);
+        slot = &plans[next];
+      }
+      OctavePlan& plan = *slot;
+      texture.octave_plan(
+          {extent, averaging(variant.weight), variant.adaptive.tolerance, {}, variant.gauss.order},
+          octave_stats[std::size_t(hit.body)], plan);
       auto octave_integrand = [&](std::span<const Vec3> uvw, std::span<Rgb> out) {
         texture.eval_octave(c, u, v, w, uvw, plan, out);
       };
@@ -366,7 +412,14 @@ struct Renderer::Impl {
         const Panels3 panels =
             octave_panels(extent, plan.resolve_frequency, variant.gauss,
                           std::max(variant.adaptive.budget, 1L), capped);
-        result = is_flat_gauss(variant.gauss, panels)
+        // Where the composite rule is a FixedRule (one panel an axis), the pixel is gathered.
+        const bool flat = is_flat_gauss(variant.gauss, panels);
+        if (batch != nullptr && (flat || is_gauss(variant.gauss, panels))) {
+          assert(octave_rule == (flat ? kOctaveFlat : kOctaveFull));  // w is flat in both or none
+          gather(octave_rule, std::uint8_t(bounded | (capped ? kUnresolved : 0)));
+          return std::nullopt;
+        }
+        result = flat
                      ? integrate_gauss_flat(octave_integrand, variant.weight, variant.gauss)
                      : integrate_composite(octave_integrand, variant.weight, variant.gauss, panels);
         result.unresolved = capped;
@@ -550,11 +603,12 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect,
   // (Scene::intersect8), so every pixel meets Embree in the same packet every time. The tasks
   // split the rect's rows and its packets, so only a tile's edge casts rays outside it.
   const int first_packet = rect.x0 / 8, end_packet = (rect.x1 + 7) / 8;
-  // A Gauss or point variant's pixels go to the texture a few rows at a time (Impl::RowBatch):
-  // the same bits as one pixel at a time, with the fixed cost of a texture call spread over many
-  // nodes.
-  const bool gather = batching == Batching::rows && !impl_->textures.empty() &&
-                      (variant.mode == Mode::gauss || variant.mode == Mode::point);
+  // A Gauss, octave or point variant's pixels go to the texture a few rows at a time
+  // (Impl::RowBatch): the same bits as one pixel at a time, with the fixed cost of a texture call
+  // spread over many nodes.
+  const bool gather =
+      batching == Batching::rows && !impl_->textures.empty() &&
+      (variant.mode == Mode::gauss || variant.mode == Mode::point || variant.mode == Mode::octave);
   const std::vector<FixedRule> rules =
       gather ? Impl::fixed_rules(variant) : std::vector<FixedRule>{};
   tbb::parallel_for(
@@ -570,7 +624,7 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect,
         thread_local Impl::RowBatch row_batch;
         Impl::RowBatch* batch = nullptr;
         if (gather) {
-          row_batch.reset(rules, impl_->textures.size());
+          row_batch.reset(rules, variant.mode == Mode::octave, impl_->textures.size());
           batch = &row_batch;
         }
         for (int y = r.rows().begin(); y < r.rows().end(); ++y) {

@@ -79,8 +79,9 @@ class Renderer {
 
   /// How the one-ray modes hand a row's nodes to the texture (render's last argument).
   enum class Batching {
-    /// Point and Gauss pixels are gathered over a render task's rows, and their nodes go to each
-    /// texture in one call a rule (FixedRule): the default, and the fast way.
+    /// Point and Gauss pixels, and octave pixels whose composite rule is one panel an axis, are
+    /// gathered over a render task's rows, and their nodes go to each texture in one call a rule
+    /// (FixedRule): the default, and the fast way.
     rows,
     /// Every pixel's nodes in a call of their own, as filter() integrates any other pixel: the
     /// same bits, slower; for the tests and benchmarks that prove the two the same.

@@ -675,15 +675,40 @@ namespace {
 double marble_spline_slope();  // below, beside finest_wavelength
 }  // namespace
 
+OctaveStats Texture::octave_stats(std::span<const double> octave_means) const {
+  const TextureParams& tp = params_;
+  const OctaveTerms& t = octaves_->terms;
+  // How far a unit of an octave's value moves a colour channel: its colour's largest channel, and
+  // for marble the turbulence's amplitude in the sine times the spline's steepest slope.
+  const double gain =
+      tp.kind == TextureKind::marble ? std::abs(tp.amplitude) * marble_spline_slope() : 1.0;
+  OctaveStats stats;
+  for (std::size_t n = 0; n < t.count; ++n) {
+    const OctaveTerm& o = t.term[n];
+    // A lattice slice's own mean, the 3-d mean square kept (docs/octave.md).
+    const double mean = !o.is_signed && n < octave_means.size() ? octave_means[n] : o.mean;
+    const double variance =
+        o.is_signed ? o.variance : std::max(kMeanSquareNoise - mean * mean, 0.0);
+    const double scale = o.amplitude * o.channel * gain;
+    stats.mean[n] = mean;
+    stats.variance[n] = variance;
+    stats.error_scale[n] = scale * scale * variance;
+  }
+  return stats;
+}
+
 OctavePlan Texture::octave_plan(const OctaveFootprint& footprint) const {
+  OctavePlan plan;
+  octave_plan(footprint, octave_stats(footprint.octave_means), plan);
+  return plan;
+}
+
+void Texture::octave_plan(const OctaveFootprint& footprint, const OctaveStats& stats,
+                          OctavePlan& plan) const {
   static_assert(kMaxOctavesInPlan == std::size_t(kMaxOctaves));
   const TextureParams& tp = params_;
   const OctaveTerms& t = octaves_->terms;
   const bool marble = tp.kind == TextureKind::marble;
-  // How far a unit of an octave's value moves a colour channel: its colour's largest channel, and
-  // for marble the turbulence's amplitude in the sine times the spline's steepest slope.
-  const double gain = marble ? std::abs(tp.amplitude) * marble_spline_slope() : 1.0;
-  OctavePlan plan;
   plan.count = t.count;
   Rgb replaced = t.base;  // accumulated here, stored once
   double replaced_sum = 0.0, variance_sum = 0.0, finest = 0.0;
@@ -700,17 +725,13 @@ OctavePlan Texture::octave_plan(const OctaveFootprint& footprint) const {
   // The box's longest axis in texture units (the nodes cover the box itself, not its equivalent).
   const double longest =
       std::max({footprint.extent[0], footprint.extent[1], footprint.extent[2], 0.0}) * tp.scale;
+  bool constant = !marble;
   for (std::size_t n = 0; n < t.count; ++n) {
     const OctaveTerm& o = t.term[n];
-    // A lattice slice's own mean, the 3-d mean square kept (docs/octave.md).
-    const double mean = !o.is_signed && n < footprint.octave_means.size()
-                            ? footprint.octave_means[n] : o.mean;
-    const double variance =
-        o.is_signed ? o.variance : std::max(kMeanSquareNoise - mean * mean, 0.0);
+    const double mean = stats.mean[n], variance = stats.variance[n];
     double cells = 1.0;  // prod_k (1 + x_k / kOctaveCorrelation), as octave_residual
     for (const double e : per_wavelength) cells *= 1.0 + e * o.frequency;
-    const double scale = o.amplitude * o.channel * gain;
-    const double error_squared = scale * scale * variance / cells;  // R_n^2
+    const double error_squared = stats.error_scale[n] / cells;  // R_n^2
     double w = 1.0;
     if (!keep_all) {
       if (!(error_squared > low * low))
@@ -724,6 +745,7 @@ OctavePlan Texture::octave_plan(const OctaveFootprint& footprint) const {
     if (!keep_all && w < 1.0)
       w = std::max(w, octave_resolved_weight(longest * o.frequency, footprint.order));
     plan.weight[n] = w;
+    constant &= w == 0.0;
     const double share = o.amplitude * (1.0 - w);
     replaced += o.colour * (share * mean);
     replaced_sum += share * mean;
@@ -731,83 +753,144 @@ OctavePlan Texture::octave_plan(const OctaveFootprint& footprint) const {
   }
   plan.replaced = replaced;
   plan.replaced_sum = replaced_sum;
+  plan.spread = 0.0;
   if (marble) {
     plan.spread = std::abs(tp.amplitude) * std::sqrt(variance_sum);
     finest = std::max(finest, std::abs(tp.frequency) / (2.0 * std::numbers::pi));
   }
   plan.resolve_frequency = finest * tp.scale;
-  plan.constant = !marble;
-  for (std::size_t n = 0; n < t.count; ++n) plan.constant &= plan.weight[n] == 0.0;
-  return plan;
+  plan.constant = constant;
 }
 
 void Texture::eval_octave(const Vec3& origin, const Vec3& a, const Vec3& b, const Vec3& c,
                           std::span<const Vec3> uvw, const OctavePlan& plan,
                           std::span<Rgb> out) const {
+  // One frame of the many-frame call: one body of code, so that the two give the same bits.
+  const NodeFrame frame{origin, a, b, c};
+  eval_octave(std::span<const NodeFrame>(&frame, 1), std::span<const OctavePlan>(&plan, 1), uvw,
+              out);
+}
+
+void Texture::eval_octave(std::span<const NodeFrame> frames, std::span<const OctavePlan> plans,
+                          std::span<const Vec3> uvw, std::span<Rgb> out) const {
+  assert(plans.size() == frames.size() && out.size() == frames.size() * uvw.size());
   const TextureParams& tp = params_;
   if (!octave_filters()) {
-    eval(origin, a, b, c, uvw, out);
+    eval(frames, uvw, out);
     return;
   }
   const OctaveTerms& t = octaves_->terms;
   const bool marble = tp.kind == TextureKind::marble;
-  // The kept octaves; a replaced one costs nothing, its noise is not evaluated.
-  std::array<double, kMaxOctaves> kept_frequency, kept_share;  // the first kept_count are set
-  std::array<const OctaveTerm*, kMaxOctaves> kept_term;
-  std::size_t kept_count = 0;
-  for (std::size_t n = 0; n < plan.count; ++n) {
-    if (!(plan.weight[n] > 0.0)) continue;
-    kept_term[kept_count] = &t.term[n];
-    kept_frequency[kept_count] = t.term[n].frequency;
-    kept_share[kept_count] = t.term[n].amplitude * plan.weight[n];
-    ++kept_count;
-  }
-  // Every (node, kept octave) pair of a batch goes to the fast path in one call, so that a few
-  // nodes with several octaves still fill its vectors.
+  // A node's colour from its frame's plan and kept octaves (share, term) and their noise.
+  const auto colour_of = [&](const OctavePlan& plan, const double* share,
+                             const OctaveTerm* const* term, std::size_t count, const float* values,
+                             double qx) -> Rgb {
+    if (t.grey) {
+      // One channel carries it (turbulence, marble's T, noise): no colour sums.
+      double sum = 0.0;
+      for (std::size_t k = 0; k < count; ++k) {
+        const double value = double(values[k]);
+        sum += share[k] * (term[k]->is_signed ? value : std::abs(value));
+      }
+      return marble ? marble_map_filtered(
+                          tp.frequency * qx + tp.amplitude * (plan.replaced_sum + sum), plan.spread)
+                    : grey(plan.replaced.r + sum);
+    }
+    Rgb colour = plan.replaced;
+    for (std::size_t k = 0; k < count; ++k)
+      colour += term[k]->colour * (share[k] * std::abs(double(values[k])));
+    return colour;
+  };
+
+  // Every (node, kept octave) pair goes to the fast path, many nodes' (and frames') pairs in one
+  // call, so that a few nodes with a few octaves each still fill its vectors; a replaced octave
+  // costs nothing, its noise is not evaluated. A point's noise never depends on its call.
   constexpr std::size_t kPairs = 4 * kChunk;
-  const std::size_t nodes_per_batch =
-      kept_count > 0 ? std::max<std::size_t>(1, kPairs / kept_count) : kChunk;
+  static_assert(std::size_t(kMaxOctaves) <= kPairs);
   alignas(32) double x[kPairs], y[kPairs], z[kPairs];
   alignas(32) float v[kPairs];
-  alignas(32) double qx[kPairs];  // the nodes' x in texture space, for marble's stripe
-  for (std::size_t begin = 0; begin < uvw.size(); begin += nodes_per_batch) {
-    const std::size_t count = std::min(nodes_per_batch, uvw.size() - begin);
-    std::size_t pairs = 0;
-    for (std::size_t i = 0; i < count; ++i) {
-      const Vec3& node = uvw[begin + i];
-      const Vec3 p = origin + a * node.x + b * node.y + c * node.z;
-      const Vec3 q = (p - tp.offset) * tp.scale;
-      qx[i] = q.x;
-      for (std::size_t k = 0; k < kept_count; ++k) {
-        const double f = kept_frequency[k];
-        x[pairs] = q.x * f;
-        y[pairs] = q.y * f;
-        z[pairs] = q.z * f;
-        ++pairs;
-      }
-    }
+  alignas(32) double qx[kPairs];  // the waiting nodes' x in texture space, for marble's stripe
+  // The waiting nodes as runs of one frame's consecutive nodes, and those frames' kept octaves
+  // back to back. A run has a node, whose pairs are as many as its frame keeps: the runs and the
+  // kept octaves fit in kPairs as the pairs do.
+  // A run's nodes run up to the next run's first (the last run's, to `waiting`): no count kept in
+  // the record, whose increment a node would otherwise wait on.
+  struct Run {
+    Rgb* out;  ///< its first node's colour
+    const OctavePlan* plan;
+    std::uint32_t pair, kept, count, first;  ///< its first pair, kept octave, node (qx)
+  };
+  std::array<Run, kPairs> runs;
+  std::array<double, kPairs> kept_share;
+  std::array<const OctaveTerm*, kPairs> kept_term;
+  std::size_t pairs = 0, kept_used = 0, run_count = 0, waiting = 0;
+  const auto call = [&] {
     if (pairs > 0) noise({x, pairs}, {y, pairs}, {z, pairs}, {v, pairs});
-    for (std::size_t i = 0; i < count; ++i) {
-      const float* values = v + i * kept_count;
-      if (t.grey) {
-        // One channel carries it (turbulence, marble's T, noise): no colour sums.
-        double sum = 0.0;
-        for (std::size_t k = 0; k < kept_count; ++k) {
-          const double value = double(values[k]);
-          sum += kept_share[k] * (kept_term[k]->is_signed ? value : std::abs(value));
-        }
-        out[begin + i] = marble ? marble_map_filtered(tp.frequency * qx[i] +
-                                                          tp.amplitude * (plan.replaced_sum + sum),
-                                                      plan.spread)
-                                : grey(plan.replaced.r + sum);
-        continue;
+    for (std::size_t r = 0; r < run_count; ++r) {
+      const Run& run = runs[r];
+      const std::size_t nodes = (r + 1 < run_count ? runs[r + 1].first : waiting) - run.first;
+      const double* share = &kept_share[run.kept];
+      const OctaveTerm* const* term = &kept_term[run.kept];
+      const float* values = v + run.pair;
+      for (std::size_t j = 0; j < nodes; ++j, values += run.count)
+        run.out[j] = colour_of(*run.plan, share, term, run.count, values, qx[run.first + j]);
+    }
+    pairs = kept_used = run_count = waiting = 0;
+  };
+
+  const std::size_t n = uvw.size();
+  for (std::size_t f = 0; f < frames.size(); ++f) {
+    const OctavePlan& plan = plans[f];
+    std::array<double, kMaxOctaves> frequency;  // of the kept octaves, the first `count`
+    std::array<std::size_t, kMaxOctaves> index;
+    std::size_t count = 0;
+    for (std::size_t o = 0; o < plan.count; ++o) {
+      if (!(plan.weight[o] > 0.0)) continue;
+      index[count] = o;
+      frequency[count] = t.term[o].frequency;
+      ++count;
+    }
+    const NodeFrame& fr = frames[f];
+    if (count == 0) {
+      // Every octave replaced: nothing to wait for.
+      for (std::size_t i = 0; i < n; ++i) {
+        const Vec3 q = (frame_point(fr.origin, fr.a, fr.b, fr.c, uvw[i]) - tp.offset) * tp.scale;
+        out[f * n + i] = colour_of(plan, nullptr, nullptr, 0, nullptr, q.x);
       }
-      Rgb colour = plan.replaced;
-      for (std::size_t k = 0; k < kept_count; ++k)
-        colour += kept_term[k]->colour * (kept_share[k] * std::abs(double(values[k])));
-      out[begin + i] = colour;
+      continue;
+    }
+    for (std::size_t i = 0; i < n;) {
+      if (pairs + count > kPairs) call();
+      // A run of as many of the frame's nodes as the call has room for. Its record is written
+      // field by field in its place: one built on the stack and copied in is read back across
+      // its narrow stores (a store-forwarding stall).
+      Run& run = runs[run_count++];
+      run.out = &out[f * n + i];
+      run.plan = &plan;
+      run.pair = std::uint32_t(pairs);
+      run.kept = std::uint32_t(kept_used);
+      run.count = std::uint32_t(count);
+      run.first = std::uint32_t(waiting);
+      for (std::size_t k = 0; k < count; ++k) {
+        const OctaveTerm& term = t.term[index[k]];
+        kept_term[kept_used + k] = &term;
+        kept_share[kept_used + k] = term.amplitude * plan.weight[index[k]];
+      }
+      kept_used += count;
+      const std::size_t end = i + std::min(n - i, (kPairs - pairs) / count);
+      for (; i < end; ++i) {
+        const Vec3 q = (frame_point(fr.origin, fr.a, fr.b, fr.c, uvw[i]) - tp.offset) * tp.scale;
+        qx[waiting++] = q.x;
+        for (std::size_t k = 0; k < count; ++k) {
+          x[pairs] = q.x * frequency[k];
+          y[pairs] = q.y * frequency[k];
+          z[pairs] = q.z * frequency[k];
+          ++pairs;
+        }
+      }
     }
   }
+  call();
 }
 
 Rgb Texture::eval_clamped(const Vec3& p, const ClampParams& clamp,

@@ -71,6 +71,15 @@ struct OctavePlan {
   double resolve_frequency = 0.0;
   bool constant = false;  ///< every octave replaced and no colour map: one evaluation is exact
 };
+/// A texture's octave statistics where one body's pixels are (Texture::octave_stats), taken once
+/// a body: per octave, in the order the texture sums them, the mean that replaces it, its
+/// variance, and its replacement error's scale: R_n^2 times the cells its box averages
+/// (octave_plan), the square of the most a unit of the octave moves a colour channel times the
+/// variance.
+struct OctaveStats {
+  std::array<double, kMaxOctavesInPlan> mean{}, variance{}, error_scale{};
+};
+
 /// A mean colour estimated over a surface, with its standard error per channel (zero if exact).
 struct MeanEstimate {
   Rgb mean;
@@ -114,6 +123,13 @@ class Texture {
   /// its replacement error (its colour's share times octave_residual of the box in lambda_n), and
   /// octave_resolved_weight(the box's longest axis in lambda_n, order).
   OctavePlan octave_plan(const OctaveFootprint& footprint) const;
+  /// The same with the octaves' statistics taken already (octave_stats of the footprint's
+  /// octave_means, which this one does not read), written into `plan`: the renderer's way, one
+  /// plan a pixel with no copy.
+  void octave_plan(const OctaveFootprint& footprint, const OctaveStats& stats,
+                   OctavePlan& plan) const;
+  /// What octave_plan needs of `octave_means` (as OctaveFootprint's), once for a body.
+  OctaveStats octave_stats(std::span<const double> octave_means) const;
   /// The `octave` mode's integrand at nodes given in a frame, as the frame eval above: each octave
   /// kept with its plan's weight and replaced by its mean for the rest; a colour map (marble's
   /// spline of sin(k x + a T)) is convolved with a Gaussian of the replaced part's variance. With
@@ -122,6 +138,12 @@ class Texture {
   /// plain Gauss for them (octave_filters()).
   void eval_octave(const Vec3& origin, const Vec3& a, const Vec3& b, const Vec3& c,
                    std::span<const Vec3> uvw, const OctavePlan& plan, std::span<Rgb> out) const;
+  /// The same nodes `uvw` in many frames, each with its own plan, in one call (the renderer
+  /// gathers a few rows of pixels into it): out[f * uvw.size() + i] is what the frame eval_octave
+  /// above gives for frames[f] and plans[f] at uvw[i], bit for bit (it is this call with one
+  /// frame). plans.size() == frames.size(), out.size() == frames.size() * uvw.size().
+  void eval_octave(std::span<const NodeFrame> frames, std::span<const OctavePlan> plans,
+                   std::span<const Vec3> uvw, std::span<Rgb> out) const;
   /// Whether the octave mode splits this texture's octaves: false for shells (steps in radius,
   /// whose core is ten times finer than its own octave list says), which it integrates by Gauss.
   bool octave_filters() const { return params_.kind != TextureKind::shells; }
