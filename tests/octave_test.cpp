@@ -22,6 +22,7 @@
 #include "core/render/tile_check.h"
 #include "core/texture/noise.h"
 #include "core/texture/texture.h"
+#include "tests/test_points.h"
 
 namespace solidfarm {
 namespace {
@@ -335,6 +336,55 @@ TEST(Octave, TheBandFadesContinuouslyWithTheFootprint) {
 // where |w' - w| <= 0.75 |log2(R_n' / R_n)| where [R_n, R_n'] meets the band (tolerance / 2,
 // 2 tolerance) and 0 elsewhere (docs/octave.md): no band edge anywhere. The panels themselves are
 // continuous in the footprint (Composite.TheIntegralIsContinuousInThePanels).
+// octave_plan stops testing the octaves at the first one replaced on both counts when the
+// octaves' error scales fall (OctaveStats::falling): every plan must be, bit for bit, the one
+// that tests every octave, over footprints from far below to far above the octaves' wavelengths,
+// flat or deep, thin or square, at every tolerance (none included) and order, with and without a
+// lattice slice's own means.
+TEST(Octave, StoppingAtTheFirstOctaveReplacedOnBothCountsChangesNoPlan) {
+  std::vector<double> slice(8);
+  for (std::size_t n = 0; n < slice.size(); ++n)
+    slice[n] = kMeanAbsNoise * (0.93 + 0.02 * double(n));
+  int stopped = 0;
+  for (const TextureKind kind :
+       {TextureKind::turbulence, TextureKind::marble, TextureKind::bands, TextureKind::noise}) {
+    const Texture t = make(kind);
+    for (const bool own_means : {false, true}) {
+      const std::span<const double> means =
+          own_means ? std::span<const double>(slice) : std::span<const double>();
+      const OctaveStats stats = t.octave_stats(means);
+      if (kind == TextureKind::turbulence) {
+        ASSERT_TRUE(stats.falling);
+      }
+      OctaveStats tested = stats;
+      tested.falling = false;  // every octave tested
+      for (double x = -16.0; x < 4.0; x += 0.125)
+        for (const double tolerance : {0.0, 1e-3, 2e-2, 1e-1})
+          for (const int order : {1, 2, 4})
+            for (const std::array<double, 3>& shape :
+                 {std::array<double, 3>{1.0, 1.0, 0.0}, {1.0, 0.05, 0.0}, {1.0, 1.0, 0.3}}) {
+              const double e = std::exp2(x);
+              const OctaveFootprint f{
+                  {shape[0] * e, shape[1] * e, shape[2] * e}, 1.1547, tolerance, {}, order};
+              OctavePlan fast, full;
+              t.octave_plan(f, stats, fast);
+              t.octave_plan(f, tested, full);
+              ASSERT_EQ(fast.count, full.count);
+              for (std::size_t n = 0; n < fast.count; ++n)
+                ASSERT_TRUE(same_bits(fast.weight[n], full.weight[n])) << int(kind) << " " << x;
+              ASSERT_TRUE(same_bits(fast.replaced, full.replaced)) << int(kind) << " " << x;
+              ASSERT_TRUE(same_bits(fast.replaced_sum, full.replaced_sum));
+              ASSERT_TRUE(same_bits(fast.spread, full.spread));
+              ASSERT_TRUE(same_bits(fast.resolve_frequency, full.resolve_frequency));
+              ASSERT_EQ(fast.constant, full.constant);
+              // A plan that stopped early: a zero weight before the last octave.
+              stopped += stats.falling && fast.count > 1 && fast.weight[0] == 0.0;
+            }
+    }
+  }
+  EXPECT_GT(stopped, 100);
+}
+
 TEST(Octave, AdjacentPixelsAlongThePlanesDistanceChangeWithinTheBound) {
   CameraParams view;
   view.eye = {0.0, 1.0, 0.0};

@@ -693,6 +693,9 @@ OctaveStats Texture::octave_stats(std::span<const double> octave_means) const {
     stats.mean[n] = mean;
     stats.variance[n] = variance;
     stats.error_scale[n] = scale * scale * variance;
+    if (n > 0)
+      stats.falling &= stats.error_scale[n] <= stats.error_scale[n - 1] &&
+                       o.frequency >= t.term[n - 1].frequency;
   }
   return stats;
 }
@@ -726,24 +729,40 @@ void Texture::octave_plan(const OctaveFootprint& footprint, const OctaveStats& s
   const double longest =
       std::max({footprint.extent[0], footprint.extent[1], footprint.extent[2], 0.0}) * tp.scale;
   bool constant = !marble;
+  // Set at the first octave replaced for its error and too fine for one panel (weight 0 on both
+  // counts) when the octaves' error scales fall and their frequencies rise (stats.falling): every
+  // finer octave is then replaced too, R_n^2 no larger and its wavelengths in the box no fewer
+  // (rounding is monotone), so its tests are skipped and its weight is the 0 they would give.
+  bool rest_replaced = false;
   for (std::size_t n = 0; n < t.count; ++n) {
     const OctaveTerm& o = t.term[n];
     const double mean = stats.mean[n], variance = stats.variance[n];
-    double cells = 1.0;  // prod_k (1 + x_k / kOctaveCorrelation), as octave_residual
-    for (const double e : per_wavelength) cells *= 1.0 + e * o.frequency;
-    const double error_squared = stats.error_scale[n] / cells;  // R_n^2
-    double w = 1.0;
-    if (!keep_all) {
-      if (!(error_squared > low * low))
-        w = 0.0;
-      else if (error_squared < high * high)
-        w = octave_kept_weight(std::sqrt(error_squared), footprint.tolerance);
+    double w = 0.0;
+    if (!rest_replaced) {
+      double cells = 1.0;  // prod_k (1 + x_k / kOctaveCorrelation), as octave_residual
+      for (const double e : per_wavelength) cells *= 1.0 + e * o.frequency;
+      const double error_squared = stats.error_scale[n] / cells;  // R_n^2
+      w = 1.0;
+      if (!keep_all) {
+        if (!(error_squared > low * low))
+          w = 0.0;
+        else if (error_squared < high * high)
+          w = octave_kept_weight(std::sqrt(error_squared), footprint.tolerance);
+      }
+      // The panels resolve the octaves kept for their error; an octave that one panel resolves
+      // anyway is kept too, at a noise a node and without finer panels (docs/octave.md, "Which
+      // octaves").
+      finest = std::max(finest, w * o.frequency);
+      if (!keep_all && w < 1.0) {
+        const double wavelengths = longest * o.frequency;
+        const double resolved = octave_resolved_weight(wavelengths, footprint.order);
+        // The 0 of octave_resolved_weight's ratio >= 2, which a finer octave's ratio is too (not
+        // a smoothstep that rounds to 0 just inside the band, whose logarithm might not be
+        // monotone).
+        rest_replaced = stats.falling && w == 0.0 && wavelengths / footprint.order >= 2.0;
+        w = std::max(w, resolved);
+      }
     }
-    // The panels resolve the octaves kept for their error; an octave that one panel resolves anyway
-    // is kept too, at a noise a node and without finer panels (docs/octave.md, "Which octaves").
-    finest = std::max(finest, w * o.frequency);
-    if (!keep_all && w < 1.0)
-      w = std::max(w, octave_resolved_weight(longest * o.frequency, footprint.order));
     plan.weight[n] = w;
     constant &= w == 0.0;
     const double share = o.amplitude * (1.0 - w);

@@ -78,6 +78,9 @@ struct OctavePlan {
 /// variance.
 struct OctaveStats {
   std::array<double, kMaxOctavesInPlan> mean{}, variance{}, error_scale{};
+  /// Whether error_scale never rises and the octaves' frequencies never fall from one octave to
+  /// the next (octave_plan then stops testing at the first octave that is replaced on both counts).
+  bool falling = true;
 };
 
 /// A mean colour estimated over a surface, with its standard error per channel (zero if exact).
