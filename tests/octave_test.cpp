@@ -328,36 +328,40 @@ TEST(Octave, TheBandFadesContinuouslyWithTheFootprint) {
   EXPECT_GT(hard_breaks, 20);
 }
 
-// Along the plane's distance, figure 4's view: pixel to pixel down a column, the real pixel and
-// K_surf boxes, their own panels. The octave value is f = sum_n a_n (w_n Q_n + (1 - w_n) mu), Q_n
-// octave n's composite average over the pixel's box with the pixel's panels; so
-//   |f' - f| <= sum_n a_n w_n' |Q_n' - Q_n| (the texture's own change, as the nodes see it)
-//             + sum_n a_n |w_n' - w_n| |Q_n - mu|,
-// where |w' - w| <= 0.75 |log2(R_n' / R_n)| where [R_n, R_n'] meets the band (tolerance / 2,
-// 2 tolerance) and 0 elsewhere (docs/octave.md): no band edge anywhere. The panels themselves are
-// continuous in the footprint (Composite.TheIntegralIsContinuousInThePanels).
 // octave_plan stops testing the octaves at the first one replaced on both counts when the
 // octaves' error scales fall (OctaveStats::falling): every plan must be, bit for bit, the one
-// that tests every octave, over footprints from far below to far above the octaves' wavelengths,
-// flat or deep, thin or square, at every tolerance (none included) and order, with and without a
-// lattice slice's own means.
+// that tests every octave, over footprints from far below to far above the octaves' wavelengths
+// (2^-16 to 2^4), flat or deep, thin or square, at four tolerances (none included) and three
+// orders, with and without a lattice slice's own means. A bands texture whose low octave is the
+// finer one does not fall, and taking it as falling would change its plans: the guard matters.
 TEST(Octave, StoppingAtTheFirstOctaveReplacedOnBothCountsChangesNoPlan) {
   std::vector<double> slice(8);
   for (std::size_t n = 0; n < slice.size(); ++n)
     slice[n] = kMeanAbsNoise * (0.93 + 0.02 * double(n));
-  int stopped = 0;
-  for (const TextureKind kind :
-       {TextureKind::turbulence, TextureKind::marble, TextureKind::bands, TextureKind::noise}) {
-    const Texture t = make(kind);
+  TextureParams reversed;  // bands with its first octave 16 times finer than its second
+  reversed.kind = TextureKind::bands;
+  reversed.frequency = 16.0;
+  reversed.high_frequency = 1.0;
+  struct Case {
+    Texture texture;
+    bool falls;
+  };
+  const std::vector<Case> cases = {{make(TextureKind::turbulence), true},
+                                   {make(TextureKind::marble), true},
+                                   {make(TextureKind::bands), true},
+                                   {make(TextureKind::noise), true},
+                                   {Texture(reversed), false}};
+  int stopped = 0, changed = 0;
+  for (const Case& c : cases) {
+    const Texture& t = c.texture;
     for (const bool own_means : {false, true}) {
       const std::span<const double> means =
           own_means ? std::span<const double>(slice) : std::span<const double>();
       const OctaveStats stats = t.octave_stats(means);
-      if (kind == TextureKind::turbulence) {
-        ASSERT_TRUE(stats.falling);
-      }
-      OctaveStats tested = stats;
+      ASSERT_EQ(stats.falling, c.falls);
+      OctaveStats tested = stats, forced = stats;
       tested.falling = false;  // every octave tested
+      forced.falling = true;   // the exit taken whether or not the octaves fall
       for (double x = -16.0; x < 4.0; x += 0.125)
         for (const double tolerance : {0.0, 1e-3, 2e-2, 1e-1})
           for (const int order : {1, 2, 4})
@@ -366,25 +370,41 @@ TEST(Octave, StoppingAtTheFirstOctaveReplacedOnBothCountsChangesNoPlan) {
               const double e = std::exp2(x);
               const OctaveFootprint f{
                   {shape[0] * e, shape[1] * e, shape[2] * e}, 1.1547, tolerance, {}, order};
-              OctavePlan fast, full;
+              OctavePlan fast, full, wrong;
               t.octave_plan(f, stats, fast);
               t.octave_plan(f, tested, full);
               ASSERT_EQ(fast.count, full.count);
               for (std::size_t n = 0; n < fast.count; ++n)
-                ASSERT_TRUE(same_bits(fast.weight[n], full.weight[n])) << int(kind) << " " << x;
-              ASSERT_TRUE(same_bits(fast.replaced, full.replaced)) << int(kind) << " " << x;
+                ASSERT_TRUE(same_bits(fast.weight[n], full.weight[n])) << c.falls << " " << x;
+              ASSERT_TRUE(same_bits(fast.replaced, full.replaced)) << c.falls << " " << x;
               ASSERT_TRUE(same_bits(fast.replaced_sum, full.replaced_sum));
               ASSERT_TRUE(same_bits(fast.spread, full.spread));
               ASSERT_TRUE(same_bits(fast.resolve_frequency, full.resolve_frequency));
               ASSERT_EQ(fast.constant, full.constant);
               // A plan that stopped early: a zero weight before the last octave.
               stopped += stats.falling && fast.count > 1 && fast.weight[0] == 0.0;
+              if (!c.falls) {
+                t.octave_plan(f, forced, wrong);
+                bool same = same_bits(wrong.replaced, full.replaced);
+                for (std::size_t n = 0; n < full.count; ++n)
+                  same &= same_bits(wrong.weight[n], full.weight[n]);
+                changed += !same;
+              }
             }
     }
   }
   EXPECT_GT(stopped, 100);
+  EXPECT_GT(changed, 0);  // the reversed bands' plans, had its octaves been taken as falling
 }
 
+// Along the plane's distance, figure 4's view: pixel to pixel down a column, the real pixel and
+// K_surf boxes, their own panels. The octave value is f = sum_n a_n (w_n Q_n + (1 - w_n) mu), Q_n
+// octave n's composite average over the pixel's box with the pixel's panels; so
+//   |f' - f| <= sum_n a_n w_n' |Q_n' - Q_n| (the texture's own change, as the nodes see it)
+//             + sum_n a_n |w_n' - w_n| |Q_n - mu|,
+// where |w' - w| <= 0.75 |log2(R_n' / R_n)| where [R_n, R_n'] meets the band (tolerance / 2,
+// 2 tolerance) and 0 elsewhere (docs/octave.md): no band edge anywhere. The panels themselves are
+// continuous in the footprint (Composite.TheIntegralIsContinuousInThePanels).
 TEST(Octave, AdjacentPixelsAlongThePlanesDistanceChangeWithinTheBound) {
   CameraParams view;
   view.eye = {0.0, 1.0, 0.0};

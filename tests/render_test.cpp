@@ -247,6 +247,26 @@ tolerance = 5e-2
       EXPECT_TRUE(same_bits(rows, pixels)) << v.name;
     }
     gathered += v.mode == Mode::gauss || v.mode == Mode::point || v.mode == Mode::octave;
+    if (v.mode != Mode::octave) continue;
+    // Each octave variant mixes, in one frame, pixels of one panel an axis (gathered: the flat
+    // or the full rule's nodes) and pixels of more panels (finished at once); the deep one also
+    // pixels whose every octave is replaced (one evaluation). The evaluation counts tell them.
+    const long per_axis = v.gauss.order * (v.gauss.split_kink ? 2 : 1);
+    const TileBuffer frame = renderer.render(v, Rect{0, 0, job.width, job.height});
+    int one_panel = 0, more = 0, constant = 0;
+    for (std::size_t i = 0; i < frame.evals.size(); ++i) {
+      if (frame.flags[i] & kEdgeSampled || frame.evals[i] == 0) continue;
+      const long e = frame.evals[i];
+      one_panel += e == per_axis * per_axis || e == per_axis * per_axis * per_axis;
+      more += e > per_axis * per_axis * per_axis ||
+              (e > per_axis * per_axis && e != per_axis * per_axis * per_axis);
+      constant += e == 1 && per_axis > 1;
+    }
+    EXPECT_GT(one_panel, 0) << v.name;
+    EXPECT_GT(more, 0) << v.name;
+    if (v.name == "pixel-octave-2-5e-2-deep") {
+      EXPECT_GT(constant, 0);
+    }
   }
   // The small job's point, gauss, ray and pixel-gauss, the five Gauss and four octave above.
   EXPECT_EQ(gathered, 13);

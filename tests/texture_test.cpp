@@ -141,6 +141,54 @@ TEST(Texture, ManyFramesWithTheirPlansInOneOctaveCallAreEachFramesEvalOctave) {
   }
 }
 
+TEST(Texture, TheOctaveCallIsItsKeptOctavesSummedPointByPoint) {
+  // The many-frame octave call against a sum written out here, with the single-point noise:
+  // turbulence's octave n is 2^-n |noise(2^n q)|, kept with its plan's weight, over the plan's
+  // replaced part. 30 octaves (a node's pairs fill a call 8 nodes at a time, 16 left over), 12,
+  // and no nodes at all.
+  const auto nodes = random_points(11, 1.0, 23);
+  std::vector<NodeFrame> frames;
+  for (const Vec3& p : random_points(30, 3.0, 29))
+    frames.push_back(
+        {p, Vec3{0.013, 0.001, -0.002}, Vec3{-0.002, 0.011, 0.003}, Vec3{0.001, -0.001, 0.006}});
+  for (const int octaves : {30, 12}) {
+    TextureParams params;
+    params.kind = TextureKind::turbulence;
+    params.scale = 2.5;
+    params.offset = {0.1, 0.2, -0.3};
+    params.octaves = octaves;
+    const Texture texture(params);
+    std::vector<OctavePlan> plans;
+    std::size_t every = 0;
+    for (std::size_t f = 0; f < frames.size(); ++f) {
+      const double w = std::pow(10.0, -5.0 + 4.0 * double(f % 5) / 4.0);  // 1e-5 to 0.1
+      // Every seventh frame keeps every octave (no tolerance).
+      plans.push_back(texture.octave_plan({{w, w, 0.0}, 1.0, f % 7 == 3 ? 0.0 : 1e-3, {}, 2}));
+      every += plans.back().weight[std::size_t(octaves - 1)] == 1.0;
+    }
+    EXPECT_GT(every, 0u);
+    std::vector<Rgb> out(frames.size() * nodes.size());
+    texture.eval_octave(frames, plans, nodes, out);
+    for (std::size_t f = 0; f < frames.size(); ++f)
+      for (std::size_t i = 0; i < nodes.size(); ++i) {
+        const NodeFrame& fr = frames[f];
+        const Vec3 p = fr.origin + fr.a * nodes[i].x + fr.b * nodes[i].y + fr.c * nodes[i].z;
+        const Vec3 q = (p - params.offset) * params.scale;
+        double sum = plans[f].replaced.r;
+        for (int o = 0; o < octaves; ++o) {
+          const double w = plans[f].weight[std::size_t(o)];
+          if (w > 0.0)
+            sum += std::ldexp(1.0, -o) * w * std::abs(double(noise(q * std::ldexp(1.0, o))));
+        }
+        const Rgb& c = out[f * nodes.size() + i];
+        ASSERT_NEAR(c.r, sum, 1e-12) << octaves << " octaves, frame " << f << " node " << i;
+        ASSERT_EQ(c.r, c.g);
+        ASSERT_EQ(c.r, c.b);
+      }
+    texture.eval_octave(frames, plans, {}, std::span<Rgb>());  // no nodes: nothing to write
+  }
+}
+
 TEST(Texture, NoiseIsGreyHalfPlusHalfNoise) {
   const Texture texture = make(TextureKind::noise);
   for (const Vec3& p : random_points(200, 20.0, 5)) {

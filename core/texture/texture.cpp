@@ -758,8 +758,9 @@ void Texture::octave_plan(const OctaveFootprint& footprint, const OctaveStats& s
         const double resolved = octave_resolved_weight(wavelengths, footprint.order);
         // The 0 of octave_resolved_weight's ratio >= 2, which a finer octave's ratio is too (not
         // a smoothstep that rounds to 0 just inside the band, whose logarithm might not be
-        // monotone).
-        rest_replaced = stats.falling && w == 0.0 && wavelengths / footprint.order >= 2.0;
+        // monotone; nor a negative ratio's 1, which the API, not a job, could ask for).
+        rest_replaced =
+            stats.falling && w == 0.0 && resolved == 0.0 && wavelengths / footprint.order >= 2.0;
         w = std::max(w, resolved);
       }
     }
@@ -832,12 +833,15 @@ void Texture::eval_octave(std::span<const NodeFrame> frames, std::span<const Oct
   // The waiting nodes as runs of one frame's consecutive nodes, and those frames' kept octaves
   // back to back. A run has a node, whose pairs are as many as its frame keeps: the runs and the
   // kept octaves fit in kPairs as the pairs do.
-  // A run's nodes run up to the next run's first (the last run's, to `waiting`): no count kept in
-  // the record, whose increment a node would otherwise wait on.
+  // A run's nodes run up to the next run's first (the last run's, to `waiting`): the record keeps
+  // no node count, whose increment each node would otherwise wait on.
   struct Run {
     Rgb* out;  ///< its first node's colour
     const OctavePlan* plan;
-    std::uint32_t pair, kept, count, first;  ///< its first pair, kept octave, node (qx)
+    std::uint32_t pair;   ///< its first node's first pair in x, y, z and v
+    std::uint32_t kept;   ///< its frame's first kept octave in kept_share and kept_term
+    std::uint32_t count;  ///< the octaves its frame keeps: each node's pairs
+    std::uint32_t first;  ///< its first node in qx
   };
   std::array<Run, kPairs> runs;
   std::array<double, kPairs> kept_share;
