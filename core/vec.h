@@ -43,6 +43,17 @@ constexpr double dot(const Vec3& a, const Vec3& b) { return a.x * b.x + a.y * b.
 constexpr Vec3 cross(const Vec3& a, const Vec3& b) {
   return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x};
 }
+/// std::fmax(x, floor) and std::fmin(x, cap) for a floor or cap that is a number (not NaN, not a
+/// zero whose sign could tie): the same values, a NaN x giving the floor or the cap, but inline.
+/// GCC calls libm's fmax and fmin (maxsd treats a NaN otherwise), and in a pixel's path the call
+/// spilled every vector register its caller held (pixel_box, surface_box, octave_panels).
+constexpr double at_least(double x, double floor) {
+  return x > floor ? x : floor;
+}
+constexpr double at_most(double x, double cap) {
+  return x < cap ? x : cap;
+}
+
 inline double length(const Vec3& a) { return std::sqrt(dot(a, a)); }
 inline Vec3 normalize(const Vec3& a) { return a / length(a); }
 /// a / |a| with one division instead of three (the per-pixel paths: camera rays, K_surf's frame);

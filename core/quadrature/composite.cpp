@@ -113,11 +113,12 @@ Panels3 octave_panels(const std::array<double, 3>& extent, double frequency,
   capped = false;
   for (int k = 0; k < 3; ++k) {
     p.flat[k] = !(extent[k] > 0.0);
-    // fmin/fmax: a NaN product (an infinite extent times 0) becomes one panel, never NaN.
+    // at_least and at_most, as fmax and fmin: a NaN product (an infinite extent times 0)
+    // becomes one panel, never NaN.
     const double wanted =
-        std::fmax(extent[k] * frequency * kOctaveNodesPerWavelength / params.order, 1.0);
+        at_least(extent[k] * frequency * kOctaveNodesPerWavelength / params.order, 1.0);
     if (!p.flat[k] && wanted > kMaxPanels) capped = true;
-    p.panels[k] = p.flat[k] ? 1.0 : std::fmin(wanted, kMaxPanels);
+    p.panels[k] = p.flat[k] ? 1.0 : at_most(wanted, kMaxPanels);
   }
   // The budget: shrink every axis by the same factor (deterministic steps) until the nodes fit.
   for (int step = 0; composite_nodes(params, p) > budget && step < 64; ++step) {

@@ -58,9 +58,9 @@ MajorAxis major_axis(double distance, const PixelCone& cone, double cos_phi, dou
   const double cos_near = cos_theta * cos_phi + sin_theta * sin_phi;
   MajorAxis axis;
   axis.bounded = !(cos_far >= kGrazingFloor && cos_near >= kGrazingFloor);
-  // fmax also maps a NaN cosine to the floor, so no NaN leaves through the division.
-  axis.u_a = radius / std::fmax(cos_far, kGrazingFloor);
-  axis.u_b = radius / std::fmax(cos_near, kGrazingFloor);
+  // at_least, as fmax, also maps a NaN cosine to the floor, so no NaN leaves through the division.
+  axis.u_a = radius / at_least(cos_far, kGrazingFloor);
+  axis.u_b = radius / at_least(cos_near, kGrazingFloor);
   return axis;
 }
 
@@ -130,9 +130,8 @@ Box pixel_box(const Footprint& footprint, const Vec3& ray_dx, const Vec3& ray_dy
   // D_x / |D| = ray_dx and D . N = |D| (r . N). N faces the eye, so r . N = -cos(phi) < 0; near
   // grazing the cosine is floored as K_surf's grazing rule floors cos(theta + phi).
   const double cos_phi = -dot(r, n);
-  Box box;
-  box.bounded = !(cos_phi >= kGrazingFloor);
-  const double r_dot_n = -std::fmax(cos_phi, kGrazingFloor);
+  const bool bounded = !(cos_phi >= kGrazingFloor);
+  const double r_dot_n = -at_least(cos_phi, kGrazingFloor);
   const Vec3 jx = ray_dx * footprint.distance - to_hit * (dot(ray_dx, n) / r_dot_n);
   const Vec3 jy = ray_dy * footprint.distance - to_hit * (dot(ray_dy, n) / r_dot_n);
   const double radius = pixel_filter_radius(weight) * spread;
@@ -147,16 +146,13 @@ Box pixel_box(const Footprint& footprint, const Vec3& ray_dx, const Vec3& ray_dy
                                          jy * (dot(ray_dy, n) / r_dot_n)) * m2;
   const double half = radius;
   const double lx = length(jx), ly = length(jy);
-  box.u = lx > 0.0 ? jx / lx : perpendicular_from_camera(n, footprint);
-  box.v = ly > 0.0 ? jy / ly : cross(box.u, n);
-  box.half_u = lx * half;
-  box.half_v = ly * half;
+  const Vec3 u = lx > 0.0 ? jx / lx : perpendicular_from_camera(n, footprint);
+  const Vec3 v = ly > 0.0 ? jy / ly : cross(u, n);
   // The third axis as K_ray's: from P_h into the object along the ray, cut at the exit.
   const double extent = std::min(depth, footprint.exit - footprint.entry);
-  box.half_w = 0.5 * std::max(extent, 0.0);
-  box.w = r;
-  box.center = centroid + r * box.half_w;
-  return box;
+  const double half_w = 0.5 * std::max(extent, 0.0);
+  // Built whole at the end: a Box declared first is zeroed (a rep stos) and then written again.
+  return Box{centroid + r * half_w, u, v, r, lx * half, ly * half, half_w, bounded};
 }
 
 double clamp_width(const Box& box) {
