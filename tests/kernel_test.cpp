@@ -2,6 +2,8 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstring>
+#include <limits>
 #include <numbers>
 #include <random>
 #include <vector>
@@ -87,6 +89,36 @@ Extremes brute_force_extremes(const Footprint& f, const Vec3& axis) {
     if (c < best_near) best_near = c, result.near = x;
   }
   return result;
+}
+
+// at_least and at_most stand in for std::fmax and std::fmin in the pixel's path: the same bits
+// for every x, NaN and infinities included, against the floors and caps the code uses.
+TEST(Kernel, AtLeastAndAtMostAreFmaxAndFminForANumberFloor) {
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  const double inf = std::numeric_limits<double>::infinity();
+  std::vector<double> xs = {nan,
+                            -nan,
+                            inf,
+                            -inf,
+                            0.0,
+                            -0.0,
+                            kGrazingFloor,
+                            1.0,
+                            32.0,
+                            std::nextafter(kGrazingFloor, 0.0),
+                            std::nextafter(1.0, 2.0),
+                            -1.0};
+  std::mt19937_64 rng(7);
+  std::uniform_real_distribution<double> any(-40.0, 40.0);
+  for (int i = 0; i < 1000; ++i) xs.push_back(any(rng));
+  for (const double bound : {kGrazingFloor, 1.0, 32.0}) {
+    for (const double x : xs) {
+      const double a = at_least(x, bound), b = std::fmax(x, bound);
+      const double c = at_most(x, bound), d = std::fmin(x, bound);
+      EXPECT_EQ(std::memcmp(&a, &b, sizeof a), 0) << x << " " << bound;
+      EXPECT_EQ(std::memcmp(&c, &d, sizeof c), 0) << x << " " << bound;
+    }
+  }
 }
 
 TEST(SurfaceBox, MajorAxisEndsMatchTheBruteForceCone) {
