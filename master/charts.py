@@ -157,14 +157,16 @@ def kernel_of(v):
 
 
 def scatter_frame(ax, v, x, e):
+    # One marker a frame as a line of one point: the same marker as a scatter of area s (points^2)
+    # at markersize sqrt(s), at a fraction of a scatter's cost (a chart of 95 frames drew 570).
     kernel = kernel_of(v)
     marker = KERNEL_MARKERS.get(kernel, "D")
     if kernel == "pixel":
-        ax.scatter(x, e, facecolors="none", edgecolors=colour(v), marker=marker, s=24,
-                   linewidths=1.2, zorder=3)
+        ax.plot([x], [e], linestyle="none", marker=marker, markersize=math.sqrt(24),
+                markerfacecolor="none", markeredgecolor=colour(v), markeredgewidth=1.2, zorder=3)
     else:
-        ax.scatter(x, e, color=colour(v), marker=marker if kernel != "none" else "D", s=18,
-                   zorder=3)
+        ax.plot([x], [e], linestyle="none", marker=marker if kernel != "none" else "D",
+                markersize=math.sqrt(18), color=colour(v), markeredgewidth=1.25, zorder=3)
 
 
 def chart_tradeoff(report, folder):
