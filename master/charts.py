@@ -60,9 +60,14 @@ def save_whole(fig, path, **options):
         raise
 
 
+# zlib level 3 for the PNGs, not Pillow's 6: a third of the time for files about 3 % larger (the
+# study's labelled contact sheet: 0.24 s against 0.66 s, 2.77 MB against 2.70).
+PNG_OPTIONS = {"compress_level": 3}
+
+
 def save(fig, folder, name, svg=True, dpi=110):
     try:
-        save_whole(fig, os.path.join(folder, name + ".png"), dpi=dpi)
+        save_whole(fig, os.path.join(folder, name + ".png"), dpi=dpi, pil_kwargs=PNG_OPTIONS)
         if svg:
             save_whole(fig, os.path.join(folder, name + ".svg"))
     finally:
