@@ -369,7 +369,6 @@ struct Renderer::Impl {
           {group, batch->frames[group].size() * nodes, hit.normal, flags, rgb, evals, pixel_flags});
       batch->frames[group].push_back(frame);
       batch->nodes += nodes;
-      return group;
     };
     if (batch != nullptr && variant.mode == Mode::gauss) {
       // Gauss, whichever of its rules: filter()'s branches below, in a batch (flush).
