@@ -218,8 +218,11 @@ def targets(folders):
                   (f" against {true_mean:.4f}" if isinstance(true_mean, float) else ""))
         else:
             print("  no octave frame with a far mean")
+        # Point sampling's CPU: the cheaper of the plane's two point frames (the same pixels, bit
+        # for bit). plane-point is the job's first frame, dispatched while the workers warm up
+        # (page faults, Embree's and TBB's first use), and costs about 1.3 ms more for it.
         points = [median[n] for n in ("plane-point", "plane-pixel-point") if n in median]
-        point = float(np.mean(points))
+        point = float(np.min(points))
         gauss = errors["plane-gauss-3"]["whole"]
         useful = sorted((median[n], n) for n in octave if errors[n]["whole"] <= gauss
                         and frames[n]["spread"] < 1e5)
@@ -228,7 +231,7 @@ def targets(folders):
             return 0
         c, n = useful[0]
         print(f"  the cheapest octave frame within Gauss-3's error ({gauss:.4g}): {n}, {c:.4f} s, "
-              f"{c / point:.2f} x point ({point:.4f} s, the mean of {len(points)} point frames: "
+              f"{c / point:.2f} x point ({point:.4f} s, the cheaper of {len(points)} point frames: "
               f"{verdict(c <= 2 * point)}), {c / median['plane-gauss-3']:.2f} of Gauss-3 "
               f"({median['plane-gauss-3']:.4f} s: {verdict(c <= median['plane-gauss-3'] / 5)})")
     return 0
