@@ -579,7 +579,8 @@ void evaluation_one_thread(benchmark::State& state) {
 BENCHMARK(evaluation_one_thread)->Arg(1)->Arg(27)->Arg(75);
 
 // Issue 14's octave target on the trade-off job's plane: the cheapest octave frame within
-// Gauss-3-with-K_surf's error against Gauss-3 (at most 1/5 of its CPU), beside point sampling and
+// Gauss-3-with-K_surf's error (plane-pixel-octave-1-3e-1 since runs AA-AC, docs/tradeoff.md)
+// against Gauss-3 (at most 1/5 of its CPU), beside point sampling and
 // the floor (every octave replaced). Each frame on one thread (an arena of one: the calling thread
 // renders it, so its CPU clock is the frame's CPU), the four frames in turn every iteration, so
 // that the ratios come from one run on the same machine state.
@@ -587,7 +588,7 @@ void octave_cost(benchmark::State& state) {
   static const Job job = load_job(std::string(SOLIDFARM_SOURCE_DIR) + "/jobs/tradeoff.toml");
   static const Renderer r(job);
   const std::vector<std::string> names = {"plane-gauss-3", "plane-point", "plane-octave-floor",
-                                          "plane-pixel-octave-1-1e-1"};
+                                          "plane-pixel-octave-1-3e-1"};
   std::vector<const VariantParams*> variants;
   for (const std::string& name : names) {
     variants.push_back(find_variant(state, job, name));
