@@ -321,23 +321,48 @@ def map_grid(report, folder, frames, kind, title, name, norm_for, cmap, label):
         map_grid_page(report, folder, page, title, name + suffix, norm, cmap, label)
 
 
+# A page of maps is one raster, as the labelled contact sheet is: each map at its own size (or a
+# whole multiple of it, at least MAP_CELL pixels wide), coloured by the shared scale, under a row
+# for its frame's name, with one colour bar beside the grid. One image to draw, where an axes a
+# map took 0.6 s a page of 36.
+MAP_CELL = 240
+MAP_TITLE = 28  # pixels above the grid for the page's title
+MAP_BAR = 110  # pixels right of the grid for the colour bar and its label
+
+
 def map_grid_page(report, folder, images, title, name, norm, cmap, label):
     columns = 3 if len(images) % 3 == 0 else max(1, math.ceil(math.sqrt(len(images))))
     rows = math.ceil(len(images) / columns)
-    aspect = report["maps"]["height"] / max(1, report["maps"]["width"])
-    fig, axes = plt.subplots(rows, columns, figsize=(3.6 * columns, 3.6 * aspect * rows + 0.8),
-                             squeeze=False)
-    for ax in axes.flat:
-        ax.axis("off")
-    shown = None
-    for ax, (v, m) in zip(axes.flat, images):
-        shown = ax.imshow(m, cmap=cmap, norm=norm, interpolation="nearest")
-        ax.set_title(v["name"], fontsize=7)
-    fig.colorbar(shown, ax=axes, shrink=0.8, label=label)
-    fig.suptitle(f"{job_name(report)}: {title}")
+    height, width = images[0][1].shape
+    zoom = max(1, math.ceil(MAP_CELL / max(1, width)))
+    cell_w, cell_h = width * zoom, height * zoom
+    grid_w = columns * cell_w + (columns + 1) * SHEET_GAP
+    grid_h = rows * (SHEET_LABEL + cell_h) + (rows + 1) * SHEET_GAP
+    total_w, total_h = grid_w + MAP_BAR, grid_h + MAP_TITLE
+    canvas = np.full((total_h, total_w, 3), 255, dtype=np.uint8)
+    mapper = matplotlib.cm.ScalarMappable(norm=norm, cmap=cmap)
+    fig = plt.figure(figsize=((total_w + 0.25) / SHEET_DPI, (total_h + 0.25) / SHEET_DPI),
+                     dpi=SHEET_DPI)
+    longest = max(len(v["name"]) for v, _ in images)
+    points = min(7.0, 0.95 * cell_w / (0.6 * longest) * 72.0 / SHEET_DPI)
+    for i, (v, m) in enumerate(images):
+        x = SHEET_GAP + (i % columns) * (cell_w + SHEET_GAP)
+        y = MAP_TITLE + SHEET_GAP + (i // columns) * (SHEET_LABEL + cell_h + SHEET_GAP)
+        rgba = mapper.to_rgba(m, bytes=True)  # a value the scale masks (NaN, or <= 0 on a log
+        rgb = np.where(rgba[:, :, 3:] > 0, rgba[:, :, :3], 255)  # scale) is left white
+        rgb = np.repeat(np.repeat(rgb, zoom, axis=0), zoom, axis=1)
+        canvas[y + SHEET_LABEL:y + SHEET_LABEL + cell_h, x:x + cell_w] = rgb
+        fig.text((x + cell_w / 2) / total_w, 1.0 - (y + SHEET_LABEL / 2) / total_h, v["name"],
+                 ha="center", va="center", fontsize=points)
+    fig.figimage(canvas, 0, 0, origin="upper", zorder=-1)  # under the colour bar's axes
+    bar = fig.add_axes((
+        (grid_w + 12) / total_w, 0.1 * grid_h / total_h, 14 / total_w, 0.8 * grid_h / total_h))
+    fig.colorbar(mapper, cax=bar, label=label)
+    fig.text(0.5, 1.0 - (MAP_TITLE / 2) / total_h, f"{job_name(report)}: {title}", ha="center",
+             va="center", fontsize=10)
     # The maps are pictures, not drawings: an SVG would only wrap the same raster, at twice the
     # time.
-    save(fig, folder, name, svg=False)
+    save(fig, folder, name, svg=False, dpi=SHEET_DPI)
 
 
 def evaluation_maps(report, folder):
