@@ -331,20 +331,16 @@ MAP_BAR = 110  # pixels right of the grid for the colour bar and its label
 
 
 def map_grid_page(report, folder, images, title, name, norm, cmap, label):
-    columns = 3 if len(images) % 3 == 0 else max(1, math.ceil(math.sqrt(len(images))))
-    rows = math.ceil(len(images) / columns)
+    columns = contact_sheet_columns(len(images))
     height, width = images[0][1].shape
     zoom = max(1, math.ceil(MAP_CELL / max(1, width)))
     cell_w, cell_h = width * zoom, height * zoom
-    grid_w = columns * cell_w + (columns + 1) * SHEET_GAP
-    grid_h = rows * (SHEET_LABEL + cell_h) + (rows + 1) * SHEET_GAP
+    grid_w, grid_h = contact_sheet_size(len(images), cell_w, cell_h)
     total_w, total_h = grid_w + MAP_BAR, grid_h + MAP_TITLE
     canvas = np.full((total_h, total_w, 3), 255, dtype=np.uint8)
     mapper = matplotlib.cm.ScalarMappable(norm=norm, cmap=cmap)
-    fig = plt.figure(figsize=((total_w + 0.25) / SHEET_DPI, (total_h + 0.25) / SHEET_DPI),
-                     dpi=SHEET_DPI)
-    longest = max(len(v["name"]) for v, _ in images)
-    points = min(7.0, 0.95 * cell_w / (0.6 * longest) * 72.0 / SHEET_DPI)
+    fig = raster_figure(total_w, total_h)
+    points = label_points(cell_w, [v["name"] for v, _ in images], 7.0)
     for i, (v, m) in enumerate(images):
         x = SHEET_GAP + (i % columns) * (cell_w + SHEET_GAP)
         y = MAP_TITLE + SHEET_GAP + (i // columns) * (SHEET_LABEL + cell_h + SHEET_GAP)
@@ -413,6 +409,20 @@ def contact_sheet_size(count, cell_w, cell_h):
             rows * (SHEET_LABEL + cell_h) + (rows + 1) * SHEET_GAP)
 
 
+def raster_figure(width, height):
+    """A figure of exactly width x height pixels at SHEET_DPI. A quarter pixel more: the canvas
+    truncates width x dpi, and 18.24 in x 100 is 1823.99..."""
+    return plt.figure(figsize=((width + 0.25) / SHEET_DPI, (height + 0.25) / SHEET_DPI),
+                      dpi=SHEET_DPI)
+
+
+def label_points(cell_w, names, largest):
+    """The font size at which the longest name fits a panel's width (about 0.6 em a character),
+    at most `largest` points."""
+    longest = max(len(n) for n in names)
+    return min(largest, 0.95 * cell_w / (0.6 * longest) * 72.0 / SHEET_DPI)
+
+
 def contact_sheet_labelled(report, folder):
     # The variants, as on the C++ sheet: the reference stands beside them as its own image.
     frames = [v for v in report["variants"] if not v.get("reference")]
@@ -431,12 +441,8 @@ def contact_sheet_page(folder, frames, name):
     width, height = contact_sheet_size(len(previews), cell_w, cell_h)
     # White gaps and label rows, as the C++ sheet's gaps; 8 bits a channel, as the previews.
     canvas = np.full((height, width, 3), 255, dtype=np.uint8)
-    # A quarter pixel more: the canvas truncates width x dpi, and 18.24 in x 100 is 1823.99...
-    fig = plt.figure(figsize=((width + 0.25) / SHEET_DPI, (height + 0.25) / SHEET_DPI),
-                     dpi=SHEET_DPI)
-    # The longest name fits its panel's width (about 0.6 em a character), at most 8 points.
-    longest = max(len(n) for n, _ in previews)
-    points = min(8.0, 0.95 * cell_w / (0.6 * longest) * 72.0 / SHEET_DPI)
+    fig = raster_figure(width, height)
+    points = label_points(cell_w, [n for n, _ in previews], 8.0)
     for i, (label, preview) in enumerate(previews):
         x = SHEET_GAP + (i % columns) * (cell_w + SHEET_GAP)
         y = SHEET_GAP + (i // columns) * (SHEET_LABEL + cell_h + SHEET_GAP)
