@@ -185,7 +185,6 @@ struct Renderer::Impl {
   /// rule (flush), which finishes and stores them. One per render task.
   struct RowBatch {
     const std::vector<FixedRule>* rules = nullptr;  ///< fixed_rules(variant); none for point
-    bool octave = false;  ///< the octave mode: each frame has its plan (eval_octave)
     std::size_t textures = 0;
     struct Pending {
       std::size_t group, first;  ///< its rule and texture (group_of), its first node's value
@@ -202,6 +201,8 @@ struct Renderer::Impl {
     /// its pending pixels', and the one after them is where filter() plans the next pixel (kept
     /// from flush to flush, so that no plan is copied or cleared).
     std::vector<std::vector<OctavePlan>> plans;
+    /// The octave mode: each frame has its plan (eval_octave); plans is empty for any other.
+    bool octave() const { return !plans.empty(); }
     std::vector<std::vector<Vec3>> points;       ///< point mode: per texture, the hit points
     std::vector<std::size_t> start;              ///< per group, its first value in `values`
     std::vector<Rgb> values;
@@ -215,13 +216,12 @@ struct Renderer::Impl {
     void reset(const std::vector<FixedRule>& variant_rules, bool octave_mode,
                std::size_t texture_count) {
       rules = &variant_rules;
-      octave = octave_mode;
       textures = texture_count;
       pending.clear();
       nodes = 0;
       frames.resize(rules->size() * textures);
       for (auto& f : frames) f.clear();
-      plans.resize(octave ? frames.size() : 0);
+      plans.resize(octave_mode ? frames.size() : 0);
       points.resize(rules->empty() ? textures : 0);
       for (auto& p : points) p.clear();
       start.resize(std::max(frames.size(), points.size()));
@@ -279,7 +279,7 @@ struct Renderer::Impl {
       const std::span<Rgb> out(batch.values.data() + batch.start[g],
                                batch.frames[g].size() * nodes.size());
       const Texture& texture = textures[g % batch.textures];
-      if (batch.octave) {
+      if (batch.octave()) {
         texture.eval_octave(
             batch.frames[g],
             std::span<const OctavePlan>(batch.plans[g].data(), batch.frames[g].size()), nodes, out);
