@@ -241,10 +241,12 @@ tolerance = 5e-2
   const Renderer renderer(job);
   int gathered = 0;
   for (const VariantParams& v : job.variants) {
+    TileBuffer frame;  // the whole frame, gathered
     for (const Rect& r : {Rect{0, 0, job.width, job.height}, Rect{3, 2, 29, 17}}) {
-      const TileBuffer rows = renderer.render(v, r);
+      TileBuffer rows = renderer.render(v, r);
       const TileBuffer pixels = renderer.render(v, r, Renderer::Batching::pixels);
       EXPECT_TRUE(same_bits(rows, pixels)) << v.name;
+      if (frame.rgb.empty()) frame = std::move(rows);
     }
     gathered += v.mode == Mode::gauss || v.mode == Mode::point || v.mode == Mode::octave;
     if (v.mode != Mode::octave) continue;
@@ -252,14 +254,12 @@ tolerance = 5e-2
     // or the full rule's nodes) and pixels of more panels (finished at once); the deep one also
     // pixels whose every octave is replaced (one evaluation). The evaluation counts tell them.
     const long per_axis = v.gauss.order * (v.gauss.split_kink ? 2 : 1);
-    const TileBuffer frame = renderer.render(v, Rect{0, 0, job.width, job.height});
     int one_panel = 0, more = 0, constant = 0;
     for (std::size_t i = 0; i < frame.evals.size(); ++i) {
       if (frame.flags[i] & kEdgeSampled || frame.evals[i] == 0) continue;
       const long e = frame.evals[i];
       one_panel += e == per_axis * per_axis || e == per_axis * per_axis * per_axis;
-      more += e > per_axis * per_axis * per_axis ||
-              (e > per_axis * per_axis && e != per_axis * per_axis * per_axis);
+      more += e > per_axis * per_axis && e != per_axis * per_axis * per_axis;
       constant += e == 1 && per_axis > 1;
     }
     EXPECT_GT(one_panel, 0) << v.name;
