@@ -121,33 +121,36 @@ double pixel_filter_second_moment(Weight weight) {
 
 Box pixel_box(const Footprint& footprint, const Vec3& ray_dx, const Vec3& ray_dy, Weight weight,
               double depth, double spread) {
-  const Vec3 r = normalize(footprint.ray_direction);
-  const Vec3 n = unit(footprint.normal);
+  // The footprint's ray direction and normal are unit (Footprint), so they are used as given:
+  // normalising them again cost a square root and four divisions a pixel (docs/render.md).
+  const Vec3& r = footprint.ray_direction;
+  const Vec3& n = footprint.normal;
   const Vec3 to_hit = r * footprint.distance;  // P_h - eye
   // The ray through image point x meets the tangent plane at q(x) = eye + D(x) tau(x), tau =
   // ((P_h - eye) . N) / (D . N); its derivative at the centre is
-  //   dq/dx = d_h D_x / |D| - (P_h - eye) (D_x . N) / (D . N),
+  //   dq/dx = d_h D_x / |D| - (P_h - eye) g_x,  g_x = (D_x . N) / (D . N),
   // D_x / |D| = ray_dx and D . N = |D| (r . N). N faces the eye, so r . N = -cos(phi) < 0; near
-  // grazing the cosine is floored as K_surf's grazing rule floors cos(theta + phi).
+  // grazing the cosine is floored as K_surf's grazing rule floors cos(theta + phi). One division,
+  // its reciprocal, serves both axes.
   const double cos_phi = -dot(r, n);
   const bool bounded = !(cos_phi >= kGrazingFloor);
-  const double r_dot_n = -at_least(cos_phi, kGrazingFloor);
-  const Vec3 jx = ray_dx * footprint.distance - to_hit * (dot(ray_dx, n) / r_dot_n);
-  const Vec3 jy = ray_dy * footprint.distance - to_hit * (dot(ray_dy, n) / r_dot_n);
+  const double inverse_r_dot_n = -1.0 / at_least(cos_phi, kGrazingFloor);
+  const double gx = dot(ray_dx, n) * inverse_r_dot_n, gy = dot(ray_dy, n) * inverse_r_dot_n;
+  const Vec3 jx = ray_dx * footprint.distance - to_hit * gx;
+  const Vec3 jy = ray_dy * footprint.distance - to_hit * gy;
   const double radius = pixel_filter_radius(weight) * spread;
-  // The map is not affine on a plane: q_xx = -2 (g_x / g) q_x with g = D . N (and so for y), so the
-  // exact footprint's centroid lies off P_h by -m2 ((g_x / g) q_x + (g_y / g) q_y), m2 the filter's
-  // second moment in pixels^2 (q_xy averages out under a separable symmetric filter). The kernel is
+  // The map is not affine on a plane: q_xx = -2 g_x q_x with g_x as above (and so for y), so the
+  // exact footprint's centroid lies off P_h by -m2 (g_x q_x + g_y q_y), m2 the filter's second
+  // moment in pixels^2 (q_xy averages out under a separable symmetric filter). The kernel is
   // centred there: its centroid is the exact one's to fourth order in the pixel, so a texture linear
   // in space gets a plane's pixel value to that order, while its nodes stay an affine image of the
   // filter's (docs/kernels.md, "The pixel kernel").
   const double m2 = radius * radius * pixel_filter_second_moment(weight);
-  const Vec3 centroid = footprint.hit - (jx * (dot(ray_dx, n) / r_dot_n) +
-                                         jy * (dot(ray_dy, n) / r_dot_n)) * m2;
+  const Vec3 centroid = footprint.hit - (jx * gx + jy * gy) * m2;
   const double half = radius;
   const double lx = length(jx), ly = length(jy);
-  const Vec3 u = lx > 0.0 ? jx / lx : perpendicular_from_camera(n, footprint);
-  const Vec3 v = ly > 0.0 ? jy / ly : cross(u, n);
+  const Vec3 u = lx > 0.0 ? jx * (1.0 / lx) : perpendicular_from_camera(n, footprint);
+  const Vec3 v = ly > 0.0 ? jy * (1.0 / ly) : cross(u, n);
   // The third axis as K_ray's: from P_h into the object along the ray, cut at the exit.
   const double extent = std::min(depth, footprint.exit - footprint.entry);
   const double half_w = 0.5 * std::max(extent, 0.0);
