@@ -141,6 +141,34 @@ TEST(Texture, ManyFramesWithTheirPlansInOneOctaveCallAreEachFramesEvalOctave) {
   }
 }
 
+TEST(Texture, AConstantPlansValueIsWhatEvalOctaveGivesAtEveryNode) {
+  // The renderer finishes a pixel whose plan replaces every octave with octave_constant, forming
+  // no node: it must be eval_octave's value at any node, bit for bit.
+  const auto nodes = random_points(7, 1.0, 31);
+  const auto origins = random_points(12, 3.0, 37);
+  for (TextureKind kind : kAllKinds) {
+    TextureParams params;
+    params.kind = kind;
+    params.scale = 2.5;
+    const Texture texture(params);
+    if (!texture.octave_filters()) continue;
+    std::size_t constant = 0;
+    for (const double w : {1e-3, 1e-1, 3.0, 1e3}) {
+      const OctavePlan plan = texture.octave_plan({{w, w, 0.0}, 1.0, 2e-2, {}, 2});
+      if (!plan.constant) continue;
+      ++constant;
+      std::vector<Rgb> out(nodes.size());
+      for (const Vec3& o : origins) {
+        texture.eval_octave(o, Vec3{w, 0.0, 0.0}, Vec3{0.0, w, 0.0}, Vec3{}, nodes, plan, out);
+        for (const Rgb& c : out)
+          ASSERT_TRUE(same_bits(c, texture.octave_constant(plan))) << int(kind) << " " << w;
+      }
+    }
+    // Marble's colour map is a function of the node: its plans are never constant.
+    EXPECT_EQ(constant > 0, kind != TextureKind::marble) << int(kind);
+  }
+}
+
 TEST(Texture, TheOctaveCallIsItsKeptOctavesSummedPointByPoint) {
   // The many-frame octave call against a sum written out here, with the single-point noise:
   // turbulence's octave n is 2^-n |noise(2^n q)|, kept with its plan's weight, over the plan's

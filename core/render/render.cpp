@@ -401,28 +401,25 @@ struct Renderer::Impl {
       texture.octave_plan(
           {extent, averaging(variant.weight), variant.adaptive.tolerance, {}, variant.gauss.order},
           octave_stats[std::size_t(hit.body)], plan);
+      // Every octave replaced: the plan's constant (Texture::octave_constant), which needs no
+      // node; counted as the one evaluation the mode has always counted for it.
+      if (plan.constant) return Filtered{texture.octave_constant(plan), 1, bounded};
+      bool capped = false;
+      const Panels3 panels = octave_panels(extent, plan.resolve_frequency, variant.gauss,
+                                           std::max(variant.adaptive.budget, 1L), capped);
+      // Where the composite rule is a FixedRule (one panel an axis), the pixel is gathered.
+      const bool flat = is_flat_gauss(variant.gauss, panels);
+      if (batch != nullptr && (flat || is_gauss(variant.gauss, panels))) {
+        assert(octave_rule == (flat ? kOctaveFlat : kOctaveFull));  // w is flat in both or none
+        gather(octave_rule, std::uint8_t(bounded | (capped ? kUnresolved : 0)));
+        return std::nullopt;
+      }
       auto octave_integrand = [&](std::span<const Vec3> uvw, std::span<Rgb> out) {
         texture.eval_octave(c, u, v, w, uvw, plan, out);
       };
-      if (plan.constant) {
-        result = integrate_point(octave_integrand, Vec3{});
-      } else {
-        bool capped = false;
-        const Panels3 panels =
-            octave_panels(extent, plan.resolve_frequency, variant.gauss,
-                          std::max(variant.adaptive.budget, 1L), capped);
-        // Where the composite rule is a FixedRule (one panel an axis), the pixel is gathered.
-        const bool flat = is_flat_gauss(variant.gauss, panels);
-        if (batch != nullptr && (flat || is_gauss(variant.gauss, panels))) {
-          assert(octave_rule == (flat ? kOctaveFlat : kOctaveFull));  // w is flat in both or none
-          gather(octave_rule, std::uint8_t(bounded | (capped ? kUnresolved : 0)));
-          return std::nullopt;
-        }
-        result = flat
-                     ? integrate_gauss_flat(octave_integrand, variant.weight, variant.gauss)
-                     : integrate_composite(octave_integrand, variant.weight, variant.gauss, panels);
-        result.unresolved = capped;
-      }
+      result = flat ? integrate_gauss_flat(octave_integrand, variant.weight, variant.gauss)
+                    : integrate_composite(octave_integrand, variant.weight, variant.gauss, panels);
+      result.unresolved = capped;
     } else if (variant.mode == Mode::gauss && variant.gauss.cubature == GaussCubature::radon) {
       // Radon's 7 points over the flat pixel kernel (the job admits it there only).
       result = integrate_radon(integrand);

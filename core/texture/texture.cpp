@@ -715,61 +715,68 @@ void Texture::octave_plan(const OctaveFootprint& footprint, const OctaveStats& s
   plan.count = t.count;
   Rgb replaced = t.base;  // accumulated here, stored once
   double replaced_sum = 0.0, variance_sum = 0.0, finest = 0.0;
-  // R_n^2 against the band's ends (tolerance / 2 and 2 tolerance) first: the logarithm is taken
-  // only inside the band.
-  const double low = 0.5 * footprint.tolerance, high = 2.0 * footprint.tolerance;
+  // R_n^2 = error_scale_n / cells_n against the band's ends (tolerance / 2 and 2 tolerance) as
+  // products, error_scale_n against their squares times cells_n: the quotient, its square root and
+  // the logarithm are taken only inside the band.
+  const double low2 = 0.25 * footprint.tolerance * footprint.tolerance,
+               high2 = 4.0 * footprint.tolerance * footprint.tolerance;
   // The box's lengths in texture units over kOctaveCorrelation: times f_n, x_k / kOctaveCorrelation.
+  const double to_cells = footprint.averaging * tp.scale / kOctaveCorrelation;
   std::array<double, 3> per_wavelength{};
   for (int k = 0; k < 3; ++k)
-    per_wavelength[std::size_t(k)] =
-        std::max(footprint.extent[std::size_t(k)] * footprint.averaging * tp.scale, 0.0) /
-        kOctaveCorrelation;
+    per_wavelength[std::size_t(k)] = at_least(footprint.extent[std::size_t(k)] * to_cells, 0.0);
   const bool keep_all = !(footprint.tolerance > 0.0);
   // The box's longest axis in texture units (the nodes cover the box itself, not its equivalent).
   const double longest =
       std::max({footprint.extent[0], footprint.extent[1], footprint.extent[2], 0.0}) * tp.scale;
   bool constant = !marble;
-  // Set at the first octave replaced for its error and too fine for one panel (weight 0 on both
-  // counts) when the octaves' error scales fall and their frequencies rise (stats.falling): every
-  // finer octave is then replaced too, R_n^2 no larger and its wavelengths in the box no fewer
-  // (rounding is monotone), so its tests are skipped and its weight is the 0 they would give.
-  bool rest_replaced = false;
-  for (std::size_t n = 0; n < t.count; ++n) {
+  const auto replace = [&](std::size_t n, double w) {
     const OctaveTerm& o = t.term[n];
-    const double mean = stats.mean[n], variance = stats.variance[n];
-    double w = 0.0;
-    if (!rest_replaced) {
-      double cells = 1.0;  // prod_k (1 + x_k / kOctaveCorrelation), as octave_residual
-      for (const double e : per_wavelength) cells *= 1.0 + e * o.frequency;
-      const double error_squared = stats.error_scale[n] / cells;  // R_n^2
-      w = 1.0;
-      if (!keep_all) {
-        if (!(error_squared > low * low))
-          w = 0.0;
-        else if (error_squared < high * high)
-          w = octave_kept_weight(std::sqrt(error_squared), footprint.tolerance);
-      }
-      // The panels resolve the octaves kept for their error; an octave that one panel resolves
-      // anyway is kept too, at a noise a node and without finer panels (docs/octave.md, "Which
-      // octaves").
-      finest = std::max(finest, w * o.frequency);
-      if (!keep_all && w < 1.0) {
-        const double wavelengths = longest * o.frequency;
-        const double resolved = octave_resolved_weight(wavelengths, footprint.order);
-        // The 0 of octave_resolved_weight's ratio >= 2, which a finer octave's ratio is too (not
-        // a smoothstep that rounds to 0 just inside the band, whose logarithm might not be
-        // monotone; nor a negative ratio's 1, which the API, not a job, could ask for).
-        rest_replaced =
-            stats.falling && w == 0.0 && resolved == 0.0 && wavelengths / footprint.order >= 2.0;
-        w = std::max(w, resolved);
-      }
-    }
-    plan.weight[n] = w;
-    constant &= w == 0.0;
+    const double mean = stats.mean[n];
     const double share = o.amplitude * (1.0 - w);
     replaced += o.colour * (share * mean);
     replaced_sum += share * mean;
-    variance_sum += share * share * variance;
+    variance_sum += share * share * stats.variance[n];
+  };
+  std::size_t n = 0;
+  for (; n < t.count; ++n) {
+    const OctaveTerm& o = t.term[n];
+    double cells = 1.0;  // prod_k (1 + x_k / kOctaveCorrelation), as octave_residual
+    for (const double e : per_wavelength) cells *= 1.0 + e * o.frequency;
+    const double scale = stats.error_scale[n];  // R_n^2 = scale / cells
+    double w = 1.0;
+    if (!keep_all) {
+      if (!(scale > low2 * cells))
+        w = 0.0;
+      else if (scale < high2 * cells)
+        w = octave_kept_weight(std::sqrt(scale / cells), footprint.tolerance);
+    }
+    // The panels resolve the octaves kept for their error; an octave that one panel resolves
+    // anyway is kept too, at a noise a node and without finer panels (docs/octave.md, "Which
+    // octaves").
+    finest = std::max(finest, w * o.frequency);
+    if (!keep_all && w < 1.0) {
+      const double wavelengths = longest * o.frequency;
+      const double resolved = octave_resolved_weight(wavelengths, footprint.order);
+      // The first octave replaced for its error and too fine for one panel (weight 0 on both
+      // counts), where the octaves' error scales fall and their frequencies rise (stats.falling):
+      // every finer octave is replaced too, R_n^2 no larger and its wavelengths in the box no
+      // fewer (rounding is monotone), so the tests stop here and their weights are the 0 they
+      // would give. The 0 of octave_resolved_weight's ratio >= 2, which a finer octave's ratio is
+      // too (not a smoothstep that rounds to 0 just inside the band, whose logarithm might not be
+      // monotone; nor a negative ratio's 1, which the API, not a job, could ask for).
+      if (stats.falling && w == 0.0 && resolved == 0.0 && wavelengths / footprint.order >= 2.0)
+        break;
+      w = std::max(w, resolved);
+    }
+    plan.weight[n] = w;
+    constant &= w == 0.0;
+    replace(n, w);
+  }
+  // The octaves the tests stopped at and past: replaced whole, summed in the same order.
+  for (; n < t.count; ++n) {
+    plan.weight[n] = 0.0;
+    replace(n, 0.0);
   }
   plan.replaced = replaced;
   plan.replaced_sum = replaced_sum;
@@ -780,6 +787,38 @@ void Texture::octave_plan(const OctaveFootprint& footprint, const OctaveStats& s
   }
   plan.resolve_frequency = finest * tp.scale;
   plan.constant = constant;
+}
+
+namespace {
+
+// A node's colour in the `octave` mode from its frame's plan and kept octaves (their shares, terms
+// and noise values), `qx` its x in texture space (marble's stripe).
+Rgb octave_colour(const TextureParams& tp, const OctaveTerms& t, const OctavePlan& plan,
+                  const double* share, const OctaveTerm* const* term, std::size_t count,
+                  const float* values, double qx) {
+  if (t.grey) {
+    // One channel carries it (turbulence, marble's T, noise): no colour sums.
+    double sum = 0.0;
+    for (std::size_t k = 0; k < count; ++k) {
+      const double value = double(values[k]);
+      sum += share[k] * (term[k]->is_signed ? value : std::abs(value));
+    }
+    return tp.kind == TextureKind::marble
+               ? marble_map_filtered(tp.frequency * qx + tp.amplitude * (plan.replaced_sum + sum),
+                                     plan.spread)
+               : grey(plan.replaced.r + sum);
+  }
+  Rgb colour = plan.replaced;
+  for (std::size_t k = 0; k < count; ++k)
+    colour += term[k]->colour * (share[k] * std::abs(double(values[k])));
+  return colour;
+}
+
+}  // namespace
+
+Rgb Texture::octave_constant(const OctavePlan& plan) const {
+  assert(plan.constant);
+  return octave_colour(params_, octaves_->terms, plan, nullptr, nullptr, 0, nullptr, 0.0);
 }
 
 void Texture::eval_octave(const Vec3& origin, const Vec3& a, const Vec3& b, const Vec3& c,
@@ -800,26 +839,10 @@ void Texture::eval_octave(std::span<const NodeFrame> frames, std::span<const Oct
     return;
   }
   const OctaveTerms& t = octaves_->terms;
-  const bool marble = tp.kind == TextureKind::marble;
-  // A node's colour from its frame's plan and kept octaves (share, term) and their noise.
   const auto colour_of = [&](const OctavePlan& plan, const double* share,
                              const OctaveTerm* const* term, std::size_t count, const float* values,
-                             double qx) -> Rgb {
-    if (t.grey) {
-      // One channel carries it (turbulence, marble's T, noise): no colour sums.
-      double sum = 0.0;
-      for (std::size_t k = 0; k < count; ++k) {
-        const double value = double(values[k]);
-        sum += share[k] * (term[k]->is_signed ? value : std::abs(value));
-      }
-      return marble ? marble_map_filtered(
-                          tp.frequency * qx + tp.amplitude * (plan.replaced_sum + sum), plan.spread)
-                    : grey(plan.replaced.r + sum);
-    }
-    Rgb colour = plan.replaced;
-    for (std::size_t k = 0; k < count; ++k)
-      colour += term[k]->colour * (share[k] * std::abs(double(values[k])));
-    return colour;
+                             double qx) {
+    return octave_colour(tp, t, plan, share, term, count, values, qx);
   };
 
   // Every (node, kept octave) pair goes to the fast path, many nodes' (and frames') pairs in one
