@@ -381,6 +381,16 @@ TEST(Octave, StoppingAtTheFirstOctaveReplacedOnBothCountsChangesNoPlan) {
               ASSERT_TRUE(same_bits(fast.spread, full.spread));
               ASSERT_TRUE(same_bits(fast.resolve_frequency, full.resolve_frequency));
               ASSERT_EQ(fast.constant, full.constant);
+              // The kept list is the octaves of weight above 0, in order.
+              std::vector<std::size_t> above;
+              for (std::size_t n = 0; n < full.count; ++n)
+                if (full.weight[n] > 0.0) above.push_back(n);
+              ASSERT_EQ(fast.kept_count, above.size());
+              ASSERT_EQ(full.kept_count, above.size());
+              for (std::size_t k = 0; k < above.size(); ++k) {
+                ASSERT_EQ(fast.kept[k], above[k]);
+                ASSERT_EQ(full.kept[k], above[k]);
+              }
               // A plan that stopped early: a zero weight before the last octave.
               stopped += stats.falling && fast.count > 1 && fast.weight[0] == 0.0;
               if (!c.falls) {

@@ -738,7 +738,7 @@ void Texture::octave_plan(const OctaveFootprint& footprint, const OctaveStats& s
     replaced_sum += share * mean;
     variance_sum += share * share * stats.variance[n];
   };
-  std::size_t n = 0;
+  std::size_t n = 0, kept = 0;
   for (; n < t.count; ++n) {
     const OctaveTerm& o = t.term[n];
     double cells = 1.0;  // prod_k (1 + x_k / kOctaveCorrelation), as octave_residual
@@ -770,9 +770,12 @@ void Texture::octave_plan(const OctaveFootprint& footprint, const OctaveStats& s
       w = std::max(w, resolved);
     }
     plan.weight[n] = w;
+    plan.kept[kept] = std::uint8_t(n);  // kept only if counted: no branch
+    kept += w > 0.0;
     constant &= w == 0.0;
     replace(n, w);
   }
+  plan.kept_count = kept;
   // The octaves the tests stopped at and past: replaced whole, summed in the same order.
   for (; n < t.count; ++n) {
     plan.weight[n] = 0.0;
@@ -887,15 +890,11 @@ void Texture::eval_octave(std::span<const NodeFrame> frames, std::span<const Oct
   const std::size_t n = uvw.size();
   for (std::size_t f = 0; f < frames.size(); ++f) {
     const OctavePlan& plan = plans[f];
-    std::array<double, kMaxOctaves> frequency;  // of the kept octaves, the first `count`
-    std::array<std::size_t, kMaxOctaves> index;
-    std::size_t count = 0;
-    for (std::size_t o = 0; o < plan.count; ++o) {
-      if (!(plan.weight[o] > 0.0)) continue;
-      index[count] = o;
-      frequency[count] = t.term[o].frequency;
-      ++count;
-    }
+    // The kept octaves, as the plan lists them.
+    const std::size_t count = plan.kept_count;
+    const std::uint8_t* index = plan.kept.data();
+    std::array<double, kMaxOctaves> frequency;
+    for (std::size_t k = 0; k < count; ++k) frequency[k] = t.term[index[k]].frequency;
     const NodeFrame& fr = frames[f];
     if (count == 0) {
       // Every octave replaced: nothing to wait for.

@@ -62,6 +62,9 @@ struct OctaveFootprint {
 struct OctavePlan {
   std::array<double, kMaxOctavesInPlan> weight{};  ///< w_n, in the order the texture sums them
   std::size_t count = 0;                           ///< the texture's octaves
+  /// The octaves with a weight above 0, in order: the first `kept_count` (eval_octave's noise).
+  std::array<std::uint8_t, kMaxOctavesInPlan> kept{};
+  std::size_t kept_count = 0;
   Rgb replaced;               ///< the base plus the replaced shares' means, a colour
   double replaced_sum = 0.0;  ///< marble: the replaced shares' mean, in turbulence
   double spread = 0.0;        ///< marble: |a| times the replaced shares' standard deviation
