@@ -12,6 +12,7 @@
 #include "core/quadrature/kernel.h"
 #include "core/quadrature/quadrature.h"
 #include "core/vec.h"
+#include "tests/test_points.h"
 
 namespace solidfarm {
 namespace {
@@ -428,6 +429,78 @@ TEST(PixelBox, AxesAreTheDerivativesOfTheCameraMapOntoTheTangentPlane) {
       EXPECT_FALSE(box.bounded);
     }
   }
+}
+
+// The renderer builds a packet's eight pixel kernels at once (pixel_boxes): each lane in the mask
+// must be pixel_box of its own footprint, bit for bit, whatever the other lanes hold (here NaN
+// outside the mask), at any incidence up to grazing, with depth cut at the exit, and where an
+// axis of the Jacobian has no length (its direction then comes from the camera, lane by lane).
+TEST(PixelBox, EightLanesAtOnceAreEachLanesPixelBox) {
+  std::mt19937_64 rng(47);
+  std::uniform_real_distribution<double> incidence(0.0, 1.57), distance(0.5, 50.0);
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  int fallbacks = 0, grazing = 0;
+  for (int round = 0; round < 40; ++round) {
+    const Weight weight = round % 3 == 0 ? Weight::box : round % 3 == 1 ? Weight::bartlett
+                                                                          : Weight::gaussian;
+    const double depth = round % 2 == 0 ? 0.0 : 0.3;
+    const unsigned mask = round % 4 == 3 ? 0b10111011u : 0xffu;
+    alignas(32) double direction[3][8], normal[3][8], hit[3][8], dx[3][8], dy[3][8];
+    alignas(32) double dist[8], entry[8], exit[8];
+    std::vector<PixelScene> scenes;
+    for (int k = 0; k < 8; ++k) {
+      // Lane 7 of every other round within the grazing floor (cos phi < 1/1024).
+      const double phi = k == 7 && round % 2 == 0 ? 1.5705 : incidence(rng);
+      PixelScene p = pixel_scene(10.5 + 37 * k, 20.5 + 23 * k, phi, distance(rng), rng);
+      p.f.exit = p.f.entry + (k % 3 == 0 ? 0.1 : 2.0);  // the depth cut at the exit, or not
+      if (round % 5 == 1 && k == 2) p.ray_dx = Vec3{};   // no x axis: U from the camera
+      if (round % 5 == 1 && k == 5) p.ray_dy = Vec3{};   // no y axis: V across U
+      scenes.push_back(p);
+      const bool in = (mask >> k & 1) != 0;
+      const auto put = [&](double (&lanes)[3][8], const Vec3& a) {
+        lanes[0][k] = in ? a.x : nan, lanes[1][k] = in ? a.y : nan, lanes[2][k] = in ? a.z : nan;
+      };
+      put(direction, p.f.ray_direction);
+      put(normal, p.f.normal);
+      put(hit, p.f.hit);
+      put(dx, p.ray_dx);
+      put(dy, p.ray_dy);
+      dist[k] = in ? p.f.distance : nan;
+      entry[k] = in ? p.f.entry : nan;
+      exit[k] = in ? p.f.exit : nan;
+    }
+    BoxLanes out;
+    pixel_boxes({direction, normal, hit, dist, entry, exit, dx, dy, scenes[0].f.camera_right,
+                 scenes[0].f.camera_up},
+                mask, weight, depth, 1.0, out);
+    for (int k = 0; k < 8; ++k) {
+      if ((mask >> k & 1) == 0) continue;
+      PixelScene p = scenes[std::size_t(k)];
+      p.f.camera_right = scenes[0].f.camera_right;
+      p.f.camera_up = scenes[0].f.camera_up;
+      const Box one = pixel_box(p.f, p.ray_dx, p.ray_dy, weight, depth, 1.0);
+      const Box lane = out.box(k);
+      ASSERT_TRUE(same_bits(lane.center, one.center)) << round << " lane " << k;
+      ASSERT_TRUE(same_bits(lane.u, one.u)) << round << " lane " << k;
+      ASSERT_TRUE(same_bits(lane.v, one.v)) << round << " lane " << k;
+      ASSERT_TRUE(same_bits(lane.w, one.w)) << round << " lane " << k;
+      ASSERT_TRUE(same_bits(lane.half_u, one.half_u)) << round << " lane " << k;
+      ASSERT_TRUE(same_bits(lane.half_v, one.half_v)) << round << " lane " << k;
+      ASSERT_TRUE(same_bits(lane.half_w, one.half_w)) << round << " lane " << k;
+      ASSERT_EQ(lane.bounded, one.bounded) << round << " lane " << k;
+      EXPECT_NEAR(length(lane.u), 1.0, 1e-12);
+      EXPECT_NEAR(length(lane.v), 1.0, 1e-12);
+      if (!lane.bounded) {  // a floored cosine leaves the tangent plane (docs/kernels.md)
+        EXPECT_NEAR(dot(lane.u, p.f.normal), 0.0, 1e-12);
+        EXPECT_NEAR(dot(lane.v, p.f.normal), 0.0, 1e-12);
+      }
+      EXPECT_DOUBLE_EQ(lane.half_w, 0.5 * std::min(depth, p.f.exit - p.f.entry));
+      fallbacks += p.ray_dx == Vec3{} || p.ray_dy == Vec3{};
+      grazing += lane.bounded;
+    }
+  }
+  EXPECT_GT(fallbacks, 0);
+  EXPECT_GT(grazing, 0);
 }
 
 TEST(PixelBox, TheFilterRadiusIsHalfAPixelForTheBoxAndOneForBartlettAndGaussian) {

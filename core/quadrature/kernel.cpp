@@ -1,7 +1,10 @@
 // K_surf and K_ray (paper section 2; READING.md points 3-7; docs/kernels.md).
 #include "core/quadrature/kernel.h"
 
+#include "core/lanes.h"
+
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <numbers>
 
@@ -119,25 +122,37 @@ double pixel_filter_second_moment(Weight weight) {
   return 0.0;
 }
 
-Box pixel_box(const Footprint& footprint, const Vec3& ray_dx, const Vec3& ray_dy, Weight weight,
-              double depth, double spread) {
-  // The footprint's ray direction and normal are unit (Footprint), so they are used as given:
-  // normalising them again cost a square root and four divisions a pixel (docs/render.md).
-  const Vec3& r = footprint.ray_direction;
-  const Vec3& n = footprint.normal;
-  const Vec3 to_hit = r * footprint.distance;  // P_h - eye
+void pixel_boxes(const PixelFootprints& in, unsigned lanes, Weight weight, double depth,
+                 double spread, BoxLanes& out) {
+  using namespace lanes;
+  const auto vec = [](const double (*a)[8]) {
+    return std::array<Lanes, 3>{load(a[0]), load(a[1]), load(a[2])};
+  };
+  const auto dot3 = [](const std::array<Lanes, 3>& a, const std::array<Lanes, 3>& b) {
+    return fma(a[2], b[2], fma(a[1], b[1], a[0] * b[0]));
+  };
+  // The footprint's ray direction and normal are unit (Footprint), so they are used as given.
+  const std::array<Lanes, 3> r = vec(in.direction), n = vec(in.normal), hit = vec(in.hit);
+  const std::array<Lanes, 3> ray_dx = vec(in.dx), ray_dy = vec(in.dy);
+  const Lanes distance = load(in.distance);
   // The ray through image point x meets the tangent plane at q(x) = eye + D(x) tau(x), tau =
   // ((P_h - eye) . N) / (D . N); its derivative at the centre is
   //   dq/dx = d_h D_x / |D| - (P_h - eye) g_x,  g_x = (D_x . N) / (D . N),
   // D_x / |D| = ray_dx and D . N = |D| (r . N). N faces the eye, so r . N = -cos(phi) < 0; near
-  // grazing the cosine is floored as K_surf's grazing rule floors cos(theta + phi). One division,
-  // its reciprocal, serves both axes.
-  const double cos_phi = -dot(r, n);
-  const bool bounded = !(cos_phi >= kGrazingFloor);
-  const double inverse_r_dot_n = -1.0 / at_least(cos_phi, kGrazingFloor);
-  const double gx = dot(ray_dx, n) * inverse_r_dot_n, gy = dot(ray_dy, n) * inverse_r_dot_n;
-  const Vec3 jx = ray_dx * footprint.distance - to_hit * gx;
-  const Vec3 jy = ray_dy * footprint.distance - to_hit * gy;
+  // grazing the cosine is floored as K_surf's grazing rule floors cos(theta + phi) (the vector
+  // max gives the floor for a NaN cosine, as at_least does). One division, its reciprocal, serves
+  // both axes.
+  const Lanes zero = lanes_of(0.0), floor = lanes_of(kGrazingFloor);
+  const Lanes cos_phi = zero - dot3(r, n);
+  const Lanes bounded = compare<_CMP_NGE_UQ>(cos_phi, floor);  // !(cos_phi >= floor)
+  const Lanes inverse_r_dot_n = lanes_of(-1.0) / larger(cos_phi, floor);
+  const Lanes gx = dot3(ray_dx, n) * inverse_r_dot_n, gy = dot3(ray_dy, n) * inverse_r_dot_n;
+  std::array<Lanes, 3> jx, jy;
+  for (int c = 0; c < 3; ++c) {
+    const Lanes to_hit = r[c] * distance;  // P_h - eye
+    jx[c] = fnma(to_hit, gx, ray_dx[c] * distance);
+    jy[c] = fnma(to_hit, gy, ray_dy[c] * distance);
+  }
   const double radius = pixel_filter_radius(weight) * spread;
   // The map is not affine on a plane: q_xx = -2 g_x q_x with g_x as above (and so for y), so the
   // exact footprint's centroid lies off P_h by -m2 (g_x q_x + g_y q_y), m2 the filter's second
@@ -145,17 +160,73 @@ Box pixel_box(const Footprint& footprint, const Vec3& ray_dx, const Vec3& ray_dy
   // centred there: its centroid is the exact one's to fourth order in the pixel, so a texture linear
   // in space gets a plane's pixel value to that order, while its nodes stay an affine image of the
   // filter's (docs/kernels.md, "The pixel kernel").
-  const double m2 = radius * radius * pixel_filter_second_moment(weight);
-  const Vec3 centroid = footprint.hit - (jx * gx + jy * gy) * m2;
-  const double half = radius;
-  const double lx = length(jx), ly = length(jy);
-  const Vec3 u = lx > 0.0 ? jx * (1.0 / lx) : perpendicular_from_camera(n, footprint);
-  const Vec3 v = ly > 0.0 ? jy * (1.0 / ly) : cross(u, n);
-  // The third axis as K_ray's: from P_h into the object along the ray, cut at the exit.
-  const double extent = std::min(depth, footprint.exit - footprint.entry);
-  const double half_w = 0.5 * std::max(extent, 0.0);
-  // Built whole at the end: a Box declared first is zeroed (a rep stos) and then written again.
-  return Box{centroid + r * half_w, u, v, r, lx * half, ly * half, half_w, bounded};
+  const Lanes m2 = lanes_of(radius * radius * pixel_filter_second_moment(weight));
+  // Both axes' lengths; U and V the unit images of the image's axes.
+  const Lanes lx = sqrt(dot3(jx, jx)), ly = sqrt(dot3(jy, jy));
+  const Lanes inverse_x = lanes_of(1.0) / lx, inverse_y = lanes_of(1.0) / ly;
+  // The third axis as K_ray's: from P_h into the object along the ray, cut at the exit (the
+  // vector min and max give std::min's depth for a NaN length, and 0 for a negative one).
+  const Lanes extent = smaller(load(in.exit) - load(in.entry), lanes_of(depth));
+  const Lanes half_w = lanes_of(0.5) * larger(extent, zero);
+  for (int c = 0; c < 3; ++c) {
+    const Lanes centroid = fnma(fma(jy[c], gy, jx[c] * gx), m2, hit[c]);
+    store(out.center[c], fma(r[c], half_w, centroid));
+    store(out.u[c], jx[c] * inverse_x);
+    store(out.v[c], jy[c] * inverse_y);
+    store(out.w[c], r[c]);
+  }
+  const Lanes half = lanes_of(radius);
+  store(out.half_u, lx * half);
+  store(out.half_v, ly * half);
+  store(out.half_w, half_w);
+  const unsigned grazing = bits(bounded);
+  // A Jacobian axis of no length (or none at all): U from the camera, as K_surf's frame at normal
+  // incidence, and V across it; lane by lane, as rare as it is.
+  const unsigned no_u = lanes & bits(compare<_CMP_NGT_UQ>(lx, zero)),
+                 no_v = lanes & bits(compare<_CMP_NGT_UQ>(ly, zero));
+  for (int k = 0; k < 8; ++k) {
+    out.bounded[k] = (grazing >> k & 1) != 0;
+    if (((no_u | no_v) >> k & 1) == 0) continue;
+    const Vec3 normal{in.normal[0][k], in.normal[1][k], in.normal[2][k]};
+    Vec3 u{out.u[0][k], out.u[1][k], out.u[2][k]};
+    if (no_u >> k & 1) {
+      Footprint axes;
+      axes.camera_right = in.camera_right;
+      axes.camera_up = in.camera_up;
+      u = perpendicular_from_camera(normal, axes);
+      out.u[0][k] = u.x, out.u[1][k] = u.y, out.u[2][k] = u.z;
+    }
+    if (no_v >> k & 1) {
+      const Vec3 v = cross(u, normal);
+      out.v[0][k] = v.x, out.v[1][k] = v.y, out.v[2][k] = v.z;
+    }
+  }
+}
+
+Box pixel_box(const Footprint& footprint, const Vec3& ray_dx, const Vec3& ray_dy, Weight weight,
+              double depth, double spread) {
+  // One implementation: the footprint in every lane of pixel_boxes (so a box has the same bits
+  // however the renderer reaches it).
+  alignas(32) double direction[3][8], normal[3][8], hit[3][8], dx[3][8], dy[3][8];
+  alignas(32) double distance[8], entry[8], exit[8];
+  const auto fill = [](double (&lanes)[3][8], const Vec3& a) {
+    for (int k = 0; k < 8; ++k) lanes[0][k] = a.x, lanes[1][k] = a.y, lanes[2][k] = a.z;
+  };
+  fill(direction, footprint.ray_direction);
+  fill(normal, footprint.normal);
+  fill(hit, footprint.hit);
+  fill(dx, ray_dx);
+  fill(dy, ray_dy);
+  for (int k = 0; k < 8; ++k) {
+    distance[k] = footprint.distance;
+    entry[k] = footprint.entry;
+    exit[k] = footprint.exit;
+  }
+  BoxLanes out;
+  pixel_boxes({direction, normal, hit, distance, entry, exit, dx, dy, footprint.camera_right,
+               footprint.camera_up},
+              1u, weight, depth, spread, out);
+  return out.box(0);
 }
 
 double clamp_width(const Box& box) {

@@ -44,6 +44,48 @@ Box ray_box(const Footprint& footprint, double depth, double spread);
 /// `bounded`: the ray met the plane within kGrazingFloor of grazing, where the map was bounded.
 Box pixel_box(const Footprint& footprint, const Vec3& ray_dx, const Vec3& ray_dy, Weight weight,
               double depth, double spread);
+/// Eight pixels' footprints side by side for pixel_boxes, one array of eight a coordinate, as a
+/// packet of rays and their hits hold them (RayPacket, HitPacket). The ray directions and normals
+/// are unit, as Footprint's; `dx`, `dy` are each lane's ray_dx and ray_dy.
+struct PixelFootprints {
+  const double (*direction)[8];  ///< [3][8]
+  const double (*normal)[8];     ///< [3][8]
+  const double (*hit)[8];        ///< [3][8], P_h
+  const double* distance;        ///< [8], d_h
+  const double* entry;           ///< [8], where the ray enters the body (K_ray's third axis)
+  const double* exit;            ///< [8], and where it leaves it
+  const double (*dx)[8];         ///< [3][8]
+  const double (*dy)[8];         ///< [3][8]
+  Vec3 camera_right, camera_up;  ///< for a lane whose Jacobian has a zero axis (pixel_box)
+};
+/// Eight Boxes side by side: pixel_boxes' answer; box(k) gives lane k.
+struct BoxLanes {
+  alignas(32) double center[3][8];
+  alignas(32) double u[3][8];
+  alignas(32) double v[3][8];
+  alignas(32) double w[3][8];
+  alignas(32) double half_u[8];
+  alignas(32) double half_v[8];
+  alignas(32) double half_w[8];
+  bool bounded[8];
+
+  Box box(int k) const {
+    return Box{{center[0][k], center[1][k], center[2][k]},
+               {u[0][k], u[1][k], u[2][k]},
+               {v[0][k], v[1][k], v[2][k]},
+               {w[0][k], w[1][k], w[2][k]},
+               half_u[k],
+               half_v[k],
+               half_w[k],
+               bounded[k]};
+  }
+};
+/// pixel_box for the lanes of `in` in the mask `lanes` (bit k for lane k), four to a vector (the
+/// renderer's packets): lane k of `out` is pixel_box of lane k's footprint, bit for bit (pixel_box
+/// is this with one lane). The other lanes are computed too, from whatever numbers they hold,
+/// and give boxes of no meaning.
+void pixel_boxes(const PixelFootprints& in, unsigned lanes, Weight weight, double depth,
+                 double spread, BoxLanes& out);
 /// Half the pixel filter's support, in pixels: box 1/2 (the pixel itself), Bartlett 1 (a tent one
 /// pixel in radius), Gaussian 1 (sigma = kGaussianSigma = 1/2 pixel, truncated at 2 sigma).
 double pixel_filter_radius(Weight weight);

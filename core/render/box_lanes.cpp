@@ -10,6 +10,7 @@
 #include <cmath>
 #include <limits>
 
+#include "core/lanes.h"
 #include "core/render/scene.h"
 
 namespace solidfarm {
@@ -18,69 +19,7 @@ namespace {
 
 constexpr double kInfinity = std::numeric_limits<double>::infinity();
 
-// Eight lanes of doubles as two AVX2 vectors, each operation applied to both halves side by
-// side, so that the halves' dependency chains overlap. Comparisons give all-ones lanes.
-struct Lanes {
-  __m256d half[2];
-};
-
-Lanes lanes_of(double v) {
-  return {_mm256_set1_pd(v), _mm256_set1_pd(v)};
-}
-Lanes load(const double* lanes) {
-  return {_mm256_load_pd(lanes), _mm256_load_pd(lanes + 4)};
-}
-template <class Op>
-Lanes apply(Lanes a, Lanes b, Op op) {
-  return {op(a.half[0], b.half[0]), op(a.half[1], b.half[1])};
-}
-Lanes operator-(Lanes a, Lanes b) {
-  return apply(a, b, _mm256_sub_pd);
-}
-Lanes operator*(Lanes a, Lanes b) {
-  return apply(a, b, _mm256_mul_pd);
-}
-Lanes operator/(Lanes a, Lanes b) {
-  return apply(a, b, _mm256_div_pd);
-}
-Lanes operator&(Lanes a, Lanes b) {
-  return apply(a, b, _mm256_and_pd);
-}
-Lanes operator|(Lanes a, Lanes b) {
-  return apply(a, b, _mm256_or_pd);
-}
-Lanes operator^(Lanes a, Lanes b) {
-  return apply(a, b, _mm256_xor_pd);
-}
-/// ~a & b
-Lanes and_not(Lanes a, Lanes b) {
-  return apply(a, b, _mm256_andnot_pd);
-}
-/// a * b + c, rounded once
-Lanes fma(Lanes a, Lanes b, Lanes c) {
-  return {_mm256_fmadd_pd(a.half[0], b.half[0], c.half[0]),
-          _mm256_fmadd_pd(a.half[1], b.half[1], c.half[1])};
-}
-/// where `mask`, b, else a
-Lanes select(Lanes a, Lanes b, Lanes mask) {
-  return {_mm256_blendv_pd(a.half[0], b.half[0], mask.half[0]),
-          _mm256_blendv_pd(a.half[1], b.half[1], mask.half[1])};
-}
-/// a > b ? a : b and a < b ? a : b, lane by lane (b on a tie)
-Lanes larger(Lanes a, Lanes b) {
-  return apply(a, b, _mm256_max_pd);
-}
-Lanes smaller(Lanes a, Lanes b) {
-  return apply(a, b, _mm256_min_pd);
-}
-template <int kPredicate>
-Lanes compare(Lanes a, Lanes b) {
-  return {_mm256_cmp_pd(a.half[0], b.half[0], kPredicate),
-          _mm256_cmp_pd(a.half[1], b.half[1], kPredicate)};
-}
-unsigned bits(Lanes mask) {
-  return unsigned(_mm256_movemask_pd(mask.half[0]) | _mm256_movemask_pd(mask.half[1]) << 4);
-}
+using namespace lanes;  // core/lanes.h
 
 // A box's closed-form hits into `hits`, for the lanes in `mask`: whole vectors where a half is
 // all written, masked stores (the other lanes untouched) otherwise.

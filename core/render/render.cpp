@@ -326,13 +326,24 @@ struct Renderer::Impl {
             body.rotation.apply_inverse(box.w) * box.half_w};
   }
 
+  /// Where a pixel's image derivatives and pixel kernel box are, computed with its packet's
+  /// (render()): lane `lane` of the packet's arrays, read in place (a Vec3 or Box copied whole
+  /// from a lane's narrow stores would stall on store forwarding).
+  struct PixelAhead {
+    const double (*dx)[8];
+    const double (*dy)[8];
+    const BoxLanes* boxes;
+    int lane;
+  };
+
   // With `batch`, a pixel whose integral is the batch's FixedRule is gathered into it, to be
   // finished by flush(), and filter() returns nothing; any other pixel is finished here.
   std::optional<Filtered> filter(const VariantParams& variant, const Camera& camera, const Ray& ray,
                                  const Hit& hit, const Vec3& dx, const Vec3& dy,
                                  RowBatch* batch = nullptr, float* rgb = nullptr,
                                  std::uint32_t* evals = nullptr,
-                                 std::uint8_t* pixel_flags = nullptr) const {
+                                 std::uint8_t* pixel_flags = nullptr,
+                                 const PixelAhead* ahead = nullptr) const {
     const Body& body = scene->bodies()[hit.body];
     if (body.texture < 0) return Filtered{body.colour, 0, 0};
     const Texture& texture = textures[body.texture];
@@ -348,8 +359,9 @@ struct Renderer::Impl {
     if (variant.mode == Mode::point || variant.mode == Mode::supersample)
       return Filtered{texture.eval(p_object), 1, 0};
 
-    const Footprint f = footprint(camera, ray, hit);
-    const Box box = kernel_box(variant, f, dx, dy);
+    // A pixel kernel's box comes with the packet's (render(): pixel_boxes, the same bits).
+    const Box box = ahead != nullptr ? ahead->boxes->box(ahead->lane)
+                                     : kernel_box(variant, footprint(camera, ray, hit), dx, dy);
     const std::uint8_t bounded = box.bounded ? kBounded : 0;
     if (variant.mode == Mode::clamp) {
       // The footprint's width on the surface, from the same pixel cone (docs/kernels.md).
@@ -534,9 +546,18 @@ struct Renderer::Impl {
   // One ray a pixel, through its centre (x, y), already cast; with `edges`, a pixel whose square
   // leaves the surface the centre hit is supersampled instead (docs/kernels.md, "Edges").
   // With `batch`, a pixel integrated by its FixedRule is finished by flush() (filter()).
+
+  // Whether a variant's pixels read the pixel kernel's box: render() then builds the boxes of a
+  // packet's eight pixels at once (pixel_boxes).
+  static bool boxes_ahead(const VariantParams& variant) {
+    return variant.kernel == KernelKind::pixel && variant.mode != Mode::point &&
+           variant.mode != Mode::supersample;
+  }
+
   void pixel_at(const VariantParams& variant, const Camera& camera, int x, int y, const Ray& ray,
                 const Hit& hit, SampleScratch& scratch, RowBatch* batch, float* rgb,
-                std::uint32_t& evals, std::uint8_t& flags) const {
+                std::uint32_t& evals, std::uint8_t& flags,
+                const PixelAhead* ahead = nullptr) const {
     if (!hit.valid) {
       store(job.light.background, 0, 0, rgb, evals, flags);
       return;
@@ -544,8 +565,14 @@ struct Renderer::Impl {
     // The image derivatives, taken once for the two that read them: the edge test and the pixel
     // kernel (which point sampling never builds).
     Vec3 dx, dy;
-    if (variant.edges > 0 || (variant.kernel == KernelKind::pixel && variant.mode != Mode::point))
+    if (ahead != nullptr) {
+      const int k = ahead->lane;
+      dx = {ahead->dx[0][k], ahead->dx[1][k], ahead->dx[2][k]};
+      dy = {ahead->dy[0][k], ahead->dy[1][k], ahead->dy[2][k]};
+    } else if (variant.edges > 0 ||
+               (variant.kernel == KernelKind::pixel && variant.mode != Mode::point)) {
       camera.image_derivatives(ray.direction, dx, dy);
+    }
     if (variant.edges > 0 &&
         pixel_leaves_surface(scene->bodies()[std::size_t(hit.body)], hit, ray, dx, dy)) {
       supersample(variant.edges, kEdgeStream, camera, x, y, scratch, rgb, evals, flags,
@@ -553,7 +580,8 @@ struct Renderer::Impl {
       return;
     }
     const std::optional<Filtered> f =
-        filter(variant, camera, ray, hit, dx, dy, batch, rgb, &evals, &flags);
+        filter(variant, camera, ray, hit, dx, dy, batch, rgb, &evals, &flags,
+               ahead);
     if (f) store(shade(hit, f->colour), f->evaluations, f->flags, rgb, evals, flags);
   }
 
@@ -614,7 +642,11 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect,
         Impl::SampleScratch scratch;
         // One packet's rays and hits, reused: intersect8 writes every active lane's hit.
         RayPacket rays;
-        HitPacket hits;
+        HitPacket hits{};  // zeros, so that a missed lane's inputs to pixel_boxes are numbers
+        // A pixel kernel's packet: each lane's image derivatives, then its boxes, at once.
+        const bool ahead = Impl::boxes_ahead(variant);
+        alignas(32) double dx[3][8] = {}, dy[3][8] = {};
+        BoxLanes boxes;
         // Reused from task to task on this thread: a tile-sized task would otherwise allocate its
         // lists afresh (the farm renders one tile a call).
         thread_local Impl::RowBatch row_batch;
@@ -637,10 +669,27 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect,
             }
             camera.centre_packet(base, y, rays);
             impl_->scene->intersect8(rays, hits);
+            if (ahead) {
+              unsigned hit_lanes = 0;
+              for (int k = x0 - base; k < x1 - base; ++k) {
+                if (!hits.valid[k]) continue;
+                hit_lanes |= 1u << k;
+                Vec3 ray_dx, ray_dy;
+                camera.image_derivatives(rays.ray(k).direction, ray_dx, ray_dy);
+                dx[0][k] = ray_dx.x, dx[1][k] = ray_dx.y, dx[2][k] = ray_dx.z;
+                dy[0][k] = ray_dy.x, dy[1][k] = ray_dy.y, dy[2][k] = ray_dy.z;
+              }
+              pixel_boxes({rays.direction, hits.normal, hits.point, hits.t, hits.t, hits.exit, dx,
+                           dy, camera.right(), camera.up()},
+                          hit_lanes, variant.weight, variant.depth, variant.spread, boxes);
+            }
             for (int x = x0; x < x1; ++x) {
               const std::size_t i = index(x, y);
-              impl_->pixel_at(variant, camera, x, y, rays.ray(x - base), hits.hit(x - base),
-                              scratch, batch, &tile.rgb[3 * i], tile.evals[i], tile.flags[i]);
+              const int k = x - base;
+              const Impl::PixelAhead lane{dx, dy, &boxes, k};
+              impl_->pixel_at(variant, camera, x, y, rays.ray(k), hits.hit(k), scratch, batch,
+                              &tile.rgb[3 * i], tile.evals[i], tile.flags[i],
+                              ahead ? &lane : nullptr);
             }
             if (batch && batch->nodes >= Impl::kRowBatchNodes) impl_->flush(*batch);
           }
