@@ -697,6 +697,14 @@ OctaveStats Texture::octave_stats(std::span<const double> octave_means) const {
       stats.falling &= stats.error_scale[n] <= stats.error_scale[n - 1] &&
                        o.frequency >= t.term[n - 1].frequency;
   }
+  for (std::size_t n = t.count; n-- > 0;) {
+    const OctaveTerm& o = t.term[n];
+    const double share = o.amplitude * stats.mean[n];
+    stats.rest_colour[n] = stats.rest_colour[n + 1] + o.colour * share;
+    stats.rest_sum[n] = stats.rest_sum[n + 1] + share;
+    stats.rest_variance[n] =
+        stats.rest_variance[n + 1] + o.amplitude * o.amplitude * stats.variance[n];
+  }
   return stats;
 }
 
@@ -729,16 +737,11 @@ void Texture::octave_plan(const OctaveFootprint& footprint, const OctaveStats& s
   // The box's longest axis in texture units (the nodes cover the box itself, not its equivalent).
   const double longest =
       std::max({footprint.extent[0], footprint.extent[1], footprint.extent[2], 0.0}) * tp.scale;
-  bool constant = !marble;
-  const auto replace = [&](std::size_t n, double w) {
-    const OctaveTerm& o = t.term[n];
-    const double mean = stats.mean[n];
-    const double share = o.amplitude * (1.0 - w);
-    replaced += o.colour * (share * mean);
-    replaced_sum += share * mean;
-    variance_sum += share * share * stats.variance[n];
-  };
-  std::size_t n = 0, kept = 0;
+  // The octaves up to the last kept one (`head`) are summed one by one, with their weights; the
+  // rest are all replaced whole and come summed (OctaveStats::rest_*), so the sums do not wait
+  // on a chain as long as the texture's octaves. The split depends on the weights alone, so a plan
+  // whose tests stopped early has the same sums as one that tested every octave.
+  std::size_t n = 0, kept = 0, head = 0;
   for (; n < t.count; ++n) {
     const OctaveTerm& o = t.term[n];
     double cells = 1.0;  // prod_k (1 + x_k / kOctaveCorrelation), as octave_residual
@@ -772,15 +775,23 @@ void Texture::octave_plan(const OctaveFootprint& footprint, const OctaveStats& s
     plan.weight[n] = w;
     plan.kept[kept] = std::uint8_t(n);  // kept only if counted: no branch
     kept += w > 0.0;
-    constant &= w == 0.0;
-    replace(n, w);
+    head = w > 0.0 ? n + 1 : head;
   }
   plan.kept_count = kept;
-  // The octaves the tests stopped at and past: replaced whole, summed in the same order.
-  for (; n < t.count; ++n) {
-    plan.weight[n] = 0.0;
-    replace(n, 0.0);
+  // The octaves the tests stopped at and past: replaced whole.
+  for (; n < t.count; ++n) plan.weight[n] = 0.0;
+  for (std::size_t m = 0; m < head; ++m) {
+    const OctaveTerm& o = t.term[m];
+    const double mean = stats.mean[m];
+    const double share = o.amplitude * (1.0 - plan.weight[m]);
+    replaced += o.colour * (share * mean);
+    replaced_sum += share * mean;
+    variance_sum += share * share * stats.variance[m];
   }
+  replaced += stats.rest_colour[head];
+  replaced_sum += stats.rest_sum[head];
+  variance_sum += stats.rest_variance[head];
+  const bool constant = !marble && kept == 0;
   plan.replaced = replaced;
   plan.replaced_sum = replaced_sum;
   plan.spread = 0.0;

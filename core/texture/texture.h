@@ -81,6 +81,11 @@ struct OctavePlan {
 /// variance.
 struct OctaveStats {
   std::array<double, kMaxOctavesInPlan> mean{}, variance{}, error_scale{};
+  /// Octaves n and finer, all replaced whole: their amplitude x mean (x colour) and amplitude^2 x
+  /// variance summed from the finest octave up, entry n (0 at the texture's octave count): a
+  /// plan adds the whole tail of octaves with weight 0 at once.
+  std::array<Rgb, kMaxOctavesInPlan + 1> rest_colour{};
+  std::array<double, kMaxOctavesInPlan + 1> rest_sum{}, rest_variance{};
   /// Whether error_scale never rises and the octaves' frequencies never fall from one octave to
   /// the next (octave_plan then stops testing at the first octave that is replaced on both counts).
   bool falling = true;
