@@ -86,13 +86,6 @@ inline Lanes sqrt(Lanes a) {
   return {_mm256_sqrt_pd(a.half[0]), _mm256_sqrt_pd(a.half[1])};
 }
 
-/// Lane k of `v` (0 <= k < 8).
-inline double lane(const Lanes& v, int k) {
-  alignas(32) double out[8];
-  _mm256_store_pd(out, v.half[0]);
-  _mm256_store_pd(out + 4, v.half[1]);
-  return out[k];
-}
 /// Both halves into `lanes` (eight doubles, 32-byte aligned).
 inline void store(double* lanes, const Lanes& v) {
   _mm256_store_pd(lanes, v.half[0]);

@@ -45,8 +45,9 @@ Box ray_box(const Footprint& footprint, double depth, double spread);
 Box pixel_box(const Footprint& footprint, const Vec3& ray_dx, const Vec3& ray_dy, Weight weight,
               double depth, double spread);
 /// Eight pixels' footprints side by side for pixel_boxes, one array of eight a coordinate, as a
-/// packet of rays and their hits hold them (RayPacket, HitPacket). The ray directions and normals
-/// are unit, as Footprint's; `dx`, `dy` are each lane's ray_dx and ray_dy.
+/// packet of rays and their hits hold them (RayPacket, HitPacket), each array 32-byte aligned
+/// (they are read as vectors). The ray directions and normals are unit, as Footprint's; `dx`,
+/// `dy` are each lane's ray_dx and ray_dy.
 struct PixelFootprints {
   const double (*direction)[8];  ///< [3][8]
   const double (*normal)[8];     ///< [3][8]

@@ -543,9 +543,14 @@ struct Renderer::Impl {
   /// The jitter sequence of the edge samples: far past any supersample's (at most 64 x 64).
   static constexpr std::uint64_t kEdgeStream = std::uint64_t{1} << 40;
 
-  // One ray a pixel, through its centre (x, y), already cast; with `edges`, a pixel whose square
-  // leaves the surface the centre hit is supersampled instead (docs/kernels.md, "Edges").
-  // With `batch`, a pixel integrated by its FixedRule is finished by flush() (filter()).
+  /// What render() keeps of a packet besides its rays: its hits and, for a pixel kernel, each
+  /// lane's image derivatives and box (PixelAhead points into them).
+  struct PacketLanes {
+    HitPacket hits{};
+    alignas(32) double dx[3][8] = {};
+    alignas(32) double dy[3][8] = {};
+    BoxLanes boxes{};
+  };
 
   // Whether a variant's pixels read the pixel kernel's box: render() then builds the boxes of a
   // packet's eight pixels at once (pixel_boxes).
@@ -554,6 +559,9 @@ struct Renderer::Impl {
            variant.mode != Mode::supersample;
   }
 
+  // One ray a pixel, through its centre (x, y), already cast; with `edges`, a pixel whose square
+  // leaves the surface the centre hit is supersampled instead (docs/kernels.md, "Edges").
+  // With `batch`, a pixel integrated by its FixedRule is finished by flush() (filter()).
   void pixel_at(const VariantParams& variant, const Camera& camera, int x, int y, const Ray& ray,
                 const Hit& hit, SampleScratch& scratch, RowBatch* batch, float* rgb,
                 std::uint32_t& evals, std::uint8_t& flags,
@@ -642,11 +650,15 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect,
         Impl::SampleScratch scratch;
         // One packet's rays and hits, reused: intersect8 writes every active lane's hit.
         RayPacket rays;
-        HitPacket hits{};  // zeros, so that a missed lane's inputs to pixel_boxes are numbers
-        // A pixel kernel's packet: each lane's image derivatives, then its boxes, at once.
+        // The packet's hits, and a pixel kernel's lanes: each lane's image derivatives, then its
+        // boxes, at once. Kept per thread and zeroed once, so that a missed lane's inputs to
+        // pixel_boxes are numbers (from zeros or an earlier packet) and no task pays to clear them.
+        thread_local Impl::PacketLanes packet_lanes;
+        HitPacket& hits = packet_lanes.hits;
         const bool ahead = Impl::boxes_ahead(variant);
-        alignas(32) double dx[3][8] = {}, dy[3][8] = {};
-        BoxLanes boxes;
+        double(&dx)[3][8] = packet_lanes.dx;
+        double(&dy)[3][8] = packet_lanes.dy;
+        BoxLanes& boxes = packet_lanes.boxes;
         // Reused from task to task on this thread: a tile-sized task would otherwise allocate its
         // lists afresh (the farm renders one tile a call).
         thread_local Impl::RowBatch row_batch;

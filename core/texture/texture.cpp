@@ -728,7 +728,8 @@ void Texture::octave_plan(const OctaveFootprint& footprint, const OctaveStats& s
   // the logarithm are taken only inside the band.
   const double low2 = 0.25 * footprint.tolerance * footprint.tolerance,
                high2 = 4.0 * footprint.tolerance * footprint.tolerance;
-  // The box's lengths in texture units over kOctaveCorrelation: times f_n, x_k / kOctaveCorrelation.
+  // The box's lengths in texture units over kOctaveCorrelation: times f_n, x_k / kOctaveCorrelation
+  // (a NaN length counts as 0, a point's).
   const double to_cells = footprint.averaging * tp.scale / kOctaveCorrelation;
   std::array<double, 3> per_wavelength{};
   for (int k = 0; k < 3; ++k)
@@ -831,7 +832,7 @@ Rgb octave_colour(const TextureParams& tp, const OctaveTerms& t, const OctavePla
 }  // namespace
 
 Rgb Texture::octave_constant(const OctavePlan& plan) const {
-  assert(plan.constant);
+  assert(plan.constant && octave_filters());
   return octave_colour(params_, octaves_->terms, plan, nullptr, nullptr, 0, nullptr, 0.0);
 }
 

@@ -156,7 +156,8 @@ class Texture {
   void eval_octave(std::span<const NodeFrame> frames, std::span<const OctavePlan> plans,
                    std::span<const Vec3> uvw, std::span<Rgb> out) const;
   /// What eval_octave gives at every node for a plan that replaces every octave (plan.constant:
-  /// no colour map, so the value does not depend on the node), without forming a node.
+  /// no colour map, so the value does not depend on the node), without forming a node. Only
+  /// where octave_filters() (shells' eval_octave is eval).
   Rgb octave_constant(const OctavePlan& plan) const;
   /// Whether the octave mode splits this texture's octaves: false for shells (steps in radius,
   /// whose core is ten times finer than its own octave list says), which it integrates by Gauss.
