@@ -336,6 +336,20 @@ struct Renderer::Impl {
     int lane;
   };
 
+  // A point-sampled pixel of a textured body into `batch`: its hit point in the body's object
+  // space (flush finishes it, one evaluation, no flag). False for a body without a texture, which
+  // filter() colours. Apart from filter(), whose prologue every point pixel would otherwise pay.
+  bool gather_point(const Hit& hit, RowBatch& batch, float* rgb, std::uint32_t& evals,
+                    std::uint8_t& flags) const {
+    const Body& body = scene->bodies()[hit.body];
+    if (body.texture < 0) return false;
+    const std::size_t t = std::size_t(body.texture);
+    batch.pending.push_back({t, batch.points[t].size(), hit.normal, 0, rgb, &evals, &flags});
+    batch.points[t].push_back(body.to_object(hit.point));
+    ++batch.nodes;
+    return true;
+  }
+
   // With `batch`, a pixel whose integral is the batch's FixedRule is gathered into it, to be
   // finished by flush(), and filter() returns nothing; any other pixel is finished here.
   std::optional<Filtered> filter(const VariantParams& variant, const Camera& camera, const Ray& ray,
@@ -348,14 +362,7 @@ struct Renderer::Impl {
     if (body.texture < 0) return Filtered{body.colour, 0, 0};
     const Texture& texture = textures[body.texture];
     const Vec3 p_object = body.to_object(hit.point);
-    if (variant.mode == Mode::point && batch != nullptr) {
-      const std::size_t t = std::size_t(body.texture);
-      batch->pending.push_back(
-          {t, batch->points[t].size(), hit.normal, 0, rgb, evals, pixel_flags});
-      batch->points[t].push_back(p_object);
-      ++batch->nodes;
-      return std::nullopt;
-    }
+    assert(!(variant.mode == Mode::point && batch != nullptr));  // pixel_at gathered it
     if (variant.mode == Mode::point || variant.mode == Mode::supersample)
       return Filtered{texture.eval(p_object), 1, 0};
 
@@ -543,15 +550,6 @@ struct Renderer::Impl {
   /// The jitter sequence of the edge samples: far past any supersample's (at most 64 x 64).
   static constexpr std::uint64_t kEdgeStream = std::uint64_t{1} << 40;
 
-  /// What render() keeps of a packet besides its rays: its hits and, for a pixel kernel, each
-  /// lane's image derivatives and box (PixelAhead points into them).
-  struct PacketLanes {
-    HitPacket hits{};
-    alignas(32) double dx[3][8] = {};
-    alignas(32) double dy[3][8] = {};
-    BoxLanes boxes{};
-  };
-
   // Whether a variant's pixels read the pixel kernel's box: render() then builds the boxes of a
   // packet's eight pixels at once (pixel_boxes).
   static bool boxes_ahead(const VariantParams& variant) {
@@ -587,6 +585,9 @@ struct Renderer::Impl {
                   kEdgeSampled);
       return;
     }
+    if (variant.mode == Mode::point && batch != nullptr &&
+        gather_point(hit, *batch, rgb, evals, flags))
+      return;
     const std::optional<Filtered> f =
         filter(variant, camera, ray, hit, dx, dy, batch, rgb, &evals, &flags,
                ahead);
@@ -651,14 +652,17 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect,
         // One packet's rays and hits, reused: intersect8 writes every active lane's hit.
         RayPacket rays;
         // The packet's hits, and a pixel kernel's lanes: each lane's image derivatives, then its
-        // boxes, at once. Kept per thread and zeroed once, so that a missed lane's inputs to
-        // pixel_boxes are numbers (from zeros or an earlier packet) and no task pays to clear them.
-        thread_local Impl::PacketLanes packet_lanes;
-        HitPacket& hits = packet_lanes.hits;
+        // boxes, at once.
+        HitPacket hits;
         const bool ahead = Impl::boxes_ahead(variant);
-        double(&dx)[3][8] = packet_lanes.dx;
-        double(&dy)[3][8] = packet_lanes.dy;
-        BoxLanes& boxes = packet_lanes.boxes;
+        alignas(32) double dx[3][8], dy[3][8];
+        BoxLanes boxes;
+        if (ahead) {
+          // Zeros, so that a missed lane's inputs to pixel_boxes are numbers.
+          hits = HitPacket{};
+          std::memset(dx, 0, sizeof dx);
+          std::memset(dy, 0, sizeof dy);
+        }
         // Reused from task to task on this thread: a tile-sized task would otherwise allocate its
         // lists afresh (the farm renders one tile a call).
         thread_local Impl::RowBatch row_batch;
