@@ -589,8 +589,7 @@ struct Renderer::Impl {
         gather_point(hit, *batch, rgb, evals, flags))
       return;
     const std::optional<Filtered> f =
-        filter(variant, camera, ray, hit, dx, dy, batch, rgb, &evals, &flags,
-               ahead);
+        filter(variant, camera, ray, hit, dx, dy, batch, rgb, &evals, &flags, ahead);
     if (f) store(shade(hit, f->colour), f->evaluations, f->flags, rgb, evals, flags);
   }
 
