@@ -251,7 +251,7 @@ TEST(Scene, ABoxsPacketHitIsTheSingleRaysAwayFromItsEdges) {
   EXPECT_GT(inside, 10 * 200 * 6);
 }
 
-TEST(Camera, CentrePacketIsEachPixelCentresRayBitForBit) {
+TEST(Camera, CentrePacketIsEachPixelCentresRayBitForBitAndSoAreItsDerivatives) {
   std::mt19937_64 rng(8);
   std::uniform_real_distribution<double> unit(-1.0, 1.0), size(0.3, 2.0);
   for (int trial = 0; trial < 20; ++trial) {
@@ -273,6 +273,17 @@ TEST(Camera, CentrePacketIsEachPixelCentresRayBitForBit) {
           const Ray ray = camera.ray(base + k + 0.5, y + 0.5), lane = packet.ray(k);
           ASSERT_EQ(std::memcmp(&ray, &lane, sizeof ray), 0)
               << "trial " << trial << " row " << y << " column " << base + k;
+        }
+        // The pixel kernel's image derivatives for the packet at once: each lane's own.
+        alignas(32) double dx[3][8], dy[3][8];
+        camera.image_derivatives(packet, dx, dy);
+        for (int k = 0; k < 8; ++k) {
+          if (!packet.active[k]) continue;
+          Vec3 one_dx, one_dy;
+          camera.image_derivatives(packet.ray(k).direction, one_dx, one_dy);
+          const Vec3 lane_dx{dx[0][k], dx[1][k], dx[2][k]}, lane_dy{dy[0][k], dy[1][k], dy[2][k]};
+          ASSERT_EQ(std::memcmp(&one_dx, &lane_dx, sizeof one_dx), 0) << trial << " " << k;
+          ASSERT_EQ(std::memcmp(&one_dy, &lane_dy, sizeof one_dy), 0) << trial << " " << k;
         }
       }
     }

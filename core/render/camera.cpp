@@ -1,5 +1,7 @@
 #include "core/render/camera.h"
 
+#include "core/lanes.h"
+
 #include <immintrin.h>
 
 #include <algorithm>
@@ -35,10 +37,30 @@ Ray Camera::ray(double x, double y) const {
   return {params_.eye, a * inverse_length};
 }
 
+// Its multiply-adds written out, so that the packet's version below has its bits lane by lane.
 void Camera::image_derivatives(const Vec3& direction, Vec3& dx, Vec3& dy) const {
-  const double inverse_length = dot(direction, forward_) / params_.distance;  // 1 / |D|
+  const double inverse_length =  // 1 / |D|
+      std::fma(direction.z, forward_.z,
+               std::fma(direction.y, forward_.y, direction.x * forward_.x)) /
+      params_.distance;
   dx = right_ * (params_.view_x / width_ * inverse_length);
   dy = up_ * (-params_.view_y / height_ * inverse_length);
+}
+
+void Camera::image_derivatives(const RayPacket& rays, double (&dx)[3][8],
+                               double (&dy)[3][8]) const {
+  using namespace lanes;
+  const Lanes inverse_length = fma(load(rays.direction[2]), lanes_of(forward_.z),
+                                   fma(load(rays.direction[1]), lanes_of(forward_.y),
+                                       load(rays.direction[0]) * lanes_of(forward_.x))) /
+                               lanes_of(params_.distance);
+  const Lanes sx = lanes_of(params_.view_x / width_) * inverse_length;
+  const Lanes sy = lanes_of(-params_.view_y / height_) * inverse_length;
+  const double right[3] = {right_.x, right_.y, right_.z}, up[3] = {up_.x, up_.y, up_.z};
+  for (int c = 0; c < 3; ++c) {
+    store(dx[c], lanes_of(right[c]) * sx);
+    store(dy[c], lanes_of(up[c]) * sy);
+  }
 }
 
 void Camera::centre_packet(int base, int y, RayPacket& packet) const {

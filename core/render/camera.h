@@ -54,6 +54,9 @@ class Camera {
   /// D_y = -up view_y / res_y are the same everywhere, and |D| = d / (direction . forward).
   /// The pixel kernel's Jacobian is built from them (pixel_box).
   void image_derivatives(const Vec3& direction, Vec3& dx, Vec3& dy) const;
+  /// The same for the eight lanes of a packet at once, bit for bit: dx[c][k] is lane k's dx
+  /// coordinate c (32-byte aligned arrays).
+  void image_derivatives(const RayPacket& rays, double (&dx)[3][8], double (&dy)[3][8]) const;
 
   /// Delta_x = view_x / res_x and Delta_y = view_y / res_y (the paper prints view_x / res_y).
   double delta_x() const { return params_.view_x / width_; }

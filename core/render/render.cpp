@@ -656,12 +656,9 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect,
         const bool ahead = Impl::boxes_ahead(variant);
         alignas(32) double dx[3][8], dy[3][8];
         BoxLanes boxes;
-        if (ahead) {
-          // Zeros, so that a missed lane's inputs to pixel_boxes are numbers.
-          hits = HitPacket{};
-          std::memset(dx, 0, sizeof dx);
-          std::memset(dy, 0, sizeof dy);
-        }
+        // Zeros, so that a missed lane's inputs to pixel_boxes are numbers (the derivatives are
+        // written for every lane).
+        if (ahead) hits = HitPacket{};
         // Reused from task to task on this thread: a tile-sized task would otherwise allocate its
         // lists afresh (the farm renders one tile a call).
         thread_local Impl::RowBatch row_batch;
@@ -686,14 +683,8 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect,
             impl_->scene->intersect8(rays, hits);
             if (ahead) {
               unsigned hit_lanes = 0;
-              for (int k = x0 - base; k < x1 - base; ++k) {
-                if (!hits.valid[k]) continue;
-                hit_lanes |= 1u << k;
-                Vec3 ray_dx, ray_dy;
-                camera.image_derivatives(rays.ray(k).direction, ray_dx, ray_dy);
-                dx[0][k] = ray_dx.x, dx[1][k] = ray_dx.y, dx[2][k] = ray_dx.z;
-                dy[0][k] = ray_dy.x, dy[1][k] = ray_dy.y, dy[2][k] = ray_dy.z;
-              }
+              for (int k = x0 - base; k < x1 - base; ++k) hit_lanes |= unsigned(hits.valid[k]) << k;
+              camera.image_derivatives(rays, dx, dy);
               pixel_boxes({rays.direction, hits.normal, hits.point, hits.t, hits.t, hits.exit, dx,
                            dy, camera.right(), camera.up()},
                           hit_lanes, variant.weight, variant.depth, variant.spread, boxes);
