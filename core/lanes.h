@@ -8,6 +8,8 @@
 
 #include <immintrin.h>
 
+#include <array>
+
 namespace solidfarm::lanes {
 
 // Eight lanes of doubles as two AVX2 vectors, each operation applied to both halves side by
@@ -84,6 +86,17 @@ inline Lanes fnma(Lanes a, Lanes b, Lanes c) {
 }
 inline Lanes sqrt(Lanes a) {
   return {_mm256_sqrt_pd(a.half[0]), _mm256_sqrt_pd(a.half[1])};
+}
+
+/// A vector of three coordinates, eight lanes each.
+using Lanes3 = std::array<Lanes, 3>;
+/// The three coordinates' arrays of a packet ([3][8], 32-byte aligned).
+inline Lanes3 load3(const double (*lanes)[8]) {
+  return {load(lanes[0]), load(lanes[1]), load(lanes[2])};
+}
+/// a . b as z z' + (y y' + x x'), two multiply-adds (as the one-ray image derivatives write it).
+inline Lanes dot(const Lanes3& a, const Lanes3& b) {
+  return fma(a[2], b[2], fma(a[1], b[1], a[0] * b[0]));
 }
 
 /// Both halves into `lanes` (eight doubles, 32-byte aligned).

@@ -342,8 +342,8 @@ def map_grid_page(report, folder, images, title, name, norm, cmap, label):
     fig = raster_figure(total_w, total_h)
     points = label_points(cell_w, [v["name"] for v, _ in images], 7.0)
     for i, (v, m) in enumerate(images):
-        x = SHEET_GAP + (i % columns) * (cell_w + SHEET_GAP)
-        y = MAP_TITLE + SHEET_GAP + (i // columns) * (SHEET_LABEL + cell_h + SHEET_GAP)
+        x, y = contact_sheet_cell(i, columns, cell_w, cell_h)
+        y += MAP_TITLE
         rgba = mapper.to_rgba(m, bytes=True)  # a value the scale masks (NaN, or <= 0 on a log
         rgb = np.where(rgba[:, :, 3:] > 0, rgba[:, :, :3], 255)  # scale) is left white
         rgb = np.repeat(np.repeat(rgb, zoom, axis=0), zoom, axis=1)
@@ -409,6 +409,12 @@ def contact_sheet_size(count, cell_w, cell_h):
             rows * (SHEET_LABEL + cell_h) + (rows + 1) * SHEET_GAP)
 
 
+def contact_sheet_cell(i, columns, cell_w, cell_h):
+    """(x, y) in pixels of panel i's label row, its image below it, on the labelled sheet."""
+    return (SHEET_GAP + (i % columns) * (cell_w + SHEET_GAP),
+            SHEET_GAP + (i // columns) * (SHEET_LABEL + cell_h + SHEET_GAP))
+
+
 def raster_figure(width, height):
     """A figure of exactly width x height pixels at SHEET_DPI. A quarter pixel more: the canvas
     truncates width x dpi, and 18.24 in x 100 is 1823.99..."""
@@ -444,8 +450,7 @@ def contact_sheet_page(folder, frames, name):
     fig = raster_figure(width, height)
     points = label_points(cell_w, [n for n, _ in previews], 8.0)
     for i, (label, preview) in enumerate(previews):
-        x = SHEET_GAP + (i % columns) * (cell_w + SHEET_GAP)
-        y = SHEET_GAP + (i // columns) * (SHEET_LABEL + cell_h + SHEET_GAP)
+        x, y = contact_sheet_cell(i, columns, cell_w, cell_h)
         h, w = preview.shape[:2]
         # imread gives an 8-bit PNG as floats k / 255: back to its bytes exactly.
         canvas[y + SHEET_LABEL:y + SHEET_LABEL + h, x:x + w] = np.rint(

@@ -125,15 +125,9 @@ double pixel_filter_second_moment(Weight weight) {
 void pixel_boxes(const PixelFootprints& in, unsigned lanes, Weight weight, double depth,
                  double spread, BoxLanes& out) {
   using namespace lanes;
-  const auto vec = [](const double (*a)[8]) {
-    return std::array<Lanes, 3>{load(a[0]), load(a[1]), load(a[2])};
-  };
-  const auto dot3 = [](const std::array<Lanes, 3>& a, const std::array<Lanes, 3>& b) {
-    return fma(a[2], b[2], fma(a[1], b[1], a[0] * b[0]));
-  };
   // The footprint's ray direction and normal are unit (Footprint), so they are used as given.
-  const std::array<Lanes, 3> r = vec(in.direction), n = vec(in.normal), hit = vec(in.hit);
-  const std::array<Lanes, 3> ray_dx = vec(in.dx), ray_dy = vec(in.dy);
+  const Lanes3 r = load3(in.direction), n = load3(in.normal), hit = load3(in.hit);
+  const Lanes3 ray_dx = load3(in.dx), ray_dy = load3(in.dy);
   const Lanes distance = load(in.distance);
   // The ray through image point x meets the tangent plane at q(x) = eye + D(x) tau(x), tau =
   // ((P_h - eye) . N) / (D . N); its derivative at the centre is
@@ -143,11 +137,11 @@ void pixel_boxes(const PixelFootprints& in, unsigned lanes, Weight weight, doubl
   // max gives the floor for a NaN cosine, as at_least does). One division, its reciprocal, serves
   // both axes.
   const Lanes zero = lanes_of(0.0), floor = lanes_of(kGrazingFloor);
-  const Lanes cos_phi = zero - dot3(r, n);
+  const Lanes cos_phi = zero - dot(r, n);
   const Lanes bounded = compare<_CMP_NGE_UQ>(cos_phi, floor);  // !(cos_phi >= floor)
   const Lanes inverse_r_dot_n = lanes_of(-1.0) / larger(cos_phi, floor);
-  const Lanes gx = dot3(ray_dx, n) * inverse_r_dot_n, gy = dot3(ray_dy, n) * inverse_r_dot_n;
-  std::array<Lanes, 3> jx, jy;
+  const Lanes gx = dot(ray_dx, n) * inverse_r_dot_n, gy = dot(ray_dy, n) * inverse_r_dot_n;
+  Lanes3 jx, jy;
   for (int c = 0; c < 3; ++c) {
     const Lanes to_hit = r[c] * distance;  // P_h - eye
     jx[c] = fnma(to_hit, gx, ray_dx[c] * distance);
@@ -162,7 +156,7 @@ void pixel_boxes(const PixelFootprints& in, unsigned lanes, Weight weight, doubl
   // filter's (docs/kernels.md, "The pixel kernel").
   const Lanes m2 = lanes_of(radius * radius * pixel_filter_second_moment(weight));
   // Both axes' lengths; U and V the unit images of the image's axes.
-  const Lanes lx = sqrt(dot3(jx, jx)), ly = sqrt(dot3(jy, jy));
+  const Lanes lx = sqrt(dot(jx, jx)), ly = sqrt(dot(jy, jy));
   const Lanes inverse_x = lanes_of(1.0) / lx, inverse_y = lanes_of(1.0) / ly;
   // The third axis as K_ray's: from P_h into the object along the ray, cut at the exit (the
   // vector min and max give std::min's depth for a NaN length, and 0 for a negative one).

@@ -50,10 +50,8 @@ void Camera::image_derivatives(const Vec3& direction, Vec3& dx, Vec3& dy) const 
 void Camera::image_derivatives(const RayPacket& rays, double (&dx)[3][8],
                                double (&dy)[3][8]) const {
   using namespace lanes;
-  const Lanes inverse_length = fma(load(rays.direction[2]), lanes_of(forward_.z),
-                                   fma(load(rays.direction[1]), lanes_of(forward_.y),
-                                       load(rays.direction[0]) * lanes_of(forward_.x))) /
-                               lanes_of(params_.distance);
+  const Lanes3 forward{lanes_of(forward_.x), lanes_of(forward_.y), lanes_of(forward_.z)};
+  const Lanes inverse_length = dot(load3(rays.direction), forward) / lanes_of(params_.distance);
   const Lanes sx = lanes_of(params_.view_x / width_) * inverse_length;
   const Lanes sy = lanes_of(-params_.view_y / height_) * inverse_length;
   const double right[3] = {right_.x, right_.y, right_.z}, up[3] = {up_.x, up_.y, up_.z};

@@ -568,15 +568,15 @@ struct Renderer::Impl {
       store(job.light.background, 0, 0, rgb, evals, flags);
       return;
     }
-    // The image derivatives, taken once for the two that read them: the edge test and the pixel
-    // kernel (which point sampling never builds).
+    // The image derivatives, for the two that read them: the edge test and the pixel kernel
+    // (whose variants render() gives them with the packet's boxes; point sampling never builds it).
+    assert((ahead != nullptr) == boxes_ahead(variant));
     Vec3 dx, dy;
     if (ahead != nullptr) {
       const int k = ahead->lane;
       dx = {ahead->dx[0][k], ahead->dx[1][k], ahead->dx[2][k]};
       dy = {ahead->dy[0][k], ahead->dy[1][k], ahead->dy[2][k]};
-    } else if (variant.edges > 0 ||
-               (variant.kernel == KernelKind::pixel && variant.mode != Mode::point)) {
+    } else if (variant.edges > 0) {
       camera.image_derivatives(ray.direction, dx, dy);
     }
     if (variant.edges > 0 &&

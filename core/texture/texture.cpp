@@ -854,12 +854,6 @@ void Texture::eval_octave(std::span<const NodeFrame> frames, std::span<const Oct
     return;
   }
   const OctaveTerms& t = octaves_->terms;
-  const auto colour_of = [&](const OctavePlan& plan, const double* share,
-                             const OctaveTerm* const* term, std::size_t count, const float* values,
-                             double qx) {
-    return octave_colour(tp, t, plan, share, term, count, values, qx);
-  };
-
   // Every (node, kept octave) pair goes to the fast path, many nodes' (and frames') pairs in one
   // call, so that a few nodes with a few octaves each still fill its vectors; a replaced octave
   // costs nothing, its noise is not evaluated. A point's noise never depends on its call.
@@ -894,7 +888,8 @@ void Texture::eval_octave(std::span<const NodeFrame> frames, std::span<const Oct
       const OctaveTerm* const* term = &kept_term[run.kept];
       const float* values = v + run.pair;
       for (std::size_t j = 0; j < nodes; ++j, values += run.count)
-        run.out[j] = colour_of(*run.plan, share, term, run.count, values, qx[run.first + j]);
+        run.out[j] =
+            octave_colour(tp, t, *run.plan, share, term, run.count, values, qx[run.first + j]);
     }
     pairs = kept_used = run_count = waiting = 0;
   };
@@ -912,7 +907,7 @@ void Texture::eval_octave(std::span<const NodeFrame> frames, std::span<const Oct
       // Every octave replaced: nothing to wait for.
       for (std::size_t i = 0; i < n; ++i) {
         const Vec3 q = (frame_point(fr.origin, fr.a, fr.b, fr.c, uvw[i]) - tp.offset) * tp.scale;
-        out[f * n + i] = colour_of(plan, nullptr, nullptr, 0, nullptr, q.x);
+        out[f * n + i] = octave_colour(tp, t, plan, nullptr, nullptr, 0, nullptr, q.x);
       }
       continue;
     }
