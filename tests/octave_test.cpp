@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "core/job/job.h"
+#include "core/lanes.h"
 #include "core/quadrature/composite.h"
 #include "core/quadrature/kernel.h"
 #include "core/quadrature/quadrature.h"
@@ -405,6 +406,113 @@ TEST(Octave, StoppingAtTheFirstOctaveReplacedOnBothCountsChangesNoPlan) {
   }
   EXPECT_GT(stopped, 100);
   EXPECT_GT(changed, 0);  // the reversed bands' plans, had its octaves been taken as falling
+}
+
+// The weights' logarithm (lanes::log2): its eight lanes give its one-lane bits, it is exact at
+// powers of two (the bands' ends), within 1e-15 of libm's log2 over the normal doubles, and it
+// never falls as x rises across the seams of its mantissa (sqrt(2) times a power of two).
+TEST(Octave, TheWeightsLogarithmIsOneSequenceInLanesAndCloseToLibms) {
+  std::mt19937_64 random(15);
+  std::uniform_real_distribution<double> exponent(-1020.0, 1020.0);
+  double worst = 0.0;
+  for (int round = 0; round < 20000; ++round) {
+    alignas(32) double x[8], y[8];
+    for (double& v : x) v = std::exp2(exponent(random));
+    if (round % 4 == 0) x[round / 4 % 8] = std::exp2(double(round % 2000 - 1000));
+    lanes::store(y, lanes::log2(lanes::load(x)));
+    for (int k = 0; k < 8; ++k) {
+      ASSERT_TRUE(same_bits(y[k], lanes::log2(x[k]))) << x[k];
+      worst = std::max(worst, std::abs(y[k] - std::log2(x[k])));
+    }
+  }
+  EXPECT_LE(worst, 1e-15 * 1024);  // 1e-15 relative to the exponent's 2^10
+  for (int e = -1022; e <= 1023; ++e) ASSERT_EQ(lanes::log2(std::ldexp(1.0, e)), double(e)) << e;
+  for (double x = 0.5; x < 2.0; x = std::nextafter(x, 3.0) + 1e-6 * x)
+    ASSERT_LE(std::abs(lanes::log2(x) - std::log2(x)), 1e-15) << x;
+  for (int e = -30; e <= 30; ++e) {
+    double x = std::ldexp(std::numbers::sqrt2, e);
+    for (int step = 0; step < 8; ++step) x = std::nextafter(x, 0.0);
+    for (int step = 0; step < 16; ++step) {
+      const double next = std::nextafter(x, 1e300);
+      ASSERT_LE(lanes::log2(x), lanes::log2(next)) << x;
+      x = next;
+    }
+  }
+}
+
+// Texture::octave_plans, the renderer's eight plans of a packet at once, is octave_plan lane by
+// lane, bit for bit: every lane in its mask, whatever the other lanes hold (NaN among them), over
+// the textures, means, tolerances, orders and shapes above, lanes of very different sizes side by
+// side (so that lanes stop their tests at different octaves) and masks with lanes missing.
+TEST(Octave, EightPlansAtOnceAreEachLanesOctavePlanBitForBit) {
+  std::vector<double> slice(8);
+  for (std::size_t n = 0; n < slice.size(); ++n)
+    slice[n] = kMeanAbsNoise * (0.93 + 0.02 * double(n));
+  TextureParams reversed;
+  reversed.kind = TextureKind::bands;
+  reversed.frequency = 16.0;
+  reversed.high_frequency = 1.0;
+  const std::vector<Texture> textures = {make(TextureKind::turbulence), make(TextureKind::marble),
+                                         make(TextureKind::bands), make(TextureKind::noise),
+                                         Texture(reversed)};
+  const std::array<std::array<double, 3>, 4> shapes = {
+      std::array<double, 3>{1.0, 1.0, 0.0}, {1.0, 0.05, 0.0}, {1.0, 1.0, 0.3}, {0.0, 0.0, 0.0}};
+  std::mt19937_64 random(14);
+  std::uniform_real_distribution<double> log_size(-16.0, 4.0);
+  int compared = 0, in_band = 0, stopped_apart = 0;
+  for (const Texture& t : textures)
+    for (const bool own_means : {false, true}) {
+      const OctaveStats stats =
+          t.octave_stats(own_means ? std::span<const double>(slice) : std::span<const double>());
+      for (int round = 0; round < 60; ++round)
+        for (const double tolerance : {0.0, 1e-3, 2e-2, 1e-1, 3e-1})
+          for (const int order : {1, 2, 4}) {
+            alignas(32) double extent[3][8];
+            for (int k = 0; k < 8; ++k) {
+              const std::array<double, 3>& shape = shapes[std::size_t(random() % 4)];
+              const double e = std::exp2(log_size(random));
+              for (int a = 0; a < 3; ++a) extent[a][k] = shape[std::size_t(a)] * e;
+            }
+            const unsigned mask = round % 3 == 0 ? 0xffu : unsigned(random() % 256);
+            for (int k = 0; k < 8; ++k)  // a lane outside the mask holds no number
+              if ((mask >> k & 1) == 0) extent[k % 3][k] = std::nan("");
+            const double averaging = round % 2 == 0 ? 1.0 : 1.1547;
+            OctavePlanLanes lanes;
+            t.octave_plans(extent, mask, averaging, tolerance, order, stats, lanes);
+            std::size_t first_zero_min = 99, first_zero_max = 0;
+            for (int k = 0; k < 8; ++k) {
+              if ((mask >> k & 1) == 0) continue;
+              const OctaveFootprint f{
+                  {extent[0][k], extent[1][k], extent[2][k]}, averaging, tolerance, {}, order};
+              OctavePlan one, many;
+              t.octave_plan(f, stats, one);
+              lanes.plan(k, many);
+              ASSERT_EQ(many.count, one.count);
+              for (std::size_t n = 0; n < one.count; ++n) {
+                ASSERT_TRUE(same_bits(many.weight[n], one.weight[n]))
+                    << n << " " << k << " " << extent[0][k] << " " << tolerance << " " << order;
+                in_band += one.weight[n] > 0.0 && one.weight[n] < 1.0;
+              }
+              ASSERT_EQ(many.kept_count, one.kept_count);
+              for (std::size_t n = 0; n < one.kept_count; ++n) ASSERT_EQ(many.kept[n], one.kept[n]);
+              ASSERT_TRUE(same_bits(many.replaced, one.replaced));
+              ASSERT_TRUE(same_bits(many.replaced_sum, one.replaced_sum));
+              ASSERT_TRUE(same_bits(many.spread, one.spread));
+              ASSERT_TRUE(same_bits(many.resolve_frequency, one.resolve_frequency));
+              ASSERT_EQ(many.constant, one.constant);
+              ++compared;
+              std::size_t first_zero = one.count;
+              for (std::size_t n = one.count; n-- > 0;)
+                if (one.weight[n] == 0.0) first_zero = n;
+              first_zero_min = std::min(first_zero_min, first_zero);
+              first_zero_max = std::max(first_zero_max, first_zero);
+            }
+            stopped_apart += first_zero_max > first_zero_min + 1;
+          }
+    }
+  EXPECT_GT(compared, 30000);
+  EXPECT_GT(in_band, 1000);       // the smoothsteps' bands, where the lanes call them one by one
+  EXPECT_GT(stopped_apart, 500);  // packets whose lanes' tests end octaves apart
 }
 
 // Along the plane's distance, figure 4's view: pixel to pixel down a column, the real pixel and

@@ -7,6 +7,7 @@
 
 #include <algorithm>
 #include <array>
+#include <bit>
 #include <cassert>
 #include <chrono>
 #include <cmath>
@@ -334,7 +335,34 @@ struct Renderer::Impl {
     const double (*dy)[8];
     const BoxLanes* boxes;
     int lane;
+    /// The octave mode: the packet's plans (plan_packet), for the lanes in `planned`.
+    const OctavePlanLanes* plans = nullptr;
+    unsigned planned = 0;
   };
+
+  /// The octave mode's plans of a packet's hit lanes at once (Texture::octave_plans, the same
+  /// bits as filter()'s octave_plan of each), when every one of them is on one body whose
+  /// texture the mode splits; the lanes planned (none otherwise: filter() plans each pixel).
+  unsigned plan_packet(const VariantParams& variant, const HitPacket& hits, unsigned hit_lanes,
+                       const BoxLanes& boxes, OctavePlanLanes& out) const {
+    if (hit_lanes == 0) return 0;
+    const int body = hits.body[std::countr_zero(hit_lanes)];
+    for (unsigned b = hit_lanes; b != 0; b &= b - 1)
+      if (hits.body[std::countr_zero(b)] != body) return 0;
+    const Body& on = scene->bodies()[std::size_t(body)];
+    if (on.texture < 0 || !textures[std::size_t(on.texture)].octave_filters()) return 0;
+    // The extents as filter() forms them: twice each half length.
+    alignas(32) double extent[3][8];
+    for (int k = 0; k < 8; ++k) {
+      extent[0][k] = 2.0 * boxes.half_u[k];
+      extent[1][k] = 2.0 * boxes.half_v[k];
+      extent[2][k] = 2.0 * boxes.half_w[k];
+    }
+    textures[std::size_t(on.texture)].octave_plans(extent, hit_lanes, averaging(variant.weight),
+                                                   variant.adaptive.tolerance, variant.gauss.order,
+                                                   octave_stats[std::size_t(body)], out);
+    return hit_lanes;
+  }
 
   // A point-sampled pixel of a textured body into `batch`: its hit point in the body's object
   // space (flush finishes it, one evaluation, no flag). False for a body without a texture, which
@@ -407,19 +435,27 @@ struct Renderer::Impl {
       // Gathered, the pixel is planned in its place in the batch: its group is its rule's
       // (flat on w or not, as is_flat_gauss and is_gauss ask) and its texture's.
       const std::size_t octave_rule = extent[2] > 0.0 ? kOctaveFull : kOctaveFlat;
-      OctavePlan local;
-      OctavePlan* slot = &local;
+      std::optional<OctavePlan> local;  // only for a pixel finished here: a plan is 300 bytes
+      OctavePlan* slot = nullptr;
       if (batch != nullptr) {
         const std::size_t group = batch->group_of(octave_rule, std::size_t(body.texture));
         std::vector<OctavePlan>& plans = batch->plans[group];
         const std::size_t next = batch->frames[group].size();
         if (plans.size() <= next) plans.resize(next + 1);
         slot = &plans[next];
+      } else {
+        slot = &local.emplace();
       }
       OctavePlan& plan = *slot;
-      texture.octave_plan(
-          {extent, averaging(variant.weight), variant.adaptive.tolerance, {}, variant.gauss.order},
-          octave_stats[std::size_t(hit.body)], plan);
+      if (ahead != nullptr && (ahead->planned >> ahead->lane & 1) != 0)
+        ahead->plans->plan(ahead->lane, plan);  // planned with its packet (plan_packet)
+      else
+        texture.octave_plan({extent,
+                             averaging(variant.weight),
+                             variant.adaptive.tolerance,
+                             {},
+                             variant.gauss.order},
+                            octave_stats[std::size_t(hit.body)], plan);
       // Every octave replaced: the plan's constant (Texture::octave_constant), which needs no
       // node; counted as the one evaluation the mode has always counted for it.
       if (plan.constant) return Filtered{texture.octave_constant(plan), 1, bounded};
@@ -656,6 +692,10 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect,
         const bool ahead = Impl::boxes_ahead(variant);
         alignas(32) double dx[3][8], dy[3][8];
         BoxLanes boxes;
+        // The octave mode's plans, a packet's at once (Impl::plan_packet).
+        const bool plans_ahead = ahead && variant.mode == Mode::octave;
+        OctavePlanLanes plans;
+        unsigned planned = 0;
         // Zeros, so that a missed lane's inputs to pixel_boxes are numbers (the derivatives are
         // written for every lane).
         if (ahead) hits = HitPacket{};
@@ -688,11 +728,12 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect,
               pixel_boxes({rays.direction, hits.normal, hits.point, hits.t, hits.t, hits.exit, dx,
                            dy, camera.right(), camera.up()},
                           hit_lanes, variant.weight, variant.depth, variant.spread, boxes);
+              if (plans_ahead) planned = impl_->plan_packet(variant, hits, hit_lanes, boxes, plans);
             }
             for (int x = x0; x < x1; ++x) {
               const std::size_t i = index(x, y);
               const int k = x - base;
-              const Impl::PixelAhead lane{dx, dy, &boxes, k};
+              const Impl::PixelAhead lane{dx, dy, &boxes, k, &plans, planned};
               impl_->pixel_at(variant, camera, x, y, rays.ray(k), hits.hit(k), scratch, batch,
                               &tile.rgb[3 * i], tile.evals[i], tile.flags[i],
                               ahead ? &lane : nullptr);

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <array>
+#include <bit>
 #include <cassert>
 #include <cmath>
 #include <cstddef>
@@ -15,6 +16,7 @@
 #include <string>
 #include <vector>
 
+#include "core/lanes.h"
 #include "core/texture/noise.h"
 
 namespace solidfarm {
@@ -608,11 +610,14 @@ double octave_residual(const std::array<double, 3>& wavelengths) {
   return 1.0 / std::sqrt(cells);
 }
 
+// The two weights' smoothstep of a logarithm: lanes::log2, whose one-lane and eight-lane forms
+// agree bit for bit, so that octave_plans can take the weights of a packet's lanes at once and
+// give octave_plan's bits (the multiply-add of the smoothstep written out for the same reason).
 double octave_kept_weight(double replacement_error, double tolerance) {
   if (!(tolerance > 0.0)) return 1.0;
   if (!(replacement_error > 0.0)) return 0.0;
-  const double x = std::clamp(0.5 * (std::log2(replacement_error / tolerance) + 1.0), 0.0, 1.0);
-  return x * x * (3.0 - 2.0 * x);
+  const double x = std::clamp(0.5 * (lanes::log2(replacement_error / tolerance) + 1.0), 0.0, 1.0);
+  return x * x * std::fma(-2.0, x, 3.0);
 }
 
 double octave_resolved_weight(double wavelengths, double order) {
@@ -622,9 +627,22 @@ double octave_resolved_weight(double wavelengths, double order) {
   const double ratio = wavelengths / order;
   if (ratio >= 2.0) return 0.0;
   if (ratio <= 0.5) return 1.0;
-  const double x = std::clamp(0.5 * (1.0 - std::log2(ratio)), 0.0, 1.0);
-  return x * x * (3.0 - 2.0 * x);
+  const double x = std::clamp(0.5 * (1.0 - lanes::log2(ratio)), 0.0, 1.0);
+  return x * x * std::fma(-2.0, x, 3.0);
 }
+
+namespace {
+
+// std::clamp(x, 0, 1) lane by lane (x < 0 ? 0 : 1 < x ? 1 : x; a NaN stays), then the smoothstep.
+lanes::Lanes smoothstep_lanes(lanes::Lanes x) {
+  using lanes::compare;
+  const lanes::Lanes zero = lanes::lanes_of(0.0), one = lanes::lanes_of(1.0);
+  x = lanes::select(lanes::select(x, one, compare<_CMP_LT_OQ>(one, x)), zero,
+                    compare<_CMP_LT_OQ>(x, zero));
+  return x * x * lanes::fnma(lanes::lanes_of(2.0), x, lanes::lanes_of(3.0));
+}
+
+}  // namespace
 
 double equivalent_box_factor(double second_moment) {
   return std::sqrt(3.0 * second_moment);
@@ -746,7 +764,7 @@ void Texture::octave_plan(const OctaveFootprint& footprint, const OctaveStats& s
   for (; n < t.count; ++n) {
     const OctaveTerm& o = t.term[n];
     double cells = 1.0;  // prod_k (1 + x_k / kOctaveCorrelation), as octave_residual
-    for (const double e : per_wavelength) cells *= 1.0 + e * o.frequency;
+    for (const double e : per_wavelength) cells *= std::fma(e, o.frequency, 1.0);
     const double scale = stats.error_scale[n];  // R_n^2 = scale / cells
     double w = 1.0;
     if (!keep_all) {
@@ -785,9 +803,13 @@ void Texture::octave_plan(const OctaveFootprint& footprint, const OctaveStats& s
     const OctaveTerm& o = t.term[m];
     const double mean = stats.mean[m];
     const double share = o.amplitude * (1.0 - plan.weight[m]);
-    replaced += o.colour * (share * mean);
-    replaced_sum += share * mean;
-    variance_sum += share * share * stats.variance[m];
+    // The multiply-adds written out, as octave_plans writes them (GCC would fuse them as it saw
+    // fit).
+    const double part = share * mean;
+    replaced = {std::fma(o.colour.r, part, replaced.r), std::fma(o.colour.g, part, replaced.g),
+                std::fma(o.colour.b, part, replaced.b)};
+    replaced_sum = std::fma(share, mean, replaced_sum);
+    variance_sum = std::fma(share * share, stats.variance[m], variance_sum);
   }
   replaced += stats.rest_colour[head];
   replaced_sum += stats.rest_sum[head];
@@ -802,6 +824,158 @@ void Texture::octave_plan(const OctaveFootprint& footprint, const OctaveStats& s
   }
   plan.resolve_frequency = finest * tp.scale;
   plan.constant = constant;
+}
+
+void Texture::octave_plans(const double (*extent)[8], unsigned lanes, double averaging,
+                           double tolerance, int order, const OctaveStats& stats,
+                           OctavePlanLanes& out) const {
+  // octave_plan, line for line, for eight lanes at once, with octave_kept_weight and
+  // octave_resolved_weight in lanes (their logarithm is lanes::log2 in both). No multiply here
+  // feeds an add except as an explicit multiply-add that octave_plan writes too.
+  using lanes::compare;
+  using lanes::Lanes;
+  using lanes::lanes_of;
+  using lanes::select;
+  const TextureParams& tp = params_;
+  const OctaveTerms& t = octaves_->terms;
+  const bool marble = tp.kind == TextureKind::marble;
+  out.count = t.count;
+  out.colour_map = marble;
+  const unsigned live = lanes & 0xffu;
+  const double low2 = 0.25 * tolerance * tolerance, high2 = 4.0 * tolerance * tolerance;
+  const double to_cells = averaging * tp.scale / kOctaveCorrelation;
+  const Lanes zero = lanes_of(0.0), one = lanes_of(1.0), two = lanes_of(2.0);
+  std::array<Lanes, 3> per_wavelength;
+  Lanes largest{};  // std::max({x, y, z, 0}): the first of the largest, as max_element keeps it
+  for (std::size_t k = 0; k < 3; ++k) {
+    const Lanes e = lanes::load(extent[k]);
+    const Lanes x = e * lanes_of(to_cells);
+    per_wavelength[k] = select(zero, x, compare<_CMP_GT_OQ>(x, zero));  // at_least(x, 0)
+    largest = k == 0 ? e : select(largest, e, compare<_CMP_LT_OQ>(largest, e));
+  }
+  largest = select(largest, zero, compare<_CMP_LT_OQ>(largest, zero));
+  const Lanes longest = largest * lanes_of(tp.scale);
+  const bool keep_all = !(tolerance > 0.0);
+  const Lanes order_lanes = lanes_of(double(order));
+  alignas(32) double scratch[8];
+  Lanes finest = zero, head = zero, stopped_lanes = zero;
+  unsigned stopped = 0;
+  std::size_t n = 0;
+  for (; n < t.count && (stopped & live) != live; ++n) {
+    const OctaveTerm& o = t.term[n];
+    const Lanes f = lanes_of(o.frequency);
+    Lanes cells = one;
+    for (const Lanes& e : per_wavelength) cells = cells * lanes::fma(e, f, one);
+    const Lanes scale = lanes_of(stats.error_scale[n]);
+    const Lanes was_stopped = stopped_lanes;
+    Lanes w = one;
+    if (!keep_all) {
+      const Lanes above = compare<_CMP_GT_OQ>(scale, lanes_of(low2) * cells);
+      w = above & one;
+      const Lanes band = above & compare<_CMP_LT_OQ>(scale, lanes_of(high2) * cells);
+      if ((lanes::bits(band) & live & ~stopped) != 0) {
+        // octave_kept_weight(R, tolerance) with R = sqrt(scale / cells) (0 where R is).
+        const Lanes r = lanes::sqrt(scale / cells);
+        const Lanes x = lanes_of(0.5) * (lanes::log2(r / lanes_of(tolerance)) + one);
+        const Lanes kept = compare<_CMP_GT_OQ>(r, zero) & smoothstep_lanes(x);
+        w = select(w, kept, band);
+      }
+    }
+    w = lanes::and_not(was_stopped, w);
+    const Lanes wf = w * f;
+    finest = select(finest, wf, compare<_CMP_LT_OQ>(finest, wf));  // std::max(finest, w f)
+    Lanes stop = zero;
+    if (!keep_all) {
+      const Lanes partial = compare<_CMP_LT_OQ>(w, one);
+      const Lanes wavelengths = longest * f;
+      const Lanes ratio = wavelengths / order_lanes;
+      // octave_resolved_weight: 1 without a length, 0 from two wavelengths a Gauss point up.
+      const Lanes positive = compare<_CMP_GT_OQ>(wavelengths, zero);
+      const Lanes beyond = compare<_CMP_GE_OQ>(ratio, two);
+      Lanes resolved = select(one, lanes::and_not(beyond, one), positive);
+      const Lanes band =
+          positive & compare<_CMP_GT_OQ>(ratio, lanes_of(0.5)) & compare<_CMP_LT_OQ>(ratio, two);
+      if ((lanes::bits(band & partial) & live & ~stopped) != 0) {
+        const Lanes x = lanes_of(0.5) * (one - lanes::log2(ratio));
+        resolved = select(resolved, smoothstep_lanes(x), band);
+      }
+      if (stats.falling)
+        stop = compare<_CMP_EQ_OQ>(w, zero) & compare<_CMP_EQ_OQ>(resolved, zero) & beyond;
+      // std::max(w, resolved) where the octave is not kept whole for its error.
+      w = select(w, select(w, resolved, compare<_CMP_LT_OQ>(w, resolved)), partial);
+    }
+    // A lane whose tests stopped here or before: this octave and every finer one replaced.
+    stopped_lanes = stopped_lanes | stop;
+    stopped |= lanes::bits(stop);
+    w = lanes::and_not(stopped_lanes, w);
+    lanes::store(out.weight[n], w);
+    head = select(head, lanes_of(double(n + 1)), compare<_CMP_GT_OQ>(w, zero));
+  }
+  for (; n < t.count; ++n) lanes::store(out.weight[n], zero);
+
+  // The head's octaves one by one, with their weights (a lane past its head adds a share of 0),
+  // then each lane's replaced tail from OctaveStats' suffix sums.
+  lanes::store(scratch, head);
+  std::array<std::size_t, 8> heads{};
+  std::size_t most = 0;
+  for (unsigned b = live; b != 0; b &= b - 1) {
+    const int k = std::countr_zero(b);
+    heads[std::size_t(k)] = std::size_t(scratch[k]);
+    most = std::max(most, heads[std::size_t(k)]);
+  }
+  Lanes red = lanes_of(t.base.r), green = lanes_of(t.base.g), blue = lanes_of(t.base.b);
+  Lanes replaced_sum = zero, variance_sum = zero;
+  for (std::size_t m = 0; m < most; ++m) {
+    const OctaveTerm& o = t.term[m];
+    const Lanes in_head = compare<_CMP_LT_OQ>(lanes_of(double(m)), head);
+    const Lanes share = in_head & (lanes_of(o.amplitude) * (one - lanes::load(out.weight[m])));
+    const Lanes mean = lanes_of(stats.mean[m]);
+    const Lanes part = share * mean;
+    red = lanes::fma(lanes_of(o.colour.r), part, red);
+    green = lanes::fma(lanes_of(o.colour.g), part, green);
+    blue = lanes::fma(lanes_of(o.colour.b), part, blue);
+    replaced_sum = lanes::fma(share, mean, replaced_sum);
+    variance_sum = lanes::fma(share * share, lanes_of(stats.variance[m]), variance_sum);
+  }
+  alignas(32) double rest[5][8];
+  for (std::size_t k = 0; k < 8; ++k) {
+    const std::size_t h = heads[k];
+    rest[0][k] = stats.rest_colour[h].r;
+    rest[1][k] = stats.rest_colour[h].g;
+    rest[2][k] = stats.rest_colour[h].b;
+    rest[3][k] = stats.rest_sum[h];
+    rest[4][k] = stats.rest_variance[h];
+  }
+  lanes::store(out.replaced[0], red + lanes::load(rest[0]));
+  lanes::store(out.replaced[1], green + lanes::load(rest[1]));
+  lanes::store(out.replaced[2], blue + lanes::load(rest[2]));
+  lanes::store(out.replaced_sum, replaced_sum + lanes::load(rest[3]));
+  variance_sum = variance_sum + lanes::load(rest[4]);
+  Lanes spread = zero;
+  if (marble) {
+    spread = lanes_of(std::abs(tp.amplitude)) * lanes::sqrt(variance_sum);
+    const Lanes stripe = lanes_of(std::abs(tp.frequency) / (2.0 * std::numbers::pi));
+    finest = select(finest, stripe, compare<_CMP_LT_OQ>(finest, stripe));
+  }
+  lanes::store(out.spread, spread);
+  lanes::store(out.resolve_frequency, finest * lanes_of(tp.scale));
+}
+
+void OctavePlanLanes::plan(int k, OctavePlan& plan) const {
+  plan.count = count;
+  std::size_t kept = 0;
+  for (std::size_t n = 0; n < count; ++n) {
+    const double w = weight[n][k];
+    plan.weight[n] = w;
+    plan.kept[kept] = std::uint8_t(n);  // kept only if counted: no branch
+    kept += w > 0.0;
+  }
+  plan.kept_count = kept;
+  plan.replaced = {replaced[0][k], replaced[1][k], replaced[2][k]};
+  plan.replaced_sum = replaced_sum[k];
+  plan.spread = spread[k];
+  plan.resolve_frequency = resolve_frequency[k];
+  plan.constant = !colour_map && kept == 0;
 }
 
 namespace {

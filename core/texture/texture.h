@@ -74,6 +74,20 @@ struct OctavePlan {
   double resolve_frequency = 0.0;
   bool constant = false;  ///< every octave replaced and no colour map: one evaluation is exact
 };
+/// The `octave` mode's plans of a packet's eight footprints, computed at once
+/// (Texture::octave_plans), four lanes to a vector: each field as OctavePlan's, lane by lane.
+struct OctavePlanLanes {
+  alignas(32) double weight[kMaxOctavesInPlan][8];  ///< every octave's, up to `count`
+  alignas(32) double replaced[3][8];
+  alignas(32) double replaced_sum[8];
+  alignas(32) double spread[8];
+  alignas(32) double resolve_frequency[8];
+  std::size_t count = 0;
+  bool colour_map = false;  ///< marble: no plan is constant
+  /// Lane k's plan into `plan`, which is then what octave_plan gives for lane k's footprint, bit
+  /// for bit; its kept list is formed here from the weights, branch-free, as octave_plan forms it.
+  void plan(int k, OctavePlan& plan) const;
+};
 /// A texture's octave statistics where one body's pixels are (Texture::octave_stats), taken once
 /// a body: per octave, in the order the texture sums them, the mean that replaces it, its
 /// variance, and its replacement error's scale: R_n^2 times the cells its box averages
@@ -139,6 +153,13 @@ class Texture {
   /// plan a pixel with no copy.
   void octave_plan(const OctaveFootprint& footprint, const OctaveStats& stats,
                    OctavePlan& plan) const;
+  /// octave_plan for the footprints of up to eight lanes at once (the renderer's packets):
+  /// lane k's extent is (extent[0][k], extent[1][k], extent[2][k]), the rest as OctaveFootprint's,
+  /// the same for every lane; the lanes in the mask `lanes` (bit k for lane k) get lane k of `out`
+  /// as octave_plan gives it, bit for bit (a test holds them to it), the others lanes of no
+  /// meaning. The tests stop at the octave where every lane in the mask has stopped.
+  void octave_plans(const double (*extent)[8], unsigned lanes, double averaging, double tolerance,
+                    int order, const OctaveStats& stats, OctavePlanLanes& out) const;
   /// What octave_plan needs of `octave_means` (as OctaveFootprint's), once for a body.
   OctaveStats octave_stats(std::span<const double> octave_means) const;
   /// The `octave` mode's integrand at nodes given in a frame, as the frame eval above: each octave
