@@ -12,7 +12,9 @@
 #include <chrono>
 #include <cmath>
 #include <cstring>
+#include <new>
 #include <optional>
+#include <type_traits>
 
 #include "core/render/camera.h"
 #include "core/quadrature/kernel.h"
@@ -435,7 +437,10 @@ struct Renderer::Impl {
       // Gathered, the pixel is planned in its place in the batch: its group is its rule's
       // (flat on w or not, as is_flat_gauss and is_gauss ask) and its texture's.
       const std::size_t octave_rule = extent[2] > 0.0 ? kOctaveFull : kOctaveFlat;
-      std::optional<OctavePlan> local;  // only for a pixel finished here: a plan is 300 bytes
+      // A plan for a pixel finished here is built in `local` only then: a plan is 300 bytes, which
+      // GCC zeroed for every pixel even as an empty std::optional.
+      static_assert(std::is_trivially_destructible_v<OctavePlan>);
+      alignas(OctavePlan) unsigned char local[sizeof(OctavePlan)];
       OctavePlan* slot = nullptr;
       if (batch != nullptr) {
         const std::size_t group = batch->group_of(octave_rule, std::size_t(body.texture));
@@ -444,7 +449,7 @@ struct Renderer::Impl {
         if (plans.size() <= next) plans.resize(next + 1);
         slot = &plans[next];
       } else {
-        slot = &local.emplace();
+        slot = new (local) OctavePlan;
       }
       OctavePlan& plan = *slot;
       if (ahead != nullptr && (ahead->planned >> ahead->lane & 1) != 0)
