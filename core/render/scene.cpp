@@ -170,6 +170,9 @@ Rotation Rotation::from_degrees(const Vec3& degrees) {
   r.rows[0] = {cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx};
   r.rows[1] = {sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx};
   r.rows[2] = {-sy, cy * sx, cy * cx};
+  r.identity = true;
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) r.identity &= r.rows[std::size_t(i)][j] == (i == j ? 1.0 : 0.0);
   return r;
 }
 

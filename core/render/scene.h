@@ -21,10 +21,20 @@ namespace solidfarm {
 /// A rotation, object space to world space, from angles in degrees about x, then y, then z.
 struct Rotation {
   std::array<Vec3, 3> rows{Vec3{1, 0, 0}, Vec3{0, 1, 0}, Vec3{0, 0, 1}};
+  /// The rows are the unit matrix (a zero's sign aside): apply and apply_inverse give p itself,
+  /// which the products give too for a finite p (but for the sign of a zero), without the 15
+  /// operations every pixel's kernel frame would otherwise pay four times (an unrotated body).
+  bool identity = true;
 
   static Rotation from_degrees(const Vec3& degrees);
-  Vec3 apply(const Vec3& p) const { return {dot(rows[0], p), dot(rows[1], p), dot(rows[2], p)}; }
-  Vec3 apply_inverse(const Vec3& p) const { return rows[0] * p.x + rows[1] * p.y + rows[2] * p.z; }
+  Vec3 apply(const Vec3& p) const {
+    if (identity) return p;
+    return {dot(rows[0], p), dot(rows[1], p), dot(rows[2], p)};
+  }
+  Vec3 apply_inverse(const Vec3& p) const {
+    if (identity) return p;
+    return rows[0] * p.x + rows[1] * p.y + rows[2] * p.z;
+  }
 };
 
 /// One surface of the scene. Textured bodies carry a texture index; the kernel boxes of figure 6
