@@ -40,6 +40,11 @@ constexpr Vec3 operator*(double s, Vec3 a) { return a *= s; }
 constexpr Vec3 operator/(const Vec3& a, double s) { return {a.x / s, a.y / s, a.z / s}; }
 
 constexpr double dot(const Vec3& a, const Vec3& b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
+/// a . b as z z' + (y y' + x x'), its two multiply-adds written out: the order lanes::dot writes,
+/// for scalar code that lanes must repeat bit for bit (dot leaves the fusing to the compiler).
+inline double fused_dot(const Vec3& a, const Vec3& b) {
+  return std::fma(a.z, b.z, std::fma(a.y, b.y, a.x * b.x));
+}
 constexpr Vec3 cross(const Vec3& a, const Vec3& b) {
   return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x};
 }

@@ -251,6 +251,55 @@ TEST(Scene, ABoxsPacketHitIsTheSingleRaysAwayFromItsEdges) {
   EXPECT_GT(inside, 10 * 200 * 6);
 }
 
+// The packet path refines a plane's hits eight lanes at a time (refine_plane_lanes): every lane
+// whose ray meets the plane must have the single ray's bits, from eyes on either side of planes
+// of any tilt, rays up to grazing it, packets from one eye (the renderer's) and from eight.
+TEST(Scene, APlanesPacketHitIsTheSingleRaysBitForBit) {
+  std::mt19937_64 rng(16);
+  std::uniform_real_distribution<double> unit(-1.0, 1.0);
+  int compared = 0, grazing = 0, flipped = 0;
+  for (int trial = 0; trial < 40; ++trial) {
+    const Vec3 point{unit(rng), unit(rng), unit(rng)};
+    const Vec3 normal =
+        trial % 5 == 0 ? Vec3{0, 1, 0} : normalize(Vec3{unit(rng), unit(rng), unit(rng)});
+    const Body body = plane(point, normal);
+    const Scene scene({body});
+    for (int packet_index = 0; packet_index < 200; ++packet_index) {
+      const bool one_eye = packet_index % 2 == 0;
+      const double side = trial % 2 == 0 ? 1.0 : -1.0;  // the eye above or below the plane
+      const Vec3 eye = point + body.normal * (side * (0.5 + 3.0 * std::abs(unit(rng)))) +
+                       Vec3{unit(rng), unit(rng), unit(rng)};
+      Ray rays[8];
+      bool active[8];
+      for (int k = 0; k < 8; ++k) {
+        const Vec3 from = one_eye ? eye : eye + Vec3{unit(rng), unit(rng), unit(rng)} * 0.1;
+        // Toward the plane, as steeply as straight down and as shallowly as 1e-6.
+        const double steep = k == 7 ? 1e-6 : std::abs(unit(rng));
+        const Vec3 along = normalize(cross(body.normal, Vec3{unit(rng), unit(rng), unit(rng)}));
+        rays[k] = {from, normalize(along - body.normal * (side * steep))};
+        active[k] = k != packet_index % 9;
+      }
+      Hit hits[8];
+      scene.intersect8(rays, active, hits);
+      for (int k = 0; k < 8; ++k) {
+        if (!active[k]) continue;
+        const Hit single = scene.intersect(rays[k]);
+        ASSERT_EQ(hits[k].valid, single.valid) << trial << " " << packet_index << " " << k;
+        if (!single.valid) continue;
+        ASSERT_TRUE(same_hit(hits[k], single))
+            << "trial " << trial << " packet " << packet_index << " lane " << k;
+        ASSERT_EQ(hits[k].bounded_eye_inside, single.bounded_eye_inside);
+        ++compared;
+        grazing += k == 7;
+        flipped += dot(single.normal, body.normal) < 0.0;
+      }
+    }
+  }
+  EXPECT_GT(compared, 40 * 200 * 6);
+  EXPECT_GT(grazing, 40 * 200 / 2);
+  EXPECT_GT(flipped, 40 * 200 * 2);  // eyes below the plane: the normal turned to face them
+}
+
 TEST(Camera, CentrePacketIsEachPixelCentresRayBitForBitAndSoAreItsDerivatives) {
   std::mt19937_64 rng(8);
   std::uniform_real_distribution<double> unit(-1.0, 1.0), size(0.3, 2.0);

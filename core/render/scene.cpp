@@ -83,10 +83,11 @@ Interval box_interval(const Body& body, const Ray& ray) {
 }
 
 Interval plane_interval(const Body& body, const Ray& ray) {
+  // The dot products' multiply-adds written out, as refine_plane_lanes repeats them.
   Interval in;
-  const double denominator = dot(ray.direction, body.normal);
+  const double denominator = fused_dot(ray.direction, body.normal);
   if (denominator == 0.0) return in;
-  const double t = dot(body.center - ray.origin, body.normal) / denominator;
+  const double t = fused_dot(body.center - ray.origin, body.normal) / denominator;
   in.entry = t;
   in.exit = kInfinity;
   in.entry_normal = body.normal;
@@ -381,6 +382,10 @@ void Scene::intersect8(const RayPacket& rays, HitPacket& hits) const {
       refine_box_lanes(int(body), rays, packet, same, hits);
       continue;
     }
+    if (bodies_[body].shape == Shape::plane) {
+      refine_plane_lanes(int(body), rays, packet, same, hits);
+      continue;
+    }
     for (int i = 0; i < 8; ++i) {
       if ((same >> i & 1) == 0) continue;
       const RTCRayHit one = rtcGetRayHitFromRayHitN(reinterpret_cast<RTCRayHitN*>(&packet), 8, i);
@@ -421,8 +426,12 @@ Hit Scene::refine(const Ray& ray, const RTCRayHit& rh) const {
     hit.exit = rh.ray.tfar;
     hit.normal = normalize(Vec3{rh.hit.Ng_x, rh.hit.Ng_y, rh.hit.Ng_z});
   }
-  hit.point = ray.origin + ray.direction * hit.t;
-  if (dot(hit.normal, ray.direction) > 0.0) hit.normal = -hit.normal;
+  // The hit point and the facing test with their multiply-adds written out, in the orders the
+  // lanes (hit_lanes.cpp) repeat.
+  const Vec3 &o = ray.origin, &d = ray.direction;
+  hit.point = {std::fma(hit.t, d.x, o.x), std::fma(hit.t, d.y, o.y), std::fma(hit.t, d.z, o.z)};
+  const Vec3& n = hit.normal;
+  if (std::fma(n.z, d.z, std::fma(n.x, d.x, n.y * d.y)) > 0.0) hit.normal = -hit.normal;
   return hit;
 }
 

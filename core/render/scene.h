@@ -146,6 +146,9 @@ class Scene {
   /// `body`; ::RTCRayHit8 is Embree's packet after the cast.
   void refine_box_lanes(int body, const RayPacket& rays, const ::RTCRayHit8& packet, unsigned lanes,
                         HitPacket& hits) const;
+  /// The same for hits on the plane `body`.
+  void refine_plane_lanes(int body, const RayPacket& rays, const ::RTCRayHit8& packet,
+                          unsigned lanes, HitPacket& hits) const;
   std::vector<Body> bodies_;
   std::unique_ptr<Embree> embree_;
 };

@@ -1,8 +1,8 @@
-// Scene::refine_box_lanes: the hits of one box refined for all eight lanes of a packet at once,
-// the single ray's box_interval() and refine() lane by lane (scene.cpp has those). Split from
-// scene.cpp because it is its own piece of arithmetic: the same operations in AVX2 double lanes,
-// with the compiler's multiply-add fusing of the scalar code written out, so that every lane
-// keeps the single ray's bits.
+// Scene::refine_box_lanes and refine_plane_lanes: the hits of one box (or plane) refined for all
+// eight lanes of a packet at once, the single ray's box_interval() (plane_interval()) and
+// refine() lane by lane (scene.cpp has those). Split from scene.cpp because it is its own piece
+// of arithmetic: the same operations in AVX2 double lanes, with the multiply-adds written out
+// in both, so that every lane keeps the single ray's bits.
 #include <embree3/rtcore.h>
 #include <immintrin.h>
 
@@ -21,10 +21,10 @@ constexpr double kInfinity = std::numeric_limits<double>::infinity();
 
 using namespace lanes;  // core/lanes.h
 
-// A box's closed-form hits into `hits`, for the lanes in `mask`: whole vectors where a half is
+// A body's closed-form hits into `hits`, for the lanes in `mask`: whole vectors where a half is
 // all written, masked stores (the other lanes untouched) otherwise.
-void write_box_hits(int body, unsigned mask, unsigned inside, const Lanes& t, const Lanes& exit,
-                    const Lanes (&point)[3], const Lanes (&normal)[3], HitPacket& hits) {
+void write_hits(int body, unsigned mask, unsigned inside, const Lanes& t, const Lanes& exit,
+                const Lanes (&point)[3], const Lanes (&normal)[3], HitPacket& hits) {
   for (int h = 0; h < 2; ++h) {
     const unsigned quad = mask >> (4 * h) & 15;
     if (quad == 0) continue;
@@ -181,7 +181,40 @@ void Scene::refine_box_lanes(int index, const RayPacket& rays, const RTCRayHit8&
     normal[c] = normal[c] ^ flip;
   }
   const unsigned closed_lanes = bits(closed) & lanes;
-  write_box_hits(index, closed_lanes, bits(inside), t, exit, point, normal, hits);
+  write_hits(index, closed_lanes, bits(inside), t, exit, point, normal, hits);
+  for (unsigned m = lanes & ~closed_lanes; m != 0; m &= m - 1) {
+    const int k = std::countr_zero(m);
+    const RTCRayHit embree = rtcGetRayHitFromRayHitN(
+        reinterpret_cast<RTCRayHitN*>(const_cast<RTCRayHit8*>(&packet)), 8, unsigned(k));
+    hits.set(k, refine(rays.ray(k), embree));
+  }
+}
+
+// refine() of a plane's hits, all eight lanes at once: plane_interval()'s two dot products
+// (fused_dot's order) and its quotient, then refine()'s hit point and facing test in the orders
+// written out there. A lane whose ray runs along the plane, or whose closed-form t is not past
+// the eye (refine() would take the way out or Embree's float answer), goes to refine() itself.
+void Scene::refine_plane_lanes(int index, const RayPacket& rays, const RTCRayHit8& packet,
+                               unsigned lanes, HitPacket& hits) const {
+  const Body& body = bodies_[std::size_t(index)];
+  const Lanes zero = lanes_of(0.0), sign_bit = lanes_of(-0.0);
+  const Lanes3 origin = load3(rays.origin), direction = load3(rays.direction);
+  const Lanes3 n = {lanes_of(body.normal.x), lanes_of(body.normal.y), lanes_of(body.normal.z)};
+  const Lanes3 q = {lanes_of(body.center.x) - origin[0], lanes_of(body.center.y) - origin[1],
+                    lanes_of(body.center.z) - origin[2]};
+  const Lanes denominator = dot(direction, n);
+  const Lanes t = dot(q, n) / denominator;
+  const Lanes closed =
+      and_not(compare<_CMP_EQ_OQ>(denominator, zero), compare<_CMP_GT_OQ>(t, zero));
+  const Lanes facing = fma(n[2], direction[2], fma(n[0], direction[0], n[1] * direction[1]));
+  const Lanes flip = compare<_CMP_GT_OQ>(facing, zero) & sign_bit;
+  Lanes point[3], normal[3];
+  for (int c = 0; c < 3; ++c) {
+    point[c] = fma(t, direction[std::size_t(c)], origin[std::size_t(c)]);
+    normal[c] = n[std::size_t(c)] ^ flip;
+  }
+  const unsigned closed_lanes = bits(closed) & lanes;
+  write_hits(index, closed_lanes, 0u, t, lanes_of(kInfinity), point, normal, hits);
   for (unsigned m = lanes & ~closed_lanes; m != 0; m &= m - 1) {
     const int k = std::countr_zero(m);
     const RTCRayHit embree = rtcGetRayHitFromRayHitN(
