@@ -251,6 +251,30 @@ TEST(Scene, ABoxsPacketHitIsTheSingleRaysAwayFromItsEdges) {
   EXPECT_GT(inside, 10 * 200 * 6);
 }
 
+// Rotation::identity lets an unrotated body skip its products: it must hold for the zero angles
+// only (a turn of 360 degrees leaves sin 2 pi = -2.4e-16 in the rows: not the unit matrix), and
+// where it holds, apply and apply_inverse are what the products give.
+TEST(Scene, OnlyTheUnitRotationSkipsItsProducts) {
+  EXPECT_TRUE(Rotation{}.identity);
+  EXPECT_TRUE(Rotation::from_degrees({0, 0, 0}).identity);
+  std::mt19937_64 rng(17);
+  std::uniform_real_distribution<double> unit(-1.0, 1.0), angle(-180.0, 180.0);
+  for (const Vec3 degrees : {Vec3{360, 0, 0}, Vec3{0, 1e-9, 0}, Vec3{0, 0, 90}, Vec3{10, 20, 30}})
+    EXPECT_FALSE(Rotation::from_degrees(degrees).identity) << degrees.x << degrees.y << degrees.z;
+  for (int trial = 0; trial < 1000; ++trial) {
+    const Vec3 p{unit(rng) * 100, unit(rng), unit(rng) * 1e-3};
+    const bool unit_rows = trial % 2 == 0;
+    const Rotation r =
+        Rotation::from_degrees(unit_rows ? Vec3{} : Vec3{angle(rng), angle(rng), angle(rng)});
+    ASSERT_EQ(r.identity, unit_rows);
+    const Vec3 product{dot(r.rows[0], p), dot(r.rows[1], p), dot(r.rows[2], p)};
+    const Vec3 inverse = r.rows[0] * p.x + r.rows[1] * p.y + r.rows[2] * p.z;
+    const Vec3 a = r.apply(p), b = r.apply_inverse(p);
+    ASSERT_TRUE(a.x == product.x && a.y == product.y && a.z == product.z) << trial;
+    ASSERT_TRUE(b.x == inverse.x && b.y == inverse.y && b.z == inverse.z) << trial;
+  }
+}
+
 // The packet path refines a plane's hits eight lanes at a time (refine_plane_lanes): every lane
 // whose ray meets the plane must have the single ray's bits, from eyes on either side of planes
 // of any tilt, rays up to grazing it, packets from one eye (the renderer's) and from eight.
