@@ -7,6 +7,8 @@
 #include <algorithm>
 #include <cassert>
 #include <cmath>
+#include <cstdint>
+#include <cstring>
 
 namespace solidfarm {
 
@@ -84,11 +86,15 @@ void Camera::centre_packet(int base, int y, RayPacket& packet) const {
       _mm256_store_pd(&packet.direction[c][lane], _mm256_mul_pd(a[c], inverse_length));
     }
   }
-  // A lane past the width is the zero ray the renderer's packets have always held there.
-  for (int k = 0; k < 8; ++k) {
-    packet.active[k] = base + k < width_;
-    if (!packet.active[k]) packet.set(k, Ray{});
-  }
+  // The lanes' activity as one 8-byte store: intersect8 reads the eight flags as one word, which
+  // eight narrow stores just before would stall (store forwarding). A lane past the width is the
+  // zero ray the renderer's packets have always held there.
+  static_assert(sizeof(bool) == 1 && sizeof packet.active == 8);
+  const int count = std::min(width_ - base, 8);
+  const std::uint64_t active =
+      count >= 8 ? 0x0101010101010101ull : 0x0101010101010101ull & ((1ull << (8 * count)) - 1);
+  std::memcpy(packet.active, &active, sizeof active);
+  for (int k = count; k < 8; ++k) packet.set(k, Ray{});
 }
 
 void Camera::centre_packet(int base, int y, Ray (&rays)[8], bool (&active)[8]) const {
