@@ -1,5 +1,6 @@
 // Eight lanes of doubles as two AVX2 vectors, for the arithmetic that the renderer does for all
-// eight lanes of a packet at once (Scene::refine_box_lanes, pixel_boxes). Each operation is the
+// eight lanes of a packet at once (Scene::refine_box_lanes and refine_plane_lanes, pixel_boxes,
+// Texture::octave_plans). Each operation is the
 // IEEE operation lane by lane. GCC may still fuse a multiply and an add written apart (its
 // -ffp-contract=fast covers vector code too), so lanes agree with scalar code that computes the
 // same thing only where a test holds them to it (refine_box_lanes), or where the scalar version
@@ -107,7 +108,8 @@ inline Lanes dot(const Lanes3& a, const Lanes3& b) {
 /// the two agree bit for bit (libm's log2 has no vector twin that does): x = m 2^e with m in
 /// [sqrt(1/2), sqrt(2)), log2 m = (2 / ln 2) atanh(s), s = (m - 1) / (m + 1), its odd series to
 /// s^17 (|s| <= 0.1716: the first term left out is below 5e-16). Exact at powers of two (s = 0);
-/// within 1e-15 of log2 for every positive normal x (a test holds it). A subnormal, zero,
+/// within 1e-15 of libm's log2 for every positive normal x, or one unit in the last place of the
+/// result where that is coarser (|log2 x| >= 8; a test holds both). A subnormal, zero,
 /// negative, infinite or NaN x gives a number of no meaning: the callers test their band first.
 namespace detail {
 inline constexpr double kLog2Series[9] = {

@@ -409,8 +409,9 @@ TEST(Octave, StoppingAtTheFirstOctaveReplacedOnBothCountsChangesNoPlan) {
 }
 
 // The weights' logarithm (lanes::log2): its eight lanes give its one-lane bits, it is exact at
-// powers of two (the bands' ends), within 1e-15 of libm's log2 over the normal doubles, and it
-// never falls as x rises across the seams of its mantissa (sqrt(2) times a power of two).
+// powers of two (the bands' ends), within 1e-15 of libm's log2 over the normal doubles (or one
+// unit in the last place of the result, where that is coarser), and it never falls as x rises
+// across the seams of its mantissa (sqrt(2) times a power of two).
 TEST(Octave, TheWeightsLogarithmIsOneSequenceInLanesAndCloseToLibms) {
   std::mt19937_64 random(15);
   std::uniform_real_distribution<double> exponent(-1020.0, 1020.0);
@@ -422,10 +423,13 @@ TEST(Octave, TheWeightsLogarithmIsOneSequenceInLanesAndCloseToLibms) {
     lanes::store(y, lanes::log2(lanes::load(x)));
     for (int k = 0; k < 8; ++k) {
       ASSERT_TRUE(same_bits(y[k], lanes::log2(x[k]))) << x[k];
-      worst = std::max(worst, std::abs(y[k] - std::log2(x[k])));
+      const double exact = std::log2(x[k]);
+      const double ulp = std::nextafter(std::abs(exact), 1e300) - std::abs(exact);
+      ASSERT_LE(std::abs(y[k] - exact), std::max(1e-15, ulp)) << x[k];
+      worst = std::max(worst, std::abs(y[k] - exact));
     }
   }
-  EXPECT_LE(worst, 1e-15 * 1024);  // 1e-15 relative to the exponent's 2^10
+  EXPECT_GT(worst, 0.0);  // a series, not libm's log2 called under another name
   for (int e = -1022; e <= 1023; ++e) ASSERT_EQ(lanes::log2(std::ldexp(1.0, e)), double(e)) << e;
   for (double x = 0.5; x < 2.0; x = std::nextafter(x, 3.0) + 1e-6 * x)
     ASSERT_LE(std::abs(lanes::log2(x) - std::log2(x)), 1e-15) << x;

@@ -159,7 +159,8 @@ TEST(Render, TilesAreBitIdenticalHoweverSplitOrThreaded) {
 // split at the kink (512 nodes a pixel, past one flush's bound), and tiles cut through packets.
 // The octave variants mix, in one frame, pixels gathered (one panel an axis, flat or not) with
 // pixels finished at once (every octave replaced, or several panels), on marble's colour map and
-// on turbulence.
+// on turbulence; the rows plan a one-body packet's pixels at once (Texture::octave_plans), the
+// pixels each alone (octave_plan), and packets across two bodies alone in both.
 TEST(Render, GatheredRowsAreBitIdenticalToOnePixelAtATime) {
   std::string text = kSmallJob;
   text += R"(

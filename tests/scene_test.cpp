@@ -253,25 +253,49 @@ TEST(Scene, ABoxsPacketHitIsTheSingleRaysAwayFromItsEdges) {
 
 // Rotation::identity lets an unrotated body skip its products: it must hold for the zero angles
 // only (a turn of 360 degrees leaves sin 2 pi = -2.4e-16 in the rows: not the unit matrix), and
-// where it holds, apply and apply_inverse are what the products give.
+// where it holds, apply and apply_inverse must be the point itself, which is what the products of
+// the unit rows give for a finite point (held here against a matrix product of the rows written
+// index by index, zero and negative-zero coordinates among the points), so an unrotated body's
+// object space is what it was when the products were taken.
 TEST(Scene, OnlyTheUnitRotationSkipsItsProducts) {
   EXPECT_TRUE(Rotation{}.identity);
   EXPECT_TRUE(Rotation::from_degrees({0, 0, 0}).identity);
-  std::mt19937_64 rng(17);
-  std::uniform_real_distribution<double> unit(-1.0, 1.0), angle(-180.0, 180.0);
   for (const Vec3 degrees : {Vec3{360, 0, 0}, Vec3{0, 1e-9, 0}, Vec3{0, 0, 90}, Vec3{10, 20, 30}})
     EXPECT_FALSE(Rotation::from_degrees(degrees).identity) << degrees.x << degrees.y << degrees.z;
+  std::mt19937_64 rng(17);
+  std::uniform_real_distribution<double> unit(-1.0, 1.0), angle(-180.0, 180.0);
+  const auto products = [](const Rotation& r, const Vec3& p, bool inverse) {
+    double out[3] = {0.0, 0.0, 0.0};
+    const double in[3] = {p.x, p.y, p.z};
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j)
+        out[i] += (inverse ? r.rows[std::size_t(j)][i] : r.rows[std::size_t(i)][j]) * in[j];
+    return Vec3{out[0], out[1], out[2]};
+  };
+  const auto near = [](const Vec3& a, const Vec3& b) {
+    return std::abs(a.x - b.x) <= 1e-13 && std::abs(a.y - b.y) <= 1e-13 &&
+           std::abs(a.z - b.z) <= 1e-13;
+  };
   for (int trial = 0; trial < 1000; ++trial) {
-    const Vec3 p{unit(rng) * 100, unit(rng), unit(rng) * 1e-3};
+    Vec3 p{unit(rng) * 100, unit(rng), unit(rng) * 1e-3};
+    if (trial % 7 == 0) p.y = 0.0;
+    if (trial % 11 == 0) p.z = -0.0;
     const bool unit_rows = trial % 2 == 0;
     const Rotation r =
         Rotation::from_degrees(unit_rows ? Vec3{} : Vec3{angle(rng), angle(rng), angle(rng)});
     ASSERT_EQ(r.identity, unit_rows);
-    const Vec3 product{dot(r.rows[0], p), dot(r.rows[1], p), dot(r.rows[2], p)};
-    const Vec3 inverse = r.rows[0] * p.x + r.rows[1] * p.y + r.rows[2] * p.z;
     const Vec3 a = r.apply(p), b = r.apply_inverse(p);
-    ASSERT_TRUE(a.x == product.x && a.y == product.y && a.z == product.z) << trial;
-    ASSERT_TRUE(b.x == inverse.x && b.y == inverse.y && b.z == inverse.z) << trial;
+    if (unit_rows) {  // the point itself, bit for bit, and the products' values (== ignores a
+                      // zero's sign)
+      ASSERT_TRUE(std::memcmp(&a, &p, sizeof a) == 0 && std::memcmp(&b, &p, sizeof b) == 0);
+      const Vec3 forward = products(r, p, false), backward = products(r, p, true);
+      ASSERT_TRUE(a.x == forward.x && a.y == forward.y && a.z == forward.z) << trial;
+      ASSERT_TRUE(b.x == backward.x && b.y == backward.y && b.z == backward.z) << trial;
+    } else {  // a real turn: the products, and not the point
+      ASSERT_TRUE(near(a, products(r, p, false)) && near(b, products(r, p, true))) << trial;
+      ASSERT_FALSE(near(a, p)) << trial;
+      ASSERT_TRUE(near(r.apply_inverse(a), p)) << trial;
+    }
   }
 }
 

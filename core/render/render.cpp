@@ -437,8 +437,8 @@ struct Renderer::Impl {
       // Gathered, the pixel is planned in its place in the batch: its group is its rule's
       // (flat on w or not, as is_flat_gauss and is_gauss ask) and its texture's.
       const std::size_t octave_rule = extent[2] > 0.0 ? kOctaveFull : kOctaveFlat;
-      // A plan for a pixel finished here is built in `local` only then: a plan is 300 bytes, which
-      // GCC zeroed for every pixel even as an empty std::optional.
+      // A plan for a pixel finished here is built in `local` only then: a plan is 344 bytes, which
+      // GCC cleared for every octave pixel even as an empty std::optional.
       static_assert(std::is_trivially_destructible_v<OctavePlan>);
       alignas(OctavePlan) unsigned char local[sizeof(OctavePlan)];
       OctavePlan* slot = nullptr;
@@ -697,8 +697,10 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect,
         const bool ahead = Impl::boxes_ahead(variant);
         alignas(32) double dx[3][8], dy[3][8];
         BoxLanes boxes;
-        // The octave mode's plans, a packet's at once (Impl::plan_packet).
-        const bool plans_ahead = ahead && variant.mode == Mode::octave;
+        // The octave mode's plans, a packet's at once (Impl::plan_packet); Batching::pixels plans
+        // each pixel alone, the reference the tests hold these to.
+        const bool plans_ahead =
+            ahead && variant.mode == Mode::octave && batching == Batching::rows;
         OctavePlanLanes plans;
         unsigned planned = 0;
         // Zeros, so that a missed lane's inputs to pixel_boxes are numbers (the derivatives are

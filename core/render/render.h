@@ -81,10 +81,12 @@ class Renderer {
   enum class Batching {
     /// Point and Gauss pixels, and octave pixels whose composite rule is one panel an axis, are
     /// gathered over a render task's rows, and their nodes go to each texture in one call a rule
-    /// (FixedRule): the default, and the fast way.
+    /// (FixedRule); an octave variant's plans are made a packet at a time
+    /// (Texture::octave_plans): the default, and the fast way.
     rows,
-    /// Every pixel's nodes in a call of their own, as filter() integrates any other pixel: the
-    /// same bits, slower; for the tests and benchmarks that prove the two the same.
+    /// Every pixel's nodes in a call of their own, as filter() integrates any other pixel, and
+    /// each octave pixel planned alone (Texture::octave_plan): the same bits, slower; for the
+    /// tests and benchmarks that prove the two the same.
     pixels,
   };
   /// Renders `rect` of `variant` with TBB on the calling arena's threads.

@@ -22,8 +22,10 @@ namespace solidfarm {
 struct Rotation {
   std::array<Vec3, 3> rows{Vec3{1, 0, 0}, Vec3{0, 1, 0}, Vec3{0, 0, 1}};
   /// The rows are the unit matrix (a zero's sign aside): apply and apply_inverse give p itself,
-  /// which the products give too for a finite p (but for the sign of a zero), without the 15
-  /// operations every pixel's kernel frame would otherwise pay four times (an unrotated body).
+  /// which the products give too for a finite p (but for the sign of a zero; an infinite
+  /// coordinate stays infinite where the products would give NaN), without the 15 operations
+  /// every pixel's kernel frame would otherwise pay four times (an unrotated body). Set with the
+  /// rows by from_degrees: code that writes `rows` itself must set it too.
   bool identity = true;
 
   static Rotation from_degrees(const Vec3& degrees);
