@@ -210,14 +210,18 @@ def targets(folders):
     if "plane-gauss-3" in errors and "plane-point" in median:
         print("\nthe octave mode")
         octave = [n for n in errors if n.startswith("plane-") and frames[n]["mode"] == "octave"]
-        true_mean = report["energy"]["plane"]["mean"] if "plane" in report.get("energy", {}) \
-            else None
+        # Each frame's far mean against the true mean of what its kernel averages (report.json's
+        # energy.frames: the plane's, or K_surf's slab), the target's 1 %, channel by channel.
+        truth = report.get("energy", {}).get("frames", {})
         far = [frames[n]["far_mean"][0] for n in octave if frames[n].get("far_mean")]
-        if far:
-            print(f"  far means of {len(far)} octave frames: {min(far):.4f} to {max(far):.4f}" +
-                  (f" against {true_mean:.4f}" if isinstance(true_mean, float) else ""))
+        off = [abs(f / t - 1.0) for n in octave if frames[n].get("far_mean") and n in truth
+               for f, t in zip(frames[n]["far_mean"], truth[n]["mean"])]
+        if far and off:
+            print(f"  far means of {len(far)} octave frames: {min(far):.4f} to {max(far):.4f}, "
+                  f"each within {100 * max(off):.2f} % of its true mean (energy.frames): "
+                  f"{verdict(max(off) <= 0.01)}")
         else:
-            print("  no octave frame with a far mean")
+            print("  no octave frame with a far mean and a true mean: missed")
         # Point sampling's CPU: the cheaper of the plane's two point frames (the same pixels, bit
         # for bit). plane-point is the job's first frame, dispatched while the workers warm up
         # (page faults, Embree's and TBB's first use), and costs about 1.3 ms more for it.
