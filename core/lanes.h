@@ -1,10 +1,11 @@
 // Eight lanes of doubles as two AVX2 vectors, for the arithmetic that the renderer does for all
 // eight lanes of a packet at once (Scene::refine_box_lanes and refine_plane_lanes, pixel_boxes,
-// Texture::octave_plans). Each operation is the
-// IEEE operation lane by lane. GCC may still fuse a multiply and an add written apart (its
-// -ffp-contract=fast covers vector code too), so lanes agree with scalar code that computes the
-// same thing only where a test holds them to it (refine_box_lanes), or where the scalar version
-// is the lanes code itself (pixel_box, one lane of pixel_boxes).
+// Texture::octave_plans). Each operation is the IEEE operation lane by lane. GCC may still fuse a
+// multiply and an add written apart (its -ffp-contract=fast covers vector code too), so lanes
+// agree with scalar code that computes the same thing only where the scalar code writes its
+// multiply-adds out and a test holds the two to each other (refine_box_lanes, refine_plane_lanes,
+// octave_plans, log2), or where the scalar version is the lanes code itself (pixel_box, one lane
+// of pixel_boxes).
 #pragma once
 
 #include <immintrin.h>

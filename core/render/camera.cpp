@@ -88,8 +88,8 @@ void Camera::centre_packet(int base, int y, RayPacket& packet) const {
   }
   // The lanes' activity as one 8-byte store: intersect8 reads the eight flags as one word, which
   // eight narrow stores just before would stall (store forwarding). Lane k is byte k of the word
-  // (x86-64 is little-endian). A lane past the width is the
-  // zero ray the renderer's packets have always held there.
+  // (x86-64 is little-endian). A lane past the width is the zero ray the renderer's packets have
+  // always held there.
   static_assert(sizeof(bool) == 1 && sizeof packet.active == 8);
   const int count = std::min(width_ - base, 8);
   const std::uint64_t active =

@@ -826,7 +826,7 @@ void Texture::octave_plan(const OctaveFootprint& footprint, const OctaveStats& s
   plan.constant = constant;
 }
 
-void Texture::octave_plans(const double (*extent)[8], unsigned lanes, double averaging,
+void Texture::octave_plans(const double (*extent)[8], unsigned mask, double averaging,
                            double tolerance, int order, const OctaveStats& stats,
                            OctavePlanLanes& out) const {
   // octave_plan, line for line, for eight lanes at once, with octave_kept_weight and
@@ -841,7 +841,7 @@ void Texture::octave_plans(const double (*extent)[8], unsigned lanes, double ave
   const bool marble = tp.kind == TextureKind::marble;
   out.count = t.count;
   out.colour_map = marble;
-  const unsigned live = lanes & 0xffu;
+  const unsigned live = mask & 0xffu;
   const double low2 = 0.25 * tolerance * tolerance, high2 = 4.0 * tolerance * tolerance;
   const double to_cells = averaging * tp.scale / kOctaveCorrelation;
   const Lanes zero = lanes_of(0.0), one = lanes_of(1.0), two = lanes_of(2.0);

@@ -155,10 +155,10 @@ class Texture {
                    OctavePlan& plan) const;
   /// octave_plan for the footprints of up to eight lanes at once (the renderer's packets):
   /// lane k's extent is (extent[0][k], extent[1][k], extent[2][k]), the rest as OctaveFootprint's,
-  /// the same for every lane; the lanes in the mask `lanes` (bit k for lane k) get lane k of `out`
+  /// the same for every lane; the lanes in `mask` (bit k for lane k) get lane k of `out`
   /// as octave_plan gives it, bit for bit (a test holds them to it), the other lanes of no
   /// meaning. The tests stop at the octave where every lane in the mask has stopped.
-  void octave_plans(const double (*extent)[8], unsigned lanes, double averaging, double tolerance,
+  void octave_plans(const double (*extent)[8], unsigned mask, double averaging, double tolerance,
                     int order, const OctaveStats& stats, OctavePlanLanes& out) const;
   /// What octave_plan needs of `octave_means` (as OctaveFootprint's), once for a body.
   OctaveStats octave_stats(std::span<const double> octave_means) const;
