@@ -266,7 +266,7 @@ std::size_t Dispatcher::start(std::size_t worker, std::size_t task, double now,
   return attempts_.size() - 1;
 }
 
-double Dispatcher::held_units(std::size_t worker) const {
+double Dispatcher::held_units(std::size_t worker, bool bound_leases_whole) const {
   // A lease's attempts sit side by side in `held` (assign_lease starts them one after another, and
   // answered ones are erased in place), so a lease begins wherever the lease id changes: one pass,
   // not a search of the earlier ones for each (a peer claiming 4096 threads may hold thousands).
@@ -274,7 +274,9 @@ double Dispatcher::held_units(std::size_t worker) const {
   double units = 0.0;
   for (std::size_t i = 0; i < held.size(); ++i)
     if (i == 0 || attempts_[held[i]].lease != attempts_[held[i - 1]].lease)
-      units += lease_units(attempts_[held[i]].lease);
+      units += bound_leases_whole && lease_at_bound_[attempts_[held[i]].lease - 1]
+                   ? 1.0
+                   : lease_units(attempts_[held[i]].lease);
   return units;
 }
 
@@ -292,10 +294,20 @@ std::vector<std::size_t> Dispatcher::assign_lease(std::size_t worker, double now
   WorkerRecord& w = workers_[worker];
   if (!w.alive || held_units(worker) + units_elsewhere >= static_cast<double>(w.capacity()))
     return lease;
+  // A lease that opens the next frame before that frame's order stands on the costs of the
+  // frames before it (informed) counts the leases short at their tile bound as whole units: their
+  // shares let a worker hold more of them, and it must not take a frame's tiles in the order
+  // that the costs coming back would change (Farm.TilesGoOutDearestFirst).
+  const bool opens_unordered = retry_.empty() && current_ + 1 < pending_.size() &&
+                               pending_[current_].empty() && !informed(current_ + 1);
+  if (opens_unordered &&
+      held_units(worker, true) + units_elsewhere >= static_cast<double>(w.capacity()))
+    return lease;
   const std::optional<std::size_t> first = next_task(w);
   if (!first) return lease;
   const std::uint64_t id = ++leases_;
   lease_units_.push_back(1.0);  // a whole unit, unless it is planned short below
+  lease_at_bound_.push_back(false);
   lease.push_back(start(worker, *first, now, tiles_elsewhere, id));
   // Tiles until their estimated cost makes kLeaseSeconds of work: each tile's pixels times its
   // cost relative to its frame times the variant's seconds a pixel of relative cost 1
@@ -318,6 +330,7 @@ std::vector<std::size_t> Dispatcher::assign_lease(std::size_t worker, double now
   for (const WorkerRecord& r : workers_)
     if (r.alive) credit += r.capacity();
   const std::size_t left = undispatched() + lease.size();
+  const std::size_t bound = max_tiles;  // the lease's own bound, before the job's end shrinks it
   max_tiles = std::min(max_tiles, std::max<std::size_t>(1, (left + credit - 1) / credit));
   double planned = seconds(*first);
   bool frame_ran_out = false;
@@ -332,12 +345,17 @@ std::vector<std::size_t> Dispatcher::assign_lease(std::size_t worker, double now
     planned += seconds(*next);
     lease.push_back(start(worker, *next, now, tiles_elsewhere, id));
   }
-  // A frame's last lease, planned short because the frame ran out, counts its share of a unit,
-  // for a worker that has shown it returns results; every other lease a whole unit (a peer that
-  // takes and never answers holds kInitialCredit leases, however they are sized).
+  // A frame's last lease, planned short because the frame ran out, and a lease planned short
+  // because it reached its tile bound (figure 8's point leases: 16 tiles, 0.9 ms), count their
+  // share of a unit, for a worker that has shown it returns results; every other lease a whole
+  // unit (a peer that takes and never answers holds kInitialCredit leases, however they are
+  // sized). Not a lease the job's end shrank: those spread the last tiles over the workers.
   // In 64ths of a unit, rounded up: sums of such are exact in double, so held_units compares with
   // the capacity without rounding error whatever the order it adds them in.
-  if (frame_ran_out && w.tiles_done > 0)
+  const bool at_bound = !frame_ran_out && lease.size() == bound && max_tiles == bound &&
+                        planned < kLeaseSeconds && w.tiles_done > 0;
+  lease_at_bound_.back() = at_bound;
+  if ((frame_ran_out || at_bound) && w.tiles_done > 0)
     lease_units_.back() =
         std::clamp(std::ceil(planned / kLeaseSeconds * kLeaseUnitSteps) / kLeaseUnitSteps,
                    kMinLeaseUnits, 1.0);

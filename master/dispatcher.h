@@ -186,7 +186,9 @@ class Dispatcher {
   /// over kLeaseSeconds, at least kMinLeaseUnits. So a frame's small last lease does not stand
   /// for a whole unit of work, and the worker's next lease (of the next frame) goes out before it
   /// runs dry.
-  double held_units(std::size_t worker) const;
+  /// With `bound_leases_whole`, a lease short at its tile bound counts a whole unit (the credit a
+  /// lease that opens a frame not yet ordered by its costs is held to: assign_lease).
+  double held_units(std::size_t worker, bool bound_leases_whole = false) const;
   /// The units lease `lease` counts (held_units).
   double lease_units(std::uint64_t lease) const { return lease_units_.at(lease - 1); }
   /// Checks a result against the attempt it names. Returns the attempt, now done, or nothing with
@@ -309,6 +311,7 @@ class Dispatcher {
   std::uint64_t leases_ = 0;  ///< leases handed out so far
   std::size_t first_dispatches_ = 0;  ///< tasks dispatched at least once
   std::vector<double> lease_units_;  ///< per lease (id - 1), the units it counts (held_units)
+  std::vector<bool> lease_at_bound_;  ///< per lease (id - 1): short at its tile bound
   std::vector<std::vector<std::size_t>> done_in_frame_;  ///< accepted attempts, per frame
   std::size_t tiles_per_variant_;
   std::size_t done_ = 0;

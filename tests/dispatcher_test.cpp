@@ -181,6 +181,40 @@ TEST(Leases, AFramesShortLastLeaseCountsItsShareOfCredit) {
   EXPECT_TRUE(f.d.assign_lease(f.w, 0.0).empty()) << "2.75 units held";
 }
 
+// A lease planned short because it reached its tile bound (cheap tiles: figure 8's point frames)
+// counts its share of a unit too, so that a worker holds enough of them not to run dry; but a
+// lease that would open the next frame before that frame's order stands on the costs before it
+// counts them whole, so that the extra leases never take a frame's tiles in an order the costs
+// would change (Farm.TilesGoOutDearestFirst holds the order itself).
+TEST(Leases, ALeaseShortAtItsBoundCountsItsShareButOpensNoUnorderedFrame) {
+  OneWorker f;
+  f.finish(f.d.assign_lease(f.w, 0.0).front(), 1e-5);  // 10 us a tile: 400 would make 4 ms
+  std::vector<std::vector<std::size_t>> leases;
+  for (int k = 0; k < 3; ++k) {
+    leases.push_back(f.d.assign_lease(f.w, 0.0, 0.0, 0, 4));  // the bound: 4 tiles
+    ASSERT_EQ(leases.back().size(), 4u);
+    EXPECT_DOUBLE_EQ(f.d.lease_units(f.d.attempts()[leases.back().front()].lease), 0.25);
+  }
+  leases.push_back(f.d.assign_lease(f.w, 0.0, 0.0, 0, 4));  // frame 0's last 3: ran out
+  ASSERT_EQ(leases.back().size(), 3u);
+  EXPECT_EQ(f.d.attempts()[leases.back().front()].id.variant, 0u);
+  EXPECT_DOUBLE_EQ(f.d.held_units(f.w), 1.0);  // four leases held, a unit in all
+  EXPECT_DOUBLE_EQ(f.d.held_units(f.w, true), 3.25);
+  // Frame 1 would open with frame 0 unmeasured (one tile of 16 back): the whole count, 3.25 of 2.
+  EXPECT_TRUE(f.d.assign_lease(f.w, 0.0, 0.0, 0, 4).empty());
+  for (std::size_t a : leases[0]) f.finish(a, 1e-5);
+  for (std::size_t a : leases[1]) f.finish(a, 1e-5);
+  EXPECT_DOUBLE_EQ(f.d.held_units(f.w, true), 1.25);
+  const std::vector<std::size_t> opening = f.d.assign_lease(f.w, 0.0, 0.0, 0, 4);
+  ASSERT_FALSE(opening.empty());
+  EXPECT_EQ(f.d.attempts()[opening.front()].id.variant, 1u);
+  // A peer that has returned nothing holds every lease whole, however short.
+  OneWorker g;
+  const std::vector<std::size_t> one = g.d.assign_lease(g.w, 0.0, 0.0, 0, 1);
+  ASSERT_EQ(one.size(), 1u);
+  EXPECT_DOUBLE_EQ(g.d.lease_units(g.d.attempts()[one.front()].lease), 1.0);
+}
+
 // A lease short because its first tile is an earlier frame's retry (nothing else of that frame is
 // left to add) is not a frame's last lease: it counts a whole unit.
 TEST(Leases, ALeaseOfAnEarlierFramesRetryCountsWhole) {
