@@ -181,13 +181,13 @@ class Dispatcher {
                                         std::size_t tiles_elsewhere = 0,
                                         std::size_t max_tiles = kMaxLeaseTiles);
   /// The credit `worker` uses: the leases it holds (at least one of whose tiles is unanswered),
-  /// each one unit, except a frame's last lease planned short of kLeaseSeconds because the frame
-  /// ran out of tiles, by a worker that has returned results, which counts its planned seconds
-  /// over kLeaseSeconds, at least kMinLeaseUnits. So a frame's small last lease does not stand
-  /// for a whole unit of work, and the worker's next lease (of the next frame) goes out before it
-  /// runs dry.
-  /// With `bound_leases_whole`, a lease short at its tile bound counts a whole unit (the credit a
-  /// lease that opens a frame not yet ordered by its costs is held to: assign_lease).
+  /// each one unit, except a lease planned short of kLeaseSeconds because its frame ran out of
+  /// tiles or because it reached its tile bound, by a worker that has returned results, which
+  /// counts its planned seconds over kLeaseSeconds, at least kMinLeaseUnits. So a frame's small
+  /// last lease, or a lease of cheap tiles, does not stand for a whole unit of work, and the
+  /// worker's next lease goes out before it runs dry. With `bound_leases_whole`, a lease short at
+  /// its tile bound counts a whole unit: the credit a lease that opens a frame not yet ordered by
+  /// its costs is held to (assign_lease).
   double held_units(std::size_t worker, bool bound_leases_whole = false) const;
   /// The units lease `lease` counts (held_units).
   double lease_units(std::uint64_t lease) const { return lease_units_.at(lease - 1); }
