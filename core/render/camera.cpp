@@ -39,12 +39,10 @@ Ray Camera::ray(double x, double y) const {
   return {params_.eye, a * inverse_length};
 }
 
-// Its multiply-adds written out, so that the packet's version below has its bits lane by lane.
+// Its dot product's multiply-adds written out (fused_dot, lanes::dot's order), so that the
+// packet's version below has its bits lane by lane.
 void Camera::image_derivatives(const Vec3& direction, Vec3& dx, Vec3& dy) const {
-  const double inverse_length =  // 1 / |D|
-      std::fma(direction.z, forward_.z,
-               std::fma(direction.y, forward_.y, direction.x * forward_.x)) /
-      params_.distance;
+  const double inverse_length = fused_dot(direction, forward_) / params_.distance;  // 1 / |D|
   dx = right_ * (params_.view_x / width_ * inverse_length);
   dy = up_ * (-params_.view_y / height_ * inverse_length);
 }

@@ -21,10 +21,22 @@ constexpr double kInfinity = std::numeric_limits<double>::infinity();
 
 using namespace lanes;  // core/lanes.h
 
-// A body's closed-form hits into `hits`, for the lanes in `mask`: whole vectors where a half is
-// all written, masked stores (the other lanes untouched) otherwise.
-void write_hits(int body, unsigned mask, unsigned inside, const Lanes& t, const Lanes& exit,
-                const Lanes (&point)[3], const Lanes (&normal)[3], HitPacket& hits) {
+// The end of refine() for a body's lanes in `mask`, whose closed form holds: the normal turned
+// to face the ray's origin (refine()'s facing test, its multiply-adds in the order written out
+// there) and the hit point t D + O, into `hits`: whole vectors where a half is all written,
+// masked stores (the other lanes untouched) otherwise.
+[[gnu::always_inline]] inline void close_hits(int body, unsigned mask, unsigned inside,
+                                              const Lanes& t, const Lanes& exit, Lanes (&normal)[3],
+                                              const Lanes* origin, const Lanes* direction,
+                                              HitPacket& hits) {
+  const Lanes facing =
+      fma(normal[2], direction[2], fma(normal[0], direction[0], normal[1] * direction[1]));
+  const Lanes flip = compare<_CMP_GT_OQ>(facing, lanes_of(0.0)) & lanes_of(-0.0);
+  Lanes point[3];
+  for (int c = 0; c < 3; ++c) {
+    point[c] = fma(t, direction[c], origin[c]);
+    normal[c] = normal[c] ^ flip;
+  }
   for (int h = 0; h < 2; ++h) {
     const unsigned quad = mask >> (4 * h) & 15;
     if (quad == 0) continue;
@@ -172,22 +184,9 @@ void Scene::refine_box_lanes(int index, const RayPacket& rays, const RTCRayHit8&
   Lanes n[3];
   for (int c = 0; c < 3; ++c) n[c] = compare<_CMP_EQ_OQ>(axis_plus_one, lanes_of(c + 1.0)) & sign;
   Lanes normal[3] = {rotate(n, 0), rotate(n, 1), rotate(n, 2)};
-  const Lanes facing =
-      fma(normal[2], direction[2], fma(normal[0], direction[0], normal[1] * direction[1]));
-  const Lanes flip = compare<_CMP_GT_OQ>(facing, zero) & sign_bit;
-  Lanes point[3];
-  for (int c = 0; c < 3; ++c) {
-    point[c] = fma(t, direction[c], origin[c]);
-    normal[c] = normal[c] ^ flip;
-  }
   const unsigned closed_lanes = bits(closed) & lanes;
-  write_hits(index, closed_lanes, bits(inside), t, exit, point, normal, hits);
-  for (unsigned m = lanes & ~closed_lanes; m != 0; m &= m - 1) {
-    const int k = std::countr_zero(m);
-    const RTCRayHit embree = rtcGetRayHitFromRayHitN(
-        reinterpret_cast<RTCRayHitN*>(const_cast<RTCRayHit8*>(&packet)), 8, unsigned(k));
-    hits.set(k, refine(rays.ray(k), embree));
-  }
+  close_hits(index, closed_lanes, bits(inside), t, exit, normal, origin, direction, hits);
+  refine_one_by_one(rays, packet, lanes & ~closed_lanes, hits);
 }
 
 // refine() of a plane's hits, all eight lanes at once: plane_interval()'s two dot products
@@ -197,7 +196,7 @@ void Scene::refine_box_lanes(int index, const RayPacket& rays, const RTCRayHit8&
 void Scene::refine_plane_lanes(int index, const RayPacket& rays, const RTCRayHit8& packet,
                                unsigned lanes, HitPacket& hits) const {
   const Body& body = bodies_[std::size_t(index)];
-  const Lanes zero = lanes_of(0.0), sign_bit = lanes_of(-0.0);
+  const Lanes zero = lanes_of(0.0);
   const Lanes3 origin = load3(rays.origin), direction = load3(rays.direction);
   const Lanes3 n = {lanes_of(body.normal.x), lanes_of(body.normal.y), lanes_of(body.normal.z)};
   const Lanes3 q = {lanes_of(body.center.x) - origin[0], lanes_of(body.center.y) - origin[1],
@@ -206,20 +205,20 @@ void Scene::refine_plane_lanes(int index, const RayPacket& rays, const RTCRayHit
   const Lanes t = dot(q, n) / denominator;
   const Lanes closed =
       and_not(compare<_CMP_EQ_OQ>(denominator, zero), compare<_CMP_GT_OQ>(t, zero));
-  const Lanes facing = fma(n[2], direction[2], fma(n[0], direction[0], n[1] * direction[1]));
-  const Lanes flip = compare<_CMP_GT_OQ>(facing, zero) & sign_bit;
-  Lanes point[3], normal[3];
-  for (int c = 0; c < 3; ++c) {
-    point[c] = fma(t, direction[std::size_t(c)], origin[std::size_t(c)]);
-    normal[c] = n[std::size_t(c)] ^ flip;
-  }
+  Lanes normal[3] = {n[0], n[1], n[2]};
   const unsigned closed_lanes = bits(closed) & lanes;
-  write_hits(index, closed_lanes, 0u, t, lanes_of(kInfinity), point, normal, hits);
-  for (unsigned m = lanes & ~closed_lanes; m != 0; m &= m - 1) {
+  close_hits(index, closed_lanes, 0u, t, lanes_of(kInfinity), normal, origin.data(),
+             direction.data(), hits);
+  refine_one_by_one(rays, packet, lanes & ~closed_lanes, hits);
+}
+
+void Scene::refine_one_by_one(const RayPacket& rays, const RTCRayHit8& packet, unsigned lanes,
+                              HitPacket& hits) const {
+  for (unsigned m = lanes; m != 0; m &= m - 1) {
     const int k = std::countr_zero(m);
-    const RTCRayHit embree = rtcGetRayHitFromRayHitN(
+    const RTCRayHit one = rtcGetRayHitFromRayHitN(
         reinterpret_cast<RTCRayHitN*>(const_cast<RTCRayHit8*>(&packet)), 8, unsigned(k));
-    hits.set(k, refine(rays.ray(k), embree));
+    hits.set(k, refine(rays.ray(k), one));
   }
 }
 

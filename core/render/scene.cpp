@@ -386,11 +386,7 @@ void Scene::intersect8(const RayPacket& rays, HitPacket& hits) const {
       refine_plane_lanes(int(body), rays, packet, same, hits);
       continue;
     }
-    for (int i = 0; i < 8; ++i) {
-      if ((same >> i & 1) == 0) continue;
-      const RTCRayHit one = rtcGetRayHitFromRayHitN(reinterpret_cast<RTCRayHitN*>(&packet), 8, i);
-      hits.set(i, refine(rays.ray(i), one));
-    }
+    refine_one_by_one(rays, packet, same, hits);
   }
 }
 

@@ -151,6 +151,9 @@ class Scene {
   /// The same for hits on the plane `body`.
   void refine_plane_lanes(int body, const RayPacket& rays, const ::RTCRayHit8& packet,
                           unsigned lanes, HitPacket& hits) const;
+  /// refine() of the lanes in `lanes` of `packet`, one at a time (any body; the lanes' fallback).
+  void refine_one_by_one(const RayPacket& rays, const ::RTCRayHit8& packet, unsigned lanes,
+                         HitPacket& hits) const;
   std::vector<Body> bodies_;
   std::unique_ptr<Embree> embree_;
 };
