@@ -609,11 +609,12 @@ struct Renderer::Impl {
       store(job.light.background, 0, 0, rgb, evals, flags);
       return;
     }
-    // The image derivatives, for the two that read them: the edge test and the pixel kernel
-    // (whose variants render() gives them with the packet's boxes; point sampling never builds it).
+    // The image derivatives, for the edge test: a pixel kernel's box, which reads them too,
+    // comes built with its packet (render(), `ahead`: filter() reads the box, not these), so
+    // they are needed here only with `edges`, from the packet's lanes where it has them.
     assert((ahead != nullptr) == boxes_ahead(variant));
     Vec3 dx, dy;
-    if (ahead != nullptr) {
+    if (variant.edges > 0 && ahead != nullptr) {
       const int k = ahead->lane;
       dx = {ahead->dx[0][k], ahead->dx[1][k], ahead->dx[2][k]};
       dy = {ahead->dy[0][k], ahead->dy[1][k], ahead->dy[2][k]};
