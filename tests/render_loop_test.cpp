@@ -4,12 +4,14 @@
 #include <gtest/gtest.h>
 #include <poll.h>
 
+#include <algorithm>
 #include <string>
 #include <thread>
 #include <variant>
 #include <vector>
 
 #include "core/protocol/protocol.h"
+#include "core/job/job.h"
 #include "worker/render_loop.h"
 
 namespace solidfarm {
@@ -101,6 +103,20 @@ TEST(RenderLoop, ALeaseQueuedSlowerThanItRendersStillGoesBackWhole) {
     if (t == 0) std::this_thread::sleep_for(std::chrono::microseconds(200));
   }
   EXPECT_EQ(next_hand_over(loop).size(), 3u) << "the lease's three results, in one hand-over";
+}
+
+// The warm-up (kWarmUpJob) renders every variant of its job without an error: one that no longer
+// parses (a renamed key), or a variant the renderer refuses, would leave every worker paying its
+// first job's set-up with nothing but a warning to say so.
+TEST(RenderLoop, TheWarmUpJobParsesAndRendersEveryVariant) {
+  RenderLoop loop(1);
+  EXPECT_EQ(loop.wait_until_warm(), "");
+  const Job job = parse_job(kWarmUpJob, "the warm-up job");
+  std::vector<Mode> modes;
+  for (const VariantParams& v : job.variants) modes.push_back(v.mode);
+  for (const Mode mode : {Mode::point, Mode::gauss, Mode::adaptive, Mode::octave,
+                          Mode::supersample})
+    EXPECT_NE(std::find(modes.begin(), modes.end(), mode), modes.end());
 }
 
 }  // namespace

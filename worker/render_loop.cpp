@@ -25,6 +25,57 @@ namespace solidfarm {
 
 using Clock = std::chrono::steady_clock;
 
+const char kWarmUpJob[] = R"([job]
+name = "warm-up"
+width = 8
+height = 8
+tile = 8
+[camera]
+eye = [2.9, 2.3, 3.7]
+look_at = [0.0, -0.5, 0.0]
+view = [0.8, 0.8]
+[texture.stone]
+kind = "marble"
+[texture.ground]
+kind = "turbulence"
+[[object]]
+shape = "box"
+size = [2.0, 2.0, 2.0]
+texture = "stone"
+[[object]]
+shape = "plane"
+center = [0.0, -1.0, 0.0]
+normal = [0.0, 1.0, 0.0]
+texture = "ground"
+[[variant]]
+name = "point"
+mode = "point"
+[[variant]]
+name = "gauss"
+mode = "gauss"
+[[variant]]
+name = "gauss-ray"
+mode = "gauss"
+kernel = "ray"
+depth = 0.05
+[[variant]]
+name = "adaptive"
+mode = "adaptive"
+tolerance = 0.1
+max_depth = 2
+[[variant]]
+name = "pixel"
+mode = "gauss"
+kernel = "pixel"
+[[variant]]
+name = "octave"
+mode = "octave"
+[[variant]]
+name = "supersample"
+mode = "supersample"
+samples = 2
+)";
+
 struct RenderLoop::Item {
   std::uint64_t session = 0;
   std::variant<JobText, TileRequest> request;
@@ -116,6 +167,26 @@ const VariantParams* find_variant(const Job& job, std::uint32_t index) {
 
 }  // namespace
 
+std::string RenderLoop::warm_up() {
+  try {
+    const Job job = parse_job(kWarmUpJob, "the worker's warm-up job");
+    const Renderer renderer(job);
+    // A few pixels each: the box's corner and the plane beside it (an adaptive pixel there can
+    // cost a millisecond, and the code is paged in by any of them).
+    const Rect some{0, 3, 4, 5};
+    for (const VariantParams& variant : job.variants) renderer.render(variant, some);
+    return {};
+  } catch (const std::exception& e) {
+    return e.what();
+  }
+}
+
+std::string RenderLoop::wait_until_warm() {
+  std::unique_lock lock(mutex_);
+  warmed_.wait(lock, [&] { return warm_; });
+  return warm_up_error_;
+}
+
 RenderLoop::RenderLoop(int threads, double hold_seconds)
     : threads_(threads), hold_seconds_(hold_seconds) {
   wake_fd_ = eventfd(0, EFD_NONBLOCK | EFD_CLOEXEC);
@@ -177,6 +248,16 @@ void RenderLoop::run() {
   tbb::task_arena arena(threads_);
   ThreadClocks clocks(arena);
   clocks_ = &clocks;
+  // Before any request: the process's one-time costs (kWarmUpJob). The clocks' spent() before each
+  // tile drops this work from the first tile's CPU time.
+  std::string warm_up_error;
+  arena.execute([&] { warm_up_error = warm_up(); });
+  {
+    std::lock_guard lock(mutex_);
+    warm_ = true;
+    warm_up_error_ = std::move(warm_up_error);
+  }
+  warmed_.notify_all();
   // Whether the last tile rendered was not its lease's last: the socket thread is still queueing
   // the rest of its frame, message by message.
   bool mid_lease = false;

@@ -41,6 +41,12 @@ inline constexpr std::size_t kMaxKeptJobTexts = 32;
 /// over at once.
 inline constexpr double kMaxResultHoldSeconds = 0.005;
 
+/// The job the render thread renders once at its start (RenderLoop::wait_until_warm): a marble box
+/// on a turbulent plane, 16 x 16 pixels, a variant of each kind of path the renderer has (point,
+/// Gauss on K_surf and on K_ray, adaptive, the pixel kernel, octave, supersampling), so that the
+/// code of each is paged in and every one-time set-up is done.
+extern const char kWarmUpJob[];
+
 class RenderLoop {
  public:
   /// Starts the render thread with an arena of `threads` threads, holding finished tiles back at
@@ -49,6 +55,12 @@ class RenderLoop {
   explicit RenderLoop(int threads, double hold_seconds = kMaxResultHoldSeconds);
   /// Stops after the tile in progress and joins the thread; queued requests are dropped.
   ~RenderLoop();
+  /// Waits until the render thread has warmed up (kWarmUpJob), and returns what went wrong there,
+  /// or empty. A worker says READY only after it: the one-time costs of a process's first render
+  /// (Embree's and TBB's set-up, the renderer's code and tables paged in: 3-5 ms on the project's
+  /// machine, against 0.2 ms for a job's scene once warm) are then paid before any lease waits on
+  /// them, not by the first job's first tiles.
+  std::string wait_until_warm();
   RenderLoop(const RenderLoop&) = delete;
   RenderLoop& operator=(const RenderLoop&) = delete;
 
@@ -72,6 +84,8 @@ class RenderLoop {
   struct Held;
   class ThreadClocks;
   void run();
+  /// Renders every variant of kWarmUpJob once and forgets it (render thread, in its arena).
+  static std::string warm_up();
   Held process(Item& item);
   /// Encodes the held results, each with its hold until now, hands them to the socket thread
   /// and wakes it (render thread).
@@ -85,6 +99,9 @@ class RenderLoop {
   std::deque<Item> queue_;
   std::vector<RenderOutcome> finished_;  ///< encoded, for the socket thread to send
   bool stopping_ = false;
+  bool warm_ = false;
+  std::string warm_up_error_;
+  std::condition_variable warmed_;
   /// Finished tiles the render thread holds back for the tiles after them (kMaxResultHoldSeconds),
   /// not yet encoded: a result's hold_seconds is its wait up to the hand-over, which is when it
   /// leaves (render thread only).

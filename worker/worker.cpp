@@ -226,6 +226,9 @@ void sleep_unless_stopped(Clock::duration span, const std::atomic<bool>& stop) {
 int run_worker(const WorkerOptions& options, const std::atomic<bool>& stop) {
   zmq::context_t context(1);
   RenderLoop renderer(options.threads);
+  // READY only once a lease would render at once (RenderLoop::wait_until_warm).
+  if (const std::string error = renderer.wait_until_warm(); !error.empty())
+    spdlog::warn("the warm-up render failed ({}): the first job pays its set-up", error);
   Connection connection(context, options);
   connection.open();
   auto backoff = kFirstBackoff;
