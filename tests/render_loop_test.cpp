@@ -10,8 +10,8 @@
 #include <variant>
 #include <vector>
 
-#include "core/protocol/protocol.h"
 #include "core/job/job.h"
+#include "core/protocol/protocol.h"
 #include "worker/render_loop.h"
 
 namespace solidfarm {
@@ -114,8 +114,8 @@ TEST(RenderLoop, TheWarmUpJobParsesAndRendersEveryVariant) {
   const Job job = parse_job(kWarmUpJob, "the warm-up job");
   std::vector<Mode> modes;
   for (const VariantParams& v : job.variants) modes.push_back(v.mode);
-  for (const Mode mode : {Mode::point, Mode::gauss, Mode::adaptive, Mode::octave,
-                          Mode::supersample})
+  for (const Mode mode :
+       {Mode::point, Mode::gauss, Mode::adaptive, Mode::octave, Mode::supersample})
     EXPECT_NE(std::find(modes.begin(), modes.end(), mode), modes.end());
 }
 
