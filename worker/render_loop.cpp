@@ -97,10 +97,12 @@ struct RenderLoop::Loaded {
 
 // The CPU time of the threads that work in the render arena (report.json's cpu_seconds): a
 // thread's own CPU clock is read when it enters the arena and when it leaves it, and the render
-// thread reads the clocks of those still inside when a tile ends (pthread_getcpuclockid). That is a
-// few clock reads a tile, against two for each of its TBB tasks were the tasks timed. The work
-// before a tile (parsing a job, building its scene) is not the tile's: spent() is called once
-// before each render to drop it.
+// thread reads the clocks of those still inside when a tile ends (pthread_getcpuclockid). The
+// render thread itself enters the arena once, for its whole loop, so a tile costs one clock read
+// for each thread inside (a system call each on the project's machine: CPU clocks have no vDSO),
+// against two for each of its TBB tasks were the tasks timed. The work that is not a tile's (the
+// warm-up, parsing a job, building its scene, encoding a lease's results) is dropped by a spent()
+// after it; the few microseconds between two tiles (taking the next request) count in the next.
 class RenderLoop::ThreadClocks : public tbb::task_scheduler_observer {
  public:
   explicit ThreadClocks(tbb::task_arena& arena) : tbb::task_scheduler_observer(arena) {
@@ -248,10 +250,15 @@ void RenderLoop::run() {
   tbb::task_arena arena(threads_);
   ThreadClocks clocks(arena);
   clocks_ = &clocks;
-  // Before any request: the process's one-time costs (kWarmUpJob). The clocks' spent() before each
-  // tile drops this work from the first tile's CPU time.
-  std::string warm_up_error;
-  arena.execute([&] { warm_up_error = warm_up(); });
+  // The loop runs inside the arena, entered once: entering it for each tile cost two more clock
+  // reads a tile (the observer's), system calls on the project's machine.
+  arena.execute([&] { serve(); });
+}
+
+void RenderLoop::serve() {
+  // Before any request: the process's one-time costs (kWarmUpJob), none of them a tile's.
+  std::string warm_up_error = warm_up();
+  clocks_->spent();
   {
     std::lock_guard lock(mutex_);
     warm_ = true;
@@ -284,9 +291,8 @@ void RenderLoop::run() {
       item = std::move(queue_.front());
       queue_.pop_front();
     }
-    Held done;
     const Clock::time_point began = Clock::now();
-    arena.execute([&] { done = process(item); });
+    Held done = process(item);
     if (!done.result && done.outcome.message.empty() && done.outcome.error.empty())
       continue;  // a job, loaded quietly
     const Clock::time_point now = Clock::now();
@@ -314,6 +320,7 @@ void RenderLoop::release_held() {
     outcomes.push_back(std::move(h.outcome));
   }
   held_.clear();
+  clocks_->spent();  // the encoding is not the next tile's
   {
     std::lock_guard lock(mutex_);
     for (RenderOutcome& o : outcomes) finished_.push_back(std::move(o));
@@ -337,6 +344,7 @@ const RenderLoop::Loaded* RenderLoop::prepared(std::uint64_t hash, std::string& 
     loaded->hash = hash;
     loaded->job = parse_job(text->source, "job from the master");
     loaded->renderer = std::make_unique<Renderer>(loaded->job);
+    clocks_->spent();  // building a scene is not a tile's work
     loaded_.push_front(std::move(loaded));
     if (loaded_.size() > kMaxPreparedJobs) loaded_.pop_back();
     return loaded_.front().get();
@@ -361,6 +369,7 @@ RenderLoop::Held RenderLoop::process(Item& item) {
     }
     // Prepared now, while the first tile is on its way.
     prepared(hash, outcome.error);
+    clocks_->spent();
     if (!outcome.error.empty()) outcome.error = "cannot use the master's job: " + outcome.error;
     return held;
   }
@@ -379,7 +388,6 @@ RenderLoop::Held RenderLoop::process(Item& item) {
     outcome.error = "a tile outside the job's variants or frame";
     return held;
   }
-  clocks_->spent();  // what came before the tile is not its cost
   const Clock::time_point start = Clock::now();
   TileResult result;
   result.id = request.id;
@@ -389,6 +397,7 @@ RenderLoop::Held RenderLoop::process(Item& item) {
     std::string reason = std::string("the renderer failed: ") + e.what();
     if (reason.size() > kMaxLabelBytes || !is_utf8(reason)) reason = "the renderer failed";
     outcome.message = encode(TileFailed{request.id, reason});
+    clocks_->spent();  // a failed tile has no result to carry its CPU time
     return held;
   }
   const Clock::time_point end = Clock::now();

@@ -84,6 +84,8 @@ class RenderLoop {
   struct Held;
   class ThreadClocks;
   void run();
+  /// The loop itself: the warm-up, then request after request (render thread, in its arena).
+  void serve();
   /// Renders every variant of kWarmUpJob once and forgets it (render thread, in its arena).
   static std::string warm_up();
   Held process(Item& item);
