@@ -9,6 +9,10 @@
 // only its return to the kernel waits for the exit.
 #pragma once
 
+#include <cstddef>
+#include <cstring>
+#include <memory>
+
 #if defined(__GLIBC__)
 #include <malloc.h>
 #endif
@@ -20,6 +24,20 @@ inline void keep_freed_memory() {
   mallopt(M_TRIM_THRESHOLD, 256 << 20);  // keep up to 256 MB of freed heap top
   mallopt(M_MMAP_THRESHOLD, 32 << 20);   // blocks under 32 MB (a whole frame is 1 MB) from the heap
 #endif
+}
+
+/// Touches `bytes` of this thread's heap and frees them, so that its next allocations up to that
+/// size reuse pages already mapped instead of faulting each one in (with keep_freed_memory the
+/// freed top stays in the process). A worker does this for its socket and render threads before it
+/// says READY: its first job's tiles otherwise spend their first leases faulting in the pages a
+/// long-running worker already has (figure 8's point frames on the farm: 45.9 to 40.4 ms of
+/// dispatch, medians of 8 alternated runs, its Gauss frames 191.0 to 184.8 ms, of 6; docs/farm.md
+/// "Speed").
+inline void prefault_heap(std::size_t bytes) {
+  const std::unique_ptr<char[]> block(new char[bytes]);
+  std::memset(block.get(), 0, bytes);
+  // The block escapes, so the compiler can elide neither the allocation nor the stores.
+  asm volatile("" : : "r"(block.get()) : "memory");
 }
 
 }  // namespace solidfarm

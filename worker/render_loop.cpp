@@ -20,6 +20,7 @@
 #include <oneapi/tbb/task_scheduler_observer.h>
 
 #include "core/job/job.h"
+#include "core/keep_memory.h"
 
 namespace solidfarm {
 
@@ -177,6 +178,7 @@ std::string RenderLoop::warm_up() {
     // cost a millisecond, and the code is paged in by any of them).
     const Rect some{0, 3, 4, 5};
     for (const VariantParams& variant : job.variants) renderer.render(variant, some);
+    prefault_heap(kPrefaultHeapBytes);
     return {};
   } catch (const std::exception& e) {
     return e.what();

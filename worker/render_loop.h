@@ -31,6 +31,10 @@ struct RenderOutcome {
 /// and the texts of kMaxKeptJobTexts jobs (more than the service has on the farm at once).
 inline constexpr std::size_t kMaxPreparedJobs = 4;
 inline constexpr std::size_t kMaxKeptJobTexts = 32;
+/// What the worker's socket and render threads each touch of their heaps before READY
+/// (prefault_heap): more than two leases of 16 tiles of 64 x 64 hold (their pixels, 17 bytes a
+/// pixel, and their encodings: about 3 MB) and a batch of results (at most 4 MiB).
+inline constexpr std::size_t kPrefaultHeapBytes = std::size_t(8) << 20;
 /// A finished tile waits at most this long for the tiles after it, so that a lease's results go
 /// back in few messages (one wake-up of the socket thread and one send for several): the render
 /// thread wakes the socket thread when a lease's last tile is done (the master then has the

@@ -17,8 +17,9 @@
 #include <zmq.hpp>
 #include <zmq_addon.hpp>
 
-#include "core/protocol/protocol.h"
 #include "core/curve/curve.h"
+#include "core/keep_memory.h"
+#include "core/protocol/protocol.h"
 #include "worker/render_loop.h"
 
 namespace solidfarm {
@@ -226,6 +227,7 @@ void sleep_unless_stopped(Clock::duration span, const std::atomic<bool>& stop) {
 int run_worker(const WorkerOptions& options, const std::atomic<bool>& stop) {
   zmq::context_t context(1);
   RenderLoop renderer(options.threads);
+  prefault_heap(kPrefaultHeapBytes);  // the socket thread's, beside the render thread's warm-up
   // READY only once a lease would render at once (RenderLoop::wait_until_warm).
   if (const std::string error = renderer.wait_until_warm(); !error.empty())
     spdlog::warn("the warm-up render failed ({}): the first job pays its set-up", error);
