@@ -3,6 +3,7 @@
 #include <fcntl.h>
 #include <pthread.h>
 #include <sys/stat.h>
+#include <sys/uio.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -14,6 +15,7 @@
 #include <stdexcept>
 #include <system_error>
 #include <utility>
+#include <vector>
 
 #include <spdlog/spdlog.h>
 #include <xxhash.h>
@@ -68,14 +70,47 @@ std::uint64_t get_le(std::string_view in, int bytes) {
 
 }  // namespace
 
+std::array<char, kTileRecordHeaderBytes> tile_log_header(std::string_view frame) {
+  std::string header;
+  put_le(header, frame.size(), 4);
+  put_le(header, XXH32(header.data(), 4, 0), 4);
+  put_le(header, XXH3_64bits(frame.data(), frame.size()), 8);
+  std::array<char, kTileRecordHeaderBytes> out;
+  std::memcpy(out.data(), header.data(), out.size());
+  return out;
+}
+
 std::string tile_log_record(std::string_view frame) {
+  const std::array<char, kTileRecordHeaderBytes> header = tile_log_header(frame);
   std::string record;
   record.reserve(kTileRecordHeaderBytes + frame.size());
-  put_le(record, frame.size(), 4);
-  put_le(record, XXH32(record.data(), 4, 0), 4);
-  put_le(record, XXH3_64bits(frame.data(), frame.size()), 8);
+  record.append(header.data(), header.size());
   record.append(frame);
   return record;
+}
+
+int write_pieces(int fd, std::span<iovec> pieces) {
+  // At most IOV_MAX pieces a call (1024 on Linux).
+  constexpr std::size_t kMaxPieces = 1024;
+  std::size_t first = 0;
+  for (;;) {
+    while (first < pieces.size() && pieces[first].iov_len == 0) ++first;
+    if (first == pieces.size()) return 0;
+    const std::size_t count = std::min(kMaxPieces, pieces.size() - first);
+    const ssize_t n = ::writev(fd, &pieces[first], static_cast<int>(count));
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) return errno;
+    if (n == 0) return EIO;  // nothing taken of what is left, and no reason given
+    // Past what was written: whole pieces emptied, then into the one a partial write ended in.
+    for (std::size_t left = static_cast<std::size_t>(n); left > 0; ++first) {
+      iovec& piece = pieces[first];
+      const std::size_t step = std::min(left, piece.iov_len);
+      piece.iov_base = static_cast<char*>(piece.iov_base) + step;
+      piece.iov_len -= step;
+      left -= step;
+      if (piece.iov_len > 0) break;
+    }
+  }
 }
 
 namespace {
@@ -263,10 +298,20 @@ void Checkpoint::write_queued() {
     const bool failed_before = !error_.empty();
     writing_ = true;
     lock.unlock();
-    std::string bytes, failure = failed_before ? "an earlier write failed" : "";
-    for (const auto& [id, frame] : batch) bytes += tile_log_record(frame);
+    std::string failure = failed_before ? "an earlier write failed" : "";
+    // Each record's header beside its frame, written from where they lie (write_pieces): no copy
+    // of the frames into one buffer, which cost each frame twice over and the buffer's growth.
+    std::vector<std::array<char, kTileRecordHeaderBytes>> headers;
+    std::vector<iovec> pieces;
+    headers.reserve(batch.size());
+    pieces.reserve(2 * batch.size());
+    for (const auto& [id, frame] : batch) {
+      headers.push_back(tile_log_header(frame));
+      pieces.push_back({headers.back().data(), headers.back().size()});
+      pieces.push_back({const_cast<char*>(frame.data()), frame.size()});
+    }
     try {
-      if (!failed_before) append(bytes);
+      if (!failed_before) append(pieces);
     } catch (const std::exception& e) {
       failure = e.what();
     }
@@ -280,22 +325,23 @@ void Checkpoint::write_queued() {
 }
 
 void Checkpoint::append(std::string_view bytes) {
+  iovec piece{const_cast<char*>(bytes.data()), bytes.size()};
+  append(std::span<iovec>(&piece, 1));
+}
+
+void Checkpoint::append(std::span<iovec> pieces) {
   // No fsync: a record is whole once write() returns, against a crash of the master, which is
   // what --resume is for; after a power loss a torn record fails its checksums or ends the log on
   // resume, and its tile is rendered again.
-  for (std::size_t written = 0; written < bytes.size();) {
-    const ssize_t n = ::write(fd_, bytes.data() + written, bytes.size() - written);
-    if (n < 0 && errno == EINTR) continue;
-    if (n < 0) {
-      const int error = errno;
-      // What a part of this append left is cut off (best effort), so that the log ends whole.
-      [[maybe_unused]] const int cut = ::ftruncate(fd_, static_cast<off_t>(size_));
-      errno = error;
-      fail("cannot write " + log().string());
-    }
-    written += static_cast<std::size_t>(n);
+  std::size_t total = 0;
+  for (const iovec& piece : pieces) total += piece.iov_len;
+  if (const int error = write_pieces(fd_, pieces); error != 0) {
+    // What a part of this append left is cut off (best effort), so that the log ends whole.
+    [[maybe_unused]] const int cut = ::ftruncate(fd_, static_cast<off_t>(size_));
+    errno = error;
+    fail("cannot write " + log().string());
   }
-  size_ += bytes.size();
+  size_ += total;
 }
 
 std::vector<TileResult> Checkpoint::load(

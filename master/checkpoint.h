@@ -12,6 +12,10 @@
 // "Checkpoints").
 #pragma once
 
+#include <sys/uio.h>
+
+#include <array>
+
 #include <condition_variable>
 #include <cstddef>
 #include <cstdint>
@@ -19,6 +23,7 @@
 #include <filesystem>
 #include <functional>
 #include <mutex>
+#include <span>
 #include <string>
 #include <string_view>
 #include <thread>
@@ -44,8 +49,15 @@ inline constexpr std::size_t kMaxTileRecordFrame = max_worker_frame_bytes(kMaxTi
 /// otherwise have every offset hash up to kMaxTileRecordFrame.
 inline constexpr std::size_t kMaxResyncFrameBytes = 4 * kMaxTileRecordFrame;
 
+/// A record's header for `frame`: what the log holds before the frame's bytes.
+std::array<char, kTileRecordHeaderBytes> tile_log_header(std::string_view frame);
 /// One record of a tile log, as appended: its header and `frame`.
 std::string tile_log_record(std::string_view frame);
+/// Writes every byte of `pieces` to `fd`, in order, in as few writev calls as the system takes
+/// (IOV_MAX pieces each). Returns 0 once all is written, else the errno of the call that failed,
+/// with `pieces` advanced past what was written (emptied pieces, and the one a partial write ended
+/// in begun later), so that a call with the same pieces goes on where this one stopped.
+int write_pieces(int fd, std::span<iovec> pieces);
 
 /// A record read back from a log's bytes.
 struct TileLogEntry {
@@ -117,6 +129,9 @@ class Checkpoint {
   void write_queued();
   /// Appends `bytes` to the log; throws on failure, having cut the log back to its size before.
   void append(std::string_view bytes);
+  /// Appends the pieces in order, in as few writes as the system takes (writev); the same on
+  /// failure. The pieces may be advanced over (a partial write).
+  void append(std::span<iovec> pieces);
 
   std::filesystem::path folder_;
   int fd_ = -1;           ///< the log, opened for reading and appending

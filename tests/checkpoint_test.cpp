@@ -1,11 +1,19 @@
 // The tile log (master/checkpoint.h) on its own: what a crash, a failing disk or a planted file
 // can leave in it, and what a resume keeps of each. The farm's tests kill real masters; these
 // take the log apart byte by byte.
+#include <fcntl.h>
 #include <gtest/gtest.h>
+#include <sys/resource.h>
 #include <sys/stat.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <csignal>
+#include <cstring>
 
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <string>
 #include <vector>
 
@@ -86,6 +94,102 @@ TEST(TileLog, ATornTailIsCutOffAndWhatFollowsStaysReadable) {
   EXPECT_EQ(fs::file_size(log), whole + third.size() + tile_log_record(result_frame(1, 0)).size());
   std::size_t skipped = 0;
   EXPECT_EQ(resume(dir.path(), skipped).size(), 4u);
+  EXPECT_EQ(skipped, 0u);
+}
+
+// write_pieces goes on where a partial write stopped: a non-blocking pipe takes part of 300 KB of
+// pieces (its 64 KB), the call says EAGAIN, and the next call with the same pieces, once the pipe
+// is drained, writes on from there. The bytes read out are the pieces' in order, each once.
+TEST(TileLog, WritePiecesGoesOnWhereAPartialWriteStopped) {
+  int fds[2];
+  ASSERT_EQ(::pipe2(fds, O_NONBLOCK), 0);
+  std::vector<std::string> parts;
+  std::string expected;
+  for (int n = 0; n < 30; ++n) {
+    parts.push_back(std::string(std::size_t(7000 + 131 * n), char('a' + n % 26)));
+    parts.back()[0] = char('A' + n % 26);  // each part's first byte tells it from its neighbour
+    expected += parts.back();
+  }
+  std::vector<iovec> pieces;
+  for (std::string& p : parts) pieces.push_back({p.data(), p.size()});
+  std::string read_back;
+  int calls = 0;
+  for (int error = EAGAIN; error == EAGAIN; ++calls) {
+    error = write_pieces(fds[1], pieces);
+    ASSERT_TRUE(error == 0 || error == EAGAIN) << std::strerror(error);
+    char buffer[1 << 16];
+    for (ssize_t n; (n = ::read(fds[0], buffer, sizeof buffer)) > 0;) read_back.append(buffer, n);
+    ASSERT_LT(calls, 1000);
+  }
+  ::close(fds[0]);
+  ::close(fds[1]);
+  EXPECT_GT(calls, 1) << "no write was partial: the test proves nothing";
+  EXPECT_EQ(read_back.size(), expected.size());
+  EXPECT_TRUE(read_back == expected) << "the pieces did not arrive whole and in order";
+}
+
+// One batch of more records than a writev takes pieces (two a record: IOV_MAX is 1024) goes to
+// the log whole and in order, each record as tile_log_record writes it.
+TEST(TileLog, ABatchOfMoreRecordsThanOneWriteTakesIsAppendedWholeInOrder) {
+  TempDir dir;
+  std::string expected(kTileLogMagic);
+  {
+    Checkpoint checkpoint(dir.path(), false);
+    for (int n = 0; n < 700; ++n) {
+      const std::string frame = result_frame(n % 2, n % 4, 0.001f * float(n));
+      expected += tile_log_record(frame);
+      checkpoint.write_later({kJob, std::uint32_t(n % 2), std::uint32_t(n % 4), 0}, frame);
+    }
+    checkpoint.flush();
+    EXPECT_EQ(checkpoint.take_written().size(), 700u);
+  }
+  std::ifstream in(dir.path() / "tiles" / "tiles.log", std::ios::binary);
+  const std::string log((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  EXPECT_EQ(log.size(), expected.size());
+  EXPECT_TRUE(log == expected) << "the log is not its records in order";
+}
+
+// A batch that meets a full disk part way (RLIMIT_FSIZE: the first writev writes up to the limit,
+// inside a record, and the next fails with EFBIG) is cut back to the log before it: the run is
+// told, and a resume finds the records before the batch and no torn one.
+TEST(TileLog, AnAppendThatMeetsAFullDiskPartWayIsCutBackWhole) {
+  TempDir dir;
+  write_tiles(dir.path(), false, {{0, 0}, {0, 1}});
+  const fs::path log = dir.path() / "tiles" / "tiles.log";
+  const auto whole = fs::file_size(log);
+  const std::size_t record = tile_log_record(result_frame(1, 0)).size();
+  const pid_t pid = fork();
+  if (pid == 0) {
+    ::signal(SIGXFSZ, SIG_IGN);
+    int code = 0;
+    {
+      Checkpoint checkpoint(dir.path(), /*resume=*/true);
+      std::size_t skipped = 0;
+      checkpoint.load(
+          kJob, 2, kTiles, [](const TileResult&) { return std::string(); }, skipped);
+      const rlim_t limit = whole + record + record / 2;  // a record and a half of the three
+      const rlimit small{limit, limit};
+      ::setrlimit(RLIMIT_FSIZE, &small);
+      for (std::uint32_t t = 0; t < 3; ++t)
+        checkpoint.write_later({kJob, 1, t, 0}, result_frame(1, t));
+      try {
+        checkpoint.flush();
+        code = 1;  // the write did not fail
+      } catch (const std::runtime_error&) {
+        code = checkpoint.take_written().empty() ? 0 : 3;
+      }
+    }
+    ::_exit(code != 0 ? code : (fs::file_size(log) == whole ? 0 : 2));
+  }
+  int status = 0;
+  ASSERT_EQ(::waitpid(pid, &status, 0), pid);
+  ASSERT_TRUE(WIFEXITED(status));
+  EXPECT_NE(WEXITSTATUS(status), 1) << "the append on a full disk did not fail";
+  EXPECT_NE(WEXITSTATUS(status), 2) << "the failed append was not cut back";
+  EXPECT_NE(WEXITSTATUS(status), 3) << "a tile of the failed append was reported written";
+  EXPECT_EQ(WEXITSTATUS(status), 0);
+  std::size_t skipped = 9;
+  EXPECT_EQ(resume(dir.path(), skipped).size(), 2u);
   EXPECT_EQ(skipped, 0u);
 }
 
