@@ -29,10 +29,10 @@ inline void keep_freed_memory() {
 /// Touches `bytes` of this thread's heap and frees them, so that its next allocations up to that
 /// size reuse pages already mapped instead of faulting each one in (with keep_freed_memory the
 /// freed top stays in the process). A worker does this for its socket and render threads before it
-/// says READY: its first job's tiles otherwise spend their first leases faulting in the pages a
-/// long-running worker already has (figure 8's point frames on the farm: 45.9 to 40.4 ms of
-/// dispatch, medians of 8 alternated runs, its Gauss frames 191.0 to 184.8 ms, of 6; docs/farm.md
-/// "Speed").
+/// says READY: its first job's tiles otherwise fault in, page by page, the working set that a
+/// long-running worker has kept since (docs/farm.md "Speed": figure 8's point frames on the farm
+/// 45.9 to 40.4 ms of dispatch with 8 MB, medians of 8 alternated runs; 2 MB, kPrefaultHeapBytes,
+/// the same 40.1 against 40.1, without 8 MB's 45 ms more of start-up).
 inline void prefault_heap(std::size_t bytes) {
   const std::unique_ptr<char[]> block(new char[bytes]);
   std::memset(block.get(), 0, bytes);

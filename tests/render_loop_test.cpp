@@ -114,8 +114,7 @@ TEST(RenderLoop, TheWarmUpJobParsesAndRendersEveryVariant) {
   const Job job = parse_job(kWarmUpJob, "the warm-up job");
   std::vector<Mode> modes;
   for (const VariantParams& v : job.variants) modes.push_back(v.mode);
-  for (const Mode mode :
-       {Mode::point, Mode::gauss, Mode::adaptive, Mode::octave, Mode::supersample})
+  for (const Mode mode : {Mode::point, Mode::gauss, Mode::adaptive, Mode::supersample})
     EXPECT_NE(std::find(modes.begin(), modes.end(), mode), modes.end());
 }
 

@@ -69,9 +69,6 @@ name = "pixel"
 mode = "gauss"
 kernel = "pixel"
 [[variant]]
-name = "octave"
-mode = "octave"
-[[variant]]
 name = "supersample"
 mode = "supersample"
 samples = 2

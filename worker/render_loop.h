@@ -32,9 +32,10 @@ struct RenderOutcome {
 inline constexpr std::size_t kMaxPreparedJobs = 4;
 inline constexpr std::size_t kMaxKeptJobTexts = 32;
 /// What the worker's socket and render threads each touch of their heaps before READY
-/// (prefault_heap): more than two leases of 16 tiles of 64 x 64 hold (their pixels, 17 bytes a
-/// pixel, and their encodings: about 3 MB) and a batch of results (at most 4 MiB).
-inline constexpr std::size_t kPrefaultHeapBytes = std::size_t(8) << 20;
+/// (prefault_heap): about what figure 8's frames fault in otherwise (370 pages in each thread, at
+/// tile 32: two leases of 16 tiles with their encodings), with room. A page fault costs this VM
+/// several microseconds: 8 MB cost each worker some 15 ms at its start for the same gain.
+inline constexpr std::size_t kPrefaultHeapBytes = std::size_t(2) << 20;
 /// A finished tile waits at most this long for the tiles after it, so that a lease's results go
 /// back in few messages (one wake-up of the socket thread and one send for several): the render
 /// thread wakes the socket thread when a lease's last tile is done (the master then has the
@@ -46,9 +47,12 @@ inline constexpr std::size_t kPrefaultHeapBytes = std::size_t(8) << 20;
 inline constexpr double kMaxResultHoldSeconds = 0.005;
 
 /// The job the render thread renders once at its start (RenderLoop::wait_until_warm): a marble box
-/// on a turbulent plane, 16 x 16 pixels, a variant of each kind of path the renderer has (point,
-/// Gauss on K_surf and on K_ray, adaptive, the pixel kernel, octave, supersampling), so that the
-/// code of each is paged in and every one-time set-up is done.
+/// on a turbulent plane, 8 x 8 pixels of which it renders 8, a variant of each kind of path the
+/// renderer has (point, Gauss on K_surf and on K_ray, adaptive, the pixel kernel, supersampling),
+/// so that the code of each is paged in and Embree's and TBB's one-time set-up is done: about 4 ms.
+/// Not the octave mode: its colour map's series (built once a process, 8 ms) would cost every
+/// worker three times the rest at its start, for jobs that mostly have no octave variant; the
+/// first octave tile a worker renders pays it.
 extern const char kWarmUpJob[];
 
 class RenderLoop {
