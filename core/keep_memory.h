@@ -32,7 +32,8 @@ inline void keep_freed_memory() {
 /// says READY: its first job's tiles otherwise fault in, page by page, the working set that a
 /// long-running worker has kept since (docs/farm.md "Speed": figure 8's point frames on the farm
 /// 45.9 to 40.4 ms of dispatch with 8 MB, medians of 8 alternated runs; 2 MB, kPrefaultHeapBytes,
-/// the same 40.1 against 40.1, without 8 MB's 45 ms more of start-up).
+/// the same 40.1 against 40.1, where 8 MB, with an octave variant in the warm-up, cost the run 44 ms
+/// more of start-up).
 inline void prefault_heap(std::size_t bytes) {
   const std::unique_ptr<char[]> block(new char[bytes]);
   std::memset(block.get(), 0, bytes);
