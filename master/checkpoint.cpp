@@ -256,19 +256,28 @@ Checkpoint::~Checkpoint() {
 
 void Checkpoint::write_later(const AttemptId& id, std::string_view frame) {
   std::lock_guard lock(mutex_);
+  if (queue_.empty()) queued_since_ = std::chrono::steady_clock::now();
   queue_.emplace_back(id, std::string(frame));
 }
 
 void Checkpoint::wake_writer() {
   {
     std::lock_guard lock(mutex_);
-    if (queue_.empty()) return;
+    if (queue_.empty() || due_) return;
+    if (queue_.size() < kWriteBatchTiles &&
+        std::chrono::steady_clock::now() - queued_since_ < kMaxWriteDelay)
+      return;
+    due_ = true;
   }
   changed_.notify_all();
 }
 
 void Checkpoint::flush() {
-  changed_.notify_all();  // what is queued goes now
+  {
+    std::lock_guard lock(mutex_);
+    due_ = true;  // what is queued goes now
+  }
+  changed_.notify_all();
   std::unique_lock lock(mutex_);
   changed_.wait(lock, [&] { return (queue_.empty() && !writing_) || !error_.empty(); });
   if (!error_.empty()) throw std::runtime_error(error_);
@@ -289,9 +298,12 @@ void Checkpoint::write_queued() {
   pthread_setname_np(pthread_self(), "checkpoint");
   std::unique_lock lock(mutex_);
   for (;;) {
-    changed_.wait(lock, [&] { return stopping_ || !queue_.empty(); });
+    // Only when told (wake_writer: a batch, or its oldest tile's delay; flush; the end), so that
+    // what queues during a write waits for its own batch instead of going at once.
+    changed_.wait(lock, [&] { return stopping_ || (due_ && !queue_.empty()); });
+    due_ = false;
     if (queue_.empty()) return;  // stopping, and everything is written
-    // Whatever queued while the last write went on, as one append.
+    // Everything queued, as one append.
     std::deque<std::pair<AttemptId, std::string>> batch = std::exchange(queue_, {});
     // After a failed write nothing more is appended: the run stops, and a tile reported written
     // must be readable by a resume.

@@ -3,8 +3,9 @@
 // only the rest. The log is kTileLogMagic, then one record a tile: the frame's length (uint32),
 // the XXH32 of those four bytes (so a damaged length is told from a torn tail), the frame's XXH3
 // 64 (uint64), all little-endian, then the result frame exactly as the worker sent it
-// (protocol.h's schema). The writer thread appends whatever has queued meanwhile in one write: a
-// file a tile cost 70-100 us of CPU (open, write, close, rename), a record a few. A crash can
+// (protocol.h's schema). The writer thread appends what has queued in one writev, once a batch has
+// queued or its oldest tile has waited (kWriteBatchTiles, kMaxWriteDelay): a file a tile cost
+// 70-100 us of CPU (open, write, close, rename), a record a few. A crash can
 // leave only the last record torn; a resume cuts a torn tail off (so that what is appended next
 // stays readable), steps over damaged bytes to the next whole record, and reads every whole
 // record through its checksum, the same checking decoder as the wire, and the same check of its
@@ -16,6 +17,7 @@
 
 #include <array>
 
+#include <chrono>
 #include <condition_variable>
 #include <cstddef>
 #include <cstdint>
@@ -51,6 +53,12 @@ inline constexpr std::size_t kMaxResyncFrameBytes = 4 * kMaxTileRecordFrame;
 
 /// A record's header for `frame`: what the log holds before the frame's bytes.
 std::array<char, kTileRecordHeaderBytes> tile_log_header(std::string_view frame);
+/// The writer is woken for this many queued tiles, or for fewer once the oldest has waited
+/// kMaxWriteDelay (checked at each turn of the poll loop): one wake-up for several of the poll
+/// loop's turns instead of one a turn. A crash loses what waits (a resume renders it again).
+inline constexpr std::size_t kWriteBatchTiles = 32;
+inline constexpr std::chrono::milliseconds kMaxWriteDelay{20};
+
 /// One record of a tile log, as appended: its header and `frame`.
 std::string tile_log_record(std::string_view frame);
 /// Writes every byte of `pieces` to `fd`, in order, in as few writev calls as the system takes
@@ -97,10 +105,11 @@ class Checkpoint {
 
   /// Queues one accepted result (its encoded frame) for the writer thread: the poll loop must not
   /// wait for the disk. A tile still queued when the master dies is not on disk, so a resume
-  /// renders it (once: it was never kept). The writer starts on what is queued at the next
-  /// wake_writer() (or flush()), so that a message's several results go in one append.
+  /// renders it (once: it was never kept). The writer writes what is queued when wake_writer()
+  /// finds a batch due (or at flush()), so that several messages' results go in one append.
   void write_later(const AttemptId& id, std::string_view frame);
-  /// Wakes the writer for what write_later queued: the poll loop calls it once a turn.
+  /// Wakes the writer for what write_later queued, once kWriteBatchTiles have queued or the
+  /// oldest has waited kMaxWriteDelay: the poll loop calls it once a turn.
   void wake_writer();
   /// Waits until every queued tile is on disk; throws what a write failed with.
   void flush();
@@ -139,7 +148,9 @@ class Checkpoint {
   mutable std::mutex mutex_;
   std::condition_variable changed_;
   std::deque<std::pair<AttemptId, std::string>> queue_;
+  std::chrono::steady_clock::time_point queued_since_;  ///< when queue_ last became non-empty
   bool writing_ = false;
+  bool due_ = false;  ///< the writer is to write what is queued (wake_writer, flush)
   bool stopping_ = false;
   std::string error_;
   std::vector<AttemptId> written_;

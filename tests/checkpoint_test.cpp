@@ -8,6 +8,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <chrono>
 #include <csignal>
 #include <cstring>
 
@@ -15,6 +16,7 @@
 #include <fstream>
 #include <iterator>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "core/protocol/protocol.h"
@@ -126,6 +128,37 @@ TEST(TileLog, WritePiecesGoesOnWhereAPartialWriteStopped) {
   EXPECT_GT(calls, 1) << "no write was partial: the test proves nothing";
   EXPECT_EQ(read_back.size(), expected.size());
   EXPECT_TRUE(read_back == expected) << "the pieces did not arrive whole and in order";
+}
+
+// The poll loop calls wake_writer() every turn; the writer wakes only for kWriteBatchTiles queued
+// tiles, or once the oldest has waited kMaxWriteDelay: a wake-up for several turns, not one each.
+TEST(TileLog, TheWriterWakesForABatchOrOnceItsOldestTileHasWaited) {
+  TempDir dir;
+  Checkpoint checkpoint(dir.path(), false);
+  const auto written_within = [&](std::size_t n) {
+    std::size_t seen = 0;
+    for (int i = 0; i < 5000 && seen < n; ++i) {
+      seen += checkpoint.take_written().size();
+      if (seen < n) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    }
+    return seen;
+  };
+  const auto queued = std::chrono::steady_clock::now();
+  checkpoint.write_later({kJob, 0, 0, 0}, result_frame(0, 0));
+  checkpoint.wake_writer();
+  const bool early = std::chrono::steady_clock::now() - queued < kMaxWriteDelay;
+  std::this_thread::sleep_for(kMaxWriteDelay / 2);
+  if (early) {  // woken before the delay had passed (a loaded machine may not get here in time)
+    EXPECT_TRUE(checkpoint.take_written().empty()) << "one tile woke the writer at once";
+  }
+  for (std::uint32_t n = 1; n < kWriteBatchTiles; ++n)
+    checkpoint.write_later({kJob, 1, n % 4, 0}, result_frame(1, n % 4));
+  checkpoint.wake_writer();  // a batch: now
+  EXPECT_EQ(written_within(kWriteBatchTiles), kWriteBatchTiles);
+  checkpoint.write_later({kJob, 0, 1, 0}, result_frame(0, 1));
+  std::this_thread::sleep_for(kMaxWriteDelay);
+  checkpoint.wake_writer();  // one tile, but it has waited its delay
+  EXPECT_EQ(written_within(1), 1u);
 }
 
 // One batch of more records than a writev takes pieces (two a record: IOV_MAX is 1024) goes to
