@@ -263,7 +263,7 @@ void Checkpoint::write_later(const AttemptId& id, std::string_view frame) {
 void Checkpoint::wake_writer() {
   {
     std::lock_guard lock(mutex_);
-    if (queue_.empty() || due_) return;
+    if (queue_.empty()) return;
     if (queue_.size() < kWriteBatchTiles &&
         std::chrono::steady_clock::now() - queued_since_ < kMaxWriteDelay)
       return;
@@ -275,7 +275,7 @@ void Checkpoint::wake_writer() {
 void Checkpoint::flush() {
   {
     std::lock_guard lock(mutex_);
-    due_ = true;  // what is queued goes now
+    if (!queue_.empty()) due_ = true;  // what is queued goes now
   }
   changed_.notify_all();
   std::unique_lock lock(mutex_);

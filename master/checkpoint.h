@@ -16,7 +16,6 @@
 #include <sys/uio.h>
 
 #include <array>
-
 #include <chrono>
 #include <condition_variable>
 #include <cstddef>
@@ -150,7 +149,9 @@ class Checkpoint {
   std::deque<std::pair<AttemptId, std::string>> queue_;
   std::chrono::steady_clock::time_point queued_since_;  ///< when queue_ last became non-empty
   bool writing_ = false;
-  bool due_ = false;  ///< the writer is to write what is queued (wake_writer, flush)
+  /// The writer is to write what is queued (wake_writer, flush); set only with queue_ non-empty,
+  /// cleared when the writer takes it, so that it never stands for an empty queue.
+  bool due_ = false;
   bool stopping_ = false;
   std::string error_;
   std::vector<AttemptId> written_;

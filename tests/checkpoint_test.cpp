@@ -132,9 +132,13 @@ TEST(TileLog, WritePiecesGoesOnWhereAPartialWriteStopped) {
 
 // The poll loop calls wake_writer() every turn; the writer wakes only for kWriteBatchTiles queued
 // tiles, or once the oldest has waited kMaxWriteDelay: a wake-up for several turns, not one each.
+// A flush of nothing first: a version that marked a write due for an empty queue then ignored the
+// batch's wake_writer() (it thought the writer already told) and wrote nothing until the next
+// flush.
 TEST(TileLog, TheWriterWakesForABatchOrOnceItsOldestTileHasWaited) {
   TempDir dir;
   Checkpoint checkpoint(dir.path(), false);
+  checkpoint.flush();  // with nothing queued: it must leave no write due for later tiles
   const auto written_within = [&](std::size_t n) {
     std::size_t seen = 0;
     for (int i = 0; i < 5000 && seen < n; ++i) {
