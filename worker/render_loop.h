@@ -34,7 +34,8 @@ inline constexpr std::size_t kMaxKeptJobTexts = 32;
 /// What the worker's socket and render threads each touch of their heaps before READY
 /// (prefault_heap): about what figure 8's frames fault in otherwise (370 pages in each thread, at
 /// tile 32: two leases of 16 tiles with their encodings), with room. A page fault costs this VM
-/// several microseconds: 8 MB cost each worker some 15 ms at its start for the same gain.
+/// several microseconds: 8 MB (with an octave variant then in the warm-up) cost figure 8's whole
+/// run 44 ms more of start-up for the same dispatch (docs/farm.md "Speed").
 inline constexpr std::size_t kPrefaultHeapBytes = std::size_t(2) << 20;
 /// A finished tile waits at most this long for the tiles after it, so that a lease's results go
 /// back in few messages (one wake-up of the socket thread and one send for several): the render
