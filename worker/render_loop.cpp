@@ -95,12 +95,11 @@ struct RenderLoop::Loaded {
 
 // The CPU time of the threads that work in the render arena (report.json's cpu_seconds): a
 // thread's own CPU clock is read when it enters the arena and when it leaves it, and the render
-// thread reads the clocks of those still inside when a tile ends (pthread_getcpuclockid). The
-// render thread itself enters the arena once, for its whole loop, so a tile costs one clock read
-// for each thread inside (a system call each on the project's machine: CPU clocks have no vDSO),
-// against two for each of its TBB tasks were the tasks timed. The work that is not a tile's (the
-// warm-up, parsing a job, building its scene, encoding a lease's results) is dropped by a spent()
-// after it; the few microseconds between two tiles (taking the next request) count in the next.
+// thread reads the clocks of those still inside as a tile starts and as it ends
+// (pthread_getcpuclockid). The render thread itself enters the arena once, for its whole loop, so
+// a tile costs two clock reads for each thread inside (a system call each on the project's
+// machine: CPU clocks have no vDSO), not four (the observer's on entering and leaving the arena
+// for each tile), against two for each of its TBB tasks were the tasks timed.
 class RenderLoop::ThreadClocks : public tbb::task_scheduler_observer {
  public:
   explicit ThreadClocks(tbb::task_arena& arena) : tbb::task_scheduler_observer(arena) {
@@ -257,7 +256,6 @@ void RenderLoop::run() {
 void RenderLoop::serve() {
   // Before any request: the process's one-time costs (kWarmUpJob), none of them a tile's.
   std::string warm_up_error = warm_up();
-  clocks_->spent();
   {
     std::lock_guard lock(mutex_);
     warm_ = true;
@@ -319,7 +317,6 @@ void RenderLoop::release_held() {
     outcomes.push_back(std::move(h.outcome));
   }
   held_.clear();
-  clocks_->spent();  // the encoding is not the next tile's
   {
     std::lock_guard lock(mutex_);
     for (RenderOutcome& o : outcomes) finished_.push_back(std::move(o));
@@ -343,7 +340,6 @@ const RenderLoop::Loaded* RenderLoop::prepared(std::uint64_t hash, std::string& 
     loaded->hash = hash;
     loaded->job = parse_job(text->source, "job from the master");
     loaded->renderer = std::make_unique<Renderer>(loaded->job);
-    clocks_->spent();  // building a scene is not a tile's work
     loaded_.push_front(std::move(loaded));
     if (loaded_.size() > kMaxPreparedJobs) loaded_.pop_back();
     return loaded_.front().get();
@@ -368,7 +364,6 @@ RenderLoop::Held RenderLoop::process(Item& item) {
     }
     // Prepared now, while the first tile is on its way.
     prepared(hash, outcome.error);
-    clocks_->spent();
     if (!outcome.error.empty()) outcome.error = "cannot use the master's job: " + outcome.error;
     return held;
   }
@@ -387,6 +382,11 @@ RenderLoop::Held RenderLoop::process(Item& item) {
     outcome.error = "a tile outside the job's variants or frame";
     return held;
   }
+  // Read just before and just after the render, so that a tile's CPU time is its render's alone,
+  // never more than its wall time times the arena's threads (report_test holds it to that): what
+  // the render thread did since the last tile (the warm-up, a job's scene, a lease's encoding,
+  // taking this request) is dropped here.
+  clocks_->spent();
   const Clock::time_point start = Clock::now();
   TileResult result;
   result.id = request.id;
@@ -396,7 +396,6 @@ RenderLoop::Held RenderLoop::process(Item& item) {
     std::string reason = std::string("the renderer failed: ") + e.what();
     if (reason.size() > kMaxLabelBytes || !is_utf8(reason)) reason = "the renderer failed";
     outcome.message = encode(TileFailed{request.id, reason});
-    clocks_->spent();  // a failed tile has no result to carry its CPU time
     return held;
   }
   const Clock::time_point end = Clock::now();
