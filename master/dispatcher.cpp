@@ -41,6 +41,7 @@ Dispatcher::Dispatcher(std::uint64_t job, const std::vector<double>& estimate_se
       rendered_seconds_(estimate_seconds_per_pixel.size(), 0.0),
       rendered_pixels_(estimate_seconds_per_pixel.size(), 0.0),
       tiles_per_variant_(tiles.size()) {
+  for (const Rect& r : tiles) tile_pixels_ = std::max(tile_pixels_, static_cast<double>(r.area()));
   if (family_.size() != estimate_.size()) {  // no families given: every variant its own
     family_.resize(estimate_.size());
     for (std::size_t v = 0; v < family_.size(); ++v) family_[v] = static_cast<std::uint32_t>(v);
@@ -125,10 +126,15 @@ double Dispatcher::relative_weight(const Task& t) {
 }
 
 double Dispatcher::mean_seconds_per_pixel(std::size_t worker, std::size_t variant) const {
+  // Only over at least a whole tile's pixels of relative cost 1: a frame's first tile back may be
+  // a background tile weighted by the relative costs of frames of another scene, and its few
+  // microseconds once sized a lease of a stability frame's twelve dearest tiles, 5 s of work
+  // (docs/farm.md "What is left").
+  const double enough = tile_pixels_;
   const WorkerRecord& w = workers_[worker];
-  if (w.rendered_pixels[variant] > 0.0 && w.rendered_seconds[variant] > 0.0)
+  if (w.rendered_pixels[variant] >= enough && w.rendered_seconds[variant] > 0.0)
     return w.rendered_seconds[variant] / w.rendered_pixels[variant];
-  if (rendered_pixels_[variant] > 0.0 && rendered_seconds_[variant] > 0.0)
+  if (rendered_pixels_[variant] >= enough && rendered_seconds_[variant] > 0.0)
     return rendered_seconds_[variant] / rendered_pixels_[variant];
   return 0.0;
 }

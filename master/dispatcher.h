@@ -231,8 +231,9 @@ class Dispatcher {
   double expected_seconds_per_pixel(std::size_t worker, std::size_t variant) const;
   /// The seconds a pixel of relative cost 1 of `variant`, by its accepted tiles on `worker`
   /// (their render seconds over their pixels weighted by their relative costs), else by every
-  /// worker's; 0 while none is measured. So a frame whose first tile back is its dearest does not
-  /// take every other tile for as dear.
+  /// worker's; 0 while those weigh less than one whole tile of relative cost 1. So a frame whose
+  /// first tile back is its dearest does not take every other tile for as dear, nor one whose
+  /// first is a background tile every other for as cheap.
   double mean_seconds_per_pixel(std::size_t worker, std::size_t variant) const;
   /// For a variant with no measured tile: the nearest earlier variant of its family with one (else
   /// the nearest later), its mean_seconds_per_pixel scaled by the ratio of the two variants' job
@@ -314,6 +315,7 @@ class Dispatcher {
   std::vector<bool> lease_at_bound_;  ///< per lease (id - 1): short at its tile bound
   std::vector<std::vector<std::size_t>> done_in_frame_;  ///< accepted attempts, per frame
   std::size_t tiles_per_variant_;
+  double tile_pixels_ = 0.0;  ///< the largest tile's pixels (mean_seconds_per_pixel's least sample)
   std::size_t done_ = 0;
   std::size_t restored_ = 0;
   std::vector<std::pair<std::string, int>> failures_;  ///< per peer; few peers fail

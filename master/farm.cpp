@@ -133,12 +133,20 @@ std::vector<double> estimate_seconds_per_pixel(const std::vector<const VariantPa
 }
 
 std::vector<std::uint32_t> lease_families(const std::vector<const VariantParams*>& variants) {
-  // The mode, and for adaptive its rule: the paper's nested Simpson and the resolving rule spend
-  // their budgets so differently that one's cost says nothing of the other's.
+  // The mode, for the modes whose estimate is an evaluation count (point, Gauss, clamping,
+  // supersampling), so that one frame's measured cost scaled by the two estimates says the
+  // other's. An adaptive or octave frame's estimate is its budget, and two of the same budget can
+  // differ 500 times (jobs/stability.toml: inside-adaptive 1.5 ms a tile, horizon-spread8-adaptive
+  // 0.3-0.8 s): each is a family of its own, and its first leases are a tile each until its own
+  // tiles are back.
   std::vector<std::uint32_t> f;
-  for (const VariantParams* v : variants)
-    f.push_back(static_cast<std::uint32_t>(v->mode) * 4 +
-                (v->mode == Mode::adaptive ? static_cast<std::uint32_t>(v->adaptive.rule) : 0));
+  constexpr std::uint32_t kModes = 16;
+  for (std::size_t i = 0; i < variants.size(); ++i) {
+    const Mode mode = variants[i]->mode;
+    f.push_back(mode == Mode::adaptive || mode == Mode::octave
+                    ? kModes + static_cast<std::uint32_t>(i)
+                    : static_cast<std::uint32_t>(mode));
+  }
   return f;
 }
 

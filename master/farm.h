@@ -66,12 +66,13 @@ double worst_filter_evaluations(const VariantParams& v);
 /// it has come back (docs/farm.md "Deadlines").
 std::vector<double> estimate_seconds_per_pixel(const std::vector<const VariantParams*>& variants);
 /// Per variant, its family for the first leases' sizes (Dispatcher::borrowed_seconds_per_pixel):
-/// its mode (and an adaptive variant's rule), so that a frame's first leases borrow the cost of a
-/// measured frame of the same mode, scaled by the ratio of their estimates. The estimates are
-/// evaluation counts for point, Gauss (n^3, n^2 on a flat pixel kernel, 7 for Radon) and
-/// supersampling, so the ratio holds there; for adaptive and octave they are budgets, an upper
-/// bound, so a borrowed cost may be off by their frames' true ratio until the frame's own first
-/// tile returns (docs/farm.md "Leases").
+/// its mode, so that a frame's first leases borrow the cost of a measured frame of the same mode,
+/// scaled by the ratio of their estimates. The estimates are evaluation counts for point, clamping,
+/// Gauss (n^3, n^2 on a flat pixel kernel, 7 for Radon) and supersampling, so the ratio holds
+/// there. For adaptive and octave they are budgets, an upper bound that two frames of one budget
+/// can fall short of 500 times apart (jobs/stability.toml), so each adaptive or octave variant is a
+/// family of its own: nothing is borrowed, and its first leases are a tile each until its own
+/// tiles are back (docs/farm.md "Leases").
 std::vector<std::uint32_t> lease_families(const std::vector<const VariantParams*>& variants);
 
 /// What a finished job hands to the images and the report.

@@ -332,6 +332,88 @@ rule = "radon"
   EXPECT_LT(e[0], e[1]);
 }
 
+// A frame's measured cost sizes its leases only once its tiles back weigh a whole tile of relative
+// cost 1. Here the first tile back is a narrow one (50 pixels, against the frame's whole tile of
+// 100) that cost next to nothing, and by it alone the next lease would take sixteen tiles (the
+// stability job's horizon frame: a background tile's microseconds once sized a lease of its
+// twelve dearest tiles, 5 s of work, whose last tiles then passed their deadline). Once the whole
+// tile is back too, leases are sized by both.
+TEST(Leases, AFramesCostSizesLeasesOnlyOnceAWholeTilesPixelsAreBack) {
+  std::vector<Rect> tiles = {{0, 0, 10, 10}};
+  for (int x = 10; x < 85; x += 5) tiles.push_back({x, 0, x + 5, 10});  // 15 narrow ones
+  Dispatcher d{kJob, {1e-6, 1e-6, 1e-6}, tiles};  // three frames: the job's end is far
+  const std::size_t w = d.ready(Peer{"id", "worker", ""}, Ready{"host:1", "host", 1}, 0.0);
+  const std::vector<std::size_t> whole = d.assign_lease(w, 0.0);   // the largest first
+  const std::vector<std::size_t> narrow = d.assign_lease(w, 0.0);  // then a narrow one
+  ASSERT_EQ(whole.size(), 1u);
+  ASSERT_EQ(narrow.size(), 1u);
+  ASSERT_EQ(d.attempts()[whole[0]].id.tile, 0u);
+  ASSERT_NE(d.attempts()[narrow[0]].id.tile, 0u);
+  finish_attempt(d, w, tiles, narrow[0], 1e-6);  // back first
+  const std::vector<std::size_t> next = d.assign_lease(w, 0.0);
+  EXPECT_EQ(next.size(), 1u) << "50 pixels at 1 us sized a lease of the frame's other tiles";
+  finish_attempt(d, w, tiles, whole[0], 1e-3);
+  // Now 150 pixels for 1.001 ms: a narrow tile 0.334 ms, and twelve make 4 ms.
+  EXPECT_EQ(d.assign_lease(w, 0.0).size(), 12u);
+}
+
+// An adaptive or octave frame's estimate is its budget, which says little of its cost: each such
+// variant is a family of its own, so that none borrows another's cost; point and Gauss frames
+// borrow within their mode (figure 8's nine point frames are one family).
+TEST(Leases, OnlyFramesWhoseEstimateIsACountShareAFamily) {
+  const Job job = parse_job(R"([job]
+name = "families"
+width = 16
+height = 16
+tile = 8
+[camera]
+eye = [0.0, 0.0, 5.0]
+look_at = [0.0, 0.0, 0.0]
+[texture.stone]
+kind = "marble"
+[[object]]
+shape = "sphere"
+radius = 1.0
+texture = "stone"
+[[variant]]
+name = "point-a"
+mode = "point"
+[[variant]]
+name = "adaptive-a"
+mode = "adaptive"
+[[variant]]
+name = "point-b"
+mode = "point"
+[[variant]]
+name = "adaptive-b"
+mode = "adaptive"
+[[variant]]
+name = "gauss-a"
+mode = "gauss"
+[[variant]]
+name = "octave-a"
+mode = "octave"
+[[variant]]
+name = "octave-b"
+mode = "octave"
+[[variant]]
+name = "gauss-b"
+mode = "gauss"
+order = 5
+)",
+                            "families.toml");
+  const std::vector<std::uint32_t> f = lease_families(variants_to_render(job));
+  ASSERT_EQ(f.size(), 8u);
+  EXPECT_EQ(f[0], f[2]) << "two point frames";
+  EXPECT_EQ(f[4], f[7]) << "two Gauss frames";
+  EXPECT_NE(f[0], f[4]);
+  for (const std::size_t budgeted : {1u, 3u, 5u, 6u})
+    for (std::size_t other = 0; other < f.size(); ++other) {
+      if (other == budgeted) continue;
+      EXPECT_NE(f[budgeted], f[other]) << budgeted << " and " << other;
+    }
+}
+
 // A tile that every live worker has failed fails the job once it has waited kUnplaceableSeconds
 // for another; a worker that takes it in the meantime starts that wait afresh. Before: the wait's
 // start stayed on the tile when a worker took it between two checks, so when that worker was lost
