@@ -7,12 +7,8 @@ namespace solidfarm {
 
 namespace {
 
-// The frames whose measured tiles order a frame's pending ones and let it borrow a cost: the
-// (at most) kFramesBefore frames before it, from this one on.
+// How many frames before a frame order its pending tiles (Dispatcher::frames_before).
 constexpr std::size_t kFramesBefore = 3;
-std::size_t first_frame_before(std::size_t frame) {
-  return frame >= kFramesBefore ? frame - kFramesBefore : 0;
-}
 
 }  // namespace
 
@@ -33,11 +29,13 @@ const char* state_name(AttemptState state) {
 }
 
 Dispatcher::Dispatcher(std::uint64_t job, const std::vector<double>& estimate_seconds_per_pixel,
-                       const std::vector<Rect>& tiles, std::vector<std::uint32_t> families)
+                       const std::vector<Rect>& tiles, std::vector<std::uint32_t> families,
+                       std::vector<std::uint32_t> views)
     : job_(job),
       estimate_(estimate_seconds_per_pixel),
       slowest_(estimate_seconds_per_pixel.size(), 0.0),
       family_(std::move(families)),
+      view_(std::move(views)),
       rendered_seconds_(estimate_seconds_per_pixel.size(), 0.0),
       rendered_pixels_(estimate_seconds_per_pixel.size(), 0.0),
       tiles_per_variant_(tiles.size()) {
@@ -46,6 +44,7 @@ Dispatcher::Dispatcher(std::uint64_t job, const std::vector<double>& estimate_se
     family_.resize(estimate_.size());
     for (std::size_t v = 0; v < family_.size(); ++v) family_[v] = static_cast<std::uint32_t>(v);
   }
+  if (view_.size() != estimate_.size()) view_.assign(estimate_.size(), 0);  // one view for all
   tasks_.reserve(estimate_.size() * tiles.size());
   pending_.resize(estimate_.size());
   opened_.assign(estimate_.size(), false);
@@ -139,10 +138,17 @@ double Dispatcher::mean_seconds_per_pixel(std::size_t worker, std::size_t varian
   return 0.0;
 }
 
+std::vector<std::size_t> Dispatcher::frames_before(std::size_t frame) const {
+  std::vector<std::size_t> before;
+  for (std::size_t g = frame; g-- > 0 && before.size() < kFramesBefore;)
+    if (view_[g] == view_[frame]) before.push_back(g);
+  return before;
+}
+
 bool Dispatcher::informed(std::size_t frame) const {
   // Measured in this run, every tile: a frame restored from a checkpoint, wholly or in part, has
   // no costs to order by (order_by_estimate reads done_in_frame_ only).
-  for (std::size_t g = first_frame_before(frame); g < frame; ++g)
+  for (const std::size_t g : frames_before(frame))
     if (done_in_frame_[g].size() == tiles_per_variant_) return true;
   return false;
 }
@@ -189,7 +195,7 @@ void Dispatcher::order_by_estimate(std::size_t frame) {
   const auto per_pixel = [&](std::size_t a) {
     return attempts_[a].render_seconds / static_cast<double>(tasks_[attempts_[a].task].rect.area());
   };
-  for (std::size_t g = first_frame_before(frame); g < frame; ++g) {
+  for (const std::size_t g : frames_before(frame)) {
     const std::vector<std::size_t>& done = done_in_frame_[g];
     if (done.empty()) continue;
     double mean = 0.0;
@@ -224,8 +230,7 @@ std::optional<std::size_t> Dispatcher::next_task(const WorkerRecord& w,
   }
   for (; !chosen && current_ < pending_.size(); ++current_) {
     std::size_t measured = 0;
-    for (std::size_t g = first_frame_before(current_); g < current_; ++g)
-      measured += done_in_frame_[g].size();
+    for (const std::size_t g : frames_before(current_)) measured += done_in_frame_[g].size();
     if (!opened_[current_] || measured != ordered_with_[current_]) {
       order_by_estimate(current_);
       opened_[current_] = true;

@@ -157,9 +157,11 @@ class Dispatcher {
   /// holds, per variant, the job's own estimate of a pixel's render time (before any is measured).
   /// `families` (empty, or one per variant) says which variants are alike enough (the same mode)
   /// that one's measured cost, scaled by the ratio of their estimates, sizes the other's first
-  /// leases (borrowed_seconds_per_pixel).
+  /// leases (borrowed_seconds_per_pixel); `views` (empty, or one per variant) which render through
+  /// the same camera, so that one's tile costs order and weigh the other's (frames_before).
   Dispatcher(std::uint64_t job, const std::vector<double>& estimate_seconds_per_pixel,
-             const std::vector<Rect>& tiles, std::vector<std::uint32_t> families = {});
+             const std::vector<Rect>& tiles, std::vector<std::uint32_t> families = {},
+             std::vector<std::uint32_t> views = {});
 
   /// A READY on a connection: a new worker, or the same connection again (its record is
   /// refreshed, or revived after a goodbye). Nothing the READY says identifies it: `peer` is what
@@ -241,6 +243,12 @@ class Dispatcher {
   /// family: without it, each frame's first leases were one tile each, and a worker went dry
   /// waiting for their round trips (docs/farm.md "Leases").
   double borrowed_seconds_per_pixel(std::size_t worker, std::size_t variant) const;
+  /// The (at most 3) nearest frames before `frame` with its view: their measured tiles order its
+  /// pending ones and weigh their costs (order_by_estimate). A frame of another camera shows
+  /// other things in each tile: the stability job's horizon frame, ordered and weighted by the
+  /// three frames before it (two inside the block), took a background tile for an average one and
+  /// leased eight dear tiles by its 0.1 ms (docs/farm.md "What is left").
+  std::vector<std::size_t> frames_before(std::size_t frame) const;
   /// Whether one of the (at most 3) frames before `frame` has every tile measured in this run (a
   /// restored tile has no cost), so that the order of its
   /// pending tiles (order_by_estimate) stands on a whole frame's costs. Only then may its first
@@ -290,6 +298,9 @@ class Dispatcher {
   std::vector<double> estimate_;  ///< per variant, the job's estimate of a pixel's seconds
   std::vector<double> slowest_;   ///< per variant, the slowest pixel any worker returned
   std::vector<std::uint32_t> family_;  ///< per variant, its family (borrowed_seconds_per_pixel)
+  /// Per variant, its view (the camera it renders with): only frames of the same view order a
+  /// frame's tiles and weigh their costs (frames_before). No views given: one for all.
+  std::vector<std::uint32_t> view_;
   /// Per variant, the render seconds and pixels of every accepted tile (the farm's mean).
   std::vector<double> rendered_seconds_, rendered_pixels_;
   std::vector<Task> tasks_;

@@ -150,6 +150,25 @@ std::vector<std::uint32_t> lease_families(const std::vector<const VariantParams*
   return f;
 }
 
+std::vector<std::uint32_t> lease_views(const Job& job,
+                                       const std::vector<const VariantParams*>& variants) {
+  // Variants that render through the same camera (their own, or the job's) share a view.
+  const auto same = [](const CameraParams& a, const CameraParams& b) {
+    return a.eye == b.eye && a.look_at == b.look_at && a.up == b.up && a.view_x == b.view_x &&
+           a.view_y == b.view_y && a.distance == b.distance;
+  };
+  std::vector<CameraParams> seen;
+  std::vector<std::uint32_t> views;
+  for (const VariantParams* v : variants) {
+    const CameraParams& camera = v->camera ? *v->camera : job.camera;
+    std::size_t i = 0;
+    while (i < seen.size() && !same(seen[i], camera)) ++i;
+    if (i == seen.size()) seen.push_back(camera);
+    views.push_back(static_cast<std::uint32_t>(i));
+  }
+  return views;
+}
+
 std::size_t frame_memory_bytes(const Job& job) {
   const auto pixels =
       static_cast<std::size_t>(job.width) * static_cast<std::size_t>(job.height);
@@ -164,7 +183,8 @@ JobRun::JobRun(std::int64_t id_, Job job_, std::string out_, bool resume)
       hash(job_hash(job.source)),
       job_frame(encode(JobText{hash, job.source})),
       dispatcher(hash, estimate_seconds_per_pixel(variants),
-                 split_into_tiles(job.width, job.height, job.tile), lease_families(variants)),
+                 split_into_tiles(job.width, job.height, job.tile), lease_families(variants),
+                 lease_views(job, variants)),
       out(std::move(out_)),
       start(Clock::now()) {
   run.frames.assign(variants.size(), TileBuffer(Rect{0, 0, job.width, job.height}));

@@ -74,6 +74,11 @@ std::vector<double> estimate_seconds_per_pixel(const std::vector<const VariantPa
 /// family of its own: nothing is borrowed, and its first leases are a tile each until its own
 /// tiles are back (docs/farm.md "Leases").
 std::vector<std::uint32_t> lease_families(const std::vector<const VariantParams*>& variants);
+/// Per variant, its view: variants that render through the same camera (their own
+/// `[variant.camera]` or the job's) share one, and only frames of one view order each other's tiles
+/// (Dispatcher::frames_before).
+std::vector<std::uint32_t> lease_views(const Job& job,
+                                       const std::vector<const VariantParams*>& variants);
 
 /// What a finished job hands to the images and the report.
 struct FarmRun {

@@ -357,6 +357,34 @@ TEST(Leases, AFramesCostSizesLeasesOnlyOnceAWholeTilesPixelsAreBack) {
   EXPECT_EQ(d.assign_lease(w, 0.0).size(), 12u);
 }
 
+// Only frames of the same view (camera) order a frame's tiles: a frame of another view starts in
+// raster order, and the next frame of the first view is ordered by that view's frames alone. Here
+// frame 0 (view 0) has its dear tile at 5, frame 1 (view 1) at 9, much dearer; frame 2 (view 0)
+// sends tile 5 first, where frames 0 and 1 together would send tile 9.
+TEST(Leases, OnlyFramesOfTheSameViewOrderAFramesTiles) {
+  const std::vector<Rect> tiles = split_into_tiles(40, 40, 10);
+  Dispatcher d{kJob, {1e-6, 1e-6, 1e-6}, tiles, {}, {0, 1, 0}};
+  const std::size_t w = d.ready(Peer{"id", "worker", ""}, Ready{"host:1", "host", 1}, 0.0);
+  std::vector<std::uint32_t> first_tile(3, 99);
+  const auto cost = [](std::uint32_t frame, std::uint32_t tile) {
+    if (frame == 0 && tile == 5) return 1e-3;
+    if (frame == 1 && tile == 9) return 1e-1;
+    return 1e-5;
+  };
+  while (!d.finished()) {
+    const std::vector<std::size_t> lease = d.assign_lease(w, 0.0);
+    ASSERT_FALSE(lease.empty());
+    for (const std::size_t a : lease) {
+      const AttemptId id = d.attempts()[a].id;
+      if (first_tile[id.variant] == 99) first_tile[id.variant] = id.tile;
+      finish_attempt(d, w, tiles, a, cost(id.variant, id.tile));
+    }
+  }
+  EXPECT_EQ(first_tile[0], 0u) << "nothing measured: raster order";
+  EXPECT_EQ(first_tile[1], 0u) << "ordered by a frame of another view";
+  EXPECT_EQ(first_tile[2], 5u) << "not ordered by its own view's frame alone";
+}
+
 // An adaptive or octave frame's estimate is its budget, which says little of its cost: each such
 // variant is a family of its own, so that none borrows another's cost; point and Gauss frames
 // borrow within their mode (figure 8's nine point frames are one family).
