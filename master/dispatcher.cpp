@@ -129,11 +129,10 @@ double Dispatcher::mean_seconds_per_pixel(std::size_t worker, std::size_t varian
   // a background tile weighted by the relative costs of frames of another scene, and its few
   // microseconds once sized a lease of a stability frame's twelve dearest tiles, 5 s of work
   // (docs/farm.md "What is left").
-  const double enough = tile_pixels_;
   const WorkerRecord& w = workers_[worker];
-  if (w.rendered_pixels[variant] >= enough && w.rendered_seconds[variant] > 0.0)
+  if (w.rendered_pixels[variant] >= tile_pixels_ && w.rendered_seconds[variant] > 0.0)
     return w.rendered_seconds[variant] / w.rendered_pixels[variant];
-  if (rendered_pixels_[variant] >= enough && rendered_seconds_[variant] > 0.0)
+  if (rendered_pixels_[variant] >= tile_pixels_ && rendered_seconds_[variant] > 0.0)
     return rendered_seconds_[variant] / rendered_pixels_[variant];
   return 0.0;
 }

@@ -153,16 +153,12 @@ std::vector<std::uint32_t> lease_families(const std::vector<const VariantParams*
 std::vector<std::uint32_t> lease_views(const Job& job,
                                        const std::vector<const VariantParams*>& variants) {
   // Variants that render through the same camera (their own, or the job's) share a view.
-  const auto same = [](const CameraParams& a, const CameraParams& b) {
-    return a.eye == b.eye && a.look_at == b.look_at && a.up == b.up && a.view_x == b.view_x &&
-           a.view_y == b.view_y && a.distance == b.distance;
-  };
   std::vector<CameraParams> seen;
   std::vector<std::uint32_t> views;
   for (const VariantParams* v : variants) {
-    const CameraParams& camera = v->camera ? *v->camera : job.camera;
-    std::size_t i = 0;
-    while (i < seen.size() && !same(seen[i], camera)) ++i;
+    const CameraParams camera = v->camera.value_or(job.camera);
+    const std::size_t i =
+        static_cast<std::size_t>(std::find(seen.begin(), seen.end(), camera) - seen.begin());
     if (i == seen.size()) seen.push_back(camera);
     views.push_back(static_cast<std::uint32_t>(i));
   }

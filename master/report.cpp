@@ -284,11 +284,6 @@ double dispatch_wall_seconds(const FarmRun& run) {
   return last - first;
 }
 
-bool same_camera(const CameraParams& a, const CameraParams& b) {
-  return a.eye == b.eye && a.look_at == b.look_at && a.up == b.up && a.view_x == b.view_x &&
-         a.view_y == b.view_y && a.distance == b.distance;
-}
-
 // Which frame a variant is measured against: the job's [reference] when it sees the same view;
 // otherwise (a variant with its own camera) the supersampled variant of that view with the most
 // samples, when there is one finer than the variant itself.
@@ -299,14 +294,14 @@ std::optional<std::size_t> comparison_frame(const Job& job,
   const CameraParams view = v.camera.value_or(job.camera);
   const bool is_reference = job.reference && index == job.variants.size();
   if (is_reference) return std::nullopt;
-  if (job.reference && same_camera(job.reference->camera.value_or(job.camera), view))
+  if (job.reference && job.reference->camera.value_or(job.camera) == view)
     return job.variants.size();
   std::optional<std::size_t> best;
   int best_samples = v.mode == Mode::supersample ? v.samples : 0;
   for (std::size_t i = 0; i < job.variants.size(); ++i) {
     const VariantParams& c = job.variants[i];
     if (i == index || c.mode != Mode::supersample || c.samples <= best_samples) continue;
-    if (!same_camera(c.camera.value_or(job.camera), view)) continue;
+    if (c.camera.value_or(job.camera) != view) continue;
     best = i;
     best_samples = c.samples;
   }

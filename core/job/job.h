@@ -25,6 +25,8 @@ struct CameraParams {
   double view_x = 0.8;    ///< width of the window on the image plane
   double view_y = 0.6;    ///< its height
   double distance = 1.0;  ///< d, eye to image plane
+  /// The same view: every field equal (the report's comparisons, the dispatcher's views).
+  friend bool operator==(const CameraParams&, const CameraParams&) = default;
 };
 
 struct LightParams {
