@@ -136,9 +136,21 @@ void BM_FarmAgainstSingleProcess(benchmark::State& state) {
     text.replace(at, end - at, "\ntile = " + std::to_string(state.range(0)));
   }
   std::ofstream(job_path) << text;
-  // Argument 1: 0 is the embedded default, which serves CURVE with per-run keys; 1 binds the same
-  // loopback port without keys, so the pair measures what the encryption costs.
-  const std::string plain = state.range(1) != 0 ? " --bind tcp://127.0.0.1:*" : "";
+  // Argument 1, the transport: 0 the embedded default (a unix socket, its own processes admitted
+  // by their credentials, no encryption); 1 a loopback tcp port without keys; 2 the same port
+  // under CURVE (keys made here, the local workers given per-run ones), what the embedded default
+  // served before: 2 against 1 is what the encryption costs.
+  std::string plain;
+  if (state.range(1) >= 1) plain = " --bind tcp://127.0.0.1:*";
+  if (state.range(1) == 2) {
+    const std::string keygen = std::string(SOLIDFARM_BIN_DIR) + "/solidfarm-master keygen " +
+                               (dir / "keys").string() + " > /dev/null 2>&1";
+    if (std::system(keygen.c_str()) != 0) {
+      state.SkipWithError("keygen failed");
+      return;
+    }
+    plain += " --curve " + (dir / "keys").string();
+  }
   const std::string command = std::string(SOLIDFARM_BIN_DIR) + "/solidfarm-master run " +
                               job_path.string() + " --out " + (dir / "out").string() + plain +
                               " --local-workers 2 --worker-threads 1 --wait-for-workers 2" +
@@ -200,14 +212,18 @@ void BM_FarmAgainstSingleProcess(benchmark::State& state) {
   fs::remove_all(dir);
 }
 BENCHMARK(BM_FarmAgainstSingleProcess)
-    // {tile (0: the job's 32), 1 = no CURVE, most tiles a lease, 0 Gauss / 1 point / 2 whole job}
+    // {tile (0: the job's 32), transport (0 embedded, 1 tcp, 2 tcp + CURVE), most tiles a lease,
+    //  0 Gauss / 1 point / 2 whole job}
     ->Args({0, 0, 16, 0})
     ->Args({0, 0, 1, 0})
     ->Args({0, 1, 16, 0})
+    ->Args({0, 2, 16, 0})
     ->Args({64, 0, 16, 0})
     ->Args({64, 0, 1, 0})
     ->Args({0, 0, 16, 1})
     ->Args({0, 0, 1, 1})
+    ->Args({0, 1, 16, 1})
+    ->Args({0, 2, 16, 1})
     ->Args({0, 0, 16, 2})
     ->Args({0, 0, 1, 2})
     ->UseManualTime()

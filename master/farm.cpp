@@ -1,5 +1,7 @@
 #include "master/farm.h"
 
+#include <unistd.h>
+
 #include <algorithm>
 #include <cerrno>
 #include <chrono>
@@ -224,22 +226,15 @@ Farm::Farm(const FarmOptions& options)
     throw std::runtime_error("'" + options.endpoint +
                              "' is not an endpoint: give tcp://HOST:PORT (tcp://*:5555, "
                              "tcp://10.0.0.1:5555, tcp://127.0.0.1:*) or ipc://PATH");
-  if (!options.curve.empty() || options.run_keys) {
+  if (!options.curve.empty()) {
     if (!curve_available())
       throw std::runtime_error("--curve: this libzmq was built without CURVE (zmq_has(\"curve\"))");
-    KeyPair own;
-    std::size_t clients = 0;
-    if (!options.curve.empty()) {
-      const std::filesystem::path keys(options.curve);
-      zap_ = std::make_unique<ZapHandler>(context_, keys / "allowed");
-      // Clients' keys are listed apart: a worker's key cannot submit, a client's cannot take
-      // tiles (docs/security.md "The service's clients").
-      clients = zap_->allow_folder(keys / "clients", std::string(kClientPrefix));
-      own = read_key_pair(keys, "master");
-    } else {
-      zap_ = std::make_unique<ZapHandler>(context_);
-      own = *options.run_keys;
-    }
+    const std::filesystem::path keys(options.curve);
+    zap_ = std::make_unique<ZapHandler>(context_, keys / "allowed");
+    // Clients' keys are listed apart: a worker's key cannot submit, a client's cannot take
+    // tiles (docs/security.md "The service's clients").
+    const std::size_t clients = zap_->allow_folder(keys / "clients", std::string(kClientPrefix));
+    const KeyPair own = read_key_pair(keys, "master");
     const std::size_t listed = zap_->allowed_keys() - clients;
     // The workers this master starts itself hold a key of this run's, made for them alone.
     for (std::size_t i = 0; i < options.local_keys.size(); ++i)
@@ -249,6 +244,15 @@ Farm::Farm(const FarmOptions& options)
     spdlog::info("CURVE on {}: {} worker keys and {} client keys allowed{}", options.endpoint,
                  listed, clients,
                  options.local_keys.empty() ? "" : ", and this run's own local workers");
+  } else if (options.started_processes_only) {
+    // No encryption: the kernel says which process is at the other end of a unix socket, and no
+    // other process can write into that connection (docs/security.md "The embedded default").
+    if (!options.endpoint.starts_with("ipc://"))
+      throw std::logic_error("only an ipc endpoint can admit processes: " + options.endpoint);
+    zap_ = std::make_unique<ZapHandler>(context_);
+    router_.set(zmq::sockopt::zap_domain, "solidfarm");
+    admits_processes_ = true;
+    spdlog::info("{}: only the processes this master starts may join", options.endpoint);
   } else if (!is_loopback(options.endpoint)) {
     if (!options.insecure)
       throw std::runtime_error(options.endpoint +
@@ -281,6 +285,15 @@ Farm::Farm(const FarmOptions& options)
 Farm::~Farm() = default;
 
 std::size_t Farm::refused_peers() const { return zap_ ? zap_->refused() : 0; }
+
+void Farm::allow_process(pid_t pid, const std::string& name) {
+  if (!admits_processes_) throw std::logic_error("this farm admits keys, not processes");
+  zap_->allow_process(pid, geteuid(), name);
+}
+
+void Farm::revoke_process(pid_t pid) {
+  if (admits_processes_) zap_->revoke_process(pid);
+}
 
 double Farm::now() const { return std::chrono::duration<double>(Clock::now() - start_).count(); }
 
@@ -450,8 +463,9 @@ Peer Farm::peer_of(const std::string& identity, const zmq::message_t& payload) {
   peer.identity = identity;
   peer.address = property(payload, "Peer-Address");
   if (zap_) {
-    // Set by the ZAP handler from the key the connection proved it holds.
-    peer.name = "key " + property(payload, "User-Id");
+    // Set by the ZAP handler from the key the connection proved it holds, or from the process
+    // the kernel says is at its other end.
+    peer.name = (admits_processes_ ? "process " : "key ") + property(payload, "User-Id");
     return peer;
   }
   // Without CURVE, the master can check nothing but the connection itself; a connection is
@@ -480,10 +494,14 @@ void Farm::handle(const Peer& sender, std::string_view bytes) {
     // loopback (or --insecure) and anyone who reaches it may.
     if (zap_ && !is_client(peer)) {
       spdlog::warn("refused a '{}' from {}: not a client's key", message_name(*message), peer.name);
-      send_to(identity, encode(Reply{false, peer.name.substr(4) +
-                                                " is a worker's key: a worker's key may not "
-                                                "submit or query; use a key from the "
-                                                "master's clients/ folder"}));
+      send_to(identity,
+              encode(Reply{false, admits_processes_
+                                      ? peer.name + " is a worker: this master takes requests "
+                                                    "from no one"
+                                      : peer.name.substr(4) +
+                                            " is a worker's key: a worker's key may not "
+                                            "submit or query; use a key from the "
+                                            "master's clients/ folder"}));
       return;
     }
     if (!control_) {

@@ -33,14 +33,15 @@ class ZapHandler;
 struct FarmOptions {
   std::string endpoint = "tcp://127.0.0.1:*";
   /// CURVE keys: DIR/master.{public,secret}, the workers' allow-list DIR/allowed/*.public and the
-  /// clients' DIR/clients/*.public. Empty: none, allowed only on loopback or with `insecure`, or
-  /// `run_keys`.
+  /// clients' DIR/clients/*.public. Empty: none, allowed only on loopback or with `insecure`.
   std::string curve;
-  /// Without `curve`: serve CURVE with this per-run key pair (the embedded default).
-  std::optional<KeyPair> run_keys;
   /// Public keys admitted besides the allow-list, named local-1, local-2, ...: the per-run keys
   /// of the workers this master starts itself.
   std::vector<std::string> local_keys;
+  /// Without `curve`, on an ipc endpoint: admit only the processes allowed with
+  /// Farm::allow_process, by the kernel's credentials for each connection (the embedded default,
+  /// docs/security.md).
+  bool started_processes_only = false;
   /// Serve a non-loopback endpoint without keys (warned about).
   bool insecure = false;
   /// The largest tile, in pixels, of any job this farm will serve: it bounds what a worker may
@@ -157,6 +158,10 @@ class Farm {
   const std::string& server_key() const { return server_key_; }
   /// Peers the ZAP handler refused (0 without CURVE).
   std::size_t refused_peers() const;
+  /// With `started_processes_only`: admits connections from process `pid` (a child of this
+  /// master's, this user's) as `name`; revoke it before the child is reaped.
+  void allow_process(pid_t pid, const std::string& name);
+  void revoke_process(pid_t pid);
 
   /// Puts a job on the farm, after those already on it; every live worker joins it.
   JobRun& add(std::unique_ptr<JobRun> job);
@@ -231,6 +236,7 @@ class Farm {
   std::uint64_t messages_ = 0;   ///< ZeroMQ messages received, a serial for FarmRun's counts
   zmq::context_t context_{1};
   std::unique_ptr<ZapHandler> zap_;  ///< before the router: it must answer the router's first peer
+  bool admits_processes_ = false;    ///< zap_ admits started processes, not keys
   zmq::socket_t router_;
   std::string endpoint_;
   std::string server_key_;

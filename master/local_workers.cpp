@@ -2,18 +2,21 @@
 
 #include <signal.h>
 #include <sys/prctl.h>
+#include <sys/un.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
 #include <algorithm>
 #include <cerrno>
-#include <iterator>
-#include <string_view>
 #include <chrono>
+#include <cstdlib>
 #include <cstring>
 #include <filesystem>
+#include <iterator>
 #include <stdexcept>
+#include <string_view>
 #include <thread>
+#include <utility>
 
 #include <spdlog/spdlog.h>
 
@@ -41,7 +44,8 @@ std::string worker_executable() {
 }
 
 LocalWorkers::LocalWorkers(int count, int threads, const std::string& endpoint,
-                           const std::optional<LocalKeys>& keys) {
+                           const std::optional<LocalKeys>& keys, ProcessGate gate)
+    : gate_(std::move(gate)) {
   const std::string program = worker_executable();
   if (access(program.c_str(), X_OK) != 0)
     throw std::runtime_error("no worker executable at " + program);
@@ -88,18 +92,63 @@ LocalWorkers::LocalWorkers(int count, int threads, const std::string& endpoint,
       _exit(127);
     }
     running_.push_back(pid);
+    // Before the next fork, and before the master's loop answers this worker's handshake.
+    if (gate_.admit) gate_.admit(pid, local_key_name(static_cast<std::size_t>(i)));
   }
   spdlog::info("started {} local workers of {} threads each", count, threads);
+}
+
+PrivateSocket::PrivateSocket() {
+  constexpr std::size_t kMaxSocketPath = sizeof(sockaddr_un::sun_path) - 1;
+  const std::string leaf = "/master";
+  std::vector<std::string> parents;
+  if (const char* tmp = std::getenv("TMPDIR"); tmp && *tmp) parents.emplace_back(tmp);
+  parents.emplace_back("/tmp");
+  std::string why;
+  for (std::string parent : parents) {
+    while (parent.size() > 1 && parent.back() == '/') parent.pop_back();
+    std::string dir = parent + "/solidfarm-XXXXXX";
+    if (dir.size() + leaf.size() > kMaxSocketPath) {
+      why = parent + " is too long a path for a unix socket";
+      continue;
+    }
+    // mkdtemp makes the directory with mode 0700, under a name no one else has.
+    if (mkdtemp(dir.data()) == nullptr) {
+      why = "cannot make a directory in " + parent + ": " + std::strerror(errno);
+      continue;
+    }
+    dir_ = dir;
+    socket_ = dir + leaf;
+    return;
+  }
+  throw std::runtime_error("no private directory for the local workers' socket: " + why);
+}
+
+PrivateSocket::~PrivateSocket() {
+  unlink(socket_.c_str());
+  rmdir(dir_.c_str());
 }
 
 LocalWorkers::~LocalWorkers() {
   reap(2.0);
 }
 
+bool LocalWorkers::collect(pid_t pid, bool nohang, int& status) {
+  // An exited child keeps its pid until it is reaped: it is looked at without reaping (WNOWAIT),
+  // revoked, and only then reaped, so that no other process can be admitted under its pid.
+  siginfo_t info{};
+  if (waitid(P_PID, static_cast<id_t>(pid), &info, WEXITED | WNOWAIT | (nohang ? WNOHANG : 0)) !=
+          0 ||
+      info.si_pid != pid)
+    return false;
+  if (gate_.revoke) gate_.revoke(pid);
+  return waitpid(pid, &status, 0) == pid;
+}
+
 std::size_t LocalWorkers::running() {
   std::erase_if(running_, [&](pid_t pid) {
     int status = 0;
-    if (waitpid(pid, &status, WNOHANG) != pid) return false;
+    if (!collect(pid, true, status)) return false;
     last_exit_ = describe(status);
     if (!WIFEXITED(status) || WEXITSTATUS(status) != 0)
       spdlog::warn("local worker {} ended with {}", pid, last_exit_);
@@ -119,7 +168,10 @@ void LocalWorkers::reap(double seconds) {
   for (pid_t pid : running_) kill(pid, SIGTERM);
   wait_for_exit(1.0);
   for (pid_t pid : running_) kill(pid, SIGKILL);
-  for (pid_t pid : running_) waitpid(pid, nullptr, 0);
+  for (pid_t pid : running_) {
+    int status = 0;
+    collect(pid, false, status);
+  }
   running_.clear();
 }
 

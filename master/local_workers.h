@@ -3,6 +3,7 @@
 #pragma once
 
 #include <sys/types.h>
+#include <functional>
 #include <optional>
 #include <string>
 #include <vector>
@@ -20,15 +21,25 @@ struct LocalKeys {
   std::vector<KeyPair> workers;  ///< one per local worker
 };
 
-/// The name the master's allow-list gives local worker `i`'s key (0-based): "local-1", ...
+/// The name the master's allow-list gives local worker `i`'s key or process (0-based):
+/// "local-1", ...
 std::string local_key_name(std::size_t i);
+
+/// What the master does as each local worker starts, and before its pid is reaped (after which
+/// any process may be given that pid): the embedded default admits the worker's process by its
+/// pid (Farm::allow_process) and revokes it (docs/security.md "The embedded default").
+struct ProcessGate {
+  std::function<void(pid_t, const std::string& name)> admit;
+  std::function<void(pid_t)> revoke;
+};
 
 class LocalWorkers {
  public:
   /// Starts `count` workers of `threads` threads each, connecting to `endpoint`; with `keys`
-  /// (`count` pairs), over CURVE with them.
+  /// (`count` pairs), over CURVE with them; with a `gate`, each admitted as it starts (named
+  /// local_key_name(i)) and revoked before it is reaped.
   LocalWorkers(int count, int threads, const std::string& endpoint,
-               const std::optional<LocalKeys>& keys = std::nullopt);
+               const std::optional<LocalKeys>& keys = std::nullopt, ProcessGate gate = {});
   /// Reaps them: waits briefly for those told goodbye, then SIGTERM, then SIGKILL.
   ~LocalWorkers();
   LocalWorkers(const LocalWorkers&) = delete;
@@ -44,8 +55,28 @@ class LocalWorkers {
   void reap(double seconds);
 
  private:
+  /// Revokes `pid` and reaps it (blocking unless `nohang`); true when it was reaped.
+  bool collect(pid_t pid, bool nohang, int& status);
+
+  ProcessGate gate_;
   std::vector<pid_t> running_;
   std::string last_exit_;
+};
+
+/// The embedded default's endpoint: a unix socket in a directory made for this run (mkdtemp,
+/// mode 0700, under $TMPDIR or else /tmp, whichever keeps the socket's path within the 107
+/// characters a unix socket's name may have), removed with its contents at the end.
+class PrivateSocket {
+ public:
+  PrivateSocket();
+  ~PrivateSocket();
+  PrivateSocket(const PrivateSocket&) = delete;
+  PrivateSocket& operator=(const PrivateSocket&) = delete;
+  /// ipc://DIR/master
+  std::string endpoint() const { return "ipc://" + socket_; }
+
+ private:
+  std::string dir_, socket_;
 };
 
 /// The solidfarm-worker executable beside the running one (/proc/self/exe).

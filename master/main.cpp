@@ -134,29 +134,29 @@ int run(const RunOptions& options) {
   // `run` is the service in one process: an in-memory queue, this one job, its own workers.
   ServiceOptions service_options;
   FarmOptions& farm_options = service_options.farm;
-  farm_options.endpoint = embedded ? "tcp://127.0.0.1:*" : options.bind;
+  // The embedded default serves a unix socket in a directory made for this run and admits only
+  // the processes it starts, by the kernel's credentials for each connection: no keys and no
+  // encryption (docs/security.md "The embedded default").
+  std::optional<PrivateSocket> private_socket;
+  if (embedded) private_socket.emplace();
+  farm_options.endpoint = embedded ? private_socket->endpoint() : options.bind;
   farm_options.curve = options.curve;
+  farm_options.started_processes_only = embedded && options.curve.empty();
   farm_options.insecure = options.insecure;
   farm_options.max_tile_pixels = static_cast<long>(job.tile) * job.tile;
   farm_options.max_lease_tiles = options.lease_tiles;
   service_options.run_out = dir;
   service_options.run_resume = options.resume;
   service_options.charts = options.charts;
-  // The embedded default's port is on loopback, where any local process could reach it: it
-  // serves CURVE with keys made for this run, and admits only the workers it starts, which get
-  // theirs through their environment (docs/security.md "The embedded default").
+  // With --curve, the workers this master starts get keys made for this run, handed to them in
+  // their environment.
   std::optional<LocalKeys> local_keys;
-  if (embedded && !curve_available())
-    spdlog::warn("this libzmq has no CURVE: the embedded default's loopback port admits any "
-                 "local process");
-  else if (embedded || !options.curve.empty())
+  if (!options.curve.empty()) {
     local_keys.emplace();
-  if (local_keys) {
     for (int i = 0; i < options.local_workers; ++i) {
       local_keys->workers.push_back(make_key_pair());
       farm_options.local_keys.push_back(local_keys->workers.back().public_key);
     }
-    if (embedded) farm_options.run_keys = make_key_pair();
   }
   Service service(service_options);
   const std::int64_t id = service.submit(job.source, job.path, "this run", 0);
@@ -164,8 +164,14 @@ int run(const RunOptions& options) {
   if (local_keys) local_keys->server_key = service.server_key();
   std::unique_ptr<LocalWorkers> local;
   if (options.local_workers > 0)
-    local = std::make_unique<LocalWorkers>(options.local_workers, options.worker_threads,
-                                           connectable(service.endpoint()), local_keys);
+    local = std::make_unique<LocalWorkers>(
+        options.local_workers, options.worker_threads, connectable(service.endpoint()), local_keys,
+        farm_options.started_processes_only
+            ? ProcessGate{[&](pid_t pid, const std::string& name) {
+                            service.farm().allow_process(pid, name);
+                          },
+                          [&](pid_t pid) { service.farm().revoke_process(pid); }}
+            : ProcessGate{});
   // In the embedded default the run depends on the local workers alone; with --bind, remote
   // workers may still come.
   // The embedded default waits for its own workers: they start in milliseconds, and each then

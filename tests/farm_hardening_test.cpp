@@ -3,6 +3,7 @@
 // believed; the network's silence is not a fault of the tiles; every refusal says why. Each test
 // failed on the farm before these fixes (the comment above it says how).
 #include <signal.h>
+#include <sys/stat.h>
 
 #include <gtest/gtest.h>
 
@@ -167,7 +168,9 @@ TEST(FarmHardening, ALabelIsNotAnIdentity) {
 }
 
 // Before: the embedded default listened on loopback for anyone; a local process supplied 133 of
-// 160 tiles, NaN ones too. Now it serves CURVE with this run's keys: only its own workers join.
+// 160 tiles, NaN ones too. Then it served CURVE with this run's keys; now it serves a unix socket
+// in a directory of its own and admits only the processes it started, by the kernel's
+// credentials for each connection: a local process, root's too, is refused.
 TEST(FarmHardening, TheEmbeddedDefaultAdmitsOnlyTheWorkersItStarted) {
   TempDir dir;
   const fs::path job = write_long_job(dir.path());
@@ -176,16 +179,24 @@ TEST(FarmHardening, TheEmbeddedDefaultAdmitsOnlyTheWorkersItStarted) {
                  dir.path() / "master.log");
   const std::string endpoint = wait_for_endpoint(dir.path() / "endpoint", master);
   ASSERT_FALSE(endpoint.empty()) << master.output();
+  ASSERT_TRUE(endpoint.starts_with("ipc://")) << endpoint;
+  const fs::path socket_dir = fs::path(endpoint.substr(6)).parent_path();
+  struct stat info {};
+  ASSERT_EQ(stat(socket_dir.c_str(), &info), 0) << socket_dir;
+  EXPECT_EQ(info.st_mode & 0777, 0700u) << socket_dir;
   FakeWorker plain(endpoint, Ready{"rogue", "rogue", 1});
   std::size_t forged = 0;
   plain.serve(2s, [&](const TileRequest&) { ++forged; });
   EXPECT_EQ(plain.tiles, 0u);
   EXPECT_EQ(forged, 0u);
   ASSERT_EQ(master.wait(60s), 0) << master.output();
+  EXPECT_NE(master.output().find("it is not a process this master started"), std::string::npos)
+      << master.output();
   const nlohmann::json report = read_report(dir.path() / "out");
   ASSERT_EQ(workers_in(report), 1u) << report["farm"].dump(1);
-  EXPECT_EQ(report["farm"]["workers"][0]["peer"], "key local-1");
+  EXPECT_EQ(report["farm"]["workers"][0]["peer"], "process local-1");
   expect_single_process_pixels(job, dir.path() / "out");
+  EXPECT_FALSE(fs::exists(socket_dir)) << socket_dir;
 }
 
 // A job that outlasts the test's three stops: the long job's sphere at 768 x 512 (4608 tiles of

@@ -1,8 +1,15 @@
-// CURVE on the farm: keys made by keygen, a ZAP allow-list that admits only known workers, and a
-// master that will not serve other hosts without keys.
+// Who may join the farm: CURVE keys made by keygen, a ZAP allow-list that admits only known
+// workers, the embedded default's admission of its own processes by the kernel's credentials, and
+// a master that will not serve other hosts without keys.
 #include <sys/stat.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <iterator>
+#include <vector>
 
 #include <gtest/gtest.h>
+#include <zmq_addon.hpp>
 
 #include "core/curve/curve.h"
 #include "tests/farm_harness.h"
@@ -27,6 +34,76 @@ TEST(Security, LoopbackEndpointsAreTheOnlyOnesWithoutKeys) {
         "tcp://eth0:5555", "tcp://[::]:5555", "tcp://127.0.0.1.example.com:5555",
         "tcp://127.0.0.256:5555", "tcp://farm.example.com:5555", "udp://127.0.0.1:5555"})
     EXPECT_FALSE(is_loopback(remote)) << remote;
+}
+
+TEST(Security, AnIpcPeersProcessIsReadOnlyFromTheFourFieldsLibzmqWrites) {
+  // libzmq's address for a unix socket's peer: HOST and SO_PEERCRED's uid, gid and pid.
+  const auto peer = ipc_peer_process("localhost:1000:100:4242");
+  ASSERT_TRUE(peer);
+  EXPECT_EQ(peer->uid, 1000u);
+  EXPECT_EQ(peer->pid, 4242);
+  EXPECT_TRUE(ipc_peer_process(":0:0:7"));
+  // No tcp peer's address parses: IPv4, IPv6 (never four non-empty fields), mapped, scoped.
+  for (const char* other :
+       {"127.0.0.1", "::1", "2001:db8:1::1234", "2001:db8:0:0:0:0:0:1234", "a::1:2", "1::2:3",
+        "::ffff:127.0.0.1", "fe80::1:0:5%eth0", "", "?",
+        // nor anything out of range or not decimal
+        "h:0:0:0", "h:0:0:-1", "h:0:0:12a", "h:4294967296:0:1", "h:0:0:2147483648",
+        "h:0:0:99999999999", "h:0::1", "h:0:0:", "h:1:2:3:4"})
+    EXPECT_FALSE(ipc_peer_process(other)) << other;
+}
+
+// The embedded default's admission, on real sockets: a NULL-mechanism connection is admitted only
+// when the kernel's credentials for it (this very process) are a process the handler was told of,
+// under that process's user, and only over ipc.
+TEST(Security, TheZapHandlerAdmitsOnlyAProcessItWasToldOfAndOnlyOverIpc) {
+  TempDir dir;
+  zmq::context_t context;
+  ZapHandler zap(context);
+  zmq::socket_t ipc(context, zmq::socket_type::router);
+  zmq::socket_t tcp(context, zmq::socket_type::router);
+  for (zmq::socket_t* s : {&ipc, &tcp}) {
+    s->set(zmq::sockopt::zap_domain, "solidfarm");
+    s->set(zmq::sockopt::linger, 0);
+  }
+  ipc.bind("ipc://" + (dir.path() / "master").string());
+  tcp.bind("tcp://127.0.0.1:*");
+  // The User-Id of the first message through `router` from a fresh connection, or "" once the
+  // handler has refused that connection.
+  const auto join = [&](zmq::socket_t& router) -> std::string {
+    zmq::socket_t dealer(context, zmq::socket_type::dealer);
+    dealer.set(zmq::sockopt::linger, 0);
+    dealer.connect(router.get(zmq::sockopt::last_endpoint));
+    dealer.send(zmq::str_buffer("hello"), zmq::send_flags::none);
+    const std::size_t refused = zap.refused();
+    const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(10);
+    while (std::chrono::steady_clock::now() < until) {
+      zmq::pollitem_t items[] = {{router.handle(), 0, ZMQ_POLLIN, 0},
+                                 {zap.socket().handle(), 0, ZMQ_POLLIN, 0}};
+      zmq::poll(items, 2, std::chrono::milliseconds(50));
+      if (items[1].revents & ZMQ_POLLIN) zap.answer();
+      if (items[0].revents & ZMQ_POLLIN) {
+        std::vector<zmq::message_t> message;
+        EXPECT_TRUE(zmq::recv_multipart(router, std::back_inserter(message)));
+        return message.size() == 2 ? std::string(message[1].gets("User-Id")) : "?";
+      }
+      if (zap.refused() > refused) return "";
+    }
+    ADD_FAILURE() << "neither admitted nor refused";
+    return "?";
+  };
+  EXPECT_EQ(join(ipc), "");  // told of no process
+  zap.allow_process(getpid() + 1, geteuid(), "another");
+  EXPECT_EQ(join(ipc), "");  // another pid
+  zap.allow_process(getpid(), geteuid() + 1, "another user");
+  EXPECT_EQ(join(ipc), "");  // this pid under another user
+  zap.allow_process(getpid(), geteuid(), "local-1");
+  EXPECT_EQ(join(ipc), "local-1");
+  EXPECT_EQ(join(tcp), "");  // the same process over tcp: no credentials to read
+  zap.revoke_process(getpid());
+  EXPECT_EQ(join(ipc), "");
+  EXPECT_EQ(zap.admitted(), 1u);
+  EXPECT_EQ(zap.refused(), 5u);
 }
 
 TEST(Security, KeygenWritesKeyPairsWithPrivateSecretsAndAllowsWorkers) {

@@ -129,6 +129,11 @@ class Connection {
           say_ready();
         }
       } else if (type == ZMQ_EVENT_HANDSHAKE_FAILED_AUTH) {
+        if (own_key_file_.empty())
+          return "the master at " + options_.connect + " refused this worker (status " +
+                 std::to_string(value) +
+                 "): it admits only keys in its allow-list (give --curve DIR --key NAME), or on "
+                 "an embedded master's socket only the workers it started itself";
         return "the master at " + options_.connect + " refused this worker's key (" +
                own_key_file_ + ", status " + std::to_string(value) +
                "): ask the master's operator to copy it into the master's allowed/ folder";

@@ -179,6 +179,40 @@ void ZapHandler::allow(const std::string& z85, const std::string& name) {
   names_.push_back(name);
 }
 
+std::optional<PeerProcess> ipc_peer_process(std::string_view address) {
+  std::vector<std::string_view> fields;
+  for (std::size_t start = 0;;) {
+    const std::size_t colon = address.find(':', start);
+    fields.push_back(
+        address.substr(start, colon == std::string_view::npos ? colon : colon - start));
+    if (colon == std::string_view::npos) break;
+    start = colon + 1;
+  }
+  if (fields.size() != 4) return std::nullopt;
+  std::uint64_t numbers[3] = {};
+  for (int i = 0; i < 3; ++i) {
+    const std::string_view text = fields[static_cast<std::size_t>(i) + 1];
+    if (text.empty() || text.size() > 10) return std::nullopt;
+    for (const char c : text) {
+      if (c < '0' || c > '9') return std::nullopt;
+      numbers[i] = numbers[i] * 10 + static_cast<std::uint64_t>(c - '0');
+    }
+  }
+  // uid_t is 32 bits; a pid is positive and at most 2^22 on Linux.
+  if (numbers[0] > 0xffffffffull || numbers[2] == 0 || numbers[2] > 0x7fffffffull)
+    return std::nullopt;
+  return PeerProcess{static_cast<uid_t>(numbers[0]), static_cast<pid_t>(numbers[2])};
+}
+
+void ZapHandler::allow_process(pid_t pid, uid_t uid, const std::string& name) {
+  revoke_process(pid);
+  processes_.push_back({PeerProcess{uid, pid}, name});
+}
+
+void ZapHandler::revoke_process(pid_t pid) {
+  std::erase_if(processes_, [&](const AllowedProcess& p) { return p.process.pid == pid; });
+}
+
 void ZapHandler::answer() {
   for (;;) {
     std::vector<zmq::message_t> request;
@@ -188,12 +222,27 @@ void ZapHandler::answer() {
     const bool well_formed = request.size() >= 6 && request[0].to_string_view() == "1.0";
     const bool curve = well_formed && request[5].to_string_view() == "CURVE" &&
                        request.size() == 7 && request[6].size() == kBinaryKeyBytes;
+    const bool null = well_formed && request[5].to_string_view() == "NULL" && request.size() == 6;
     const std::string key = curve ? request[6].to_string() : std::string();
-    const auto found = curve ? std::find(allowed_.begin(), allowed_.end(), key) : allowed_.end();
-    const bool admit = found != allowed_.end();
-    const std::string user = admit ? names_[static_cast<std::size_t>(found - allowed_.begin())]
-                                   : std::string();
     const std::string address = well_formed ? request[3].to_string() : "?";
+    std::string user;
+    if (curve) {
+      const auto found = std::find(allowed_.begin(), allowed_.end(), key);
+      if (found != allowed_.end())
+        user = names_[static_cast<std::size_t>(found - allowed_.begin())];
+    } else if (null) {
+      // The address's credentials are the kernel's for the connecting process (SO_PEERCRED,
+      // taken by libzmq at accept), not anything the peer sent.
+      if (const std::optional<PeerProcess> peer = ipc_peer_process(address)) {
+        const auto found = std::find_if(processes_.begin(), processes_.end(), [&](const auto& p) {
+          return p.process.pid == peer->pid && p.process.uid == peer->uid;
+        });
+        if (found != processes_.end()) user = found->name;
+      }
+    }
+    const bool admit = !user.empty();
+    // A refused peer is logged once: by its key, or without one by its address.
+    const std::string refused_as = curve ? key : address;
     if (admit) {
       ++admitted_;
       spdlog::debug("ZAP: admitted a worker from {}", address);
@@ -203,17 +252,21 @@ void ZapHandler::answer() {
       // the first kMaxLoggedRefusals keys (anyone with the master's public key can make new ones;
       // past that bound, refusals are counted and not logged).
       if (refused_keys_.size() < kMaxLoggedRefusals &&
-          std::find(refused_keys_.begin(), refused_keys_.end(), key) == refused_keys_.end()) {
-        refused_keys_.push_back(key);
+          std::find(refused_keys_.begin(), refused_keys_.end(), refused_as) ==
+              refused_keys_.end()) {
+        refused_keys_.push_back(refused_as);
         if (refused_keys_.size() == kMaxLoggedRefusals)
           spdlog::warn("ZAP: {} keys refused: further refusals are counted, not logged",
                        kMaxLoggedRefusals);
         char z85[kZ85KeyChars + 1] = {};
         if (curve)
           zmq_z85_encode(z85, reinterpret_cast<const std::uint8_t*>(key.data()), key.size());
-        spdlog::warn("ZAP: refused a peer from {}: {}", address,
-                     curve ? "its key " + std::string(z85) + " is not in the allow-list"
-                           : std::string("it does not use CURVE"));
+        spdlog::warn(
+            "ZAP: refused a peer from {}: {}", address,
+            curve  ? "its key " + std::string(z85) + " is not in the allow-list"
+            : null ? (processes_.empty() ? std::string("it does not use CURVE")
+                                         : std::string("it is not a process this master started"))
+                   : std::string("its request is not one this master answers"));
       }
     }
     const std::string status = admit ? "200" : "400";

@@ -1,13 +1,16 @@
-// CURVE security for the farm (docs/security.md): key pairs as Z85 text files, the master's
-// allow-list of worker public keys, the ZAP handler that admits only those keys, and the rule that
-// a master reachable from other hosts needs keys.
+// Who may join the farm (docs/security.md): CURVE key pairs as Z85 text files, the master's
+// allow-list of worker public keys, the ZAP handler that admits only those keys (or, on the
+// embedded default's ipc socket, only the processes the master started), and the rule that a
+// master reachable from other hosts needs keys.
 #pragma once
 
 #include <sys/types.h>
 
 #include <cstddef>
 #include <filesystem>
+#include <optional>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include <zmq.hpp>
@@ -52,11 +55,25 @@ void make_curve_server(zmq::socket_t& socket, const KeyPair& own);
 /// A fresh key pair, made in memory (zmq_curve_keypair): the embedded default's per-run keys.
 KeyPair make_key_pair();
 
+/// The credentials the kernel gives for the peer of a unix-domain (ipc) connection, as taken at
+/// its connect (SO_PEERCRED), not anything the peer says.
+struct PeerProcess {
+  uid_t uid = 0;
+  pid_t pid = 0;
+};
+
+/// The credentials in the address libzmq gives ZAP and the Peer-Address property for an ipc
+/// connection: "HOST:UID:GID:PID" (libzmq appends SO_PEERCRED's fields to a unix socket's peer
+/// address). Exactly four colon-separated fields, the last three decimal: a tcp peer's address (an
+/// IPv4 one has no colon, an IPv6 one either fewer than four fields or an empty one) never parses.
+std::optional<PeerProcess> ipc_peer_process(std::string_view address);
+
 /// The ZAP handler (RFC 27) on inproc://zeromq.zap.01 of a context: admits a CURVE client only if
-/// its public key is in the allow-list, everything else is refused before it can send a message.
-/// An admitted connection's User-Id (ZeroMQ's message property) is its key's name: the only
-/// identity the master trusts. Polled by its owner's loop; it must exist before a CURVE server
-/// socket binds.
+/// its public key is in the allow-list, and a NULL-mechanism client only if the kernel's
+/// credentials for its ipc connection are those of a process admitted with allow_process();
+/// everything else is refused before it can send a message. An admitted connection's User-Id
+/// (ZeroMQ's message property) is its key's or its process's name: the only identity the master
+/// trusts. Polled by its owner's loop; it must exist before a server socket binds.
 class ZapHandler {
  public:
   /// An empty allow-list: keys are admitted with allow().
@@ -70,6 +87,12 @@ class ZapHandler {
   /// Admits every *.public key in `folder` (if it exists) as `prefix` + its file's name: the
   /// service's clients are "client/NAME", a name no worker key's file can have. Returns how many.
   std::size_t allow_folder(const std::filesystem::path& folder, const std::string& prefix);
+  /// Admits NULL-mechanism connections from process `pid` of user `uid` under `name`. Only for a
+  /// socket bound to ipc alone, and only for a child of the caller, revoked before it is reaped
+  /// (a reaped pid may be reused by any process).
+  void allow_process(pid_t pid, uid_t uid, const std::string& name);
+  /// Admits process `pid` no more (its existing connections stay until they close).
+  void revoke_process(pid_t pid);
 
   zmq::socket_t& socket() { return socket_; }
   /// Answers every request waiting on the socket.
@@ -82,6 +105,11 @@ class ZapHandler {
   zmq::socket_t socket_;
   std::vector<std::string> allowed_;       ///< 32-byte binary keys
   std::vector<std::string> names_;         ///< each allowed key's name, its User-Id
+  struct AllowedProcess {
+    PeerProcess process;
+    std::string name;  ///< its User-Id
+  };
+  std::vector<AllowedProcess> processes_;
   /// Logged once each, then quietly refused; at most kMaxLoggedRefusals.
   std::vector<std::string> refused_keys_;
   static constexpr std::size_t kMaxLoggedRefusals = 1024;
