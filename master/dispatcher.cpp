@@ -432,6 +432,13 @@ std::optional<std::size_t> Dispatcher::complete(std::size_t worker, const TileRe
   a.render_seconds = std::clamp(result.tile.seconds, 0.0, out);
   a.cpu_seconds = std::clamp(result.tile.cpu_seconds, 0.0, out * static_cast<double>(w.threads));
   a.hold_seconds = std::clamp(result.hold_seconds, 0.0, out);
+  a.started = result.started;
+  // What this result says of the offset between the worker's clock and this one's: its request
+  // arrived (started - wait) after it was sent, and its result left (arrival + hold) before it
+  // was received.
+  const double arrived = a.started - a.wait_seconds;
+  w.clock_high = std::min(w.clock_high, arrived - a.dispatch);
+  w.clock_low = std::max(w.clock_low, arrived + a.hold_seconds - now);
   long evaluations = 0;
   for (std::uint32_t e : result.tile.evals) evaluations += e;
   a.evaluations = evaluations;
@@ -467,6 +474,17 @@ void Dispatcher::reject(std::size_t attempt) {
   w.credit = std::max<std::size_t>(1, w.credit / 2);
   requeue(a.task);
   count_worker_failure(a.worker);
+}
+
+double Dispatcher::render_start(const Attempt& a) const {
+  const WorkerRecord& w = workers_.at(a.worker);
+  // The window the attempt itself allows: its request arrived after dispatch, its result left
+  // before receive.
+  const double earliest = a.dispatch + a.wait_seconds;
+  const double latest = std::max(earliest, a.receive - a.hold_seconds + a.wait_seconds);
+  if (!(w.clock_low <= w.clock_high)) return std::clamp(a.symmetric_start(), earliest, latest);
+  const double offset = 0.5 * (w.clock_low + w.clock_high);
+  return std::clamp(a.started - offset, earliest, latest);
 }
 
 bool Dispatcher::fail(std::size_t worker, const TileFailed& failed, std::string& why) {

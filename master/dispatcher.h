@@ -9,6 +9,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <deque>
+#include <limits>
 #include <optional>
 #include <string>
 #include <string_view>
@@ -67,6 +68,7 @@ struct Attempt {
   double render_seconds = 0.0;  ///< worker: rendering, wall time
   double cpu_seconds = 0.0;     ///< worker: its render threads' CPU time for the tile
   double hold_seconds = 0.0;    ///< worker: from the request's arrival to the result's departure
+  double started = 0.0;         ///< worker: its render's start on the worker's own steady clock
   long evaluations = 0;
   std::size_t bytes_sent = 0;      ///< request frames (and the job text, when it went with it)
   std::size_t bytes_received = 0;  ///< the result frame
@@ -74,9 +76,9 @@ struct Attempt {
 
   /// Transit time both ways: what the worker did not account for.
   double network_seconds() const { return std::max(0.0, receive - dispatch - hold_seconds); }
-  /// The render's start and end on the master's clock, assuming symmetric transit.
-  double start() const { return dispatch + network_seconds() / 2 + wait_seconds; }
-  double end() const { return start() + render_seconds; }
+  /// The render's start on the master's clock by this attempt alone, assuming its transit took
+  /// as long each way; Dispatcher::render_start does better with the worker's clock.
+  double symmetric_start() const { return dispatch + network_seconds() / 2 + wait_seconds; }
 };
 
 /// What the master knows of a connection, and what the connection merely says of itself.
@@ -109,6 +111,11 @@ struct WorkerRecord {
   /// relative cost 1, which sizes its leases (the slowest tile sets deadlines).
   std::vector<double> rendered_seconds, rendered_pixels;
   std::string farewell;                   ///< why it is no longer alive
+  /// Bounds on the offset of its steady clock from the master's (worker time minus master time),
+  /// from every accepted result: no request arrived before it was sent (the offset is at most
+  /// arrival - dispatch) and no result left after it was received (at least departure - receive).
+  double clock_low = -std::numeric_limits<double>::infinity();
+  double clock_high = std::numeric_limits<double>::infinity();
 
   /// Credit-based flow control: the most attempts it may hold.
   std::size_t capacity() const { return credit; }
@@ -199,6 +206,13 @@ class Dispatcher {
   /// the attempt: the tile waits again, and the failure counts against the worker, not the job.
   std::optional<std::size_t> complete(std::size_t worker, const TileResult& result,
                                       std::string_view problem, double now, std::string& why);
+  /// A done attempt's render start on the master's clock. Its worker's renders are placed by one
+  /// offset between the two clocks, the middle of the bounds all its results set
+  /// (WorkerRecord::clock_low, clock_high), so that they keep their order and spacing as the
+  /// worker measured them; where the bounds contradict each other (a clock that drifts, or a
+  /// worker that misreports), by the attempt's own symmetric_start(). Either way within what the
+  /// attempt's own dispatch and receive allow.
+  double render_start(const Attempt& attempt) const;
   /// The worker says it could not render the attempt: the tile waits again and the failure counts
   /// against the tile (kMaxFailures peers fail the job). False if it names no attempt it holds.
   bool fail(std::size_t worker, const TileFailed& failed, std::string& why);

@@ -204,8 +204,9 @@ Json attempt_json(const Attempt& a, std::size_t sequence, const Dispatcher& disp
             {"sequence", sequence},
             {"dispatch", a.dispatch}};
   if (a.state == AttemptState::done) {
-    j["start"] = a.start();
-    j["end"] = a.end();
+    const double start = dispatcher.render_start(a);
+    j["start"] = start;
+    j["end"] = start + a.render_seconds;
     j["receive"] = a.receive;
     j["queue_seconds"] = a.wait_seconds;
     j["render_seconds"] = a.render_seconds;

@@ -446,6 +446,68 @@ order = 5
 // for another; a worker that takes it in the meantime starts that wait afresh. Before: the wait's
 // start stayed on the tile when a worker took it between two checks, so when that worker was lost
 // the job failed at once.
+// A worker's renders are placed on the master's clock by one offset between the two clocks, so
+// they keep the order and spacing the worker measured. Here a worker whose clock runs 1000 s
+// ahead holds two tiles sent at once: the first renders 10 ms and its result comes back slowly
+// (2 ms), the second renders next, 1 ms, and comes back at once. Placed each by half its own
+// round trip, the first render was put 0.95 ms late, over the second.
+TEST(Timeline, AWorkersRendersArePlacedByItsOwnClockAndNeverOverlap) {
+  OneWorker f;
+  const std::size_t first = f.d.assign_lease(f.w, 0.0).at(0);
+  const std::size_t second = f.d.assign_lease(f.w, 0.0).at(0);
+  constexpr double kAhead = 1000.0;
+  // On the master's clock: both arrive at 0.1 ms; the first renders 0.2-10.2 ms and is received
+  // at 12.2 ms, the second renders 10.2-11.2 ms and is received at 11.3 ms.
+  const auto result = [&](std::size_t attempt, double start, double render, double release) {
+    const Attempt& a = f.d.attempts()[attempt];
+    TileResult r;
+    r.id = a.id;
+    r.tile = TileBuffer(f.tiles[a.id.tile]);
+    r.tile.seconds = render;
+    r.wait_seconds = start - 1e-4;
+    r.hold_seconds = release - 1e-4;
+    r.started = kAhead + start;
+    return r;
+  };
+  std::string why;
+  ASSERT_TRUE(f.d.complete(f.w, result(second, 10.2e-3, 1e-3, 11.2e-3), "", 11.3e-3, why)) << why;
+  ASSERT_TRUE(f.d.complete(f.w, result(first, 0.2e-3, 10e-3, 10.2e-3), "", 12.2e-3, why)) << why;
+  const Attempt& a = f.d.attempts()[first];
+  const Attempt& b = f.d.attempts()[second];
+  EXPECT_NEAR(a.symmetric_start(), 1.15e-3, 1e-9) << "the old placement, over the second render";
+  EXPECT_NEAR(f.d.render_start(a), 0.2e-3, 1e-9);
+  EXPECT_NEAR(f.d.render_start(b), 10.2e-3, 1e-9);
+  EXPECT_LE(f.d.render_start(a) + a.render_seconds, f.d.render_start(b) + 1e-12);
+}
+
+// A worker whose starts contradict each other (a drifting clock, or a lie) is placed attempt by
+// attempt, as before, and never outside what an attempt's own dispatch and receive allow.
+TEST(Timeline, ContradictoryStartsFallBackToEachAttemptsOwnRoundTrip) {
+  OneWorker f;
+  const std::size_t first = f.d.assign_lease(f.w, 0.0).at(0);
+  const std::size_t second = f.d.assign_lease(f.w, 0.0).at(0);
+  const auto result = [&](std::size_t attempt, double started) {
+    const Attempt& a = f.d.attempts()[attempt];
+    TileResult r;
+    r.id = a.id;
+    r.tile = TileBuffer(f.tiles[a.id.tile]);
+    r.tile.seconds = 1e-3;
+    r.wait_seconds = 1e-3;
+    r.hold_seconds = 2e-3;
+    r.started = started;
+    return r;
+  };
+  std::string why;
+  ASSERT_TRUE(f.d.complete(f.w, result(first, 5.0), "", 4e-3, why)) << why;
+  ASSERT_TRUE(f.d.complete(f.w, result(second, 5000.0), "", 4e-3, why)) << why;
+  for (const std::size_t i : {first, second}) {
+    const Attempt& a = f.d.attempts()[i];
+    EXPECT_NEAR(f.d.render_start(a), a.symmetric_start(), 1e-12);
+    EXPECT_GE(f.d.render_start(a), a.dispatch + a.wait_seconds);
+    EXPECT_LE(f.d.render_start(a), a.receive - a.hold_seconds + a.wait_seconds + 1e-12);
+  }
+}
+
 TEST(Failures, ATakenTileWaitsAfreshForAWorkerThatHasNotFailedIt) {
   const std::vector<Rect> tiles = split_into_tiles(20, 20, 10);
   Dispatcher d{kJob, {1e-6}, tiles};

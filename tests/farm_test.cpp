@@ -116,6 +116,42 @@ TEST(Farm, CpuSecondsAreCpuTime) {
   EXPECT_LE(cpu, used) << "the report claims more CPU than the run's processes used";
 }
 
+// A one-thread worker renders one tile at a time, and report.json's timeline must say so: each
+// worker's render spans (start, end) on the master's clock never overlap, and each lies within its
+// attempt's dispatch and receive. Placed each by half its own round trip (protocol 7), figure 8's
+// Gauss frames showed 22 overlaps of up to 0.9 ms on two workers.
+TEST(Farm, AOneThreadWorkersRendersNeverOverlapInTheReport) {
+  TempDir dir;
+  const fs::path job = write_long_job(dir.path());
+  Process master({kMaster, "run", "--no-charts", job.string(), "--out",
+                  (dir.path() / "out").string(), "--local-workers", "2", "--worker-threads", "1"},
+                 dir.path() / "master.log");
+  ASSERT_EQ(master.wait(120s), 0) << master.output();
+  const nlohmann::json report = read_report(dir.path() / "out");
+  std::map<std::string, std::vector<std::pair<double, double>>> spans;
+  for (const auto& v : report["variants"])
+    for (const auto& a : v["attempts"]) {
+      if (a["state"] != "done") continue;
+      const double start = a["start"].get<double>(), end = a["end"].get<double>();
+      EXPECT_GE(start, a["dispatch"].get<double>()) << a.dump();
+      EXPECT_LE(end, a["receive"].get<double>() + 1e-9) << a.dump();
+      spans[a["worker"].get<std::string>()].emplace_back(start, end);
+    }
+  ASSERT_EQ(spans.size(), 2u);
+  for (auto& [worker, s] : spans) {
+    std::sort(s.begin(), s.end());
+    std::size_t overlaps = 0;
+    double worst = 0.0;
+    for (std::size_t i = 1; i < s.size(); ++i)
+      if (s[i - 1].second - s[i].first > 1e-9) {
+        ++overlaps;
+        worst = std::max(worst, s[i - 1].second - s[i].first);
+      }
+    EXPECT_EQ(overlaps, 0u) << worker << ": " << s.size() << " renders, the worst overlap "
+                            << worst * 1e3 << " ms";
+  }
+}
+
 // Issue 15, dearest first: a frame's tiles go out by their estimated cost, which the frames before
 // it measured. Here only the middle tile of 3 x 3 holds the sphere (512 evaluations a pixel), so
 // the second frame sends it first; in tile order it would go fifth.

@@ -39,6 +39,8 @@ TileResult sample_result() {
   m.tile.seconds = 0.0125;
   m.wait_seconds = 0.5;
   m.hold_seconds = 0.75;
+  m.tile.cpu_seconds = 0.0117;
+  m.started = 86400.000123;  // a day after the worker's clock began
   return m;
 }
 
@@ -106,6 +108,8 @@ TEST(Protocol, TileResultKeepsEveryBit) {
   EXPECT_EQ(m.tile.seconds, sent.tile.seconds);
   EXPECT_EQ(m.wait_seconds, sent.wait_seconds);
   EXPECT_EQ(m.hold_seconds, sent.hold_seconds);
+  EXPECT_EQ(m.tile.cpu_seconds, sent.tile.cpu_seconds);
+  EXPECT_EQ(m.started, sent.started);
 }
 
 TEST(Protocol, WholeSecondDurationsRoundTrip) {
@@ -234,7 +238,7 @@ TEST(Protocol, DropsUnknownTypeAndWrongArity) {
 std::string result_with_fields(const std::array<std::string, 5>& fields) {
   const TileResult good = sample_result();
   return packed([&](auto& pk) {
-    pk.pack_array(2 + 4 + 4 + 9);
+    pk.pack_array(2 + 4 + 4 + 10);
     pk.pack(kProtocolVersion);
     pk.pack(std::uint8_t{4});
     pk.pack(good.id.job);
@@ -249,7 +253,7 @@ std::string result_with_fields(const std::array<std::string, 5>& fields) {
       pk.pack_bin(static_cast<std::uint32_t>(field.size()));
       pk.pack_bin_body(field.data(), static_cast<std::uint32_t>(field.size()));
     }
-    for (int k = 0; k < 4; ++k) pk.pack(0.5);
+    for (int k = 0; k < 5; ++k) pk.pack(0.5);  // the durations and the start
   });
 }
 
@@ -676,12 +680,12 @@ TEST(Protocol, AFrameIsDroppedWholeOnlyWhereItsBoundariesAreLost) {
 TEST(Protocol, AResultTooShortForItsRectangleIsRefusedBeforeItsPixels) {
   msgpack::sbuffer b;
   msgpack::packer<msgpack::sbuffer> pk(b);
-  pk.pack_array(2 + 17);
+  pk.pack_array(2 + 18);
   pk.pack(kProtocolVersion).pack(4);                // result
   pk.pack(1).pack(0).pack(0).pack(0);               // attempt id
   pk.pack(0).pack(0).pack(1024).pack(1024);         // rect: 2^20 pixels
   for (int field = 0; field < 5; ++field) pk.pack_bin(0);  // repeats, rgb, evals_repeats, evals, flags
-  for (int field = 0; field < 4; ++field) pk.pack(0.0);    // the durations
+  for (int field = 0; field < 5; ++field) pk.pack(0.0);    // the durations and the start
   std::string error;
   EXPECT_FALSE(decode(std::string(b.data(), b.size()), error).has_value());
   EXPECT_NE(error.find("shorter than any encoding"), std::string::npos) << error;

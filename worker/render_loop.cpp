@@ -402,6 +402,7 @@ RenderLoop::Held RenderLoop::process(Item& item) {
   result.tile.seconds = seconds_between(start, end);
   result.tile.cpu_seconds = clocks_->spent();
   result.wait_seconds = seconds_between(item.arrived, start);
+  result.started = std::chrono::duration<double>(start.time_since_epoch()).count();
   held.result = std::move(result);  // encoded, with its hold, when it is handed over
   return held;
 }

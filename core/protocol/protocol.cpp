@@ -207,7 +207,7 @@ struct Encoder {
     pack_rect(pk, m.rect);
   }
   void operator()(const TileResult& m) const {
-    pack_header(pk, Type::result, kAttemptFields + kRectFields + 9);
+    pack_header(pk, Type::result, kAttemptFields + kRectFields + 10);
     pack_attempt(pk, m.id);
     pack_rect(pk, m.tile.rect);
     pack_colours(pk, m.tile.rgb);
@@ -217,6 +217,7 @@ struct Encoder {
     pack_seconds(out, m.wait_seconds);
     pack_seconds(out, m.hold_seconds);
     pack_seconds(out, m.tile.cpu_seconds);
+    pack_seconds(out, m.started);
   }
   void operator()(const Heartbeat&) const { pack_header(pk, Type::heartbeat, 0); }
   void operator()(const Goodbye& m) const {
@@ -485,7 +486,7 @@ constexpr std::uint32_t arity(Type type) {
     case Type::tile:
       return kAttemptFields + kRectFields;
     case Type::result:
-      return kAttemptFields + kRectFields + 9;
+      return kAttemptFields + kRectFields + 10;
     case Type::heartbeat:
       return 0;
     case Type::goodbye:
@@ -543,6 +544,7 @@ Message decode_body(Type type, Fields& f) {
       m.wait_seconds = f.seconds("wait_seconds");
       m.hold_seconds = f.seconds("hold_seconds");
       m.tile.cpu_seconds = f.seconds("cpu_seconds");
+      m.started = f.seconds("started");
       return m;
     }
     case Type::heartbeat:

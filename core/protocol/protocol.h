@@ -39,7 +39,11 @@ namespace solidfarm {
 ///    libzmq spends about 25 us of CPU across both ends on each 6 KB frame, most of it gone when
 ///    the frames are one (docs/farm.md "Leases"). A ZeroMQ message of more than one frame is
 ///    dropped.
-inline constexpr std::uint32_t kProtocolVersion = 7;
+/// 8: a result carries `started`, its render's start on the worker's own steady clock, so that the
+///    master places a worker's renders on its clock by one offset for all of them, bounded by
+///    every dispatch and receive (Dispatcher::render_start), instead of each by half its round
+///    trip (which put one thread's renders on top of each other by up to 0.9 ms).
+inline constexpr std::uint32_t kProtocolVersion = 8;
 
 /// The most protocol messages in one frame: a lease's job text and tile requests, or a worker's
 /// batch of results. A frame with more is dropped whole.
@@ -120,6 +124,9 @@ struct TileResult {
                               ///< time, tile.cpu_seconds its render threads' CPU time
   double wait_seconds = 0.0;  ///< from the request's arrival to the start of its render
   double hold_seconds = 0.0;  ///< from the request's arrival to the result's departure
+  /// The render's start on the worker's steady clock (seconds from its epoch, which is the
+  /// worker's own: only differences between one worker's values mean anything).
+  double started = 0.0;
 };
 
 /// Both ways, once a second when nothing else was sent: "still here".
