@@ -437,7 +437,8 @@ int main(int argc, char** argv) {
       "run",
       "render every variant of JOB (and its [reference]) and write DIR/<variant>.exr and .png, "
       "DIR/contact_sheet.png and DIR/report.json. With no --bind, the embedded default: the "
-      "master starts --local-workers workers on this machine that talk to it over ZeroMQ.");
+      "master starts --local-workers workers on this machine that talk to it over ZeroMQ on a "
+      "private unix socket, and admits no other process.");
   run_command->add_option("job", options.job, "the job file (TOML)")->required();
   run_command->add_option("--out", options.out, "output folder (default: out/<job name>)");
   run_command->add_option("--bind", options.bind,

@@ -32,8 +32,8 @@ int main(int argc, char** argv) {
   app.add_option("--key", options.key, "the name of this worker's key pair in the --curve folder")
       ->capture_default_str();
   app.add_flag("--keys-from-environment", options.keys_from_environment,
-               "take the CURVE keys from SOLIDFARM_CURVE_{SERVER,PUBLIC,SECRET}_KEY (how the "
-               "master hands this run's keys to the local workers it starts)")
+               "take the CURVE keys from SOLIDFARM_CURVE_{SERVER,PUBLIC,SECRET}_KEY (how a "
+               "master under --curve hands this run's keys to the local workers it starts)")
       ->excludes("--curve");
   CLI11_PARSE(app, argc, argv);
 
