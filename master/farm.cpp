@@ -251,6 +251,19 @@ Farm::Farm(const FarmOptions& options)
       throw std::logic_error("only an ipc endpoint can admit processes: " + options.endpoint);
     zap_ = std::make_unique<ZapHandler>(context_);
     router_.set(zmq::sockopt::zap_domain, "solidfarm");
+    // Without a handler on the ZAP endpoint, libzmq would let a NULL peer in unasked; with the
+    // domain enforced it refuses it. (ZMQ_ZAP_ENFORCE_DOMAIN is a draft option in libzmq 4.3's
+    // header, honoured by its builds.)
+    constexpr int kZapEnforceDomain = 93;
+    const int enforce = 1;
+    if (zmq_setsockopt(router_.handle(), kZapEnforceDomain, &enforce, sizeof enforce) != 0)
+      spdlog::warn(
+          "this libzmq does not enforce the ZAP domain: the handler bound first is all "
+          "that keeps other processes out");
+    // Before the bind: a process admitted later could be given the pid of one that connected
+    // before it and has gone, its connection still waiting for an answer.
+    for (const auto& [pid, name] : options.started_processes)
+      zap_->allow_process(pid, geteuid(), name);
     admits_processes_ = true;
     spdlog::info("{}: only the processes this master starts may join", options.endpoint);
   } else if (!is_loopback(options.endpoint)) {
@@ -285,11 +298,6 @@ Farm::Farm(const FarmOptions& options)
 Farm::~Farm() = default;
 
 std::size_t Farm::refused_peers() const { return zap_ ? zap_->refused() : 0; }
-
-void Farm::allow_process(pid_t pid, const std::string& name) {
-  if (!admits_processes_) throw std::logic_error("this farm admits keys, not processes");
-  zap_->allow_process(pid, geteuid(), name);
-}
 
 void Farm::revoke_process(pid_t pid) {
   if (admits_processes_) zap_->revoke_process(pid);
@@ -371,6 +379,9 @@ bool Farm::turn(std::chrono::milliseconds slice, std::size_t quorum) {
   for (const auto& job : jobs_)
     if (job->checkpoint) job->checkpoint->wake_writer();
 
+  // Workers that could not be sent to in the turn before: what they had sent is read now.
+  for (std::size_t i = 0; i < workers_.size(); ++i)
+    if (workers_[i].alive && !workers_[i].reachable) lose(i, "unreachable");
   const double t = now();
   for (std::size_t i = 0; i < workers_.size(); ++i) {
     const FarmWorker& w = workers_[i];
@@ -647,7 +658,7 @@ void Farm::accept(JobRun& job, std::size_t worker, const TileResult& result,
 
 void Farm::dispatch() {
   for (std::size_t i = 0; i < workers_.size(); ++i) {
-    if (!workers_[i].alive) continue;
+    if (!workers_[i].alive || !workers_[i].reachable) continue;
     // What the worker holds of every job counts against its one credit (in leases).
     std::vector<std::optional<std::size_t>> in_job(jobs_.size());
     double units = 0.0;
@@ -720,7 +731,8 @@ void Farm::keep_alive() {
   const std::string heartbeat = encode(Heartbeat{});
   const double t = now();
   for (std::size_t i = 0; i < workers_.size(); ++i)
-    if (workers_[i].alive && t - workers_[i].sent >= kHeartbeatSeconds) send(i, heartbeat);
+    if (workers_[i].alive && workers_[i].reachable && t - workers_[i].sent >= kHeartbeatSeconds)
+      send(i, heartbeat);
 }
 
 void Farm::lose(std::size_t worker, const std::string& farewell) {
@@ -773,6 +785,7 @@ bool Farm::answer(const std::string& identity, const std::string& frame) {
 
 bool Farm::send(std::size_t worker, const std::string& frame) {
   FarmWorker& w = workers_[worker];
+  if (!w.reachable) return false;
   try {
     // Credit keeps every pipe short, so a full one means the worker is not reading.
     if (send_message(router_, w.peer.identity, frame)) {
@@ -785,7 +798,7 @@ bool Farm::send(std::size_t worker, const std::string& frame) {
     spdlog::warn("worker {} cannot be reached ({}): its tiles go to others", w.ready.worker,
                  e.what());
   }
-  lose(worker, "unreachable");
+  w.reachable = false;  // lost at the next turn, once what it sent before it went is read
   return false;
 }
 

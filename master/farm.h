@@ -15,6 +15,7 @@
 #include <memory>
 #include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <zmq.hpp>
@@ -38,10 +39,13 @@ struct FarmOptions {
   /// Public keys admitted besides the allow-list, named local-1, local-2, ...: the per-run keys
   /// of the workers this master starts itself.
   std::vector<std::string> local_keys;
-  /// Without `curve`, on an ipc endpoint: admit only the processes allowed with
+  /// Without `curve`, on an ipc endpoint: admit only the processes allowed here and with
   /// Farm::allow_process, by the kernel's credentials for each connection (the embedded default,
   /// docs/security.md).
   bool started_processes_only = false;
+  /// With `started_processes_only`: the processes (pid, name) admitted before the socket is bound,
+  /// so that no connection can predate them (a connection's credentials are its connect's).
+  std::vector<std::pair<pid_t, std::string>> started_processes;
   /// Serve a non-loopback endpoint without keys (warned about).
   bool insecure = false;
   /// The largest tile, in pixels, of any job this farm will serve: it bounds what a worker may
@@ -130,6 +134,10 @@ struct FarmWorker {
   Peer peer;
   Ready ready;
   bool alive = true;
+  /// False once a send to it failed (gone, or not reading): nothing more is sent to it, and it is
+  /// lost at the next turn, after the messages it sent before it went are read (ZeroMQ delivers a
+  /// gone peer's queued messages): a worker that dies right after sending results keeps them.
+  bool reachable = true;
   double heard = 0.0, sent = 0.0;  ///< the farm's clock
   std::size_t credit = kInitialCredit;  ///< carried into each job it joins
   std::int64_t last_job = 0;            ///< the job of its last dispatched tile
@@ -158,9 +166,8 @@ class Farm {
   const std::string& server_key() const { return server_key_; }
   /// Peers the ZAP handler refused (0 without CURVE).
   std::size_t refused_peers() const;
-  /// With `started_processes_only`: admits connections from process `pid` (a child of this
-  /// master's, this user's) as `name`; revoke it before the child is reaped.
-  void allow_process(pid_t pid, const std::string& name);
+  /// With `started_processes_only`: admits process `pid` (one of FarmOptions::started_processes)
+  /// no more; call it before the child is reaped, after which its pid may be any process's.
   void revoke_process(pid_t pid);
 
   /// Puts a job on the farm, after those already on it; every live worker joins it.

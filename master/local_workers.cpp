@@ -1,7 +1,9 @@
 #include "master/local_workers.h"
 
+#include <fcntl.h>
 #include <signal.h>
 #include <sys/prctl.h>
+#include <sys/stat.h>
 #include <sys/un.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -73,6 +75,9 @@ LocalWorkers::LocalWorkers(int count, int threads, const std::string& endpoint,
     envp.push_back(nullptr);
     std::vector<std::string> args = {program, "--connect", endpoint, "--threads", threads_text};
     if (keys) args.push_back("--keys-from-environment");
+    // Over a unix socket the worker can check, by the kernel's word, that the process it reached
+    // is this one, its parent, and no other that took the socket's place.
+    if (endpoint.starts_with("ipc://")) args.push_back("--master-is-parent");
     std::vector<char*> argv;
     for (std::string& a : args) argv.push_back(a.data());
     argv.push_back(nullptr);
@@ -92,17 +97,41 @@ LocalWorkers::LocalWorkers(int count, int threads, const std::string& endpoint,
       _exit(127);
     }
     running_.push_back(pid);
-    // Before the next fork, and before the master's loop answers this worker's handshake.
-    if (gate_.admit) gate_.admit(pid, local_key_name(static_cast<std::size_t>(i)));
+    // Before the next fork, and before the master binds (the embedded default).
+    try {
+      if (gate_.admit) gate_.admit(pid, local_key_name(static_cast<std::size_t>(i)));
+    } catch (...) {
+      reap(0.0);  // a constructor that throws has no destructor to end the workers it started
+      throw;
+    }
   }
   spdlog::info("started {} local workers of {} threads each", count, threads);
 }
+
+namespace {
+
+// Whether `dir` may hold the embedded default's socket directory: a directory (not a link to one)
+// of this user's or root's that no one else can rename entries in (group or others may write it
+// only with the sticky bit, as /tmp). Else another user could put a directory of their own, and a
+// master socket of their own, where the workers look. Empty when it may; else why not.
+std::string unsafe_parent(const std::string& dir) {
+  struct stat info {};
+  if (lstat(dir.c_str(), &info) != 0) return dir + ": " + std::strerror(errno);
+  if (!S_ISDIR(info.st_mode)) return dir + " is not a directory";
+  if (info.st_uid != geteuid() && info.st_uid != 0) return dir + " belongs to another user";
+  if ((info.st_mode & (S_IWGRP | S_IWOTH)) != 0 && (info.st_mode & S_ISVTX) == 0)
+    return dir + " may be written by others and is not sticky";
+  return {};
+}
+
+}  // namespace
 
 PrivateSocket::PrivateSocket() {
   constexpr std::size_t kMaxSocketPath = sizeof(sockaddr_un::sun_path) - 1;
   const std::string leaf = "/master";
   std::vector<std::string> parents;
-  if (const char* tmp = std::getenv("TMPDIR"); tmp && *tmp) parents.emplace_back(tmp);
+  for (const char* name : {"XDG_RUNTIME_DIR", "TMPDIR"})
+    if (const char* value = std::getenv(name); value && *value) parents.emplace_back(value);
   parents.emplace_back("/tmp");
   std::string why;
   for (std::string parent : parents) {
@@ -112,9 +141,24 @@ PrivateSocket::PrivateSocket() {
       why = parent + " is too long a path for a unix socket";
       continue;
     }
-    // mkdtemp makes the directory with mode 0700, under a name no one else has.
+    if (std::string unsafe = unsafe_parent(parent); !unsafe.empty()) {
+      why = std::move(unsafe);
+      continue;
+    }
+    // mkdtemp makes the directory with mode 0700, under a name no one else has; checked again
+    // through a descriptor that follows no link.
     if (mkdtemp(dir.data()) == nullptr) {
       why = "cannot make a directory in " + parent + ": " + std::strerror(errno);
+      continue;
+    }
+    struct stat info {};
+    const int fd = open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_NOFOLLOW | O_CLOEXEC);
+    const bool own = fd >= 0 && fstat(fd, &info) == 0 && info.st_uid == geteuid() &&
+                     (info.st_mode & 0777) == 0700;
+    if (fd >= 0) close(fd);
+    if (!own) {
+      rmdir(dir.c_str());
+      why = dir + " is not the private directory this master made";
       continue;
     }
     dir_ = dir;

@@ -64,8 +64,9 @@ class LocalWorkers {
 };
 
 /// The embedded default's endpoint: a unix socket in a directory made for this run (mkdtemp,
-/// mode 0700, under $TMPDIR or else /tmp, whichever keeps the socket's path within the 107
-/// characters a unix socket's name may have), removed with its contents at the end.
+/// mode 0700) under the first of $XDG_RUNTIME_DIR, $TMPDIR and /tmp that no other user can change
+/// (this user's or root's, sticky if others may write it) and that keeps the socket's path within
+/// the 107 characters a unix socket's name may have; removed with its contents at the end.
 class PrivateSocket {
  public:
   PrivateSocket();

@@ -158,30 +158,38 @@ int run(const RunOptions& options) {
       farm_options.local_keys.push_back(local_keys->workers.back().public_key);
     }
   }
-  Service service(service_options);
-  const std::int64_t id = service.submit(job.source, job.path, "this run", 0);
-  if (!options.endpoint_file.empty()) write_endpoint(options.endpoint_file, service.endpoint());
-  if (local_keys) local_keys->server_key = service.server_key();
+  // The embedded default's workers start before the master binds, each admitted as it is
+  // forked: a connection's credentials are those of the process that made it, so none may
+  // predate them (docs/security.md "The embedded default"). Declared before them, the service
+  // outlives the workers, whose reaping revokes their pids on it.
+  std::optional<Service> service;
   std::unique_ptr<LocalWorkers> local;
-  if (options.local_workers > 0)
+  if (farm_options.started_processes_only)
     local = std::make_unique<LocalWorkers>(
-        options.local_workers, options.worker_threads, connectable(service.endpoint()), local_keys,
-        farm_options.started_processes_only
-            ? ProcessGate{[&](pid_t pid, const std::string& name) {
-                            service.farm().allow_process(pid, name);
-                          },
-                          [&](pid_t pid) { service.farm().revoke_process(pid); }}
-            : ProcessGate{});
+        options.local_workers, options.worker_threads, farm_options.endpoint, std::nullopt,
+        ProcessGate{[&](pid_t pid, const std::string& name) {
+                      farm_options.started_processes.emplace_back(pid, name);
+                    },
+                    [&](pid_t pid) {
+                      if (service) service->farm().revoke_process(pid);
+                    }});
+  service.emplace(service_options);
+  const std::int64_t id = service->submit(job.source, job.path, "this run", 0);
+  if (!options.endpoint_file.empty()) write_endpoint(options.endpoint_file, service->endpoint());
+  if (local_keys) local_keys->server_key = service->server_key();
+  if (!local && options.local_workers > 0)
+    local = std::make_unique<LocalWorkers>(options.local_workers, options.worker_threads,
+                                           connectable(service->endpoint()), local_keys);
   // In the embedded default the run depends on the local workers alone; with --bind, remote
   // workers may still come.
   // The embedded default waits for its own workers: they start in milliseconds, and each then
   // gets a share and a goodbye instead of being found idle and ended at the reaping.
   const int quorum = options.quorum > 0 ? options.quorum : (embedded ? options.local_workers : 0);
-  std::unique_ptr<JobRun> done = service.run(id, embedded ? local.get() : nullptr, stop_requested,
-                                             static_cast<std::size_t>(quorum));
+  std::unique_ptr<JobRun> done = service->run(id, embedded ? local.get() : nullptr, stop_requested,
+                                              static_cast<std::size_t>(quorum));
   if (local) local->reap(2.0);
-  const Finished f = finish_job(*done, service.endpoint(), done->dispatcher.workers().size(),
-                                options.charts);
+  const Finished f =
+      finish_job(*done, service->endpoint(), done->dispatcher.workers().size(), options.charts);
   fmt::print("rendered {} frames of {} in {:.2f} s on {} workers\n", f.frames, job.name,
              f.wall_seconds, f.workers);
   fmt::print("images: {}/ ({} files, contact sheet {}/contact_sheet.png)\n", dir, f.images.size(),

@@ -106,6 +106,66 @@ TEST(Security, TheZapHandlerAdmitsOnlyAProcessItWasToldOfAndOnlyOverIpc) {
   EXPECT_EQ(zap.refused(), 5u);
 }
 
+// A local worker on a unix socket checks that the process it reached is the master that started
+// it: a master that is not its parent (here a sibling, both started by this test) gets a worker
+// that leaves at its first message, saying why, and renders nothing for it.
+TEST(Security, ALocalWorkerLeavesAMasterThatIsNotItsParent) {
+  TempDir dir;
+  const fs::path job = write_job(dir.path(), 16, /*reference=*/false);
+  const std::string endpoint = "ipc://" + (dir.path() / "m").string();
+  Process master({kMaster, "run", "--no-charts", job.string(), "--out",
+                  (dir.path() / "out").string(), "--bind", endpoint, "--local-workers", "0"},
+                 dir.path() / "master.log");
+  Process worker({kWorker, "--connect", endpoint, "--master-is-parent"}, dir.path() / "worker.log");
+  EXPECT_EQ(worker.wait(30s), 1) << worker.output();
+  EXPECT_NE(worker.output().find("not the master that started this worker"), std::string::npos)
+      << worker.output();
+}
+
+// The embedded default's socket directory is made only where no other user can rename it away:
+// a TMPDIR that others may write and that is not sticky is passed over for /tmp, and
+// XDG_RUNTIME_DIR, this user's own, comes first.
+TEST(Security, TheEmbeddedDefaultsSocketIsNeverWhereOthersCanReplaceIt) {
+  TempDir dir;
+  const fs::path job = write_job(dir.path(), 16, /*reference=*/false);
+  // Short paths of their own, so that only their modes can pass them over (a unix socket's path
+  // is at most 107 characters, and the test's folder is long).
+  std::string open_name = "/tmp/sf-open-XXXXXX", own_name = "/tmp/sf-own-XXXXXX";
+  ASSERT_NE(mkdtemp(open_name.data()), nullptr);
+  ASSERT_NE(mkdtemp(own_name.data()), nullptr);
+  const fs::path open_dir = open_name, own = own_name;
+  struct Remove {
+    fs::path a, b;
+    ~Remove() {
+      fs::remove_all(a);
+      fs::remove_all(b);
+    }
+  } remove{open_dir, own};
+  ASSERT_EQ(chmod(open_dir.c_str(), 0777), 0);  // no sticky bit
+  ASSERT_EQ(chmod(own.c_str(), 0700), 0);
+  const auto endpoint_of = [&](const std::vector<std::string>& env, const std::string& name) {
+    std::vector<std::string> args = {"env"};
+    args.insert(args.end(), env.begin(), env.end());
+    for (const std::string& a :
+         {kMaster, std::string("run"), std::string("--no-charts"), job.string(),
+          std::string("--out"), (dir.path() / name).string(), std::string("--local-workers"),
+          std::string("1"), std::string("--endpoint-file"),
+          (dir.path() / (name + ".endpoint")).string()})
+      args.push_back(a);
+    Process master(args, dir.path() / (name + ".log"));
+    EXPECT_EQ(master.wait(60s), 0) << master.output();
+    return read_text(dir.path() / (name + ".endpoint"));
+  };
+  const std::string passed_over =
+      endpoint_of({"-u", "XDG_RUNTIME_DIR", "TMPDIR=" + open_dir.string()}, "a");
+  EXPECT_TRUE(passed_over.starts_with("ipc:///tmp/solidfarm-")) << passed_over;
+  const std::string runtime =
+      endpoint_of({"XDG_RUNTIME_DIR=" + own.string(), "TMPDIR=" + open_dir.string()}, "b");
+  EXPECT_TRUE(runtime.starts_with("ipc://" + own.string() + "/solidfarm-")) << runtime;
+  EXPECT_TRUE(fs::is_empty(open_dir));
+  EXPECT_TRUE(fs::is_empty(own)) << "the socket's directory is removed at the end";
+}
+
 TEST(Security, KeygenWritesKeyPairsWithPrivateSecretsAndAllowsWorkers) {
   TempDir dir;
   const fs::path keys = make_keys(dir.path(), {"master", "w1"});

@@ -31,6 +31,10 @@ int main(int argc, char** argv) {
                  "DIR/KEY.secret (made by solidfarm-master keygen)");
   app.add_option("--key", options.key, "the name of this worker's key pair in the --curve folder")
       ->capture_default_str();
+  app.add_flag("--master-is-parent", options.master_is_parent,
+               "the master is the process that started this worker (how a master starts its "
+               "local workers on a unix socket): messages from any other process, by the "
+               "kernel's credentials for the connection, make the worker leave");
   app.add_flag("--keys-from-environment", options.keys_from_environment,
                "take the CURVE keys from SOLIDFARM_CURVE_{SERVER,PUBLIC,SECRET}_KEY (how a "
                "master under --curve hands this run's keys to the local workers it starts)")

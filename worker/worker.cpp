@@ -7,8 +7,9 @@
 #include <chrono>
 #include <cstdlib>
 #include <cstring>
-#include <iterator>
 #include <filesystem>
+#include <iterator>
+#include <optional>
 #include <stdexcept>
 #include <thread>
 #include <utility>
@@ -229,6 +230,25 @@ void sleep_unless_stopped(Clock::duration span, const std::atomic<bool>& stop) {
 
 }  // namespace
 
+namespace {
+
+// Why `frame` did not come from this process's parent under this user, by the credentials the
+// kernel gave for its unix socket's other end (libzmq's Peer-Address: HOST:UID:GID:PID); empty
+// when it did.
+std::string not_from_parent(const zmq::message_t& frame) {
+  const char* address = zmq_msg_gets(frame.handle(), "Peer-Address");
+  const std::optional<PeerProcess> peer =
+      address ? ipc_peer_process(address) : std::optional<PeerProcess>();
+  if (!peer) return "its connection carries no process credentials (is it a unix socket?)";
+  if (peer->pid != getppid() || peer->uid != geteuid())
+    return "it is process " + std::to_string(peer->pid) + " of user " + std::to_string(peer->uid) +
+           ", not the master that started this worker (process " + std::to_string(getppid()) +
+           " of user " + std::to_string(geteuid()) + ")";
+  return {};
+}
+
+}  // namespace
+
 int run_worker(const WorkerOptions& options, const std::atomic<bool>& stop) {
   zmq::context_t context(1);
   RenderLoop renderer(options.threads);
@@ -266,6 +286,12 @@ int run_worker(const WorkerOptions& options, const std::atomic<bool>& stop) {
       zmq::message_t frame;
       std::vector<std::string_view> parts;
       while (connection.socket().recv(frame, zmq::recv_flags::dontwait)) {
+        if (options.master_is_parent) {
+          if (const std::string wrong = not_from_parent(frame); !wrong.empty()) {
+            spdlog::error("{} sent this worker a message but {}: leaving", options.connect, wrong);
+            return 1;
+          }
+        }
         connection.mark_heard();
         backoff = kFirstBackoff;
         std::string error;

@@ -18,6 +18,11 @@ struct WorkerOptions {
   /// CURVE keys from the environment (the master's embedded local workers: kKeyEnvironment in
   /// master/local_workers.h) instead of a folder.
   bool keys_from_environment = false;
+  /// The master is this process's parent (a master's local worker on a unix socket): every frame
+  /// must come from the parent's pid under this user, by the kernel's credentials for the
+  /// connection (libzmq's Peer-Address), or the worker leaves: a process that took the socket's
+  /// place gets no render.
+  bool master_is_parent = false;
 };
 
 /// Serves the master until it says goodbye (returns 0), `stop` becomes true (says goodbye itself,
