@@ -669,7 +669,7 @@ void Farm::dispatch() {
       units += jobs_[j]->dispatcher.held_units(*in_job[j]);
       tiles += jobs_[j]->dispatcher.workers()[*in_job[j]].held.size();
     }
-    for (std::size_t j = 0; j < jobs_.size() && workers_[i].alive; ++j) {
+    for (std::size_t j = 0; j < jobs_.size() && workers_[i].alive && workers_[i].reachable; ++j) {
       if (!in_job[j]) continue;
       JobRun& job = *jobs_[j];
       Dispatcher& d = job.dispatcher;

@@ -62,48 +62,48 @@ LocalWorkers::LocalWorkers(int count, int threads, const std::string& endpoint,
                      [&](const char* name) { return entry.starts_with(std::string(name) + "="); }))
       inherited.emplace_back(entry);
   }
-  for (int i = 0; i < count; ++i) {
-    std::vector<std::string> environment = inherited;
-    if (keys) {
-      const KeyPair& own = keys->workers[static_cast<std::size_t>(i)];
-      environment.push_back(std::string(kKeyEnvironment[0]) + "=" + keys->server_key);
-      environment.push_back(std::string(kKeyEnvironment[1]) + "=" + own.public_key);
-      environment.push_back(std::string(kKeyEnvironment[2]) + "=" + own.secret_key);
-    }
-    std::vector<char*> envp;
-    for (std::string& e : environment) envp.push_back(e.data());
-    envp.push_back(nullptr);
-    std::vector<std::string> args = {program, "--connect", endpoint, "--threads", threads_text};
-    if (keys) args.push_back("--keys-from-environment");
-    // Over a unix socket the worker can check, by the kernel's word, that the process it reached
-    // is this one, its parent, and no other that took the socket's place.
-    if (endpoint.starts_with("ipc://")) args.push_back("--master-is-parent");
-    std::vector<char*> argv;
-    for (std::string& a : args) argv.push_back(a.data());
-    argv.push_back(nullptr);
-    const pid_t parent = getpid();
-    const pid_t pid = fork();
-    if (pid < 0) {
-      const int error = errno;
-      reap(0.0);
-      throw std::runtime_error("cannot start " + program + ": " + std::strerror(error));
-    }
-    if (pid == 0) {
-      // Only async-signal-safe calls between fork and exec. A local worker must not outlive a
-      // master that is killed outright: it would look for it forever.
-      prctl(PR_SET_PDEATHSIG, SIGTERM);
-      if (getppid() != parent) _exit(127);
-      execve(program.c_str(), argv.data(), envp.data());
-      _exit(127);
-    }
-    running_.push_back(pid);
-    // Before the next fork, and before the master binds (the embedded default).
-    try {
+  // A constructor that throws has no destructor to end the workers it started: any failure
+  // after the first fork (memory, the gate) ends them here.
+  running_.reserve(static_cast<std::size_t>(count));
+  try {
+    for (int i = 0; i < count; ++i) {
+      std::vector<std::string> environment = inherited;
+      if (keys) {
+        const KeyPair& own = keys->workers[static_cast<std::size_t>(i)];
+        environment.push_back(std::string(kKeyEnvironment[0]) + "=" + keys->server_key);
+        environment.push_back(std::string(kKeyEnvironment[1]) + "=" + own.public_key);
+        environment.push_back(std::string(kKeyEnvironment[2]) + "=" + own.secret_key);
+      }
+      std::vector<char*> envp;
+      for (std::string& e : environment) envp.push_back(e.data());
+      envp.push_back(nullptr);
+      std::vector<std::string> args = {program, "--connect", endpoint, "--threads", threads_text};
+      if (keys) args.push_back("--keys-from-environment");
+      // Over a unix socket the worker can check, by the kernel's word, that the process it reached
+      // is this one, its parent, and no other that took the socket's place.
+      if (endpoint.starts_with("ipc://")) args.push_back("--master-is-parent");
+      std::vector<char*> argv;
+      for (std::string& a : args) argv.push_back(a.data());
+      argv.push_back(nullptr);
+      const pid_t parent = getpid();
+      const pid_t pid = fork();
+      if (pid < 0)
+        throw std::runtime_error("cannot start " + program + ": " + std::strerror(errno));
+      if (pid == 0) {
+        // Only async-signal-safe calls between fork and exec. A local worker must not outlive a
+        // master that is killed outright: it would look for it forever.
+        prctl(PR_SET_PDEATHSIG, SIGTERM);
+        if (getppid() != parent) _exit(127);
+        execve(program.c_str(), argv.data(), envp.data());
+        _exit(127);
+      }
+      running_.push_back(pid);
+      // Before the next fork, and before the master binds (the embedded default).
       if (gate_.admit) gate_.admit(pid, local_key_name(static_cast<std::size_t>(i)));
-    } catch (...) {
-      reap(0.0);  // a constructor that throws has no destructor to end the workers it started
-      throw;
     }
+  } catch (...) {
+    reap(0.0);
+    throw;
   }
   spdlog::info("started {} local workers of {} threads each", count, threads);
 }
@@ -115,13 +115,19 @@ namespace {
 // only with the sticky bit, as /tmp). Else another user could put a directory of their own, and a
 // master socket of their own, where the workers look. Empty when it may; else why not.
 std::string unsafe_parent(const std::string& dir) {
-  struct stat info {};
-  if (lstat(dir.c_str(), &info) != 0) return dir + ": " + std::strerror(errno);
-  if (!S_ISDIR(info.st_mode)) return dir + " is not a directory";
-  if (info.st_uid != geteuid() && info.st_uid != 0) return dir + " belongs to another user";
-  if ((info.st_mode & (S_IWGRP | S_IWOTH)) != 0 && (info.st_mode & S_ISVTX) == 0)
-    return dir + " may be written by others and is not sticky";
-  return {};
+  // The directory and each directory above it: another user who could rename any of them could
+  // move the run's directory away.
+  for (std::filesystem::path at = std::filesystem::path(dir).lexically_normal();;
+       at = at.parent_path()) {
+    struct stat info {};
+    if (lstat(at.c_str(), &info) != 0) return at.string() + ": " + std::strerror(errno);
+    if (!S_ISDIR(info.st_mode)) return at.string() + " is not a directory";
+    if (info.st_uid != geteuid() && info.st_uid != 0)
+      return at.string() + " belongs to another user";
+    if ((info.st_mode & (S_IWGRP | S_IWOTH)) != 0 && (info.st_mode & S_ISVTX) == 0)
+      return at.string() + " may be written by others and is not sticky";
+    if (at == at.parent_path() || at.parent_path().empty()) return {};
+  }
 }
 
 }  // namespace

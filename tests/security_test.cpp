@@ -123,8 +123,8 @@ TEST(Security, ALocalWorkerLeavesAMasterThatIsNotItsParent) {
 }
 
 // The embedded default's socket directory is made only where no other user can rename it away:
-// a TMPDIR that others may write and that is not sticky is passed over for /tmp, and
-// XDG_RUNTIME_DIR, this user's own, comes first.
+// a TMPDIR that others may write and that is not sticky is passed over for /tmp, and so is a
+// directory of this user's beneath one; XDG_RUNTIME_DIR, this user's own, comes first.
 TEST(Security, TheEmbeddedDefaultsSocketIsNeverWhereOthersCanReplaceIt) {
   TempDir dir;
   const fs::path job = write_job(dir.path(), 16, /*reference=*/false);
@@ -162,6 +162,14 @@ TEST(Security, TheEmbeddedDefaultsSocketIsNeverWhereOthersCanReplaceIt) {
   const std::string runtime =
       endpoint_of({"XDG_RUNTIME_DIR=" + own.string(), "TMPDIR=" + open_dir.string()}, "b");
   EXPECT_TRUE(runtime.starts_with("ipc://" + own.string() + "/solidfarm-")) << runtime;
+  // A directory of this user's inside one that others may rename entries of is passed over too.
+  const fs::path inside = open_dir / "me";
+  fs::create_directories(inside);
+  ASSERT_EQ(chmod(inside.c_str(), 0700), 0);
+  const std::string beneath = endpoint_of({"XDG_RUNTIME_DIR=" + inside.string()}, "c");
+  EXPECT_TRUE(beneath.starts_with("ipc:///tmp/solidfarm-")) << beneath;
+  EXPECT_TRUE(fs::is_empty(inside));
+  fs::remove(inside);
   EXPECT_TRUE(fs::is_empty(open_dir));
   EXPECT_TRUE(fs::is_empty(own)) << "the socket's directory is removed at the end";
 }
