@@ -245,8 +245,8 @@ Farm::Farm(const FarmOptions& options)
                  listed, clients,
                  options.local_keys.empty() ? "" : ", and this run's own local workers");
   } else if (options.started_processes_only) {
-    // No encryption: the kernel says which process is at the other end of a unix socket, and no
-    // other process can write into that connection (docs/security.md "The embedded default").
+    // No encryption: the kernel says which process is at the other end of a unix socket
+    // (docs/security.md "The embedded default": what that holds against, and what not).
     if (!options.endpoint.starts_with("ipc://"))
       throw std::logic_error("only an ipc endpoint can admit processes: " + options.endpoint);
     zap_ = std::make_unique<ZapHandler>(context_);

@@ -39,9 +39,8 @@ struct FarmOptions {
   /// Public keys admitted besides the allow-list, named local-1, local-2, ...: the per-run keys
   /// of the workers this master starts itself.
   std::vector<std::string> local_keys;
-  /// Without `curve`, on an ipc endpoint: admit only the processes allowed here and with
-  /// Farm::allow_process, by the kernel's credentials for each connection (the embedded default,
-  /// docs/security.md).
+  /// Without `curve`, on an ipc endpoint: admit only the processes in `started_processes`, by the
+  /// kernel's credentials for each connection (the embedded default, docs/security.md).
   bool started_processes_only = false;
   /// With `started_processes_only`: the processes (pid, name) admitted before the socket is bound,
   /// so that no connection can predate them (a connection's credentials are its connect's).

@@ -88,8 +88,10 @@ class ZapHandler {
   /// service's clients are "client/NAME", a name no worker key's file can have. Returns how many.
   std::size_t allow_folder(const std::filesystem::path& folder, const std::string& prefix);
   /// Admits NULL-mechanism connections from process `pid` of user `uid` under `name`. Only for a
-  /// socket bound to ipc alone, and only for a child of the caller, revoked before it is reaped
-  /// (a reaped pid may be reused by any process).
+  /// socket bound to ipc alone, only before that socket is bound (a connection's credentials are
+  /// its connect's, so a pid admitted later could match a connection made by an earlier process of
+  /// that pid), and only for a child of the caller, revoked before it is reaped (a reaped pid may
+  /// be reused by any process).
   void allow_process(pid_t pid, uid_t uid, const std::string& name);
   /// Admits process `pid` no more (its existing connections stay until they close).
   void revoke_process(pid_t pid);
