@@ -166,7 +166,8 @@ TEST(Security, TheEmbeddedDefaultsSocketIsNeverWhereOthersCanReplaceIt) {
   const fs::path inside = open_dir / "me";
   fs::create_directories(inside);
   ASSERT_EQ(chmod(inside.c_str(), 0700), 0);
-  const std::string beneath = endpoint_of({"XDG_RUNTIME_DIR=" + inside.string()}, "c");
+  const std::string beneath =
+      endpoint_of({"XDG_RUNTIME_DIR=" + inside.string(), "TMPDIR=" + open_dir.string()}, "c");
   EXPECT_TRUE(beneath.starts_with("ipc:///tmp/solidfarm-")) << beneath;
   EXPECT_TRUE(fs::is_empty(inside));
   fs::remove(inside);
