@@ -250,13 +250,7 @@ Farm::Farm(const FarmOptions& options)
     if (!options.endpoint.starts_with("ipc://"))
       throw std::logic_error("only an ipc endpoint can admit processes: " + options.endpoint);
     zap_ = std::make_unique<ZapHandler>(context_);
-    router_.set(zmq::sockopt::zap_domain, "solidfarm");
-    // Without a handler on the ZAP endpoint, libzmq would let a NULL peer in unasked; with the
-    // domain enforced it refuses it. (ZMQ_ZAP_ENFORCE_DOMAIN is a draft option in libzmq 4.3's
-    // header, honoured by its builds.)
-    constexpr int kZapEnforceDomain = 93;
-    const int enforce = 1;
-    if (zmq_setsockopt(router_.handle(), kZapEnforceDomain, &enforce, sizeof enforce) != 0)
+    if (!make_process_server(router_))
       spdlog::warn(
           "this libzmq does not enforce the ZAP domain: the handler bound first is all "
           "that keeps other processes out");

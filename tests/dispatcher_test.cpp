@@ -16,20 +16,26 @@ namespace {
 
 constexpr std::uint64_t kJob = 7;
 
-// Three frames of 16 tiles of 10 x 10 pixels, and one worker of one thread (credit 2). (Three, so
-// that the first two end well before the job: near its end, leases shrink with what is left.)
-// Completes `attempt` of `worker` as a render of `seconds` (an empty tile of its rectangle).
-void finish_attempt(Dispatcher& d, std::size_t worker, const std::vector<Rect>& tiles,
-                    std::size_t attempt, double seconds) {
+// A result for `attempt`: an empty tile of its rectangle, every duration 0.
+TileResult result_for(const Dispatcher& d, const std::vector<Rect>& tiles, std::size_t attempt) {
   const Attempt& a = d.attempts()[attempt];
   TileResult r;
   r.id = a.id;
   r.tile = TileBuffer(tiles[a.id.tile]);
+  return r;
+}
+
+// Completes `attempt` of `worker` as a render of `seconds`.
+void finish_attempt(Dispatcher& d, std::size_t worker, const std::vector<Rect>& tiles,
+                    std::size_t attempt, double seconds) {
+  TileResult r = result_for(d, tiles, attempt);
   r.tile.seconds = seconds;
   std::string why;
   ASSERT_TRUE(d.complete(worker, r, "", 1.0, why)) << why;
 }
 
+// Three frames of 16 tiles of 10 x 10 pixels, and one worker of one thread (credit 2). (Three, so
+// that the first two end well before the job: near its end, leases shrink with what is left.)
 struct OneWorker {
   std::vector<Rect> tiles = split_into_tiles(40, 40, 10);
   Dispatcher d{kJob, {1e-6, 1e-6, 1e-6}, tiles};
@@ -459,10 +465,7 @@ TEST(Timeline, AWorkersRendersArePlacedByItsOwnClockAndNeverOverlap) {
   // On the master's clock: both arrive at 0.1 ms; the first renders 0.2-10.2 ms and is received
   // at 12.2 ms, the second renders 10.2-11.2 ms and is received at 11.3 ms.
   const auto result = [&](std::size_t attempt, double start, double render, double release) {
-    const Attempt& a = f.d.attempts()[attempt];
-    TileResult r;
-    r.id = a.id;
-    r.tile = TileBuffer(f.tiles[a.id.tile]);
+    TileResult r = result_for(f.d, f.tiles, attempt);
     r.tile.seconds = render;
     r.wait_seconds = start - 1e-4;
     r.hold_seconds = release - 1e-4;
@@ -487,10 +490,7 @@ TEST(Timeline, ContradictoryStartsFallBackToEachAttemptsOwnRoundTrip) {
   const std::size_t first = f.d.assign_lease(f.w, 0.0).at(0);
   const std::size_t second = f.d.assign_lease(f.w, 0.0).at(0);
   const auto result = [&](std::size_t attempt, double started) {
-    const Attempt& a = f.d.attempts()[attempt];
-    TileResult r;
-    r.id = a.id;
-    r.tile = TileBuffer(f.tiles[a.id.tile]);
+    TileResult r = result_for(f.d, f.tiles, attempt);
     r.tile.seconds = 1e-3;
     r.wait_seconds = 1e-3;
     r.hold_seconds = 2e-3;

@@ -24,6 +24,7 @@ namespace fs = std::filesystem;
 constexpr std::size_t kZ85KeyChars = 40;
 constexpr std::size_t kBinaryKeyBytes = 32;
 constexpr const char* kZapEndpoint = "inproc://zeromq.zap.01";
+constexpr const char* kZapDomain = "solidfarm";
 
 std::string decode_z85(const std::string& text, const fs::path& where) {
   std::string binary(kBinaryKeyBytes, '\0');
@@ -138,7 +139,17 @@ void make_curve_server(zmq::socket_t& socket, const KeyPair& own) {
   socket.set(zmq::sockopt::curve_server, 1);
   socket.set(zmq::sockopt::curve_secretkey, own.secret_key);
   // With a domain set, libzmq asks ZAP about every connection, whatever the mechanism.
-  socket.set(zmq::sockopt::zap_domain, "solidfarm");
+  socket.set(zmq::sockopt::zap_domain, kZapDomain);
+}
+
+bool make_process_server(zmq::socket_t& socket) {
+  socket.set(zmq::sockopt::zap_domain, kZapDomain);
+  // Without a handler on the ZAP endpoint, libzmq would let a NULL peer in unasked; with the
+  // domain enforced it refuses it. (ZMQ_ZAP_ENFORCE_DOMAIN is a draft option in libzmq 4.3's
+  // header, honoured by its builds.)
+  constexpr int kZapEnforceDomain = 93;
+  const int enforce = 1;
+  return zmq_setsockopt(socket.handle(), kZapEnforceDomain, &enforce, sizeof enforce) == 0;
 }
 
 KeyPair make_key_pair() {

@@ -51,8 +51,13 @@ KeyPair read_key_pair(const std::filesystem::path& dir, const std::string& name)
 void make_curve_client(zmq::socket_t& socket, const KeyPair& own, const std::string& server_key);
 /// Sets a server socket up for CURVE with `own` keys; ZAP decides whom it admits.
 void make_curve_server(zmq::socket_t& socket, const KeyPair& own);
+/// Sets a NULL-mechanism server socket up so that ZAP decides whom it admits (a ZapHandler's
+/// allow_process: the embedded default), refusing everyone if no handler answers. False when this
+/// libzmq cannot enforce that (then only a handler bound first keeps others out).
+bool make_process_server(zmq::socket_t& socket);
 
-/// A fresh key pair, made in memory (zmq_curve_keypair): the embedded default's per-run keys.
+/// A fresh key pair, made in memory (zmq_curve_keypair): the per-run keys of the workers a master
+/// under --curve starts itself.
 KeyPair make_key_pair();
 
 /// The credentials the kernel gives for the peer of a unix-domain (ipc) connection, as taken at
