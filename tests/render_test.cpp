@@ -165,6 +165,11 @@ TEST(Render, GatheredRowsAreBitIdenticalToOnePixelAtATime) {
   std::string text = kSmallJob;
   text += R"(
 [[variant]]
+name = "point-edges-2"
+mode = "point"
+edges = 2
+
+[[variant]]
 name = "pixel-gauss-2-edges-3"
 mode = "gauss"
 kernel = "pixel"
@@ -269,8 +274,9 @@ tolerance = 5e-2
       EXPECT_GT(constant, 0);
     }
   }
-  // The small job's point, gauss, ray and pixel-gauss, the five Gauss and four octave above.
-  EXPECT_EQ(gathered, 13);
+  // The small job's point, gauss, ray and pixel-gauss; above, point with edges (gathered a pixel
+  // at a time, where point without them goes a packet at a time), five Gauss and four octave.
+  EXPECT_EQ(gathered, 14);
 }
 
 TEST(Render, EveryPixelIsFiniteAndEvaluationsMatchTheMode) {

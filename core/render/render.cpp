@@ -154,9 +154,11 @@ struct Renderer::Impl {
   }
 
   Rgb shade(const Hit& hit, const Rgb& colour) const { return shade(hit.normal, colour); }
-  Rgb shade(const Vec3& normal, const Rgb& colour) const {
+  Rgb shade(const Vec3& normal, const Rgb& colour) const { return colour * shade_factor(normal); }
+  /// Ambient plus diffuse: what shade() multiplies a colour by (point_lanes takes it ahead).
+  double shade_factor(const Vec3& normal) const {
     const double diffuse = std::max(0.0, dot(normal, to_light));
-    return colour * (job.light.ambient + (1.0 - job.light.ambient) * diffuse);
+    return job.light.ambient + (1.0 - job.light.ambient) * diffuse;
   }
 
   // `dx`, `dy`: the centre ray's image derivatives (Camera::image_derivatives), which only the
@@ -207,6 +209,16 @@ struct Renderer::Impl {
     /// The octave mode: each frame has its plan (eval_octave); plans is empty for any other.
     bool octave() const { return !plans.empty(); }
     std::vector<std::vector<Vec3>> points;       ///< point mode: per texture, the hit points
+    /// Point mode without edges (point_lanes): a gathered pixel, 16 bytes where `pending`'s
+    /// records are 64 (a point pixel's whole cost is a few nanoseconds more than its evaluation).
+    struct PointPending {
+      double shading;       ///< shade_factor of its hit's normal
+      std::uint32_t pixel;  ///< its index in `tile`
+      std::uint32_t value;  ///< its point's index in points[texture], then its value's in `values`
+    };
+    std::vector<PointPending> point_pending;
+    std::vector<std::uint32_t> point_texture;    ///< each point_pending's texture
+    TileBuffer* tile = nullptr;                  ///< where point_pending's pixels go
     std::vector<std::size_t> start;              ///< per group, its first value in `values`
     std::vector<Rgb> values;
 
@@ -227,6 +239,9 @@ struct Renderer::Impl {
       plans.resize(octave_mode ? frames.size() : 0);
       points.resize(rules->empty() ? textures : 0);
       for (auto& p : points) p.clear();
+      point_pending.clear();
+      point_texture.clear();
+      tile = nullptr;
       start.resize(std::max(frames.size(), points.size()));
     }
   };
@@ -267,6 +282,7 @@ struct Renderer::Impl {
   /// The finished colours of the gathered pixels: each group's nodes in one call to its
   /// texture, then each pixel's integral, shaded and stored, in the order they were gathered.
   void flush(RowBatch& batch) const {
+    if (!batch.point_pending.empty()) return flush_point_lanes(batch);
     if (batch.pending.empty()) return;
     if (batch.rules->empty()) return flush_points(batch);
     const std::vector<FixedRule>& rules = *batch.rules;
@@ -320,6 +336,62 @@ struct Renderer::Impl {
             *p.pixel_flags);
     batch.pending.clear();
     batch.nodes = 0;
+  }
+
+  /// flush() for point_lanes' pixels: the same evaluations, in the same calls, as flush_points.
+  void flush_point_lanes(RowBatch& batch) const {
+    std::size_t total = 0;
+    for (std::size_t t = 0; t < batch.points.size(); ++t) {
+      batch.start[t] = total;
+      total += batch.points[t].size();
+    }
+    batch.values.resize(total);
+    for (std::size_t t = 0; t < batch.points.size(); ++t) {
+      textures[t].eval(batch.points[t], std::span<Rgb>(batch.values.data() + batch.start[t],
+                                                       batch.points[t].size()));
+      batch.points[t].clear();
+    }
+    TileBuffer& tile = *batch.tile;
+    for (std::size_t n = 0; n < batch.point_pending.size(); ++n) {
+      const RowBatch::PointPending& p = batch.point_pending[n];
+      const std::size_t value = batch.start[batch.point_texture[n]] + p.value;
+      store(batch.values[value] * p.shading, 1, 0, &tile.rgb[3 * std::size_t(p.pixel)],
+            tile.evals[p.pixel], tile.flags[p.pixel]);
+    }
+    batch.point_pending.clear();
+    batch.point_texture.clear();
+    batch.nodes = 0;
+  }
+
+  /// Point sampling without edges: lanes [k0, k1) of a packet, whose pixels are tile pixels
+  /// first, first + 1, ... . What pixel_at does for them, the same bits, without copying each
+  /// lane's ray and hit out of the packet or filling a 64-byte record a pixel: a point pixel's
+  /// own work is a few nanoseconds beside its evaluation (docs/render.md, "Point frames").
+  void point_lanes(const HitPacket& hits, int k0, int k1, std::size_t first, TileBuffer& tile,
+                   RowBatch& batch) const {
+    batch.tile = &tile;
+    const std::vector<Body>& bodies = scene->bodies();
+    for (int k = k0; k < k1; ++k) {
+      const std::size_t i = first + std::size_t(k - k0);
+      float* rgb = &tile.rgb[3 * i];
+      if (!hits.valid[k]) {
+        store(job.light.background, 0, 0, rgb, tile.evals[i], tile.flags[i]);
+        continue;
+      }
+      const Body& body = bodies[std::size_t(hits.body[k])];
+      const double shading =
+          shade_factor({hits.normal[0][k], hits.normal[1][k], hits.normal[2][k]});
+      if (body.texture < 0) {
+        store(body.colour * shading, 0, 0, rgb, tile.evals[i], tile.flags[i]);
+        continue;
+      }
+      const std::size_t t = std::size_t(body.texture);
+      std::vector<Vec3>& points = batch.points[t];
+      batch.point_pending.push_back({shading, std::uint32_t(i), std::uint32_t(points.size())});
+      batch.point_texture.push_back(std::uint32_t(t));
+      points.push_back(body.to_object({hits.point[0][k], hits.point[1][k], hits.point[2][k]}));
+      ++batch.nodes;
+    }
   }
 
   /// A kernel box in a body's texture space: a rigid map, so the normalised integral is the same.
@@ -685,6 +757,8 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect,
       (variant.mode == Mode::gauss || variant.mode == Mode::point || variant.mode == Mode::octave);
   const std::vector<FixedRule> rules =
       gather ? Impl::fixed_rules(variant) : std::vector<FixedRule>{};
+  // Point sampling without edges takes Impl::point_lanes, a packet at a time.
+  const bool point_rows = gather && variant.mode == Mode::point && variant.edges == 0;
   tbb::parallel_for(
       tbb::blocked_range2d<int>(rect.y0, rect.y1, 4, first_packet, end_packet, 1),
       [&](const tbb::blocked_range2d<int>& r) {
@@ -729,6 +803,11 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect,
             }
             camera.centre_packet(base, y, rays);
             impl_->scene->intersect8(rays, hits);
+            if (point_rows) {
+              impl_->point_lanes(hits, x0 - base, x1 - base, index(x0, y), tile, *batch);
+              if (batch->nodes >= Impl::kRowBatchNodes) impl_->flush(*batch);
+              continue;
+            }
             if (ahead) {
               unsigned hit_lanes = 0;
               for (int k = x0 - base; k < x1 - base; ++k) hit_lanes |= unsigned(hits.valid[k]) << k;
