@@ -269,6 +269,8 @@ void RenderLoop::serve() {
     Item item;
     {
       std::unique_lock lock(mutex_);
+      // A wait, or a hand-over, comes between the last tile and the next: its span starts afresh.
+      if (queue_.empty()) back_to_back_ = false;
       if (queue_.empty() && !held_.empty() && mid_lease) {
         // The lease's other tiles are on their way: wait for them up to the hold bound, so that a
         // render faster than the socket thread's queueing does not send the lease in pieces.
@@ -306,6 +308,7 @@ void RenderLoop::serve() {
 }
 
 void RenderLoop::release_held() {
+  back_to_back_ = false;  // the encoding is no tile's
   const Clock::time_point now = Clock::now();
   std::vector<RenderOutcome> outcomes;
   outcomes.reserve(held_.size());
@@ -355,6 +358,7 @@ RenderLoop::Held RenderLoop::process(Item& item) {
   RenderOutcome& outcome = held.outcome;
   outcome.session = item.session;
   if (auto* job = std::get_if<JobText>(&item.request)) {
+    back_to_back_ = false;  // a job's parse and scene are no tile's
     const std::uint64_t hash = job->hash;
     const auto known = std::find_if(texts_.begin(), texts_.end(),
                                     [&](const JobText& t) { return t.hash == job->hash; });
@@ -368,6 +372,9 @@ RenderLoop::Held RenderLoop::process(Item& item) {
     return held;
   }
   const auto& request = std::get<TileRequest>(item.request);
+  // See the clocks' reads below; a request that arrived after the last tile ended is no
+  // continuation of it.
+  const bool continues = std::exchange(back_to_back_, false) && item.arrived <= last_end_;
   std::string error;
   const Loaded* loaded = prepared(request.id.job, error);
   if (!loaded) {
@@ -382,12 +389,15 @@ RenderLoop::Held RenderLoop::process(Item& item) {
     outcome.error = "a tile outside the job's variants or frame";
     return held;
   }
-  // Read just before and just after the render, so that a tile's CPU time is its render's alone,
-  // never more than its wall time times the arena's threads (report_test holds it to that): what
-  // the render thread did since the last tile (the warm-up, a job's scene, a lease's encoding,
-  // taking this request) is dropped here.
-  clocks_->spent();
-  const Clock::time_point start = Clock::now();
+  // The clocks are read just before and just after the render, so that a tile's CPU time is its
+  // render's, never more than its wall time times the arena's threads (report_test holds it to
+  // that): what the render thread did since the last tile (the warm-up, a job's scene, a lease's
+  // encoding, a wait) is dropped here. A tile that follows the last one back to back (the loop
+  // only took it from the queue) starts where that one ended instead: its wall and CPU time both
+  // span those few microseconds of the loop's, and the clocks are read once a tile, not twice (a
+  // system call each on the project's machine; docs/report.md, "cpu_seconds").
+  if (!continues) clocks_->spent();
+  const Clock::time_point start = continues ? last_end_ : Clock::now();
   TileResult result;
   result.id = request.id;
   try {
@@ -401,6 +411,8 @@ RenderLoop::Held RenderLoop::process(Item& item) {
   const Clock::time_point end = Clock::now();
   result.tile.seconds = seconds_between(start, end);
   result.tile.cpu_seconds = clocks_->spent();
+  last_end_ = end;
+  back_to_back_ = true;
   result.wait_seconds = seconds_between(item.arrived, start);
   result.started = std::chrono::duration<double>(start.time_since_epoch()).count();
   held.result = std::move(result);  // encoded, with its hold, when it is handed over

@@ -125,6 +125,11 @@ class RenderLoop {
   std::deque<JobText> texts_;
   const Loaded* prepared(std::uint64_t hash, std::string& error);
   ThreadClocks* clocks_ = nullptr;  ///< the render arena's threads' CPU clocks (render thread)
+  /// When the last tile's render ended (its clocks were read just after), and whether the loop
+  /// has done nothing since but take the next request from the queue: then the next tile's span,
+  /// wall and CPU, starts there, without reading the clocks again (render thread; process()).
+  std::chrono::steady_clock::time_point last_end_;
+  bool back_to_back_ = false;
   std::thread thread_;
 };
 
