@@ -191,8 +191,14 @@ std::optional<std::size_t> Dispatcher::take(std::deque<std::size_t>& queue,
 
 void Dispatcher::order_by_estimate(std::size_t frame) {
   std::vector<double> relative(tiles_per_variant_, 0.0), measured(tiles_per_variant_, 0.0);
+  // A tile's cost is its render threads' CPU time, not its wall time: a render preempted by
+  // another process is no dearer for it. By wall time, on a loaded machine, a background tile
+  // that waited for a core 10 ms was taken for dearer than the one dear tile of its frame, and
+  // the next frame sent that tile first (Farm.TilesGoOutDearestFirst failed about 1 run in 20
+  // beside two busy loops). Leases are still sized by wall time (mean_seconds_per_pixel): how
+  // long a lease keeps its worker busy is what they are for.
   const auto per_pixel = [&](std::size_t a) {
-    return attempts_[a].render_seconds / static_cast<double>(tasks_[attempts_[a].task].rect.area());
+    return attempts_[a].cpu_seconds / static_cast<double>(tasks_[attempts_[a].task].rect.area());
   };
   for (const std::size_t g : frames_before(frame)) {
     const std::vector<std::size_t>& done = done_in_frame_[g];
@@ -356,9 +362,9 @@ std::vector<std::size_t> Dispatcher::assign_lease(std::size_t worker, double now
     lease.push_back(start(worker, *next, now, tiles_elsewhere, id));
   }
   // A frame's last lease, planned short because the frame ran out, and a lease planned short
-  // because it reached its tile bound (figure 8's point leases: 16 tiles, 0.9 ms), count their
-  // share of a unit, for a worker that has shown it returns results; every other lease a whole
-  // unit (a peer that takes and never answers holds kInitialCredit leases, however they are
+  // because it reached its tile bound (figure 8's point leases: 31 tiles, about 1.7 ms), count
+  // their share of a unit, for a worker that has shown it returns results; every other lease a
+  // whole unit (a peer that takes and never answers holds kInitialCredit leases, however they are
   // sized). Not a lease the job's end shrank: those spread the last tiles over the workers.
   // In 64ths of a unit, rounded up: sums of such are exact in double, so held_units compares with
   // the capacity without rounding error whatever the order it adds them in.

@@ -15,6 +15,9 @@ namespace solidfarm {
 namespace {
 
 constexpr std::uint64_t kJob = 7;
+// The tests' unit of time, a quarter of kLeaseSeconds: a test's "1 ms" tile is kMs, so that four
+// of them make a lease whatever kLeaseSeconds is (4 ms until the eighth session, 8 ms since).
+constexpr double kMs = kLeaseSeconds / 4.0;
 
 // A result for `attempt`: an empty tile of its rectangle, every duration 0.
 TileResult result_for(const Dispatcher& d, const std::vector<Rect>& tiles, std::size_t attempt) {
@@ -25,11 +28,13 @@ TileResult result_for(const Dispatcher& d, const std::vector<Rect>& tiles, std::
   return r;
 }
 
-// Completes `attempt` of `worker` as a render of `seconds`.
+// Completes `attempt` of `worker` as a render of `seconds`, wall and CPU (one thread, never
+// preempted).
 void finish_attempt(Dispatcher& d, std::size_t worker, const std::vector<Rect>& tiles,
                     std::size_t attempt, double seconds) {
   TileResult r = result_for(d, tiles, attempt);
   r.tile.seconds = seconds;
+  r.tile.cpu_seconds = seconds;
   std::string why;
   ASSERT_TRUE(d.complete(worker, r, "", 1.0, why)) << why;
 }
@@ -53,11 +58,11 @@ TEST(Leases, BeforeAnyTileIsMeasuredALeaseIsOneTile) {
 
 TEST(Leases, ALeaseIsSizedByTheMeanCostNotTheSlowestTile) {
   OneWorker f;
-  // Two tiles back: one dear (2 ms), one cheap (0.2 ms): a mean of 1.1 ms a tile.
+  // Two tiles back: one dear (2 ms), one cheap (0.2 ms): a mean of 1.1 ms a tile (ms: kMs).
   const std::vector<std::size_t> first = f.d.assign_lease(f.w, 0.0);
   const std::vector<std::size_t> second = f.d.assign_lease(f.w, 0.0);
-  f.finish(first[0], 2e-3);
-  f.finish(second[0], 2e-4);
+  f.finish(first[0], 2 * kMs);
+  f.finish(second[0], 0.2 * kMs);
   // kLeaseSeconds (4 ms) at 1.1 ms a tile: the fourth tile reaches it (4.4 ms). By the slowest
   // tile (2 ms) it would be two.
   EXPECT_EQ(f.d.assign_lease(f.w, 0.0).size(), 4u);
@@ -70,15 +75,15 @@ TEST(Leases, ALeaseNeverExceedsItsBoundNorLeavesItsFrame) {
   const std::vector<std::size_t> lease = f.d.assign_lease(f.w, 0.0, 0, 0, 5);
   ASSERT_EQ(lease.size(), 5u);
   const std::vector<std::size_t> rest = f.d.assign_lease(f.w, 0.0);
-  // The frame had 16 tiles: 1 + 5 went, so the rest of it is 10, the bound 16.
+  // The frame had 16 tiles: 1 + 5 went, so the rest of it is 10, the bound kMaxLeaseTiles.
   ASSERT_EQ(rest.size(), 10u);
   for (std::size_t a : rest) EXPECT_EQ(f.d.attempts()[a].id.variant, 0u);
 }
 
 TEST(Leases, ATilesCostRelativeToItsFrameSizesTheNextFramesLeases) {
   OneWorker f;
-  // Frame 0: tile 5 costs 3 ms, the other fifteen 0.1 ms each (mean 0.28 ms a tile).
-  const auto cost = [](const Attempt& a) { return a.id.tile == 5 ? 3e-3 : 1e-4; };
+  // Frame 0: tile 5 costs 3 ms, the other fifteen 0.1 ms each (mean 0.28 ms a tile; ms: kMs).
+  const auto cost = [](const Attempt& a) { return a.id.tile == 5 ? 3 * kMs : 0.1 * kMs; };
   std::vector<std::size_t> lease;
   for (;;) {
     lease = f.d.assign_lease(f.w, 0.0);
@@ -89,28 +94,53 @@ TEST(Leases, ATilesCostRelativeToItsFrameSizesTheNextFramesLeases) {
   // Frame 1 opens dearest first: tile 5, alone (nothing of frame 1 is measured yet).
   ASSERT_EQ(lease.size(), 1u);
   EXPECT_EQ(f.d.attempts()[lease.front()].id.tile, 5u);
-  f.finish(lease.front(), 3e-3);
+  f.finish(lease.front(), 3 * kMs);
   // Frame 1's one measured tile is its dearest: weighted by its relative cost (3 / 0.28), it says
   // the cheap tiles cost 0.1 ms each, so the next lease takes the other fifteen (1.5 ms). By the
   // plain mean (3 ms a tile, times their relative cost 0.36: 1.07 ms each) it would take four.
   EXPECT_EQ(f.d.assign_lease(f.w, 0.0).size(), 15u);
 }
 
+// The order within a frame goes by each tile's CPU time: a cheap tile that waited for a core
+// while it rendered (a long wall time, little CPU) is not taken for the frame's dear one.
+TEST(Leases, TilesAreOrderedByTheirCpuTimeNotTheirWallTime) {
+  OneWorker f;
+  // Frame 0: tile 5 costs 3 ms; tile 7 0.1 ms of CPU over 10 ms of wall (preempted); the others
+  // 0.1 ms. By wall time tile 7 would go first in frame 1.
+  std::vector<std::size_t> lease;
+  for (;;) {
+    lease = f.d.assign_lease(f.w, 0.0);
+    ASSERT_FALSE(lease.empty());
+    if (f.d.attempts()[lease.front()].id.variant == 1) break;
+    for (const std::size_t a : lease) {
+      const std::uint32_t tile = f.d.attempts()[a].id.tile;
+      TileResult r = result_for(f.d, f.tiles, a);
+      r.tile.cpu_seconds = tile == 5 ? 3 * kMs : 0.1 * kMs;
+      r.tile.seconds = tile == 5 ? 3 * kMs : tile == 7 ? 10 * kMs : 0.1 * kMs;
+      std::string why;
+      ASSERT_TRUE(f.d.complete(f.w, r, "", 1.0, why)) << why;
+    }
+  }
+  EXPECT_EQ(f.d.attempts()[lease.front()].id.tile, 5u);
+}
+
 // Frames of one family (the same mode): a frame with nothing measured yet borrows a finished
 // frame's cost for its first leases, scaled by their estimates; without a family, or before a
 // frame before it is finished, its first lease is one tile.
 TEST(Leases, AFrameBorrowsTheCostOfAFinishedFrameOfItsFamily) {
-  // 64 tiles a frame, so that neither the lease bound (16) nor the job's end (ceil(64 / 2) = 32)
-  // sets the size below: the borrowed cost does.
+  // 64 tiles a frame, so that neither the lease bound (kMaxLeaseTiles) nor the job's end
+  // (ceil(64 / 2) = 32) sets the size below: the borrowed cost does.
   const std::vector<Rect> tiles = split_into_tiles(40, 40, 5);
   for (const bool family : {true, false}) {
     SCOPED_TRACE(family ? "one family" : "no families");
     // Frame 1's estimate is three times frame 0's: it borrows 0.3 ms x 3 a tile, so 5 tiles make
-    // 4 ms (without the estimates' ratio it would be 14).
+    // 4 ms (without the estimates' ratio it would be 14; ms: kMs).
     Dispatcher d{kJob, {1e-6, 3e-6}, tiles,
                  family ? std::vector<std::uint32_t>{0, 0} : std::vector<std::uint32_t>{}};
     const std::size_t w = d.ready(Peer{"id", "worker", ""}, Ready{"host:1", "host", 1}, 0.0);
-    const auto finish = [&](std::size_t attempt) { finish_attempt(d, w, tiles, attempt, 3e-4); };
+    const auto finish = [&](std::size_t attempt) {
+      finish_attempt(d, w, tiles, attempt, 0.3 * kMs);
+    };
     // All of frame 0 but its last tile, lease by lease.
     std::vector<std::size_t> frame0;
     while (frame0.size() < tiles.size() - 1) {
@@ -126,7 +156,7 @@ TEST(Leases, AFrameBorrowsTheCostOfAFinishedFrameOfItsFamily) {
     ASSERT_EQ(early.size(), 1u);
     EXPECT_EQ(d.attempts()[early.front()].id.variant, 1u);
     finish(last.front());
-    EXPECT_NEAR(d.borrowed_seconds_per_pixel(w, 1), family ? 3e-4 / 25 * 3 : 0.0, 1e-15);
+    EXPECT_NEAR(d.borrowed_seconds_per_pixel(w, 1), family ? 0.3 * kMs / 25 * 3 : 0.0, 1e-15);
     EXPECT_EQ(d.assign_lease(w, 0.0).size(), family ? 5u : 1u);
   }
 }
@@ -164,17 +194,17 @@ TEST(Leases, NearTheJobsEndLeasesShrinkWithWhatIsLeft) {
 // a unit of credit, so that the next frame's first lease goes out beside it.
 TEST(Leases, AFramesShortLastLeaseCountsItsShareOfCredit) {
   OneWorker f;
-  f.finish(f.d.assign_lease(f.w, 0.0).front(), 1e-3);  // 1 ms a tile: leases of 4 tiles
+  f.finish(f.d.assign_lease(f.w, 0.0).front(), kMs);  // 1 ms a tile: leases of 4 tiles
   std::vector<std::vector<std::size_t>> leases;
   leases.push_back(f.d.assign_lease(f.w, 0.0));
   leases.push_back(f.d.assign_lease(f.w, 0.0));
   ASSERT_EQ(leases[0].size(), 4u);
   ASSERT_EQ(leases[1].size(), 4u);
   EXPECT_TRUE(f.d.assign_lease(f.w, 0.0).empty()) << "two whole units held";
-  for (std::size_t a : leases[0]) f.finish(a, 1e-3);
+  for (std::size_t a : leases[0]) f.finish(a, kMs);
   leases.push_back(f.d.assign_lease(f.w, 0.0));  // tiles 9-12
   ASSERT_EQ(leases[2].size(), 4u);
-  for (std::size_t a : leases[1]) f.finish(a, 1e-3);
+  for (std::size_t a : leases[1]) f.finish(a, kMs);
   const std::vector<std::size_t> short_last = f.d.assign_lease(f.w, 0.0);  // tiles 13-15
   ASSERT_EQ(short_last.size(), 3u);
   EXPECT_DOUBLE_EQ(f.d.lease_units(f.d.attempts()[short_last.front()].lease), 0.75);
@@ -193,25 +223,26 @@ TEST(Leases, AFramesShortLastLeaseCountsItsShareOfCredit) {
 // counts them whole, so that the extra leases never take a frame's tiles in an order the costs
 // would change (Farm.TilesGoOutDearestFirst holds the order itself).
 TEST(Leases, ALeaseShortAtItsBoundCountsItsShareButOpensNoUnorderedFrame) {
+  static_assert(kMinLeaseUnits == 0.5, "the leases below are counted for a floor of half a unit");
   OneWorker f;
-  f.finish(f.d.assign_lease(f.w, 0.0).front(), 1e-5);  // 10 us a tile: 400 would make 4 ms
+  f.finish(f.d.assign_lease(f.w, 0.0).front(), 1e-5);  // 10 us a tile: hundreds make a lease
+  // Frame 0's other 15 tiles in three leases at the bound, 5 tiles: each counts its share, its
+  // 0.05 ms over kLeaseSeconds, raised to the floor kMinLeaseUnits.
   std::vector<std::vector<std::size_t>> leases;
   for (int k = 0; k < 3; ++k) {
-    leases.push_back(f.d.assign_lease(f.w, 0.0, 0.0, 0, 4));  // the bound: 4 tiles
-    ASSERT_EQ(leases.back().size(), 4u);
-    EXPECT_DOUBLE_EQ(f.d.lease_units(f.d.attempts()[leases.back().front()].lease), 0.25);
+    leases.push_back(f.d.assign_lease(f.w, 0.0, 0.0, 0, 5));
+    ASSERT_EQ(leases.back().size(), 5u);
+    EXPECT_EQ(f.d.attempts()[leases.back().front()].id.variant, 0u);
+    EXPECT_DOUBLE_EQ(f.d.lease_units(f.d.attempts()[leases.back().front()].lease), 0.5);
   }
-  leases.push_back(f.d.assign_lease(f.w, 0.0, 0.0, 0, 4));  // frame 0's last 3: ran out
-  ASSERT_EQ(leases.back().size(), 3u);
-  EXPECT_EQ(f.d.attempts()[leases.back().front()].id.variant, 0u);
-  EXPECT_DOUBLE_EQ(f.d.held_units(f.w), 1.0);  // four leases held, a unit in all
-  EXPECT_DOUBLE_EQ(f.d.held_units(f.w, true), 3.25);
-  // Frame 1 would open with frame 0 unmeasured (one tile of 16 back): the whole count, 3.25 of 2.
-  EXPECT_TRUE(f.d.assign_lease(f.w, 0.0, 0.0, 0, 4).empty());
+  EXPECT_DOUBLE_EQ(f.d.held_units(f.w), 1.5);  // three leases held, short of the credit of 2
+  EXPECT_DOUBLE_EQ(f.d.held_units(f.w, true), 3.0);
+  // Frame 1 would open with frame 0 unmeasured (one tile of 16 back): the whole count, 3 of 2.
+  EXPECT_TRUE(f.d.assign_lease(f.w, 0.0, 0.0, 0, 5).empty());
   for (std::size_t a : leases[0]) f.finish(a, 1e-5);
   for (std::size_t a : leases[1]) f.finish(a, 1e-5);
-  EXPECT_DOUBLE_EQ(f.d.held_units(f.w, true), 1.25);
-  const std::vector<std::size_t> opening = f.d.assign_lease(f.w, 0.0, 0.0, 0, 4);
+  EXPECT_DOUBLE_EQ(f.d.held_units(f.w, true), 1.0);
+  const std::vector<std::size_t> opening = f.d.assign_lease(f.w, 0.0, 0.0, 0, 5);
   ASSERT_FALSE(opening.empty());
   EXPECT_EQ(f.d.attempts()[opening.front()].id.variant, 1u);
   // A peer that has returned nothing holds every lease whole, however short.
@@ -228,12 +259,12 @@ TEST(Leases, ALeaseOfAnEarlierFramesRetryCountsWhole) {
   const std::size_t other = f.d.ready(Peer{"b", "b", ""}, Ready{"b:1", "b", 1}, 0.0);
   const std::vector<std::size_t> lost = f.d.assign_lease(other, 0.0);  // frame 0's first tile
   ASSERT_EQ(lost.size(), 1u);
-  f.finish(f.d.assign_lease(f.w, 0.0).front(), 1e-3);  // 1 ms a tile: leases of 4 tiles
+  f.finish(f.d.assign_lease(f.w, 0.0).front(), kMs);  // 1 ms a tile: leases of 4 tiles
   // The rest of frame 0, then frame 1's first lease, all returned.
   for (;;) {
     const std::vector<std::size_t> lease = f.d.assign_lease(f.w, 0.0);
     ASSERT_FALSE(lease.empty());
-    for (std::size_t a : lease) f.finish(a, 1e-3);
+    for (std::size_t a : lease) f.finish(a, kMs);
     if (f.d.attempts()[lease.front()].id.variant == 1) break;
   }
   // The other worker's tile of frame 0 passes its deadline and waits to go out again.
@@ -358,8 +389,8 @@ TEST(Leases, AFramesCostSizesLeasesOnlyOnceAWholeTilesPixelsAreBack) {
   finish_attempt(d, w, tiles, narrow[0], 1e-6);  // back first
   const std::vector<std::size_t> next = d.assign_lease(w, 0.0);
   EXPECT_EQ(next.size(), 1u) << "50 pixels at 1 us sized a lease of the frame's other tiles";
-  finish_attempt(d, w, tiles, whole[0], 1e-3);
-  // Now 150 pixels for 1.001 ms: a narrow tile 0.334 ms, and twelve make 4 ms.
+  finish_attempt(d, w, tiles, whole[0], kMs);
+  // Now 150 pixels for 1.001 ms: a narrow tile 0.334 ms, and twelve make 4 ms (ms: kMs).
   EXPECT_EQ(d.assign_lease(w, 0.0).size(), 12u);
 }
 

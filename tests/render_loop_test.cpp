@@ -85,7 +85,7 @@ TEST(RenderLoop, ALeasesResultsAreHandedOverAtItsLastTileNotHeldForTheNext) {
 
 // The socket thread queues a lease frame by frame; a tile that renders before the next frame is
 // queued must not send the lease in pieces: the render thread waits for the rest of the lease
-// (within kMaxResultHoldSeconds, 5 ms) before it hands over. Here the lease's first tile is queued
+// (within kMaxResultHoldSeconds, 10 ms) before it hands over. Here the lease's first tile is queued
 // 0.2 ms before the other two, time enough to render it (an 8 x 8 point tile); the render loop
 // before this rule handed it over alone every time (50 of 50 runs with a 1 ms gap). The hold
 // bound is a second here, so that a loaded machine's late wake-up cannot decide the test.

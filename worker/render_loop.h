@@ -44,8 +44,9 @@ inline constexpr std::size_t kPrefaultHeapBytes = std::size_t(2) << 20;
 /// this bound before the next tile could finish (judged by the last tile's time). With nothing
 /// queued in the middle of a lease (the socket thread still queueing its messages) it waits for the
 /// rest up to this bound; with nothing queued otherwise (a reconnect dropped the queue) it hands
-/// over at once.
-inline constexpr double kMaxResultHoldSeconds = 0.005;
+/// over at once. 10 ms since leases became 8 ms (docs/farm.md "The eighth session"), so that a
+/// lease's results still go back in one message.
+inline constexpr double kMaxResultHoldSeconds = 0.010;
 
 /// The job the render thread renders once at its start (RenderLoop::wait_until_warm): a marble box
 /// on a turbulent plane, 8 x 8 pixels of which it renders 8, a variant of each kind of path the
