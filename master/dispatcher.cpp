@@ -191,14 +191,20 @@ std::optional<std::size_t> Dispatcher::take(std::deque<std::size_t>& queue,
 
 void Dispatcher::order_by_estimate(std::size_t frame) {
   std::vector<double> relative(tiles_per_variant_, 0.0), measured(tiles_per_variant_, 0.0);
-  // A tile's cost is its render threads' CPU time, not its wall time: a render preempted by
-  // another process is no dearer for it. By wall time, on a loaded machine, a background tile
-  // that waited for a core 10 ms was taken for dearer than the one dear tile of its frame, and
-  // the next frame sent that tile first (Farm.TilesGoOutDearestFirst failed about 1 run in 20
-  // beside two busy loops). Leases are still sized by wall time (mean_seconds_per_pixel): how
-  // long a lease keeps its worker busy is what they are for.
+  // A tile's cost is its render threads' CPU time over the worker's threads, not its wall time:
+  // a render preempted by another process is no dearer for it. By wall time, on a loaded machine,
+  // a background tile that waited for a core 10 ms was taken for dearer than the one dear tile of
+  // its frame, and the next frame sent that tile first (Farm.TilesGoOutDearestFirst failed about
+  // 1 run in 20 beside two busy loops). Over the threads, so that workers of different sizes
+  // compare (a tile's CPU time grows with the threads that spin for it), and so that a peer's
+  // claim stays within its attempt's time out (complete() bounds the CPU time by that times the
+  // threads it claims), as a wall time does: one claiming 4096 threads cannot make a tile 4096
+  // times dearer than its answer took. These relative costs weigh the tiles in the leases' sizes
+  // too; the seconds they scale are wall time (mean_seconds_per_pixel).
   const auto per_pixel = [&](std::size_t a) {
-    return attempts_[a].cpu_seconds / static_cast<double>(tasks_[attempts_[a].task].rect.area());
+    const Attempt& at = attempts_[a];
+    const double threads = std::max<double>(1.0, workers_[at.worker].threads);
+    return at.cpu_seconds / threads / static_cast<double>(tasks_[at.task].rect.area());
   };
   for (const std::size_t g : frames_before(frame)) {
     const std::vector<std::size_t>& done = done_in_frame_[g];

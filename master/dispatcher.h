@@ -140,7 +140,7 @@ inline constexpr std::size_t kInitialCredit = 2;
 /// frame in the frames before; before the variant has a measured tile, one tile), and never more
 /// than kMaxLeaseTiles (31: a lease and its job text fill a frame of kMaxMessagesPerFrame).
 /// Credit counts leases. 8 ms since the eighth session (4 ms and 16 tiles before): figure 8's Gauss
-/// frames then go in 0.23 messages a tile instead of 0.28, and the message path's threads spend
+/// frames then go in 0.21 messages a tile instead of 0.28, and the message path's threads spend
 /// about 7 ms less of the two cores (docs/farm.md "The eighth session").
 inline constexpr double kLeaseSeconds = 0.008;
 inline constexpr std::size_t kMaxLeaseTiles = 31;

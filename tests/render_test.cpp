@@ -152,6 +152,57 @@ TEST(Render, TilesAreBitIdenticalHoweverSplitOrThreaded) {
   }
 }
 
+// Point sampling without edges goes a packet at a time (Impl::point_lanes), and a hit on a body
+// without a texture (figure 6's kernel boxes, drawn in a flat colour) is shaded and stored there
+// at once while the textured pixels around it wait for their batch: the same bits as one pixel at
+// a time.
+TEST(Render, APointFramesFlatColouredPixelsAreTheSameGatheredOrNot) {
+  const Job job = parse_job(R"([job]
+name = "boxes"
+width = 29
+height = 21
+[camera]
+eye = [0.0, 0.4, 3.0]
+look_at = [0.0, 0.0, 0.0]
+[texture.stone]
+kind = "marble"
+[[object]]
+shape = "sphere"
+radius = 1.0
+texture = "stone"
+[kernel_view]
+width = 6
+height = 5
+depth = 0.05
+object = 0
+shrink = 0.6
+[[variant]]
+name = "point"
+mode = "point"
+)",
+                            "boxes.toml");
+  const Renderer renderer(job);
+  const VariantParams& v = job.variants.at(0);
+  for (const Rect& r : {Rect{0, 0, job.width, job.height}, Rect{3, 2, 22, 17}}) {
+    const TileBuffer rows = renderer.render(v, r);
+    const TileBuffer pixels = renderer.render(v, r, Renderer::Batching::pixels);
+    EXPECT_TRUE(same_bits(rows, pixels));
+  }
+  // Both kinds of hit are in the frame: flat-coloured (no evaluation, not the background) and
+  // textured (one each).
+  const TileBuffer frame = renderer.render(v, Rect{0, 0, job.width, job.height});
+  const Rgb& sky = job.light.background;
+  int flat = 0, textured = 0;
+  for (std::size_t i = 0; i < frame.evals.size(); ++i) {
+    textured += frame.evals[i] == 1;
+    flat += frame.evals[i] == 0 &&
+            (frame.rgb[3 * i] != float(sky.r) || frame.rgb[3 * i + 1] != float(sky.g) ||
+             frame.rgb[3 * i + 2] != float(sky.b));
+  }
+  EXPECT_GT(flat, 0);
+  EXPECT_GT(textured, 0);
+}
+
 // Gauss, octave and point variants gather a task's nodes into one texture call a rule
 // (Renderer::Batching::rows, the default): every bit must be what the pixel-by-pixel path gives,
 // with the textures of three bodies interleaved along a row, edge pixels supersampled between

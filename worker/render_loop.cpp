@@ -372,11 +372,15 @@ RenderLoop::Held RenderLoop::process(Item& item) {
     return held;
   }
   const auto& request = std::get<TileRequest>(item.request);
-  // See the clocks' reads below; a request that arrived after the last tile ended is no
-  // continuation of it.
-  const bool continues = std::exchange(back_to_back_, false) && item.arrived <= last_end_;
+  // See the clocks' reads below: a request that arrived after the last tile ended is no
+  // continuation of it, nor is one whose job had to be prepared again (evicted: a parse and a
+  // scene).
+  bool continues = std::exchange(back_to_back_, false) && item.arrived <= last_end_;
   std::string error;
+  const bool was_prepared = std::any_of(loaded_.begin(), loaded_.end(),
+                                        [&](const auto& l) { return l->hash == request.id.job; });
   const Loaded* loaded = prepared(request.id.job, error);
+  continues = continues && was_prepared;
   if (!loaded) {
     outcome.error = error.empty() ? "a tile of a job the master never sent"
                                   : "cannot use the master's job: " + error;

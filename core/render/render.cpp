@@ -317,9 +317,9 @@ struct Renderer::Impl {
     batch.nodes = 0;
   }
 
-  /// flush() for point sampling: each texture's points in one call, as filter() gives them one
-  /// at a time (one evaluation, no flag).
-  void flush_points(RowBatch& batch) const {
+  /// Each texture's gathered points in one call: their colours into `values`, texture t's from
+  /// start[t] on, and the points cleared.
+  void eval_points(RowBatch& batch) const {
     std::size_t total = 0;
     for (std::size_t t = 0; t < batch.points.size(); ++t) {
       batch.start[t] = total;
@@ -331,6 +331,12 @@ struct Renderer::Impl {
                                                        batch.points[t].size()));
       batch.points[t].clear();
     }
+  }
+
+  /// flush() for point sampling: each texture's points in one call, as filter() gives them one
+  /// at a time (one evaluation, no flag).
+  void flush_points(RowBatch& batch) const {
+    eval_points(batch);
     for (const RowBatch::Pending& p : batch.pending)
       store(shade(p.normal, batch.values[batch.start[p.group] + p.first]), 1, 0, p.rgb, *p.evals,
             *p.pixel_flags);
@@ -340,17 +346,7 @@ struct Renderer::Impl {
 
   /// flush() for point_lanes' pixels: the same evaluations, in the same calls, as flush_points.
   void flush_point_lanes(RowBatch& batch) const {
-    std::size_t total = 0;
-    for (std::size_t t = 0; t < batch.points.size(); ++t) {
-      batch.start[t] = total;
-      total += batch.points[t].size();
-    }
-    batch.values.resize(total);
-    for (std::size_t t = 0; t < batch.points.size(); ++t) {
-      textures[t].eval(batch.points[t], std::span<Rgb>(batch.values.data() + batch.start[t],
-                                                       batch.points[t].size()));
-      batch.points[t].clear();
-    }
+    eval_points(batch);
     TileBuffer& tile = *batch.tile;
     for (std::size_t n = 0; n < batch.point_pending.size(); ++n) {
       const RowBatch::PointPending& p = batch.point_pending[n];
