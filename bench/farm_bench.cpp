@@ -211,20 +211,23 @@ void BM_FarmAgainstSingleProcess(benchmark::State& state) {
   }
   fs::remove_all(dir);
 }
+// The default lease bound (31 since the eighth session, 16 before: the figures before it ran
+// with 16 in the third argument).
+constexpr std::int64_t kLeases = static_cast<std::int64_t>(solidfarm::kMaxLeaseTiles);
 BENCHMARK(BM_FarmAgainstSingleProcess)
     // {tile (0: the job's 32), transport (0 embedded, 1 tcp, 2 tcp + CURVE), most tiles a lease,
     //  0 Gauss / 1 point / 2 whole job}
-    ->Args({0, 0, 16, 0})
+    ->Args({0, 0, kLeases, 0})
     ->Args({0, 0, 1, 0})
-    ->Args({0, 1, 16, 0})
-    ->Args({0, 2, 16, 0})
-    ->Args({64, 0, 16, 0})
+    ->Args({0, 1, kLeases, 0})
+    ->Args({0, 2, kLeases, 0})
+    ->Args({64, 0, kLeases, 0})
     ->Args({64, 0, 1, 0})
-    ->Args({0, 0, 16, 1})
+    ->Args({0, 0, kLeases, 1})
     ->Args({0, 0, 1, 1})
-    ->Args({0, 1, 16, 1})
-    ->Args({0, 2, 16, 1})
-    ->Args({0, 0, 16, 2})
+    ->Args({0, 1, kLeases, 1})
+    ->Args({0, 2, kLeases, 1})
+    ->Args({0, 0, kLeases, 2})
     ->Args({0, 0, 1, 2})
     ->UseManualTime()
     ->Unit(benchmark::kMillisecond);
