@@ -211,8 +211,8 @@ void BM_FarmAgainstSingleProcess(benchmark::State& state) {
   }
   fs::remove_all(dir);
 }
-// The default lease bound (31 since the eighth session, 16 before: the figures before it ran
-// with 16 in the third argument).
+// The default lease bound (16), so the targets' runs are
+// BM_FarmAgainstSingleProcess/(0/0/16/[012]|64/0/16/0).
 constexpr std::int64_t kLeases = static_cast<std::int64_t>(solidfarm::kMaxLeaseTiles);
 BENCHMARK(BM_FarmAgainstSingleProcess)
     // {tile (0: the job's 32), transport (0 embedded, 1 tcp, 2 tcp + CURVE), most tiles a lease,

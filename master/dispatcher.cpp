@@ -368,7 +368,7 @@ std::vector<std::size_t> Dispatcher::assign_lease(std::size_t worker, double now
     lease.push_back(start(worker, *next, now, tiles_elsewhere, id));
   }
   // A frame's last lease, planned short because the frame ran out, and a lease planned short
-  // because it reached its tile bound (figure 8's point leases: 31 tiles, about 1.7 ms), count
+  // because it reached its tile bound (figure 8's point leases: 16 tiles, about 0.9 ms), count
   // their share of a unit, for a worker that has shown it returns results; every other lease a
   // whole unit (a peer that takes and never answers holds kInitialCredit leases, however they are
   // sized). Not a lease the job's end shrank: those spread the last tiles over the workers.

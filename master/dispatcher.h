@@ -138,15 +138,17 @@ inline constexpr std::size_t kInitialCredit = 2;
 /// the best estimate says take about this long on it (each tile's cost: the variant's mean
 /// seconds a pixel measured in this job, times the tile's pixels and its cost relative to its
 /// frame in the frames before; before the variant has a measured tile, one tile), and never more
-/// than kMaxLeaseTiles (31: a lease and its job text fill a frame of kMaxMessagesPerFrame).
-/// Credit counts leases. 8 ms since the eighth session (4 ms and 16 tiles before): figure 8's Gauss
-/// frames then go in 0.21 messages a tile instead of 0.28, and the message path's threads spend
-/// about 7 ms less of the two cores (docs/farm.md "The eighth session").
+/// than kMaxLeaseTiles. Credit counts leases. 8 ms since the eighth session (4 ms before):
+/// figure 8's Gauss frames then go in 0.21 messages a tile instead of 0.28, and the message path's
+/// threads spend several ms less of the two cores. A bound of 31 tiles (what a frame of
+/// kMaxMessagesPerFrame holds with the job text) was slower in an alternated A/B than 16: point
+/// 35.1 against 33.2 ms, Gauss 176.6 against 174.8 (docs/farm.md "The eighth session").
 inline constexpr double kLeaseSeconds = 0.008;
-inline constexpr std::size_t kMaxLeaseTiles = 31;
+inline constexpr std::size_t kMaxLeaseTiles = 16;
 /// The least a lease counts against credit (held_units): a worker of t threads holds at most
-/// (t + 1) / kMinLeaseUnits leases. A half since leases became 8 ms (a quarter before), so that
-/// a worker holds about as many of figure 8's cheap point tiles as before: 4 leases of 31, not 8.
+/// (t + 1) / kMinLeaseUnits leases. A half since leases became 8 ms (a quarter before): with a
+/// quarter, a worker of one thread held 8 leases of figure 8's cheap point tiles, and the point
+/// frames were slower (docs/farm.md "The eighth session").
 inline constexpr double kMinLeaseUnits = 0.5;
 /// A short lease's units are whole 64ths (held_units sums them exactly).
 inline constexpr double kLeaseUnitSteps = 64.0;

@@ -34,7 +34,7 @@ inline constexpr std::size_t kMaxKeptJobTexts = 32;
 /// What the worker's socket and render threads each touch of their heaps before READY
 /// (prefault_heap): about what figure 8's frames fault in otherwise (370 pages in each thread, at
 /// tile 32, measured with two leases of 16 tiles and their encodings; not measured again since
-/// leases grew to 31 tiles), with room. A page fault costs this VM
+/// a worker may hold four such leases of point tiles), with room. A page fault costs this VM
 /// several microseconds: 8 MB (with an octave variant then in the warm-up) cost figure 8's whole
 /// run 44 ms more of start-up for the same dispatch (docs/farm.md "Speed").
 inline constexpr std::size_t kPrefaultHeapBytes = std::size_t(2) << 20;
