@@ -214,7 +214,8 @@ struct Renderer::Impl {
     struct PointPending {
       double shading;       ///< shade_factor of its hit's normal
       std::uint32_t pixel;  ///< its index in `tile`
-      std::uint32_t value;  ///< its point's index in points[texture], then its value's in `values`
+      std::uint32_t value;  ///< its point's index in points[texture]; its colour is then at
+                            ///< values[start[texture] + value] (flush_point_lanes)
     };
     std::vector<PointPending> point_pending;
     std::vector<std::uint32_t> point_texture;    ///< each point_pending's texture
