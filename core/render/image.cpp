@@ -165,6 +165,10 @@ void write_png_rgb8(const std::string& path, int w, int h, const std::vector<std
   png_set_IHDR(png, info, png_uint_32(w), png_uint_32(h), 8, PNG_COLOR_TYPE_RGB, PNG_INTERLACE_NONE,
                PNG_COMPRESSION_TYPE_DEFAULT, PNG_FILTER_TYPE_DEFAULT);
   png_set_sRGB(png, info, PNG_sRGB_INTENT_PERCEPTUAL);
+  // zlib's fastest level: a preview (the EXR keeps the data). At the default (6), deflate was half
+  // of the master's main-thread samples over a run of figure 8's Gauss frames, and the whole run
+  // took 508 against 449 ms; the PNGs are 17 % larger (docs/render.md "Images").
+  png_set_compression_level(png, 1);
   png_write_info(png, info);
   for (int y = 0; y < h; ++y)
     png_write_row(png, const_cast<png_bytep>(rgb8.data() + std::size_t(y) * 3 * w));
