@@ -166,8 +166,9 @@ void write_png_rgb8(const std::string& path, int w, int h, const std::vector<std
                PNG_COMPRESSION_TYPE_DEFAULT, PNG_FILTER_TYPE_DEFAULT);
   png_set_sRGB(png, info, PNG_sRGB_INTENT_PERCEPTUAL);
   // zlib's fastest level: a preview (the EXR keeps the data). At the default (6), deflate was half
-  // of the master's main-thread samples over a run of figure 8's Gauss frames, and the whole run
-  // took 508 against 449 ms; the PNGs are 17 % larger (docs/render.md "Images").
+  // of the master's samples (its threads but ZeroMQ's and the writer's) over a run of figure 8's
+  // Gauss frames, and the whole run took 508 against 449 ms; the PNGs are 17 % larger
+  // (docs/render.md "Images").
   png_set_compression_level(png, 1);
   png_write_info(png, info);
   for (int y = 0; y < h; ++y)
