@@ -8,6 +8,7 @@
 
 #include "core/job/job.h"
 #include "master/farm.h"
+#include "master/report.h"
 
 namespace solidfarm {
 
@@ -31,6 +32,11 @@ std::string write_report(const Job& job, const FarmRun& run, const Dispatcher& d
 /// The same; with `charts` false, no charts are drawn (report.md then lists none).
 std::string write_report(const Job& job, const FarmRun& run, const Dispatcher& dispatcher,
                          const std::string& endpoint, const std::string& dir, bool charts);
+/// The same with report.json's "energy" given: energy_targets(job), which depends on the job
+/// alone, computed beforehand (beside the images: finish_job).
+std::string write_report(const Job& job, const FarmRun& run, const Dispatcher& dispatcher,
+                         const std::string& endpoint, const std::string& dir, bool charts,
+                         ReportJson energy);
 
 /// `solidfarm-master report DIR...`: rebuilds each finished run's report from its report.json and
 /// images; with several folders, also puts them side by side in `out` (comparison.md, .csv, .json

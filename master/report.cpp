@@ -1050,6 +1050,12 @@ std::string write_report(const Job& job, const FarmRun& run, const Dispatcher& d
 
 std::string write_report(const Job& job, const FarmRun& run, const Dispatcher& dispatcher,
                          const std::string& endpoint, const std::string& dir, bool charts) {
+  return write_report(job, run, dispatcher, endpoint, dir, charts, energy_json(job));
+}
+
+std::string write_report(const Job& job, const FarmRun& run, const Dispatcher& dispatcher,
+                         const std::string& endpoint, const std::string& dir, bool charts,
+                         ReportJson energy) {
   std::size_t sent = 0, received = 0, done = 0;
   double master_total = 0.0, master_max = 0.0;
   struct PerWorker {
@@ -1113,40 +1119,40 @@ std::string write_report(const Job& job, const FarmRun& run, const Dispatcher& d
     frames.push_back(std::move(j));
   }
 
-  Json report = {{"version", kReportVersion},
-                 {"job",
-                  {{"name", job.name},
-                   {"path", job.path},
-                   {"hash", fmt::format("{:016x}", job_hash(job.source))},
-                   {"width", job.width},
-                   {"height", job.height},
-                   {"tile", job.tile}}},
-                 {"farm",
-                  {{"endpoint", endpoint},
-                   {"protocol", kProtocolVersion},
-                   {"wall_seconds", run.wall_seconds},
-                   {"dispatch_wall_seconds", dispatch_wall_seconds(run)},
-                   {"tiles", dispatcher.tile_count()},
-                   {"attempts", dispatcher.attempts().size()},
-                   {"bytes_sent", sent},
-                   {"bytes_received", received},
-                   {"bytes_per_tile", static_cast<double>(sent + received) / tiles},
-                   // Leases: ZeroMQ messages a tile each way (docs/farm.md "Leases").
-                   {"messages_sent", run.messages_sent},
-                   {"messages_received", run.messages_received},
-                   {"messages_per_tile",
-                    static_cast<double>(run.messages_sent + run.messages_received) /
-                        static_cast<double>(std::max<std::size_t>(1, run.requests_sent))},
-                   {"master_seconds_per_tile", master_total / tiles},
-                   {"master_seconds_per_tile_max", master_max},
-                   {"workers", std::move(workers)}}},
-                 {"energy", energy_json(job)},
-                 {"maps",
-                  {{"folder", "maps"},
-                   {"width", job.width},
-                   {"height", job.height},
-                   {"format", "float32 little-endian, row-major, top row first"}}},
-                 {"variants", std::move(frames)}};
+  Json report = {
+      {"version", kReportVersion},
+      {"job",
+       {{"name", job.name},
+        {"path", job.path},
+        {"hash", fmt::format("{:016x}", job_hash(job.source))},
+        {"width", job.width},
+        {"height", job.height},
+        {"tile", job.tile}}},
+      {"farm",
+       {{"endpoint", endpoint},
+        {"protocol", kProtocolVersion},
+        {"wall_seconds", run.wall_seconds},
+        {"dispatch_wall_seconds", dispatch_wall_seconds(run)},
+        {"tiles", dispatcher.tile_count()},
+        {"attempts", dispatcher.attempts().size()},
+        {"bytes_sent", sent},
+        {"bytes_received", received},
+        {"bytes_per_tile", static_cast<double>(sent + received) / tiles},
+        // Leases: ZeroMQ messages a tile each way (docs/farm.md "Leases").
+        {"messages_sent", run.messages_sent},
+        {"messages_received", run.messages_received},
+        {"messages_per_tile", static_cast<double>(run.messages_sent + run.messages_received) /
+                                  static_cast<double>(std::max<std::size_t>(1, run.requests_sent))},
+        {"master_seconds_per_tile", master_total / tiles},
+        {"master_seconds_per_tile_max", master_max},
+        {"workers", std::move(workers)}}},
+      {"energy", std::move(energy)},
+      {"maps",
+       {{"folder", "maps"},
+        {"width", job.width},
+        {"height", job.height},
+        {"format", "float32 little-endian, row-major, top row first"}}},
+      {"variants", std::move(frames)}};
 
   const std::string path = dir + "/report.json";
   write_text(path, report.dump(2).append("\n"));

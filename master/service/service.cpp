@@ -4,12 +4,14 @@
 #include <chrono>
 #include <filesystem>
 #include <fstream>
+#include <future>
 #include <stdexcept>
 #include <thread>
 
 #include <fmt/core.h>
-#include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
+#include <xmmintrin.h>
+#include <nlohmann/json.hpp>
 
 #include "core/stop_signal.h"
 #include "master/checkpoint.h"
@@ -61,10 +63,20 @@ Finished finish_job(JobRun& job, const std::string& endpoint, std::size_t worker
   f.frames = job.run.frames.size();
   f.workers = workers;
   f.wall_seconds = job.run.wall_seconds;
+  // report.json's energy targets depend on the job alone (its textures' means by Monte Carlo:
+  // about 40 ms of one core for figure 8), so they are computed on a thread of their own beside
+  // the images, not after them; in the caller's floating-point state, which they were computed
+  // in before (the bits of report.json stay the same).
+  const unsigned fp_state = _mm_getcsr();
+  std::future<ReportJson> energy = std::async(std::launch::async, [&job, fp_state] {
+    _mm_setcsr(fp_state);
+    return energy_targets(job.job);
+  });
   // A SIGTERM from here on stops the images and the report too (images.cpp, report.cpp): the
-  // files written so far are whole.
+  // files written so far are whole. (If the images throw, `energy`'s destructor waits for it.)
   f.images = write_images(job.job, job.run, job.dispatcher, job.out);
-  f.report = write_report(job.job, job.run, job.dispatcher, endpoint, job.out, charts);
+  f.report =
+      write_report(job.job, job.run, job.dispatcher, endpoint, job.out, charts, energy.get());
   return f;
 }
 
