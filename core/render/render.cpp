@@ -185,9 +185,10 @@ struct Renderer::Impl {
     return factor[std::size_t(weight)];
   }
 
-  /// The pixels of a Gauss, octave or point variant, gathered by filter() (Batching::rows) over a
-  /// task's rows: their nodes (a point variant's hit points) go to each texture in one call a
-  /// rule (flush), which finishes and stores them. One per render task.
+  /// The pixels of a Gauss, octave or point variant, gathered (Batching::rows) over a task's rows
+  /// by filter() (`pending`), or by gather_point() (`point_pending`: a point variant's hit
+  /// points): their nodes go to each texture in one call a rule (flush), which finishes and
+  /// stores them. One per render task.
   struct RowBatch {
     const std::vector<FixedRule>* rules = nullptr;  ///< fixed_rules(variant); none for point
     std::size_t textures = 0;
@@ -209,17 +210,17 @@ struct Renderer::Impl {
     /// The octave mode: each frame has its plan (eval_octave); plans is empty for any other.
     bool octave() const { return !plans.empty(); }
     std::vector<std::vector<Vec3>> points;       ///< point mode: per texture, the hit points
-    /// Point mode without edges (point_lanes): a gathered pixel, 16 bytes where `pending`'s
-    /// records are 64 (a point pixel's whole cost is a few nanoseconds more than its evaluation).
+    /// Point mode: a gathered pixel (gather_point), 16 bytes where `pending`'s records are 64 (a
+    /// point pixel's whole cost is a few nanoseconds more than its evaluation).
     struct PointPending {
       double shading;       ///< shade_factor of its hit's normal
       std::uint32_t pixel;  ///< its index in `tile`
       std::uint32_t value;  ///< its point's index in points[texture]; its colour is then at
-                            ///< values[start[texture] + value] (flush_point_lanes)
+                            ///< values[start[texture] + value] (flush_points)
     };
     std::vector<PointPending> point_pending;
     std::vector<std::uint32_t> point_texture;    ///< each point_pending's texture
-    TileBuffer* tile = nullptr;                  ///< where point_pending's pixels go
+    TileBuffer* tile = nullptr;  ///< the task's tile: where point_pending's pixels go
     std::vector<std::size_t> start;              ///< per group, its first value in `values`
     std::vector<Rgb> values;
 
@@ -283,9 +284,8 @@ struct Renderer::Impl {
   /// The finished colours of the gathered pixels: each group's nodes in one call to its
   /// texture, then each pixel's integral, shaded and stored, in the order they were gathered.
   void flush(RowBatch& batch) const {
-    if (!batch.point_pending.empty()) return flush_point_lanes(batch);
-    if (batch.pending.empty()) return;
     if (batch.rules->empty()) return flush_points(batch);
+    if (batch.pending.empty()) return;
     const std::vector<FixedRule>& rules = *batch.rules;
     std::size_t total = 0;
     for (std::size_t g = 0; g < batch.frames.size(); ++g) {
@@ -318,9 +318,10 @@ struct Renderer::Impl {
     batch.nodes = 0;
   }
 
-  /// Each texture's gathered points in one call: their colours into `values`, texture t's from
-  /// start[t] on, and the points cleared.
-  void eval_points(RowBatch& batch) const {
+  /// flush() for point sampling: each texture's points in one call, as filter() gives them one
+  /// at a time (one evaluation, no flag), each pixel's colour times its shading factor.
+  void flush_points(RowBatch& batch) const {
+    if (batch.point_pending.empty()) return;
     std::size_t total = 0;
     for (std::size_t t = 0; t < batch.points.size(); ++t) {
       batch.start[t] = total;
@@ -332,22 +333,6 @@ struct Renderer::Impl {
                                                        batch.points[t].size()));
       batch.points[t].clear();
     }
-  }
-
-  /// flush() for point sampling: each texture's points in one call, as filter() gives them one
-  /// at a time (one evaluation, no flag).
-  void flush_points(RowBatch& batch) const {
-    eval_points(batch);
-    for (const RowBatch::Pending& p : batch.pending)
-      store(shade(p.normal, batch.values[batch.start[p.group] + p.first]), 1, 0, p.rgb, *p.evals,
-            *p.pixel_flags);
-    batch.pending.clear();
-    batch.nodes = 0;
-  }
-
-  /// flush() for point_lanes' pixels: the same evaluations, in the same calls, as flush_points.
-  void flush_point_lanes(RowBatch& batch) const {
-    eval_points(batch);
     TileBuffer& tile = *batch.tile;
     for (std::size_t n = 0; n < batch.point_pending.size(); ++n) {
       const RowBatch::PointPending& p = batch.point_pending[n];
@@ -360,13 +345,26 @@ struct Renderer::Impl {
     batch.nodes = 0;
   }
 
+  /// A point-sampled pixel of a textured body into `batch`: its hit point in the body's object
+  /// space and its shading factor (flush_points finishes it: the colour times the factor, which
+  /// is what shade() computes). Apart from filter(), whose prologue every point pixel would
+  /// otherwise pay.
+  static void gather_point(RowBatch& batch, const Body& body, const Vec3& point, double shading,
+                           std::size_t pixel) {
+    const std::size_t t = std::size_t(body.texture);
+    std::vector<Vec3>& points = batch.points[t];
+    batch.point_pending.push_back({shading, std::uint32_t(pixel), std::uint32_t(points.size())});
+    batch.point_texture.push_back(std::uint32_t(t));
+    points.push_back(body.to_object(point));
+    ++batch.nodes;
+  }
+
   /// Point sampling without edges: lanes [k0, k1) of a packet, whose pixels are tile pixels
   /// first, first + 1, ... . What pixel_at does for them, the same bits, without copying each
   /// lane's ray and hit out of the packet or filling a 64-byte record a pixel: a point pixel's
   /// own work is a few nanoseconds beside its evaluation (docs/render.md, "Point frames").
   void point_lanes(const HitPacket& hits, int k0, int k1, std::size_t first, TileBuffer& tile,
                    RowBatch& batch) const {
-    batch.tile = &tile;
     const std::vector<Body>& bodies = scene->bodies();
     for (int k = k0; k < k1; ++k) {
       const std::size_t i = first + std::size_t(k - k0);
@@ -382,12 +380,7 @@ struct Renderer::Impl {
         store(body.colour * shading, 0, 0, rgb, tile.evals[i], tile.flags[i]);
         continue;
       }
-      const std::size_t t = std::size_t(body.texture);
-      std::vector<Vec3>& points = batch.points[t];
-      batch.point_pending.push_back({shading, std::uint32_t(i), std::uint32_t(points.size())});
-      batch.point_texture.push_back(std::uint32_t(t));
-      points.push_back(body.to_object({hits.point[0][k], hits.point[1][k], hits.point[2][k]}));
-      ++batch.nodes;
+      gather_point(batch, body, {hits.point[0][k], hits.point[1][k], hits.point[2][k]}, shading, i);
     }
   }
 
@@ -433,20 +426,6 @@ struct Renderer::Impl {
                                                    variant.adaptive.tolerance, variant.gauss.order,
                                                    octave_stats[std::size_t(body)], out);
     return hit_lanes;
-  }
-
-  // A point-sampled pixel of a textured body into `batch`: its hit point in the body's object
-  // space (flush finishes it, one evaluation, no flag). False for a body without a texture, which
-  // filter() colours. Apart from filter(), whose prologue every point pixel would otherwise pay.
-  bool gather_point(const Hit& hit, RowBatch& batch, float* rgb, std::uint32_t& evals,
-                    std::uint8_t& flags) const {
-    const Body& body = scene->bodies()[hit.body];
-    if (body.texture < 0) return false;
-    const std::size_t t = std::size_t(body.texture);
-    batch.pending.push_back({t, batch.points[t].size(), hit.normal, 0, rgb, &evals, &flags});
-    batch.points[t].push_back(body.to_object(hit.point));
-    ++batch.nodes;
-    return true;
   }
 
   // With `batch`, a pixel whose integral is the batch's FixedRule is gathered into it, to be
@@ -697,8 +676,12 @@ struct Renderer::Impl {
       return;
     }
     if (variant.mode == Mode::point && batch != nullptr &&
-        gather_point(hit, *batch, rgb, evals, flags))
+        scene->bodies()[std::size_t(hit.body)].texture >= 0) {
+      // A body without a texture is filter()'s to colour. `rgb` is the pixel's in the task's tile.
+      gather_point(*batch, scene->bodies()[std::size_t(hit.body)], hit.point,
+                   shade_factor(hit.normal), std::size_t(rgb - batch->tile->rgb.data()) / 3);
       return;
+    }
     const std::optional<Filtered> f =
         filter(variant, camera, ray, hit, dx, dy, batch, rgb, &evals, &flags, ahead);
     if (f) store(shade(hit, f->colour), f->evaluations, f->flags, rgb, evals, flags);
@@ -784,6 +767,7 @@ TileBuffer Renderer::render(const VariantParams& variant, const Rect& rect,
         Impl::RowBatch* batch = nullptr;
         if (gather) {
           row_batch.reset(rules, variant.mode == Mode::octave, impl_->textures.size());
+          row_batch.tile = &tile;
           batch = &row_batch;
         }
         for (int y = r.rows().begin(); y < r.rows().end(); ++y) {
