@@ -8,6 +8,7 @@
 #include <cstring>
 
 #include <algorithm>
+#include <charconv>
 #include <fstream>
 #include <iterator>
 #include <sstream>
@@ -202,12 +203,12 @@ std::optional<PeerProcess> ipc_peer_process(std::string_view address) {
   if (fields.size() != 4) return std::nullopt;
   std::uint64_t numbers[3] = {};
   for (int i = 0; i < 3; ++i) {
+    // Decimal digits only, all of the field, at most 10 of them (from_chars takes no sign or
+    // space for an unsigned type).
     const std::string_view text = fields[static_cast<std::size_t>(i) + 1];
     if (text.empty() || text.size() > 10) return std::nullopt;
-    for (const char c : text) {
-      if (c < '0' || c > '9') return std::nullopt;
-      numbers[i] = numbers[i] * 10 + static_cast<std::uint64_t>(c - '0');
-    }
+    const auto [end, error] = std::from_chars(text.data(), text.data() + text.size(), numbers[i]);
+    if (error != std::errc() || end != text.data() + text.size()) return std::nullopt;
   }
   // uid_t is 32 bits; a pid is positive and at most 2^22 on Linux.
   if (numbers[0] > 0xffffffffull || numbers[2] == 0 || numbers[2] > 0x7fffffffull)
