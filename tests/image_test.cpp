@@ -10,12 +10,14 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <bit>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <functional>
+#include <limits>
 
 #include "core/render/image.h"
 
@@ -154,6 +156,42 @@ TEST(Image, PngAndContactSheetSizes) {
   write_contact_sheet((dir / "sheet.png").string(), frames, 3);
   EXPECT_EQ(png_size(dir / "sheet.png"), std::make_pair(3 * 30 + 4 * 4, 2 * 20 + 3 * 4));
   std::filesystem::remove_all(dir);
+}
+
+// The looked-up sRGB codes are the definition's (srgb_code_exact, std::pow) wherever the code
+// changes: 1025 floats around each of the 255 places, found here from the curve's inverse in
+// double (not by the table's own bisection), then a million random floats of [0, 1] and the
+// special values. (All 2^30 floats of [0, 1] were compared once; docs/render.md "Images".)
+TEST(Image, SrgbCodesByTableAreTheExactCodes) {
+  std::size_t compared = 0;
+  const auto same = [&](float x) {
+    ++compared;
+    return srgb_code(x) == srgb_code_exact(x);
+  };
+  for (int k = 0; k < 255; ++k) {
+    // The linear value whose encoding is (k + 1/2) / 255: where lround moves from k to k + 1.
+    const double s = (k + 0.5) / 255.0;
+    const double linear = s <= 12.92 * 0.0031308 ? s / 12.92 : std::pow((s + 0.055) / 1.055, 2.4);
+    const auto centre = std::bit_cast<std::uint32_t>(static_cast<float>(linear));
+    for (std::uint32_t d = 0; d <= 1024; ++d) {
+      const float x = std::bit_cast<float>(centre - 512 + d);
+      ASSERT_TRUE(same(x)) << "code " << k << ", x = " << x << ": table " << int(srgb_code(x))
+                           << ", exact " << int(srgb_code_exact(x));
+    }
+  }
+  std::uint64_t state = 0x9E3779B97F4A7C15ull;
+  for (int i = 0; i < (1 << 20); ++i) {
+    state = state * 6364136223846793005ull + 1442695040888963407ull;
+    const float x = std::bit_cast<float>(static_cast<std::uint32_t>(state >> 34));  // [0, 1)
+    ASSERT_TRUE(same(x)) << x;
+  }
+  for (const float x :
+       {0.0f, -0.0f, 1.0f, std::nextafter(1.0f, 0.0f), 1.5f, -1.0f, 1e-40f,
+        std::numeric_limits<float>::infinity(), -std::numeric_limits<float>::infinity(),
+        std::numeric_limits<float>::quiet_NaN()})
+    EXPECT_TRUE(same(x)) << x;
+  EXPECT_EQ(srgb_code(0.5f), 188);  // the curve's own value: 1.055 * 0.5^(1/2.4) - 0.055
+  EXPECT_EQ(compared, 255u * 1025 + (1u << 20) + 10);
 }
 
 TEST(TileBuffer, BlitPlacesTilesAndSplitCoversTheFrame) {

@@ -13,6 +13,7 @@
 #include <png.h>
 
 #include <algorithm>
+#include <bit>
 #include <cerrno>
 #include <cmath>
 #include <cstdio>
@@ -78,6 +79,11 @@ void write_exr(const std::string& path, const TileBuffer& frame,
   std::vector<unsigned> flags(frame.flags.begin(), frame.flags.end());
   try {
     Imf::Header header(w, h);
+    // ZIP (lossless) at zlib's fastest level, as the PNG previews: a figure 8 frame 10.3 against
+    // 12.3 ms at OpenEXR's default level (4) on one core, 493,178 against 488,398 bytes
+    // (docs/render.md "Images"). Deflate was most of what a run does after its dispatch.
+    header.compression() = Imf::ZIP_COMPRESSION;
+    header.zipCompressionLevel() = 1;
     for (const auto& [name, value] : attributes) header.insert(name, Imf::StringAttribute(value));
     for (const char* c : {"R", "G", "B"}) header.channels().insert(c, Imf::Channel(Imf::FLOAT));
     header.channels().insert("evals", Imf::Channel(Imf::UINT));
@@ -137,12 +143,6 @@ TileBuffer read_exr(const std::string& path) {
 
 namespace {
 
-std::uint8_t srgb_byte(float linear) {
-  const double c = std::clamp(double(linear), 0.0, 1.0);
-  const double s = c <= 0.0031308 ? 12.92 * c : 1.055 * std::pow(c, 1.0 / 2.4) - 0.055;
-  return std::uint8_t(std::lround(255.0 * s));
-}
-
 void append_bytes(png_structp png, png_bytep data, png_size_t size) {
   static_cast<std::string*>(png_get_io_ptr(png))->append(reinterpret_cast<const char*>(data), size);
 }
@@ -170,6 +170,10 @@ void write_png_rgb8(const std::string& path, int w, int h, const std::vector<std
   // Gauss frames, and the whole run took 508 against 449 ms; the PNGs are 17 % larger
   // (docs/render.md "Images").
   png_set_compression_level(png, 1);
+  // One filter for every row, each byte less the one above: libpng's default tries all five on
+  // every row and keeps the best, twice the time (a figure 8 frame 2.4 against 1.3 ms on one core)
+  // for 2-3 % smaller previews (docs/render.md "Images").
+  png_set_filter(png, PNG_FILTER_TYPE_BASE, PNG_FILTER_UP);
   png_write_info(png, info);
   for (int y = 0; y < h; ++y)
     png_write_row(png, const_cast<png_bytep>(rgb8.data() + std::size_t(y) * 3 * w));
@@ -180,9 +184,69 @@ void write_png_rgb8(const std::string& path, int w, int h, const std::vector<std
 
 }  // namespace
 
+std::uint8_t srgb_code_exact(float linear) {
+  if (std::isnan(linear)) return 0;
+  const double c = std::clamp(double(linear), 0.0, 1.0);
+  const double s = c <= 0.0031308 ? 12.92 * c : 1.055 * std::pow(c, 1.0 / 2.4) - 0.055;
+  return std::uint8_t(std::lround(255.0 * s));
+}
+
+namespace {
+
+// The codes of the floats in (0, 1), by the top 16 bits of their bit patterns (16,256 buckets of
+// 65,536 consecutive floats each): a bucket's first code and where in it (the low 16 bits) the
+// code steps up by one, if it does. Positive floats order as their bit patterns and the code never
+// falls as the float rises (checked over every float in [0, 1]), so each code's first float is
+// one bisection with srgb_code_exact, and no bucket holds two of them (checked here: such a
+// bucket, were there one, would be looked up exactly).
+class SrgbTable {
+ public:
+  SrgbTable() {
+    constexpr std::uint32_t kOne = 0x3F800000;  // 1.0f
+    std::uint32_t first[256] = {};              // first[k]: the smallest float of code k >= 1
+    for (int k = 1; k < 256; ++k) {
+      std::uint32_t below = 0, at = kOne;  // code(below) < k <= code(at)
+      while (at - below > 1) {
+        const std::uint32_t mid = below + (at - below) / 2;
+        (srgb_code_exact(std::bit_cast<float>(mid)) >= k ? at : below) = mid;
+      }
+      first[k] = at;
+    }
+    int code = 0;  // the code at the start of bucket b
+    for (std::uint32_t b = 0; b < kBuckets; ++b) {
+      int steps = 0;
+      std::uint32_t low = 0;
+      while (code + steps < 255 && first[code + steps + 1] >> 16 == b)
+        low = first[code + steps + 1] & 0xFFFF, ++steps;
+      entries_[b] =
+          steps > 1 ? kExact : std::uint32_t(code) | std::uint32_t(steps) << 8 | low << 16;
+      code += steps;
+    }
+  }
+  std::uint8_t operator()(std::uint32_t bits) const {  // bits of a float in (0, 1)
+    const std::uint32_t e = entries_[bits >> 16];
+    if (e == kExact) return srgb_code_exact(std::bit_cast<float>(bits));
+    return std::uint8_t((e & 0xFF) + ((bits & 0xFFFF) >= e >> 16 ? (e >> 8 & 1) : 0));
+  }
+
+ private:
+  static constexpr std::uint32_t kBuckets = 0x3F800000 >> 16;
+  static constexpr std::uint32_t kExact = 0xFFFFFFFF;
+  std::uint32_t entries_[kBuckets];
+};
+
+}  // namespace
+
+std::uint8_t srgb_code(float linear) {
+  static const SrgbTable table;
+  if (!(linear > 0.0f)) return 0;  // zero, negative, NaN
+  if (!(linear < 1.0f)) return 255;
+  return table(std::bit_cast<std::uint32_t>(linear));
+}
+
 void write_png(const std::string& path, const TileBuffer& frame) {
   std::vector<std::uint8_t> rgb8(frame.rgb.size());
-  std::transform(frame.rgb.begin(), frame.rgb.end(), rgb8.begin(), srgb_byte);
+  std::transform(frame.rgb.begin(), frame.rgb.end(), rgb8.begin(), srgb_code);
   write_png_rgb8(path, frame.rect.width(), frame.rect.height(), rgb8);
 }
 
@@ -207,7 +271,7 @@ void write_contact_sheet(const std::string& path, const std::vector<const TileBu
       for (int x = 0; x < f.rect.width(); ++x)
         for (int c = 0; c < 3; ++c)
           rgb8[3 * (std::size_t(oy + y) * w + ox + x) + c] =
-              srgb_byte(f.rgb[3 * (std::size_t(y) * f.rect.width() + x) + c]);
+              srgb_code(f.rgb[3 * (std::size_t(y) * f.rect.width() + x) + c]);
   }
   write_png_rgb8(path, w, h, rgb8);
 }

@@ -2,6 +2,7 @@
 // attributes), an sRGB PNG preview, and a contact sheet that lays a job's variants out in a grid.
 #pragma once
 
+#include <cstdint>
 #include <string>
 #include <string_view>
 #include <utility>
@@ -23,6 +24,15 @@ void write_file_atomically(const std::string& path, std::string_view bytes);
 void write_exr(const std::string& path, const TileBuffer& frame, const ImageAttributes& attributes);
 /// Reads back the RGB, evals and flags channels of an EXR file written by write_exr.
 TileBuffer read_exr(const std::string& path);
+/// The 8-bit sRGB code of a linear value (IEC 61966-2-1's curve, in double through std::pow,
+/// rounded to nearest): 0 at or below 0 and for NaN, 255 at or above 1. The definition.
+std::uint8_t srgb_code_exact(float linear);
+/// The same code, looked up: the smallest float of each code 1..255, found once by bisection over
+/// the floats' bit patterns with srgb_code_exact itself, and a branch-free search of those 255
+/// thresholds (eight comparisons for one std::pow). It equals srgb_code_exact for every float:
+/// checked over all 2^30 floats in [0, 1] once (docs/render.md "Images"), and in image_test around
+/// every threshold. The PNG previews and the contact sheet use it.
+std::uint8_t srgb_code(float linear);
 /// Writes the frame's RGB as an 8-bit sRGB PNG (atomically).
 void write_png(const std::string& path, const TileBuffer& frame);
 /// Lays frames out in a grid of `columns` (row by row), with a thin gap, as one PNG.
