@@ -341,6 +341,84 @@ TEST(Protocol, RepeatedColoursTravelAsABitAPixel) {
   }
 }
 
+// The encoder finds repeats eight pixels at a time (AVX2 lanes) and the runs between them a word
+// of the mask at a time: its fields must be, byte for byte, what the format says pixel by pixel.
+// Tiles of many widths (pixel counts under 8, at and around multiples of 8 and of 64), runs of
+// repeats of random lengths, and colours that differ from the pixel before in one float only, or
+// only in a zero's sign; each field read back raw from the message and compared with its
+// definition computed here one pixel at a time.
+TEST(Protocol, RepeatMasksAreThePixelByPixelOnes) {
+  std::mt19937 random(15);
+  const auto bin = [](const msgpack::object& o) {
+    EXPECT_EQ(o.type, msgpack::type::BIN);
+    return std::string(o.via.bin.ptr, o.via.bin.size);
+  };
+  int tiles = 0;
+  for (const int w : {1, 3, 7, 8, 9, 15, 16, 17, 31, 32, 33, 63, 64, 65})
+    for (const int h : {1, 2, 5, 32})
+      for (int trial = 0; trial < 6; ++trial) {
+        TileResult m = sample_result();
+        m.tile = TileBuffer(Rect{0, 0, w, h});
+        const std::size_t n = static_cast<std::size_t>(w) * h;
+        // Runs: each pixel repeats the one before with a probability that varies by trial.
+        std::uniform_real_distribution<double> unit(0.0, 1.0);
+        const double p = trial / 5.0;
+        for (std::size_t i = 0; i < n; ++i) {
+          const bool repeat = i > 0 && unit(random) < p;
+          for (int c = 0; c < 3; ++c)
+            m.tile.rgb[3 * i + c] = repeat ? m.tile.rgb[3 * (i - 1) + c] : float(random() % 4);
+          m.tile.evals[i] = repeat ? m.tile.evals[i - 1] : std::uint32_t(random() % 3) * 300u;
+          if (repeat && unit(random) < 0.2) {  // one float off, or one zero of the other sign
+            const int c = int(random() % 3);
+            m.tile.rgb[3 * i + c] = m.tile.rgb[3 * i + c] == 0.0f
+                                        ? -m.tile.rgb[3 * i + c]
+                                        : std::nextafter(m.tile.rgb[3 * i + c], 10.0f);
+          }
+        }
+        // The fields by their definitions (protocol.cpp), one pixel at a time.
+        std::string colour_bits((n + 7) / 8, '\0'), count_bits((n + 7) / 8, '\0');
+        std::size_t colour_repeats = 0, count_repeats = 0;
+        for (std::size_t i = 1; i < n; ++i) {
+          if (std::memcmp(&m.tile.rgb[3 * i], &m.tile.rgb[3 * (i - 1)], 12) == 0) {
+            colour_bits[i / 8] = char(colour_bits[i / 8] | 1 << (i % 8));
+            ++colour_repeats;
+          }
+          if (m.tile.evals[i] == m.tile.evals[i - 1]) {
+            count_bits[i / 8] = char(count_bits[i / 8] | 1 << (i % 8));
+            ++count_repeats;
+          }
+        }
+        const bool colours_masked = colour_repeats * 12 > colour_bits.size();
+        std::string colours;
+        for (std::size_t i = 0; i < n; ++i)
+          if (!colours_masked || !(colour_bits[i / 8] >> (i % 8) & 1))
+            colours.append(reinterpret_cast<const char*>(&m.tile.rgb[3 * i]), 12);
+        const std::uint32_t most = *std::max_element(m.tile.evals.begin(), m.tile.evals.end());
+        const std::size_t width = most <= 255 ? 1 : most <= 65535 ? 2 : 4;
+        const bool counts_masked = count_repeats * width > count_bits.size();
+        std::string counts;
+        for (std::size_t i = 0; i < n; ++i)
+          if (!counts_masked || !(count_bits[i / 8] >> (i % 8) & 1))
+            counts.append(reinterpret_cast<const char*>(&m.tile.evals[i]), width);
+
+        const std::string frame = encode(m);
+        const msgpack::object_handle handle = msgpack::unpack(frame.data(), frame.size());
+        const msgpack::object_array& fields = handle.get().via.array;
+        ASSERT_GE(fields.size, 15u);
+        EXPECT_EQ(bin(fields.ptr[10]), colours_masked ? colour_bits : std::string())
+            << w << " x " << h << ", trial " << trial;
+        EXPECT_EQ(bin(fields.ptr[11]), colours) << w << " x " << h << ", trial " << trial;
+        EXPECT_EQ(bin(fields.ptr[12]), counts_masked ? count_bits : std::string())
+            << w << " x " << h << ", trial " << trial;
+        EXPECT_EQ(bin(fields.ptr[13]), counts) << w << " x " << h << ", trial " << trial;
+        const TileResult back = round_trip(m);
+        EXPECT_TRUE(same_floats(back.tile.rgb, m.tile.rgb));
+        EXPECT_EQ(back.tile.evals, m.tile.evals);
+        ++tiles;
+      }
+  EXPECT_EQ(tiles, 14 * 4 * 6);
+}
+
 // Version 4: a result's counts travel in the narrowest width that holds the tile's largest, and its
 // flags not at all when they are all 0; every value comes back as it was sent.
 TEST(Protocol, ResultCountsTravelInTheNarrowestWidth) {

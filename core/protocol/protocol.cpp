@@ -8,6 +8,8 @@
 #include <exception>
 #include <type_traits>
 
+#include <immintrin.h>
+
 #include <msgpack.hpp>
 #include <msgpack/null_visitor.hpp>
 
@@ -66,23 +68,92 @@ void pack_bytes(Packer& pk, const std::vector<T>& v) {
   pk.pack_bin_body(reinterpret_cast<const char*>(v.data()), size);
 }
 
-// A bit a pixel (raster order in the tile; bit i of byte i / 8) set where `same(i)`: the pixel has
-// the value of the one before it, which then stays out of the field after the mask. Returns how
-// many bits are set.
-template <class Same>
-std::size_t repeat_bits(std::size_t n, Same same, std::vector<std::uint8_t>& bits) {
+// Pixel i's bit in a repeats mask (repeat bits below; Fields::repeat_mask reads one back).
+bool repeats_bit(const std::uint8_t* bits, std::size_t i) {
+  return bits[i / 8] >> (i % 8) & 1u;
+}
+
+// The repeats masks, a bit a pixel (raster order in the tile; bit i of byte i / 8) set where the
+// pixel has the bits of the one before it (which then stays out of the field after the mask); each
+// returns how many bits are set. Eight pixels a step, from pixel 8 on, by comparing each word with
+// the one a pixel before in AVX2 lanes (the build's x86-64-v3): a byte of the mask a step, with no
+// branch on the data. Pixels 1-7 and the tail past the last whole byte go one by one; the bits are
+// the same either way (Protocol.RepeatMasksAreThePixelByPixelOnes).
+
+// Counts: pixel i repeats when evals[i] == evals[i - 1].
+std::size_t count_repeat_bits(const std::uint32_t* evals, std::size_t n,
+                              std::vector<std::uint8_t>& bits) {
   bits.assign((n + 7) / 8, 0);
   std::size_t repeated = 0;
-  for (std::size_t i = 1; i < n; ++i)
-    if (same(i)) {
-      bits[i / 8] |= static_cast<std::uint8_t>(1u << (i % 8));
-      ++repeated;
-    }
+  const auto one = [&](std::size_t i) {
+    const bool same = evals[i] == evals[i - 1];
+    bits[i / 8] |= static_cast<std::uint8_t>(unsigned(same) << (i % 8));
+    repeated += same;
+  };
+  std::size_t i = 1;
+  for (; i < std::min<std::size_t>(n, 8); ++i) one(i);
+  for (; i + 8 <= n; i += 8) {
+    const __m256i a = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(evals + i));
+    const __m256i b = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(evals + i - 1));
+    const auto mask =
+        static_cast<unsigned>(_mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(a, b))));
+    bits[i / 8] = static_cast<std::uint8_t>(mask);
+    repeated += static_cast<std::size_t>(std::popcount(mask));
+  }
+  for (; i < n; ++i) one(i);
   return repeated;
 }
 
-// Pixel i's bit in a repeats mask (repeat_bits; Fields::repeat_mask reads one back).
-bool repeats_bit(const std::uint8_t* bits, std::size_t i) { return bits[i / 8] >> (i % 8) & 1u; }
+// Colours: pixel i repeats when its three floats have the bits of pixel i - 1's (compared as
+// integers: -0 is not +0). Eight pixels are 24 floats, three lanes' compares with the floats three
+// before; a pixel repeats where its three bits of that 24-bit mask are all set.
+std::size_t colour_repeat_bits(const float* rgb, std::size_t n, std::vector<std::uint8_t>& bits) {
+  bits.assign((n + 7) / 8, 0);
+  std::size_t repeated = 0;
+  const auto one = [&](std::size_t i) {
+    const bool same = std::memcmp(rgb + 3 * i, rgb + 3 * (i - 1), 3 * sizeof(float)) == 0;
+    bits[i / 8] |= static_cast<std::uint8_t>(unsigned(same) << (i % 8));
+    repeated += same;
+  };
+  const auto equal_words = [&](std::size_t at) {  // floats at..at+7 against at-3..at+4
+    const __m256i a = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(rgb + at));
+    const __m256i b = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(rgb + at - 3));
+    return static_cast<std::uint32_t>(
+        _mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(a, b))));
+  };
+  std::size_t i = 1;
+  for (; i < std::min<std::size_t>(n, 8); ++i) one(i);
+  for (; i + 8 <= n; i += 8) {
+    const std::uint32_t words =
+        equal_words(3 * i) | equal_words(3 * i + 8) << 8 | equal_words(3 * i + 16) << 16;
+    const std::uint32_t whole = words & words >> 1 & words >> 2;  // bit 3j: pixel i + j repeats
+    unsigned mask = 0;
+    for (unsigned j = 0; j < 8; ++j) mask |= (whole >> (3 * j) & 1u) << j;
+    bits[i / 8] = static_cast<std::uint8_t>(mask);
+    repeated += static_cast<std::size_t>(std::popcount(mask));
+  }
+  for (; i < n; ++i) one(i);
+  return repeated;
+}
+
+// The end of the run of pixels from `i` whose bits are all `set` (at most n).
+std::size_t run_end(const std::uint8_t* bits, std::size_t i, std::size_t n, bool set) {
+  while (i < n) {
+    if (i % 64 == 0 && i + 64 <= n) {
+      std::uint64_t word;
+      std::memcpy(&word, bits + i / 8, sizeof word);
+      if (!set) word = ~word;
+      if (word == ~std::uint64_t{0}) {
+        i += 64;
+        continue;
+      }
+      return i + static_cast<std::size_t>(std::countr_one(word));
+    }
+    if (repeats_bit(bits, i) != set) return i;
+    ++i;
+  }
+  return n;
+}
 
 // A result's evaluation counts (version 6): `evals_repeats`, a bit a pixel set where the count is
 // the pixel before it's (a point or Gauss tile is one or two counts), empty when that saves
@@ -94,8 +165,7 @@ void pack_counts(Packer& pk, const std::vector<std::uint32_t>& evals) {
   const std::uint32_t most = evals.empty() ? 0 : *std::max_element(evals.begin(), evals.end());
   const std::size_t width = most <= UINT8_MAX ? 1 : most <= UINT16_MAX ? 2 : 4;
   std::vector<std::uint8_t> repeats;
-  const std::size_t repeated =
-      repeat_bits(n, [&](std::size_t i) { return evals[i] == evals[i - 1]; }, repeats);
+  const std::size_t repeated = count_repeat_bits(evals.data(), n, repeats);
   const bool masked = repeated * width > repeats.size();
   if (masked)
     pack_bytes(pk, repeats);
@@ -104,10 +174,24 @@ void pack_counts(Packer& pk, const std::vector<std::uint32_t>& evals) {
   const std::size_t kept = masked ? n - repeated : n;
   std::string packed(kept * width, '\0');
   char* at = packed.data();
-  for (std::size_t i = 0; i < n; ++i) {
-    if (masked && repeats_bit(repeats.data(), i)) continue;
-    std::memcpy(at, &evals[i], width);  // little-endian: the low `width` bytes are the value
-    at += width;
+  const auto narrow = [&](std::size_t from, std::size_t to) {  // counts [from, to), none masked
+    if (width == 4) {
+      std::memcpy(at, evals.data() + from, 4 * (to - from));
+      at += 4 * (to - from);
+      return;
+    }
+    for (std::size_t i = from; i < to; ++i, at += width)
+      std::memcpy(at, &evals[i], width);  // little-endian: the low `width` bytes are the value
+  };
+  if (!masked) {
+    narrow(0, n);
+  } else {
+    for (std::size_t i = 0; i < n;) {  // the runs of pixels whose bit is clear
+      i = run_end(repeats.data(), i, n, true);
+      const std::size_t end = run_end(repeats.data(), i, n, false);
+      narrow(i, end);
+      i = end;
+    }
   }
   pk.pack_bin(static_cast<std::uint32_t>(packed.size()));
   pk.pack_bin_body(packed.data(), static_cast<std::uint32_t>(packed.size()));
@@ -120,12 +204,7 @@ void pack_counts(Packer& pk, const std::vector<std::uint32_t>& evals) {
 void pack_colours(Packer& pk, const std::vector<float>& rgb) {
   const std::size_t n = rgb.size() / 3;
   std::vector<std::uint8_t> repeats;
-  const std::size_t repeated = repeat_bits(
-      n,
-      [&](std::size_t i) {
-        return std::memcmp(&rgb[3 * i], &rgb[3 * (i - 1)], 3 * sizeof(float)) == 0;
-      },
-      repeats);
+  const std::size_t repeated = colour_repeat_bits(rgb.data(), n, repeats);
   if (repeated * 3 * sizeof(float) <= repeats.size()) {
     pk.pack_bin(0);
     pack_bytes(pk, rgb);
@@ -135,12 +214,9 @@ void pack_colours(Packer& pk, const std::vector<float>& rgb) {
   const auto size = static_cast<std::uint32_t>((n - repeated) * 3 * sizeof(float));
   pk.pack_bin(size);
   for (std::size_t i = 0; i < n;) {  // runs of pixels that are not repeats, one write each
-    if (repeats_bit(repeats.data(), i)) {
-      ++i;
-      continue;
-    }
-    std::size_t end = i + 1;
-    while (end < n && !repeats_bit(repeats.data(), end)) ++end;
+    i = run_end(repeats.data(), i, n, true);
+    if (i == n) break;
+    const std::size_t end = run_end(repeats.data(), i, n, false);
     pk.pack_bin_body(reinterpret_cast<const char*>(&rgb[3 * i]),
                      static_cast<std::uint32_t>((end - i) * 3 * sizeof(float)));
     i = end;
@@ -356,15 +432,17 @@ class Fields {
     const auto widen = [&](auto type) {
       using T = decltype(type);
       const char* at = o.via.bin.ptr;
-      for (std::size_t i = 0; i < n; ++i) {
-        if (bits && repeats_bit(bits, i)) {
-          out[i] = out[i - 1];
-          continue;
+      // Run by run of the mask (run_end): the counts sent, widened without a branch a pixel,
+      // then the repeats, each the count before it.
+      for (std::size_t i = 0; i < n;) {
+        const std::size_t sent = bits ? run_end(bits, i, n, false) : n;
+        for (; i < sent; ++i, at += sizeof(T)) {
+          T value;
+          std::memcpy(&value, at, sizeof(T));
+          out[i] = value;
         }
-        T value;
-        std::memcpy(&value, at, sizeof(T));
-        at += sizeof(T);
-        out[i] = value;
+        const std::size_t repeats = bits ? run_end(bits, i, n, true) : n;
+        for (; i < repeats; ++i) out[i] = out[i - 1];
       }
     };
     if (size == kept)
@@ -393,13 +471,15 @@ class Fields {
     if (o.via.bin.size != (n - repeated) * 3 * sizeof(float))
       throw Malformed{fmt_field("rgb", "has the wrong length for the pixels its repeats leave")};
     const char* next_colour = o.via.bin.ptr;
-    for (std::size_t i = 0; i < n; ++i) {
-      if (repeats_bit(bits, i)) {
+    // Run by run of the mask (run_end): a run of sent colours in one copy, then each repeat a
+    // copy of the pixel before it.
+    for (std::size_t i = 0; i < n;) {
+      const std::size_t sent = run_end(bits, i, n, false);
+      std::memcpy(&out[3 * i], next_colour, (sent - i) * 3 * sizeof(float));
+      next_colour += (sent - i) * 3 * sizeof(float);
+      i = sent;
+      for (const std::size_t repeats = run_end(bits, i, n, true); i < repeats; ++i)
         std::memcpy(&out[3 * i], &out[3 * (i - 1)], 3 * sizeof(float));
-      } else {
-        std::memcpy(&out[3 * i], next_colour, 3 * sizeof(float));
-        next_colour += 3 * sizeof(float);
-      }
     }
   }
 
@@ -706,8 +786,15 @@ std::optional<Message> decode(std::string_view bytes, std::string& error) {
   }
   try {
     std::size_t offset = 0;
+    // The strings and binaries are referenced where they lie in `bytes`, not copied into the
+    // unpacker's zone: decode_value copies each into the message it builds, and `bytes` outlives
+    // the handle. (msgpack-cxx copies them when given no reference function: for a result, its
+    // pixels once more, in a zone chunk allocated for them.)
+    const auto in_place = [](msgpack::type::object_type type, std::size_t, void*) {
+      return type == msgpack::type::BIN || type == msgpack::type::STR;
+    };
     const msgpack::object_handle handle =
-        msgpack::unpack(bytes.data(), bytes.size(), offset, nullptr, nullptr, kUnpackLimit);
+        msgpack::unpack(bytes.data(), bytes.size(), offset, in_place, nullptr, kUnpackLimit);
     if (offset != bytes.size()) throw Malformed{"trailing bytes after the message"};
     return decode_value(handle.get());
   } catch (const Malformed& m) {
