@@ -328,27 +328,36 @@ MeanEstimate surface_mean(const ObjectParams& object, const Texture& texture) {
   std::uniform_real_distribution<double> unit(0.0, 1.0);
   const Vec3 h = object.size * 0.5;
   const double faces[3] = {h.y * h.z, h.x * h.z, h.x * h.y};  // area of a face across x, y, z
-  std::vector<Vec3> points(kPoints);
-  for (Vec3& p : points) {
-    if (object.shape == Shape::sphere) {
-      const double z = 2.0 * unit(random) - 1.0, phi = 2.0 * std::acos(-1.0) * unit(random);
-      const double r = std::sqrt(std::max(0.0, 1.0 - z * z));
-      p = Vec3{r * std::cos(phi), r * std::sin(phi), z} * object.radius;
-      continue;
-    }
-    const double pick = unit(random) * (faces[0] + faces[1] + faces[2]);
-    const int axis = pick < faces[0] ? 0 : pick < faces[0] + faces[1] ? 1 : 2;
-    const double a = 2.0 * unit(random) - 1.0, b = 2.0 * unit(random) - 1.0;
-    const double side = unit(random) < 0.5 ? -1.0 : 1.0;
-    p = axis == 0 ? Vec3{side * h.x, a * h.y, b * h.z}
-                  : axis == 1 ? Vec3{a * h.x, side * h.y, b * h.z} : Vec3{a * h.x, b * h.y, side * h.z};
-  }
-  std::vector<Rgb> colours(points.size());
-  texture.eval(points, colours);
+  // The points a batch at a time, in the generator's order, and summed in that order: the same
+  // estimate as one batch of all 2^18 (a point's colour does not depend on its batch), without
+  // 12 MB of points and colours faulted in page by page (about 27 ms of a run's CPU on the
+  // project's VM, docs/report.md "energy").
+  constexpr int kBatch = 4096;
+  static_assert(kPoints % kBatch == 0);
+  std::vector<Vec3> points(kBatch);
+  std::vector<Rgb> colours(kBatch);
   Rgb sum, sum_sq;
-  for (const Rgb& c : colours) {
-    sum += c;
-    sum_sq += c * c;
+  for (int done = 0; done < kPoints; done += kBatch) {
+    for (Vec3& p : points) {
+      if (object.shape == Shape::sphere) {
+        const double z = 2.0 * unit(random) - 1.0, phi = 2.0 * std::acos(-1.0) * unit(random);
+        const double r = std::sqrt(std::max(0.0, 1.0 - z * z));
+        p = Vec3{r * std::cos(phi), r * std::sin(phi), z} * object.radius;
+        continue;
+      }
+      const double pick = unit(random) * (faces[0] + faces[1] + faces[2]);
+      const int axis = pick < faces[0] ? 0 : pick < faces[0] + faces[1] ? 1 : 2;
+      const double a = 2.0 * unit(random) - 1.0, b = 2.0 * unit(random) - 1.0;
+      const double side = unit(random) < 0.5 ? -1.0 : 1.0;
+      p = axis == 0   ? Vec3{side * h.x, a * h.y, b * h.z}
+          : axis == 1 ? Vec3{a * h.x, side * h.y, b * h.z}
+                      : Vec3{a * h.x, b * h.y, side * h.z};
+    }
+    texture.eval(points, colours);
+    for (const Rgb& c : colours) {
+      sum += c;
+      sum_sq += c * c;
+    }
   }
   const double n = kPoints;
   const Rgb mean = sum * (1.0 / n), variance = sum_sq * (1.0 / n) - mean * mean;

@@ -1011,21 +1011,22 @@ Job load_job(const std::string& path) {
                                                   : "not a regular file";
     throw cannot(std::string("is ") + what + ", not a job file: a job is a regular TOML file");
   }
-  // At most one byte past the limit: enough to tell a file that is too large, whatever its size
-  // (a file may grow after fstat, and /proc's files say they are empty).
-  std::string text(kMaxJobFileBytes + 1, '\0');
-  std::size_t size = 0;
-  while (size < text.size()) {
-    const ssize_t n = ::read(fd, text.data() + size, text.size() - size);
+  // Read a chunk at a time until the end, or until past the limit: enough to tell a file that is
+  // too large, whatever its size (a file may grow after fstat, and /proc's files say they are
+  // empty). Not into a buffer of the limit's size: zeroing 4 MB for a job of a few kilobytes was
+  // a thousand page faults, most of what loading a job cost on the project's VM.
+  std::string text;
+  char chunk[16384];
+  while (text.size() <= kMaxJobFileBytes) {
+    const ssize_t n = ::read(fd, chunk, sizeof chunk);
     if (n < 0 && errno == EINTR) continue;
     if (n < 0) throw cannot("cannot read the job file: " + std::string(std::strerror(errno)));
     if (n == 0) break;
-    size += static_cast<std::size_t>(n);
+    text.append(chunk, static_cast<std::size_t>(n));
   }
-  if (size > kMaxJobFileBytes)
+  if (text.size() > kMaxJobFileBytes)
     throw cannot("the job file is larger than " + std::to_string(kMaxJobFileBytes) +
                  " bytes, the most a job may be (the farm sends it to every worker)");
-  text.resize(size);
   return parse_job(text, path);
 }
 
