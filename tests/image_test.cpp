@@ -10,6 +10,8 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <xmmintrin.h>
+
 #include <bit>
 #include <cmath>
 #include <cstdio>
@@ -161,13 +163,11 @@ TEST(Image, PngAndContactSheetSizes) {
 // The looked-up sRGB codes are the definition's (srgb_code_exact, std::pow) wherever the code
 // changes: 1025 floats around each of the 255 places, found here from the curve's inverse in
 // double (not by the table's own bisection), then a million random floats of [0, 1] and the
-// special values. (All 2^30 floats of [0, 1] were compared once; docs/render.md "Images".)
+// special values, under the default floating-point state and under the renderer's (FTZ and DAZ:
+// denormals, code 0 either way). (All 2^31 floats of [-1, 1] were compared once; docs/render.md
+// "Images".)
 TEST(Image, SrgbCodesByTableAreTheExactCodes) {
-  std::size_t compared = 0;
-  const auto same = [&](float x) {
-    ++compared;
-    return srgb_code(x) == srgb_code_exact(x);
-  };
+  const auto same = [](float x) { return srgb_code(x) == srgb_code_exact(x); };
   for (int k = 0; k < 255; ++k) {
     // The linear value whose encoding is (k + 1/2) / 255: where lround moves from k to k + 1.
     const double s = (k + 0.5) / 255.0;
@@ -179,19 +179,25 @@ TEST(Image, SrgbCodesByTableAreTheExactCodes) {
                            << ", exact " << int(srgb_code_exact(x));
     }
   }
-  std::uint64_t state = 0x9E3779B97F4A7C15ull;
-  for (int i = 0; i < (1 << 20); ++i) {
-    state = state * 6364136223846793005ull + 1442695040888963407ull;
-    const float x = std::bit_cast<float>(static_cast<std::uint32_t>(state >> 34));  // [0, 1)
-    ASSERT_TRUE(same(x)) << x;
+  const unsigned default_state = _mm_getcsr();
+  for (const bool renderers_state : {false, true}) {
+    if (renderers_state) set_rendering_fp_state();
+    std::uint64_t state = 0x9E3779B97F4A7C15ull;
+    for (int i = 0; i < (1 << 20); ++i) {
+      state = state * 6364136223846793005ull + 1442695040888963407ull;
+      // Bit patterns 0 to that of 1.0f: every float of [0, 1], denormals included.
+      const auto bits = static_cast<std::uint32_t>((state >> 32) % 0x3F800001u);
+      const float x = std::bit_cast<float>(bits);
+      ASSERT_TRUE(same(x)) << x << (renderers_state ? " (FTZ, DAZ)" : "");
+    }
+    for (const float x :
+         {0.0f, -0.0f, 1.0f, std::nextafter(1.0f, 0.0f), 1.5f, -1.0f, 1e-40f,
+          std::numeric_limits<float>::denorm_min(), std::numeric_limits<float>::infinity(),
+          -std::numeric_limits<float>::infinity(), std::numeric_limits<float>::quiet_NaN()})
+      EXPECT_TRUE(same(x)) << x << (renderers_state ? " (FTZ, DAZ)" : "");
   }
-  for (const float x :
-       {0.0f, -0.0f, 1.0f, std::nextafter(1.0f, 0.0f), 1.5f, -1.0f, 1e-40f,
-        std::numeric_limits<float>::infinity(), -std::numeric_limits<float>::infinity(),
-        std::numeric_limits<float>::quiet_NaN()})
-    EXPECT_TRUE(same(x)) << x;
+  _mm_setcsr(default_state);
   EXPECT_EQ(srgb_code(0.5f), 188);  // the curve's own value: 1.055 * 0.5^(1/2.4) - 0.055
-  EXPECT_EQ(compared, 255u * 1025 + (1u << 20) + 10);
 }
 
 TEST(TileBuffer, BlitPlacesTilesAndSplitCoversTheFrame) {

@@ -344,9 +344,9 @@ TEST(Protocol, RepeatedColoursTravelAsABitAPixel) {
 // The encoder finds repeats eight pixels at a time (AVX2 lanes) and the runs between them a word
 // of the mask at a time: its fields must be, byte for byte, what the format says pixel by pixel.
 // Tiles of many widths (pixel counts under 8, at and around multiples of 8 and of 64), runs of
-// repeats of random lengths, and colours that differ from the pixel before in one float only, or
-// only in a zero's sign; each field read back raw from the message and compared with its
-// definition computed here one pixel at a time.
+// repeats of random lengths, counts of each width (1, 2 and 4 bytes), and colours that differ from
+// the pixel before in one float only, or only in a zero's sign; each field read back raw from the
+// message and compared with its definition computed here one pixel at a time.
 TEST(Protocol, RepeatMasksAreThePixelByPixelOnes) {
   std::mt19937 random(15);
   const auto bin = [](const msgpack::object& o) {
@@ -367,7 +367,9 @@ TEST(Protocol, RepeatMasksAreThePixelByPixelOnes) {
           const bool repeat = i > 0 && unit(random) < p;
           for (int c = 0; c < 3; ++c)
             m.tile.rgb[3 * i + c] = repeat ? m.tile.rgb[3 * (i - 1) + c] : float(random() % 4);
-          m.tile.evals[i] = repeat ? m.tile.evals[i - 1] : std::uint32_t(random() % 3) * 300u;
+          // Counts of each width in turn: 1 byte (under 256), 2 and 4 (past 65535).
+          const std::uint32_t scale = trial % 3 == 0 ? 9u : trial % 3 == 1 ? 300u : 70000u;
+          m.tile.evals[i] = repeat ? m.tile.evals[i - 1] : std::uint32_t(random() % 3) * scale;
           if (repeat && unit(random) < 0.2) {  // one float off, or one zero of the other sign
             const int c = int(random() % 3);
             m.tile.rgb[3 * i + c] = m.tile.rgb[3 * i + c] == 0.0f
