@@ -669,17 +669,16 @@ struct Renderer::Impl {
     } else if (variant.edges > 0) {
       camera.image_derivatives(ray.direction, dx, dy);
     }
-    if (variant.edges > 0 &&
-        pixel_leaves_surface(scene->bodies()[std::size_t(hit.body)], hit, ray, dx, dy)) {
+    const Body& body = scene->bodies()[std::size_t(hit.body)];
+    if (variant.edges > 0 && pixel_leaves_surface(body, hit, ray, dx, dy)) {
       supersample(variant.edges, kEdgeStream, camera, x, y, scratch, rgb, evals, flags,
                   kEdgeSampled);
       return;
     }
-    if (variant.mode == Mode::point && batch != nullptr &&
-        scene->bodies()[std::size_t(hit.body)].texture >= 0) {
+    if (variant.mode == Mode::point && batch != nullptr && body.texture >= 0) {
       // A body without a texture is filter()'s to colour. `rgb` is the pixel's in the task's tile.
-      gather_point(*batch, scene->bodies()[std::size_t(hit.body)], hit.point,
-                   shade_factor(hit.normal), std::size_t(rgb - batch->tile->rgb.data()) / 3);
+      gather_point(*batch, body, hit.point, shade_factor(hit.normal),
+                   std::size_t(rgb - batch->tile->rgb.data()) / 3);
       return;
     }
     const std::optional<Filtered> f =
