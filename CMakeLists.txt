@@ -27,6 +27,7 @@ find_package(tomlplusplus REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(msgpack REQUIRED)  # Debian names msgpack-cxx 4 "msgpack", target msgpackc-cxx
 find_package(PNG REQUIRED)
+find_package(Freetype REQUIRED)  # the contact sheet's names (core/render/image.cpp)
 find_package(nlohmann_json 3.11 REQUIRED)
 find_package(Threads REQUIRED)
 find_package(SQLite3 REQUIRED)  # the service's queue (master/service/queue.h)

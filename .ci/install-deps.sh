@@ -9,6 +9,7 @@ packages=(
   build-essential cmake ninja-build pkg-config clang clang-format libclang-rt-14-dev
   # core libraries
   libembree-dev libopenexr-dev libtbb-dev libpng-dev
+  libfreetype-dev fonts-dejavu-core
   libzmq3-dev cppzmq-dev libmsgpack-cxx-dev libsqlite3-dev libxxhash-dev
   libspdlog-dev libfmt-dev libtomlplusplus-dev libcli11-dev nlohmann-json3-dev
   # tests and benchmarks

@@ -2,6 +2,7 @@
 #include <stdexcept>
 
 #include <fmt/core.h>
+#include <spdlog/spdlog.h>
 #include <tbb/parallel_for.h>
 
 #include "core/render/image.h"
@@ -45,9 +46,12 @@ std::vector<std::string> write_images(const Job& job, const FarmRun& run,
                                       const Dispatcher& dispatcher, const std::string& dir) {
   const std::vector<const VariantParams*> variants = variants_to_render(job);
   std::vector<const TileBuffer*> sheet;
+  std::vector<std::string> names;
   // The sheet is the variants' grid; the reference stands beside it as its own image.
-  for (std::size_t i = 0; i < variants.size() && i < job.variants.size(); ++i)
+  for (std::size_t i = 0; i < variants.size() && i < job.variants.size(); ++i) {
     sheet.push_back(&run.frames[i]);
+    names.push_back(variants[i]->name);
+  }
   const std::string sheet_path = dir + "/contact_sheet.png";
   // Task 0 writes the sheet, the largest file, first; task i > 0 frame i - 1.
   tbb::parallel_for(std::size_t{0}, variants.size() + 1, [&](std::size_t task) {
@@ -55,8 +59,10 @@ std::vector<std::string> write_images(const Job& job, const FarmRun& run,
     if (stop_requested)
       throw std::runtime_error("stopped by a signal while writing the images in " + dir);
     if (task == 0) {
-      if (!sheet.empty())
-        write_contact_sheet(sheet_path, sheet, contact_sheet_columns(sheet.size()));
+      if (!sheet.empty() &&
+          !write_contact_sheet(sheet_path, sheet, names, contact_sheet_columns(sheet.size())))
+        spdlog::warn("{}: its panels are not named: the font {} could not be loaded", sheet_path,
+                     contact_sheet_font());
       return;
     }
     const std::size_t i = task - 1;

@@ -27,7 +27,7 @@ solidfarm_test(edges_test core_render)
 solidfarm_test(resolution_test core_render)
 # issue 16: the paper's v_o against the footprint ellipse's semi-minor axis
 solidfarm_test(ellipse_test core_quadrature)
-solidfarm_test(image_test core_render OpenEXR::OpenEXR)
+solidfarm_test(image_test core_render OpenEXR::OpenEXR PNG::PNG)
 solidfarm_test(protocol_test core_protocol)
 solidfarm_test(farm_test core nlohmann_json::nlohmann_json)
 solidfarm_test(cli_test core)

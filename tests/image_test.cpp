@@ -1,5 +1,6 @@
 // Images: EXR round trips every bit and carries the parameters; PNGs have the frame's size.
 #include <gtest/gtest.h>
+#include <png.h>
 
 #include <ImfHeader.h>
 #include <ImfInputFile.h>
@@ -128,7 +129,7 @@ TEST(Image, AFullDiskIsAnErrorAndLeavesNoFile) {
   expect_full_disk_leaves_no_file((dir / "full.exr").string(), 64,
                                   [&] { write_exr((dir / "full.exr").string(), f, {}); });
   expect_full_disk_leaves_no_file((dir / "sheet.png").string(), 64, [&] {
-    write_contact_sheet((dir / "sheet.png").string(), {&f, &f}, 2);
+    write_contact_sheet((dir / "sheet.png").string(), {&f, &f}, {"f", "f"}, 2);
   });
   expect_full_disk_leaves_no_file((dir / "report.md").string(), 64, [&] {
     write_file_atomically((dir / "report.md").string(), std::string(1000, 'x'));
@@ -153,10 +154,71 @@ TEST(Image, PngAndContactSheetSizes) {
   const TileBuffer a = pattern(30, 20), b = pattern(30, 20);
   write_png((dir / "a.png").string(), a);
   EXPECT_EQ(png_size(dir / "a.png"), std::make_pair(30, 20));
-  // 5 frames in 3 columns: 2 rows, with 4-pixel gaps around every cell.
+  // 5 frames in 3 columns: 2 rows, with 4-pixel gaps around every cell and a 16-pixel label row
+  // above every panel.
   std::vector<const TileBuffer*> frames{&a, &b, &a, &b, &a};
-  write_contact_sheet((dir / "sheet.png").string(), frames, 3);
-  EXPECT_EQ(png_size(dir / "sheet.png"), std::make_pair(3 * 30 + 4 * 4, 2 * 20 + 3 * 4));
+  EXPECT_TRUE(
+      write_contact_sheet((dir / "sheet.png").string(), frames, {"a", "b", "c", "d", "e"}, 3));
+  EXPECT_EQ(png_size(dir / "sheet.png"), std::make_pair(3 * 30 + 4 * 4, 2 * (16 + 20) + 3 * 4));
+  std::filesystem::remove_all(dir);
+}
+
+// An 8-bit RGB PNG read back whole (libpng's simplified API).
+std::vector<std::uint8_t> read_png_rgb(const std::filesystem::path& path, int& w, int& h) {
+  png_image image{};
+  image.version = PNG_IMAGE_VERSION;
+  if (png_image_begin_read_from_file(&image, path.c_str()) == 0)
+    throw std::runtime_error("cannot read " + path.string());
+  image.format = PNG_FORMAT_RGB;
+  std::vector<std::uint8_t> rgb(PNG_IMAGE_SIZE(image));
+  if (png_image_finish_read(&image, nullptr, rgb.data(), 0, nullptr) == 0)
+    throw std::runtime_error("cannot decode " + path.string());
+  w = int(image.width);
+  h = int(image.height);
+  return rgb;
+}
+
+// Issue 14: "the contact sheet labels every panel with its variant's name". Each panel's label row
+// holds dark text, the same name draws the same row and another name another; the text stays
+// inside its panel (the gaps stay white, a name too long for the panel included), and the panels'
+// pixels are the frames' sRGB codes, unmoved by the labels.
+TEST(Image, TheContactSheetNamesEveryPanel) {
+  const auto dir = temp_dir();
+  TileBuffer grey(Rect{0, 0, 60, 20});
+  for (float& v : grey.rgb) v = 0.5f;
+  const std::vector<const TileBuffer*> frames{&grey, &grey, &grey, &grey};
+  const std::vector<std::string> names{"pixel-octave-1-3e-1", "gauss-3", "pixel-octave-1-3e-1",
+                                       "a-name-far-longer-than-the-panel-is-wide-at-any-size"};
+  ASSERT_TRUE(write_contact_sheet((dir / "sheet.png").string(), frames, names, 2));
+  int w = 0, h = 0;
+  const std::vector<std::uint8_t> rgb = read_png_rgb(dir / "sheet.png", w, h);
+  ASSERT_EQ(w, 2 * 60 + 3 * 4);
+  ASSERT_EQ(h, 2 * (16 + 20) + 3 * 4);
+  const auto at = [&](int x, int y) { return rgb[3 * (std::size_t(y) * w + x)]; };
+  std::vector<std::vector<std::uint8_t>> label_rows;
+  for (int i = 0; i < 4; ++i) {
+    const int left = 4 + (i % 2) * (60 + 4), top = 4 + (i / 2) * (16 + 20 + 4);
+    std::vector<std::uint8_t> row;
+    int dark = 0;
+    for (int y = top; y < top + 16; ++y)
+      for (int x = left; x < left + 60; ++x) {
+        row.push_back(at(x, y));
+        dark += at(x, y) < 128;
+      }
+    EXPECT_GT(dark, 10) << names[std::size_t(i)];
+    label_rows.push_back(row);
+    for (int y = top + 16; y < top + 36; ++y)
+      for (int x = left; x < left + 60; ++x)
+        ASSERT_EQ(at(x, y), srgb_code(0.5f)) << "panel " << i << " at " << x << ", " << y;
+  }
+  EXPECT_EQ(label_rows[0], label_rows[2]);
+  EXPECT_NE(label_rows[0], label_rows[1]);
+  EXPECT_NE(label_rows[1], label_rows[3]);
+  // Every gap column and gap row is white.
+  for (int y = 0; y < h; ++y)
+    for (const int x : {0, 1, 2, 3, 64, 65, 66, 67, 128, 129, 130, 131}) ASSERT_EQ(at(x, y), 255);
+  for (const int y : {0, 1, 2, 3, 40, 41, 42, 43, h - 4, h - 1})
+    for (int x = 0; x < w; ++x) ASSERT_EQ(at(x, y), 255);
   std::filesystem::remove_all(dir);
 }
 

@@ -378,8 +378,10 @@ void ReportRun::check_ChartsAndMapsAreDrawnAsPngAndSvg() {
 void ReportRun::check_ContactSheetNamesEveryPanel() {
   const fs::path dir = root_ / "a";
   // The C++ sheet: the 5 variants' 48 x 36 previews in ceil(sqrt(5)) = 3 columns, 2 rows, 4-pixel
-  // gaps around every cell, no labels.
-  EXPECT_EQ(png_size(dir / "contact_sheet.png"), std::make_pair(3 * 48 + 4 * 4, 2 * 36 + 3 * 4));
+  // gaps around every cell, a 16-pixel row above every panel for its name (image_test checks the
+  // names are drawn).
+  EXPECT_EQ(png_size(dir / "contact_sheet.png"),
+            std::make_pair(3 * 48 + 4 * 4, 2 * (16 + 36) + 3 * 4));
   // charts.py's sheet: the same grid with a 16-pixel label row above every panel.
   EXPECT_EQ(png_size(dir / "contact_sheet_labelled.png"),
             std::make_pair(3 * 48 + 4 * 4, 2 * (16 + 36) + 3 * 4));

@@ -10,6 +10,8 @@
 #include <ImfInputFile.h>
 #include <ImfOutputFile.h>
 #include <ImfStringAttribute.h>
+#include <ft2build.h>
+#include FT_FREETYPE_H
 #include <png.h>
 
 #include <algorithm>
@@ -250,30 +252,150 @@ void write_png(const std::string& path, const TileBuffer& frame) {
   write_png_rgb8(path, frame.rect.width(), frame.rect.height(), rgb8);
 }
 
-void write_contact_sheet(const std::string& path, const std::vector<const TileBuffer*>& frames,
-                         int columns) {
+namespace {
+
+// UTF-8 to code points; a malformed sequence is one U+FFFD (a name is checked when the job is
+// read, but the sheet draws whatever it is given).
+std::u32string code_points(const std::string& text) {
+  std::u32string out;
+  for (std::size_t i = 0; i < text.size();) {
+    const auto b = static_cast<unsigned char>(text[i]);
+    const int extra = b < 0x80         ? 0
+                      : (b >> 5) == 6  ? 1
+                      : (b >> 4) == 14 ? 2
+                      : (b >> 3) == 30 ? 3
+                                       : -1;
+    char32_t c = extra == 0 ? b : extra == 1 ? (b & 0x1f) : extra == 2 ? (b & 0x0f) : (b & 0x07);
+    bool ok = extra >= 0 && i + std::size_t(extra) < text.size();
+    for (int k = 1; ok && k <= extra; ++k) {
+      const auto n = static_cast<unsigned char>(text[i + std::size_t(k)]);
+      ok = (n >> 6) == 2;
+      c = (c << 6) | (n & 0x3f);
+    }
+    out.push_back(ok ? c : U'\uFFFD');
+    i += ok ? std::size_t(extra) + 1 : 1;
+  }
+  return out;
+}
+
+// The panels' names, set in DejaVu Sans (the font charts.py's matplotlib sets them in) by
+// FreeType: anti-aliased black on the white label row.
+class LabelFont {
+ public:
+  LabelFont() {
+    if (FT_Init_FreeType(&library_) != 0) {
+      library_ = nullptr;
+      return;
+    }
+    if (FT_New_Face(library_, SOLIDFARM_LABEL_FONT, 0, &face_) != 0) face_ = nullptr;
+  }
+  ~LabelFont() {
+    if (face_ != nullptr) FT_Done_Face(face_);
+    if (library_ != nullptr) FT_Done_FreeType(library_);
+  }
+  LabelFont(const LabelFont&) = delete;
+  LabelFont& operator=(const LabelFont&) = delete;
+
+  bool ok() const { return face_ != nullptr; }
+  bool size(int pixels) { return FT_Set_Pixel_Sizes(face_, 0, FT_UInt(pixels)) == 0; }
+  int ascender() const { return int(face_->size->metrics.ascender >> 6); }
+  int descender() const { return int(-(face_->size->metrics.descender >> 6)); }
+
+  /// The text's advance in pixels at the current size.
+  int width(const std::u32string& text) {
+    long advance = 0;
+    for (const char32_t c : text)
+      if (FT_Load_Char(face_, FT_ULong(c), FT_LOAD_DEFAULT) == 0)
+        advance += face_->glyph->advance.x;
+    return int(advance >> 6);
+  }
+
+  /// Draws the text from pen position x on `baseline`, clipped to columns [left, right) and rows
+  /// [top, bottom) of a w-pixel-wide RGB canvas.
+  void draw(const std::u32string& text, int x, int baseline, int left, int right, int top,
+            int bottom, int w, std::vector<std::uint8_t>& rgb8) {
+    long pen = long(x) << 6;
+    for (const char32_t c : text) {
+      if (FT_Load_Char(face_, FT_ULong(c), FT_LOAD_RENDER) != 0) continue;
+      const FT_GlyphSlot g = face_->glyph;
+      const FT_Bitmap& bm = g->bitmap;
+      const int gx = int(pen >> 6) + g->bitmap_left, gy = baseline - g->bitmap_top;
+      for (unsigned r = 0; r < bm.rows; ++r)
+        for (unsigned col = 0; col < bm.width; ++col) {
+          const int px = gx + int(col), py = gy + int(r);
+          if (px < left || px >= right || py < top || py >= bottom) continue;
+          const std::uint8_t coverage = bm.buffer[std::ptrdiff_t(r) * bm.pitch + col];
+          for (int k = 0; k < 3; ++k) {
+            std::uint8_t& v = rgb8[3 * (std::size_t(py) * w + px) + k];
+            v = std::min<std::uint8_t>(v, std::uint8_t(255 - coverage));
+          }
+        }
+      pen += g->advance.x;
+    }
+  }
+
+ private:
+  FT_Library library_ = nullptr;
+  FT_Face face_ = nullptr;
+};
+
+}  // namespace
+
+const char* contact_sheet_font() {
+  return SOLIDFARM_LABEL_FONT;
+}
+
+bool write_contact_sheet(const std::string& path, const std::vector<const TileBuffer*>& frames,
+                         const std::vector<std::string>& names, int columns) {
   if (frames.empty() || columns < 1)
     throw std::runtime_error("contact sheet " + path + ": no frames");
-  constexpr int kGap = 4;
+  if (names.size() != frames.size())
+    throw std::runtime_error("contact sheet " + path + ": a name for each frame is needed");
   int cell_w = 0, cell_h = 0;
   for (const TileBuffer* f : frames) {
     cell_w = std::max(cell_w, f->rect.width());
     cell_h = std::max(cell_h, f->rect.height());
   }
   const int rows = (int(frames.size()) + columns - 1) / columns;
-  const int w = columns * cell_w + (columns + 1) * kGap, h = rows * cell_h + (rows + 1) * kGap;
-  std::vector<std::uint8_t> rgb8(std::size_t(3) * w * h, 255);  // white gaps
+  const int w = columns * cell_w + (columns + 1) * kSheetGap;
+  const int h = rows * (kSheetLabel + cell_h) + (rows + 1) * kSheetGap;
+  std::vector<std::uint8_t> rgb8(std::size_t(3) * w * h, 255);  // white gaps and label rows
   for (std::size_t i = 0; i < frames.size(); ++i) {
     const TileBuffer& f = *frames[i];
-    const int ox = kGap + int(i % columns) * (cell_w + kGap);
-    const int oy = kGap + int(i / columns) * (cell_h + kGap);
+    const int ox = kSheetGap + int(i % columns) * (cell_w + kSheetGap);
+    const int oy = kSheetGap + int(i / columns) * (kSheetLabel + cell_h + kSheetGap) + kSheetLabel;
     for (int y = 0; y < f.rect.height(); ++y)
       for (int x = 0; x < f.rect.width(); ++x)
         for (int c = 0; c < 3; ++c)
           rgb8[3 * (std::size_t(oy + y) * w + ox + x) + c] =
               srgb_code(f.rgb[3 * (std::size_t(y) * f.rect.width() + x) + c]);
   }
+
+  // The names: one size for all, 11 pixels an em (charts.py's 8 points at 100 dpi) or smaller
+  // until the longest fits a panel's width, at least 6; each centred over its panel, clipped to it.
+  LabelFont font;
+  bool labelled = font.ok() && font.size(11);
+  if (labelled) {
+    std::vector<std::u32string> texts;
+    int longest = 1;
+    for (const std::string& n : names) {
+      texts.push_back(code_points(n));
+      longest = std::max(longest, font.width(texts.back()));
+    }
+    const int room = std::max(1, cell_w - 2);
+    if (longest > room) labelled = font.size(std::max(6, 11 * room / longest));
+    for (std::size_t i = 0; labelled && i < frames.size(); ++i) {
+      const int left = kSheetGap + int(i % columns) * (cell_w + kSheetGap);
+      const int top = kSheetGap + int(i / columns) * (kSheetLabel + cell_h + kSheetGap);
+      const int baseline =
+          top + (kSheetLabel - (font.ascender() + font.descender())) / 2 + font.ascender();
+      // Centred if it fits, else from the panel's left edge (its start is the part to read).
+      const int x = left + std::max(1, (cell_w - font.width(texts[i])) / 2);
+      font.draw(texts[i], x, baseline, left, left + cell_w, top, top + kSheetLabel, w, rgb8);
+    }
+  }
   write_png_rgb8(path, w, h, rgb8);
+  return labelled;
 }
 
 }  // namespace solidfarm

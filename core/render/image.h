@@ -35,8 +35,17 @@ std::uint8_t srgb_code_exact(float linear);
 std::uint8_t srgb_code(float linear);
 /// Writes the frame's RGB as an 8-bit sRGB PNG (atomically).
 void write_png(const std::string& path, const TileBuffer& frame);
-/// Lays frames out in a grid of `columns` (row by row), with a thin gap, as one PNG.
-void write_contact_sheet(const std::string& path, const std::vector<const TileBuffer*>& frames,
-                         int columns);
+/// The contact sheet's geometry: kSheetGap white pixels around every cell, and above each panel a
+/// kSheetLabel-pixel row holding its name (master/charts.py draws its sheet on the same grid).
+constexpr int kSheetGap = 4;
+constexpr int kSheetLabel = 16;
+/// Lays frames out in a grid of `columns` (row by row) as one PNG, each panel under its name
+/// (`names[i]`, UTF-8, set in DejaVu Sans by FreeType, centred and clipped to the panel).
+/// Returns false if the font could not be loaded: the sheet is then written with its label rows
+/// blank (the caller says so).
+bool write_contact_sheet(const std::string& path, const std::vector<const TileBuffer*>& frames,
+                         const std::vector<std::string>& names, int columns);
+/// The font file the sheet's names are set in (found when the build was configured).
+const char* contact_sheet_font();
 
 }  // namespace solidfarm

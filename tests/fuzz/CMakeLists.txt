@@ -23,6 +23,7 @@ find_package(embree 3.13 REQUIRED)
 find_package(TBB REQUIRED)
 find_package(tomlplusplus REQUIRED)
 find_package(msgpack REQUIRED)
+find_package(Freetype REQUIRED)  # libcore_render.a's contact sheet names
 
 set(core "${SOLIDFARM_ROOT}/core")
 # The code under test is instrumented for coverage and checked by AddressSanitizer and UBSan.
@@ -38,7 +39,7 @@ endif()
 add_library(fuzz_renderer INTERFACE)
 target_link_libraries(fuzz_renderer INTERFACE
   "${SOLIDFARM_MAIN_BUILD}/core/render/libcore_render.a" "${SOLIDFARM_MAIN_BUILD}/core/texture/libcore_texture.a"
-  "${SOLIDFARM_MAIN_BUILD}/core/quadrature/libcore_quadrature.a" embree TBB::tbb)
+  "${SOLIDFARM_MAIN_BUILD}/core/quadrature/libcore_quadrature.a" embree TBB::tbb Freetype::Freetype)
 
 add_library(fuzz_job STATIC ${core}/job/job.cpp)
 target_include_directories(fuzz_job PUBLIC "${SOLIDFARM_ROOT}")
