@@ -574,7 +574,8 @@ struct Renderer::Impl {
   // Embree eight at a time as the packet of the pixel's sample indices 8j..8j+7 (the pixel and the
   // index choose it, never the tile: a lane's hit may depend on its packet, Scene::intersect8).
   // Their texture evaluations go through the batched path, one call per body the pixel sees; each
-  // sample is shaded with its own hit's normal, and the sum runs in sample order.
+  // sample is shaded with its own hit's normal (its factor taken again only where the normal
+  // changes), and the sum runs in sample order.
   // `stream` picks the jitter's sequence: 0 for mode supersample (the reference's), another for
   // the edge samples of the one-ray modes, so that those never reuse a reference's own samples.
   void supersample(int n, std::uint64_t stream, const Camera& camera, int x, int y,
@@ -627,10 +628,26 @@ struct Renderer::Impl {
       evaluations += long(s.points.size());
     }
 
+    // Shading only where it varies: a sample whose normal is the previous hit's (every sample of a
+    // pixel on one face of a plane or a box) reuses that hit's factor, the same double, so the
+    // colours and their sum in sample order are what shading each sample gave.
     Rgb colour;
+    Vec3 shaded_normal{};
+    double factor = 0.0;
+    bool have_factor = false;
     for (int k = 0; k < count; ++k) {
       const Hit& hit = s.hits[std::size_t(k)];
-      colour += hit.valid ? shade(hit, s.colours[std::size_t(k)]) : job.light.background;
+      if (!hit.valid) {
+        colour += job.light.background;
+        continue;
+      }
+      if (!have_factor || hit.normal.x != shaded_normal.x || hit.normal.y != shaded_normal.y ||
+          hit.normal.z != shaded_normal.z) {
+        shaded_normal = hit.normal;
+        factor = shade_factor(hit.normal);
+        have_factor = true;
+      }
+      colour += s.colours[std::size_t(k)] * factor;
     }
     colour *= 1.0 / (double(n) * n);
     store(colour, evaluations, pixel_flags, rgb, evals, flags);
