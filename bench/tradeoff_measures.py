@@ -5,6 +5,7 @@
     /usr/bin/python3 bench/tradeoff_measures.py DIR --rows VIEW [FRAME...]   # RMSE by rows
     /usr/bin/python3 bench/tradeoff_measures.py DIR --tables   # docs/tradeoff.md's frame tables
     /usr/bin/python3 bench/tradeoff_measures.py --targets DIR [DIR...]   # issue 14's targets
+    /usr/bin/python3 bench/tradeoff_measures.py DIR --tolerances   # what an octave tolerance gives
 
 `--targets` judges issue 14's targets from one run or several of the same job: each frame's CPU is
 the median over the runs (the CPU column's noise decides ties in one run), its errors the first
@@ -241,6 +242,28 @@ def targets(folders):
     return 0
 
 
+def tolerances(report, grid):
+    """The octave mode's `tolerance` is a threshold on a modelled per-octave error, not a bound on
+    a pixel's (docs/octave.md, "Which octaves"). What it gives: for each octave frame over the pixel
+    kernel (whose reference, the 32 x 32 supersample, converges to the same integral), the share of
+    its textured pixels whose largest channel error is within the tolerance and within twice it,
+    and their RMSE. The reference's own error (supersample 16 x 16 against it: 0.0029 on the plane)
+    sets a floor under what the small tolerances can show."""
+    print("frame                                 tolerance  pixels  within  within 2x  RMSE")
+    for v in report["variants"]:
+        if v.get("mode") != "octave" or v.get("kernel") != "pixel" or not v.get("accuracy"):
+            continue
+        e = grid(v["name"], "error")
+        inside = grid(v["name"], "evaluations") > 0
+        t = v["tolerance"]
+        within = float(np.mean(e[inside] <= t))
+        within2 = float(np.mean(e[inside] <= 2 * t))
+        rmse = math.sqrt(float(np.mean(e[inside] ** 2)))
+        print(f"{v['name']:36s}  {t:9.3g}  {int(inside.sum()):6d}  {within:6.1%}  {within2:9.1%}"
+              f"  {rmse:.4f}")
+    return 0
+
+
 def main(argv):
     if len(argv) < 2 or argv[1] in ("-h", "--help"):
         print(__doc__.strip())
@@ -260,6 +283,8 @@ def main(argv):
     report, grid = load(folder)
     if len(argv) > 2 and argv[2] == "--tables":
         return tables(report, grid)
+    if len(argv) > 2 and argv[2] == "--tolerances":
+        return tolerances(report, grid)
     frames = [v for v in report["variants"] if v.get("accuracy")]
     cpu = {v["name"]: v["timing"]["cpu_seconds"] for v in report["variants"]}
     if len(argv) > 3 and argv[2] == "--rows":

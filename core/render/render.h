@@ -24,8 +24,10 @@ struct Rect {
 
 /// Per-pixel flags, a bit set.
 enum PixelFlag : std::uint8_t {
-  kUnresolved = 1,  ///< adaptive quadrature stopped on its depth limit or budget
-  kBounded = 2,     ///< the K_surf (or pixel) kernel was bounded by the grazing-incidence rule
+  /// adaptive quadrature stopped on its depth limit or budget; octave mode: its panels met their
+  /// cap or the budget (nothing more: its tolerance bounds no pixel's error, docs/octave.md)
+  kUnresolved = 1,
+  kBounded = 2,  ///< the K_surf (or pixel) kernel was bounded by the grazing-incidence rule
   /// adaptive: the rule's nodes could not see the texture's detail (Texture::finest_wavelength at
   /// the tolerance): the paper's 5-point start was coarser than it, or the resolving rule's budget
   /// could not afford its a-priori panels (it then carries kUnresolved too). docs/quadrature.md.
