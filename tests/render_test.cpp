@@ -4,6 +4,7 @@
 
 #include <tbb/task_arena.h>
 
+#include <bit>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -12,6 +13,7 @@
 
 #include "core/job/job.h"
 #include "core/render/render.h"
+#include "core/texture/noise.h"
 #include "core/texture/texture.h"
 
 namespace solidfarm {
@@ -135,6 +137,77 @@ TileBuffer render_in_tiles(const Renderer& renderer, const VariantParams& v, int
           renderer.render(v, Rect{c * job.width / columns, r * job.height / rows,
                                   (c + 1) * job.width / columns, (r + 1) * job.height / rows}));
   return frame;
+}
+
+// A box's faces are lattice slices of its texture, as a plane body along a lattice axis is
+// (docs/octave.md, "Box faces"): a face takes its own slice's octave means. A face at world x = -1
+// (texture x = -1.5, a lattice plane of every octave from the second on) and a plane body in the
+// same place with the texture offset to the same slice: with every octave replaced (spread 1e6)
+// the octave mode renders one constant, the same bits on both, and the compensated clamp the same
+// pixels to rounding (the two bodies' hits differ in their last bits). Before, a face took the
+// 3-d means: its constant was 1.3 % over the plane's.
+TEST(Render, ABoxFaceTakesItsOwnSlicesOctaveMeansAsAPlaneBodyOnItDoes) {
+  const auto job_with = [](const std::string& object, const std::string& offset) {
+    return parse_job(R"([job]
+name = "face"
+width = 24
+height = 16
+tile = 8
+[camera]
+eye = [-60.0, 0.3, 0.2]
+look_at = [0.0, 0.3, 0.2]
+up = [0.0, 1.0, 0.0]
+view = [0.3, 0.2]
+[light]
+direction = [1.0, 0.0, 0.0]
+ambient = 1.0
+[texture.t]
+kind = "turbulence"
+scale = 1.5
+octaves = 8
+offset = )" + offset + R"(
+[[object]]
+)" + object + R"(
+texture = "t"
+[[variant]]
+name = "replaced"
+mode = "octave"
+kernel = "pixel"
+depth = 0.0
+spread = 1e6
+[[variant]]
+name = "clamp"
+mode = "clamp"
+compensation = "mean"
+)",
+                     "face.toml");
+  };
+  const Job box = job_with("shape = \"box\"\ncenter = [0.0, 0.0, 0.0]\nsize = [2.0, 40.0, 40.0]",
+                           "[0.0, 0.0, 0.0]");
+  const Job plane = job_with(
+      "shape = \"plane\"\ncenter = [-1.0, 0.0, 0.0]\nnormal = [1.0, 0.0, 0.0]", "[1.0, 0.0, 0.0]");
+  const Rect all{0, 0, box.width, box.height};
+  const Renderer on_box(box), on_plane(plane);
+  const TileBuffer face = on_box.render(box.variants[0], all);
+  const TileBuffer slice = on_plane.render(plane.variants[0], all);
+  const Texture texture(box.textures[0].params);
+  const std::vector<double> means = texture.slice_octave_means({1.0, 0.0, 0.0}, -1.0);
+  ASSERT_EQ(means.size(), 8u);
+  double three_d = 0.0;  // the constant with the 3-d mean of every octave
+  for (int n = 0; n < 8; ++n) three_d += std::ldexp(kMeanAbsNoise, -n);
+  for (std::size_t i = 0; i < face.evals.size(); ++i) {
+    ASSERT_EQ(face.evals[i], 1u) << i;  // every pixel on the face, one constant
+    for (int c = 0; c < 3; ++c) {
+      EXPECT_EQ(std::bit_cast<std::uint32_t>(face.rgb[3 * i + c]),
+                std::bit_cast<std::uint32_t>(slice.rgb[3 * i + c]))
+          << i;
+      EXPECT_GT(std::abs(face.rgb[3 * i + c] - three_d), 3e-3) << i;
+    }
+  }
+  const TileBuffer face_clamp = on_box.render(box.variants[1], all);
+  const TileBuffer slice_clamp = on_plane.render(plane.variants[1], all);
+  for (std::size_t i = 0; i < face_clamp.rgb.size(); ++i)
+    EXPECT_NEAR(face_clamp.rgb[i], slice_clamp.rgb[i], 1e-5) << i;
 }
 
 TEST(Render, TilesAreBitIdenticalHoweverSplitOrThreaded) {

@@ -87,6 +87,11 @@ struct Renderer::Impl {
   std::vector<std::vector<double>> slice_octave_means;
   /// Per body: its texture's octave statistics over those means, for the octave mode's plans.
   std::vector<OctaveStats> octave_stats;
+  /// Per box body: its six faces (object space -x, +x, -y, +y, -z, +z; box_face) are lattice
+  /// slices too, each with its own octave means and statistics; empty for any other body, and when
+  /// no variant needs them (docs/octave.md, "Box faces").
+  std::vector<std::vector<std::vector<double>>> face_octave_means;
+  std::vector<std::vector<OctaveStats>> face_octave_stats;
 
   explicit Impl(const Job& j) : job(j), to_light(-normalize(j.light.direction)) {
     for (const NamedTexture& t : job.textures) textures.emplace_back(t.params);
@@ -112,6 +117,23 @@ struct Renderer::Impl {
       if (bodies[i].texture >= 0)
         octave_stats[i] =
             textures[std::size_t(bodies[i].texture)].octave_stats(slice_octave_means[i]);
+    face_octave_means.resize(bodies.size());
+    face_octave_stats.resize(bodies.size());
+    for (std::size_t i = 0; compensated && i < bodies.size(); ++i) {
+      const Body& b = bodies[i];
+      if (b.shape != Shape::box || b.texture < 0 || b.soup) continue;
+      const Texture& t = textures[std::size_t(b.texture)];
+      for (int face = 0; face < 6; ++face) {
+        // The slice's axis as a plane body along it takes it (+e_k, whichever side), so a face
+        // and a plane on the same slice have the same means bit for bit.
+        const int k = face / 2;
+        Vec3 axis{};
+        (k == 0 ? axis.x : k == 1 ? axis.y : axis.z) = 1.0;
+        const double half = k == 0 ? b.half_size.x : k == 1 ? b.half_size.y : b.half_size.z;
+        face_octave_means[i].push_back(t.slice_octave_means(axis, face % 2 == 1 ? half : -half));
+        face_octave_stats[i].push_back(t.octave_stats(face_octave_means[i].back()));
+      }
+    }
     scene = std::make_unique<Scene>(std::move(bodies));
   }
 
@@ -151,6 +173,29 @@ struct Renderer::Impl {
       }
     }
     return soup;
+  }
+
+  /// The face of a box body a point is on (object space -x, +x, -y, +y, -z, +z): its coordinate
+  /// nearest its face, the first axis on a tie.
+  static int box_face(const Body& b, const Vec3& world_point) {
+    const Vec3 p = b.to_object(world_point);
+    const double rx = std::abs(p.x) / b.half_size.x, ry = std::abs(p.y) / b.half_size.y,
+                 rz = std::abs(p.z) / b.half_size.z;
+    if (rx >= ry && rx >= rz) return p.x >= 0.0 ? 1 : 0;
+    if (ry >= rz) return p.y >= 0.0 ? 3 : 2;
+    return p.z >= 0.0 ? 5 : 4;
+  }
+  /// The octave means and statistics where a hit on `body` at `point` is: its face's on a box
+  /// that has them, else the body's.
+  std::span<const double> octave_means_at(int body, const Vec3& point) const {
+    const auto& faces = face_octave_means[std::size_t(body)];
+    if (faces.empty()) return slice_octave_means[std::size_t(body)];
+    return faces[std::size_t(box_face(scene->bodies()[std::size_t(body)], point))];
+  }
+  const OctaveStats& octave_stats_at(int body, const Vec3& point) const {
+    const auto& faces = face_octave_stats[std::size_t(body)];
+    if (faces.empty()) return octave_stats[std::size_t(body)];
+    return faces[std::size_t(box_face(scene->bodies()[std::size_t(body)], point))];
   }
 
   Rgb shade(const Hit& hit, const Rgb& colour) const { return shade(hit.normal, colour); }
@@ -415,6 +460,16 @@ struct Renderer::Impl {
       if (hits.body[std::countr_zero(b)] != body) return 0;
     const Body& on = scene->bodies()[std::size_t(body)];
     if (on.texture < 0 || !textures[std::size_t(on.texture)].octave_filters()) return 0;
+    // On a box with faces' statistics, every lane on one face too.
+    const auto lane_point = [&](unsigned lane) {
+      return Vec3{hits.point[0][lane], hits.point[1][lane], hits.point[2][lane]};
+    };
+    const unsigned first = unsigned(std::countr_zero(hit_lanes));
+    const Vec3 first_point = lane_point(first);
+    if (!face_octave_stats[std::size_t(body)].empty())
+      for (unsigned b = hit_lanes; b != 0; b &= b - 1)
+        if (box_face(on, lane_point(unsigned(std::countr_zero(b)))) != box_face(on, first_point))
+          return 0;
     // The extents as filter() forms them: twice each half length.
     alignas(32) double extent[3][8];
     for (int k = 0; k < 8; ++k) {
@@ -424,7 +479,7 @@ struct Renderer::Impl {
     }
     textures[std::size_t(on.texture)].octave_plans(extent, hit_lanes, averaging(variant.weight),
                                                    variant.adaptive.tolerance, variant.gauss.order,
-                                                   octave_stats[std::size_t(body)], out);
+                                                   octave_stats_at(body, first_point), out);
     return hit_lanes;
   }
 
@@ -452,9 +507,8 @@ struct Renderer::Impl {
       // The footprint's width on the surface, from the same pixel cone (docs/kernels.md).
       ClampParams clamp = variant.clamp;
       clamp.width = clamp_width(box);
-      return Filtered{
-          texture.eval_clamped(p_object, clamp, slice_octave_means[std::size_t(hit.body)]), 1,
-          bounded};
+      return Filtered{texture.eval_clamped(p_object, clamp, octave_means_at(hit.body, hit.point)),
+                      1, bounded};
     }
 
     const NodeFrame frame = object_frame(body, box);
@@ -508,7 +562,7 @@ struct Renderer::Impl {
                              variant.adaptive.tolerance,
                              {},
                              variant.gauss.order},
-                            octave_stats[std::size_t(hit.body)], plan);
+                            octave_stats_at(hit.body, hit.point), plan);
       // Every octave replaced: the plan's constant (Texture::octave_constant), which needs no
       // node; counted as the one evaluation the mode has always counted for it.
       if (plan.constant) return Filtered{texture.octave_constant(plan), 1, bounded};

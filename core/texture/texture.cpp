@@ -1275,7 +1275,7 @@ MeanEstimate Texture::plane_mean(const Vec3& normal, double height) const {
                                 [&](std::span<const Vec3> p, std::span<Rgb> out) { eval(p, out); });
 }
 
-std::vector<double> Texture::slice_octave_means(const Vec3& normal) const {
+std::vector<double> Texture::slice_octave_means(const Vec3& normal, double along) const {
   const TextureParams& tp = params_;
   const Vec3 n = normalize(normal);
   Vec3 a, b;
@@ -1296,8 +1296,9 @@ std::vector<double> Texture::slice_octave_means(const Vec3& normal) const {
       break;
   }
   if (axis < 0) return {};
-  // The plane through the object-space origin is q_axis = -offset_axis x scale in texture space.
-  const double height = -tp.offset[axis] * tp.scale;
+  // The plane q_axis = along in object space is q_axis = (along - offset_axis) x scale in texture
+  // space (through the origin: -offset_axis x scale).
+  const double height = (along - tp.offset[axis]) * tp.scale;
   std::vector<double> means;
   for (const double f : frequencies) {
     // |noise| on the slice f q_axis = f height, over one period of the other two axes.

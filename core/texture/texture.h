@@ -201,12 +201,13 @@ class Texture {
   /// Where a plane of object space through the origin with `normal` lies along a lattice axis of
   /// texture space (its normal is an axis there, so it is one slice q_axis = const of the noise
   /// lattice): the mean of |noise| of each of the texture's clamped octaves on that slice, in the
-  /// order clamping sums them (turbulence's octave n at frequency 2^n, the shells' core at 10 x 2^n,
-  /// bands' low then high channel; none for noise). Empty for any other plane. One octave of
+  /// order clamping sums them (turbulence's octave n at frequency 2^n, the shells' core at 10 x
+  /// 2^n, bands' low then high channel; none for noise). Empty for any other plane. One octave of
   /// |noise| on a slice has a mean that depends on the slice's fractional height in the lattice,
   /// 0.2158 to 0.2375 (docs/textures.md), against the 3-d kMeanAbsNoise = 0.2204. Measured as
-  /// plane_mean is, 2^16 points an octave.
-  std::vector<double> slice_octave_means(const Vec3& normal) const;
+  /// plane_mean is, 2^16 points an octave. `along`: where the plane crosses that axis in object
+  /// space (0: through the origin, as a plane body; a box's face at +-half its size).
+  std::vector<double> slice_octave_means(const Vec3& normal, double along = 0.0) const;
 
   /// What the texture knows of its own detail, for a rule that must resolve it: the shortest
   /// wavelength, in object space (the texture's scale undone), among its octaves whose values can
