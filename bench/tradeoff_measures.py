@@ -199,6 +199,19 @@ def targets(folders):
             print(f"  {label}, {samples} x {samples}: {verdict(share <= 0.25)}: {n} "
                   f"{errors[n][part]:.4g} against {bound:.4g}, {c:.4f} s = {share:.3f} of "
                   f"{median[ref]:.4f} s")
+            # The same without the `edges` frames (which supersample the pixels whose square
+            # leaves the surface): one ray a pixel, its texture filtered.
+            strict = [(c2, n2) for c2, n2 in filtered if not frames[n2].get("edges")]
+            if strict and strict[0][1] != n:
+                c2, n2 = strict[0]
+                print(f"    one ray a pixel (no edges): {verdict(c2 / median[ref] <= 0.25)}: {n2} "
+                      f"{errors[n2][part]:.4g}, {c2:.4f} s = {c2 / median[ref]:.3f}")
+            elif not strict:
+                best = min((e[part], m) for m, e in errors.items() if m.startswith(scene + "-")
+                           and "supersample" not in m and not frames[m].get("edges")
+                           and part in e)
+                print(f"    one ray a pixel (no edges): none reaches it (the best, {best[1]}, "
+                      f"errs {best[0]:.4g})")
     print("\ntarget 2: the interior fronts (no supersampled frame on them)")
     for view, part in (("plane-supersample-32", "interior"), ("block-supersample-32", "interior"),
                        ("block-supersample-32", "edge-free")):
@@ -208,6 +221,9 @@ def targets(folders):
         sampled = [p[0] for p in on if "supersample" in p[0]]
         print(f"  {view} {part}: {verdict(not sampled)}" +
               (f" ({', '.join(sampled)} on it)" if sampled else "") + f": {show(on)}")
+        strict = front([p for p in points if not frames[p[0]].get("edges")])
+        sampled = [p[0] for p in strict if "supersample" in p[0]]
+        print(f"    without the edges frames: {'no supersampled frame on it' if not sampled else ', '.join(sampled) + ' on it'}")
     if "plane-gauss-3" in errors and "plane-point" in median:
         print("\nthe octave mode")
         octave = [n for n in errors if n.startswith("plane-") and frames[n]["mode"] == "octave"]
@@ -235,6 +251,9 @@ def targets(folders):
             print(f"  no octave frame within Gauss-3's error ({gauss:.4g})")
             return 0
         c, n = useful[0]
+        each = ", ".join(f"{m} {median[m]:.4f} s: {c / median[m]:.2f} x"
+                         for m in ("plane-point", "plane-pixel-point") if m in median)
+        print(f"  against each point frame: {each}")
         print(f"  the cheapest octave frame within Gauss-3's error ({gauss:.4g}): {n}, {c:.4f} s, "
               f"{c / point:.2f} x point ({point:.4f} s, the cheaper of {len(points)} point frames: "
               f"{verdict(c <= 2 * point)}), {c / median['plane-gauss-3']:.2f} of Gauss-3 "
