@@ -9,6 +9,7 @@
 #include <cstdio>
 #include <cstring>
 #include <numbers>
+#include <numeric>
 #include <random>
 #include <string>
 #include <vector>
@@ -621,6 +622,549 @@ TEST(Octave, AdjacentPixelsAlongThePlanesDistanceChangeWithinTheBound) {
     EXPECT_GT(rows, 100);
     EXPECT_GT(band_rows, 20) << int(kernel);  // octaves do cross the band down this column
   }
+}
+
+// marble_map_filtered's constants for the continuity bound (docs/octave.md, "Continuity"): per
+// channel, the steepest slope of the map g(theta) = marble_spline(sin theta) (central differences
+// over 2^16 angles, 1 % added: |dG/dtheta| <= max|g'| for the exact Gaussian-filtered map, whose
+// derivative is g' averaged), the same times sqrt(2 / pi) for the spread (|dG/ds| = |E g'(theta +
+// s Z) Z| <= max|g'| E|Z|), and the jump where the map switches between its small-spread expansion
+// and its 64 harmonics (kMapSwitchJump, measured in
+// TheFilteredMapsBranchesMeetWithinTheSwitchJump).
+struct MapBounds {
+  std::array<double, 3> theta{}, spread{};
+};
+constexpr double kMapSwitchJump = 1e-5;
+
+MapBounds map_bounds() {
+  MapBounds m;
+  constexpr int kSteps = 1 << 16;
+  const double h = 1e-5;
+  for (int i = 0; i < kSteps; ++i) {
+    const double t = 2.0 * std::numbers::pi * i / kSteps;
+    const Rgb d = (marble_spline(std::sin(t + h)) - marble_spline(std::sin(t - h))) * (0.5 / h);
+    m.theta[0] = std::max(m.theta[0], std::abs(d.r));
+    m.theta[1] = std::max(m.theta[1], std::abs(d.g));
+    m.theta[2] = std::max(m.theta[2], std::abs(d.b));
+  }
+  for (std::size_t c = 0; c < 3; ++c) {
+    m.theta[c] *= 1.01;
+    m.spread[c] = m.theta[c] * std::sqrt(2.0 / std::numbers::pi);
+  }
+  return m;
+}
+
+double channel(const Rgb& c, std::size_t k) {
+  return k == 0 ? c.r : k == 1 ? c.g : c.b;
+}
+
+// Whether marble_map_filtered takes its expansion at (theta, s): s in (0, kMapTaylorSpread] and no
+// kink of g'' (sin theta at the spline's inner knots: theta = 0, pi/6, 5 pi/6, ... mod 2 pi)
+// within kMapTaylorReach s (texture.cpp's rule, written out again).
+bool map_expansion(double theta, double s) {
+  if (!(s > 0.0 && s <= kMapTaylorSpread)) return false;
+  constexpr double pi = std::numbers::pi;
+  double r = std::fmod(theta, 2.0 * pi);
+  if (r < 0.0) r += 2.0 * pi;
+  double nearest = 2.0 * pi;
+  for (const double k :
+       {0.0, pi / 6.0, 5.0 * pi / 6.0, pi, 7.0 * pi / 6.0, 11.0 * pi / 6.0, 2.0 * pi})
+    nearest = std::min(nearest, std::abs(r - k));
+  return nearest >= kMapTaylorReach * s;
+}
+
+// The filtered map's two branches meet with a jump, where the spread reaches kMapTaylorSpread and
+// where a kink of g'' comes within kMapTaylorReach s: the difference between the expansion and the
+// 64 harmonics there, at most the sum of their errors against the exact integral (at s = 0.01 the
+// harmonics' is up to 1.8e-5, the expansion's 3e-8). Measured a hair either side of every
+// boundary; and inside each branch the map's difference quotients stay within map_bounds()'s
+// slopes, which the continuity bound below uses. Mutations that fail it: the expansion's s^2 / 2
+// made 0.6 s^2 / 2, the harmonics' damping e^{-4 s^2}, the expansion never taken, a channel of
+// the harmonics' sum scaled by 1.05.
+TEST(Octave, TheFilteredMapsBranchesMeetWithinTheSwitchJump) {
+  double jump = 0.0, jump_at_spread = 0.0, jump_at_kinks = 0.0;
+  // s = kMapTaylorSpread: the expansion at s, the harmonics just above it.
+  for (int i = 0; i < 200000; ++i) {
+    const double theta = 2.0 * std::numbers::pi * (i + 0.5) / 200000;
+    if (!map_expansion(theta, kMapTaylorSpread)) continue;
+    const double above = std::nextafter(kMapTaylorSpread, 1.0);
+    ASSERT_FALSE(map_expansion(theta, above));
+    jump_at_spread =
+        std::max(jump_at_spread, max_abs_diff(marble_map_filtered(theta, kMapTaylorSpread),
+                                              marble_map_filtered(theta, above)));
+  }
+  // theta = kink +- kMapTaylorReach s, for s up to kMapTaylorSpread: a hair either side.
+  constexpr double pi = std::numbers::pi;
+  for (const double kink : {0.0, pi / 6.0, 5.0 * pi / 6.0, pi, 7.0 * pi / 6.0, 11.0 * pi / 6.0})
+    for (int i = 1; i <= 4000; ++i) {
+      const double s = kMapTaylorSpread * i / 4000;
+      for (const double side : {-1.0, 1.0}) {
+        const double edge = kink + side * kMapTaylorReach * s;
+        const double in = edge + side * 1e-9, out = edge - side * 1e-9;
+        ASSERT_TRUE(map_expansion(in, s)) << kink << " " << s;
+        ASSERT_FALSE(map_expansion(out, s)) << kink << " " << s;
+        jump_at_kinks = std::max(
+            jump_at_kinks, max_abs_diff(marble_map_filtered(in, s), marble_map_filtered(out, s)));
+      }
+    }
+  jump = std::max(jump_at_spread, jump_at_kinks);
+  std::printf("filtered map's switch: jump %.3e at s = %.2f, %.3e at the kinks' reach\n",
+              jump_at_spread, kMapTaylorSpread, jump_at_kinks);
+  EXPECT_LE(jump, kMapSwitchJump);
+  EXPECT_GT(jump, 0.2 * kMapSwitchJump);  // a real jump, which the bound must carry
+  // Inside a branch the map moves no faster than the slopes map_bounds() gives it.
+  const MapBounds bounds = map_bounds();
+  double worst_theta = 0.0, worst_spread = 0.0;
+  const double dt = 1e-4;
+  for (const double s : {0.0, 0.002, 0.006, 0.0099, 0.0101, 0.03, 0.1, 0.3, 1.0, 3.0}) {
+    const double ds = s < kMapTaylorSpread ? 1e-5 : 1e-4;
+    for (int i = 0; i < 15708; ++i) {
+      const double theta = 4.0 * i * dt;
+      const Rgb g = marble_map_filtered(theta, s);
+      const bool branch = map_expansion(theta, s);
+      const Rgb along = marble_map_filtered(theta + dt, s),
+                wider = marble_map_filtered(theta, s + ds);
+      for (std::size_t c = 0; c < 3; ++c) {
+        if (map_expansion(theta + dt, s) == branch)
+          worst_theta = std::max(
+              worst_theta, std::abs(channel(along, c) - channel(g, c)) / (dt * bounds.theta[c]));
+        if (map_expansion(theta, s + ds) == branch)
+          worst_spread = std::max(
+              worst_spread, std::abs(channel(wider, c) - channel(g, c)) / (ds * bounds.spread[c]));
+      }
+    }
+  }
+  std::printf(
+      "filtered map's slopes against the bound's: theta %.4f, spread %.4f (slopes %.3f %.3f "
+      "%.3f)\n",
+      worst_theta, worst_spread, bounds.theta[0], bounds.theta[1], bounds.theta[2]);
+  EXPECT_LE(worst_theta, 1.0);
+  EXPECT_LE(worst_spread, 1.0);
+  EXPECT_GT(worst_theta, 0.9);  // the slope is the map's own, not a loose one
+}
+
+// The octave terms of a texture as docs/octave.md's table gives them: t = B + sum_n a_n c_n v_n,
+// v_n = |noise(f_n q)|; the rebuilt pixels below reproduce the renderer's from them.
+struct Term {
+  double frequency, amplitude;
+  Rgb colour;
+};
+
+std::vector<Term> terms_of(const TextureParams& p) {
+  std::vector<Term> terms;
+  if (p.kind == TextureKind::bands) {
+    terms.push_back({p.frequency, 2.0, {1.0, 0.0, 0.0}});
+    terms.push_back({p.high_frequency, 2.0, {0.0, 1.0, 0.0}});
+  } else {  // turbulence, and marble's T
+    for (int n = 0; n < p.octaves; ++n)
+      terms.push_back({std::ldexp(1.0, n), std::ldexp(1.0, -n), {1.0, 1.0, 1.0}});
+  }
+  return terms;
+}
+
+// One pixel of a plane y = 0 in the octave mode, rebuilt from the library's functions: its box, its
+// plan, its panels, the composite rule's nodes and normalised weights, each octave's |noise| there.
+struct Rebuilt {
+  bool textured = false;
+  Rgb value;  // the integral of t_oct over the nodes, as the renderer forms it
+  OctavePlan plan;
+  std::vector<double> weight, qx;      // per node: its weight, its x in texture space
+  std::vector<std::vector<double>> v;  // v[n][j]: |noise(f_n q_j)|
+  std::vector<double> r, l;            // the model's R_n; the box's longest axis in wavelengths
+};
+
+// Marble's integral over `nodes` with `plan`: sum_j W_j G(k x_j + a (replaced + sum_n a_n w_n
+// v_nj), s).
+Rgb marble_over(const TextureParams& tp, const std::vector<Term>& terms, const Rebuilt& nodes,
+                const OctavePlan& plan) {
+  Rgb sum;
+  for (std::size_t j = 0; j < nodes.weight.size(); ++j) {
+    double t = 0.0;
+    for (std::size_t n = 0; n < terms.size(); ++n)
+      if (plan.weight[n] > 0.0) t += terms[n].amplitude * plan.weight[n] * nodes.v[n][j];
+    sum += marble_map_filtered(tp.frequency * nodes.qx[j] + tp.amplitude * (plan.replaced_sum + t),
+                               plan.spread) *
+           nodes.weight[j];
+  }
+  return sum;
+}
+
+Rebuilt rebuild(const Texture& texture, const std::vector<Term>& terms, const OctaveStats& stats,
+                const VariantParams& variant, const Camera& camera, int x, int y) {
+  Rebuilt out;
+  const Ray ray = camera.ray(x + 0.5, y + 0.5);
+  if (!(ray.direction.y < 0.0)) return out;  // the sky
+  out.textured = true;
+  const double t = -ray.origin.y / ray.direction.y;
+  Footprint f;
+  f.hit = ray.origin + ray.direction * t;
+  f.normal = {0.0, 1.0, 0.0};
+  f.eye = ray.origin;
+  f.ray_direction = ray.direction;
+  f.camera_right = camera.right();
+  f.camera_up = camera.up();
+  f.distance = t;
+  f.cone = camera.cone();
+  f.entry = t;
+  Vec3 dx, dy;
+  camera.image_derivatives(ray.direction, dx, dy);
+  const Box box = variant.kernel == KernelKind::pixel
+                      ? pixel_box(f, dx, dy, variant.weight, variant.depth, variant.spread)
+                      : surface_box(f, variant.depth, variant.spread);
+  const std::array<double, 3> extent{2.0 * box.half_u, 2.0 * box.half_v, 2.0 * box.half_w};
+  const double averaging = equivalent_box_factor(pixel_filter_second_moment(variant.weight));
+  texture.octave_plan({extent, averaging, variant.adaptive.tolerance, {}, variant.gauss.order},
+                      stats, out.plan);
+  bool capped = false;
+  const Panels3 panels = octave_panels(extent, out.plan.resolve_frequency, variant.gauss,
+                                       std::max(variant.adaptive.budget, 1L), capped);
+  const TextureParams& tp = texture.params();
+  const Vec3 a = box.u * box.half_u, b = box.v * box.half_v, c = box.w * box.half_w;
+  std::array<CompositeAxis, 3> axes;
+  for (std::size_t k = 0; k < 3; ++k)
+    axes[k] = composite_axis(variant.weight, variant.gauss, panels.panels[k], panels.flat[k]);
+  const double total = axes[0].sum * axes[1].sum * axes[2].sum;
+  std::vector<Vec3> q;
+  for (int i = 0; i < axes[0].count; ++i)
+    for (int j = 0; j < axes[1].count; ++j)
+      for (int k = 0; k < axes[2].count; ++k) {
+        q.push_back((box.center + a * axes[0].t[std::size_t(i)] + b * axes[1].t[std::size_t(j)] +
+                     c * axes[2].t[std::size_t(k)] - tp.offset) *
+                    tp.scale);
+        out.weight.push_back(axes[0].a[std::size_t(i)] * axes[1].a[std::size_t(j)] *
+                             axes[2].a[std::size_t(k)] / total);
+        out.qx.push_back(q.back().x);
+      }
+  std::vector<Vec3> points(q.size());
+  std::vector<float> values(q.size());
+  const double longest = std::max({extent[0], extent[1], extent[2]}) * tp.scale;
+  for (std::size_t n = 0; n < terms.size(); ++n) {
+    for (std::size_t j = 0; j < q.size(); ++j) points[j] = q[j] * terms[n].frequency;
+    noise(points, values);
+    out.v.emplace_back(q.size());
+    for (std::size_t j = 0; j < q.size(); ++j) out.v[n][j] = std::abs(double(values[j]));
+    std::array<double, 3> wavelengths{};
+    for (std::size_t k = 0; k < 3; ++k)
+      wavelengths[k] = extent[k] * averaging * tp.scale * terms[n].frequency;
+    out.r.push_back(std::sqrt(stats.error_scale[n]) * octave_residual(wavelengths));
+    out.l.push_back(longest * terms[n].frequency);
+  }
+  if (out.plan.constant) {
+    out.value = texture.octave_constant(out.plan);
+  } else if (tp.kind == TextureKind::marble) {
+    out.value = marble_over(tp, terms, out, out.plan);
+  } else {
+    out.value = out.plan.replaced;
+    for (std::size_t n = 0; n < terms.size(); ++n) {
+      double average = 0.0;
+      for (std::size_t j = 0; j < q.size(); ++j) average += out.weight[j] * out.v[n][j];
+      out.value += terms[n].colour * (terms[n].amplitude * out.plan.weight[n] * average);
+    }
+  }
+  return out;
+}
+
+// The most a weight can move between two footprints (docs/octave.md): 0.75 |delta log2| of R_n
+// where [R_n, R_n'] meets the error band (tolerance / 2, 2 tolerance), of L_n where [L_n, L_n']
+// meets the one-panel band (order / 2, 2 order), the larger of the two.
+double weight_step(const Rebuilt& p, const Rebuilt& c, std::size_t n, double tolerance, int order) {
+  double dw = 0.0;
+  if (std::max(p.r[n], c.r[n]) > 0.5 * tolerance && std::min(p.r[n], c.r[n]) < 2.0 * tolerance)
+    dw = 0.75 * std::abs(std::log2(c.r[n] / p.r[n]));
+  if (std::max(p.l[n], c.l[n]) > 0.5 * order && std::min(p.l[n], c.l[n]) < 2.0 * order)
+    dw = std::max(dw, 0.75 * std::abs(std::log2(c.l[n] / p.l[n])));
+  return dw;
+}
+
+// Along the plane's distance in RENDERED pixels: the real Renderer draws 8 columns (one packet:
+// plans in lanes over the pixel kernel, the gathered path, the slice's own octave means) of figure
+// 4's view to the horizon, for turbulence, bands and marble, over the pixel kernel and K_surf, and
+// every pixel-to-pixel step down a column, in every channel, stays within docs/octave.md's bound:
+//   linear (turbulence, bands): |F' - F| <= sum_n a_n c_n (w_n' |Q_n' - Q_n| + dw_n |Q_n - mu_n|),
+//   marble: |F' - F| <= |G(N', P') - G(N, P')| (the nodes moved, one plan)
+//             + max|g'| |a| sum_n a_n dw_n E_N|v_n - mu_n| + sqrt(2/pi) max|g'| |a| |ds|
+//             + 3 kMapSwitchJump where the spread is at most kMapTaylorSpread,
+// with dw_n from the model (weight_step), not from the plans. The bound's per-pixel quantities are
+// rebuilt here (rebuild), and the rebuilt pixel must be the rendered one, to float rounding.
+TEST(Octave, RenderedPixelsAlongThePlanesDistanceChangeWithinTheBound) {
+  const MapBounds map = map_bounds();
+  const std::string header = R"([job]
+name = "continuity"
+width = 320
+height = 240
+tile = 16
+[camera]
+eye = [0.0, 1.0, 0.0]
+look_at = [0.0, 0.75, 4.0]
+[light]
+direction = [0.0, -1.0, 0.0]
+ambient = 1.0
+[[object]]
+shape = "plane"
+center = [0.0, 0.0, 0.0]
+normal = [0.0, 1.0, 0.0]
+texture = "t"
+[[variant]]
+name = "pixel"
+mode = "octave"
+kernel = "pixel"
+weight = "gaussian"
+depth = 0.0
+order = 2
+tolerance = 1e-2
+[[variant]]
+name = "surface"
+mode = "octave"
+order = 2
+tolerance = 1e-2
+[texture.t]
+)";
+  const Rect rect{160, 0, 168, 240};
+  for (const char* texture_keys :
+       {"kind = \"turbulence\"\nscale = 4.0\noffset = [0.0, -0.37, 0.0]\n",
+        "kind = \"bands\"\nscale = 4.0\n",
+        "kind = \"marble\"\nscale = 2.0\nfrequency = 6.0\namplitude = 1.0\n"}) {
+    const Job job = parse_job(header + texture_keys, "continuity.toml");
+    const Renderer renderer(job);
+    const Camera camera(job.camera, job.width, job.height);
+    const Texture texture(job.textures[0].params);
+    const TextureParams& tp = texture.params();
+    const bool marble = tp.kind == TextureKind::marble;
+    const std::vector<Term> terms = terms_of(tp);
+    const std::vector<double> means = texture.slice_octave_means({0.0, 1.0, 0.0});
+    ASSERT_EQ(means.size(), terms.size());
+    const OctaveStats stats = texture.octave_stats(means);
+    for (const VariantParams& v : job.variants) {
+      const TileBuffer tile = renderer.render(v, rect);
+      ASSERT_EQ(check_tile(job, v, tile), "");
+      const double tolerance = v.adaptive.tolerance;
+      long steps = 0, band_steps = 0, jump_steps = 0, kept_rows = 0, band_needed = 0;
+      double rebuilt_worst = 0.0;
+      for (int x = rect.x0; x < rect.x1; ++x) {
+        Rebuilt previous;
+        std::array<double, 3> previous_f{};
+        for (int y = job.height - 1; y >= 0; --y) {
+          const std::size_t i = std::size_t(y * rect.width() + (x - rect.x0));
+          const std::array<double, 3> f{tile.rgb[3 * i], tile.rgb[3 * i + 1], tile.rgb[3 * i + 2]};
+          Rebuilt current = rebuild(texture, terms, stats, v, camera, x, y);
+          if (!current.textured) {
+            ASSERT_EQ(tile.evals[i], 0u);
+            previous = Rebuilt{};
+            continue;
+          }
+          for (std::size_t c = 0; c < 3; ++c) {
+            const double d = std::abs(f[c] - double(float(channel(current.value, c))));
+            rebuilt_worst = std::max(rebuilt_worst, d);
+            ASSERT_LE(d, 3e-7 * std::max(1.0, f[c]))
+                << tp.octaves << " " << v.name << " " << x << ", " << y << " channel " << c;
+          }
+          kept_rows += current.plan.kept_count > 0;
+          if (previous.textured) {
+            std::array<double, 3> bound{}, own{};
+            double band_total = 0.0;
+            if (marble) {
+              const Rgb moved = marble_over(tp, terms, previous, current.plan);
+              double theta = 0.0, spread2 = 0.0;
+              std::vector<double> node_theta(previous.weight.size(),
+                                             0.0);  // |a| sum a_n dw_n |v - mu|
+              for (std::size_t n = 0; n < terms.size(); ++n) {
+                const double dw = weight_step(previous, current, n, tolerance, v.gauss.order);
+                double off = 0.0;  // E_N |v_n - mu_n| over the previous pixel's nodes
+                for (std::size_t j = 0; j < previous.weight.size(); ++j) {
+                  const double d = std::abs(previous.v[n][j] - stats.mean[n]);
+                  off += previous.weight[j] * d;
+                  node_theta[j] += std::abs(tp.amplitude) * terms[n].amplitude * dw * d;
+                }
+                theta += terms[n].amplitude * dw * off;
+                spread2 += terms[n].amplitude * terms[n].amplitude * stats.variance[n] * dw * dw;
+              }
+              const bool may_switch =
+                  std::min(previous.plan.spread, current.plan.spread) <= kMapTaylorSpread;
+              jump_steps += may_switch;
+              // Three crossings of the expansion's boundary at most: a node's theta moves less
+              // than the gap between two kinks' excluded wedges (pi / 6 - 12 kMapTaylorSpread).
+              if (may_switch) {
+                for (const double d : node_theta)
+                  ASSERT_LT(d, std::numbers::pi / 6.0 - 12.0 * kMapTaylorSpread) << x << ", " << y;
+              }
+              for (std::size_t c = 0; c < 3; ++c) {
+                const double band = std::abs(tp.amplitude) *
+                                    (map.theta[c] * theta + map.spread[c] * std::sqrt(spread2));
+                band_total += band;
+                own[c] = std::abs(channel(current.value, c) - channel(moved, c));
+                bound[c] = own[c] + band + (may_switch ? 3.0 * kMapSwitchJump : 0.0);
+              }
+            } else {
+              for (std::size_t n = 0; n < terms.size(); ++n) {
+                const double dw = weight_step(previous, current, n, tolerance, v.gauss.order);
+                double q = 0.0, q_previous = 0.0;
+                for (std::size_t j = 0; j < current.weight.size(); ++j)
+                  q += current.weight[j] * current.v[n][j];
+                for (std::size_t j = 0; j < previous.weight.size(); ++j)
+                  q_previous += previous.weight[j] * previous.v[n][j];
+                const double mine = current.plan.weight[n] * std::abs(q - q_previous);
+                const double band = dw * std::abs(q_previous - stats.mean[n]);
+                band_total += band;
+                for (std::size_t c = 0; c < 3; ++c) {
+                  own[c] += terms[n].amplitude * channel(terms[n].colour, c) * mine;
+                  bound[c] += terms[n].amplitude * channel(terms[n].colour, c) * (mine + band);
+                }
+              }
+            }
+            band_steps += band_total > 0.0;
+            ++steps;
+            bool needed = false;
+            for (std::size_t c = 0; c < 3; ++c) {
+              const double change = std::abs(f[c] - previous_f[c]);
+              EXPECT_LE(change, bound[c] + 1e-6) << to_string(tp.kind) << " " << v.name << " " << x
+                                                 << ", " << y << " channel " << c;
+              needed |= change > own[c] + 1e-6;
+            }
+            band_needed += needed;
+          }
+          previous = std::move(current);
+          previous_f = f;
+        }
+      }
+      std::printf(
+          "%s over %s: %ld steps, %ld with octaves in a band, %ld larger than the "
+          "texture's own change, %ld where the map may switch; rebuilt within %.1e\n",
+          std::string(to_string(tp.kind)).c_str(), v.name.c_str(), steps, band_steps, band_needed,
+          jump_steps, rebuilt_worst);
+      EXPECT_GT(steps, 8 * 100);
+      EXPECT_GT(band_steps, 8 * 20) << v.name;  // octaves do cross the band down these columns
+      EXPECT_GT(kept_rows, 8 * 20) << v.name;
+      EXPECT_GT(band_needed, 0) << v.name;  // steps the band's term carries
+      if (marble) {
+        EXPECT_GT(jump_steps, 0) << v.name;
+      }
+    }
+  }
+}
+
+// Assumption 1 (docs/octave.md): the octaves are independent. The octave mode adds the replaced
+// octaves' errors in quadrature, and marble's map takes the replaced part's variance as the sum of
+// the octaves' own, s_T^2 = sum_n a_n^2 var_n. Measured at random points: the correlation of
+// adjacent octaves' v_n = |noise(2^n q)| and v_{n+1} (and of v_n and v_{n+2}), and the variance of
+// sum_n a_n v_n (a_n = 2^-n) over the finest two, the finest five and all eight octaves against the
+// sum of the octaves' measured variances and against the model's sum_n a_n^2 abs_noise_variance().
+// It holds in the volume and on a plane off the lattice (2^18 points each). It fails, a little, on
+// a lattice slice at an integer height (a plane of every octave's lattice at once: the stability
+// job's plane) and most along a lattice line (2^16 points each); and on that slice the model's
+// variance (the 3-d mean square less the slice's mean squared: assumption 5) is far off.
+TEST(Octave, AdjacentOctavesAreNearlyIndependentOffTheLattice) {
+  constexpr int kOctaves = 8;
+  std::mt19937_64 random(14);
+  std::uniform_real_distribution<double> u(0.0, 256.0);
+  const Vec3 normal = normalize(Vec3{0.36, 0.8, 0.48});
+  const Vec3 e1 = normalize(cross(normal, Vec3{1.0, 0.0, 0.0})), e2 = cross(normal, e1);
+  struct Figures {
+    std::array<double, kOctaves - 1> next{};     // corr(v_n, v_{n+1})
+    std::array<double, kOctaves - 2> second{};   // corr(v_n, v_{n+2})
+    std::array<double, 3> of_sum{}, of_model{};  // var(sum) / sum var, / model: finest 2, 5, 8
+    std::array<double, kOctaves> mean{}, variance{};
+  };
+  const auto measure = [&](const char* name, int count, auto&& point) {
+    std::vector<Vec3> points(static_cast<std::size_t>(count));
+    std::vector<Vec3> scaled(points.size());
+    for (Vec3& p : points) p = point();
+    std::vector<std::vector<double>> v(kOctaves, std::vector<double>(points.size()));
+    std::vector<float> values(points.size());
+    Figures f;
+    for (std::size_t n = 0; n < kOctaves; ++n) {
+      for (std::size_t i = 0; i < points.size(); ++i)
+        scaled[i] = points[i] * std::ldexp(1.0, int(n));
+      noise(scaled, values);
+      for (std::size_t i = 0; i < points.size(); ++i) {
+        v[n][i] = std::abs(double(values[i]));
+        f.mean[n] += v[n][i] / count;
+      }
+      for (const double x : v[n]) f.variance[n] += (x - f.mean[n]) * (x - f.mean[n]) / count;
+    }
+    const auto correlation = [&](std::size_t a, std::size_t b) {
+      double c = 0.0;
+      for (std::size_t i = 0; i < points.size(); ++i)
+        c += (v[a][i] - f.mean[a]) * (v[b][i] - f.mean[b]) / count;
+      return c / std::sqrt(f.variance[a] * f.variance[b]);
+    };
+    for (std::size_t n = 0; n + 1 < kOctaves; ++n) f.next[n] = correlation(n, n + 1);
+    for (std::size_t n = 0; n + 2 < kOctaves; ++n) f.second[n] = correlation(n, n + 2);
+    const std::array<std::size_t, 3> firsts{6, 3, 0};
+    for (std::size_t k = 0; k < 3; ++k) {
+      std::vector<double> sum(points.size(), 0.0);
+      double own = 0.0, model = 0.0, mean = 0.0, variance = 0.0;
+      for (std::size_t n = firsts[k]; n < kOctaves; ++n) {
+        const double a = std::ldexp(1.0, -int(n));
+        own += a * a * f.variance[n];
+        model += a * a * abs_noise_variance();
+        for (std::size_t i = 0; i < points.size(); ++i) sum[i] += a * v[n][i];
+      }
+      for (const double s : sum) mean += s / count;
+      for (const double s : sum) variance += (s - mean) * (s - mean) / count;
+      f.of_sum[k] = variance / own;
+      f.of_model[k] = variance / model;
+    }
+    std::printf(
+        "%s: corr(v_n, v_n+1) %.4f to %.4f (mean %.4f), corr(v_n, v_n+2) %.4f to %.4f; var(sum) / "
+        "sum "
+        "of variances %.4f %.4f %.4f, / model %.4f %.4f %.4f (finest 2, 5, 8)\n",
+        name, *std::min_element(f.next.begin(), f.next.end()),
+        *std::max_element(f.next.begin(), f.next.end()),
+        std::accumulate(f.next.begin(), f.next.end(), 0.0) / double(f.next.size()),
+        *std::min_element(f.second.begin(), f.second.end()),
+        *std::max_element(f.second.begin(), f.second.end()), f.of_sum[0], f.of_sum[1], f.of_sum[2],
+        f.of_model[0], f.of_model[1], f.of_model[2]);
+    return f;
+  };
+  const Figures volume = measure("volume", 1 << 18, [&] {
+    return Vec3{u(random), u(random), u(random)};
+  });
+  const Figures plane = measure("plane off the lattice", 1 << 18, [&] {
+    return Vec3{17.3, 5.1, 40.7} + e1 * u(random) + e2 * u(random);
+  });
+  const Figures slice = measure("lattice slice q_y = 0", 1 << 16, [&] {
+    return Vec3{u(random), 0.0, u(random)};
+  });
+  const Figures line = measure("lattice line q_y = q_z = 0", 1 << 16, [&] {
+    return Vec3{u(random), 0.0, 0.0};
+  });
+  for (const Figures* f : {&volume, &plane}) {
+    for (const double c : f->next) EXPECT_LT(std::abs(c), 0.012);
+    for (const double c : f->second) EXPECT_LT(std::abs(c), 0.008);
+    for (std::size_t k = 0; k < 3; ++k) {
+      EXPECT_NEAR(f->of_sum[k], 1.0, 0.012) << k;
+      EXPECT_NEAR(f->of_model[k], 1.0, 0.012) << k;
+    }
+  }
+  // Where it fails: the lattice's planes and lines, shared by every octave, correlate them.
+  // (Their adjacent correlations averaged over the seven pairs: 2^16 points leave 0.004 on each.)
+  const auto average = [](const auto& c) {
+    return std::accumulate(c.begin(), c.end(), 0.0) / double(c.size());
+  };
+  EXPECT_GT(average(slice.next), 0.01);
+  EXPECT_LT(average(slice.next), 0.03);
+  for (std::size_t k = 0; k < 3; ++k) EXPECT_LT(slice.of_sum[k], 1.03) << k;
+  EXPECT_GT(average(line.next), 0.06);
+  for (std::size_t k = 0; k < 3; ++k) EXPECT_GT(line.of_sum[k], 1.05) << k;
+  // And on that slice the model's variance (OctaveStats: kMeanSquareNoise less the slice's own mean
+  // squared, what marble's s_T^2 sums there) overstates the measured one by 70 %: assumption 5.
+  TextureParams at_zero;
+  at_zero.kind = TextureKind::turbulence;
+  const Texture turbulence(at_zero);
+  const std::vector<double> means = turbulence.slice_octave_means({0.0, 1.0, 0.0});
+  ASSERT_EQ(means.size(), std::size_t(kOctaves));
+  const OctaveStats stats = turbulence.octave_stats(means);
+  double measured = 0.0, model = 0.0;
+  for (std::size_t n = 0; n < kOctaves; ++n) {
+    EXPECT_NEAR(means[n], slice.mean[n], 0.002) << n;
+    measured += std::ldexp(slice.variance[n], -2 * int(n));
+    model += std::ldexp(stats.variance[n], -2 * int(n));
+  }
+  std::printf(
+      "lattice slice q_y = 0: octave means %.4f, the octaves' variance summed %.5f against "
+      "the model's %.5f\n",
+      means[0], measured, model);
+  EXPECT_GT(model / measured, 1.5);
 }
 
 // Where the assumptions fail: a marble whose replaced part is one octave of |noise| (far from a

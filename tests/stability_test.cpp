@@ -155,16 +155,56 @@ split_kink = true
 order = 2
 tolerance = 1e-3
 budget = 2000
+[[variant]]
+name = "point-pixel"
+mode = "point"
+kernel = "pixel"
+[[variant]]
+name = "adaptive-pixel"
+mode = "adaptive"
+kernel = "pixel"
+depth = 0.0
+tolerance = 1e-3
+budget = 2000
+[[variant]]
+name = "adaptive-pixel-paper"
+mode = "adaptive"
+rule = "paper"
+kernel = "pixel"
+depth = 0.0
+tolerance = 1e-3
+budget = 2000
+[[variant]]
+name = "gauss-pixel-deep"
+mode = "gauss"
+kernel = "pixel"
+depth = 0.1
 )";
 
-void expect_every_mode_stable(const Scene& scene) {
-  const Job job = make_job(scene, kEveryMode);
+// `octave_budget` (0: theirs): the octave variants' budget at most this (marble's stripe keeps its
+// nodes out to the horizon, where the default 20000 would cost seconds at this size).
+void expect_every_mode_stable(const Scene& scene, long octave_budget = 0) {
+  Job job = make_job(scene, kEveryMode);
+  for (VariantParams& v : job.variants)
+    if (v.mode == Mode::octave && octave_budget > 0)
+      v.adaptive.budget = std::min(v.adaptive.budget, octave_budget);
   const Renderer renderer(job);
   for (const VariantParams& v : job.variants) expect_stable(v, render(renderer, v));
 }
 
 TEST(Stability, HorizonPlaneStaysFiniteInEveryMode) {
   expect_every_mode_stable(Scene{});
+}
+
+// The octave mode's colour map (marble) and coloured octaves (bands) at every distance to the
+// horizon, as jobs/stability.toml's slabs show them, in every mode.
+TEST(Stability, MarbleAndBandsToTheHorizonStayFiniteInEveryMode) {
+  for (const char* texture : {"kind = \"marble\"\nscale = 1.5\nfrequency = 6.0\namplitude = 2.0",
+                              "kind = \"bands\"\nscale = 4.0"}) {
+    Scene scene;
+    scene.texture = texture;
+    expect_every_mode_stable(scene, 1000);
+  }
 }
 
 TEST(Stability, GrazingBoxesAreBoundedOnlyTowardTheHorizon) {
