@@ -224,6 +224,12 @@ def targets(folders):
         strict = front([p for p in points if not frames[p[0]].get("edges")])
         sampled = [p[0] for p in strict if "supersample" in p[0]]
         print(f"    without the edges frames: {'no supersampled frame on it' if not sampled else ', '.join(sampled) + ' on it'}")
+        # The same front on the other axis, evaluations a textured pixel (a supersample's is a ray
+        # and a point sample; an octave frame's a node of its kept octaves).
+        by_count = front([(n, frames[n]["evaluations"]["mean_textured"], e)
+                          for n, _, e in points])
+        sampled = [p[0] for p in by_count if "supersample" in p[0]]
+        print(f"    by evaluations a pixel: {'no supersampled frame on it' if not sampled else ', '.join(sampled) + ' on it'}")
     if "plane-gauss-3" in errors and "plane-point" in median:
         print("\nthe octave mode")
         octave = [n for n in errors if n.startswith("plane-") and frames[n]["mode"] == "octave"]
