@@ -1,7 +1,10 @@
 // K_surf and K_ray (paper section 2): properties of the boxes built from a footprint.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <array>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <limits>
 #include <numbers>
@@ -9,6 +12,7 @@
 #include <vector>
 
 #include "core/footprint.h"
+#include "core/quadrature/composite.h"
 #include "core/quadrature/kernel.h"
 #include "core/quadrature/quadrature.h"
 #include "core/vec.h"
@@ -573,43 +577,161 @@ TEST(PixelBox, CentreIsTheExactFootprintsCentroid) {
   }
 }
 
-// A texture linear in space, built through the integrand: over the pixel kernel (an affine image
-// of the pixel filter's support) Gauss-2 is exact, to 1e-12, for every weight, on the surface and
-// along the ray. The kernel's exact value is the texture at its centre (each weight is symmetric).
-// The pixel's own (the filter's mean of the texture over the exact footprint, and along the ray)
-// is the texture at the exact centroid moved r half_w along the ray, which the centre meets to
-// fourth order in the pixel: measured here 4e-14 to 3e-10 against 1e-7 to 1e-5 for a kernel
-// centred at P_h.
+// The n-point Gauss-Legendre rule on [-1, 1] in double, for any n (the library's stops at 8):
+// Newton's method on the Legendre polynomial from the usual first guesses.
+struct Legendre {
+  std::vector<double> nodes, weights;
+};
+Legendre legendre(int n) {
+  Legendre rule;
+  for (int i = 0; i < n; ++i) {
+    double z = std::cos(kPi * (i + 0.75) / (n + 0.5)), derivative = 0.0;
+    for (int step = 0; step < 100; ++step) {
+      double p1 = 1.0, p2 = 0.0;
+      for (int j = 1; j <= n; ++j) {
+        const double p3 = p2;
+        p2 = p1;
+        p1 = ((2.0 * j - 1.0) * z * p2 - (j - 1.0) * p3) / j;
+      }
+      derivative = n * (z * p1 - p2) / (z * z - 1.0);
+      const double previous = z;
+      z = previous - p1 / derivative;
+      if (std::abs(z - previous) <= 1e-16) break;
+    }
+    rule.nodes.push_back(-z);
+    rule.weights.push_back(2.0 / ((1.0 - z * z) * derivative * derivative));
+  }
+  return rule;
+}
+
+// What a supersample with the pixel filter converges to, for a texture linear in space, on a
+// plane: the filter's weighted mean, over its support in image coordinates, of the texture at the
+// exact hit of each image point's ray, here of the hit's offset from P_h (the texture is linear,
+// so its mean is its value there). In double by an `n` x `n` product Gauss-Legendre rule of the
+// exact projective map: n points an axis over [-1, 1] box coordinates (the box filter, the
+// pixel's square, uniform: supersampling's), the weight folded in; Bartlett's tent in two halves
+// of n / 2 points, so that no panel straddles its kink. The integrand is analytic over the
+// pixel, so the rule is converged to rounding (the test checks n = 64 against n = 48).
+Vec3 exact_mean_offset(const PixelScene& p, double x, double y, Weight weight, int n) {
+  std::vector<double> t, a;
+  if (weight == Weight::bartlett) {
+    const Legendre half = legendre(n / 2);
+    for (int side : {-1, 1})
+      for (std::size_t i = 0; i < half.nodes.size(); ++i) {
+        const double ti = 0.5 * (half.nodes[i] + 1.0) * side;
+        t.push_back(ti);
+        a.push_back(0.5 * half.weights[i] * weight_1d(weight, ti));
+      }
+  } else {
+    const Legendre rule = legendre(n);
+    for (std::size_t i = 0; i < rule.nodes.size(); ++i) {
+      t.push_back(rule.nodes[i]);
+      a.push_back(rule.weights[i] * weight_1d(weight, rule.nodes[i]));
+    }
+  }
+  const double radius = pixel_filter_radius(weight);
+  double total = 0.0;
+  Vec3 sum{};
+  for (std::size_t i = 0; i < t.size(); ++i)
+    for (std::size_t j = 0; j < t.size(); ++j) {
+      const Vec3 q = p.camera.on_plane(x + radius * t[i], y + radius * t[j], p.f.hit, p.f.normal);
+      sum += (q - p.f.hit) * (a[i] * a[j]);
+      total += a[i] * a[j];
+    }
+  return sum / total;
+}
+
+// A texture linear in space (issue 14): on a plane, Gauss-2 over the pixel kernel must be what
+// supersampling converges to, exactly (to rounding: 1e-12 of the texture's change across the
+// footprint), for every weight, at incidences from normal to 86 degrees and off-axis pixels up to
+// the frame's corners. The reference is the exact projective map's filter mean in double
+// (exact_mean_offset), not the kernel's own centre: a symmetric box centred anywhere passes
+// against texture(box.center). Gauss over the kernel is evaluated as the renderer evaluates a
+// flat pixel kernel: pixel_box, the box as a NodeFrame (its centre and half axes, the node
+// formed as origin + a u + b v + c w), FixedRule::gauss_flat's nodes and integral, and
+// integrate_gauss_flat; with depth, along the ray too (FixedRule::gauss, integrate_gauss), the
+// pixel's mean moved half_w along the ray. Measured: within 1e-13 of the change; the kernel centred
+// on the second-order centroid alone (what the code had before; kCentroidSeriesTerms = 1) erred by
+// up to 4e-11 of it at normal incidence (off-axis pixels), 1.2e-8 at 69 degrees and 2.7e-6 at 86,
+// and fails here; one centred at P_h by 3e-10 to 5e-3.
 TEST(PixelBox, GaussTwoIsExactForATextureLinearInSpace) {
   std::mt19937_64 rng(53);
   const Vec3 gr{0.3, -1.1, 0.7}, gg{-0.2, 0.4, 0.9}, gb{1.3, 0.05, -0.6};
   auto texture = [&](const Vec3& p) {
     return Rgb{0.5 + dot(gr, p), 0.25 + dot(gg, p), -0.1 + dot(gb, p)};
   };
-  for (const double phi : {0.0, 0.6, 1.2}) {
-    for (const Weight weight : {Weight::box, Weight::bartlett, Weight::gaussian}) {
-      for (const double depth : {0.0, 0.3}) {
-        const PixelScene p = pixel_scene(77.5, 33.5, phi, 4.0, rng);
-        const Box box = pixel_box(p.f, p.ray_dx, p.ray_dy, weight, depth, 1.0);
-        auto integrand = [&](std::span<const Vec3> uvw, std::span<Rgb> out) {
-          for (std::size_t i = 0; i < uvw.size(); ++i)
-            out[i] = texture(box.point(uvw[i].x, uvw[i].y, uvw[i].z));
-        };
-        const QuadratureResult result = integrate_gauss(integrand, weight, GaussParams{2, false});
-        const Rgb exact = texture(box.center);
-        EXPECT_NEAR(result.value.r, exact.r, 1e-12) << phi << " " << depth;
-        EXPECT_NEAR(result.value.g, exact.g, 1e-12) << phi << " " << depth;
-        EXPECT_NEAR(result.value.b, exact.b, 1e-12) << phi << " " << depth;
-        const Rgb pixel =
-            texture(exact_centroid(p, 77.5, 33.5, weight) + p.f.ray_direction * box.half_w);
-        const Rgb first_order = texture(p.f.hit + p.f.ray_direction * box.half_w);
-        // Against the pixel the residual is of fourth order: a thousandth of a P_h-centred kernel's.
-        const double bound = 1e-12 + 1e-3 * std::abs(first_order.r - pixel.r);
-        EXPECT_NEAR(result.value.r, pixel.r, bound) << phi << " " << depth;
-        EXPECT_EQ(result.evaluations, 8);
+  auto channels = [](const Rgb& c) { return std::array<double, 3>{c.r, c.g, c.b}; };
+  const std::array<double, 3> gradient{length(gr), length(gg), length(gb)};
+  const GaussParams two{2, false};
+  double worst = 0.0, worst_first_order = 1e300;
+  int cases = 0;
+  for (const Weight weight : {Weight::box, Weight::bartlett, Weight::gaussian}) {
+    const FixedRule flat = FixedRule::gauss_flat(weight, two), full = FixedRule::gauss(weight, two);
+    EXPECT_EQ(flat.nodes().size(), 4u);
+    EXPECT_EQ(full.nodes().size(), 8u);
+    for (const double phi : {0.0, 0.6, 1.2, 1.45, 1.5}) {
+      for (const auto& [x, y] : std::vector<std::pair<double, double>>{
+               {160.5, 120.5}, {77.5, 33.5}, {3.5, 4.5}, {316.5, 236.5}}) {
+        for (const double depth : {0.0, 0.3}) {
+          const PixelScene p = pixel_scene(x, y, phi, 4.0, rng);
+          // The series behind the kernel's centre is exact while R |g_x| and R |g_y| are at
+          // most kCentroidSeriesCap (kernel.h): g = (D_x . N) / (D . N) from the camera itself.
+          const Vec3 d = p.camera.direction(x, y);
+          const double radius = pixel_filter_radius(weight);
+          const double gx = dot(p.camera.right * (p.camera.view_x / p.camera.width), p.f.normal) /
+                            dot(d, p.f.normal);
+          const double gy = dot(p.camera.up * (-p.camera.view_y / p.camera.height), p.f.normal) /
+                            dot(d, p.f.normal);
+          ASSERT_LE(radius * std::max(std::abs(gx), std::abs(gy)), kCentroidSeriesCap) << phi;
+          const Box box = pixel_box(p.f, p.ray_dx, p.ray_dy, weight, depth, 1.0);
+          // The renderer's NodeFrame (object_frame: an unrotated body) and frame_point.
+          const Vec3 origin = box.center, fa = box.u * box.half_u, fb = box.v * box.half_v,
+                     fc = box.w * box.half_w;
+          const auto at = [&](const Vec3& uvw) {
+            return texture(origin + fa * uvw.x + fb * uvw.y + fc * uvw.z);
+          };
+          auto integrand = [&](std::span<const Vec3> uvw, std::span<Rgb> out) {
+            for (std::size_t i = 0; i < uvw.size(); ++i) out[i] = at(uvw[i]);
+          };
+          const FixedRule& rule = depth == 0.0 ? flat : full;
+          std::vector<Rgb> values;
+          for (const Vec3& node : rule.nodes()) values.push_back(at(node));
+          const Rgb gathered = rule.integral(values.data());
+          const QuadratureResult one = depth == 0.0 ? integrate_gauss_flat(integrand, weight, two)
+                                                    : integrate_gauss(integrand, weight, two);
+          EXPECT_EQ(one.evaluations, depth == 0.0 ? 4 : 8);
+          // The pixel's value: the exact mean, and with depth its footprint moved half_w =
+          // min(depth, exit - entry) / 2 along the ray (the kernel's third axis).
+          const double half_w = 0.5 * std::min(depth, p.f.exit - p.f.entry);
+          const Vec3 offset = exact_mean_offset(p, x, y, weight, 64);
+          EXPECT_LT(length(offset - exact_mean_offset(p, x, y, weight, 48)),
+                    1e-13 * (box.half_u + box.half_v))
+              << "the reference is not converged";
+          const Rgb pixel = texture(p.f.hit + offset + p.f.ray_direction * half_w);
+          const Rgb first_order = texture(p.f.hit + p.f.ray_direction * half_w);
+          const auto want = channels(pixel), got = channels(gathered), alone = channels(one.value),
+                     centre = channels(texture(box.center)), p_h = channels(first_order);
+          for (std::size_t c = 0; c < 3; ++c) {
+            // The texture's change across the footprint: its gradient times the half extents.
+            const double scale = gradient[c] * (box.half_u + box.half_v + half_w);
+            EXPECT_LE(std::abs(got[c] - want[c]), 1e-12 * scale)
+                << phi << " " << x << "," << y << " weight " << int(weight) << " depth " << depth;
+            EXPECT_LE(std::abs(alone[c] - want[c]), 1e-12 * scale) << phi << " " << depth;
+            EXPECT_NEAR(alone[c], centre[c], 1e-12) << phi << " " << depth;
+            worst = std::max(worst, std::abs(got[c] - want[c]) / scale);
+            if (phi > 0.0)
+              worst_first_order = std::min(worst_first_order, std::abs(p_h[c] - want[c]) / scale);
+          }
+          ++cases;
+        }
       }
     }
   }
+  std::printf(
+      "linear texture, Gauss-2 over the pixel kernel: within %.2g of the change across the "
+      "footprint (a kernel centred at P_h: at least %.2g)\n",
+      worst, worst_first_order);
+  EXPECT_EQ(cases, 120);
 }
 
 }  // namespace

@@ -150,8 +150,34 @@ TEST(Octave, AllOctavesCoarserThanTheFootprintGiveGaussOverTheKernel) {
     std::vector<Rgb> want(uvw.size());
     t.eval(kOrigin, kA, kB, kC, uvw, want);
     const std::vector<Rgb> got = octave_values(t, plan);
-    for (std::size_t i = 0; i < uvw.size(); ++i)
-      EXPECT_LT(max_abs_diff(got[i], want[i]), 2e-6) << int(kind) << " node " << i;
+    // Not bit for bit everywhere, and why: eval sums turbulence's octaves in float (one rounding
+    // of the running sum an octave, noise.cpp's turbulence_points), eval_octave sums the same float
+    // noise values in double. Every term is positive, so each of the octaves - 1 roundings after
+    // the first is at most 2^-24 of the total: for turbulence |got - want| <= 7 2^-24 want here
+    // (measured 2.6 2^-24, 9e-8), for marble that error in T times |a| and the spline's steepest
+    // slope (the map's slope in theta is at most the spline's in sin theta; marble's sine also
+    // differs from libm's by a few double ulps). Noise is one signed octave, 0.5 + 0.5 v in both:
+    // bit for bit. Bands are two products in double in both, summed in the same order: to a double
+    // rounding.
+    const double u = std::ldexp(1.0, -24), roundings = t.params().octaves - 1;
+    double slope = 0.0;  // the spline's steepest, any channel
+    for (int k = 0; k < 20000; ++k) {
+      const double s0 = -1.0 + 2.0 * k / 20000, s1 = -1.0 + 2.0 * (k + 1) / 20000;
+      slope = std::max(slope, max_abs_diff(marble_spline(s1), marble_spline(s0)) / (s1 - s0));
+    }
+    TextureParams turbulence_params = t.params();
+    turbulence_params.kind = TextureKind::turbulence;
+    std::vector<Rgb> turbulence(uvw.size());  // marble's T at the nodes, as eval sums it
+    Texture(turbulence_params).eval(kOrigin, kA, kB, kC, uvw, turbulence);
+    for (std::size_t i = 0; i < uvw.size(); ++i) {
+      const double size = std::max({std::abs(want[i].r), std::abs(want[i].g), std::abs(want[i].b)});
+      double bound = 4.0 * std::ldexp(1.0, -52) * size;
+      if (kind == TextureKind::noise) bound = 0.0;
+      if (kind == TextureKind::turbulence) bound += roundings * u * want[i].r;
+      if (kind == TextureKind::marble)
+        bound += std::abs(t.params().amplitude) * 1.01 * slope * roundings * u * turbulence[i].r;
+      EXPECT_LE(max_abs_diff(got[i], want[i]), bound) << int(kind) << " node " << i;
+    }
     // And the nodes are Gauss's over the kernel: one panel an axis, the rule bit for bit.
     const GaussParams gauss{3, false};
     bool capped = true;

@@ -11,7 +11,13 @@
 #include <map>
 
 #include "core/job/job.h"
+#include "core/quadrature/composite.h"
+#include "core/quadrature/cubature.h"
+#include "core/quadrature/kernel.h"
+#include "core/quadrature/quadrature.h"
+#include "core/render/camera.h"
 #include "core/render/render.h"
+#include "core/render/scene.h"
 #include "core/texture/texture.h"
 
 namespace solidfarm {
@@ -206,7 +212,7 @@ mode = "point"
 // Gauss, octave and point variants gather a task's nodes into one texture call a rule
 // (Renderer::Batching::rows, the default): every bit must be what the pixel-by-pixel path gives,
 // with the textures of three bodies interleaved along a row, edge pixels supersampled between
-// gathered ones, a pixel kernel with depth flat only on the plane (two rules in one frame), K_surf
+// gathered ones, a pixel kernel with depth (the full product rule, also on the plane), K_surf
 // split at the kink (512 nodes a pixel, past one flush's bound), and tiles cut through packets.
 // The octave variants mix, in one frame, pixels gathered (one panel an axis, flat or not) with
 // pixels finished at once (every octave replaced, or several panels), on marble's colour map and
@@ -355,6 +361,400 @@ TEST(Render, EveryPixelIsFiniteAndEvaluationsMatchTheMode) {
         break;
     }
   }
+}
+
+// Every mode, kernel, weight and rule the job format offers, on a frame with sky, a plane to the
+// horizon, a sphere and a rotated box: each pixel's evaluation count against one found again here
+// without the renderer's counter. The hits come from the scene's own packets (the renderer's
+// packets of absolute columns 8k..8k+7, so the same hits); a miss spends 0. Fixed rules: 1 for
+// point and clamp, n^3 for Gauss over K_surf and K_ray (whatever the depth; 2n a side split), n^2
+// over a flat pixel kernel (depth 0, or a ray that leaves the body at once: exit <= entry), n^3
+// with depth, 7 for Radon. Supersampling and edge pixels: the sample rays recomputed from the
+// documented jitter (docs/render.md: sample k = s_y n + s_x of pixel (x, y) at (x + (s_x + j_x) /
+// n, y + (s_y
+// + j_y) / n), j from supersample_jitter(x, y, 2 i) and (.., 2 i + 1), i = k plus 2^40 for edge
+// samples), cast in the renderer's packets of eight samples, the textured hits counted; the edge
+// pixels from pixel_leaves_surface. Adaptive, both rules: the library's integrator called again on
+// the pixel's box, in its object frame, with the texture, through an integrand that counts the
+// nodes it is handed (the renderer's own count is the integrator's QuadratureResult). Octave: the
+// plan and panels from the footprint (as
+// Octave.EvaluationCountsAreExactAndTheCheckAcceptsOnlyThem), 1 where the plan is constant; shells,
+// which the mode cannot split, Gauss's n^3.
+TEST(Render, EvaluationCountsAreExactInEveryMode) {
+  const Job job = parse_job(R"(
+[job]
+name = "counts"
+width = 32
+height = 24
+tile = 8
+[camera]
+eye = [0.0, 1.1, -3.0]
+look_at = [0.0, 0.6, 0.0]
+[texture.ground]
+kind = "turbulence"
+scale = 3.0
+[texture.stone]
+kind = "marble"
+scale = 2.0
+[texture.shells]
+kind = "shells"
+scale = 1.5
+[[object]]
+shape = "plane"
+center = [0.0, 0.0, 0.0]
+normal = [0.0, 1.0, 0.0]
+texture = "ground"
+[[object]]
+shape = "sphere"
+center = [-0.75, 0.8, 0.6]
+radius = 0.5
+texture = "stone"
+[[object]]
+shape = "box"
+center = [0.75, 0.45, 0.4]
+size = [0.6, 0.9, 0.6]
+rotation = [0.0, 30.0, 0.0]
+texture = "shells"
+[[variant]]
+name = "point"
+mode = "point"
+[[variant]]
+name = "point-edges-3"
+mode = "point"
+edges = 3
+[[variant]]
+name = "clamp"
+mode = "clamp"
+compensation = "mean"
+[[variant]]
+name = "clamp-pixel-edges-2"
+mode = "clamp"
+kernel = "pixel"
+edges = 2
+[[variant]]
+name = "gauss-surface-box-3"
+mode = "gauss"
+depth = 0.05
+[[variant]]
+name = "gauss-surface-bartlett-2"
+mode = "gauss"
+weight = "bartlett"
+order = 2
+depth = 0.05
+[[variant]]
+name = "gauss-surface-bartlett-2-split"
+mode = "gauss"
+weight = "bartlett"
+order = 2
+split_kink = true
+[[variant]]
+name = "gauss-surface-gaussian-2-flat"
+mode = "gauss"
+weight = "gaussian"
+order = 2
+depth = 0.0
+[[variant]]
+name = "gauss-ray-3"
+mode = "gauss"
+kernel = "ray"
+depth = 0.3
+[[variant]]
+name = "gauss-pixel-3"
+mode = "gauss"
+kernel = "pixel"
+depth = 0.0
+[[variant]]
+name = "gauss-pixel-bartlett-2-split"
+mode = "gauss"
+kernel = "pixel"
+weight = "bartlett"
+order = 2
+split_kink = true
+depth = 0.0
+[[variant]]
+name = "gauss-pixel-gaussian-2-deep"
+mode = "gauss"
+kernel = "pixel"
+weight = "gaussian"
+order = 2
+depth = 0.2
+[[variant]]
+name = "gauss-pixel-radon"
+mode = "gauss"
+kernel = "pixel"
+rule = "radon"
+depth = 0.0
+[[variant]]
+name = "gauss-pixel-2-edges-3"
+mode = "gauss"
+kernel = "pixel"
+order = 2
+depth = 0.0
+edges = 3
+[[variant]]
+name = "adaptive-surface"
+mode = "adaptive"
+tolerance = 1e-2
+budget = 3000
+[[variant]]
+name = "adaptive-surface-paper"
+mode = "adaptive"
+rule = "paper"
+weight = "bartlett"
+tolerance = 1e-2
+budget = 3000
+[[variant]]
+name = "adaptive-ray-paper"
+mode = "adaptive"
+rule = "paper"
+kernel = "ray"
+depth = 0.2
+tolerance = 1e-2
+budget = 3000
+[[variant]]
+name = "adaptive-pixel"
+mode = "adaptive"
+kernel = "pixel"
+depth = 0.0
+tolerance = 1e-2
+budget = 3000
+[[variant]]
+name = "adaptive-pixel-gaussian-deep"
+mode = "adaptive"
+kernel = "pixel"
+weight = "gaussian"
+depth = 0.2
+tolerance = 1e-2
+budget = 3000
+[[variant]]
+name = "adaptive-pixel-paper-edges-2"
+mode = "adaptive"
+rule = "paper"
+kernel = "pixel"
+weight = "bartlett"
+depth = 0.0
+tolerance = 1e-2
+budget = 3000
+edges = 2
+[[variant]]
+name = "supersample-3"
+mode = "supersample"
+samples = 3
+[[variant]]
+name = "supersample-4"
+mode = "supersample"
+samples = 4
+[[variant]]
+name = "octave-surface"
+mode = "octave"
+order = 2
+tolerance = 1e-2
+[[variant]]
+name = "octave-ray-split"
+mode = "octave"
+kernel = "ray"
+weight = "bartlett"
+split_kink = true
+depth = 0.2
+order = 2
+tolerance = 2e-2
+[[variant]]
+name = "octave-pixel-flat"
+mode = "octave"
+kernel = "pixel"
+depth = 0.0
+order = 2
+tolerance = 1e-2
+[[variant]]
+name = "octave-pixel-gaussian-deep-edges-3"
+mode = "octave"
+kernel = "pixel"
+weight = "gaussian"
+depth = 0.2
+order = 2
+tolerance = 5e-2
+edges = 3
+)",
+                            "counts.toml");
+  const Renderer renderer(job);
+  const Camera camera(job.camera, job.width, job.height);
+  const Scene scene(bodies_of(job));
+  const std::vector<Body>& bodies = scene.bodies();
+  std::vector<Texture> textures;
+  for (const NamedTexture& t : job.textures) textures.emplace_back(t.params);
+
+  // Every pixel centre's ray and hit, cast as the renderer casts them.
+  std::vector<Ray> rays(std::size_t(job.width) * job.height);
+  std::vector<Hit> hits(rays.size());
+  for (int y = 0; y < job.height; ++y)
+    for (int base = 0; base < job.width; base += 8) {
+      RayPacket packet;
+      HitPacket answer;
+      camera.centre_packet(base, y, packet);
+      scene.intersect8(packet, answer);
+      for (int k = 0; k < 8 && base + k < job.width; ++k) {
+        rays[std::size_t(y * job.width + base + k)] = packet.ray(k);
+        hits[std::size_t(y * job.width + base + k)] = answer.hit(k);
+      }
+    }
+  // The textured hits of a pixel's n x n jittered samples from sequence `stream`.
+  const auto textured_samples = [&](int x, int y, int n, std::uint64_t stream) {
+    const int count = n * n;
+    long textured = 0;
+    for (int first = 0; first < count; first += 8) {
+      RayPacket packet;
+      HitPacket answer;
+      for (int lane = 0; lane < 8; ++lane) {
+        const int k = std::min(first + lane, count - 1);
+        const std::uint64_t i = stream + std::uint64_t(k);
+        const double jx = supersample_jitter(std::uint64_t(x), std::uint64_t(y), 2 * i);
+        const double jy = supersample_jitter(std::uint64_t(x), std::uint64_t(y), 2 * i + 1);
+        packet.set(lane, camera.ray(x + (k % n + jx) / n, y + (k / n + jy) / n));
+        packet.active[lane] = first + lane < count;
+      }
+      scene.intersect8(packet, answer);
+      for (int lane = 0; lane < 8 && first + lane < count; ++lane)
+        textured += answer.valid[lane] && bodies[std::size_t(answer.body[lane])].texture >= 0;
+    }
+    return textured;
+  };
+  // The slice means of the plane, as the renderer gives its octave plans.
+  const std::vector<double> plane_means = textures[0].slice_octave_means({0.0, 1.0, 0.0});
+
+  std::map<Mode, int> modes;
+  std::map<KernelKind, int> kernels;
+  std::map<Weight, int> weights;
+  int paper = 0, resolving = 0, radon = 0, split = 0, with_edges = 0;
+  for (const VariantParams& v : job.variants) {
+    const TileBuffer f = renderer.render(v, Rect{0, 0, job.width, job.height});
+    ++modes[v.mode];
+    ++kernels[v.kernel];
+    ++weights[v.weight];
+    paper += v.mode == Mode::adaptive && v.adaptive.rule == AdaptiveRule::paper;
+    resolving += v.mode == Mode::adaptive && v.adaptive.rule == AdaptiveRule::genz_malik;
+    radon += v.mode == Mode::gauss && v.gauss.cubature == GaussCubature::radon;
+    split += v.gauss.split_kink;
+    with_edges += v.edges > 0;
+    const long side = v.gauss.order * (v.gauss.split_kink ? 2 : 1);
+    long misses = 0, edge_pixels = 0, partial = 0, flat = 0, deep = 0, constant = 0;
+    for (int y = 0; y < job.height; ++y)
+      for (int x = 0; x < job.width; ++x) {
+        const std::size_t i = std::size_t(y * job.width + x);
+        const Ray& ray = rays[i];
+        const Hit& hit = hits[i];
+        long want = 0;
+        bool edge = false;
+        if (v.mode == Mode::supersample) {
+          want = textured_samples(x, y, v.samples, 0);
+          partial += want > 0 && want < v.samples * v.samples;
+        } else if (hit.valid) {
+          const Body& body = bodies[std::size_t(hit.body)];
+          Vec3 dx, dy;
+          camera.image_derivatives(ray.direction, dx, dy);
+          edge = v.edges > 0 && pixel_leaves_surface(body, hit, ray, dx, dy);
+          ASSERT_GE(body.texture, 0);
+          const Texture& texture = textures[std::size_t(body.texture)];
+          Footprint fp;
+          fp.hit = hit.point;
+          fp.normal = hit.normal;
+          fp.eye = ray.origin;
+          fp.ray_direction = ray.direction;
+          fp.camera_right = camera.right();
+          fp.camera_up = camera.up();
+          fp.distance = hit.t;
+          fp.cone = camera.cone();
+          fp.entry = hit.t;
+          fp.exit = hit.exit;
+          const Box box = v.kernel == KernelKind::pixel
+                              ? pixel_box(fp, dx, dy, v.weight, v.depth, v.spread)
+                          : v.kernel == KernelKind::ray ? ray_box(fp, v.depth, v.spread)
+                                                        : surface_box(fp, v.depth, v.spread);
+          // A pixel kernel is flat where it has no depth or the ray leaves the body at once.
+          const bool flat_pixel =
+              v.kernel == KernelKind::pixel && !(v.depth > 0.0 && hit.exit > hit.t);
+          if (edge) {
+            want = textured_samples(x, y, v.edges, std::uint64_t{1} << 40);
+            ++edge_pixels;
+          } else if (v.mode == Mode::point || v.mode == Mode::clamp) {
+            want = 1;
+          } else if (v.mode == Mode::gauss) {
+            want = v.gauss.cubature == GaussCubature::radon ? 7
+                   : flat_pixel                             ? side * side
+                                                            : side * side * side;
+            flat += flat_pixel;
+            deep += v.kernel == KernelKind::pixel && !flat_pixel;
+          } else if (v.mode == Mode::octave && !texture.octave_filters()) {
+            want = side * side * side;  // shells: Gauss over the kernel
+          } else if (v.mode == Mode::octave) {
+            const std::array<double, 3> extent{2.0 * box.half_u, 2.0 * box.half_v,
+                                               2.0 * box.half_w};
+            const OctavePlan plan = texture.octave_plan(
+                {extent, equivalent_box_factor(pixel_filter_second_moment(v.weight)),
+                 v.adaptive.tolerance,
+                 body.shape == Shape::plane ? std::span<const double>(plane_means)
+                                            : std::span<const double>(),
+                 v.gauss.order});
+            bool capped = false;
+            want = plan.constant ? 1
+                                 : composite_nodes(
+                                       v.gauss, octave_panels(extent, plan.resolve_frequency,
+                                                              v.gauss, v.adaptive.budget, capped));
+            constant += plan.constant;
+          } else {
+            ASSERT_EQ(v.mode, Mode::adaptive);
+            // The box in the body's object space, as the renderer's integrand reads it.
+            const Vec3 origin = body.to_object(box.center);
+            const Vec3 a = body.rotation.apply_inverse(box.u) * box.half_u;
+            const Vec3 b = body.rotation.apply_inverse(box.v) * box.half_v;
+            const Vec3 c = body.rotation.apply_inverse(box.w) * box.half_w;
+            long nodes = 0;
+            auto counting = [&](std::span<const Vec3> uvw, std::span<Rgb> out) {
+              nodes += long(uvw.size());
+              texture.eval(origin, a, b, c, uvw, out);
+            };
+            const Vec3 lengths{2.0 * box.half_u, 2.0 * box.half_v, 2.0 * box.half_w};
+            if (v.adaptive.rule == AdaptiveRule::paper) {
+              integrate_adaptive(counting, v.weight, v.adaptive, w_aspect(box));
+            } else {
+              const Panels panels =
+                  resolving_panels(lengths, texture.finest_wavelength(v.adaptive.tolerance),
+                                   v.weight, std::max(v.adaptive.budget, 1L));
+              integrate_cubature(counting, v.weight, v.adaptive, lengths, panels);
+            }
+            want = nodes;
+          }
+        }
+        misses += !hit.valid;
+        EXPECT_EQ(long(f.evals[i]), want) << v.name << " pixel " << x << ", " << y;
+        EXPECT_EQ((f.flags[i] & kEdgeSampled) != 0, edge) << v.name << " pixel " << x << ", " << y;
+      }
+    // The frame holds what the counts must tell apart.
+    EXPECT_GT(misses, 0) << v.name;
+    if (v.mode == Mode::supersample) {
+      EXPECT_GT(partial, 0) << v.name;
+    }
+    if (v.edges > 0) {
+      EXPECT_GT(edge_pixels, 0) << v.name;
+    }
+    if (v.mode == Mode::gauss && v.kernel == KernelKind::pixel && v.depth > 0.0) {
+      EXPECT_GT(deep, 0) << v.name;
+    }
+    if (v.mode == Mode::gauss && v.kernel == KernelKind::pixel && v.depth == 0.0) {
+      EXPECT_GT(flat, 0) << v.name;
+    }
+    if (v.mode == Mode::octave && v.kernel == KernelKind::pixel) {
+      EXPECT_GT(constant, 0) << v.name;
+    }
+  }
+  // Every mode, kernel, weight and rule of the job format (core/job/job.h) is here.
+  EXPECT_EQ(modes.size(), 6u);
+  EXPECT_EQ(kernels.size(), 3u);
+  EXPECT_EQ(weights.size(), 3u);
+  EXPECT_GT(paper, 0);
+  EXPECT_GT(resolving, 0);
+  EXPECT_GT(radon, 0);
+  EXPECT_GT(split, 0);
+  EXPECT_GT(with_edges, 0);
 }
 
 TEST(Render, ConstantTextureRendersTheSameColourInEveryMode) {
@@ -536,10 +936,17 @@ mode = "point"
   EXPECT_GT(compared, job.width * job.height / 2);
 }
 
-// The pixel kernel is the pixel's own footprint: on a plane, Gauss-8 over it must find what a
-// 32 x 32 supersample of the same pixels finds (a smooth texture, ambient 1 so the image is in the
-// texture's units). A 20 x 15 window of a 320 x 240 frame, every pixel on the plane, none near its
-// horizon.
+// The pixel kernel is the pixel's own footprint: on a plane, Gauss-n over it must converge with n
+// to what a supersample of the same pixels converges to (a smooth texture, ambient 1 so the image
+// is in the texture's units). Two 20 x 15 windows of a 320 x 240 frame, every pixel on the plane,
+// none near a horizon (there is none in view):
+// - near the eye (rows 150-164), Gauss-8 within 1e-4 of a 32 x 32 supersample (measured 4.1e-5,
+//   the supersample's own jitter noise: Gauss-2 is 4.5e-5 off it, and 9e-6 off Gauss-8);
+// - far from it (rows 20-34), where a pixel covers more of the texture and Gauss-2 errs
+//   visibly: against a 64 x 64 supersample (a 32 x 32 one is itself 1e-4 off there), Gauss-2
+//   5.6e-4, Gauss-3 1.4e-4, Gauss-8 3.5e-5, the error falling with n.
+// K_surf's box is a wider filter than the pixel: Gauss-8 over it cannot meet the supersample in
+// either window (the test can tell a footprint that is not the pixel's).
 TEST(Render, PixelKernelGaussMatchesTheSupersampleOnAPlane) {
   const Job job = parse_job(R"(
 [job]
@@ -582,30 +989,57 @@ order = 8
 name = "supersample-32"
 mode = "supersample"
 samples = 32
+[[variant]]
+name = "pixel-gauss-3"
+mode = "gauss"
+kernel = "pixel"
+depth = 0.0
+order = 3
+[[variant]]
+name = "supersample-64"
+mode = "supersample"
+samples = 64
 )",
                             "pixel.toml");
   const Renderer renderer(job);
-  const Rect all{150, 150, 170, 165};
-  const TileBuffer reference = renderer.render(job.variants[3], all);
-  auto largest_difference = [&](const VariantParams& v) {
-    const TileBuffer f = renderer.render(v, all);
+  const auto largest_difference = [&](const VariantParams& v, const TileBuffer& reference) {
+    const TileBuffer f = renderer.render(v, reference.rect);
+    const std::uint32_t samples = reference.evals[0];
     double most = 0.0;
     for (std::size_t i = 0; i < f.evals.size(); ++i) {
-      EXPECT_EQ(reference.evals[i], 1024u) << "pixel " << i << " is not the plane's";
+      EXPECT_EQ(reference.evals[i], samples) << "pixel " << i << " is not the plane's";
       for (std::size_t c = 3 * i; c < 3 * i + 3; ++c)
         most = std::max(most, std::abs(double(f.rgb[c]) - double(reference.rgb[c])));
     }
     return most;
   };
-  const double gauss8 = largest_difference(job.variants[0]);
-  const double gauss2 = largest_difference(job.variants[1]);
-  const double surface = largest_difference(job.variants[2]);
-  std::printf("pixel Gauss-8 %.3g, pixel Gauss-2 %.3g, K_surf Gauss-8 %.3g against 32 x 32\n",
-              gauss8, gauss2, surface);
-  EXPECT_LT(gauss8, 1e-4);
-  // K_surf's box is a wider filter than the pixel: it cannot meet the supersample (the test can
-  // tell a footprint that is not the pixel's).
-  EXPECT_GT(surface, 10 * gauss8);
+  const VariantParams &gauss8 = job.variants[0], &gauss2 = job.variants[1],
+                      &surface = job.variants[2], &gauss3 = job.variants[4];
+
+  const TileBuffer near = renderer.render(job.variants[3], Rect{150, 150, 170, 165});
+  ASSERT_EQ(near.evals[0], 1024u);
+  const double near8 = largest_difference(gauss8, near), near2 = largest_difference(gauss2, near);
+  const double near_surface = largest_difference(surface, near);
+  std::printf("near: pixel Gauss-8 %.3g, Gauss-2 %.3g, K_surf Gauss-8 %.3g against 32 x 32\n",
+              near8, near2, near_surface);
+  EXPECT_LT(near8, 1e-4);
+  EXPECT_LT(near2, 1e-4);
+  EXPECT_GT(near_surface, 10 * near8);
+
+  const TileBuffer far = renderer.render(job.variants[5], Rect{150, 20, 170, 35});
+  ASSERT_EQ(far.evals[0], 4096u);
+  const double far8 = largest_difference(gauss8, far), far3 = largest_difference(gauss3, far),
+               far2 = largest_difference(gauss2, far);
+  const double far_surface = largest_difference(surface, far);
+  std::printf(
+      "far: pixel Gauss-8 %.3g, Gauss-3 %.3g, Gauss-2 %.3g, K_surf Gauss-8 %.3g against "
+      "64 x 64\n",
+      far8, far3, far2, far_surface);
+  EXPECT_LT(far8, 1e-4);
+  // Convergence with n: each order's error a fraction of the one before.
+  EXPECT_GT(far2, 2 * far3);
+  EXPECT_GT(far3, 2 * far8);
+  EXPECT_GT(far_surface, 10 * far8);
 }
 
 TEST(Render, NoNanOrInfinityInAnyFigureJob) {

@@ -2,6 +2,7 @@
 #include "core/quadrature/kernel.h"
 
 #include "core/lanes.h"
+#include "core/quadrature/quadrature.h"
 
 #include <algorithm>
 #include <array>
@@ -29,6 +30,78 @@ Vec3 perpendicular_from_camera(const Vec3& axis, const Footprint& footprint) {
   }
   const Vec3 projected = Vec3{0.0, 0.0, 1.0} - axis * axis.z;
   return normalize(projected);
+}
+
+// The pixel kernel's centre (pixel_boxes): the exact footprint's centroid on a plane is P_h plus
+//   R (q_x C_x + q_y C_y),  C_x = E[a / (1 + p a + q b)],  C_y = E[b / (1 + p a + q b)],
+// a, b independent with the 1-d weight F over [-1, 1] (the filter in units of its radius R),
+// p = R g_x, q = R g_y, and q_x, q_y the map's Jacobian per pixel. The geometric series in
+// z = p a + q b with the weight's moments M_m = E[a^m] (odd moments 0) gives
+//   C_x = -p S(p^2, q^2),  C_y = -q S(q^2, p^2),
+//   S(P, Q) = sum over u, v >= 0 of binomial(2u + 2v + 1, 2u + 1) M_{2u+2} M_{2v} P^u Q^v,
+// the terms of z^k for odd k <= 2 kCentroidSeriesTerms - 1 kept (u + v < kCentroidSeriesTerms).
+// The first, M_2, is the second-order centroid the kernel had before.
+constexpr int kCentroidCoefficients = kCentroidSeriesTerms * (kCentroidSeriesTerms + 1) / 2;
+constexpr int centroid_index(int u, int v) {
+  // Row u holds v = 0 .. kCentroidSeriesTerms - 1 - u.
+  return u * kCentroidSeriesTerms - u * (u - 1) / 2 + v;
+}
+
+// E[a^m] under the weight (m even): composite 8-point Gauss-Legendre over 32 panels of [-1, 1]
+// (0 among their ends: Bartlett's kink), exact for the polynomial weights and converged far
+// below rounding for the truncated Gaussian (t^m e^{-2 t^2} over panels 1/16 wide).
+double weight_moment(Weight weight, int m) {
+  const GaussRule& rule = gauss_legendre(8);
+  constexpr int kPanels = 32;
+  double sum = 0.0;
+  for (int panel = 0; panel < kPanels; ++panel) {
+    const double mid = -1.0 + (panel + 0.5) * (2.0 / kPanels), half = 1.0 / kPanels;
+    for (int i = 0; i < rule.order; ++i) {
+      const double t = mid + half * rule.nodes[std::size_t(i)];
+      sum += half * rule.weights[std::size_t(i)] * std::pow(t, m) * weight_1d(weight, t);
+    }
+  }
+  return sum;
+}
+
+// S's coefficients for each weight, taken once.
+const std::array<double, kCentroidCoefficients>& centroid_series(Weight weight) {
+  static const std::array<std::array<double, kCentroidCoefficients>, 3> table = [] {
+    std::array<std::array<double, kCentroidCoefficients>, 3> t{};
+    for (const Weight w : {Weight::box, Weight::bartlett, Weight::gaussian}) {
+      std::array<double, 2 * kCentroidSeriesTerms + 1> moment{};
+      moment[0] = 1.0;
+      moment[2] = pixel_filter_second_moment(w);  // the closed form, as the first term had it
+      for (int m = 4; m <= 2 * kCentroidSeriesTerms; m += 2)
+        moment[std::size_t(m)] = weight_moment(w, m);
+      for (int u = 0; u < kCentroidSeriesTerms; ++u)
+        for (int v = 0; u + v < kCentroidSeriesTerms; ++v) {
+          // binomial(2u + 2v + 1, 2u + 1)
+          const int n = 2 * u + 2 * v + 1, k = 2 * u + 1;
+          double binomial = 1.0;
+          for (int j = 1; j <= n - k; ++j) binomial = binomial * (k + j) / j;
+          t[std::size_t(w)][std::size_t(centroid_index(u, v))] =
+              binomial * moment[std::size_t(2 * u + 2)] * moment[std::size_t(2 * v)];
+        }
+    }
+    return t;
+  }();
+  return table[std::size_t(weight)];
+}
+
+// S(P, Q) by Horner's rule in P over Horner's rules in Q.
+lanes::Lanes centroid_sum(const std::array<double, kCentroidCoefficients>& c, lanes::Lanes p,
+                          lanes::Lanes q) {
+  using namespace lanes;
+  constexpr int n = kCentroidSeriesTerms;
+  Lanes s = lanes_of(c[std::size_t(centroid_index(n - 1, 0))]);
+  for (int u = n - 2; u >= 0; --u) {
+    Lanes row = lanes_of(c[std::size_t(centroid_index(u, n - 1 - u))]);
+    for (int v = n - 2 - u; v >= 0; --v)
+      row = fma(row, q, lanes_of(c[std::size_t(centroid_index(u, v))]));
+    s = fma(s, p, row);
+  }
+  return s;
 }
 
 }  // namespace
@@ -148,13 +221,20 @@ void pixel_boxes(const PixelFootprints& in, unsigned lanes, Weight weight, doubl
     jy[c] = fnma(to_hit, gy, ray_dy[c] * distance);
   }
   const double radius = pixel_filter_radius(weight) * spread;
-  // The map is not affine on a plane: q_xx = -2 g_x q_x with g_x as above (and so for y), so the
-  // exact footprint's centroid lies off P_h by -m2 (g_x q_x + g_y q_y), m2 the filter's second
-  // moment in pixels^2 (q_xy averages out under a separable symmetric filter). The kernel is
-  // centred there: its centroid is the exact one's to fourth order in the pixel, so a texture linear
-  // in space gets a plane's pixel value to that order, while its nodes stay an affine image of the
-  // filter's (docs/kernels.md, "The pixel kernel").
-  const Lanes m2 = lanes_of(radius * radius * pixel_filter_second_moment(weight));
+  // The map is not affine on a plane: q(x) - P_h = (a q_x + b q_y) / (1 + a g_x + b g_y) for the
+  // image offset (a, b) in pixels, so the exact footprint's centroid lies off P_h by
+  // R (q_x C_x + q_y C_y) (centroid_series above): -R^2 (g_x S_x q_x + g_y S_y q_y), whose first
+  // term, S = m2 the filter's second moment, is the second-order centroid. The kernel is centred
+  // there, so a texture linear in space gets a plane's pixel value exactly (to rounding) while
+  // R |g_x| and R |g_y| are at most kCentroidSeriesCap, and its nodes stay an affine image of the
+  // filter's (docs/kernels.md, "The pixel kernel"). Past the cap (the rows next to a horizon) the
+  // series' higher terms are taken at the cap: continuous and bounded, where the series would
+  // converge ever more slowly and, once the square reaches the horizon, not at all.
+  const Lanes r2 = lanes_of(radius * radius);
+  const Lanes cap = lanes_of(kCentroidSeriesCap * kCentroidSeriesCap);
+  const Lanes p2 = smaller(r2 * (gx * gx), cap), q2 = smaller(r2 * (gy * gy), cap);
+  const std::array<double, kCentroidCoefficients>& series = centroid_series(weight);
+  const Lanes ax = gx * centroid_sum(series, p2, q2), ay = gy * centroid_sum(series, q2, p2);
   // Both axes' lengths; U and V the unit images of the image's axes.
   const Lanes lx = sqrt(dot(jx, jx)), ly = sqrt(dot(jy, jy));
   const Lanes inverse_x = lanes_of(1.0) / lx, inverse_y = lanes_of(1.0) / ly;
@@ -163,7 +243,7 @@ void pixel_boxes(const PixelFootprints& in, unsigned lanes, Weight weight, doubl
   const Lanes extent = smaller(load(in.exit) - load(in.entry), lanes_of(depth));
   const Lanes half_w = lanes_of(0.5) * larger(extent, zero);
   for (int c = 0; c < 3; ++c) {
-    const Lanes centroid = fnma(fma(jy[c], gy, jx[c] * gx), m2, hit[c]);
+    const Lanes centroid = fnma(fma(jy[c], ay, jx[c] * ax), r2, hit[c]);
     store(out.center[c], fma(r[c], half_w, centroid));
     store(out.u[c], jx[c] * inverse_x);
     store(out.v[c], jy[c] * inverse_y);

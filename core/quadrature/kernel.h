@@ -35,8 +35,10 @@ Box ray_box(const Footprint& footprint, double depth, double spread);
 /// image coordinates mapped onto the tangent plane at P_h through the camera, to first order (the
 /// map's Jacobian at the pixel centre), so that the normalised integral over box coordinates
 /// [-1, 1]^2 with the 1-d weight is the pixel filter's average of the texture over that footprint.
-/// Its centre is the exact footprint's centroid on the tangent plane to fourth order in the pixel
-/// (P_h moved by the map's second-order term averaged under the filter), not P_h itself.
+/// Its centre is the exact footprint's centroid on the tangent plane (the filter's mean of the
+/// projective map), not P_h itself: to rounding while R |g_x| and R |g_y| (R the filter's radius
+/// in pixels, g_x = (ray_dx . N) / (r . N)) are at most kCentroidSeriesCap; past it, near a
+/// horizon, a continuous approximation of it (docs/kernels.md, "The pixel kernel").
 /// `ray_dx`, `ray_dy`: the derivatives of the ray direction through image point (x, y) per pixel,
 /// taken before normalising and divided by that direction's length (Camera::image_derivatives).
 /// U and V are the unit images of the image's x and y axes: a parallelogram, not orthogonal in
@@ -87,6 +89,14 @@ struct BoxLanes {
 /// and give boxes of no meaning.
 void pixel_boxes(const PixelFootprints& in, unsigned lanes, Weight weight, double depth,
                  double spread, BoxLanes& out);
+/// The pixel kernel's centroid series (pixel_boxes): its terms up to degree
+/// 2 kCentroidSeriesTerms - 1 = 11 in R g_x and R g_y, exact to rounding while each is at most
+/// kCentroidSeriesCap: the remainder is below E|a| (2 cap)^(2 terms + 1) / (1 - (2 cap)^2), at
+/// most 6e-13 of the footprint's half extents R (|q_x| + |q_y|). The cap is passed (at 320
+/// pixels across a 0.8 window) only past 88.8 degrees of incidence for the box filter, 87.6 for
+/// the others, next to a horizon; there the higher terms are held at the cap.
+inline constexpr int kCentroidSeriesTerms = 6;
+inline constexpr double kCentroidSeriesCap = 0.06;
 /// Half the pixel filter's support, in pixels: box 1/2 (the pixel itself), Bartlett 1 (a tent one
 /// pixel in radius), Gaussian 1 (sigma = kGaussianSigma = 1/2 pixel, truncated at 2 sigma).
 double pixel_filter_radius(Weight weight);

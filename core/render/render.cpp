@@ -255,7 +255,8 @@ struct Renderer::Impl {
 
   /// The rules of a Gauss variant's pixels, one for each of filter()'s Gauss branches it can
   /// take: Radon's; Gauss over a flat pixel kernel, then the full product for a pixel kernel with
-  /// depth (flat where the body has no inside, as on a plane); the full product for the others.
+  /// depth (flat where the ray leaves the body at once; a plane's exit is at infinity, so it gets
+  /// the full product); the full product for the others.
   /// An octave variant's: the composite rule where it is Gauss over a flat box, then where it is
   /// the full product (kOctaveFlat, kOctaveFull; other pixels are finished one at a time).
   /// Empty for every other mode.
