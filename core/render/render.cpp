@@ -198,6 +198,20 @@ struct Renderer::Impl {
     return faces[std::size_t(box_face(scene->bodies()[std::size_t(body)], point))];
   }
 
+  /// The statistics of the face every hit lane of a packet on box `body` is on, or none when they
+  /// are on two faces (out of line: a plane's packets, the octave frames' most, never come here).
+  [[gnu::noinline]] const OctaveStats* packet_face_stats(int body, const HitPacket& hits,
+                                                         unsigned hit_lanes) const {
+    const Body& on = scene->bodies()[std::size_t(body)];
+    const auto face_of = [&](unsigned lane) {
+      return box_face(on, {hits.point[0][lane], hits.point[1][lane], hits.point[2][lane]});
+    };
+    const int face = face_of(unsigned(std::countr_zero(hit_lanes)));
+    for (unsigned b = hit_lanes; b != 0; b &= b - 1)
+      if (face_of(unsigned(std::countr_zero(b))) != face) return nullptr;
+    return &face_octave_stats[std::size_t(body)][std::size_t(face)];
+  }
+
   Rgb shade(const Hit& hit, const Rgb& colour) const { return shade(hit.normal, colour); }
   Rgb shade(const Vec3& normal, const Rgb& colour) const { return colour * shade_factor(normal); }
   /// Ambient plus diffuse: what shade() multiplies a colour by (point_lanes takes it ahead).
@@ -462,15 +476,11 @@ struct Renderer::Impl {
     const Body& on = scene->bodies()[std::size_t(body)];
     if (on.texture < 0 || !textures[std::size_t(on.texture)].octave_filters()) return 0;
     // On a box with faces' statistics, every lane on one face too.
-    const auto lane_point = [&](unsigned lane) {
-      return Vec3{hits.point[0][lane], hits.point[1][lane], hits.point[2][lane]};
-    };
-    const unsigned first = unsigned(std::countr_zero(hit_lanes));
-    const Vec3 first_point = lane_point(first);
-    if (!face_octave_stats[std::size_t(body)].empty())
-      for (unsigned b = hit_lanes; b != 0; b &= b - 1)
-        if (box_face(on, lane_point(unsigned(std::countr_zero(b)))) != box_face(on, first_point))
-          return 0;
+    const OctaveStats* stats = &octave_stats[std::size_t(body)];
+    if (!face_octave_stats[std::size_t(body)].empty()) {
+      stats = packet_face_stats(body, hits, hit_lanes);
+      if (stats == nullptr) return 0;
+    }
     // The extents as filter() forms them: twice each half length.
     alignas(32) double extent[3][8];
     for (int k = 0; k < 8; ++k) {
@@ -480,7 +490,7 @@ struct Renderer::Impl {
     }
     textures[std::size_t(on.texture)].octave_plans(extent, hit_lanes, averaging(variant.weight),
                                                    variant.adaptive.tolerance, variant.gauss.order,
-                                                   octave_stats_at(body, first_point), out);
+                                                   *stats, out);
     return hit_lanes;
   }
 
