@@ -546,6 +546,25 @@ TEST(Octave, EightPlansAtOnceAreEachLanesOctavePlanBitForBit) {
   EXPECT_GT(stopped_apart, 500);  // packets whose lanes' tests end octaves apart
 }
 
+// The footprint of image point (x, y) on the plane y = 0 as the renderer forms it for a hit there
+// (figure 4's ground), with the ray's image derivatives; false for the sky.
+bool ground_footprint(const Camera& camera, double x, double y, Footprint& f, Vec3& dx, Vec3& dy) {
+  const Ray ray = camera.ray(x, y);
+  if (!(ray.direction.y < 0.0)) return false;
+  const double t = -ray.origin.y / ray.direction.y;
+  f.hit = ray.origin + ray.direction * t;
+  f.normal = {0.0, 1.0, 0.0};
+  f.eye = ray.origin;
+  f.ray_direction = ray.direction;
+  f.camera_right = camera.right();
+  f.camera_up = camera.up();
+  f.distance = t;
+  f.cone = camera.cone();
+  f.entry = t;
+  camera.image_derivatives(ray.direction, dx, dy);
+  return true;
+}
+
 // Along the plane's distance, figure 4's view: pixel to pixel down a column, the real pixel and
 // K_surf boxes, their own panels. The octave value is f = sum_n a_n (w_n Q_n + (1 - w_n) mu), Q_n
 // octave n's composite average over the pixel's box with the pixel's panels; so
@@ -579,21 +598,9 @@ TEST(Octave, AdjacentPixelsAlongThePlanesDistanceChangeWithinTheBound) {
     std::array<double, 8> previous_q{}, previous_r{}, previous_l{};
     int rows = 0, band_rows = 0;
     for (int y = 239; y >= 0; --y) {
-      const Ray ray = camera.ray(160.5, y + 0.5);
-      if (!(ray.direction.y < 0.0)) continue;  // the sky
-      const double t = -ray.origin.y / ray.direction.y;
       Footprint f;
-      f.hit = ray.origin + ray.direction * t;
-      f.normal = {0.0, 1.0, 0.0};
-      f.eye = ray.origin;
-      f.ray_direction = ray.direction;
-      f.camera_right = camera.right();
-      f.camera_up = camera.up();
-      f.distance = t;
-      f.cone = camera.cone();
-      f.entry = t;
       Vec3 dx, dy;
-      camera.image_derivatives(ray.direction, dx, dy);
+      if (!ground_footprint(camera, 160.5, y + 0.5, f, dx, dy)) continue;  // the sky
       const Box box = kernel == KernelKind::pixel ? pixel_box(f, dx, dy, Weight::box, 0.0, 1.0)
                                                   : surface_box(f, 0.01, 1.0);
       const Vec3 u = box.u * box.half_u, v = box.v * box.half_v, w = box.w * box.half_w;
@@ -818,22 +825,10 @@ Rgb marble_over(const TextureParams& tp, const std::vector<Term>& terms, const R
 Rebuilt rebuild(const Texture& texture, const std::vector<Term>& terms, const OctaveStats& stats,
                 const VariantParams& variant, const Camera& camera, int x, int y) {
   Rebuilt out;
-  const Ray ray = camera.ray(x + 0.5, y + 0.5);
-  if (!(ray.direction.y < 0.0)) return out;  // the sky
-  out.textured = true;
-  const double t = -ray.origin.y / ray.direction.y;
   Footprint f;
-  f.hit = ray.origin + ray.direction * t;
-  f.normal = {0.0, 1.0, 0.0};
-  f.eye = ray.origin;
-  f.ray_direction = ray.direction;
-  f.camera_right = camera.right();
-  f.camera_up = camera.up();
-  f.distance = t;
-  f.cone = camera.cone();
-  f.entry = t;
   Vec3 dx, dy;
-  camera.image_derivatives(ray.direction, dx, dy);
+  if (!ground_footprint(camera, x + 0.5, y + 0.5, f, dx, dy)) return out;  // the sky
+  out.textured = true;
   const Box box = variant.kernel == KernelKind::pixel
                       ? pixel_box(f, dx, dy, variant.weight, variant.depth, variant.spread)
                       : surface_box(f, variant.depth, variant.spread);
