@@ -206,12 +206,15 @@ def targets(folders):
                 c2, n2 = strict[0]
                 print(f"    one ray a pixel (no edges): {verdict(c2 / median[ref] <= 0.25)}: {n2} "
                       f"{errors[n2][part]:.4g}, {c2:.4f} s = {c2 / median[ref]:.3f}")
-            elif not strict:
-                best = min((e[part], m) for m, e in errors.items() if m.startswith(scene + "-")
+            elif strict:
+                print("    one ray a pixel (no edges): the same frame")
+            else:
+                one_ray = [(e[part], m) for m, e in errors.items() if m.startswith(scene + "-")
                            and "supersample" not in m and not frames[m].get("edges")
-                           and part in e)
-                print(f"    one ray a pixel (no edges): none reaches it (the best, {best[1]}, "
-                      f"errs {best[0]:.4g})")
+                           and part in e]
+                best = (f"the best, {min(one_ray)[1]}, errs {min(one_ray)[0]:.4g}" if one_ray
+                        else "no such frame")
+                print(f"    one ray a pixel (no edges): none reaches it ({best})")
     print("\ntarget 2: the interior fronts (no supersampled frame on them)")
     for view, part in (("plane-supersample-32", "interior"), ("block-supersample-32", "interior"),
                        ("block-supersample-32", "edge-free")):
@@ -273,10 +276,15 @@ def tolerances(report, grid):
     kernel (whose reference, the 32 x 32 supersample, converges to the same integral), the share of
     its textured pixels whose largest channel error is within the tolerance and within twice it,
     and their RMSE. The reference's own error (supersample 16 x 16 against it: 0.0029 on the plane)
-    sets a floor under what the small tolerances can show."""
+    sets a floor under what the small tolerances can show. Left out: frames whose spread replaces
+    every octave (the floor: its tolerance means nothing). Counted in: an `edges` frame's
+    supersampled pixels, and the block's pixels across its face edges, which no tolerance reaches
+    (the block's figures are theirs more than the filter's)."""
     print("frame                                 tolerance  pixels  within  within 2x  RMSE")
     for v in report["variants"]:
         if v.get("mode") != "octave" or v.get("kernel") != "pixel" or not v.get("accuracy"):
+            continue
+        if v.get("spread", 1.0) >= 1e5:
             continue
         e = grid(v["name"], "error")
         inside = grid(v["name"], "evaluations") > 0

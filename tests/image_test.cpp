@@ -222,6 +222,61 @@ TEST(Image, TheContactSheetNamesEveryPanel) {
   std::filesystem::remove_all(dir);
 }
 
+// The sheet's names are decoded as Unicode recommends (15.0, section 3.9, "U+FFFD substitution of
+// maximal subparts"): each well-formed sequence its code point, each ill-formed one a single
+// U+FFFD for its longest valid start, the byte that broke it starting the next.
+TEST(Image, NamesAreDecodedAsUnicodeRecommends) {
+  const auto decode = [](std::initializer_list<unsigned> bytes) {
+    std::string s;
+    for (const unsigned b : bytes) s.push_back(static_cast<char>(b));
+    return utf8_code_points(s);
+  };
+  const char32_t bad = U'\uFFFD';
+  EXPECT_EQ(utf8_code_points("plane-point"), U"plane-point");
+  EXPECT_EQ(decode({0xc3, 0xa9, 0xe2, 0x82, 0xac, 0xf0, 0x9f, 0x98, 0x80}),
+            U"\u00e9\u20ac\U0001F600");
+  EXPECT_EQ(decode({0xf4, 0x8f, 0xbf, 0xbf}), std::u32string(1, U'\U0010FFFF'));
+  EXPECT_EQ(decode({0xe2, 0x82}), std::u32string(1, bad));             // cut short at the end
+  EXPECT_EQ(decode({0xe2, 0x82, 0x41}), (std::u32string{bad, U'A'}));  // cut short by an A
+  EXPECT_EQ(decode({0xc0, 0x80}), (std::u32string{bad, bad}));         // overlong U+0000
+  EXPECT_EQ(decode({0xe0, 0x80, 0x80}), (std::u32string{bad, bad, bad}));
+  EXPECT_EQ(decode({0xed, 0xa0, 0x80}), (std::u32string{bad, bad, bad}));             // a surrogate
+  EXPECT_EQ(decode({0xf4, 0x90, 0x80, 0x80}), (std::u32string{bad, bad, bad, bad}));  // > 10FFFF
+  EXPECT_EQ(decode({0xf7, 0xbf, 0xbf, 0xbf}), (std::u32string{bad, bad, bad, bad}));
+  EXPECT_EQ(decode({0x80, 0x41}), (std::u32string{bad, U'A'}));  // a stray continuation byte
+  EXPECT_EQ(decode({0xf0, 0x9f, 0x98}), std::u32string(1, bad));
+}
+
+// A name too wide for its panel at the sheet's 11 pixels is set smaller until it fits, each size
+// measured (one proportional step overshot: hinted advances do not scale), down to 6 pixels: the
+// names below fit a 120-pixel panel then, so the panel's first and last columns keep no ink.
+TEST(Image, ANameTooWideIsSetSmallerUntilItFits) {
+  const auto dir = temp_dir();
+  TileBuffer grey(Rect{0, 0, 120, 10});
+  for (float& v : grey.rgb) v = 0.5f;
+  const std::vector<const TileBuffer*> frames{&grey, &grey};
+  // At 11 pixels the first is about 147 pixels wide; one proportional step (to 9) left it 121.
+  const std::vector<std::string> names{"plane-pixel-octave-1-3e-1", "point"};
+  ASSERT_TRUE(write_contact_sheet((dir / "sheet.png").string(), frames, names, 2));
+  int w = 0, h = 0;
+  const std::vector<std::uint8_t> rgb = read_png_rgb(dir / "sheet.png", w, h);
+  ASSERT_EQ(w, 2 * 120 + 3 * 4);
+  for (int panel = 0; panel < 2; ++panel) {
+    const int left = 4 + panel * (120 + 4);
+    int first = -1, last = -1;
+    for (int x = left; x < left + 120; ++x)
+      for (int y = 4; y < 4 + 16; ++y)
+        if (rgb[3 * (std::size_t(y) * w + x)] < 200) {
+          if (first < 0) first = x;
+          last = x;
+        }
+    ASSERT_GE(first, 0) << names[std::size_t(panel)];
+    EXPECT_LT(last, left + 119) << names[std::size_t(panel)] << ": ink in the panel's last column";
+    EXPECT_GT(first, left) << names[std::size_t(panel)] << ": ink in the panel's first column";
+  }
+  std::filesystem::remove_all(dir);
+}
+
 // The looked-up sRGB codes are the definition's (srgb_code_exact, std::pow) wherever the code
 // changes: 1025 floats around each of the 255 places, found here from the curve's inverse in
 // double (not by the table's own bisection), then a million random floats of [0, 1] and the

@@ -254,30 +254,6 @@ void write_png(const std::string& path, const TileBuffer& frame) {
 
 namespace {
 
-// UTF-8 to code points; a malformed sequence is one U+FFFD (a name is checked when the job is
-// read, but the sheet draws whatever it is given).
-std::u32string code_points(const std::string& text) {
-  std::u32string out;
-  for (std::size_t i = 0; i < text.size();) {
-    const auto b = static_cast<unsigned char>(text[i]);
-    const int extra = b < 0x80         ? 0
-                      : (b >> 5) == 6  ? 1
-                      : (b >> 4) == 14 ? 2
-                      : (b >> 3) == 30 ? 3
-                                       : -1;
-    char32_t c = extra == 0 ? b : extra == 1 ? (b & 0x1f) : extra == 2 ? (b & 0x0f) : (b & 0x07);
-    bool ok = extra >= 0 && i + std::size_t(extra) < text.size();
-    for (int k = 1; ok && k <= extra; ++k) {
-      const auto n = static_cast<unsigned char>(text[i + std::size_t(k)]);
-      ok = (n >> 6) == 2;
-      c = (c << 6) | (n & 0x3f);
-    }
-    out.push_back(ok ? c : U'\uFFFD');
-    i += ok ? std::size_t(extra) + 1 : 1;
-  }
-  return out;
-}
-
 // The panels' names, set in DejaVu Sans (the font charts.py's matplotlib sets them in) by
 // FreeType: anti-aliased black on the white label row.
 class LabelFont {
@@ -319,6 +295,12 @@ class LabelFont {
       if (FT_Load_Char(face_, FT_ULong(c), FT_LOAD_RENDER) != 0) continue;
       const FT_GlyphSlot g = face_->glyph;
       const FT_Bitmap& bm = g->bitmap;
+      // Anti-aliased glyphs only (8-bit coverage); any other bitmap (a font's mono strikes) is
+      // skipped, its advance kept.
+      if (bm.pixel_mode != FT_PIXEL_MODE_GRAY) {
+        pen += g->advance.x;
+        continue;
+      }
       const int gx = int(pen >> 6) + g->bitmap_left, gy = baseline - g->bitmap_top;
       for (unsigned r = 0; r < bm.rows; ++r)
         for (unsigned col = 0; col < bm.width; ++col) {
@@ -340,6 +322,61 @@ class LabelFont {
 };
 
 }  // namespace
+
+std::u32string utf8_code_points(std::string_view text) {
+  std::u32string out;
+  const std::size_t n = text.size();
+  std::size_t i = 0;
+  while (i < n) {
+    const unsigned b = static_cast<unsigned char>(text[i]);
+    if (b < 0x80) {
+      out.push_back(b);
+      ++i;
+      continue;
+    }
+    // The well-formed sequences (Unicode 15, table 3-7): a lead byte, then continuation bytes
+    // 80..BF, the second narrowed after E0, ED, F0 and F4 (no overlong form, no surrogate,
+    // nothing past U+10FFFF).
+    int need = 0;
+    char32_t c = 0;
+    unsigned lo = 0x80, hi = 0xbf;
+    if (b >= 0xc2 && b <= 0xdf) {
+      need = 1;
+      c = b & 0x1f;
+    } else if (b >= 0xe0 && b <= 0xef) {
+      need = 2;
+      c = b & 0x0f;
+      if (b == 0xe0) lo = 0xa0;
+      if (b == 0xed) hi = 0x9f;
+    } else if (b >= 0xf0 && b <= 0xf4) {
+      need = 3;
+      c = b & 0x07;
+      if (b == 0xf0) lo = 0x90;
+      if (b == 0xf4) hi = 0x8f;
+    } else {
+      out.push_back(U'\uFFFD');
+      ++i;
+      continue;
+    }
+    std::size_t j = i + 1;
+    bool ok = true;
+    for (int k = 0; k < need; ++k, ++j) {
+      const unsigned x = j < n ? static_cast<unsigned char>(text[j]) : 0u;
+      if (j >= n || x < lo || x > hi) {
+        ok = false;
+        break;
+      }
+      c = (c << 6) | (x & 0x3f);
+      lo = 0x80;
+      hi = 0xbf;
+    }
+    // A sequence cut short is one U+FFFD for its valid start (its maximal subpart); the byte that
+    // broke it begins the next.
+    out.push_back(ok ? c : U'\uFFFD');
+    i = j;
+  }
+  return out;
+}
 
 const char* contact_sheet_font() {
   return SOLIDFARM_LABEL_FONT;
@@ -372,25 +409,28 @@ bool write_contact_sheet(const std::string& path, const std::vector<const TileBu
   }
 
   // The names: one size for all, 11 pixels an em (charts.py's 8 points at 100 dpi) or smaller
-  // until the longest fits a panel's width, at least 6; each centred over its panel, clipped to it.
+  // until the longest fits a panel's width, at least 6 (hinted advances do not scale with the
+  // size, so each size is measured); each centred over its panel, clipped to it.
   LabelFont font;
   bool labelled = font.ok() && font.size(11);
   if (labelled) {
     std::vector<std::u32string> texts;
-    int longest = 1;
-    for (const std::string& n : names) {
-      texts.push_back(code_points(n));
-      longest = std::max(longest, font.width(texts.back()));
-    }
+    for (const std::string& n : names) texts.push_back(utf8_code_points(n));
+    const auto longest = [&] {
+      int most = 1;
+      for (const std::u32string& t : texts) most = std::max(most, font.width(t));
+      return most;
+    };
     const int room = std::max(1, cell_w - 2);
-    if (longest > room) labelled = font.size(std::max(6, 11 * room / longest));
+    for (int pixels = 11; labelled && pixels > 6 && longest() > room;)
+      labelled = font.size(--pixels);
     for (std::size_t i = 0; labelled && i < frames.size(); ++i) {
       const int left = kSheetGap + int(i % columns) * (cell_w + kSheetGap);
       const int top = kSheetGap + int(i / columns) * (kSheetLabel + cell_h + kSheetGap);
       const int baseline =
           top + (kSheetLabel - (font.ascender() + font.descender())) / 2 + font.ascender();
       // Centred if it fits, else from the panel's left edge (its start is the part to read).
-      const int x = left + std::max(1, (cell_w - font.width(texts[i])) / 2);
+      const int x = left + std::max(0, (cell_w - font.width(texts[i])) / 2);
       font.draw(texts[i], x, baseline, left, left + cell_w, top, top + kSheetLabel, w, rgb8);
     }
   }

@@ -12,8 +12,10 @@
 #include <chrono>
 #include <cmath>
 #include <cstring>
+#include <map>
 #include <new>
 #include <optional>
+#include <tuple>
 #include <type_traits>
 
 #include "core/render/camera.h"
@@ -119,6 +121,10 @@ struct Renderer::Impl {
             textures[std::size_t(bodies[i].texture)].octave_stats(slice_octave_means[i]);
     face_octave_means.resize(bodies.size());
     face_octave_stats.resize(bodies.size());
+    // A face's slice depends on its texture, its axis and where it crosses it in object space
+    // (the box's centre is the object-space origin): boxes of one texture and size share theirs,
+    // taken once (about 3 ms an 8-octave slice).
+    std::map<std::tuple<int, int, double>, std::size_t> seen;  // -> body and face, as 6 b + f
     for (std::size_t i = 0; compensated && i < bodies.size(); ++i) {
       const Body& b = bodies[i];
       if (b.shape != Shape::box || b.texture < 0 || b.soup) continue;
@@ -130,8 +136,15 @@ struct Renderer::Impl {
         Vec3 axis{};
         (k == 0 ? axis.x : k == 1 ? axis.y : axis.z) = 1.0;
         const double half = k == 0 ? b.half_size.x : k == 1 ? b.half_size.y : b.half_size.z;
-        face_octave_means[i].push_back(t.slice_octave_means(axis, face % 2 == 1 ? half : -half));
-        face_octave_stats[i].push_back(t.octave_stats(face_octave_means[i].back()));
+        const double along = face % 2 == 1 ? half : -half;
+        const auto [at, fresh] = seen.try_emplace({b.texture, k, along}, 6 * i + std::size_t(face));
+        if (fresh) {
+          face_octave_means[i].push_back(t.slice_octave_means(axis, along));
+          face_octave_stats[i].push_back(t.octave_stats(face_octave_means[i].back()));
+        } else {
+          face_octave_means[i].push_back(face_octave_means[at->second / 6][at->second % 6]);
+          face_octave_stats[i].push_back(face_octave_stats[at->second / 6][at->second % 6]);
+        }
       }
     }
     scene = std::make_unique<Scene>(std::move(bodies));

@@ -204,10 +204,10 @@ class Texture {
   /// order clamping sums them (turbulence's octave n at frequency 2^n, the shells' core at 10 x
   /// 2^n, bands' low then high channel; none for noise). Empty for any other plane. One octave of
   /// |noise| on a slice has a mean that depends on the slice's fractional height in the lattice,
-  /// 0.1969 at an integer height to 0.237 near a half-integer (docs/textures.md), against the 3-d
-  /// kMeanAbsNoise = 0.2204. Measured as
-  /// plane_mean is, 2^16 points an octave. `along`: where the plane crosses that axis in object
-  /// space (0: through the origin, as a plane body; a box's face at +-half its size).
+  /// on a y slice 0.1969 at an integer height to 0.237 near a half-integer, on x and z slices
+  /// 0.206-0.208 to 0.226-0.235 (docs/textures.md), against the 3-d kMeanAbsNoise = 0.2204.
+  /// Measured as plane_mean is, 2^16 points an octave. `along`: where the plane crosses that axis
+  /// in object space (0: through the origin, as a plane body; a box's face at +-half its size).
   std::vector<double> slice_octave_means(const Vec3& normal, double along = 0.0) const;
 
   /// What the texture knows of its own detail, for a rule that must resolve it: the shortest
