@@ -84,22 +84,22 @@ struct Renderer::Impl {
   std::vector<Texture> textures;
   std::unique_ptr<Scene> scene;
   Vec3 to_light;  // unit, towards the light
-  /// Per body: a plane along a lattice axis of its texture is one slice of the noise lattice,
-  /// whose octaves have their own means; compensated clamping puts those back (empty elsewhere).
-  std::vector<std::vector<double>> slice_octave_means;
-  /// Per body: its texture's octave statistics over those means, for the octave mode's plans.
-  std::vector<OctaveStats> octave_stats;
-  /// Per box body: its six faces (object space -x, +x, -y, +y, -z, +z; box_face) are lattice
-  /// slices too, each with its own octave means and statistics; empty for any other body, and when
-  /// no variant needs them (docs/octave.md, "Box faces").
-  std::vector<std::vector<std::vector<double>>> face_octave_means;
-  std::vector<std::vector<OctaveStats>> face_octave_stats;
+  /// Where a body's pixels are, for the octave mode and the compensated clamp: each octave's mean
+  /// there (a lattice slice's own, docs/textures.md; empty where the 3-d means serve) and the
+  /// statistics of the octave mode's plans over them.
+  struct Slice {
+    std::vector<double> means;
+    OctaveStats stats;
+  };
+  /// Per body: one Slice, a plane along a lattice axis of its texture having its slice's means;
+  /// or, when a variant needs them, six for a box, whose faces are lattice slices too (object
+  /// space -x, +x, -y, +y, -z, +z: box_face; docs/octave.md, "Box faces").
+  std::vector<std::vector<Slice>> slices;
 
   explicit Impl(const Job& j) : job(j), to_light(-normalize(j.light.direction)) {
     for (const NamedTexture& t : job.textures) textures.emplace_back(t.params);
     std::vector<Body> bodies = bodies_of(job);
     if (job.kernel_view.enabled) bodies.push_back(kernel_boxes(bodies));
-    slice_octave_means.resize(bodies.size());
     bool compensated = false;
     for (const VariantParams& v : job.variants)
       compensated |= (v.mode == Mode::clamp && v.clamp.compensation != Compensation::none) ||
@@ -108,44 +108,40 @@ struct Renderer::Impl {
       compensated |= (job.reference->mode == Mode::clamp &&
                       job.reference->clamp.compensation != Compensation::none) ||
                      job.reference->mode == Mode::octave;
-    for (std::size_t i = 0; compensated && i < bodies.size(); ++i) {
-      const Body& b = bodies[i];
-      if (b.shape == Shape::plane && b.texture >= 0 && !b.soup)
-        slice_octave_means[i] = textures[std::size_t(b.texture)].slice_octave_means(
-            b.rotation.apply_inverse(b.normal));
-    }
-    octave_stats.resize(bodies.size());
-    for (std::size_t i = 0; i < bodies.size(); ++i)
-      if (bodies[i].texture >= 0)
-        octave_stats[i] =
-            textures[std::size_t(bodies[i].texture)].octave_stats(slice_octave_means[i]);
-    face_octave_means.resize(bodies.size());
-    face_octave_stats.resize(bodies.size());
-    // A face's slice depends on its texture, its axis and where it crosses it in object space
+    slices.resize(bodies.size());
+    // A box face's slice depends on its texture, its axis and where it crosses it in object space
     // (the box's centre is the object-space origin): boxes of one texture and size share theirs,
     // taken once (about 3 ms an 8-octave slice).
-    std::map<std::tuple<int, int, double>, std::size_t> seen;  // -> body and face, as 6 b + f
-    for (std::size_t i = 0; compensated && i < bodies.size(); ++i) {
+    std::map<std::tuple<int, int, double>, Slice> faces;
+    for (std::size_t i = 0; i < bodies.size(); ++i) {
       const Body& b = bodies[i];
-      if (b.shape != Shape::box || b.texture < 0 || b.soup) continue;
-      const Texture& t = textures[std::size_t(b.texture)];
-      for (int face = 0; face < 6; ++face) {
-        // The slice's axis as a plane body along it takes it (+e_k, whichever side), so a face
-        // and a plane on the same slice have the same means bit for bit.
-        const int k = face / 2;
-        Vec3 axis{};
-        (k == 0 ? axis.x : k == 1 ? axis.y : axis.z) = 1.0;
-        const double half = k == 0 ? b.half_size.x : k == 1 ? b.half_size.y : b.half_size.z;
-        const double along = face % 2 == 1 ? half : -half;
-        const auto [at, fresh] = seen.try_emplace({b.texture, k, along}, 6 * i + std::size_t(face));
-        if (fresh) {
-          face_octave_means[i].push_back(t.slice_octave_means(axis, along));
-          face_octave_stats[i].push_back(t.octave_stats(face_octave_means[i].back()));
-        } else {
-          face_octave_means[i].push_back(face_octave_means[at->second / 6][at->second % 6]);
-          face_octave_stats[i].push_back(face_octave_stats[at->second / 6][at->second % 6]);
-        }
+      if (b.texture < 0) {
+        slices[i].resize(1);
+        continue;
       }
+      const Texture& t = textures[std::size_t(b.texture)];
+      if (compensated && b.shape == Shape::box && !b.soup) {
+        for (int face = 0; face < 6; ++face) {
+          // The slice's axis as a plane body along it takes it (+e_k, whichever side), so a face
+          // and a plane on the same slice have the same means bit for bit.
+          const int k = face / 2;
+          Vec3 axis{};
+          (k == 0 ? axis.x : k == 1 ? axis.y : axis.z) = 1.0;
+          const double along = face % 2 == 1 ? b.half_size[k] : -b.half_size[k];
+          const auto [at, fresh] = faces.try_emplace({b.texture, k, along});
+          if (fresh) {
+            at->second.means = t.slice_octave_means(axis, along);
+            at->second.stats = t.octave_stats(at->second.means);
+          }
+          slices[i].push_back(at->second);
+        }
+        continue;
+      }
+      Slice slice;
+      if (compensated && b.shape == Shape::plane && !b.soup)
+        slice.means = t.slice_octave_means(b.rotation.apply_inverse(b.normal));
+      slice.stats = t.octave_stats(slice.means);
+      slices[i].push_back(std::move(slice));
     }
     scene = std::make_unique<Scene>(std::move(bodies));
   }
@@ -198,17 +194,12 @@ struct Renderer::Impl {
     if (ry >= rz) return p.y >= 0.0 ? 3 : 2;
     return p.z >= 0.0 ? 5 : 4;
   }
-  /// The octave means and statistics where a hit on `body` at `point` is: its face's on a box
-  /// that has them, else the body's.
-  std::span<const double> octave_means_at(int body, const Vec3& point) const {
-    const auto& faces = face_octave_means[std::size_t(body)];
-    if (faces.empty()) return slice_octave_means[std::size_t(body)];
-    return faces[std::size_t(box_face(scene->bodies()[std::size_t(body)], point))];
-  }
-  const OctaveStats& octave_stats_at(int body, const Vec3& point) const {
-    const auto& faces = face_octave_stats[std::size_t(body)];
-    if (faces.empty()) return octave_stats[std::size_t(body)];
-    return faces[std::size_t(box_face(scene->bodies()[std::size_t(body)], point))];
+  /// The Slice where a hit on `body` at `point` is: its face's on a box that has them, else the
+  /// body's one.
+  const Slice& slice_at(int body, const Vec3& point) const {
+    const std::vector<Slice>& on = slices[std::size_t(body)];
+    if (on.size() == 1) return on[0];
+    return on[std::size_t(box_face(scene->bodies()[std::size_t(body)], point))];
   }
 
   /// The statistics of the face every hit lane of a packet on box `body` is on, or none when they
@@ -222,7 +213,7 @@ struct Renderer::Impl {
     const int face = face_of(unsigned(std::countr_zero(hit_lanes)));
     for (unsigned b = hit_lanes; b != 0; b &= b - 1)
       if (face_of(unsigned(std::countr_zero(b))) != face) return nullptr;
-    return &face_octave_stats[std::size_t(body)][std::size_t(face)];
+    return &slices[std::size_t(body)][std::size_t(face)].stats;
   }
 
   Rgb shade(const Hit& hit, const Rgb& colour) const { return shade(hit.normal, colour); }
@@ -489,8 +480,8 @@ struct Renderer::Impl {
     const Body& on = scene->bodies()[std::size_t(body)];
     if (on.texture < 0 || !textures[std::size_t(on.texture)].octave_filters()) return 0;
     // On a box with faces' statistics, every lane on one face too.
-    const OctaveStats* stats = &octave_stats[std::size_t(body)];
-    if (!face_octave_stats[std::size_t(body)].empty()) {
+    const OctaveStats* stats = &slices[std::size_t(body)][0].stats;
+    if (slices[std::size_t(body)].size() > 1) {
       stats = packet_face_stats(body, hits, hit_lanes);
       if (stats == nullptr) return 0;
     }
@@ -531,8 +522,8 @@ struct Renderer::Impl {
       // The footprint's width on the surface, from the same pixel cone (docs/kernels.md).
       ClampParams clamp = variant.clamp;
       clamp.width = clamp_width(box);
-      return Filtered{texture.eval_clamped(p_object, clamp, octave_means_at(hit.body, hit.point)),
-                      1, bounded};
+      return Filtered{texture.eval_clamped(p_object, clamp, slice_at(hit.body, hit.point).means), 1,
+                      bounded};
     }
 
     const NodeFrame frame = object_frame(body, box);
@@ -586,7 +577,7 @@ struct Renderer::Impl {
                              variant.adaptive.tolerance,
                              {},
                              variant.gauss.order},
-                            octave_stats_at(hit.body, hit.point), plan);
+                            slice_at(hit.body, hit.point).stats, plan);
       // Every octave replaced: the plan's constant (Texture::octave_constant), which needs no
       // node; counted as the one evaluation the mode has always counted for it.
       if (plan.constant) return Filtered{texture.octave_constant(plan), 1, bounded};
@@ -719,8 +710,7 @@ struct Renderer::Impl {
         colour += job.light.background;
         continue;
       }
-      if (!have_factor || hit.normal.x != shaded_normal.x || hit.normal.y != shaded_normal.y ||
-          hit.normal.z != shaded_normal.z) {
+      if (!have_factor || hit.normal != shaded_normal) {
         shaded_normal = hit.normal;
         factor = shade_factor(hit.normal);
         have_factor = true;
