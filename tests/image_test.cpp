@@ -23,6 +23,7 @@
 #include <limits>
 
 #include "core/render/image.h"
+#include "core/utf8.h"
 
 namespace solidfarm {
 namespace {

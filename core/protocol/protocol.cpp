@@ -707,34 +707,6 @@ std::string encode_version1_goodbye(std::string_view reason) {
   return out;
 }
 
-bool is_utf8(std::string_view text) {
-  const auto* p = reinterpret_cast<const unsigned char*>(text.data());
-  const auto* end = p + text.size();
-  const auto continuation = [&](const unsigned char* q) { return q < end && (*q & 0xc0) == 0x80; };
-  while (p < end) {
-    const unsigned char c = *p;
-    if (c < 0x80) {
-      ++p;
-    } else if (c >= 0xc2 && c <= 0xdf) {  // 0xc0, 0xc1: overlong
-      if (!continuation(p + 1)) return false;
-      p += 2;
-    } else if (c >= 0xe0 && c <= 0xef) {
-      if (!continuation(p + 1) || !continuation(p + 2)) return false;
-      if (c == 0xe0 && p[1] < 0xa0) return false;   // overlong
-      if (c == 0xed && p[1] >= 0xa0) return false;  // U+D800..U+DFFF, surrogates
-      p += 3;
-    } else if (c >= 0xf0 && c <= 0xf4) {
-      if (!continuation(p + 1) || !continuation(p + 2) || !continuation(p + 3)) return false;
-      if (c == 0xf0 && p[1] < 0x90) return false;   // overlong
-      if (c == 0xf4 && p[1] >= 0x90) return false;  // past U+10FFFF
-      p += 4;
-    } else {
-      return false;
-    }
-  }
-  return true;
-}
-
 std::uint64_t job_hash(std::string_view source) {
   std::uint64_t h = 0xcbf29ce484222325ull;
   for (unsigned char c : source) {

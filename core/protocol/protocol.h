@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "core/render/render.h"
+#include "core/utf8.h"
 
 namespace solidfarm {
 
@@ -206,8 +207,8 @@ std::optional<std::uint32_t> message_version(std::string_view bytes);
 /// A goodbye in version 1's schema ([1, 6, reason]), the one message an old peer can read.
 std::string encode_version1_goodbye(std::string_view reason);
 
-/// Whether `text` is well-formed UTF-8 (no overlong forms, no surrogates, nothing past U+10FFFF).
-bool is_utf8(std::string_view text);
+/// is_utf8 (core/utf8.h): whether a string is well-formed UTF-8, as every string of a message
+/// must be.
 
 /// The one decoder. Returns the message, or nothing with `error` saying what was wrong: a garbled,
 /// truncated, oversized, trailing-byte or wrong-version message, a field of the wrong type, a

@@ -23,6 +23,8 @@
 #include <memory>
 #include <stdexcept>
 
+#include "core/utf8.h"
+
 namespace solidfarm {
 
 void write_file_atomically(const std::string& path, std::string_view bytes) {
@@ -322,61 +324,6 @@ class LabelFont {
 };
 
 }  // namespace
-
-std::u32string utf8_code_points(std::string_view text) {
-  std::u32string out;
-  const std::size_t n = text.size();
-  std::size_t i = 0;
-  while (i < n) {
-    const unsigned b = static_cast<unsigned char>(text[i]);
-    if (b < 0x80) {
-      out.push_back(b);
-      ++i;
-      continue;
-    }
-    // The well-formed sequences (Unicode 15, table 3-7): a lead byte, then continuation bytes
-    // 80..BF, the second narrowed after E0, ED, F0 and F4 (no overlong form, no surrogate,
-    // nothing past U+10FFFF).
-    int need = 0;
-    char32_t c = 0;
-    unsigned lo = 0x80, hi = 0xbf;
-    if (b >= 0xc2 && b <= 0xdf) {
-      need = 1;
-      c = b & 0x1f;
-    } else if (b >= 0xe0 && b <= 0xef) {
-      need = 2;
-      c = b & 0x0f;
-      if (b == 0xe0) lo = 0xa0;
-      if (b == 0xed) hi = 0x9f;
-    } else if (b >= 0xf0 && b <= 0xf4) {
-      need = 3;
-      c = b & 0x07;
-      if (b == 0xf0) lo = 0x90;
-      if (b == 0xf4) hi = 0x8f;
-    } else {
-      out.push_back(U'\uFFFD');
-      ++i;
-      continue;
-    }
-    std::size_t j = i + 1;
-    bool ok = true;
-    for (int k = 0; k < need; ++k, ++j) {
-      const unsigned x = j < n ? static_cast<unsigned char>(text[j]) : 0u;
-      if (j >= n || x < lo || x > hi) {
-        ok = false;
-        break;
-      }
-      c = (c << 6) | (x & 0x3f);
-      lo = 0x80;
-      hi = 0xbf;
-    }
-    // A sequence cut short is one U+FFFD for its valid start (its maximal subpart); the byte that
-    // broke it begins the next.
-    out.push_back(ok ? c : U'\uFFFD');
-    i = j;
-  }
-  return out;
-}
 
 const char* contact_sheet_font() {
   return SOLIDFARM_LABEL_FONT;

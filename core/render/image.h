@@ -45,9 +45,6 @@ constexpr int kSheetLabel = 16;
 /// blank (the caller says so).
 bool write_contact_sheet(const std::string& path, const std::vector<const TileBuffer*>& frames,
                          const std::vector<std::string>& names, int columns);
-/// UTF-8 to code points, each ill-formed sequence (a stray or cut-short one, an overlong form, a
-/// surrogate, past U+10FFFF) one U+FFFD for its longest valid start, as Unicode recommends.
-std::u32string utf8_code_points(std::string_view text);
 /// The font file the sheet's names are set in (found when the build was configured).
 const char* contact_sheet_font();
 
